@@ -1,0 +1,124 @@
+"""The ``avo-verify`` command line.
+
+This module is the top of the dependency graph: it imports ``comparators`` and ``reports``
+(and through them the solvers) lazily, inside the subcommand that needs them, so
+``avo-verify --help`` stays fast.
+
+Exit codes (DESIGN section 11): 0 ok, 1 a property or gate failed, 2 bad input or usage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+__all__ = ["main"]
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+class UsageError(Exception):
+    """Bad input: reported on stderr, exit 2, no traceback."""
+
+
+def _cmd_scenarios(args: argparse.Namespace) -> int:
+    from .scenario import BUILTIN_SCENARIOS, resolve_scenario
+
+    for name in BUILTIN_SCENARIOS:
+        s = resolve_scenario(name)
+        print(f"{name:12s} {s.n_obstacles:2d} obstacles  {s.description}")
+    return EXIT_OK
+
+
+def _cmd_methods(args: argparse.Namespace) -> int:
+    from .registry import available
+
+    for name in available():
+        print(name)
+    return EXIT_OK
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from .runner import run_single
+
+    result = run_single(args.scenario, args.method, Path(args.out))
+    if not args.no_figures:
+        from reports.figures import write_run_figures
+
+        write_run_figures(
+            result.result, result.scenario, result.out,
+            title=f"{result.scenario.name or result.scenario.source} - {args.method}",
+        )
+    for line in result.summary_lines():
+        print(line)
+    return EXIT_OK if result.all_hold else EXIT_FAILED
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import run_bench
+
+    run_bench(quick=args.quick, json_path=args.json)
+    return EXIT_OK
+
+
+def _parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    p = argparse.ArgumentParser(
+        prog="avo-verify",
+        description="Put reactive collision-avoidance controllers under test and compare them.",
+    )
+    p.add_argument("--version", action="version", version=f"avo-verify {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+
+    r = sub.add_parser("run", help="simulate one scenario with one method; write metrics, trajectory, figures")
+    r.add_argument("scenario", help="scenario TOML file or built-in name (see `avo-verify scenarios`)")
+    r.add_argument("--method", default="avo", help="registered name (see `avo-verify methods`) or package.module:attribute")
+    r.add_argument("--out", required=True, help="output directory")
+    r.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    r.set_defaults(func=_cmd_run)
+
+    s = sub.add_parser("scenarios", help="list the built-in scenarios")
+    s.set_defaults(func=_cmd_scenarios)
+
+    m = sub.add_parser("methods", help="list the registered controllers")
+    m.set_defaults(func=_cmd_methods)
+
+    b = sub.add_parser("bench", help="measure per-step costs (prints figures and ratios)")
+    b.add_argument("--quick", action="store_true", help="fewer repetitions and sizes")
+    b.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
+    b.set_defaults(func=_cmd_bench)
+    return p
+
+
+def _handled() -> tuple[type[BaseException], ...]:
+    """Exceptions that are the user's input, not our bug: exit 2 with their message."""
+    from .registry import UnknownController
+    from .scenario import ScenarioError
+    from .simulator import ControllerError
+
+    return (ScenarioError, UnknownController, ControllerError, UsageError)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``avo-verify`` console script; returns the exit code."""
+    parser = _parser()
+    args = parser.parse_args(argv)
+    func: Callable[[argparse.Namespace], int] | None = getattr(args, "func", None)
+    if func is None:
+        parser.print_help()
+        return EXIT_USAGE
+    try:
+        return func(args)
+    except _handled() as exc:
+        print(f"avo-verify {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,144 @@
+"""One scenario, one method: simulate, judge the basic properties, write the files.
+
+``DIR/metrics.json`` (DESIGN section 11): the per-episode metrics, the properties with their
+signed robustness (positive: satisfied with that margin), the scenario and the controller's
+parameters. ``DIR/trajectory.csv``: ``t,x,y,psi,tau,mode`` and ``obs{i}_x,obs{i}_y,obs{i}_dist``
+per obstacle ``i`` (true states; ``obs{i}_dist`` is the sampled centre distance).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from .registry import load_controller
+from .scenario import Scenario, resolve_scenario, scenario_to_dict
+from .simulator import SimResult, Trajectory, simulate
+
+__all__ = ["RunResult", "basic_properties", "run_single", "write_trajectory_csv"]
+
+
+def basic_properties(result: SimResult, b: int = 0) -> dict[str, dict[str, Any]]:
+    """The run's pass/fail properties with signed robustness (m).
+
+    ``min_separation``: ``min_t min_i |p_r - p_oi| - C_s`` (continuous minimum);
+    ``no_collision``: ``min_i (min_t |p_r - p_oi| - (R_r + R_oi))``;
+    ``reach_goal``: ``r_goal - min_t |p_r - p_goal|``.
+    """
+    m, batch = result.metrics, result.batch
+    sep = float(m["min_separation"][b] - batch.safety_distance[b])
+    if batch.n_obstacles:
+        margins = m["per_obstacle_min_separation"][b] - (
+            batch.rover_radius[b] + batch.obstacle_radii[b]
+        )
+        col = float(margins.min())
+    else:
+        col = math.inf
+    goal = float(batch.goal_radius[b] - m["goal_distance_min"][b])
+    return {
+        "min_separation": {"holds": bool(sep >= 0.0), "robustness": sep},
+        "no_collision": {"holds": bool(col >= 0.0), "robustness": col},
+        "reach_goal": {"holds": bool(m["reached_goal"][b]), "robustness": goal},
+    }
+
+
+@dataclass
+class RunResult:
+    """What ``avo-verify run`` produced."""
+
+    scenario: Scenario
+    method: str
+    result: SimResult
+    metrics: dict[str, Any]
+    properties: dict[str, dict[str, Any]]
+    out: Path
+
+    @property
+    def all_hold(self) -> bool:
+        """Every property holds."""
+        return all(p["holds"] for p in self.properties.values())
+
+    def summary_lines(self) -> list[str]:
+        """A few lines for the terminal."""
+        m = self.metrics
+        ttg = m["time_to_goal"]
+        lines = [
+            f"scenario {self.scenario.name or self.scenario.source}, method {self.method}",
+            f"  min separation {m['min_separation']:.3f} m at t = {m['min_separation_time']:.1f} s"
+            f" (safety distance {self.scenario.safety.min_separation:g} m)",
+            f"  reached goal: {m['reached_goal']}"
+            + (f" at t = {ttg:.1f} s" if ttg is not None else ""),
+        ]
+        for name, p in self.properties.items():
+            verdict = "holds" if p["holds"] else "VIOLATED"
+            lines.append(f"  {name:15s} {verdict:8s} robustness {p['robustness']:+.3f}")
+        lines.append(f"  wrote {self.out}")
+        return lines
+
+
+def _json_safe(v: Any) -> Any:
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, dict):
+        return {k: _json_safe(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_json_safe(x) for x in v]
+    return v
+
+
+def write_trajectory_csv(path: Path, traj: Trajectory, b: int = 0) -> None:
+    """Write episode ``b``'s samples while it ran (see module docstring for columns)."""
+    rows = np.flatnonzero(traj.active[b])
+    M = traj.obstacles.shape[2]
+    header = ["t", "x", "y", "psi", "tau", "mode"]
+    for i in range(M):
+        header += [f"obs{i}_x", f"obs{i}_y", f"obs{i}_dist"]
+    with path.open("w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        for k in rows:
+            x, y, psi = traj.rover[b, k]
+            row: list[Any] = [repr(float(traj.t[k])), repr(float(x)), repr(float(y)), repr(float(psi))]
+            tau = traj.tau[b, k]
+            row += ["" if not np.isfinite(tau) else repr(float(tau)), int(traj.mode[b, k])]
+            for i in range(M):
+                ox, oy = traj.obstacles[b, k, i, :2]
+                row += [repr(float(ox)), repr(float(oy)), repr(float(math.hypot(ox - x, oy - y)))]
+            w.writerow(row)
+
+
+def run_single(scenario: str | Path | Scenario, method: str, out: Path) -> RunResult:
+    """Simulate one episode and write ``metrics.json`` and ``trajectory.csv`` into ``out``.
+
+    Raises
+    ------
+    ScenarioError, UnknownController, ControllerError
+        Bad input (the CLI exits 2).
+    """
+    sc = scenario if isinstance(scenario, Scenario) else resolve_scenario(scenario)
+    controller = load_controller(method)
+    result = simulate(sc, controller, record=True)
+    metrics = result.episode_metrics(0)
+    props = basic_properties(result)
+    out.mkdir(parents=True, exist_ok=True)
+    describe = getattr(controller, "describe", None)
+    doc = {
+        **metrics,
+        "properties": props,
+        "method": method,
+        "controller": describe() if callable(describe) else {},
+        "scenario": scenario_to_dict(sc),
+        "scenario_source": sc.source,
+        "avo_verify_version": __version__,
+    }
+    (out / "metrics.json").write_text(json.dumps(_json_safe(doc), indent=2) + "\n", encoding="utf-8")
+    assert result.trajectory is not None
+    write_trajectory_csv(out / "trajectory.csv", result.trajectory)
+    return RunResult(sc, method, result, metrics, props, out)

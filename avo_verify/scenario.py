@@ -1,0 +1,405 @@
+"""Scenarios: the TOML schema of DESIGN section 11, validated into frozen dataclasses.
+
+A scenario file has an optional top-level ``name`` and ``description`` and the tables::
+
+    [rover]      position = [x, y] (m), heading_deg (deg), speed (m/s), c (1/s),
+                 radius (m), omega_max (rad/s, optional: no turn-rate bound when absent)
+    [goal]       position = [x, y] (m), radius (m)
+    [[obstacles]] position = [x, y] (m), heading_deg (deg), speed (m/s), radius (m)  (zero or more)
+    [safety]     min_separation (m): the safety distance C_s, centre to centre
+    [sim]        dt (s), t_max (s)
+
+Every error names the file, the key and the reason (:class:`ScenarioError`); the CLI turns it
+into exit code 2 without a traceback. :func:`save_scenario` writes a file that
+:func:`load_scenario` reads back to an equal :class:`Scenario` (floats are written with
+``repr``, which round-trips exactly).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "BUILTIN_SCENARIOS",
+    "Goal",
+    "Obstacle",
+    "Rover",
+    "Safety",
+    "Scenario",
+    "ScenarioError",
+    "SimSettings",
+    "builtin_names",
+    "dumps_scenario",
+    "load_scenario",
+    "parse_scenario",
+    "resolve_scenario",
+    "save_scenario",
+    "scenario_to_dict",
+]
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be used: names the source, the key and the reason."""
+
+    def __init__(self, source: str, key: str, reason: str) -> None:
+        self.source, self.key, self.reason = source, key, reason
+        where = f"{source}: {key}" if key else source
+        super().__init__(f"{where}: {reason}")
+
+
+@dataclass(frozen=True)
+class Rover:
+    """The rover: position (m), heading (deg), speed (m/s), c (1/s), radius (m), omega_max (rad/s)."""
+
+    position: tuple[float, float]
+    heading_deg: float
+    speed: float
+    c: float
+    radius: float
+    omega_max: float | None = None
+
+    @property
+    def heading(self) -> float:
+        """Initial heading (rad)."""
+        return math.radians(self.heading_deg)
+
+
+@dataclass(frozen=True)
+class Goal:
+    """The waypoint: position (m) and the radius (m) within which it counts as reached."""
+
+    position: tuple[float, float]
+    radius: float
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A circular obstacle at constant velocity: position (m), heading (deg), speed (m/s), radius (m)."""
+
+    position: tuple[float, float]
+    heading_deg: float
+    speed: float
+    radius: float
+
+    @property
+    def velocity(self) -> tuple[float, float]:
+        """Velocity (m/s)."""
+        h = math.radians(self.heading_deg)
+        return (self.speed * math.cos(h), self.speed * math.sin(h))
+
+
+@dataclass(frozen=True)
+class Safety:
+    """The safety distance ``C_s`` (m), measured centre to centre."""
+
+    min_separation: float
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """Fixed step ``dt`` (s) and horizon ``t_max`` (s)."""
+
+    dt: float
+    t_max: float
+
+    @property
+    def n_steps(self) -> int:
+        """Number of steps to reach ``t_max`` (the last may end past it by < dt)."""
+        return int(math.ceil(self.t_max / self.dt - 1e-9))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario (DESIGN section 11)."""
+
+    rover: Rover
+    goal: Goal
+    safety: Safety
+    sim: SimSettings
+    obstacles: tuple[Obstacle, ...] = ()
+    name: str = ""
+    description: str = ""
+    source: str = field(default="<memory>", compare=False)
+
+    @property
+    def n_obstacles(self) -> int:
+        """Number of obstacles M."""
+        return len(self.obstacles)
+
+    def obstacle_states(self) -> np.ndarray:
+        """Initial obstacle states ``(M, 4)``: x, y, vx, vy (m, m/s)."""
+        rows = [(*o.position, *o.velocity) for o in self.obstacles]
+        return np.asarray(rows, dtype=float).reshape(len(rows), 4)
+
+    def with_obstacles(self, obstacles: tuple[Obstacle, ...]) -> Scenario:
+        """A copy with other obstacles (validated)."""
+        return _check_semantics(replace(self, obstacles=tuple(obstacles)))
+
+
+# --------------------------------------------------------------------------- parsing
+
+_SCHEMA: dict[str, dict[str, tuple[str, bool]]] = {
+    # table -> key -> (kind, required)
+    "rover": {
+        "position": ("point", True),
+        "heading_deg": ("number", True),
+        "speed": ("number", True),
+        "c": ("number", True),
+        "radius": ("number", True),
+        "omega_max": ("number", False),
+    },
+    "goal": {"position": ("point", True), "radius": ("number", True)},
+    "obstacles": {
+        "position": ("point", True),
+        "heading_deg": ("number", True),
+        "speed": ("number", True),
+        "radius": ("number", True),
+    },
+    "safety": {"min_separation": ("number", True)},
+    "sim": {"dt": ("number", True), "t_max": ("number", True)},
+}
+_TOP_LEVEL = {"name", "description", "rover", "goal", "obstacles", "safety", "sim"}
+_REQUIRED_TABLES = ("rover", "goal", "safety", "sim")
+
+
+def _number(value: Any, source: str, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ScenarioError(source, key, f"expected a number, got {type(value).__name__} {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ScenarioError(source, key, f"must be finite, got {value!r}")
+    return v
+
+
+def _point(value: Any, source: str, key: str) -> tuple[float, float]:
+    if not isinstance(value, list | tuple) or len(value) != 2:
+        raise ScenarioError(source, key, f"expected [x, y] (two numbers, m), got {value!r}")
+    return (_number(value[0], source, f"{key}[0]"), _number(value[1], source, f"{key}[1]"))
+
+
+def _table(raw: Any, table: str, source: str, key: str) -> dict[str, Any]:
+    if not isinstance(raw, Mapping):
+        raise ScenarioError(source, key, f"expected a table, got {type(raw).__name__}")
+    schema = _SCHEMA[table]
+    for k in raw:
+        if k not in schema:
+            allowed = ", ".join(schema)
+            raise ScenarioError(source, f"{key}.{k}", f"unknown key (allowed: {allowed})")
+    out: dict[str, Any] = {}
+    for k, (kind, required) in schema.items():
+        if k not in raw:
+            if required:
+                raise ScenarioError(source, f"{key}.{k}", "missing required key")
+            continue
+        out[k] = (_point if kind == "point" else _number)(raw[k], source, f"{key}.{k}")
+    return out
+
+
+def _require(cond: bool, source: str, key: str, reason: str) -> None:
+    if not cond:
+        raise ScenarioError(source, key, reason)
+
+
+def parse_scenario(data: Mapping[str, Any], source: str = "<memory>") -> Scenario:
+    """Validate a decoded TOML document into a :class:`Scenario`.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``source``, the offending key and the reason.
+    """
+    for k in data:
+        if k not in _TOP_LEVEL:
+            raise ScenarioError(source, k, f"unknown key (allowed: {', '.join(sorted(_TOP_LEVEL))})")
+    for t in _REQUIRED_TABLES:
+        if t not in data:
+            raise ScenarioError(source, f"[{t}]", "missing required table")
+    for k in ("name", "description"):
+        if k in data and not isinstance(data[k], str):
+            raise ScenarioError(source, k, f"expected a string, got {type(data[k]).__name__}")
+    rover = Rover(**_table(data["rover"], "rover", source, "rover"))
+    goal = Goal(**_table(data["goal"], "goal", source, "goal"))
+    safety = Safety(**_table(data["safety"], "safety", source, "safety"))
+    sim = SimSettings(**_table(data["sim"], "sim", source, "sim"))
+    raw_obs = data.get("obstacles", [])
+    if not isinstance(raw_obs, list):
+        raise ScenarioError(source, "obstacles", "expected an array of tables ([[obstacles]])")
+    obstacles = tuple(
+        Obstacle(**_table(o, "obstacles", source, f"obstacles[{i}]")) for i, o in enumerate(raw_obs)
+    )
+    scenario = Scenario(
+        rover=rover,
+        goal=goal,
+        safety=safety,
+        sim=sim,
+        obstacles=obstacles,
+        name=data.get("name", ""),
+        description=data.get("description", ""),
+        source=source,
+    )
+    return _check_semantics(scenario)
+
+
+def _check_semantics(s: Scenario) -> Scenario:
+    src = s.source
+    r = s.rover
+    _require(r.speed > 0.0, src, "rover.speed", f"must be > 0 m/s, got {r.speed!r}")
+    _require(r.c > 0.0, src, "rover.c", f"must be > 0 1/s, got {r.c!r}")
+    _require(r.radius >= 0.0, src, "rover.radius", f"must be >= 0 m, got {r.radius!r}")
+    if r.omega_max is not None:
+        _require(r.omega_max > 0.0, src, "rover.omega_max", f"must be > 0 rad/s, got {r.omega_max!r}")
+    _require(s.goal.radius > 0.0, src, "goal.radius", f"must be > 0 m, got {s.goal.radius!r}")
+    _require(
+        s.safety.min_separation >= 0.0,
+        src,
+        "safety.min_separation",
+        f"must be >= 0 m, got {s.safety.min_separation!r}",
+    )
+    _require(s.sim.dt > 0.0, src, "sim.dt", f"must be > 0 s, got {s.sim.dt!r}")
+    _require(
+        s.sim.t_max >= s.sim.dt, src, "sim.t_max", f"must be >= sim.dt, got {s.sim.t_max!r}"
+    )
+    _require(
+        s.sim.n_steps <= 10_000_000, src, "sim.t_max", "more than 1e7 steps: use a larger dt"
+    )
+    for i, o in enumerate(s.obstacles):
+        key = f"obstacles[{i}]"
+        _require(o.speed >= 0.0, src, f"{key}.speed", f"must be >= 0 m/s, got {o.speed!r}")
+        _require(o.radius >= 0.0, src, f"{key}.radius", f"must be >= 0 m, got {o.radius!r}")
+        d = math.dist(o.position, r.position)
+        _require(
+            d >= o.radius + r.radius,
+            src,
+            f"{key}.position",
+            f"overlaps the rover at t = 0 (distance {d:.6g} m < radii sum "
+            f"{o.radius + r.radius:.6g} m)",
+        )
+    return s
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario TOML file.
+
+    Raises
+    ------
+    ScenarioError
+        If the file is missing, is not TOML, or breaks the schema.
+    """
+    path = Path(path)
+    source = str(path)
+    try:
+        text = path.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(source, "", f"cannot read file ({exc.strerror or exc})") from None
+    try:
+        data = tomllib.loads(text.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(source, "", f"not UTF-8 text ({exc.reason})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(source, "", f"not valid TOML ({exc})") from None
+    return parse_scenario(data, source)
+
+
+def scenario_to_dict(s: Scenario) -> dict[str, Any]:
+    """The TOML document of a scenario (inverse of :func:`parse_scenario`)."""
+    rover: dict[str, Any] = {
+        "position": list(s.rover.position),
+        "heading_deg": s.rover.heading_deg,
+        "speed": s.rover.speed,
+        "c": s.rover.c,
+        "radius": s.rover.radius,
+    }
+    if s.rover.omega_max is not None:
+        rover["omega_max"] = s.rover.omega_max
+    doc: dict[str, Any] = {}
+    if s.name:
+        doc["name"] = s.name
+    if s.description:
+        doc["description"] = s.description
+    doc |= {
+        "rover": rover,
+        "goal": {"position": list(s.goal.position), "radius": s.goal.radius},
+        "safety": {"min_separation": s.safety.min_separation},
+        "sim": {"dt": s.sim.dt, "t_max": s.sim.t_max},
+    }
+    if s.obstacles:
+        doc["obstacles"] = [
+            {
+                "position": list(o.position),
+                "heading_deg": o.heading_deg,
+                "speed": o.speed,
+                "radius": o.radius,
+            }
+            for o in s.obstacles
+        ]
+    return doc
+
+
+def save_scenario(s: Scenario, path: str | Path) -> None:
+    """Write a scenario as TOML that :func:`load_scenario` reads back to an equal scenario."""
+    Path(path).write_text(dumps_scenario(s), encoding="utf-8")
+
+
+_NUMBER_ARRAY = re.compile(r"\[\n((?:[ ]+[-+0-9.eE]+,\n)+)\]")
+
+
+def dumps_scenario(s: Scenario) -> str:
+    """The TOML text of a scenario (``[x, y]`` pairs kept on one line)."""
+    import tomli_w
+
+    text = tomli_w.dumps(scenario_to_dict(s))
+    return _NUMBER_ARRAY.sub(
+        lambda m: "[" + ", ".join(v.strip().rstrip(",") for v in m.group(1).splitlines()) + "]",
+        text,
+    )
+
+
+# --------------------------------------------------------------------------- built-ins
+
+BUILTIN_SCENARIOS: tuple[str, ...] = (
+    "paper",
+    "head-on",
+    "crossing",
+    "overtaking",
+    "converging",
+    "swarm",
+    "goal-behind",
+)
+
+
+def builtin_names() -> tuple[str, ...]:
+    """Names of the built-in scenarios."""
+    return BUILTIN_SCENARIOS
+
+
+def _builtin_resource(name: str):  # noqa: ANN202 - importlib Traversable
+    return resources.files("avo_verify") / "data" / "scenarios" / f"{name}.toml"
+
+
+def resolve_scenario(spec: str | Path) -> Scenario:
+    """A scenario from a file path or a built-in name.
+
+    A string that names an existing file is read as a file; otherwise it must be a built-in
+    name.
+    """
+    p = Path(spec)
+    if str(spec) not in BUILTIN_SCENARIOS or p.is_file():
+        if not p.is_file() and p.suffix != ".toml":
+            raise ScenarioError(
+                str(spec),
+                "",
+                f"no such file, and not a built-in scenario ({', '.join(BUILTIN_SCENARIOS)})",
+            )
+        return load_scenario(p)
+    res = _builtin_resource(str(spec))
+    data = tomllib.loads(res.read_text(encoding="utf-8"))
+    return parse_scenario(data, f"builtin:{spec}")

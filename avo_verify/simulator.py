@@ -1,0 +1,472 @@
+"""The batched, fixed-step simulator.
+
+One call runs ``B`` episodes with ``M`` obstacles each as arrays (no Python loop over
+episodes). Every step: the sensor turns true obstacle states into estimates, the controller
+answers with held heading commands, the rover is advanced exactly (:mod:`avo_verify.model`),
+the obstacles move at constant velocity, and the metrics are updated from the true motion.
+
+Continuous-time separation
+--------------------------
+Over one step the relative position of an obstacle is taken as the straight segment between
+the two samples and its minimum is found in closed form (:func:`geometry.segment_closest`), so
+a pass between samples is not missed. The obstacle's motion is exactly linear; the rover's
+arc deviates from its chord by at most the sagitta ``v dt |dpsi| / 8`` (for the paper's rover,
+``0.044 m/s * 1 s * 0.1 rad / 8 = 0.6 mm``), which bounds the error of the reported minimum.
+
+Episodes end at the goal (entering the goal circle, located on the step's chord to a fraction
+of a step) or at their ``t_max``; an ended episode is frozen and its metrics stop changing.
+
+Metrics (per episode; every value computed from the simulated motion)
+---------------------------------------------------------------------
+``min_separation`` (m, centre to centre, continuous minimum), ``min_separation_time`` (s),
+``min_separation_obstacle`` (index), ``collided`` (some obstacle closer than the sum of the
+radii), ``violated`` (closer than the safety distance), ``reached_goal``, ``time_to_goal``
+(s, NaN when not reached), ``path_length`` (m, sum of step chords up to the goal entry),
+``path_efficiency`` (straight-line distance to the goal circle over the path length, NaN when
+not reached), ``mode_switches``, ``max_turn_rate`` (rad/s), ``control_effort`` (integral of
+``psi'^2``, rad^2/s), ``steps``, ``goal_distance_min`` (m, continuous), and the diagnostic counts ``solver_failures``,
+``fallback_steps``, ``slack_steps``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from .controller import ControlOutput, Controller, Observation
+from .geometry import segment_closest
+from .model import step_obstacles, step_rover
+from .scenario import Scenario
+
+__all__ = [
+    "METRIC_NAMES",
+    "Batch",
+    "ControllerError",
+    "PerfectSensor",
+    "Sensor",
+    "SimResult",
+    "Trajectory",
+    "simulate",
+]
+
+METRIC_NAMES: tuple[str, ...] = (
+    "min_separation",
+    "min_separation_time",
+    "min_separation_obstacle",
+    "collided",
+    "violated",
+    "reached_goal",
+    "time_to_goal",
+    "path_length",
+    "path_efficiency",
+    "mode_switches",
+    "max_turn_rate",
+    "control_effort",
+    "steps",
+    "goal_distance_min",
+    "solver_failures",
+    "fallback_steps",
+    "slack_steps",
+)
+
+
+class ControllerError(RuntimeError):
+    """A controller returned something unusable (wrong shape, NaN) or raised."""
+
+
+@dataclass(frozen=True)
+class Batch:
+    """Per-episode parameters of a batch, as arrays (units as in :class:`Observation`).
+
+    All episodes share ``dt`` and the number of obstacles ``M``; everything else may differ
+    per episode (campaigns perturb scenarios).
+    """
+
+    rover0: np.ndarray  # (B, 3)
+    speed: np.ndarray  # (B,)
+    c: np.ndarray  # (B,)
+    omega_max: np.ndarray  # (B,)
+    rover_radius: np.ndarray  # (B,)
+    goal: np.ndarray  # (B, 2)
+    goal_radius: np.ndarray  # (B,)
+    obstacles0: np.ndarray  # (B, M, 4)
+    obstacle_radii: np.ndarray  # (B, M)
+    safety_distance: np.ndarray  # (B,)
+    n_steps: np.ndarray  # (B,) int
+    dt: float
+
+    @property
+    def size(self) -> int:
+        """Batch size B."""
+        return self.rover0.shape[0]
+
+    @property
+    def n_obstacles(self) -> int:
+        """Number of obstacles M."""
+        return self.obstacles0.shape[1]
+
+    @classmethod
+    def from_scenarios(cls, scenarios: Sequence[Scenario]) -> Batch:
+        """A batch with one episode per scenario (same ``dt`` and ``M`` required)."""
+        if not scenarios:
+            raise ValueError("a batch needs at least one scenario")
+        dts = {s.sim.dt for s in scenarios}
+        ms = {s.n_obstacles for s in scenarios}
+        if len(dts) != 1 or len(ms) != 1:
+            raise ValueError("scenarios of one batch must share sim.dt and the obstacle count")
+        m = ms.pop()
+        return cls(
+            rover0=np.array([[*s.rover.position, s.rover.heading] for s in scenarios]),
+            speed=np.array([s.rover.speed for s in scenarios]),
+            c=np.array([s.rover.c for s in scenarios]),
+            omega_max=np.array(
+                [np.inf if s.rover.omega_max is None else s.rover.omega_max for s in scenarios]
+            ),
+            rover_radius=np.array([s.rover.radius for s in scenarios]),
+            goal=np.array([s.goal.position for s in scenarios], dtype=float),
+            goal_radius=np.array([s.goal.radius for s in scenarios]),
+            obstacles0=np.stack([s.obstacle_states() for s in scenarios]).reshape(-1, m, 4),
+            obstacle_radii=np.array(
+                [[o.radius for o in s.obstacles] for s in scenarios], dtype=float
+            ).reshape(-1, m),
+            safety_distance=np.array([s.safety.min_separation for s in scenarios]),
+            n_steps=np.array([s.sim.n_steps for s in scenarios], dtype=np.int64),
+            dt=dts.pop(),
+        )
+
+    @classmethod
+    def repeat(cls, scenario: Scenario, n: int) -> Batch:
+        """``n`` identical episodes of one scenario."""
+        one = cls.from_scenarios([scenario])
+        return cls(
+            **{
+                k: (np.repeat(v, n, axis=0) if isinstance(v, np.ndarray) else v)
+                for k, v in one.__dict__.items()
+            }
+        )
+
+
+class Sensor(Protocol):
+    """Turns true obstacle states into what the controller sees."""
+
+    def reset(self, batch: Batch, seeds: np.ndarray | None) -> None:
+        """Prepare for a batch (``seeds``: one integer per episode, or None)."""
+
+    def observe(
+        self, t: float, rover: np.ndarray, obstacles: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(estimates (B, M, 4), covariances (B, M, 4, 4), visible (B, M))``."""
+
+
+class PerfectSensor:
+    """Exact obstacle states, zero covariance, everything visible."""
+
+    def reset(self, batch: Batch, seeds: np.ndarray | None) -> None:
+        b, m = batch.size, batch.n_obstacles
+        self._cov = _readonly(np.zeros((b, m, 4, 4)))
+        self._visible = _readonly(np.ones((b, m), dtype=bool))
+
+    def observe(
+        self, t: float, rover: np.ndarray, obstacles: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return obstacles, self._cov, self._visible
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
+@dataclass
+class Trajectory:
+    """Recorded samples, episode-major. Row ``k`` is time ``t[k] = k dt``.
+
+    Attributes
+    ----------
+    t : ndarray, shape (T,)
+        Sample times (s).
+    rover : ndarray, shape (B, T, 3)
+        ``(x, y, psi)`` (m, m, rad).
+    tau : ndarray, shape (B, T)
+        The command applied from ``t[k]`` (rad); NaN on the last row and after the end.
+    mode : ndarray of int8, shape (B, T)
+        The controller's mode from ``t[k]`` (-1 after the end).
+    obstacles : ndarray, shape (B, T, M, 4)
+        True obstacle states.
+    estimates : ndarray, shape (B, T, M, 4)
+        What the controller saw at ``t[k]`` (NaN on the last row).
+    active : ndarray of bool, shape (B, T)
+        True on the samples an episode reached while running (its last sample included).
+    """
+
+    t: np.ndarray
+    rover: np.ndarray
+    tau: np.ndarray
+    mode: np.ndarray
+    obstacles: np.ndarray
+    estimates: np.ndarray
+    active: np.ndarray
+
+
+@dataclass
+class SimResult:
+    """Per-episode metrics ``(B,)`` by name and, when recorded, the trajectory."""
+
+    metrics: dict[str, np.ndarray]
+    trajectory: Trajectory | None
+    batch: Batch
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def episode_metrics(self, b: int) -> dict[str, Any]:
+        """Metrics of episode ``b`` as JSON-ready Python values (NaN becomes None)."""
+        out: dict[str, Any] = {}
+        for k in METRIC_NAMES:
+            v = self.metrics[k][b]
+            if isinstance(v, np.bool_ | bool):
+                out[k] = bool(v)
+            elif np.issubdtype(type(v), np.integer):
+                out[k] = int(v)
+            else:
+                out[k] = None if not np.isfinite(v) else float(v)
+        return out
+
+
+def _check_output(out: Any, b: int, active: np.ndarray, name: str) -> np.ndarray:
+    if not isinstance(out, ControlOutput):
+        raise ControllerError(f"controller {name!r} returned {type(out).__name__}, not ControlOutput")
+    tau = np.asarray(out.tau, dtype=float)
+    if tau.shape != (b,):
+        raise ControllerError(f"controller {name!r} returned tau of shape {tau.shape}, expected ({b},)")
+    bad = active & ~np.isfinite(tau)
+    if bad.any():
+        raise ControllerError(
+            f"controller {name!r} returned a non-finite tau for episode {int(np.flatnonzero(bad)[0])}"
+        )
+    return tau
+
+
+def simulate(
+    batch: Batch | Scenario,
+    controller: Controller,
+    *,
+    sensor: Sensor | None = None,
+    seeds: np.ndarray | None = None,
+    record: bool = False,
+) -> SimResult:
+    """Run a batch of episodes to the goal or ``t_max``.
+
+    Parameters
+    ----------
+    batch : Batch or Scenario
+        The episodes (a Scenario is one episode).
+    controller : Controller
+        Batched controller; reset here before the first step.
+    sensor : Sensor, optional
+        Defaults to :class:`PerfectSensor`.
+    seeds : ndarray of int, shape (B,), optional
+        Per-episode seeds handed to the sensor and the controller.
+    record : bool
+        Keep the full trajectory (memory ``~ B T (10 + 8 M)`` floats).
+
+    Returns
+    -------
+    SimResult
+
+    Raises
+    ------
+    ControllerError
+        If the controller raises or returns an unusable command.
+    """
+    if isinstance(batch, Scenario):
+        batch = Batch.from_scenarios([batch])
+    sensor = sensor or PerfectSensor()
+    B, M, dt = batch.size, batch.n_obstacles, batch.dt
+    name = getattr(controller, "name", type(controller).__name__)
+    sensor.reset(batch, seeds)
+    try:
+        controller.reset(B, None if seeds is None else int(seeds[0]))
+    except Exception as exc:  # surfaced to the user, never swallowed
+        raise ControllerError(f"controller {name!r} failed in reset: {exc!r}") from exc
+
+    state = batch.rover0.astype(float).copy()
+    obstacles = batch.obstacles0.astype(float).copy()
+    goal = batch.goal
+    sum_radii = batch.rover_radius[:, None] + batch.obstacle_radii
+    dist_goal0 = np.hypot(*(goal - state[:, :2]).T)
+    active = dist_goal0 > batch.goal_radius
+
+    # metrics
+    d0 = np.hypot(*(obstacles[..., :2] - state[:, None, :2]).transpose(2, 0, 1))
+    per_obs_min = d0.copy() if M else np.full((B, 0), np.inf)
+    min_sep = per_obs_min.min(axis=1) if M else np.full(B, np.inf)
+    min_sep_time = np.zeros(B)
+    min_sep_obs = per_obs_min.argmin(axis=1) if M else np.full(B, -1)
+    reached = ~active
+    time_to_goal = np.where(reached, 0.0, np.nan)
+    path_length = np.zeros(B)
+    mode_switches = np.zeros(B, dtype=np.int64)
+    max_turn = np.zeros(B)
+    effort = np.zeros(B)
+    steps = np.zeros(B, dtype=np.int64)
+    goal_min = dist_goal0.copy()
+    counts = {k: np.zeros(B, dtype=np.int64) for k in ("solver_failed", "fallback", "slack_used")}
+    prev_mode: np.ndarray | None = None
+
+    ro = dict(
+        goal=_readonly(goal),
+        goal_radius=_readonly(batch.goal_radius),
+        obstacle_radii=_readonly(batch.obstacle_radii),
+        rover_radius=_readonly(batch.rover_radius),
+        speed=_readonly(batch.speed),
+        c=_readonly(batch.c),
+        omega_max=_readonly(batch.omega_max),
+        safety_distance=_readonly(batch.safety_distance),
+    )
+    rec: dict[str, list[np.ndarray]] = {k: [] for k in ("rover", "tau", "mode", "obs", "est", "act")}
+
+    n_max = int(batch.n_steps.max())
+    k = 0
+    for k in range(n_max):
+        if not active.any():
+            break
+        t = k * dt
+        est, cov, visible = sensor.observe(t, state, obstacles)
+        obs = Observation(
+            t=t,
+            dt=dt,
+            rover=_readonly(state),
+            obstacles=_readonly(est),
+            covariances=cov,
+            visible=visible,
+            active=_readonly(active),
+            **ro,
+        )
+        try:
+            out = controller.act(obs)
+        except ControllerError:
+            raise
+        except Exception as exc:
+            raise ControllerError(f"controller {name!r} raised at t = {t:g} s: {exc!r}") from exc
+        tau = _check_output(out, B, active, name)
+        tau = np.where(active, tau, state[:, 2])
+        mode = np.asarray(out.mode, dtype=np.int8)
+        for key in counts:
+            flag = out.info.get(key)
+            if flag is not None:
+                counts[key] += (np.asarray(flag, dtype=bool) & active).astype(np.int64)
+
+        step = step_rover(
+            state, tau, speed=batch.speed, c=batch.c, omega_max=batch.omega_max, dt=dt
+        )
+        new_state = step.state
+        new_obstacles = step_obstacles(obstacles, dt)
+
+        # goal entry on the chord: smallest s in [0, 1] with |g - p(s)| <= r
+        g0 = goal - state[:, :2]
+        chord = new_state[:, :2] - state[:, :2]
+        _, dg = segment_closest(g0, goal - new_state[:, :2])
+        arrive = active & (dg <= batch.goal_radius)
+        goal_min = np.where(active, np.minimum(goal_min, dg), goal_min)
+        s_end = np.ones(B)
+        if arrive.any():
+            a = np.einsum("bi,bi->b", chord, chord)
+            bq = -2.0 * np.einsum("bi,bi->b", g0, chord)
+            cq = np.einsum("bi,bi->b", g0, g0) - batch.goal_radius**2
+            disc = np.sqrt(np.maximum(bq * bq - 4.0 * a * cq, 0.0))
+            root = np.where(a > 0.0, (-bq - disc) / (2.0 * np.where(a > 0.0, a, 1.0)), 0.0)
+            s_end = np.where(arrive, np.clip(root, 0.0, 1.0), 1.0)
+
+        if M:
+            D0 = obstacles[..., :2] - state[:, None, :2]
+            D1 = new_obstacles[..., :2] - new_state[:, None, :2]
+            s_min, _ = segment_closest(D0, D1)
+            s_min = np.minimum(s_min, s_end[:, None])
+            dD = D1 - D0
+            dist = np.hypot(
+                D0[..., 0] + dD[..., 0] * s_min, D0[..., 1] + dD[..., 1] * s_min
+            )
+            dist = np.where(active[:, None], dist, np.inf)
+            np.minimum(per_obs_min, dist, out=per_obs_min)
+            step_min = dist.min(axis=1)
+            j = dist.argmin(axis=1)
+            better = step_min < min_sep
+            min_sep = np.where(better, step_min, min_sep)
+            min_sep_time = np.where(better, t + s_min[np.arange(B), j] * dt, min_sep_time)
+            min_sep_obs = np.where(better, j, min_sep_obs)
+
+        path_length += np.where(active, np.hypot(chord[:, 0], chord[:, 1]) * s_end, 0.0)
+        max_turn = np.where(active, np.maximum(max_turn, step.max_turn_rate), max_turn)
+        effort += np.where(active, step.turn_effort, 0.0)
+        if prev_mode is not None:
+            mode_switches += (active & (mode != prev_mode)).astype(np.int64)
+        prev_mode = mode
+        steps += active
+        time_to_goal = np.where(arrive, t + s_end * dt, time_to_goal)
+        reached |= arrive
+
+        if record:
+            rec["rover"].append(state.copy())
+            rec["tau"].append(np.where(active, tau, np.nan))
+            rec["mode"].append(np.where(active, mode, -1).astype(np.int8))
+            rec["obs"].append(obstacles.copy())
+            rec["est"].append(np.where(active[:, None, None], est, np.nan))
+            rec["act"].append(active.copy())
+
+        state = np.where(active[:, None], new_state, state)
+        obstacles = np.where(active[:, None, None], new_obstacles, obstacles)
+        active = active & ~arrive & (k + 1 < batch.n_steps)
+
+    trajectory = None
+    if record:
+        run = np.stack(rec["act"], axis=1) if rec["act"] else np.zeros((B, 0), dtype=bool)
+        rec["rover"].append(state.copy())
+        rec["tau"].append(np.full(B, np.nan))
+        rec["mode"].append(np.full(B, -1, dtype=np.int8))
+        rec["obs"].append(obstacles.copy())
+        rec["est"].append(np.full((B, M, 4), np.nan))
+        # sample k is active when the episode ran the step starting or ending there
+        act = np.zeros((B, run.shape[1] + 1), dtype=bool)
+        act[:, :-1] |= run
+        act[:, 1:] |= run
+        act[:, 0] = True
+        trajectory = Trajectory(
+            t=np.arange(act.shape[1]) * dt,
+            rover=np.stack(rec["rover"], axis=1),
+            tau=np.stack(rec["tau"], axis=1),
+            mode=np.stack(rec["mode"], axis=1),
+            obstacles=np.stack(rec["obs"], axis=1),
+            estimates=np.stack(rec["est"], axis=1),
+            active=act,
+        )
+
+    ideal = np.maximum(dist_goal0 - batch.goal_radius, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        efficiency = np.where(
+            reached, np.where(path_length > 0, ideal / path_length, 1.0), np.nan
+        )
+    collided = (per_obs_min < sum_radii).any(axis=1) if M else np.zeros(B, dtype=bool)
+    metrics = {
+        "min_separation": min_sep,
+        "min_separation_time": min_sep_time,
+        "min_separation_obstacle": min_sep_obs.astype(np.int64),
+        "collided": collided,
+        "violated": min_sep < batch.safety_distance,
+        "reached_goal": reached,
+        "time_to_goal": time_to_goal,
+        "path_length": path_length,
+        "path_efficiency": efficiency,
+        "mode_switches": mode_switches,
+        "max_turn_rate": max_turn,
+        "control_effort": effort,
+        "steps": steps,
+        "goal_distance_min": goal_min,
+        "solver_failures": counts["solver_failed"],
+        "fallback_steps": counts["fallback"],
+        "slack_steps": counts["slack_used"],
+        "per_obstacle_min_separation": per_obs_min,
+    }
+    return SimResult(metrics=metrics, trajectory=trajectory, batch=batch, info={"last_step": k})

@@ -1,0 +1,1 @@
+"""Figures and reports built on ``avo_verify`` results (imported lazily by the CLI)."""

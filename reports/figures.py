@@ -1,0 +1,119 @@
+"""The paper's Figs. 4-6 for one episode, drawn with matplotlib (Agg, no display needed).
+
+- Fig. 4, :func:`plot_paths`: the rover's and the obstacles' paths to scale, the start, the
+  waypoint, each body drawn at the time of the minimum separation.
+- Fig. 5, :func:`plot_distances`: centre distance to each obstacle over time, with the safety
+  distance ``C_s`` and the collision distances drawn.
+- Fig. 6, :func:`plot_heading`: the heading ``psi`` and the command ``tau`` over time (deg),
+  with the avoidance-mode intervals shaded.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Circle  # noqa: E402
+
+from avo_verify.scenario import Scenario  # noqa: E402
+from avo_verify.simulator import SimResult  # noqa: E402
+
+__all__ = ["plot_distances", "plot_heading", "plot_paths", "write_run_figures"]
+
+
+def _rows(result: SimResult, b: int) -> np.ndarray:
+    assert result.trajectory is not None, "figures need a recorded trajectory"
+    return np.flatnonzero(result.trajectory.active[b])
+
+
+def plot_paths(result: SimResult, scenario: Scenario, ax: plt.Axes, b: int = 0) -> None:
+    """Fig. 4: paths of the rover and the obstacles (m, equal axes)."""
+    tr = result.trajectory
+    k = _rows(result, b)
+    ax.plot(tr.rover[b, k, 0], tr.rover[b, k, 1], "k-", lw=2, label="rover")
+    t_min = result.metrics["min_separation_time"][b]
+    j = int(np.clip(np.searchsorted(tr.t[k], t_min), 0, k.size - 1))
+    kk = k[j]
+    for i in range(tr.obstacles.shape[2]):
+        (line,) = ax.plot(tr.obstacles[b, k, i, 0], tr.obstacles[b, k, i, 1], "--", label=f"obstacle {i}")
+        ax.plot(*tr.obstacles[b, k[0], i, :2], "o", color=line.get_color(), ms=4)
+        ax.add_patch(
+            Circle(tr.obstacles[b, kk, i, :2], scenario.obstacles[i].radius, color=line.get_color(), alpha=0.5)
+        )
+        ax.add_patch(
+            Circle(tr.obstacles[b, kk, i, :2], scenario.safety.min_separation, fill=False,
+                   color=line.get_color(), lw=0.8, ls=":")
+        )
+    ax.add_patch(Circle(tr.rover[b, kk, :2], scenario.rover.radius, color="k", alpha=0.5))
+    ax.plot(*scenario.rover.position, "ks", label="start")
+    ax.add_patch(Circle(scenario.goal.position, scenario.goal.radius, color="g", alpha=0.6))
+    ax.plot(*scenario.goal.position, "g*", ms=12, label="waypoint")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(f"Paths (bodies at t = {t_min:.0f} s, minimum separation)")
+    ax.legend(fontsize=8, loc="best")
+    ax.grid(alpha=0.3)
+
+
+def plot_distances(result: SimResult, scenario: Scenario, ax: plt.Axes, b: int = 0) -> None:
+    """Fig. 5: centre distance to each obstacle (m) over time (s)."""
+    tr = result.trajectory
+    k = _rows(result, b)
+    for i in range(tr.obstacles.shape[2]):
+        d = np.hypot(*(tr.obstacles[b, k, i, :2] - tr.rover[b, k, :2]).T)
+        ax.plot(tr.t[k], d, label=f"obstacle {i}")
+    ax.axhline(scenario.safety.min_separation, color="r", ls="--", label="safety distance $C_s$")
+    radii = {scenario.rover.radius + o.radius for o in scenario.obstacles}
+    for r in sorted(radii):
+        ax.axhline(r, color="k", ls=":", lw=0.8)
+    ax.plot(result.metrics["min_separation_time"][b], result.metrics["min_separation"][b], "rv",
+            label=f"min {result.metrics['min_separation'][b]:.2f} m (continuous)")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("distance (m)")
+    ax.set_ylim(bottom=0)
+    ax.set_title("Distance to the obstacles")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+
+
+def plot_heading(result: SimResult, scenario: Scenario, ax: plt.Axes, b: int = 0) -> None:
+    """Fig. 6: heading and heading command (deg) over time (s)."""
+    tr = result.trajectory
+    k = _rows(result, b)
+    ax.plot(tr.t[k], np.degrees(tr.rover[b, k, 2]), "k-", label=r"heading $\psi$")
+    ax.step(tr.t[k], np.degrees(tr.tau[b, k]), where="post", color="tab:blue", lw=0.8,
+            label=r"command $\tau$")
+    avoid = tr.mode[b, k] == 1
+    if avoid.any():
+        ax.fill_between(tr.t[k], 0, 1, where=avoid, step="post", transform=ax.get_xaxis_transform(),
+                        color="orange", alpha=0.2, label="avoidance mode")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("angle (deg)")
+    ax.set_title("Heading and command")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+
+
+def write_run_figures(result: SimResult, scenario: Scenario, out: Path, title: str = "") -> list[Path]:
+    """Write ``fig4_paths.png``, ``fig5_distances.png``, ``fig6_heading.png`` into ``out``."""
+    paths = []
+    for name, fn, size in (
+        ("fig4_paths.png", plot_paths, (7, 6)),
+        ("fig5_distances.png", plot_distances, (7, 4)),
+        ("fig6_heading.png", plot_heading, (7, 4)),
+    ):
+        fig, ax = plt.subplots(figsize=size, dpi=110)
+        fn(result, scenario, ax)
+        if title:
+            fig.suptitle(title, fontsize=9)
+        fig.tight_layout()
+        p = out / name
+        fig.savefig(p)
+        plt.close(fig)
+        paths.append(p)
+    return paths
