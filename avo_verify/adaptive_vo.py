@@ -27,19 +27,27 @@ LOS is *obstructed* when the segment from the rover to the waypoint meets that c
 The paper leaves gaps; every resolution is a field of :class:`AdaptiveVOParams`, the
 defaults are the readings we defend, and :meth:`AdaptiveVOParams.paper` is the literal reading
 (registry name ``avo-paper``). Reports print :meth:`AdaptiveVO.describe`.
+
+Implementation: the per-episode decision (:func:`_circle_one`, :func:`_decide_one`) is
+written as plain scalar code, close to the paper's rule list, and compiled with numba; the
+batch loop runs over episodes inside the compiled code, so one call serves ``B`` episodes at a
+fraction of a microsecond each (``avo-verify bench``). The heading law is shared with
+``straight`` (:class:`avo_verify.guidance.HeadingLaw`).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
 
-from .controller import MODE_AVOID, MODE_TARGET, ControlOutput, Observation
-from .geometry import cpa, los_frame, wrap_angle
-from .guidance import HeadingLaw, los_heading
-from .risk import RiskParams, risk_index
+from ._jit import inlined_kernel, kernel
+from .controller import MODE_TARGET, ControlOutput, Observation
+from .geometry import cpa_xy
+from .guidance import HeadingLaw
+from .risk import RiskParams, index_scalar
 
 __all__ = [
     "AdaptiveCircle",
@@ -49,7 +57,15 @@ __all__ = [
     "paper_variant",
 ]
 
-_BIG = 1e12
+_CHOICES: dict[str, tuple[str, ...]] = {
+    "rule3": ("dcpa", "point"),
+    "danger": ("first-conflict", "dcpa", "point"),
+    "rule2": ("transitive", "once"),
+    "rule4": ("predicted", "current"),
+    "cone_angle": ("tangent", "atan2"),
+    "side": ("safest", "least-turn", "away"),
+    "assess_velocity": ("los", "current"),
+}
 
 
 @dataclass(frozen=True)
@@ -126,18 +142,8 @@ class AdaptiveVOParams:
     derivative_on_switch: bool = False
     feedforward_jump: float = 0.1
 
-    _CHOICES = {
-        "assess_velocity": ("los", "current"),
-        "rule3": ("dcpa", "point"),
-        "danger": ("first-conflict", "dcpa", "point"),
-        "rule2": ("transitive", "once"),
-        "rule4": ("predicted", "current"),
-        "cone_angle": ("tangent", "atan2"),
-        "side": ("safest", "least-turn", "away"),
-    }
-
     def __post_init__(self) -> None:
-        for name, allowed in self._CHOICES.items():
+        for name, allowed in _CHOICES.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"AdaptiveVOParams.{name} must be one of {allowed}")
 
@@ -164,6 +170,12 @@ class AdaptiveVOParams:
         return d
 
 
+# integer codes of the string options, for the compiled kernels
+_CODES: dict[str, dict[str, int]] = {
+    name: {v: i for i, v in enumerate(values)} for name, values in _CHOICES.items()
+}
+
+
 @dataclass(frozen=True)
 class AdaptiveCircle:
     """The circle ``C(t)`` of section 3.2 for a batch (shapes ``(B,)`` unless stated).
@@ -185,7 +197,9 @@ class AdaptiveCircle:
     d_s : ndarray
         Distance from the rover to ``CPA_d`` (m).
     tcpa, dcpa, distance : ndarray, shape (B, M)
-        Per-obstacle TCPA (s), DCPA (m) and current distance (m).
+        Per-obstacle TCPA (s), DCPA (m) and current distance (m) (NaN where not visible).
+    risk : ndarray
+        Risk index of the encounter: the maximum of eq. (12) over the visible obstacles.
     """
 
     inside: np.ndarray
@@ -198,6 +212,203 @@ class AdaptiveCircle:
     tcpa: np.ndarray
     dcpa: np.ndarray
     distance: np.ndarray
+    risk: np.ndarray
+
+    @classmethod
+    def empty(cls, B: int, M: int) -> AdaptiveCircle:
+        """Output buffers for the kernels."""
+        return cls(
+            inside=np.zeros((B, M), dtype=np.bool_),
+            count=np.zeros(B, dtype=np.int64),
+            danger=np.full(B, -1, dtype=np.int64),
+            center_x=np.zeros(B),
+            cpa_y=np.zeros(B),
+            radius=np.zeros(B),
+            d_s=np.zeros(B),
+            tcpa=np.full((B, M), np.nan),
+            dcpa=np.full((B, M), np.nan),
+            distance=np.full((B, M), np.nan),
+            risk=np.zeros(B),
+        )
+
+
+_BIG = 1e12
+
+
+@inlined_kernel
+def _circle_one(
+    b,
+    px,
+    py,
+    vx,
+    vy,
+    ex,
+    ey,
+    obs,
+    vis,
+    d_safe,
+    risk_p,
+    rule3,
+    danger,
+    rule2,
+    rule4,
+    inside,
+    tcpa,
+    dcpa,
+    dist,
+    scratch,
+):  # pragma: no cover - compiled; tested through adaptive_circle and AdaptiveVO
+    """Section 3.2, rules (1)-(4), for one episode.
+
+    Episode ``b`` of the batch arrays: ``(px, py)`` rover position (m), ``(vx, vy)`` its
+    assessed velocity (m/s), ``(ex, ey)`` the unit LOS axis; ``obs`` (B, M, 4) estimates,
+    ``vis`` (B, M) mask. Fills row ``b`` of ``inside``, ``tcpa``, ``dcpa``, ``dist`` and returns
+    ``(count, d, x_mc, y_mc, R, d_s, risk)``. ``scratch`` is a (4, M) work buffer (CPA x,
+    CPA y, distance to the CPA, rule-2 seed). Rows are indexed, never sliced: a numba array
+    view per episode costs more than the whole rule set.
+    """
+    M = obs.shape[1]
+    risk = 0.0
+    for i in range(M):
+        inside[b, i] = False
+        if not vis[b, i]:
+            continue
+        dx, dy = obs[b, i, 0] - px, obs[b, i, 1] - py
+        t, dc = cpa_xy(dx, dy, obs[b, i, 2] - vx, obs[b, i, 3] - vy)
+        tcpa[b, i], dcpa[b, i], dist[b, i] = t, dc, math.sqrt(dx * dx + dy * dy)
+        s = max(t, 0.0)
+        scratch[0, i] = obs[b, i, 0] + obs[b, i, 2] * s
+        scratch[1, i] = obs[b, i, 1] + obs[b, i, 3] * s
+        qx, qy = scratch[0, i] - px, scratch[1, i] - py
+        scratch[2, i] = math.sqrt(qx * qx + qy * qy)
+        risk = max(risk, index_scalar(dc, t, dist[b, i], risk_p))
+
+    # the most dangerous obstacle d
+    d = -1
+    best = np.inf
+    for i in range(M):
+        if not vis[b, i]:
+            continue
+        approaching = tcpa[b, i] > 0.0
+        if danger == 0:  # first conflict
+            if approaching and dcpa[b, i] < d_safe:
+                key = tcpa[b, i]
+            elif approaching:
+                key = _BIG + dcpa[b, i]
+            else:
+                key = 2.0 * _BIG + dist[b, i]
+        elif danger == 1:  # smallest DCPA
+            key = dcpa[b, i] + (0.0 if approaching else _BIG)
+        else:  # paper: |p_s - CPA_k|
+            key = scratch[2, i]
+        if key < best:
+            best, d = key, i
+    if d < 0:
+        return 0, -1, 0.0, 0.0, 0.0, 0.0, risk
+    t_d = max(tcpa[b, d], 0.0)
+
+    # rules (1), (3), (4)
+    rx = px + (vx * t_d if rule4 == 0 else 0.0)
+    ry = py + (vy * t_d if rule4 == 0 else 0.0)
+    for i in range(M):
+        if not vis[b, i]:
+            continue
+        r1 = dist[b, i] < d_safe
+        r3 = (dcpa[b, i] if rule3 == 0 else scratch[2, i]) < d_safe
+        ax = obs[b, i, 0] + obs[b, i, 2] * t_d
+        ay = obs[b, i, 1] + obs[b, i, 3] * t_d
+        r4 = (ax - rx) ** 2 + (ay - ry) ** 2 < d_safe * d_safe
+        inside[b, i] = r1 or r3 or r4
+    # rule (2): neighbours within 2 d_safe of an inside obstacle; to a fixed point or once
+    passes = M if rule2 == 0 else 1
+    for i in range(M):
+        scratch[3, i] = 1.0 if inside[b, i] else 0.0
+    reach2 = 4.0 * d_safe * d_safe
+    for _ in range(passes):
+        changed = False
+        for j in range(M):
+            if inside[b, j] or not vis[b, j]:
+                continue
+            for i in range(M):
+                if scratch[3, i] > 0.0 and i != j:
+                    sx, sy = obs[b, i, 0] - obs[b, j, 0], obs[b, i, 1] - obs[b, j, 1]
+                    if sx * sx + sy * sy <= reach2:
+                        inside[b, j] = True
+                        changed = True
+                        break
+        if not changed:
+            break
+        for i in range(M):
+            scratch[3, i] = 1.0 if inside[b, i] else 0.0
+
+    # LOS frame: x along (ex, ey), y to its left
+    x_mc = (scratch[0, d] - px) * ex + (scratch[1, d] - py) * ey
+    y_mc = -(scratch[0, d] - px) * ey + (scratch[1, d] - py) * ex
+    count = 0
+    h = -np.inf
+    w = -np.inf
+    for i in range(M):
+        if inside[b, i]:
+            count += 1
+            xq = (obs[b, i, 0] - px) * ex + (obs[b, i, 1] - py) * ey
+            yq = -(obs[b, i, 0] - px) * ey + (obs[b, i, 1] - py) * ex
+            h = max(h, abs(yq))
+            w = max(w, abs(xq - x_mc))
+    radius = max(w, h) + d_safe if count > 0 else 0.0
+    return count, d, x_mc, y_mc, radius, scratch[2, d], risk
+
+
+@kernel
+def _circle_batch(
+    rover_xy,
+    vel,
+    goal,
+    obstacles,
+    visible,
+    d_safe,
+    risk_p,
+    codes,
+    out_i,
+    out_f,
+    inside,
+    tcpa,
+    dcpa,
+    dist,
+):  # pragma: no cover - compiled
+    scratch = np.empty((4, obstacles.shape[1]))
+    for b in range(rover_xy.shape[0]):
+        gx, gy = goal[b, 0] - rover_xy[b, 0], goal[b, 1] - rover_xy[b, 1]
+        n = math.hypot(gx, gy)
+        ex, ey = (gx / n, gy / n) if n > 0.0 else (1.0, 0.0)
+        res = _circle_one(
+            b,
+            rover_xy[b, 0],
+            rover_xy[b, 1],
+            vel[b, 0],
+            vel[b, 1],
+            ex,
+            ey,
+            obstacles,
+            visible,
+            d_safe[b],
+            risk_p,
+            codes[0],
+            codes[1],
+            codes[2],
+            codes[3],
+            inside,
+            tcpa,
+            dcpa,
+            dist,
+            scratch,
+        )
+        out_i[b, 0], out_i[b, 1] = res[0], res[1]
+        out_f[b, 0], out_f[b, 1], out_f[b, 2], out_f[b, 3], out_f[b, 4] = res[2:]
+
+
+def _kernel_codes(params: AdaptiveVOParams) -> np.ndarray:
+    names = ("rule3", "danger", "rule2", "rule4", "cone_angle", "side", "assess_velocity")
+    return np.array([_CODES[n][getattr(params, n)] for n in names], dtype=np.int64)
 
 
 def adaptive_circle(
@@ -207,14 +418,14 @@ def adaptive_circle(
     obstacles: np.ndarray,
     visible: np.ndarray,
     d_safe: np.ndarray,
-    params: AdaptiveVOParams = AdaptiveVOParams(),
+    params: AdaptiveVOParams | None = None,
 ) -> AdaptiveCircle:
     """Build the adaptive circle of section 3.2, rules (1)-(4), for a batch.
 
     Parameters
     ----------
     position, velocity : ndarray, shape (B, 2)
-        Rover positions (m) and velocities (m/s).
+        Rover positions (m) and the velocities (m/s) the closest approaches are computed with.
     goal : ndarray, shape (B, 2)
         Waypoints (m); they fix the LOS frame.
     obstacles : ndarray, shape (B, M, 4)
@@ -223,79 +434,145 @@ def adaptive_circle(
         Obstacles that have an estimate; the others are ignored.
     d_safe : ndarray, shape (B,)
         ``d_safe = C_s`` (m).
-    params : AdaptiveVOParams
-        Gap resolutions.
+    params : AdaptiveVOParams, optional
+        Gap resolutions (defaults: the defended reading).
 
     Returns
     -------
     AdaptiveCircle
     """
+    params = params or AdaptiveVOParams()
+    obstacles = np.ascontiguousarray(obstacles, dtype=float)
     B, M = obstacles.shape[:2]
-    rows = np.arange(B)
-    obs_p = np.where(visible[..., None], obstacles[..., :2], 0.0)
-    obs_v = np.where(visible[..., None], obstacles[..., 2:4], 0.0)
-    D = obs_p - position[:, None, :]
-    tcpa, dcpa = cpa(D, obs_v - velocity[:, None, :])
-    dist = np.hypot(D[..., 0], D[..., 1])
-    cpa_pt = obs_p + obs_v * np.maximum(tcpa, 0.0)[..., None]
-    rover_to_cpa = np.hypot(*(cpa_pt - position[:, None, :]).transpose(2, 0, 1))
-    ds2 = d_safe[:, None]
-
-    approaching = tcpa > 0.0
-    if params.danger == "first-conflict":
-        conflict = approaching & (dcpa < ds2)
-        key = np.where(conflict, tcpa, _BIG + np.where(approaching, dcpa, _BIG + dist))
-    elif params.danger == "dcpa":
-        key = dcpa + np.where(approaching, 0.0, _BIG)
-    else:
-        key = rover_to_cpa
-    key = np.where(visible, key, np.inf)
-    d = np.argmin(key, axis=1) if M else np.zeros(B, dtype=np.int64)
-    any_visible = visible.any(axis=1)
-    tcpa_d = np.maximum(tcpa[rows, d], 0.0) if M else np.zeros(B)
-
-    r1 = dist < ds2
-    r3 = (dcpa if params.rule3 == "dcpa" else rover_to_cpa) < ds2
-    obs_at = obs_p + obs_v * tcpa_d[:, None, None]
-    ref = position + (velocity * tcpa_d[:, None] if params.rule4 == "predicted" else 0.0)
-    r4 = np.hypot(*(obs_at - ref[:, None, :]).transpose(2, 0, 1)) < ds2
-    inside = visible & (r1 | r3 | r4)
-
-    if M > 1:
-        sep = np.hypot(*(obs_p[:, :, None, :] - obs_p[:, None, :, :]).transpose(3, 0, 1, 2))
-        near = (sep <= 2.0 * d_safe[:, None, None]) & visible[:, :, None] & visible[:, None, :]
-        near &= ~np.eye(M, dtype=bool)
-        for _ in range(M if params.rule2 == "transitive" else 1):
-            grown = inside | (near & inside[:, None, :]).any(axis=2)
-            if np.array_equal(grown, inside):
-                break
-            inside = grown
-
-    pts = np.concatenate([obs_p, cpa_pt[rows, d][:, None, :]], axis=1) if M else obs_p
-    local, _ = los_frame(pts, position, goal)
-    if M:
-        x_q, y_q = local[:, :M, 0], local[:, :M, 1]
-        x_mc, y_mc = local[:, M, 0], local[:, M, 1]
-        count = inside.sum(axis=1)
-        h = np.where(inside, np.abs(y_q), -np.inf).max(axis=1) + d_safe
-        w = np.where(inside, np.abs(x_q - x_mc[:, None]), -np.inf).max(axis=1) + d_safe
-        radius = np.where(count > 0, np.maximum(w, h), 0.0)
-        d_s = rover_to_cpa[rows, d]
-    else:
-        count = np.zeros(B, dtype=np.int64)
-        x_mc = y_mc = radius = d_s = np.zeros(B)
-    return AdaptiveCircle(
-        inside=inside,
-        count=count,
-        danger=np.where(any_visible, d, -1),
-        center_x=x_mc,
-        cpa_y=y_mc,
-        radius=radius,
-        d_s=d_s,
-        tcpa=tcpa,
-        dcpa=dcpa,
-        distance=dist,
+    c = AdaptiveCircle.empty(B, M)
+    out_i = np.zeros((B, 2), dtype=np.int64)
+    out_f = np.zeros((B, 5))
+    _circle_batch(
+        np.ascontiguousarray(position, dtype=float),
+        np.ascontiguousarray(velocity, dtype=float),
+        np.ascontiguousarray(goal, dtype=float),
+        obstacles,
+        np.ascontiguousarray(visible, dtype=np.bool_),
+        np.ascontiguousarray(np.broadcast_to(d_safe, (B,)), dtype=float),
+        params.risk.bounds(),
+        _kernel_codes(params),
+        out_i,
+        out_f,
+        c.inside,
+        c.tcpa,
+        c.dcpa,
+        c.distance,
     )
+    c.count[:], c.danger[:] = out_i[:, 0], out_i[:, 1]
+    c.center_x[:], c.cpa_y[:], c.radius[:], c.d_s[:], c.risk[:] = out_f.T
+    return c
+
+
+@kernel
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@kernel
+def _worst_dcpa(b, px, py, speed, heading, obs, vis):  # pragma: no cover - compiled
+    """Smallest DCPA over episode ``b``'s visible obstacles if the rover held ``heading`` (m)."""
+    vx, vy = speed * math.cos(heading), speed * math.sin(heading)
+    worst = np.inf
+    for i in range(obs.shape[1]):
+        if vis[b, i]:
+            _, dc = cpa_xy(
+                obs[b, i, 0] - px, obs[b, i, 1] - py, obs[b, i, 2] - vx, obs[b, i, 3] - vy
+            )
+            worst = min(worst, dc)
+    return worst
+
+
+@kernel
+def _decide_batch(
+    rover,
+    speed,
+    goal,
+    obstacles,
+    visible,
+    d_safe,
+    risk_p,
+    threshold,
+    codes,
+    hold_side,
+    prev_side,
+    prev_mode,
+    psi_des,
+    mode,
+    side,
+    out_i,
+    out_f,
+    inside,
+    tcpa,
+    dcpa,
+    dist,
+):  # pragma: no cover - compiled
+    """Section 3.3's switch and eq. (9) for every episode; fills the output arrays."""
+    cone_angle, side_rule, assess = codes[4], codes[5], codes[6]
+    scratch = np.empty((4, obstacles.shape[1]))
+    for b in range(rover.shape[0]):
+        px, py, psi = rover[b, 0], rover[b, 1], rover[b, 2]
+        gx, gy = goal[b, 0] - px, goal[b, 1] - py
+        d_goal = math.hypot(gx, gy)
+        psi_los = math.atan2(gy, gx)
+        ex, ey = (gx / d_goal, gy / d_goal) if d_goal > 0.0 else (1.0, 0.0)
+        h = psi_los if assess == 0 else psi
+        vx, vy = speed[b] * math.cos(h), speed[b] * math.sin(h)
+        count, d, x_mc, y_mc, radius, d_s, risk = _circle_one(
+            b,
+            px,
+            py,
+            vx,
+            vy,
+            ex,
+            ey,
+            obstacles,
+            visible,
+            d_safe[b],
+            risk_p,
+            codes[0],
+            codes[1],
+            codes[2],
+            codes[3],
+            inside,
+            tcpa,
+            dcpa,
+            dist,
+            scratch,
+        )
+        out_i[b, 0], out_i[b, 1] = count, d
+        out_f[b, 0], out_f[b, 1], out_f[b, 2], out_f[b, 3], out_f[b, 4] = (
+            x_mc,
+            y_mc,
+            radius,
+            d_s,
+            risk,
+        )
+        obstructed = count > 0 and x_mc - radius < d_goal and x_mc + radius > 0.0
+        avoid = risk >= threshold and obstructed
+        if not avoid:
+            side[b], mode[b], psi_des[b] = 0.0, 0, psi_los
+            continue
+        if cone_angle == 0:
+            alpha = math.asin(min(1.0, radius / d_s)) if d_s > 0.0 else 0.5 * math.pi
+        else:
+            alpha = math.atan2(radius, d_s)
+        least_turn = -1.0 if _wrap(psi - psi_los) < 0.0 else 1.0
+        if hold_side and prev_mode[b] == 1 and prev_side[b] != 0.0:
+            s = prev_side[b]
+        elif side_rule == 1:
+            s = least_turn
+        elif side_rule == 2:
+            s = -1.0 if y_mc > 0.0 else (1.0 if y_mc < 0.0 else least_turn)
+        else:
+            left = _worst_dcpa(b, px, py, speed[b], psi_los + alpha, obstacles, visible)
+            right = _worst_dcpa(b, px, py, speed[b], psi_los - alpha, obstacles, visible)
+            s = 1.0 if left > right else (-1.0 if right > left else least_turn)
+        side[b], mode[b], psi_des[b] = s, 1, psi_los + s * alpha
 
 
 class AdaptiveVO:
@@ -307,12 +584,19 @@ class AdaptiveVO:
         Gap resolutions; defaults to the defended reading.
     name : str
         Name for reports.
+
+    Attributes
+    ----------
+    last_circle : AdaptiveCircle or None
+        The circle of the last step (for inspection and figures).
     """
 
     def __init__(self, params: AdaptiveVOParams | None = None, name: str = "avo") -> None:
         self.params = params or AdaptiveVOParams()
         self.name = name
         self.law = HeadingLaw(self.params.feedforward, jump_limit=self.params.feedforward_jump)
+        self._codes = _kernel_codes(self.params)
+        self._risk = self.params.risk.bounds()
         self._side = np.zeros(0)
         self._mode = np.zeros(0, dtype=np.int8)
         self.last_circle: AdaptiveCircle | None = None
@@ -326,73 +610,49 @@ class AdaptiveVO:
         return {"method": "adaptive_vo", "variant": self.name, **self.params.as_dict()}
 
     def act(self, obs: Observation) -> ControlOutput:
-        p = self.params
-        B = obs.n_episodes
+        B, M = obs.n_episodes, obs.n_obstacles
         if self._side.shape != (B,):
             self.reset(B)
-        pos = obs.rover[:, :2]
-        psi = obs.rover[:, 2]
-        psi_los = los_heading(obs.rover, obs.goal)
-        h = psi_los if p.assess_velocity == "los" else psi
-        vel = obs.speed[:, None] * np.stack([np.cos(h), np.sin(h)], axis=-1)
-        d_goal = np.hypot(*(obs.goal - pos).T)
-        circle = adaptive_circle(pos, vel, obs.goal, obs.obstacles, obs.visible, obs.safety_distance, p)
-        self.last_circle = circle
-
-        ri = risk_index(circle.dcpa, circle.tcpa, circle.distance, p.risk)
-        ri = np.where(obs.visible, ri, 0.0).max(axis=1, initial=0.0)
-        obstructed = (
-            (circle.count > 0)
-            & (circle.center_x - circle.radius < d_goal)
-            & (circle.center_x + circle.radius > 0.0)
+        circle = AdaptiveCircle.empty(B, M)
+        psi_des = np.empty(B)
+        mode = np.empty(B, dtype=np.int8)
+        side = np.empty(B)
+        out_i = np.empty((B, 2), dtype=np.int64)
+        out_f = np.empty((B, 5))
+        _decide_batch(
+            np.ascontiguousarray(obs.rover),
+            np.ascontiguousarray(obs.speed),
+            np.ascontiguousarray(obs.goal),
+            np.ascontiguousarray(obs.obstacles),
+            np.ascontiguousarray(obs.visible),
+            np.ascontiguousarray(obs.safety_distance),
+            self._risk,
+            float(self.params.risk.threshold),
+            self._codes,
+            self.params.hold_side,
+            self._side,
+            self._mode,
+            psi_des,
+            mode,
+            side,
+            out_i,
+            out_f,
+            circle.inside,
+            circle.tcpa,
+            circle.dcpa,
+            circle.distance,
         )
-        avoid = (ri >= p.risk.threshold) & obstructed
-
-        with np.errstate(divide="ignore", invalid="ignore"):
-            if p.cone_angle == "tangent":
-                ratio = np.where(circle.d_s > 0, circle.radius / circle.d_s, np.inf)
-                alpha = np.arcsin(np.minimum(1.0, ratio))
-            else:
-                alpha = np.arctan2(circle.radius, circle.d_s)
-
-        side = self._choose_side(obs, psi, psi_los, alpha, circle)
-        if p.hold_side:
-            keep = avoid & (self._mode == MODE_AVOID) & (self._side != 0)
-            side = np.where(keep, self._side, side)
-        side = np.where(avoid, side, 0.0)
-
-        psi_des = psi_los + side * alpha
-        mode = np.where(avoid, MODE_AVOID, MODE_TARGET).astype(np.int8)
-        restart = None if p.derivative_on_switch else (mode != self._mode)
-        tau = self.law(psi_des, psi, obs.c, obs.dt, restart)
+        circle.count[:], circle.danger[:] = out_i[:, 0], out_i[:, 1]
+        circle.center_x[:], circle.cpa_y[:], circle.radius[:], circle.d_s[:], circle.risk[:] = (
+            out_f.T
+        )
+        self.last_circle = circle
+        restart = None if self.params.derivative_on_switch else (mode != self._mode)
+        tau = self.law(psi_des, obs.rover[:, 2], obs.c, obs.dt, restart)
         self._side, self._mode = side, mode
-        return ControlOutput(tau=tau, mode=mode, info={"risk_index": ri, "circle_count": circle.count})
-
-    def _choose_side(
-        self,
-        obs: Observation,
-        psi: np.ndarray,
-        psi_los: np.ndarray,
-        alpha: np.ndarray,
-        circle: AdaptiveCircle,
-    ) -> np.ndarray:
-        """The sign of eq. (9) for every episode (+1: to the left of the LOS)."""
-        least_turn = np.where(wrap_angle(psi - psi_los) < 0.0, -1.0, 1.0)
-        rule = self.params.side
-        if rule == "least-turn":
-            return least_turn
-        if rule == "away":
-            return np.where(circle.cpa_y > 0, -1.0, np.where(circle.cpa_y < 0, 1.0, least_turn))
-        # "safest": the edge whose heading leaves the larger smallest DCPA
-        pos = obs.rover[:, None, :2]
-        worst = []
-        for s in (1.0, -1.0):
-            h = psi_los + s * alpha
-            v = obs.speed[:, None] * np.stack([np.cos(h), np.sin(h)], axis=-1)
-            _, dc = cpa(obs.obstacles[..., :2] - pos, obs.obstacles[..., 2:4] - v[:, None, :])
-            worst.append(np.where(obs.visible, dc, np.inf).min(axis=1, initial=np.inf))
-        left, right = worst
-        return np.where(left > right, 1.0, np.where(right > left, -1.0, least_turn))
+        return ControlOutput(
+            tau=tau, mode=mode, info={"risk_index": circle.risk, "circle_count": circle.count}
+        )
 
 
 def paper_variant() -> AdaptiveVO:

@@ -48,7 +48,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         from reports.figures import write_run_figures
 
         write_run_figures(
-            result.result, result.scenario, result.out,
+            result.result,
+            result.scenario,
+            result.out,
             title=f"{result.scenario.name or result.scenario.source} - {args.method}",
         )
     for line in result.summary_lines():
@@ -73,9 +75,17 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"avo-verify {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
 
-    r = sub.add_parser("run", help="simulate one scenario with one method; write metrics, trajectory, figures")
-    r.add_argument("scenario", help="scenario TOML file or built-in name (see `avo-verify scenarios`)")
-    r.add_argument("--method", default="avo", help="registered name (see `avo-verify methods`) or package.module:attribute")
+    r = sub.add_parser(
+        "run", help="simulate one scenario with one method; write metrics, trajectory, figures"
+    )
+    r.add_argument(
+        "scenario", help="scenario TOML file or built-in name (see `avo-verify scenarios`)"
+    )
+    r.add_argument(
+        "--method",
+        default="avo",
+        help="registered name (see `avo-verify methods`) or package.module:attribute",
+    )
     r.add_argument("--out", required=True, help="output directory")
     r.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     r.set_defaults(func=_cmd_run)

@@ -1,7 +1,11 @@
 """Planar geometry: closest point of approach, angles, the line-of-sight frame.
 
-Every function here is pure and vectorised over arbitrary leading dimensions. Units are SI:
-metres, seconds, radians.
+Every public function here is pure and vectorised over arbitrary leading dimensions; the
+``*_xy`` functions are their scalar cores, compiled with numba so that the batched kernels of
+the simulator and the controllers call the very same code (numba rather than numpy
+expressions: a fused per-episode loop is 10-30x cheaper than a chain of numpy temporaries at
+the batch sizes campaigns use, see ``avo-verify bench``). Units are SI: metres, seconds,
+radians.
 
 Conventions (DESIGN section 3, a contract)
 ------------------------------------------
@@ -20,18 +24,53 @@ distance to the closest point on the whole line, also for bodies that are separa
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+from ._jit import kernel
 
 __all__ = [
     "cpa",
+    "cpa_xy",
     "from_los_frame",
     "los_frame",
     "segment_closest",
+    "segment_closest_xy",
     "unwrap_near",
     "wrap_angle",
 ]
 
 TWO_PI = 2.0 * np.pi
+
+
+@kernel
+def cpa_xy(dx: float, dy: float, vx: float, vy: float) -> tuple[float, float]:
+    """Scalar :func:`cpa`: ``(tcpa, dcpa)`` of ``D = (dx, dy)``, ``V = (vx, vy)``.
+
+    This is the one implementation of the closest point of approach; :func:`cpa` and every
+    kernel of the toolkit call it.
+    """
+    vv = vx * vx + vy * vy
+    t = -(dx * vx + dy * vy) / vv if vv > 0.0 else 0.0
+    s = t if t > 0.0 else 0.0
+    cx, cy = dx + vx * s, dy + vy * s
+    return t, math.sqrt(cx * cx + cy * cy)  # sqrt, not hypot: 2x faster, no overflow at m scale
+
+
+@kernel
+def _cpa_flat(D: np.ndarray, V: np.ndarray, t: np.ndarray, d: np.ndarray) -> None:
+    for i in range(D.shape[0]):
+        t[i], d[i] = cpa_xy(D[i, 0], D[i, 1], V[i, 0], V[i, 1])
+
+
+def _pairs(*arrays: np.ndarray) -> tuple[tuple[int, ...], list[np.ndarray]]:
+    """Broadcast ``(..., 2)`` arrays and flatten them to contiguous ``(N, 2)``."""
+    arrs = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in arrays))
+    if arrs[0].ndim == 0 or arrs[0].shape[-1] != 2:
+        raise ValueError(f"expected arrays of shape (..., 2), got {arrs[0].shape}")
+    shape = arrs[0].shape[:-1]
+    return shape, [np.ascontiguousarray(a.reshape(-1, 2)) for a in arrs]
 
 
 def cpa(D: np.ndarray, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -53,16 +92,27 @@ def cpa(D: np.ndarray, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         Distance at the closest point of approach in the future (m):
         ``|D + V max(tcpa, 0)|``, i.e. the current distance for separating bodies.
     """
-    D = np.asarray(D, dtype=float)
-    V = np.asarray(V, dtype=float)
-    vv = V[..., 0] * V[..., 0] + V[..., 1] * V[..., 1]
-    dv = D[..., 0] * V[..., 0] + D[..., 1] * V[..., 1]
-    moving = vv > 0.0
-    tcpa = np.where(moving, -dv / np.where(moving, vv, 1.0), 0.0)
-    s = np.maximum(tcpa, 0.0)
-    cx = D[..., 0] + V[..., 0] * s
-    cy = D[..., 1] + V[..., 1] * s
-    return tcpa, np.hypot(cx, cy)
+    shape, (Df, Vf) = _pairs(D, V)
+    t = np.empty(Df.shape[0])
+    d = np.empty(Df.shape[0])
+    _cpa_flat(Df, Vf, t, d)
+    return t.reshape(shape), d.reshape(shape)
+
+
+@kernel
+def segment_closest_xy(d0x: float, d0y: float, d1x: float, d1y: float) -> tuple[float, float]:
+    """Scalar :func:`segment_closest`: ``(s, dist)`` for the segment from ``D0`` to ``D1``."""
+    ex, ey = d1x - d0x, d1y - d0y
+    t, _ = cpa_xy(d0x, d0y, ex, ey)
+    s = min(max(t, 0.0), 1.0)
+    cx, cy = d0x + ex * s, d0y + ey * s
+    return s, math.sqrt(cx * cx + cy * cy)
+
+
+@kernel
+def _segment_flat(D0: np.ndarray, D1: np.ndarray, s: np.ndarray, d: np.ndarray) -> None:
+    for i in range(D0.shape[0]):
+        s[i], d[i] = segment_closest_xy(D0[i, 0], D0[i, 1], D1[i, 0], D1[i, 1])
 
 
 def segment_closest(D0: np.ndarray, D1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -84,11 +134,11 @@ def segment_closest(D0: np.ndarray, D1: np.ndarray) -> tuple[np.ndarray, np.ndar
     dist : ndarray, shape (...)
         The minimum distance (m).
     """
-    D0 = np.asarray(D0, dtype=float)
-    dD = np.asarray(D1, dtype=float) - D0
-    tcpa, _ = cpa(D0, dD)
-    s = np.clip(tcpa, 0.0, 1.0)
-    return s, np.hypot(D0[..., 0] + dD[..., 0] * s, D0[..., 1] + dD[..., 1] * s)
+    shape, (A, Bf) = _pairs(D0, D1)
+    s = np.empty(A.shape[0])
+    d = np.empty(A.shape[0])
+    _segment_flat(A, Bf, s, d)
+    return s.reshape(shape), d.reshape(shape)
 
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray:

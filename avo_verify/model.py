@@ -15,26 +15,33 @@ Under a held ``tau`` the heading has a closed form: with ``e0 = psi0 - tau``,
 ``psi(s) = tau + e0 exp(-c s)``. With a turn-rate bound and ``c |e0| > omega_max`` the heading
 first moves at the bound, linearly, until ``|psi - tau| = omega_max / c`` (at
 ``t1 = (|e0| - omega_max / c) / omega_max``) and then decays exponentially from there. Both
-pieces are exact. The position is the integral of ``v (cos psi(s), sin psi(s))`` over the exact
-heading profile, computed with Gauss-Legendre quadrature on each smooth piece separately
-(:data:`GAUSS_NODES` nodes each, so the kink at ``t1`` costs no accuracy). For the smooth,
-slowly varying integrands of a rover step this is accurate to round-off; the tests check it
-against an RK4 reference with fine substeps.
+pieces are exact. The position is the integral of ``v (cos psi(s), sin psi(s))`` over that
+exact heading profile: in closed form on the saturated piece (a circular arc), and with
+Gauss-Legendre quadrature (:data:`GAUSS_NODES` nodes per panel, a panel per time constant
+``1/c``) on the exponential piece, whose integrand is smooth, so the kink at ``t1`` costs no
+accuracy. :func:`rover_step_xy` is the scalar core, compiled with numba, that every batched
+call uses. The tests check it against an RK4 reference with fine substeps (agreement to
+~1e-9 m per step).
 
 Obstacles (paper eq. 2) move at constant speed and heading: their step is exact.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from ._jit import kernel
 
 __all__ = [
     "GAUSS_NODES",
     "KMH",
     "StepResult",
+    "heading_at",
     "heading_profile",
+    "rover_step_xy",
     "step_obstacles",
     "step_rover",
 ]
@@ -42,7 +49,7 @@ __all__ = [
 KMH = 1.0 / 3.6
 """One km/h in m/s (the paper's speeds: 0.16 km/h = 0.0444 m/s, 0.1 km/h = 0.0278 m/s)."""
 
-GAUSS_NODES = 8
+GAUSS_NODES = 6
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(GAUSS_NODES)
 _GL_X01 = 0.5 * (_GL_X + 1.0)  # nodes on [0, 1]
 _GL_W01 = 0.5 * _GL_W  # weights on [0, 1]
@@ -67,11 +74,88 @@ class StepResult:
     turn_effort: np.ndarray
 
 
-def _saturation(e0: np.ndarray, c: np.ndarray, omega_max: np.ndarray) -> np.ndarray:
+@kernel
+def _saturation_time(e0: float, c: float, omega_max: float) -> float:
     """Time spent at the turn-rate bound before the exponential phase (s, >= 0)."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t1 = (np.abs(e0) - omega_max / c) / omega_max
-    return np.where(np.isfinite(t1) & (t1 > 0.0), t1, 0.0)
+    if not math.isfinite(omega_max) or c * abs(e0) <= omega_max:
+        return 0.0
+    return (abs(e0) - omega_max / c) / omega_max
+
+
+@kernel
+def heading_at(
+    psi0: float, tau: float, c: float, omega_max: float, s: float
+) -> tuple[float, float]:
+    """Exact heading (rad) and heading rate (rad/s) at ``s`` seconds into a held-``tau`` step."""
+    e0 = psi0 - tau
+    sign = 1.0 if e0 > 0.0 else (-1.0 if e0 < 0.0 else 0.0)
+    t1 = _saturation_time(e0, c, omega_max)
+    if s < t1:
+        return psi0 - sign * omega_max * s, -sign * omega_max
+    e1 = sign * omega_max / c if t1 > 0.0 else e0
+    decay = math.exp(-c * (s - t1))
+    return tau + e1 * decay, -c * e1 * decay
+
+
+@kernel
+def rover_step_xy(
+    x: float, y: float, psi0: float, tau: float, v: float, c: float, omega_max: float, dt: float
+) -> tuple[float, float, float, float, float]:
+    """One exact step of one rover: ``(x1, y1, psi1, max_turn_rate, turn_effort)``.
+
+    Scalar core of :func:`step_rover` (units there). The saturated piece ``[0, t1]`` has a
+    linear heading and its arc is integrated in closed form; the exponential piece
+    ``[t1, dt]`` by Gauss-Legendre quadrature on panels that each span at most one time
+    constant ``1/c`` (one panel for the paper's rover).
+    """
+    e0 = psi0 - tau
+    sign = 1.0 if e0 > 0.0 else (-1.0 if e0 < 0.0 else 0.0)
+    t1 = min(_saturation_time(e0, c, omega_max), dt)
+    ix = 0.0
+    iy = 0.0
+    if t1 > 0.0:
+        # psi(s) = psi0 - sign omega s: the exact arc of a circle
+        w = sign * omega_max
+        p1 = psi0 - w * t1
+        ix = (math.sin(psi0) - math.sin(p1)) / w
+        iy = (math.cos(p1) - math.cos(psi0)) / w
+        e1 = sign * omega_max / c
+    else:
+        e1 = e0
+    rest = dt - t1
+    if rest > 0.0:
+        panels = 1 + int(c * rest)
+        h = rest / panels
+        for j in range(panels):
+            for k in range(GAUSS_NODES):
+                p = tau + e1 * math.exp(-c * h * (j + _GL_X01[k]))
+                ix += h * _GL_W01[k] * math.cos(p)
+                iy += h * _GL_W01[k] * math.sin(p)
+    psi1, _ = heading_at(psi0, tau, c, omega_max, dt)
+    rate0 = min(c * abs(e0), omega_max)
+    effort = omega_max * omega_max * t1 if t1 > 0.0 else 0.0
+    effort += 0.5 * c * e1 * e1 * (-math.expm1(-2.0 * c * rest))
+    return x + v * ix, y + v * iy, psi1, rate0, effort
+
+
+@kernel
+def _step_flat(
+    state: np.ndarray,
+    tau: np.ndarray,
+    v: np.ndarray,
+    c: np.ndarray,
+    omega: np.ndarray,
+    dt: float,
+    out: np.ndarray,
+    rate: np.ndarray,
+    effort: np.ndarray,
+) -> None:
+    for i in range(state.shape[0]):
+        x1, y1, p1, r, e = rover_step_xy(
+            state[i, 0], state[i, 1], state[i, 2], tau[i], v[i], c[i], omega[i], dt
+        )
+        out[i, 0], out[i, 1], out[i, 2] = x1, y1, p1
+        rate[i], effort[i] = r, e
 
 
 def heading_profile(
@@ -101,22 +185,13 @@ def heading_profile(
     psi, rate : ndarray
         Heading (rad) and heading rate (rad/s) at ``s``.
     """
-    psi0, tau, c, omega_max, s = np.broadcast_arrays(
-        *(np.asarray(a, dtype=float) for a in (psi0, tau, c, omega_max, s))
-    )
-    e0 = psi0 - tau
-    sign = np.sign(e0)
-    t1 = _saturation(e0, c, omega_max)
-    in_sat = s < t1
-    # after saturation the error is exactly omega_max / c in size
-    e1 = np.where(t1 > 0.0, sign * np.divide(omega_max, c, where=t1 > 0.0, out=np.ones_like(c)), e0)
-    decay = np.exp(-c * np.maximum(s - t1, 0.0))
-    psi_exp = tau + e1 * decay
-    rate_exp = -c * e1 * decay
-    psi_sat = psi0 - sign * np.where(in_sat, omega_max, 0.0) * s
-    psi = np.where(in_sat, psi_sat, psi_exp)
-    rate = np.where(in_sat, -sign * np.where(in_sat, omega_max, 0.0), rate_exp)
-    return psi, rate
+    arrs = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (psi0, tau, c, omega_max, s)))
+    flat = [a.ravel() for a in arrs]
+    psi = np.empty(flat[0].size)
+    rate = np.empty(flat[0].size)
+    for i in range(psi.size):
+        psi[i], rate[i] = heading_at(*(float(a[i]) for a in flat))
+    return psi.reshape(arrs[0].shape), rate.reshape(arrs[0].shape)
 
 
 def step_rover(
@@ -147,33 +222,17 @@ def step_rover(
         New states and the step's turn-rate maximum and turning effort.
     """
     state = np.asarray(state, dtype=float)
-    x, y, psi0 = state[..., 0], state[..., 1], state[..., 2]
-    tau, speed, c, omega_max = np.broadcast_arrays(
-        *(np.asarray(a, dtype=float) for a in (tau, speed, c, omega_max))
+    lead = state.shape[:-1]
+    tau, speed, c, omega_max = (
+        np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), lead)).ravel()
+        for a in (tau, speed, c, omega_max)
     )
-    e0 = psi0 - tau
-    t1 = np.minimum(_saturation(e0, c, omega_max), dt)
-    # Gauss-Legendre on [0, t1] and on [t1, dt]; nodes on a new trailing axis
-    lengths = (t1, dt - t1)
-    starts = (np.zeros_like(t1), t1)
-    ix = np.zeros_like(x)
-    iy = np.zeros_like(y)
-    ex = (psi0[..., None], tau[..., None], c[..., None], omega_max[..., None])
-    for start, length in zip(starts, lengths, strict=True):
-        s = start[..., None] + length[..., None] * _GL_X01
-        ps, _ = heading_profile(*ex, s)
-        ix = ix + length * (np.cos(ps) @ _GL_W01)
-        iy = iy + length * (np.sin(ps) @ _GL_W01)
-    psi_end, _ = heading_profile(psi0, tau, c, omega_max, np.full_like(psi0, dt))
-    new_state = np.stack([x + speed * ix, y + speed * iy, psi_end], axis=-1)
-
-    rate0 = np.minimum(c * np.abs(e0), omega_max)
-    # effort: omega^2 t1 on the saturated piece, c e1^2 (1 - exp(-2 c T)) / 2 on the rest
-    e1 = np.where(t1 > 0.0, np.minimum(np.abs(e0), omega_max / c), np.abs(e0))
-    effort = np.where(t1 > 0.0, omega_max, 0.0) ** 2 * t1 + 0.5 * c * e1**2 * (
-        -np.expm1(-2.0 * c * (dt - t1))
-    )
-    return StepResult(new_state, rate0, effort)
+    flat = np.ascontiguousarray(state.reshape(-1, 3))
+    out = np.empty_like(flat)
+    rate = np.empty(flat.shape[0])
+    effort = np.empty(flat.shape[0])
+    _step_flat(flat, tau, speed, c, omega_max, float(dt), out, rate, effort)
+    return StepResult(out.reshape(state.shape), rate.reshape(lead), effort.reshape(lead))
 
 
 def step_obstacles(obstacles: np.ndarray, dt: float) -> np.ndarray:

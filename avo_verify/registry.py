@@ -46,7 +46,9 @@ def _factory(name: str) -> Callable[[], Any]:
         try:
             obj: Any = importlib.import_module(module)
         except Exception as exc:
-            raise UnknownController(f"plugin {name!r}: cannot import {module!r} ({exc!r})") from None
+            raise UnknownController(
+                f"plugin {name!r}: cannot import {module!r} ({exc!r})"
+            ) from None
         for part in attr.split("."):
             if not hasattr(obj, part):
                 raise UnknownController(f"plugin {name!r}: {module!r} has no attribute {attr!r}")
@@ -61,7 +63,9 @@ def _factory(name: str) -> Callable[[], Any]:
     try:
         return eps[name].load()
     except Exception as exc:
-        raise UnknownController(f"method {name!r}: cannot load {eps[name].value} ({exc!r})") from None
+        raise UnknownController(
+            f"method {name!r}: cannot load {eps[name].value} ({exc!r})"
+        ) from None
 
 
 def load_controller(name: str) -> Controller:

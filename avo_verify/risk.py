@@ -15,7 +15,46 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RiskParams", "risk_flag", "risk_index", "risk_membership"]
+from ._jit import kernel
+
+__all__ = [
+    "RiskParams",
+    "index_scalar",
+    "membership_scalar",
+    "risk_flag",
+    "risk_index",
+    "risk_membership",
+]
+
+
+@kernel
+def membership_scalar(z: float, d1: float, d2: float) -> float:
+    """Scalar ``F(z)`` of eq. (13), the core of :func:`risk_membership` and of the kernels."""
+    if z <= d1:
+        return 1.0
+    if z > d2:
+        return 0.0
+    u = (z - d1) / (d2 - d1)
+    if u <= 0.5:
+        return 1.0 - 2.0 * u * u
+    return 2.0 * (u - 1.0) * (u - 1.0)
+
+
+@kernel
+def index_scalar(
+    dcpa: float, tcpa: float, distance: float, p: tuple[float, float, float, float, float, float]
+) -> float:
+    """Scalar risk index of eq. (12); ``p`` is :meth:`RiskParams.bounds`."""
+    ft = 0.0 if tcpa < 0.0 else membership_scalar(tcpa, p[2], p[3])
+    return (
+        membership_scalar(dcpa, p[0], p[1]) + ft + membership_scalar(distance, p[4], p[5])
+    ) / 3.0
+
+
+@kernel
+def _membership_flat(z: np.ndarray, d1: float, d2: float, out: np.ndarray) -> None:
+    for i in range(z.size):
+        out[i] = membership_scalar(z[i], d1, d2)
 
 
 def risk_membership(zeta: np.ndarray, d1: float, d2: float) -> np.ndarray:
@@ -33,11 +72,10 @@ def risk_membership(zeta: np.ndarray, d1: float, d2: float) -> np.ndarray:
     ndarray
         ``F(zeta)`` in [0, 1], same shape as ``zeta``.
     """
-    z = np.asarray(zeta, dtype=float)
-    u = (z - d1) / (d2 - d1)
-    lower = 1.0 - 2.0 * u * u
-    upper = 2.0 * (u - 1.0) ** 2
-    return np.where(z <= d1, 1.0, np.where(u <= 0.5, lower, np.where(z <= d2, upper, 0.0)))
+    z = np.ascontiguousarray(zeta, dtype=float)
+    out = np.empty(z.size)
+    _membership_flat(z.ravel(), float(d1), float(d2), out)
+    return out.reshape(z.shape)
 
 
 @dataclass(frozen=True)
@@ -61,6 +99,10 @@ class RiskParams:
     tcpa: tuple[float, float] = (120.0, 240.0)
     distance: tuple[float, float] = (10.0, 25.0)
 
+    def bounds(self) -> tuple[float, float, float, float, float, float]:
+        """``(dcpa d1, d2, tcpa d1, d2, distance d1, d2)`` for the compiled kernels."""
+        return (*map(float, self.dcpa), *map(float, self.tcpa), *map(float, self.distance))
+
 
 def risk_index(
     dcpa: np.ndarray, tcpa: np.ndarray, distance: np.ndarray, params: RiskParams = RiskParams()
@@ -70,7 +112,9 @@ def risk_index(
     A receding obstacle (``tcpa < 0``) contributes ``F(TCPA) = 0``.
     """
     f_t = np.where(np.asarray(tcpa) < 0.0, 0.0, risk_membership(tcpa, *params.tcpa))
-    return (risk_membership(dcpa, *params.dcpa) + f_t + risk_membership(distance, *params.distance)) / 3.0
+    return (
+        risk_membership(dcpa, *params.dcpa) + f_t + risk_membership(distance, *params.distance)
+    ) / 3.0
 
 
 def risk_flag(ri: np.ndarray, threshold: float = RiskParams.threshold) -> np.ndarray:

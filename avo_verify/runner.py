@@ -105,7 +105,12 @@ def write_trajectory_csv(path: Path, traj: Trajectory, b: int = 0) -> None:
         w.writerow(header)
         for k in rows:
             x, y, psi = traj.rover[b, k]
-            row: list[Any] = [repr(float(traj.t[k])), repr(float(x)), repr(float(y)), repr(float(psi))]
+            row: list[Any] = [
+                repr(float(traj.t[k])),
+                repr(float(x)),
+                repr(float(y)),
+                repr(float(psi)),
+            ]
             tau = traj.tau[b, k]
             row += ["" if not np.isfinite(tau) else repr(float(tau)), int(traj.mode[b, k])]
             for i in range(M):
@@ -138,7 +143,9 @@ def run_single(scenario: str | Path | Scenario, method: str, out: Path) -> RunRe
         "scenario_source": sc.source,
         "avo_verify_version": __version__,
     }
-    (out / "metrics.json").write_text(json.dumps(_json_safe(doc), indent=2) + "\n", encoding="utf-8")
+    (out / "metrics.json").write_text(
+        json.dumps(_json_safe(doc), indent=2) + "\n", encoding="utf-8"
+    )
     assert result.trajectory is not None
     write_trajectory_csv(out / "trajectory.csv", result.trajectory)
     return RunResult(sc, method, result, metrics, props, out)

@@ -58,7 +58,10 @@ class ScenarioError(ValueError):
 
 @dataclass(frozen=True)
 class Rover:
-    """The rover: position (m), heading (deg), speed (m/s), c (1/s), radius (m), omega_max (rad/s)."""
+    """The rover.
+
+    Position (m), heading (deg), speed (m/s), c (1/s), radius (m), omega_max (rad/s or None).
+    """
 
     position: tuple[float, float]
     heading_deg: float
@@ -83,7 +86,10 @@ class Goal:
 
 @dataclass(frozen=True)
 class Obstacle:
-    """A circular obstacle at constant velocity: position (m), heading (deg), speed (m/s), radius (m)."""
+    """A circular obstacle at constant velocity.
+
+    Position (m), heading (deg), speed (m/s), radius (m).
+    """
 
     position: tuple[float, float]
     heading_deg: float
@@ -114,7 +120,7 @@ class SimSettings:
     @property
     def n_steps(self) -> int:
         """Number of steps to reach ``t_max`` (the last may end past it by < dt)."""
-        return int(math.ceil(self.t_max / self.dt - 1e-9))
+        return math.ceil(self.t_max / self.dt - 1e-9)
 
 
 @dataclass(frozen=True)
@@ -219,7 +225,9 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<memory>") -> Scenari
     """
     for k in data:
         if k not in _TOP_LEVEL:
-            raise ScenarioError(source, k, f"unknown key (allowed: {', '.join(sorted(_TOP_LEVEL))})")
+            raise ScenarioError(
+                source, k, f"unknown key (allowed: {', '.join(sorted(_TOP_LEVEL))})"
+            )
     for t in _REQUIRED_TABLES:
         if t not in data:
             raise ScenarioError(source, f"[{t}]", "missing required table")
@@ -256,7 +264,9 @@ def _check_semantics(s: Scenario) -> Scenario:
     _require(r.c > 0.0, src, "rover.c", f"must be > 0 1/s, got {r.c!r}")
     _require(r.radius >= 0.0, src, "rover.radius", f"must be >= 0 m, got {r.radius!r}")
     if r.omega_max is not None:
-        _require(r.omega_max > 0.0, src, "rover.omega_max", f"must be > 0 rad/s, got {r.omega_max!r}")
+        _require(
+            r.omega_max > 0.0, src, "rover.omega_max", f"must be > 0 rad/s, got {r.omega_max!r}"
+        )
     _require(s.goal.radius > 0.0, src, "goal.radius", f"must be > 0 m, got {s.goal.radius!r}")
     _require(
         s.safety.min_separation >= 0.0,
@@ -265,12 +275,8 @@ def _check_semantics(s: Scenario) -> Scenario:
         f"must be >= 0 m, got {s.safety.min_separation!r}",
     )
     _require(s.sim.dt > 0.0, src, "sim.dt", f"must be > 0 s, got {s.sim.dt!r}")
-    _require(
-        s.sim.t_max >= s.sim.dt, src, "sim.t_max", f"must be >= sim.dt, got {s.sim.t_max!r}"
-    )
-    _require(
-        s.sim.n_steps <= 10_000_000, src, "sim.t_max", "more than 1e7 steps: use a larger dt"
-    )
+    _require(s.sim.t_max >= s.sim.dt, src, "sim.t_max", f"must be >= sim.dt, got {s.sim.t_max!r}")
+    _require(s.sim.n_steps <= 10_000_000, src, "sim.t_max", "more than 1e7 steps: use a larger dt")
     for i, o in enumerate(s.obstacles):
         key = f"obstacles[{i}]"
         _require(o.speed >= 0.0, src, f"{key}.speed", f"must be >= 0 m/s, got {o.speed!r}")
@@ -381,7 +387,7 @@ def builtin_names() -> tuple[str, ...]:
     return BUILTIN_SCENARIOS
 
 
-def _builtin_resource(name: str):  # noqa: ANN202 - importlib Traversable
+def _builtin_resource(name: str):
     return resources.files("avo_verify") / "data" / "scenarios" / f"{name}.toml"
 
 

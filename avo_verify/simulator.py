@@ -24,21 +24,23 @@ radii), ``violated`` (closer than the safety distance), ``reached_goal``, ``time
 (s, NaN when not reached), ``path_length`` (m, sum of step chords up to the goal entry),
 ``path_efficiency`` (straight-line distance to the goal circle over the path length, NaN when
 not reached), ``mode_switches``, ``max_turn_rate`` (rad/s), ``control_effort`` (integral of
-``psi'^2``, rad^2/s), ``steps``, ``goal_distance_min`` (m, continuous), and the diagnostic counts ``solver_failures``,
-``fallback_steps``, ``slack_steps``.
+``psi'^2``, rad^2/s), ``steps``, ``goal_distance_min`` (m, continuous), and the diagnostic
+counts ``solver_failures``, ``fallback_steps``, ``slack_steps``.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
 
-from .controller import ControlOutput, Controller, Observation
-from .geometry import segment_closest
-from .model import step_obstacles, step_rover
+from ._jit import kernel
+from .controller import Controller, ControlOutput, Observation
+from .geometry import segment_closest_xy
+from .model import rover_step_xy
 from .scenario import Scenario
 
 __all__ = [
@@ -97,6 +99,14 @@ class Batch:
     safety_distance: np.ndarray  # (B,)
     n_steps: np.ndarray  # (B,) int
     dt: float
+
+    def __post_init__(self) -> None:
+        # the compiled kernels want contiguous float64 (and int64 steps)
+        for name, value in self.__dict__.items():
+            if isinstance(value, np.ndarray):
+                dtype = np.int64 if name == "n_steps" else np.float64
+                object.__setattr__(self, name, np.ascontiguousarray(value, dtype=dtype))
+        object.__setattr__(self, "dt", float(self.dt))
 
     @property
     def size(self) -> int:
@@ -237,16 +247,98 @@ class SimResult:
 
 def _check_output(out: Any, b: int, active: np.ndarray, name: str) -> np.ndarray:
     if not isinstance(out, ControlOutput):
-        raise ControllerError(f"controller {name!r} returned {type(out).__name__}, not ControlOutput")
+        raise ControllerError(
+            f"controller {name!r} returned {type(out).__name__}, not ControlOutput"
+        )
     tau = np.asarray(out.tau, dtype=float)
     if tau.shape != (b,):
-        raise ControllerError(f"controller {name!r} returned tau of shape {tau.shape}, expected ({b},)")
+        raise ControllerError(
+            f"controller {name!r} returned tau of shape {tau.shape}, expected ({b},)"
+        )
     bad = active & ~np.isfinite(tau)
     if bad.any():
         raise ControllerError(
-            f"controller {name!r} returned a non-finite tau for episode {int(np.flatnonzero(bad)[0])}"
+            f"controller {name!r} returned a non-finite tau for episode "
+            f"{int(np.flatnonzero(bad)[0])}"
         )
     return tau
+
+
+@kernel
+def _advance(
+    state,
+    obstacles,
+    tau,
+    mode,
+    prev_mode,
+    first,
+    active,
+    speed,
+    c,
+    omega,
+    goal,
+    goal_radius,
+    dt,
+    t,
+    per_obs_min,
+    min_sep,
+    min_sep_time,
+    min_sep_obs,
+    goal_min,
+    path_length,
+    max_turn,
+    effort,
+    mode_switches,
+    steps,
+    time_to_goal,
+    arrive,
+):  # pragma: no cover - compiled; tested through simulate()
+    """One step of every active episode: exact rover step, obstacle step, goal entry on the
+    chord, continuous separation over the step, metric updates. Mutates its arguments."""
+    B, M = obstacles.shape[0], obstacles.shape[1]
+    for b in range(B):
+        arrive[b] = False
+        if not active[b]:
+            continue
+        x0, y0 = state[b, 0], state[b, 1]
+        x1, y1, p1, rate, eff = rover_step_xy(
+            x0, y0, state[b, 2], tau[b], speed[b], c[b], omega[b], dt
+        )
+        cx, cy = x1 - x0, y1 - y0
+        g0x, g0y = goal[b, 0] - x0, goal[b, 1] - y0
+        _, dg = segment_closest_xy(g0x, g0y, goal[b, 0] - x1, goal[b, 1] - y1)
+        goal_min[b] = min(goal_min[b], dg)
+        s_end = 1.0
+        if dg <= goal_radius[b]:
+            # smallest s in [0, 1] with |g0 - s chord| = r
+            arrive[b] = True
+            a = cx * cx + cy * cy
+            bq = -2.0 * (g0x * cx + g0y * cy)
+            cq = g0x * g0x + g0y * g0y - goal_radius[b] * goal_radius[b]
+            root = (-bq - math.sqrt(max(bq * bq - 4.0 * a * cq, 0.0))) / (2.0 * a) if a > 0 else 0.0
+            s_end = min(max(root, 0.0), 1.0)
+        for i in range(M):
+            ox0, oy0 = obstacles[b, i, 0], obstacles[b, i, 1]
+            ox1, oy1 = ox0 + obstacles[b, i, 2] * dt, oy0 + obstacles[b, i, 3] * dt
+            d0x, d0y = ox0 - x0, oy0 - y0
+            d1x, d1y = ox1 - x1, oy1 - y1
+            s, _ = segment_closest_xy(d0x, d0y, d1x, d1y)
+            s = min(s, s_end)
+            ex, ey = d0x + (d1x - d0x) * s, d0y + (d1y - d0y) * s
+            dist = math.sqrt(ex * ex + ey * ey)
+            per_obs_min[b, i] = min(per_obs_min[b, i], dist)
+            if dist < min_sep[b]:
+                min_sep[b], min_sep_time[b], min_sep_obs[b] = dist, t + s * dt, i
+            obstacles[b, i, 0], obstacles[b, i, 1] = ox1, oy1
+        path_length[b] += math.sqrt(cx * cx + cy * cy) * s_end
+        max_turn[b] = max(max_turn[b], rate)
+        effort[b] += eff
+        if not first and mode[b] != prev_mode[b]:
+            mode_switches[b] += 1
+        steps[b] += 1
+        if arrive[b]:
+            time_to_goal[b] = t + s_end * dt
+        state[b, 0], state[b, 1], state[b, 2] = x1, y1, p1
 
 
 def simulate(
@@ -304,7 +396,7 @@ def simulate(
     per_obs_min = d0.copy() if M else np.full((B, 0), np.inf)
     min_sep = per_obs_min.min(axis=1) if M else np.full(B, np.inf)
     min_sep_time = np.zeros(B)
-    min_sep_obs = per_obs_min.argmin(axis=1) if M else np.full(B, -1)
+    min_sep_obs = (per_obs_min.argmin(axis=1) if M else np.full(B, -1)).astype(np.int64)
     reached = ~active
     time_to_goal = np.where(reached, 0.0, np.nan)
     path_length = np.zeros(B)
@@ -314,7 +406,8 @@ def simulate(
     steps = np.zeros(B, dtype=np.int64)
     goal_min = dist_goal0.copy()
     counts = {k: np.zeros(B, dtype=np.int64) for k in ("solver_failed", "fallback", "slack_used")}
-    prev_mode: np.ndarray | None = None
+    prev_mode = np.zeros(B, dtype=np.int8)
+    arrive = np.zeros(B, dtype=np.bool_)
 
     ro = dict(
         goal=_readonly(goal),
@@ -326,7 +419,9 @@ def simulate(
         omega_max=_readonly(batch.omega_max),
         safety_distance=_readonly(batch.safety_distance),
     )
-    rec: dict[str, list[np.ndarray]] = {k: [] for k in ("rover", "tau", "mode", "obs", "est", "act")}
+    rec: dict[str, list[np.ndarray]] = {
+        k: [] for k in ("rover", "tau", "mode", "obs", "est", "act")
+    }
 
     n_max = int(batch.n_steps.max())
     k = 0
@@ -353,60 +448,13 @@ def simulate(
             raise ControllerError(f"controller {name!r} raised at t = {t:g} s: {exc!r}") from exc
         tau = _check_output(out, B, active, name)
         tau = np.where(active, tau, state[:, 2])
-        mode = np.asarray(out.mode, dtype=np.int8)
+        mode = np.ascontiguousarray(out.mode, dtype=np.int8)
+        if mode.shape != (B,):
+            raise ControllerError(f"controller {name!r} returned mode of shape {mode.shape}")
         for key in counts:
             flag = out.info.get(key)
             if flag is not None:
                 counts[key] += (np.asarray(flag, dtype=bool) & active).astype(np.int64)
-
-        step = step_rover(
-            state, tau, speed=batch.speed, c=batch.c, omega_max=batch.omega_max, dt=dt
-        )
-        new_state = step.state
-        new_obstacles = step_obstacles(obstacles, dt)
-
-        # goal entry on the chord: smallest s in [0, 1] with |g - p(s)| <= r
-        g0 = goal - state[:, :2]
-        chord = new_state[:, :2] - state[:, :2]
-        _, dg = segment_closest(g0, goal - new_state[:, :2])
-        arrive = active & (dg <= batch.goal_radius)
-        goal_min = np.where(active, np.minimum(goal_min, dg), goal_min)
-        s_end = np.ones(B)
-        if arrive.any():
-            a = np.einsum("bi,bi->b", chord, chord)
-            bq = -2.0 * np.einsum("bi,bi->b", g0, chord)
-            cq = np.einsum("bi,bi->b", g0, g0) - batch.goal_radius**2
-            disc = np.sqrt(np.maximum(bq * bq - 4.0 * a * cq, 0.0))
-            root = np.where(a > 0.0, (-bq - disc) / (2.0 * np.where(a > 0.0, a, 1.0)), 0.0)
-            s_end = np.where(arrive, np.clip(root, 0.0, 1.0), 1.0)
-
-        if M:
-            D0 = obstacles[..., :2] - state[:, None, :2]
-            D1 = new_obstacles[..., :2] - new_state[:, None, :2]
-            s_min, _ = segment_closest(D0, D1)
-            s_min = np.minimum(s_min, s_end[:, None])
-            dD = D1 - D0
-            dist = np.hypot(
-                D0[..., 0] + dD[..., 0] * s_min, D0[..., 1] + dD[..., 1] * s_min
-            )
-            dist = np.where(active[:, None], dist, np.inf)
-            np.minimum(per_obs_min, dist, out=per_obs_min)
-            step_min = dist.min(axis=1)
-            j = dist.argmin(axis=1)
-            better = step_min < min_sep
-            min_sep = np.where(better, step_min, min_sep)
-            min_sep_time = np.where(better, t + s_min[np.arange(B), j] * dt, min_sep_time)
-            min_sep_obs = np.where(better, j, min_sep_obs)
-
-        path_length += np.where(active, np.hypot(chord[:, 0], chord[:, 1]) * s_end, 0.0)
-        max_turn = np.where(active, np.maximum(max_turn, step.max_turn_rate), max_turn)
-        effort += np.where(active, step.turn_effort, 0.0)
-        if prev_mode is not None:
-            mode_switches += (active & (mode != prev_mode)).astype(np.int64)
-        prev_mode = mode
-        steps += active
-        time_to_goal = np.where(arrive, t + s_end * dt, time_to_goal)
-        reached |= arrive
 
         if record:
             rec["rover"].append(state.copy())
@@ -415,9 +463,36 @@ def simulate(
             rec["obs"].append(obstacles.copy())
             rec["est"].append(np.where(active[:, None, None], est, np.nan))
             rec["act"].append(active.copy())
-
-        state = np.where(active[:, None], new_state, state)
-        obstacles = np.where(active[:, None, None], new_obstacles, obstacles)
+        _advance(
+            state,
+            obstacles,
+            np.ascontiguousarray(tau),
+            mode,
+            prev_mode,
+            k == 0,
+            active,
+            batch.speed,
+            batch.c,
+            batch.omega_max,
+            goal,
+            batch.goal_radius,
+            dt,
+            t,
+            per_obs_min,
+            min_sep,
+            min_sep_time,
+            min_sep_obs,
+            goal_min,
+            path_length,
+            max_turn,
+            effort,
+            mode_switches,
+            steps,
+            time_to_goal,
+            arrive,
+        )
+        reached |= arrive
+        prev_mode = mode
         active = active & ~arrive & (k + 1 < batch.n_steps)
 
     trajectory = None
@@ -445,9 +520,7 @@ def simulate(
 
     ideal = np.maximum(dist_goal0 - batch.goal_radius, 0.0)
     with np.errstate(divide="ignore", invalid="ignore"):
-        efficiency = np.where(
-            reached, np.where(path_length > 0, ideal / path_length, 1.0), np.nan
-        )
+        efficiency = np.where(reached, np.where(path_length > 0, ideal / path_length, 1.0), np.nan)
     collided = (per_obs_min < sum_radii).any(axis=1) if M else np.zeros(B, dtype=bool)
     metrics = {
         "min_separation": min_sep,

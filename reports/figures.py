@@ -15,12 +15,12 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Circle  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.patches import Circle
 
-from avo_verify.scenario import Scenario  # noqa: E402
-from avo_verify.simulator import SimResult  # noqa: E402
+from avo_verify.scenario import Scenario
+from avo_verify.simulator import SimResult
 
 __all__ = ["plot_distances", "plot_heading", "plot_paths", "write_run_figures"]
 
@@ -39,14 +39,27 @@ def plot_paths(result: SimResult, scenario: Scenario, ax: plt.Axes, b: int = 0) 
     j = int(np.clip(np.searchsorted(tr.t[k], t_min), 0, k.size - 1))
     kk = k[j]
     for i in range(tr.obstacles.shape[2]):
-        (line,) = ax.plot(tr.obstacles[b, k, i, 0], tr.obstacles[b, k, i, 1], "--", label=f"obstacle {i}")
+        (line,) = ax.plot(
+            tr.obstacles[b, k, i, 0], tr.obstacles[b, k, i, 1], "--", label=f"obstacle {i}"
+        )
         ax.plot(*tr.obstacles[b, k[0], i, :2], "o", color=line.get_color(), ms=4)
         ax.add_patch(
-            Circle(tr.obstacles[b, kk, i, :2], scenario.obstacles[i].radius, color=line.get_color(), alpha=0.5)
+            Circle(
+                tr.obstacles[b, kk, i, :2],
+                scenario.obstacles[i].radius,
+                color=line.get_color(),
+                alpha=0.5,
+            )
         )
         ax.add_patch(
-            Circle(tr.obstacles[b, kk, i, :2], scenario.safety.min_separation, fill=False,
-                   color=line.get_color(), lw=0.8, ls=":")
+            Circle(
+                tr.obstacles[b, kk, i, :2],
+                scenario.safety.min_separation,
+                fill=False,
+                color=line.get_color(),
+                lw=0.8,
+                ls=":",
+            )
         )
     ax.add_patch(Circle(tr.rover[b, kk, :2], scenario.rover.radius, color="k", alpha=0.5))
     ax.plot(*scenario.rover.position, "ks", label="start")
@@ -71,8 +84,12 @@ def plot_distances(result: SimResult, scenario: Scenario, ax: plt.Axes, b: int =
     radii = {scenario.rover.radius + o.radius for o in scenario.obstacles}
     for r in sorted(radii):
         ax.axhline(r, color="k", ls=":", lw=0.8)
-    ax.plot(result.metrics["min_separation_time"][b], result.metrics["min_separation"][b], "rv",
-            label=f"min {result.metrics['min_separation'][b]:.2f} m (continuous)")
+    ax.plot(
+        result.metrics["min_separation_time"][b],
+        result.metrics["min_separation"][b],
+        "rv",
+        label=f"min {result.metrics['min_separation'][b]:.2f} m (continuous)",
+    )
     ax.set_xlabel("t (s)")
     ax.set_ylabel("distance (m)")
     ax.set_ylim(bottom=0)
@@ -86,12 +103,27 @@ def plot_heading(result: SimResult, scenario: Scenario, ax: plt.Axes, b: int = 0
     tr = result.trajectory
     k = _rows(result, b)
     ax.plot(tr.t[k], np.degrees(tr.rover[b, k, 2]), "k-", label=r"heading $\psi$")
-    ax.step(tr.t[k], np.degrees(tr.tau[b, k]), where="post", color="tab:blue", lw=0.8,
-            label=r"command $\tau$")
+    ax.step(
+        tr.t[k],
+        np.degrees(tr.tau[b, k]),
+        where="post",
+        color="tab:blue",
+        lw=0.8,
+        label=r"command $\tau$",
+    )
     avoid = tr.mode[b, k] == 1
     if avoid.any():
-        ax.fill_between(tr.t[k], 0, 1, where=avoid, step="post", transform=ax.get_xaxis_transform(),
-                        color="orange", alpha=0.2, label="avoidance mode")
+        ax.fill_between(
+            tr.t[k],
+            0,
+            1,
+            where=avoid,
+            step="post",
+            transform=ax.get_xaxis_transform(),
+            color="orange",
+            alpha=0.2,
+            label="avoidance mode",
+        )
     ax.set_xlabel("t (s)")
     ax.set_ylabel("angle (deg)")
     ax.set_title("Heading and command")
@@ -99,7 +131,9 @@ def plot_heading(result: SimResult, scenario: Scenario, ax: plt.Axes, b: int = 0
     ax.grid(alpha=0.3)
 
 
-def write_run_figures(result: SimResult, scenario: Scenario, out: Path, title: str = "") -> list[Path]:
+def write_run_figures(
+    result: SimResult, scenario: Scenario, out: Path, title: str = ""
+) -> list[Path]:
     """Write ``fig4_paths.png``, ``fig5_distances.png``, ``fig6_heading.png`` into ``out``."""
     paths = []
     for name, fn, size in (

@@ -1,0 +1,202 @@
+"""``avo-verify bench``: per-step costs measured in one run, printed with their references.
+
+Every figure is measured here, now, on this machine, next to the reference it is compared
+with, and reported as a ratio: no target is asserted in a unit test.
+
+Measured (issue "foundation"):
+
+- ``avo_batched_us_per_episode_step``: wall time of a whole simulated step (sensing, the
+  batched AVO controller, the exact rover step, the continuous separation and the metrics)
+  divided by the episodes in the batch, at ``B = 4096``, ``M = 3`` on the paper scenario;
+- ``orca_pyrvo_us_per_step``: RVO2 through ``pyrvo`` for the same four bodies, per step, doing
+  what a controller adapter must each step (place the three obstacles and their velocities,
+  set the rover's preferred velocity, ``do_step``, read the rover's new velocity);
+  ``orca_pyrvo_do_step_us`` is ``do_step`` alone;
+- the ratio of the two, and how the AVO cost per episode-step grows with ``B`` and with ``M``.
+
+Timings are the best of several repetitions (the least-disturbed run), in microseconds.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from .adaptive_vo import AdaptiveVO
+from .scenario import Obstacle, Scenario, resolve_scenario
+from .simulator import Batch, simulate
+
+__all__ = ["ring_scenario", "run_bench", "time_avo_batched", "time_orca_pyrvo"]
+
+
+def _best(fn: Callable[[], float], repeats: int) -> float:
+    return min(fn() for _ in range(repeats))
+
+
+def ring_scenario(m: int, base: Scenario | None = None, seed: int = 0) -> Scenario:
+    """The paper rover with ``m`` obstacles on a 22 m ring around (30, 0) heading inwards.
+
+    Headings get a seeded random offset of up to 20 deg so that the encounters differ.
+    """
+    base = base or resolve_scenario("paper")
+    rng = np.random.default_rng(seed)
+    angles = np.linspace(0.0, 2.0 * np.pi, m, endpoint=False) + 0.1
+    obs = []
+    for a in angles:
+        x, y = 30.0 + 22.0 * math.cos(a), 22.0 * math.sin(a)  # >= 8 m from the rover's start
+        heading = math.degrees(a + math.pi) + rng.uniform(-20.0, 20.0)
+        obs.append(Obstacle(position=(x, y), heading_deg=heading, speed=0.0278, radius=1.0))
+    return base.with_obstacles(tuple(obs))
+
+
+def time_avo_batched(scenario: Scenario, n_episodes: int, n_steps: int, repeats: int = 3) -> float:
+    """Microseconds per simulated episode-step of the batched AVO (best of ``repeats``)."""
+    batch = Batch.repeat(scenario, n_episodes)
+    batch = replace(batch, n_steps=np.full(n_episodes, n_steps, dtype=np.int64))
+
+    def once() -> float:
+        t0 = time.perf_counter()
+        res = simulate(batch, AdaptiveVO())
+        elapsed = time.perf_counter() - t0
+        return elapsed / float(res.metrics["steps"].sum()) * 1e6
+
+    return _best(once, repeats)
+
+
+def time_orca_pyrvo(scenario: Scenario, n_steps: int, repeats: int = 3) -> tuple[float, float]:
+    """``(us per adapter step, us per do_step)`` of RVO2 through pyrvo for the scenario's bodies."""
+    import pyrvo
+
+    r = scenario.rover
+    states = scenario.obstacle_states()
+
+    def build() -> Any:
+        sim = pyrvo.RVOSimulator(
+            scenario.sim.dt, 60.0, 10, 240.0, 10.0, r.radius, r.speed, pyrvo.Vector2(0.0, 0.0)
+        )
+        sim.add_agent(tuple(r.position))
+        for o, s in zip(scenario.obstacles, states, strict=True):
+            i = sim.add_agent(tuple(s[:2]))
+            sim.set_agent_radius(i, o.radius + scenario.safety.min_separation - r.radius)
+            sim.set_agent_max_speed(i, max(o.speed, 1e-9))
+        return sim
+
+    def adapter_steps() -> float:
+        sim = build()
+        pos = states[:, :2].copy()
+        vel = states[:, 2:4]
+        gx, gy = scenario.goal.position
+        t0 = time.perf_counter()
+        for _ in range(n_steps):
+            pos += vel * scenario.sim.dt
+            for i in range(len(states)):
+                sim.set_agent_position(i + 1, (pos[i, 0], pos[i, 1]))
+                sim.set_agent_velocity(i + 1, (vel[i, 0], vel[i, 1]))
+                sim.set_agent_pref_velocity(i + 1, (vel[i, 0], vel[i, 1]))
+            px, py = sim.get_agent_position(0).to_tuple()
+            d = math.hypot(gx - px, gy - py) or 1.0
+            sim.set_agent_pref_velocity(0, (r.speed * (gx - px) / d, r.speed * (gy - py) / d))
+            sim.do_step()
+            vx, vy = sim.get_agent_velocity(0).to_tuple()
+            math.atan2(vy, vx)
+        return (time.perf_counter() - t0) / n_steps * 1e6
+
+    def do_steps() -> float:
+        sim = build()
+        t0 = time.perf_counter()
+        for _ in range(n_steps):
+            sim.do_step()
+        return (time.perf_counter() - t0) / n_steps * 1e6
+
+    return _best(adapter_steps, repeats), _best(do_steps, repeats)
+
+
+def _fit_linear(xs: list[float], ys: list[float]) -> dict[str, float]:
+    slope, intercept = np.polyfit(np.asarray(xs, float), np.asarray(ys, float), 1)
+    pred = slope * np.asarray(xs) + intercept
+    ss_res = float(((np.asarray(ys) - pred) ** 2).sum())
+    ss_tot = float(((np.asarray(ys) - np.mean(ys)) ** 2).sum()) or 1.0
+    return {"slope": float(slope), "intercept": float(intercept), "r2": 1.0 - ss_res / ss_tot}
+
+
+def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[str, Any]:
+    """Run the benchmarks, print the figures and ratios, optionally write them as JSON."""
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console()
+    paper = resolve_scenario("paper")
+    steps = 150 if quick else 400
+    repeats = 2 if quick else 3
+    out: dict[str, Any] = {
+        "avo_verify_version": __version__,
+        "quick": quick,
+        "machine": {
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+            "processor": platform.machine(),
+        },
+        "steps_per_measurement": steps,
+    }
+    console.print(f"[bold]avo-verify bench[/bold] ({'quick' if quick else 'full'}), paper scenario")
+    avo = time_avo_batched(paper, 4096, steps, repeats)
+    orca, orca_step = time_orca_pyrvo(paper, 20 * steps, repeats)
+    out["avo_batched_us_per_episode_step"] = avo
+    out["orca_pyrvo_us_per_step"] = orca
+    out["orca_pyrvo_do_step_us"] = orca_step
+    out["avo_vs_orca_speedup"] = orca / avo
+    out["avo_vs_orca_do_step_speedup"] = orca_step / avo
+
+    sizes = [64, 256, 1024, 4096] if quick else [64, 256, 1024, 4096, 16384]
+    by_b = {b: time_avo_batched(paper, b, steps, repeats) for b in sizes}
+    out["avo_us_per_episode_step_by_B"] = {str(b): v for b, v in by_b.items()}
+    ms = [1, 3, 8, 16, 32, 64] if not quick else [1, 3, 16, 64]
+    b_m = 1024
+    by_m = {m: time_avo_batched(ring_scenario(m, paper), b_m, steps, repeats) for m in ms}
+    out["avo_us_per_episode_step_by_M"] = {str(m): v for m, v in by_m.items()}
+    out["avo_by_M_batch"] = b_m
+    out["avo_by_M_linear_fit"] = _fit_linear(list(by_m), list(by_m.values()))
+
+    t = Table(title=f"Per-step cost (us), best of {repeats}")
+    t.add_column("measurement")
+    t.add_column("us", justify="right")
+    t.add_row("AVO batched, per episode-step (B=4096, M=3)", f"{avo:.3f}")
+    t.add_row("ORCA pyrvo, per step incl. adapter (4 bodies)", f"{orca:.3f}")
+    t.add_row("ORCA pyrvo, do_step alone", f"{orca_step:.3f}")
+    console.print(t)
+    console.print(
+        f"AVO per rover-step is [bold]{orca / avo:.1f}x[/bold] cheaper than ORCA with its adapter "
+        f"and {orca_step / avo:.1f}x cheaper than do_step alone (target >= 10x)."
+    )
+    tb = Table(title="AVO cost vs batch size B (M = 3)")
+    tb.add_column("B", justify="right")
+    tb.add_column("us / episode-step", justify="right")
+    tb.add_column("ms / batched step", justify="right")
+    for b, v in by_b.items():
+        tb.add_row(str(b), f"{v:.3f}", f"{v * b / 1000:.3f}")
+    console.print(tb)
+    tm = Table(title=f"AVO cost vs obstacles M (B = {b_m})")
+    tm.add_column("M", justify="right")
+    tm.add_column("us / episode-step", justify="right")
+    tm.add_column("us / episode-step / obstacle", justify="right")
+    for m, v in by_m.items():
+        tm.add_row(str(m), f"{v:.3f}", f"{v / m:.3f}")
+    console.print(tm)
+    fit = out["avo_by_M_linear_fit"]
+    console.print(
+        f"linear fit in M: {fit['slope']:.4f} us per obstacle + {fit['intercept']:.3f} us, "
+        f"R^2 = {fit['r2']:.4f}"
+    )
+    if json_path:
+        Path(json_path).write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")
+        console.print(f"wrote {json_path}")
+    return out
