@@ -46,7 +46,7 @@ import numpy as np
 from ._jit import inlined_kernel, kernel
 from .controller import MODE_TARGET, ControlOutput, Observation
 from .geometry import cpa_xy
-from .guidance import HeadingLaw
+from .guidance import HeadingLaw, los_angle
 from .risk import RiskParams, index_scalar
 
 __all__ = [
@@ -103,8 +103,10 @@ class AdaptiveVOParams:
         the obstacles found by rules (1), (3), (4) (paper, literal).
     rule4 : {"predicted", "current"}
         Rule (4): obstacle ``l``'s position at ``TCPA_d`` against the rover's position
-        *predicted* at ``TCPA_d`` along its current velocity (default), or against its
-        *current* position (paper, literal).
+        *predicted* at ``TCPA_d`` along the assessed velocity (default), or against its
+        *current* position (paper, literal). Under ``rule3="dcpa"`` the predicted reading adds
+        no obstacle (being within ``d_safe`` at a future time implies ``DCPA < d_safe``); it
+        matters with the literal rule 3.
     cone_angle : {"tangent", "atan2"}
         Half-angle of the avoidance cone: ``asin(min(1, R / d_s))``, the tangent to the circle
         (default: the edge actually clears the circle), or ``atan2(R, d_s)`` as eq. (9) writes
@@ -518,7 +520,7 @@ def _decide_batch(
         px, py, psi = rover[b, 0], rover[b, 1], rover[b, 2]
         gx, gy = goal[b, 0] - px, goal[b, 1] - py
         d_goal = math.hypot(gx, gy)
-        psi_los = math.atan2(gy, gx)
+        psi_los = los_angle(px, py, goal[b, 0], goal[b, 1])
         ex, ey = (gx / d_goal, gy / d_goal) if d_goal > 0.0 else (1.0, 0.0)
         h = psi_los if assess == 0 else psi
         vx, vy = speed[b] * math.cos(h), speed[b] * math.sin(h)

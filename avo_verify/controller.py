@@ -26,10 +26,16 @@ __all__ = [
     "MODE_TARGET",
     "ControlOutput",
     "Controller",
+    "ControllerError",
     "EpisodeObservation",
     "Observation",
     "PerEpisode",
 ]
+
+
+class ControllerError(RuntimeError):
+    """A controller returned something unusable (wrong shape, NaN) or raised."""
+
 
 MODE_TARGET = 0
 """Mode code: target reaching (LOS law)."""
@@ -227,7 +233,17 @@ class PerEpisode:
     def act(self, obs: Observation) -> ControlOutput:
         tau = np.array(obs.rover[:, 2], dtype=float, copy=True)
         for b in np.flatnonzero(obs.active):
-            tau[b] = self._policies[b](obs.episode(int(b)))
+            value = self._policies[b](obs.episode(int(b)))
+            arr = np.asarray(value)
+            if arr.shape != () or not np.issubdtype(arr.dtype, np.number):
+                raise ControllerError(
+                    f"controller {self.name!r} returned {value!r} (expected one float, tau in rad)"
+                )
+            if not np.isfinite(arr):
+                raise ControllerError(
+                    f"controller {self.name!r} returned a non-finite tau {value!r}"
+                )
+            tau[b] = float(arr)
         return ControlOutput(tau=tau, mode=np.zeros(obs.n_episodes, dtype=np.int8))
 
     def describe(self) -> dict[str, Any]:

@@ -10,18 +10,33 @@ to the branch nearest the current (unwrapped, real-valued) heading.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
+from ._jit import kernel
 from .controller import MODE_TARGET, ControlOutput, Observation
 from .geometry import unwrap_near, wrap_angle
 
 __all__ = ["HeadingLaw", "StraightLine", "los_heading"]
 
 
+@kernel
+def los_angle(x: float, y: float, gx: float, gy: float) -> float:
+    """Scalar LOS angle of eq. (6) (rad); the kernels and :func:`los_heading` share it, so
+    every controller sees bit-identical LOS headings."""
+    return math.atan2(gy - y, gx - x)
+
+
+@kernel
+def _los_flat(rover: np.ndarray, goal: np.ndarray, out: np.ndarray) -> None:
+    for i in range(out.shape[0]):
+        out[i] = los_angle(rover[i, 0], rover[i, 1], goal[i, 0], goal[i, 1])
+
+
 def los_heading(rover: np.ndarray, goal: np.ndarray) -> np.ndarray:
-    """The LOS angle of eq. (6), ``atan2(y_t - y, x_t - x)`` (rad, in (-pi, pi]).
+    """The LOS angle of eq. (6), ``atan2(y_t - y, x_t - x)`` (rad, in [-pi, pi]).
 
     Parameters
     ----------
@@ -30,7 +45,15 @@ def los_heading(rover: np.ndarray, goal: np.ndarray) -> np.ndarray:
     goal : ndarray, shape (..., 2)
         Waypoints (m).
     """
-    return np.arctan2(goal[..., 1] - rover[..., 1], goal[..., 0] - rover[..., 0])
+    rover = np.asarray(rover, dtype=float)
+    lead = rover.shape[:-1]
+    r = np.ascontiguousarray(rover[..., :2].reshape(-1, 2))
+    g = np.ascontiguousarray(
+        np.broadcast_to(np.asarray(goal, dtype=float), (*lead, 2)).reshape(-1, 2)
+    )
+    out = np.empty(r.shape[0])
+    _los_flat(r, g, out)
+    return out.reshape(lead)
 
 
 class HeadingLaw:

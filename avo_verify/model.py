@@ -18,10 +18,10 @@ first moves at the bound, linearly, until ``|psi - tau| = omega_max / c`` (at
 pieces are exact. The position is the integral of ``v (cos psi(s), sin psi(s))`` over that
 exact heading profile: in closed form on the saturated piece (a circular arc), and with
 Gauss-Legendre quadrature (:data:`GAUSS_NODES` nodes per panel, a panel per time constant
-``1/c``) on the exponential piece, whose integrand is smooth, so the kink at ``t1`` costs no
-accuracy. :func:`rover_step_xy` is the scalar core, compiled with numba, that every batched
-call uses. The tests check it against an RK4 reference with fine substeps (agreement to
-~1e-9 m per step).
+``1/c`` and per half radian of turn) on the exponential piece, whose integrand is smooth, so
+the kink at ``t1`` costs no accuracy. :func:`rover_step_xy` is the scalar core, compiled with
+numba, that every batched call uses. The tests check it against an RK4 reference with fine
+substeps (agreement to 1e-8 m per step).
 
 Obstacles (paper eq. 2) move at constant speed and heading: their step is exact.
 """
@@ -106,7 +106,7 @@ def rover_step_xy(
     Scalar core of :func:`step_rover` (units there). The saturated piece ``[0, t1]`` has a
     linear heading and its arc is integrated in closed form; the exponential piece
     ``[t1, dt]`` by Gauss-Legendre quadrature on panels that each span at most one time
-    constant ``1/c`` (one panel for the paper's rover).
+    constant ``1/c`` and half a radian of turn (one panel for the paper's rover).
     """
     e0 = psi0 - tau
     sign = 1.0 if e0 > 0.0 else (-1.0 if e0 < 0.0 else 0.0)
@@ -124,7 +124,9 @@ def rover_step_xy(
         e1 = e0
     rest = dt - t1
     if rest > 0.0:
-        panels = 1 + int(c * rest)
+        # a panel spans at most one time constant and half a radian of turn
+        turn = abs(e1) * (-math.expm1(-c * rest))
+        panels = 1 + int(max(c * rest, 2.0 * turn))
         h = rest / panels
         for j in range(panels):
             for k in range(GAUSS_NODES):

@@ -228,16 +228,18 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<memory>") -> Scenari
             raise ScenarioError(
                 source, k, f"unknown key (allowed: {', '.join(sorted(_TOP_LEVEL))})"
             )
-    for t in _REQUIRED_TABLES:
-        if t not in data:
-            raise ScenarioError(source, f"[{t}]", "missing required table")
     for k in ("name", "description"):
         if k in data and not isinstance(data[k], str):
             raise ScenarioError(source, k, f"expected a string, got {type(data[k]).__name__}")
-    rover = Rover(**_table(data["rover"], "rover", source, "rover"))
-    goal = Goal(**_table(data["goal"], "goal", source, "goal"))
-    safety = Safety(**_table(data["safety"], "safety", source, "safety"))
-    sim = SimSettings(**_table(data["sim"], "sim", source, "sim"))
+    tables: dict[str, dict[str, Any]] = {}
+    for t in _REQUIRED_TABLES:  # in file order, so the first problem is the one reported
+        if t not in data:
+            raise ScenarioError(source, f"[{t}]", "missing required table")
+        tables[t] = _table(data[t], t, source, t)
+    rover = Rover(**tables["rover"])
+    goal = Goal(**tables["goal"])
+    safety = Safety(**tables["safety"])
+    sim = SimSettings(**tables["sim"])
     raw_obs = data.get("obstacles", [])
     if not isinstance(raw_obs, list):
         raise ScenarioError(source, "obstacles", "expected an array of tables ([[obstacles]])")

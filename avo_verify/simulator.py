@@ -26,11 +26,17 @@ radii), ``violated`` (closer than the safety distance), ``reached_goal``, ``time
 not reached), ``mode_switches``, ``max_turn_rate`` (rad/s), ``control_effort`` (integral of
 ``psi'^2``, rad^2/s), ``steps``, ``goal_distance_min`` (m, continuous), and the diagnostic
 counts ``solver_failures``, ``fallback_steps``, ``slack_steps``.
+
+Wall-clock metrics end in ``_wall``: ``step_compute_us_median_wall`` and
+``step_compute_us_p99_wall`` are the median and 99th percentile, over the steps an episode
+ran, of the controller's ``act`` time for that step divided by the number of active episodes
+(for a batch of one, exactly the per-step compute time).
 """
 
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -38,13 +44,14 @@ from typing import Any, Protocol
 import numpy as np
 
 from ._jit import kernel
-from .controller import Controller, ControlOutput, Observation
+from .controller import Controller, ControllerError, ControlOutput, Observation
 from .geometry import segment_closest_xy
 from .model import rover_step_xy
 from .scenario import Scenario
 
 __all__ = [
     "METRIC_NAMES",
+    "WALL_METRIC_NAMES",
     "Batch",
     "ControllerError",
     "PerfectSensor",
@@ -73,10 +80,10 @@ METRIC_NAMES: tuple[str, ...] = (
     "fallback_steps",
     "slack_steps",
 )
+"""Deterministic per-episode metrics: the same seed gives the same values everywhere."""
 
-
-class ControllerError(RuntimeError):
-    """A controller returned something unusable (wrong shape, NaN) or raised."""
+WALL_METRIC_NAMES: tuple[str, ...] = ("step_compute_us_median_wall", "step_compute_us_p99_wall")
+"""Wall-clock metrics (machine-dependent): the controller's compute time per step, in us."""
 
 
 @dataclass(frozen=True)
@@ -138,10 +145,12 @@ class Batch:
             rover_radius=np.array([s.rover.radius for s in scenarios]),
             goal=np.array([s.goal.position for s in scenarios], dtype=float),
             goal_radius=np.array([s.goal.radius for s in scenarios]),
-            obstacles0=np.stack([s.obstacle_states() for s in scenarios]).reshape(-1, m, 4),
+            obstacles0=np.stack([s.obstacle_states() for s in scenarios]).reshape(
+                len(scenarios), m, 4
+            ),
             obstacle_radii=np.array(
                 [[o.radius for o in s.obstacles] for s in scenarios], dtype=float
-            ).reshape(-1, m),
+            ).reshape(len(scenarios), m),
             safety_distance=np.array([s.safety.min_separation for s in scenarios]),
             n_steps=np.array([s.sim.n_steps for s in scenarios], dtype=np.int64),
             dt=dts.pop(),
@@ -234,7 +243,7 @@ class SimResult:
     def episode_metrics(self, b: int) -> dict[str, Any]:
         """Metrics of episode ``b`` as JSON-ready Python values (NaN becomes None)."""
         out: dict[str, Any] = {}
-        for k in METRIC_NAMES:
+        for k in METRIC_NAMES + WALL_METRIC_NAMES:
             v = self.metrics[k][b]
             if isinstance(v, np.bool_ | bool):
                 out[k] = bool(v)
@@ -341,6 +350,16 @@ def _advance(
         state[b, 0], state[b, 1], state[b, 2] = x1, y1, p1
 
 
+def _compute_time_metrics(step_us: np.ndarray, steps: np.ndarray) -> dict[str, np.ndarray]:
+    """Per-episode median and p99 of the per-step compute time (us) over its own steps."""
+    med = np.full(steps.shape, np.nan)
+    p99 = np.full(steps.shape, np.nan)
+    for n in np.unique(steps[steps > 0]):
+        lo, hi = np.percentile(step_us[:n], [50.0, 99.0])
+        med[steps == n], p99[steps == n] = lo, hi
+    return {"step_compute_us_median_wall": med, "step_compute_us_p99_wall": p99}
+
+
 def simulate(
     batch: Batch | Scenario,
     controller: Controller,
@@ -424,6 +443,7 @@ def simulate(
     }
 
     n_max = int(batch.n_steps.max())
+    step_us: list[float] = []
     k = 0
     for k in range(n_max):
         if not active.any():
@@ -440,12 +460,14 @@ def simulate(
             active=_readonly(active),
             **ro,
         )
+        t_act = time.perf_counter()
         try:
             out = controller.act(obs)
         except ControllerError:
             raise
         except Exception as exc:
             raise ControllerError(f"controller {name!r} raised at t = {t:g} s: {exc!r}") from exc
+        step_us.append((time.perf_counter() - t_act) * 1e6 / max(int(active.sum()), 1))
         tau = _check_output(out, B, active, name)
         tau = np.where(active, tau, state[:, 2])
         mode = np.ascontiguousarray(out.mode, dtype=np.int8)
@@ -541,5 +563,6 @@ def simulate(
         "fallback_steps": counts["fallback"],
         "slack_steps": counts["slack_used"],
         "per_obstacle_min_separation": per_obs_min,
+        **_compute_time_metrics(np.asarray(step_us), steps),
     }
     return SimResult(metrics=metrics, trajectory=trajectory, batch=batch, info={"last_step": k})
