@@ -1,0 +1,455 @@
+"""Batched constant-velocity Kalman tracking of obstacles.
+
+The state of every track is ``(x, y, vx, vy)`` in metres and metres per second; the
+measurement is the position ``(x, y)`` in metres.  The motion model is the discrete
+white-noise-acceleration constant-velocity model (Bar-Shalom, *Estimation with
+Applications to Tracking and Navigation*, 2001, sec. 6.3.2)::
+
+    F = [[1, 0, dt, 0 ],        H = [[1, 0, 0, 0],
+         [0, 1, 0,  dt],             [0, 1, 0, 0]]
+         [0, 0, 1,  0 ],
+         [0, 0, 0,  1 ]]
+
+with, per axis, ``q = accel_sigma**2 * [[dt**4/4, dt**3/2], [dt**3/2, dt**2]]`` (the
+same matrix as ``filterpy.common.Q_discrete_white_noise(dim=2, dt=dt, var=accel_sigma**2)``)
+and ``R = meas_sigma**2 * I2``.
+
+Why this is hand-written instead of using filterpy
+-------------------------------------------------
+``filterpy.kalman.KalmanFilter`` is one Python object per filter, stepped by Python
+calls.  The simulator runs a bank of ``B x M`` trackers (episodes x obstacles, e.g.
+4096 x 3) once per control step, which through filterpy would be ~12 000 Python-level
+predict/update calls per step.  Here the same equations are written once, as array
+operations over arbitrary leading dimensions (``matmul`` over stacked 4x4 matrices and
+the closed-form inverse of the 2x2 innovation covariance), so a step of the whole bank
+is a handful of vectorised numpy calls.  filterpy remains the reference: the test-suite
+checks that :func:`filter_tracks` equals a loop over ``filterpy`` filters to round-off,
+including the Joseph-form covariance update that ``KalmanFilter.update`` uses.
+
+:func:`filter_tracks` (offline, whole sequences) and :class:`TrackBank` (online, one step
+at a time) share one implementation of the predict and update equations
+(:func:`_predict`, :func:`_update`, :func:`_step`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+__all__ = [
+    "TrackBank",
+    "filter_tracks",
+    "measurement_noise",
+    "process_noise",
+    "transition_matrix",
+]
+
+_EYE4 = np.eye(4)
+
+
+# ---------------------------------------------------------------------------------------
+# Model matrices
+# ---------------------------------------------------------------------------------------
+
+
+def _check_dt(dt: float) -> float:
+    dt = float(dt)
+    if not np.isfinite(dt) or dt <= 0.0:
+        raise ValueError(f"dt must be a finite positive number of seconds, got {dt!r}")
+    return dt
+
+
+def _check_sigma(name: str, sigma: ArrayLike) -> np.ndarray:
+    s = np.asarray(sigma, dtype=float)
+    if not np.all(np.isfinite(s)) or np.any(s < 0.0):
+        raise ValueError(f"{name} must be finite and non-negative")
+    return s
+
+
+def transition_matrix(dt: float) -> np.ndarray:
+    """Constant-velocity state transition matrix for the ``(x, y, vx, vy)`` state.
+
+    Parameters
+    ----------
+    dt : float
+        Time step (s), > 0.
+
+    Returns
+    -------
+    numpy.ndarray, shape (4, 4)
+        ``F`` such that ``x[k+1] = F @ x[k]`` (positions in m, velocities in m/s).
+    """
+    dt = _check_dt(dt)
+    F = np.eye(4)
+    F[0, 2] = dt
+    F[1, 3] = dt
+    return F
+
+
+def process_noise(dt: float, accel_sigma: ArrayLike) -> np.ndarray:
+    """Discrete white-noise-acceleration process noise for the ``(x, y, vx, vy)`` state.
+
+    Per axis this is ``accel_sigma**2 * [[dt**4/4, dt**3/2], [dt**3/2, dt**2]]``, i.e.
+    ``filterpy.common.Q_discrete_white_noise(dim=2, dt=dt, var=accel_sigma**2)``, with
+    the two axes' (position, velocity) blocks interleaved for the state order
+    ``(x, y, vx, vy)``; the two axes are uncorrelated.
+
+    Parameters
+    ----------
+    dt : float
+        Time step (s), > 0.
+    accel_sigma : float or array_like
+        Standard deviation of the white acceleration noise (m/s^2), >= 0.  An array
+        gives one matrix per element.
+
+    Returns
+    -------
+    numpy.ndarray, shape ``np.shape(accel_sigma) + (4, 4)``
+        Process noise covariance ``Q`` (units m^2, m^2/s, m^2/s^2 by block).
+    """
+    dt = _check_dt(dt)
+    var = _check_sigma("accel_sigma", accel_sigma) ** 2
+    q_pp = 0.25 * dt**4 * var
+    q_pv = 0.5 * dt**3 * var
+    q_vv = dt**2 * var
+    Q = np.zeros((*var.shape, 4, 4))
+    for p, v in ((0, 2), (1, 3)):
+        Q[..., p, p] = q_pp
+        Q[..., p, v] = q_pv
+        Q[..., v, p] = q_pv
+        Q[..., v, v] = q_vv
+    return Q
+
+
+def measurement_noise(meas_sigma: ArrayLike) -> np.ndarray:
+    """Isotropic position measurement noise covariance.
+
+    Parameters
+    ----------
+    meas_sigma : float or array_like
+        Standard deviation of each position coordinate's measurement error (m), >= 0.
+
+    Returns
+    -------
+    numpy.ndarray, shape ``np.shape(meas_sigma) + (2, 2)``
+        ``R = meas_sigma**2 * I2`` (m^2).
+    """
+    var = _check_sigma("meas_sigma", meas_sigma) ** 2
+    return var[..., None, None] * np.eye(2)
+
+
+# ---------------------------------------------------------------------------------------
+# The one implementation of the Kalman equations (leading dimensions are batch dims)
+# ---------------------------------------------------------------------------------------
+
+
+def _mT(a: np.ndarray) -> np.ndarray:
+    """Transpose of the last two axes."""
+    return np.swapaxes(a, -1, -2)
+
+
+def _rmatmul(A: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """``A @ M`` for stacked ``A`` of shape (..., n, 4) and one (4, k) matrix ``M``.
+
+    Done as a single GEMM over the flattened leading dimensions, which is much faster
+    than numpy's broadcast ``matmul`` of a stack against a single small matrix.
+    """
+    A = np.ascontiguousarray(A)
+    return (A.reshape(-1, A.shape[-1]) @ M).reshape(*A.shape[:-1], M.shape[-1])
+
+
+def _predict(
+    x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Kalman predict ``x = F x``, ``P = F P F^T + Q`` over leading dimensions.
+
+    ``x`` is ``(..., 4)``, ``P`` is ``(..., 4, 4)``, ``F`` is ``(4, 4)`` and ``Q`` is
+    broadcastable to ``P``.  Returns new (C-contiguous) arrays; ``F P`` is formed first,
+    as in ``filterpy.kalman.KalmanFilter.predict``.
+    """
+    x_new = _rmatmul(x, F.T)
+    FP = _mT(_rmatmul(_mT(P), F.T))  # (P^T F^T)^T = F P
+    P_new = _rmatmul(FP, F.T) + Q
+    return x_new, np.ascontiguousarray(P_new)
+
+
+def _update(
+    x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, mask: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Kalman position update with the Joseph-form covariance, where ``mask`` is true.
+
+    Parameters
+    ----------
+    x : numpy.ndarray, shape (..., 4)
+        Prior means.
+    P : numpy.ndarray, shape (..., 4, 4)
+        Prior covariances.
+    z : numpy.ndarray, shape broadcastable to (..., 2)
+        Position measurements (m); ignored (may be NaN) where ``mask`` is false.
+    R : numpy.ndarray, shape broadcastable to (..., 2, 2)
+        Measurement noise covariances (m^2).
+    mask : numpy.ndarray of bool, shape broadcastable to (...)
+        Where to apply the update; elsewhere the prior is returned unchanged.
+
+    Notes
+    -----
+    Same equations as ``filterpy.kalman.KalmanFilter.update``: ``y = z - H x``,
+    ``S = H P H^T + R``, ``K = P H^T S^-1``, ``x += K y`` and
+    ``P = (I - K H) P (I - K H)^T + K R K^T``.  With ``H`` selecting the positions,
+    ``P H^T`` is ``P[..., :, :2]`` and ``H P H^T`` is ``P[..., :2, :2]``; ``S^-1`` is the
+    closed-form 2x2 inverse.
+    """
+    mask = np.asarray(mask, dtype=bool)
+    m1 = mask[..., None]
+    # Masked-out rows get a zero residual and a unit determinant so that no NaN/inf
+    # (e.g. from a NaN measurement or an uninitialised zero covariance) is computed.
+    z = np.where(m1, z, x[..., :2])
+    y = z - x[..., :2]
+    PHT = np.ascontiguousarray(P[..., :, :2])  # P H^T, (..., 4, 2)
+    S = P[..., :2, :2] + R  # H P H^T + R, (..., 2, 2)
+    a, b = S[..., 0, 0], S[..., 0, 1]
+    c, d = S[..., 1, 0], S[..., 1, 1]
+    det = np.where(mask, a * d - b * c, 1.0)
+    SI = np.empty(S.shape)  # closed-form S^-1
+    SI[..., 0, 0] = d
+    SI[..., 0, 1] = -b
+    SI[..., 1, 0] = -c
+    SI[..., 1, 1] = a
+    SI /= det[..., None, None]
+    K = PHT @ SI  # (..., 4, 2)
+    x_new = x + np.einsum("...ij,...j->...i", K, y)
+    # Joseph form P = (I - K H) P (I - K H)^T + K R K^T, as in filterpy.
+    I_KH = np.zeros((*K.shape[:-2], 4, 4))
+    I_KH[..., :, :2] = -K
+    I_KH += _EYE4
+    P_new = (I_KH @ P) @ np.ascontiguousarray(_mT(I_KH))
+    KR = _rmatmul(K, R) if R.ndim == 2 else K @ R
+    P_new += KR @ np.ascontiguousarray(_mT(K))
+    return np.where(m1, x_new, x), np.where(m1[..., None], P_new, P)
+
+
+def _step(
+    x: np.ndarray,
+    P: np.ndarray,
+    z: np.ndarray,
+    F: np.ndarray,
+    Q: np.ndarray,
+    R: np.ndarray,
+    mask: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One filter step: predict everywhere, then update where ``mask`` is true."""
+    x, P = _predict(x, P, F, Q)
+    return _update(x, P, z, R, mask)
+
+
+def _detected(z: np.ndarray) -> np.ndarray:
+    """A measurement is used only when both of its coordinates are finite."""
+    return np.isfinite(z).all(axis=-1)
+
+
+# ---------------------------------------------------------------------------------------
+# Offline filtering
+# ---------------------------------------------------------------------------------------
+
+
+def filter_tracks(
+    z: ArrayLike,
+    dt: float,
+    *,
+    meas_sigma: ArrayLike,
+    accel_sigma: ArrayLike,
+    x0: ArrayLike,
+    P0: ArrayLike,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Run constant-velocity Kalman filters over whole measurement sequences.
+
+    Every step ``k`` first predicts (``x = F x``, ``P = F P F^T + Q``) and then, if
+    ``z[..., k, :]`` is finite, updates with that position measurement (Joseph form, as
+    ``filterpy.kalman.KalmanFilter.update``); otherwise it coasts on the prediction.
+    The result equals stepping one ``filterpy.kalman.KalmanFilter`` per track with the
+    same ``F, H, Q, R, x, P`` and calling ``predict()`` then ``update(z)`` /
+    ``update(None)``, to floating-point round-off.
+
+    Parameters
+    ----------
+    z : array_like, shape (..., T, 2)
+        Measured positions (m); NaN (in either coordinate) where nothing was detected.
+    dt : float
+        Time step between measurements (s), > 0.
+    meas_sigma : float or array_like
+        Standard deviation of each position coordinate's measurement error (m), >= 0.
+        An array must broadcast against the leading (track) dimensions ``...``.
+    accel_sigma : float or array_like
+        Standard deviation of the white acceleration noise (m/s^2), >= 0; scalar or
+        broadcastable to the leading dimensions.
+    x0 : array_like, shape (..., 4) or (4,)
+        Prior mean ``(x, y, vx, vy)`` (m, m/s) *before* the first step.
+    P0 : array_like, shape (..., 4, 4) or (4, 4)
+        Prior covariance before the first step (SI units squared).
+
+    Returns
+    -------
+    means : numpy.ndarray, shape (..., T, 4)
+        Posterior means after each step (m, m/s).
+    covs : numpy.ndarray, shape (..., T, 4, 4)
+        Posterior covariances after each step.
+
+    Raises
+    ------
+    ValueError
+        On malformed shapes or invalid ``dt`` / noise levels.
+    """
+    z = np.asarray(z, dtype=float)
+    if z.ndim < 2 or z.shape[-1] != 2:
+        raise ValueError(f"z must have shape (..., T, 2), got {z.shape}")
+    x0 = np.asarray(x0, dtype=float)
+    P0 = np.asarray(P0, dtype=float)
+    if x0.ndim < 1 or x0.shape[-1] != 4:
+        raise ValueError(f"x0 must have shape (..., 4), got {x0.shape}")
+    if P0.ndim < 2 or P0.shape[-2:] != (4, 4):
+        raise ValueError(f"P0 must have shape (..., 4, 4), got {P0.shape}")
+    F = transition_matrix(dt)
+    Q = process_noise(dt, accel_sigma)
+    R = measurement_noise(meas_sigma)
+    T = z.shape[-2]
+    batch = np.broadcast_shapes(
+        z.shape[:-2], x0.shape[:-1], P0.shape[:-2], Q.shape[:-2], R.shape[:-2]
+    )
+    x = np.broadcast_to(x0, (*batch, 4)).copy()
+    P = np.broadcast_to(P0, (*batch, 4, 4)).copy()
+    mask = _detected(z)
+    means = np.empty((*batch, T, 4))
+    covs = np.empty((*batch, T, 4, 4))
+    for k in range(T):
+        x, P = _step(x, P, z[..., k, :], F, Q, R, mask[..., k])
+        means[..., k, :] = x
+        covs[..., k, :, :] = P
+    return means, covs
+
+
+# ---------------------------------------------------------------------------------------
+# Online bank of trackers
+# ---------------------------------------------------------------------------------------
+
+
+class TrackBank:
+    """Batched online CV Kalman trackers, one per (episode, obstacle) — shape (B, M).
+
+    A track is uninitialised until its first detection.  At that detection it is set to
+    ``x = (zx, zy, 0, 0)`` and
+    ``P = diag(meas_sigma**2, meas_sigma**2, init_vel_sigma**2, init_vel_sigma**2)``
+    without a predict or update on that step.  On every later step it predicts, and
+    updates where detected (coasting on the prediction through dropouts).  The predict
+    and update equations are the ones :func:`filter_tracks` uses, so after its first
+    detection at step ``k0`` a track equals ``filter_tracks`` run on the measurements
+    from ``k0 + 1`` on, with the initial state above as the prior.
+
+    Parameters
+    ----------
+    shape : tuple of int
+        Shape of the bank, e.g. ``(B, M)`` for B episodes with M obstacles each.
+    dt : float
+        Time between calls to :meth:`step` (s), > 0.
+    meas_sigma : float or array_like
+        Position measurement noise standard deviation (m), >= 0; a scalar or an array
+        broadcastable to ``shape`` in the numpy sense (e.g. ``(B, 1)`` for per-episode
+        noise).
+    accel_sigma : float or array_like
+        White acceleration noise standard deviation (m/s^2), >= 0; scalar or
+        broadcastable to ``shape``.
+    init_vel_sigma : float
+        Prior standard deviation of each velocity component at initiation (m/s), >= 0.
+
+    Notes
+    -----
+    The bank is fully vectorised: one :meth:`step` is a fixed number of numpy calls on
+    ``(*shape, 4, 4)`` arrays regardless of the number of tracks.
+    """
+
+    def __init__(
+        self,
+        shape: tuple[int, ...],
+        dt: float,
+        *,
+        meas_sigma: ArrayLike,
+        accel_sigma: ArrayLike,
+        init_vel_sigma: float,
+    ) -> None:
+        self._shape = tuple(int(s) for s in shape)
+        if any(s < 0 for s in self._shape):
+            raise ValueError(f"shape must be non-negative, got {shape!r}")
+        self._dt = _check_dt(dt)
+        ms = np.broadcast_to(_check_sigma("meas_sigma", meas_sigma), self._shape)
+        # Raises ValueError unless accel_sigma broadcasts to the bank's shape.
+        np.broadcast_to(_check_sigma("accel_sigma", accel_sigma), self._shape)
+        ivs = float(_check_sigma("init_vel_sigma", init_vel_sigma))
+        self._F = transition_matrix(self._dt)
+        # Keep Q and R at their natural (broadcastable) shape: scalars stay (4, 4).
+        self._Q = process_noise(self._dt, np.asarray(accel_sigma, dtype=float))
+        self._R = measurement_noise(np.asarray(meas_sigma, dtype=float))
+        P_init = np.zeros((*self._shape, 4, 4))
+        P_init[..., 0, 0] = ms**2
+        P_init[..., 1, 1] = ms**2
+        P_init[..., 2, 2] = ivs**2
+        P_init[..., 3, 3] = ivs**2
+        self._P_init = P_init
+        self.reset()
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """Shape of the bank (number of tracks along each dimension)."""
+        return self._shape
+
+    @property
+    def dt(self) -> float:
+        """Time step between calls to :meth:`step` (s)."""
+        return self._dt
+
+    @property
+    def initialized(self) -> np.ndarray:
+        """Boolean array of ``shape``: which tracks have had their first detection."""
+        return self._init.copy()
+
+    def reset(self) -> None:
+        """Forget all tracks (every track becomes uninitialised)."""
+        self._x = np.zeros((*self._shape, 4))
+        self._P = np.zeros((*self._shape, 4, 4))
+        self._init = np.zeros(self._shape, dtype=bool)
+
+    def step(self, z: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Advance every track by one time step with this step's detections.
+
+        Parameters
+        ----------
+        z : array_like, shape (*shape, 2)
+            Measured obstacle positions (m); NaN (in either coordinate) where the
+            obstacle was not detected this step.
+
+        Returns
+        -------
+        mean : numpy.ndarray, shape (*shape, 4)
+            Posterior means ``(x, y, vx, vy)`` (m, m/s); NaN for uninitialised tracks.
+        cov : numpy.ndarray, shape (*shape, 4, 4)
+            Posterior covariances; NaN for uninitialised tracks.
+        initialized : numpy.ndarray of bool, shape (*shape,)
+            Which tracks have been initialised (by this or an earlier detection).
+        """
+        z = np.asarray(z, dtype=float)
+        if z.shape != (*self._shape, 2):
+            raise ValueError(f"z must have shape {(*self._shape, 2)}, got {z.shape}")
+        detected = _detected(z)
+        x, P = _step(self._x, self._P, z, self._F, self._Q, self._R, detected & self._init)
+        new = detected & ~self._init
+        if np.any(new):
+            x_born = np.zeros((*self._shape, 4))
+            x_born[..., :2] = np.where(new[..., None], z, 0.0)
+            x = np.where(new[..., None], x_born, x)
+            P = np.where(new[..., None, None], self._P_init, P)
+        self._init = self._init | new
+        # Uninitialised tracks keep an all-zero state so that nothing is propagated.
+        live = self._init
+        self._x = np.where(live[..., None], x, 0.0)
+        self._P = np.where(live[..., None, None], P, 0.0)
+        mean = np.where(live[..., None], self._x, np.nan)
+        cov = np.where(live[..., None, None], self._P, np.nan)
+        return mean, cov, live.copy()
