@@ -16,7 +16,8 @@ Under a held ``tau`` the heading has a closed form: with ``e0 = psi0 - tau``,
 first moves at the bound, linearly, until ``|psi - tau| = omega_max / c`` (at
 ``t1 = (|e0| - omega_max / c) / omega_max``) and then decays exponentially from there. Both
 pieces are exact. The position is the integral of ``v (cos psi(s), sin psi(s))`` over that
-exact heading profile: in closed form on the saturated piece (a circular arc), and with
+exact heading profile: in closed form on the saturated piece (a circular arc), in closed form
+for small heading errors (a series truncated below round-off), and otherwise with
 Gauss-Legendre quadrature (:data:`GAUSS_NODES` nodes per panel, a panel per time constant
 ``1/c`` and per half radian of turn) on the exponential piece, whose integrand is smooth, so
 the kink at ``t1`` costs no accuracy. :func:`rover_step_xy` is the scalar core, compiled with
@@ -50,6 +51,8 @@ KMH = 1.0 / 3.6
 """One km/h in m/s (the paper's speeds: 0.16 km/h = 0.0444 m/s, 0.1 km/h = 0.0278 m/s)."""
 
 GAUSS_NODES = 6
+SERIES_MAX_ERROR = 0.05
+"""Below this heading error (rad) a step is integrated by a closed-form series instead."""
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(GAUSS_NODES)
 _GL_X01 = 0.5 * (_GL_X + 1.0)  # nodes on [0, 1]
 _GL_W01 = 0.5 * _GL_W  # weights on [0, 1]
@@ -105,8 +108,11 @@ def rover_step_xy(
 
     Scalar core of :func:`step_rover` (units there). The saturated piece ``[0, t1]`` has a
     linear heading and its arc is integrated in closed form; the exponential piece
-    ``[t1, dt]`` by Gauss-Legendre quadrature on panels that each span at most one time
-    constant ``1/c`` and half a radian of turn (one panel for the paper's rover).
+    ``[t1, dt]`` in closed form too while the heading error is at most
+    :data:`SERIES_MAX_ERROR` (a Taylor series in the error, each term integrated exactly,
+    truncated below round-off: the common case of a rover tracking its heading), else by
+    Gauss-Legendre quadrature on panels that each span at most one time constant ``1/c``
+    and half a radian of turn.
     """
     e0 = psi0 - tau
     sign = 1.0 if e0 > 0.0 else (-1.0 if e0 < 0.0 else 0.0)
@@ -123,7 +129,31 @@ def rover_step_xy(
     else:
         e1 = e0
     rest = dt - t1
-    if rest > 0.0:
+    if rest > 0.0 and abs(e1) <= SERIES_MAX_ERROR:
+        # psi(s) = tau + d(s), d = e1 exp(-c s): cos(tau + d) = sum_n d^n/n! cos^(n)(tau), and
+        # each int_0^rest d(s)^n ds = e1^n (1 - q^n) / (n c) in closed form (q = exp(-c rest));
+        # ten terms reach round-off for |e1| <= 0.05 rad (the next is < 1e-17 rest)
+        ct, st = math.cos(tau), math.sin(tau)
+        em = -math.expm1(-c * rest)  # 1 - q, without cancellation
+        q = 1.0 - em
+        geo = 0.0  # 1 + q + ... + q^(n-1), so 1 - q^n = em * geo
+        qn = 1.0
+        coef = 1.0  # e1^n / n!
+        jx = rest * ct
+        jy = rest * st
+        for n in range(1, 10):
+            geo += qn
+            qn *= q
+            coef *= e1 / n
+            integral = coef * em * geo / (n * c)
+            k = n % 4  # derivatives of cos: cos, -sin, -cos, sin; of sin: sin, cos, -sin, -cos
+            dc = -st if k == 1 else (-ct if k == 2 else (st if k == 3 else ct))
+            ds = ct if k == 1 else (-st if k == 2 else (-ct if k == 3 else st))
+            jx += integral * dc
+            jy += integral * ds
+        ix += jx
+        iy += jy
+    elif rest > 0.0:
         # a panel spans at most one time constant and half a radian of turn
         turn = abs(e1) * (-math.expm1(-c * rest))
         panels = 1 + int(max(c * rest, 2.0 * turn))

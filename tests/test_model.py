@@ -108,3 +108,26 @@ def test_obstacles_move_at_constant_velocity():
     o2 = step_obstacles(o, 4.0)
     np.testing.assert_allclose(o2, [[[3.0, 1.0, 0.5, -0.25]]])
     assert o[0, 0, 0] == 1.0  # input not mutated
+
+
+@given(
+    st.floats(-4, 4),
+    st.one_of(st.floats(-0.05, 0.05), st.floats(-3, 3)),
+    st.floats(0.01, 3.0),
+    st.floats(0.05, 2.0),
+)
+def test_position_equals_adaptive_quadrature_of_the_exact_heading(psi0, err, c, dt):
+    # both integration branches (series for |e0| <= 0.05 rad, Gauss-Legendre above) against
+    # scipy's adaptive quadrature of the closed-form heading psi(s) = tau + e0 exp(-c s)
+    from scipy.integrate import quad
+
+    tau = psi0 - err
+    r = step_rover(np.array([0.0, 0.0, psi0]), tau, speed=1.0, c=c, omega_max=np.inf, dt=dt)
+
+    def psi(s):
+        return tau + err * math.exp(-c * s)
+
+    ix = quad(lambda s: math.cos(psi(s)), 0, dt, epsabs=1e-14, epsrel=1e-13)[0]
+    iy = quad(lambda s: math.sin(psi(s)), 0, dt, epsabs=1e-14, epsrel=1e-13)[0]
+    assert r.state[0] == pytest.approx(ix, abs=1e-12)
+    assert r.state[1] == pytest.approx(iy, abs=1e-12)
