@@ -153,3 +153,79 @@ def test_scenarios_and_methods_lists(capsys):
         assert name in out
     assert main(["methods"]) == 0
     assert "avo-paper" in capsys.readouterr().out
+
+
+EXAMPLES = ROOT / "examples"
+
+
+@pytest.mark.parametrize("attr", ["keep_right", "KeepRight", "BatchedKeepRight"])
+def test_example_user_controller_runs_from_the_cli(tmp_path, attr, monkeypatch):
+    monkeypatch.syspath_prepend(str(EXAMPLES))
+    code = main(
+        [
+            "run",
+            "crossing",
+            "--method",
+            f"user_controller:{attr}",
+            "--out",
+            str(tmp_path),
+            "--no-figures",
+        ]
+    )
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["reached_goal"]
+    assert code in (0, 1)
+
+
+def test_the_three_forms_of_the_example_agree(tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(str(EXAMPLES))
+    seps = []
+    for attr in ("keep_right", "KeepRight", "BatchedKeepRight"):
+        main(
+            [
+                "run",
+                "crossing",
+                "--method",
+                f"user_controller:{attr}",
+                "--out",
+                str(tmp_path / attr),
+                "--no-figures",
+            ]
+        )
+        seps.append(json.loads((tmp_path / attr / "metrics.json").read_text())["min_separation"])
+    assert seps[0] == pytest.approx(seps[1]) == pytest.approx(seps[2])
+
+
+@pytest.mark.parametrize(
+    ("body", "needle"),
+    [
+        ("def f(obs):\n    return float('nan')\n", "non-finite"),
+        ("def f(obs):\n    return [1.0, 2.0]\n", "expected one float"),
+        ("def f(obs):\n    raise RuntimeError('boom')\n", "boom"),
+        ("import no_such_dependency_xyz\ndef f(obs):\n    return 0.0\n", "cannot import"),
+    ],
+)
+def test_broken_plugins_exit_2_naming_the_plugin(tmp_path, body, needle):
+    (tmp_path / "broken_plugin.py").write_text(body)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "avo_verify.cli",
+            "run",
+            "crossing",
+            "--method",
+            "broken_plugin:f",
+            "--out",
+            str(tmp_path / "o"),
+            "--no-figures",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        check=False,
+        env={**__import__("os").environ, "PYTHONPATH": str(tmp_path)},
+    )
+    assert r.returncode == 2, r.stderr
+    assert "broken_plugin:f" in r.stderr and needle in r.stderr
+    assert "Traceback" not in r.stderr
