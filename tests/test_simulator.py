@@ -22,7 +22,13 @@ from avo_verify.scenario import (
     SimSettings,
     resolve_scenario,
 )
-from avo_verify.simulator import METRIC_NAMES, Batch, ControllerError, simulate
+from avo_verify.simulator import (
+    METRIC_NAMES,
+    WALL_METRIC_NAMES,
+    Batch,
+    ControllerError,
+    simulate,
+)
 
 
 def make(obstacles=(), *, dt=1.0, t_max=100.0, speed=1.0, goal=(50.0, 0.0), heading=0.0):
@@ -95,7 +101,9 @@ def test_metrics_have_every_contract_name():
     for k in METRIC_NAMES:
         assert r.metrics[k].shape == (1,)
     em = r.episode_metrics(0)
-    assert set(em) == set(METRIC_NAMES)
+    assert set(em) == set(METRIC_NAMES + WALL_METRIC_NAMES)
+    assert all(k.endswith("_wall") for k in WALL_METRIC_NAMES)
+    assert not any(k.endswith("_wall") for k in METRIC_NAMES)
 
 
 obstacle_st = st.builds(
