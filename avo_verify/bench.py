@@ -148,7 +148,10 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
         "steps_per_measurement": steps,
     }
     console.print(f"[bold]avo-verify bench[/bold] ({'quick' if quick else 'full'}), paper scenario")
-    avo = time_avo_batched(paper, 4096, steps, repeats)
+    time_avo_batched(paper, 64, 10, 1)  # warm-up: load the compiled kernels
+    sizes = [64, 256, 1024, 4096] if quick else [64, 256, 1024, 4096, 16384]
+    by_b = {b: time_avo_batched(paper, b, steps, repeats) for b in sizes}
+    avo = by_b[4096]
     orca, orca_step = time_orca_pyrvo(paper, 20 * steps, repeats)
     out["avo_batched_us_per_episode_step"] = avo
     out["orca_pyrvo_us_per_step"] = orca
@@ -156,8 +159,6 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
     out["avo_vs_orca_speedup"] = orca / avo
     out["avo_vs_orca_do_step_speedup"] = orca_step / avo
 
-    sizes = [64, 256, 1024, 4096] if quick else [64, 256, 1024, 4096, 16384]
-    by_b = {b: time_avo_batched(paper, b, steps, repeats) for b in sizes}
     out["avo_us_per_episode_step_by_B"] = {str(b): v for b, v in by_b.items()}
     ms = [1, 3, 8, 16, 32, 64] if not quick else [1, 3, 16, 64]
     b_m = 1024

@@ -1,0 +1,28 @@
+"""The benchmark command runs and reports its keys (figures are not asserted: no timing tests)."""
+
+from __future__ import annotations
+
+import json
+
+from avo_verify.bench import ring_scenario
+from avo_verify.cli import main
+
+
+def test_bench_quick_writes_the_documented_keys(tmp_path):
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--quick", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    for key in ("avo_batched_us_per_episode_step", "orca_pyrvo_us_per_step", "avo_vs_orca_speedup"):
+        assert data[key] > 0
+    assert (
+        data["avo_vs_orca_speedup"]
+        == data["orca_pyrvo_us_per_step"] / data["avo_batched_us_per_episode_step"]
+    )
+    assert set(data["avo_us_per_episode_step_by_M"]) >= {"1", "64"}
+    assert data["avo_batched_us_per_episode_step"] == data["avo_us_per_episode_step_by_B"]["4096"]
+
+
+def test_ring_scenario_is_valid_for_every_size():
+    for m in (1, 3, 16, 64):
+        s = ring_scenario(m)
+        assert s.n_obstacles == m
