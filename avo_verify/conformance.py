@@ -1,0 +1,334 @@
+"""Conformance check for batched controllers, in the spirit of Gymnasium's ``check_env``.
+
+:func:`check_controller` drives a controller through a short closed loop of its own commands
+and raises :class:`ConformanceError` with a message that names the rule it broke:
+
+1. interface: ``name`` (a str), callable ``reset(n_episodes, seed)``, ``act(obs)`` and
+   ``describe() -> dict``;
+2. output: a :class:`~avo_verify.controller.ControlOutput` whose ``tau`` converts to float
+   with shape ``(B,)`` and is finite for every active episode, whose ``mode`` has shape ``(B,)``
+   and integer values, and whose ``info`` values are arrays of shape ``(B,)``;
+3. purity of the input: the observation is handed over as *writeable* copies and compared
+   afterwards (the simulator passes read-only arrays, which would hide an in-place edit);
+4. determinism: a fresh run (a new instance from a factory, or the same instance after
+   ``reset``) with the same seed on the same observations gives the same ``tau`` to the bit;
+5. batch consistency: episode ``b`` of a batch gives the same ``tau`` as the episode alone in a
+   batch of one, to 1e-12 rad. The batch holds ``n_episodes`` *different* episodes (small
+   perturbations of the scenario), which also catches one episode's data leaking into
+   another's; :func:`check_controller` with ``identical=True`` repeats one episode instead.
+
+Checks 4 and 5 replay the recorded observations of the first run (open loop), so a difference
+cannot come from trajectories drifting apart. Along the run one obstacle loses its estimate on
+every third step and its row is NaN, as the :class:`~avo_verify.controller.Observation`
+contract allows: a controller must ignore rows that are not visible.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from .controller import ControlOutput, Observation
+from .model import step_obstacles, step_rover
+from .scenario import Obstacle, Scenario, resolve_scenario
+from .simulator import Batch
+
+__all__ = ["ConformanceError", "check_controller", "default_scenario"]
+
+BATCH_TOLERANCE = 1e-12
+"""Largest ``|tau_batch - tau_alone|`` accepted by the batch-consistency check (rad)."""
+
+
+class ConformanceError(AssertionError):
+    """A controller broke the Controller protocol; the message says which rule and where."""
+
+
+def default_scenario() -> Scenario:
+    """The paper rover with three obstacles close enough to act on in a few steps.
+
+    One crosses ahead, 0.5 m outside the safety distance, one approaches head-on from 8 m and one
+    crosses further away (it is the one that loses its estimate now and then).
+    """
+    base = resolve_scenario("paper")
+    return base.with_obstacles(
+        (
+            Obstacle(position=(4.5, -3.2), heading_deg=90.0, speed=0.0278, radius=1.0),
+            Obstacle(position=(8.5, 0.4), heading_deg=180.0, speed=0.0278, radius=1.0),
+            Obstacle(position=(14.0, 6.0), heading_deg=-100.0, speed=0.02, radius=1.0),
+        )
+    )
+
+
+def _perturbed(scenario: Scenario, n: int, seed: int, identical: bool) -> Batch:
+    """``n`` episodes of the scenario, each but the first perturbed (up to 0.5 m, 0.3 rad)."""
+    rep = Batch.repeat(scenario, n)
+    if identical or n == 1:
+        return rep
+    rng = np.random.default_rng(seed)
+    rover = rep.rover0.copy()
+    obst = rep.obstacles0.copy()
+    rover[1:, :2] += rng.uniform(-0.5, 0.5, size=(n - 1, 2))
+    rover[1:, 2] += rng.uniform(-0.3, 0.3, size=n - 1)
+    obst[1:, :, :2] += rng.uniform(-0.5, 0.5, size=(n - 1, obst.shape[1], 2))
+    return replace(rep, rover0=rover, obstacles0=obst)
+
+
+def _make(controller_or_factory: Any) -> tuple[Any, Callable[[], Any] | None]:
+    """The controller and, when a factory was given, the factory for fresh instances."""
+    obj = controller_or_factory
+    if isinstance(obj, type) or (callable(obj) and not hasattr(obj, "act")):
+        try:
+            made = obj()
+        except Exception as exc:
+            raise ConformanceError(f"the factory {obj!r} failed: {exc!r}") from exc
+        return made, obj
+    return obj, None
+
+
+def _check_interface(ctrl: Any) -> str:
+    name = getattr(ctrl, "name", None)
+    if name is None:
+        raise ConformanceError(f"{type(ctrl).__name__} has no attribute 'name' (a str for reports)")
+    if not isinstance(name, str):
+        raise ConformanceError(f"'name' must be a str, got {type(name).__name__}")
+    for method in ("reset", "act", "describe"):
+        if not callable(getattr(ctrl, method, None)):
+            raise ConformanceError(f"controller {name!r} has no callable '{method}' method")
+    try:
+        desc = ctrl.describe()
+    except Exception as exc:
+        raise ConformanceError(f"controller {name!r}: describe() raised {exc!r}") from exc
+    if not isinstance(desc, Mapping):
+        raise ConformanceError(
+            f"controller {name!r}: describe() must return a dict, got {type(desc).__name__}"
+        )
+    return name
+
+
+def _observation(
+    batch: Batch,
+    t: float,
+    state: np.ndarray,
+    obstacles: np.ndarray,
+    visible: np.ndarray,
+    active: np.ndarray,
+) -> Observation:
+    B, M = batch.size, batch.n_obstacles
+    est = np.where(visible[..., None], obstacles, np.nan)
+    return Observation(
+        t=t,
+        dt=batch.dt,
+        rover=state.copy(),
+        goal=batch.goal.copy(),
+        goal_radius=batch.goal_radius.copy(),
+        obstacles=est,
+        covariances=np.zeros((B, M, 4, 4)),
+        visible=visible.copy(),
+        obstacle_radii=batch.obstacle_radii.copy(),
+        rover_radius=batch.rover_radius.copy(),
+        speed=batch.speed.copy(),
+        c=batch.c.copy(),
+        omega_max=batch.omega_max.copy(),
+        safety_distance=batch.safety_distance.copy(),
+        active=active.copy(),
+    )
+
+
+def _copy(obs: Observation) -> Observation:
+    """Fresh writeable copies of every array of an observation."""
+    return Observation(
+        **{
+            k: (np.array(v, copy=True) if isinstance(v, np.ndarray) else v)
+            for k, v in obs.__dict__.items()
+        }
+    )
+
+
+def _slice(obs: Observation, b: int) -> Observation:
+    return Observation(
+        **{
+            k: (np.array(v[b : b + 1], copy=True) if isinstance(v, np.ndarray) else v)
+            for k, v in obs.__dict__.items()
+        }
+    )
+
+
+def _call(ctrl: Any, name: str, obs: Observation, k: int, what: str) -> np.ndarray:
+    """One checked ``act``; returns tau as float64 (B,)."""
+    B = obs.n_episodes
+    before = _copy(obs)
+    try:
+        out = ctrl.act(obs)
+    except Exception as exc:
+        raise ConformanceError(
+            f"controller {name!r} raised in act at step {k} ({what}): {exc!r}"
+        ) from exc
+    for field, ref in before.__dict__.items():
+        now = getattr(obs, field)
+        if isinstance(ref, np.ndarray):
+            same = ref.shape == np.shape(now) and np.array_equal(ref, now, equal_nan=True)
+        else:
+            same = ref == now
+        if not same:
+            raise ConformanceError(
+                f"controller {name!r} mutated the observation: obs.{field} changed in act at "
+                f"step {k} ({what}); controllers must not modify their input"
+            )
+    if not isinstance(out, ControlOutput):
+        raise ConformanceError(
+            f"controller {name!r} returned {type(out).__name__} from act, not ControlOutput"
+        )
+    try:
+        tau = np.asarray(out.tau, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ConformanceError(
+            f"controller {name!r}: tau is not convertible to float ({exc!r})"
+        ) from exc
+    if tau.shape != (B,):
+        raise ConformanceError(
+            f"controller {name!r}: tau has shape {tau.shape}, expected ({B},) at step {k}"
+        )
+    bad = obs.active & ~np.isfinite(tau)
+    if bad.any():
+        raise ConformanceError(
+            f"controller {name!r}: non-finite tau (NaN or inf) for active episode "
+            f"{int(np.flatnonzero(bad)[0])} at step {k} ({what})"
+        )
+    try:
+        mode = np.asarray(out.mode)
+    except Exception as exc:  # pragma: no cover - exotic objects
+        raise ConformanceError(f"controller {name!r}: mode is not an array ({exc!r})") from exc
+    if mode.shape != (B,):
+        raise ConformanceError(
+            f"controller {name!r}: mode has shape {mode.shape}, expected ({B},) at step {k}"
+        )
+    if not (
+        np.issubdtype(mode.dtype, np.integer)
+        or np.issubdtype(mode.dtype, np.bool_)
+        or (np.issubdtype(mode.dtype, np.floating) and np.all(mode == np.round(mode)))
+    ):
+        raise ConformanceError(
+            f"controller {name!r}: mode must hold integer codes, got dtype {mode.dtype}"
+        )
+    if not isinstance(out.info, Mapping):
+        raise ConformanceError(
+            f"controller {name!r}: info must be a mapping, got {type(out.info).__name__}"
+        )
+    for key, value in out.info.items():
+        if not isinstance(value, np.ndarray) or value.shape != (B,):
+            shape = getattr(value, "shape", None)
+            raise ConformanceError(
+                f"controller {name!r}: info[{key!r}] must be an ndarray of shape ({B},), got "
+                f"{type(value).__name__}" + (f" of shape {shape}" if shape is not None else "")
+            )
+    return tau
+
+
+def _reset(ctrl: Any, name: str, n: int, seed: int) -> None:
+    try:
+        ctrl.reset(n, seed)
+    except Exception as exc:
+        raise ConformanceError(
+            f"controller {name!r} raised in reset({n}, {seed}): {exc!r}"
+        ) from exc
+
+
+def check_controller(
+    controller_or_factory: Any,
+    scenario: Scenario | str | None = None,
+    *,
+    n_episodes: int = 3,
+    steps: int = 20,
+    seed: int = 0,
+    identical: bool = False,
+) -> None:
+    """Check that a controller honours the batched Controller protocol.
+
+    Parameters
+    ----------
+    controller_or_factory : Controller or callable
+        An instance, or a class / zero-argument factory (then every run gets a fresh
+        instance; an instance is reused after ``reset``).
+    scenario : Scenario or str, optional
+        Scenario (or built-in name / file) to run; default :func:`default_scenario`, which has
+        obstacles near enough to make avoiding controllers act within a few steps.
+    n_episodes : int
+        Batch size ``B`` of the closed-loop run (>= 1).
+    steps : int
+        Control steps per run (s of simulated time = ``steps * dt``).
+    seed : int
+        Seed handed to ``reset`` and used for the episode perturbations.
+    identical : bool
+        Use ``n_episodes`` identical episodes for the batch-consistency check instead of
+        perturbed ones.
+
+    Raises
+    ------
+    ConformanceError
+        On the first rule broken (see the module docstring).
+    """
+    if n_episodes < 1 or steps < 1:
+        raise ValueError("n_episodes and steps must be >= 1")
+    if scenario is None:
+        scenario = default_scenario()
+    elif isinstance(scenario, str):
+        scenario = resolve_scenario(scenario)
+    ctrl, factory = _make(controller_or_factory)
+    name = _check_interface(ctrl)
+    batch = _perturbed(scenario, n_episodes, seed, identical)
+    B, M = batch.size, batch.n_obstacles
+
+    # run 1: closed loop on the controller's own commands, recording the observations
+    _reset(ctrl, name, B, seed)
+    state = batch.rover0.copy()
+    obstacles = batch.obstacles0.copy()
+    active = np.ones(B, dtype=bool)
+    observations: list[Observation] = []
+    taus: list[np.ndarray] = []
+    for k in range(steps):
+        visible = np.ones((B, M), dtype=bool)
+        if M and k % 3 == 2:
+            visible[:, M - 1] = False  # a dropout: that row is NaN
+        obs = _observation(batch, k * batch.dt, state, obstacles, visible, active)
+        observations.append(_copy(obs))
+        tau = _call(ctrl, name, obs, k, "closed-loop run")
+        taus.append(tau)
+        tau = np.where(active, tau, state[:, 2])
+        state = step_rover(
+            state, tau, speed=batch.speed, c=batch.c, omega_max=batch.omega_max, dt=batch.dt
+        ).state
+        obstacles = step_obstacles(obstacles, batch.dt)
+
+    # run 2: a fresh run on the same observations must repeat every tau to the bit
+    ctrl2 = factory() if factory is not None else ctrl
+    _reset(ctrl2, name, B, seed)
+    for k, obs in enumerate(observations):
+        tau = _call(ctrl2, name, _copy(obs), k, "repeat run")
+        a = np.where(obs.active, taus[k], 0.0)
+        b = np.where(obs.active, tau, 0.0)
+        if a.tobytes() != b.tobytes():
+            e = int(np.flatnonzero(a != b)[0]) if np.any(a != b) else 0
+            raise ConformanceError(
+                f"controller {name!r} is non-deterministic: two fresh runs with seed {seed} "
+                f"gave tau {taus[k][e]!r} and {tau[e]!r} for episode {e} at step {k} (global "
+                "random state? derive randomness from the seed given to reset)"
+            )
+
+    # run 3: every episode alone must match its row of the batch
+    if B > 1:
+        for e in range(B):
+            ctrl3 = factory() if factory is not None else ctrl
+            _reset(ctrl3, name, 1, seed)
+            for k, obs in enumerate(observations):
+                tau = _call(ctrl3, name, _slice(obs, e), k, f"episode {e} alone")
+                diff = abs(float(tau[0]) - float(taus[k][e]))
+                if not diff <= BATCH_TOLERANCE:
+                    raise ConformanceError(
+                        f"controller {name!r} is not batch-consistent: episode {e} alone gave "
+                        f"tau {float(tau[0])!r}, in a batch of {B} {float(taus[k][e])!r} at step "
+                        f"{k} (difference {diff:.3g} rad > {BATCH_TOLERANCE:g}); episodes must "
+                        "not influence each other"
+                    )

@@ -1,0 +1,337 @@
+"""Per-step costs of the comparators, measured in closed loop (merged into ``avo-verify bench``).
+
+:func:`run_comparator_bench` runs each controller in the simulator on a window of the
+``crossing`` (M = 1) and ``paper`` (M = 3) scenarios that contains the encounters, and times
+every controller call (``act``, one episode, so the figures are per rover-step). The window
+starts from the straight-line state at ``t0`` (rover and obstacles moved along their initial
+velocities), so warm starts, active sets and slack use are those of a real run, not of one
+repeated problem. Figures are medians and 99th percentiles over the steps of both scenarios.
+
+References, each run on the same closed loop:
+
+- ``cbf_qp_naive_cvxpy_median_us``: the same QP built as a new ``cvxpy.Problem`` and solved
+  with Clarabel at every step (what one writes without DPP); ``cbf_qp_cvxpy_param_median_us``:
+  the parametric problem solved through ``problem.solve`` (DPP, cvxpy's own path);
+- ``mpc_naive_opti_median_ms``: the same NLP written as a ``casadi.Opti`` and solved with IPOPT
+  at every step (primal warm start from the shifted solution, IPOPT defaults), on a shorter
+  window inside the encounter; ``mpc_window_median_ms`` is the cached solver on that window,
+  and ``mpc_speedup_vs_naive`` compares the two.
+
+Nothing is printed; the CLI prints and merges the dict.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from avo_verify.controller import ControlOutput, Observation
+from avo_verify.scenario import Scenario, resolve_scenario
+from avo_verify.simulator import simulate
+
+from .cbf import CBFQP, QPData
+from .mpc import MPC, _formulate
+from .orca import ORCA
+
+__all__ = [
+    "NaiveCvxpyCBF",
+    "NaiveOptiMPC",
+    "ParamCvxpyCBF",
+    "resume",
+    "run_comparator_bench",
+    "window",
+]
+
+
+def window(scenario: Scenario, t0: float, steps: int) -> Scenario:
+    """The scenario started at ``t0`` from the straight-line state, for ``steps`` steps.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The original scenario.
+    t0 : float
+        Start time (s): the rover and the obstacles are moved along their initial velocities.
+    steps : int
+        Control steps of the window (``t_max = steps * dt``).
+    """
+    r = scenario.rover
+    h = r.heading
+    rover = replace(
+        r,
+        position=(
+            r.position[0] + r.speed * t0 * math.cos(h),
+            r.position[1] + r.speed * t0 * math.sin(h),
+        ),
+    )
+    obs = tuple(
+        replace(
+            o, position=(o.position[0] + o.velocity[0] * t0, o.position[1] + o.velocity[1] * t0)
+        )
+        for o in scenario.obstacles
+    )
+    sim = replace(scenario.sim, t_max=steps * scenario.sim.dt)
+    return replace(scenario, rover=rover, sim=sim).with_obstacles(obs)
+
+
+def resume(scenario: Scenario, trajectory: Any, k: int, steps: int) -> Scenario:
+    """The scenario restarted from sample ``k`` of a recorded run, for ``steps`` steps.
+
+    The rover's state and the true obstacle states at ``t[k]`` become the initial state, so a
+    window can start in the middle of a controller's own avoidance manoeuvre.
+    """
+    x, y, psi = (float(u) for u in trajectory.rover[0, k])
+    rover = replace(scenario.rover, position=(x, y), heading_deg=math.degrees(psi))
+    obs = tuple(
+        replace(
+            o,
+            position=(float(s[0]), float(s[1])),
+            heading_deg=math.degrees(math.atan2(s[3], s[2])),
+            speed=float(math.hypot(s[2], s[3])),
+        )
+        for o, s in zip(scenario.obstacles, trajectory.obstacles[0, k], strict=True)
+    )
+    sim = replace(scenario.sim, t_max=steps * scenario.sim.dt)
+    return replace(scenario, rover=rover, sim=sim).with_obstacles(obs)
+
+
+class _Timed:
+    """Wraps a controller and records the wall time of every ``act`` call (us)."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.name = inner.name
+        self.call_us: list[float] = []
+        self.solve_us: list[float] = []
+        self.iterations: list[int] = []
+
+    def reset(self, n_episodes: int, seed: int | None = None) -> None:
+        self.inner.reset(n_episodes, seed)
+
+    def describe(self) -> dict[str, Any]:
+        return self.inner.describe()
+
+    def act(self, obs: Observation) -> ControlOutput:
+        t0 = time.perf_counter()
+        out = self.inner.act(obs)
+        self.call_us.append((time.perf_counter() - t0) * 1e6)
+        if "solve_us" in out.info:
+            self.solve_us.append(float(np.sum(out.info["solve_us"])))
+        if "iterations" in out.info:
+            self.iterations.append(int(np.sum(out.info["iterations"])))
+        return out
+
+
+class ParamCvxpyCBF(CBFQP):
+    """:class:`CBFQP` solved through cvxpy's own parametric path (``problem.solve``)."""
+
+    def solve_fast(self, d: QPData, b: int | None = None) -> tuple[float, np.ndarray, str]:
+        tau, slack, status = self.solve_reference(d)
+        return tau, slack, "Solved" if status in ("optimal", "optimal_inaccurate") else status
+
+
+class NaiveCvxpyCBF(CBFQP):
+    """:class:`CBFQP` with the QP rebuilt as a new ``cvxpy.Problem`` every step (a reference)."""
+
+    def solve_fast(self, d: QPData, b: int | None = None) -> tuple[float, np.ndarray, str]:
+        import cvxpy as cp
+
+        m = len(d.A)
+        tau = cp.Variable()
+        s = cp.Variable(m)
+        problem = cp.Problem(
+            cp.Minimize(cp.square(tau - d.nominal) + self.slack_weight * cp.sum(s)),
+            [cp.multiply(d.A, tau) + d.B + s >= 0, s >= 0, tau >= d.lo, tau <= d.hi],
+        )
+        problem.solve(solver=cp.CLARABEL, max_iter=self.max_iter)
+        if tau.value is None:
+            return float("nan"), np.full(m, np.nan), str(problem.status)
+        ok = problem.status in ("optimal", "optimal_inaccurate")
+        return float(tau.value), np.asarray(s.value), "Solved" if ok else str(problem.status)
+
+
+class _OptiSolver:
+    """Quacks like a cached ``nlpsol``, but builds a ``casadi.Opti`` on every call."""
+
+    def __init__(self, m: int, n: int, settings: dict[str, Any]) -> None:
+        self.m, self.n, self.settings = m, n, settings
+        self._stats: dict[str, Any] = {}
+
+    def stats(self) -> dict[str, Any]:
+        return self._stats
+
+    def __call__(self, *, p, lbx, ubx, lbg, ubg, x0, **_ignored: Any) -> dict[str, Any]:
+        import casadi as ca
+
+        n, m = self.n, self.m
+        opti = ca.Opti()
+        tau = opti.variable(n)
+        slack = opti.variable(n)
+        cost, g = _formulate(tau, slack, ca.DM(p), m, n, self.settings)
+        opti.minimize(cost)
+        opti.subject_to(opti.bounded(lbx[:n], tau, ubx[:n]))
+        opti.subject_to(slack >= 0)
+        if np.isfinite(ubg[0]):
+            opti.subject_to(opti.bounded(lbg[:n], g[:n], ubg[:n]))
+        if m:
+            opti.subject_to(g[n:] >= 0)
+        opti.set_initial(tau, x0[:n])
+        opti.set_initial(slack, x0[n:])
+        opti.solver(
+            "ipopt",
+            {"print_time": False},
+            {
+                "print_level": 0,
+                "sb": "yes",
+                "max_iter": int(self.settings["max_iter"]),
+                "tol": float(self.settings["tol"]),
+            },
+        )
+        try:
+            sol = opti.solve()
+            x = np.concatenate([np.atleast_1d(sol.value(tau)), np.atleast_1d(sol.value(slack))])
+        except RuntimeError:
+            x = np.concatenate(
+                [np.atleast_1d(opti.debug.value(tau)), np.atleast_1d(opti.debug.value(slack))]
+            )
+        self._stats = dict(opti.stats())
+        return {"x": x, "lam_x": np.zeros(2 * n), "lam_g": np.zeros(n + n * m)}
+
+
+class _OptiNLP:
+    def __init__(self, m: int, n: int, settings: dict[str, Any]) -> None:
+        self.cold = self.warm = _OptiSolver(m, n, settings)
+
+
+class NaiveOptiMPC(MPC):
+    """:class:`MPC` with the NLP rebuilt as a ``casadi.Opti`` and solved at every step."""
+
+    def nlp(self, m: int) -> Any:
+        if m not in self._nlps:
+            self._nlps[m] = _OptiNLP(m, self.horizon, self.settings)  # type: ignore[assignment]
+        return self._nlps[m]
+
+
+def _run(
+    scenario: Scenario, controller: Any, record: bool = False
+) -> tuple[_Timed, dict[str, Any], Any]:
+    timed = _Timed(controller)
+    res = simulate(scenario, timed, record=record)
+    return timed, res.episode_metrics(0), res.trajectory
+
+
+def _stat(values: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(values, dtype=float), q)) if values else float("nan")
+
+
+def run_comparator_bench(quick: bool = False) -> dict[str, Any]:
+    """Measure the comparators' per-step costs in closed loop (see the module docstring).
+
+    Parameters
+    ----------
+    quick : bool
+        Shorter windows (well under a minute in all).
+
+    Returns
+    -------
+    dict
+        Medians and 99th percentiles (``*_us`` microseconds, ``*_ms`` milliseconds) per
+        controller call, failure and fallback counts, the naive references and the speed-ups,
+        and per-scenario details under ``"comparator_windows"``.
+    """
+    steps = 400 if quick else 900
+    naive_steps = 15 if quick else 100
+    naive_cbf_steps = 150 if quick else steps
+    plan = {
+        # name: (window start t0 (s), naive MPC window start (s)); encounters lie inside
+        "crossing": (300.0, 470.0),
+        "paper": (250.0, 390.0),
+    }
+    pooled: dict[str, list[float]] = {}
+    counts: dict[str, int] = {}
+    details: dict[str, Any] = {}
+
+    def add(key: str, values: list[float]) -> None:
+        pooled.setdefault(key, []).extend(values)
+
+    def count(key: str, value: int) -> None:
+        counts[key] = counts.get(key, 0) + int(value)
+
+    for name, (t0, t_naive) in plan.items():
+        base = resolve_scenario(name)
+        scen = window(base, t0, steps)
+        cbf_short = window(base, t0, naive_cbf_steps)
+        info: dict[str, Any] = {"n_obstacles": base.n_obstacles, "t0_s": t0, "steps": steps}
+
+        cbf, m, _ = _run(scen, CBFQP())
+        add("cbf_call", cbf.call_us)
+        add("cbf_solve", cbf.solve_us)
+        count("cbf_solver_failures", m["solver_failures"])
+        count("cbf_fallback_steps", m["fallback_steps"])
+        count("cbf_slack_steps", m["slack_steps"])
+        info["cbf_min_separation_m"] = m["min_separation"]
+
+        naive, m, _ = _run(cbf_short, NaiveCvxpyCBF())
+        add("cbf_naive", naive.call_us)
+        count("cbf_naive_solver_failures", m["solver_failures"])
+        param, m, _ = _run(cbf_short, ParamCvxpyCBF())
+        add("cbf_param", param.call_us)
+        count("cbf_param_solver_failures", m["solver_failures"])
+
+        mpc, m, traj = _run(scen, MPC(), record=True)
+        add("mpc_call", [u / 1e3 for u in mpc.call_us])
+        add("mpc_solve", [u / 1e3 for u in mpc.solve_us])
+        add("mpc_iter", [float(i) for i in mpc.iterations])
+        count("mpc_solver_failures", m["solver_failures"])
+        count("mpc_fallback_steps", m["fallback_steps"])
+        count("mpc_slack_steps", m["slack_steps"])
+        info["mpc_min_separation_m"] = m["min_separation"]
+
+        # the naive reference restarts from the MPC's own state inside the encounter
+        short = resume(scen, traj, round((t_naive - t0) / base.sim.dt), naive_steps)
+        fast_w, m, _ = _run(short, MPC())
+        add("mpc_window", [u / 1e3 for u in fast_w.call_us])
+        add("mpc_window_iter", [float(i) for i in fast_w.iterations])
+        count("mpc_window_solver_failures", m["solver_failures"])
+        naive_w, m, _ = _run(short, NaiveOptiMPC())
+        add("mpc_naive", [u / 1e3 for u in naive_w.call_us])
+        add("mpc_naive_iter", [float(i) for i in naive_w.iterations])
+        count("mpc_naive_solver_failures", m["solver_failures"])
+        info["mpc_naive_window"] = {"t0_s": t_naive, "steps": naive_steps}
+
+        orca, m, _ = _run(scen, ORCA())
+        add("orca_call", orca.call_us)
+        count("orca_fallback_steps", m["fallback_steps"])
+        info["orca_min_separation_m"] = m["min_separation"]
+        details[name] = info
+
+    out: dict[str, Any] = {
+        "cbf_qp_median_us": _stat(pooled["cbf_call"], 50),
+        "cbf_qp_p99_us": _stat(pooled["cbf_call"], 99),
+        "cbf_qp_solve_median_us": _stat(pooled["cbf_solve"], 50),
+        "cbf_qp_naive_cvxpy_median_us": _stat(pooled["cbf_naive"], 50),
+        "cbf_qp_cvxpy_param_median_us": _stat(pooled["cbf_param"], 50),
+        "mpc_median_ms": _stat(pooled["mpc_call"], 50),
+        "mpc_p99_ms": _stat(pooled["mpc_call"], 99),
+        "mpc_solve_median_ms": _stat(pooled["mpc_solve"], 50),
+        "mpc_iterations_median": _stat(pooled["mpc_iter"], 50),
+        "mpc_window_median_ms": _stat(pooled["mpc_window"], 50),
+        "mpc_window_iterations_median": _stat(pooled["mpc_window_iter"], 50),
+        "mpc_naive_opti_median_ms": _stat(pooled["mpc_naive"], 50),
+        "mpc_naive_opti_iterations_median": _stat(pooled["mpc_naive_iter"], 50),
+        "orca_median_us": _stat(pooled["orca_call"], 50),
+        "orca_p99_us": _stat(pooled["orca_call"], 99),
+        **counts,
+    }
+    out["cbf_speedup_vs_naive"] = out["cbf_qp_naive_cvxpy_median_us"] / out["cbf_qp_median_us"]
+    out["cbf_speedup_vs_cvxpy_param"] = (
+        out["cbf_qp_cvxpy_param_median_us"] / out["cbf_qp_median_us"]
+    )
+    out["mpc_speedup_vs_naive"] = out["mpc_naive_opti_median_ms"] / out["mpc_window_median_ms"]
+    out["comparator_bench_quick"] = quick
+    out["comparator_windows"] = details
+    return out

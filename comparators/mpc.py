@@ -1,0 +1,500 @@
+"""Nonlinear MPC (CasADi, IPOPT) for the constant-speed rover, batched over episodes.
+
+Prediction model
+----------------
+Over a horizon of ``N`` steps of length ``h`` (``step``, default the control step ``dt``) the
+heading commands ``tau_0 .. tau_{N-1}`` are held piecewise constant, exactly as the simulator
+applies them. The heading is discretised exactly, ``psi_{k+1} = tau_k + (psi_k - tau_k)
+e^{-c h}``; the position with RK4, which for ``p' = v e(psi(t))`` (no dependence on ``p``)
+is Simpson's rule on the exact heading profile: ``p_{k+1} = p_k + v h (e(psi_k) +
+4 e(psi_{k+1/2}) + e(psi_{k+1})) / 6`` with ``psi_{k+1/2} = tau_k + (psi_k - tau_k)
+e^{-c h / 2}``. Against the simulator's exact step, for the paper's rover (0.044 m/s, c = 0.5
+1/s, h = 1 s), the error per step is 1e-6 m for ``|tau - psi| = 0.5`` rad and 6e-5 m for pi.
+The turn-rate bound of the plant (a saturation of ``psi'``) is not modelled; instead
+``|psi_{k+1} - psi_k| <= omega_max h`` is a constraint when ``omega_max`` is finite.
+Obstacles are predicted at constant velocity from their estimates, ``p_o(t_k) = p_o + v_o k h``.
+
+Problem (per episode and step)::
+
+    minimise   sum_k sqrt(|p_k - g|^2 + eps^2)                      goal tracking (m)
+               + rate_weight sum_k (tau_k - tau_{k-1})^2            (tau_{-1} = psi_0)
+               + slack_weight sum_k s_k                             exact L1 penalty
+    subject to |p_k - p_oi(t_k)|^2 >= C_s^2 + l_i^2 / 4 - s_k,     k = 1..N, visible i
+               s_k >= 0
+               |psi_k - psi_{k-1}| <= omega_max h                   (finite omega_max)
+               psi_0 - tau_range <= tau_k <= psi_0 + tau_range
+
+The separation is imposed at the prediction instants, but the metrics measure the continuous
+minimum (DESIGN section 12). Between two instants the relative position moves along a chord of
+length at most ``l_i = (v + |v_oi|) h``; if both ends lie outside the circle of radius
+``sqrt(C_s^2 + l_i^2 / 4)``, the whole chord lies outside ``C_s``. That margin (0.13 mm of
+radius for the paper's bodies) is on by default (``intersample_margin``); without it the MPC
+rides the ``C_s`` circle about 0.1 mm inside between samples, and every run "violates".
+One slack per prediction step, shared by the obstacles (m^2). The L1 penalty is exact: with
+``slack_weight`` above the constraint multipliers (about ``N / (2 C_s)`` for this cost), the
+slack is zero whenever the separation can be kept.
+
+Single shooting, not multiple shooting: the states are an explicit, cheap function of the
+commands (the heading recursion is exponentially stable, so a rollout over 20 steps is well
+conditioned), and eliminating them leaves IPOPT ``2 N`` variables instead of ``5 N`` plus
+``3 N`` equality constraints; the Jacobians stay small and dense at this horizon.
+
+Solver
+------
+One ``nlpsol`` per number of obstacles ``M`` (with ``N`` and the settings fixed by the
+instance), built once and cached on the instance, with every scenario number a parameter
+``p``: rover state, goal, obstacle estimates and visibility, ``C_s``, speed, ``c``, ``h``. The
+turn-rate bound enters as the bounds ``lbg``/``ubg`` of the heading increments (``inf`` when
+absent, which IPOPT treats as no constraint). Two solver objects share the NLP: a cold one
+(IPOPT defaults) for the first solve of an episode, and a warm one (``warm_start_init_point``,
+small ``mu_init``) started from the last solution shifted by one step, primal and multipliers.
+
+Failures are never swallowed: a solve whose ``stats()['success']`` is False (or returns
+non-finite numbers) is counted in ``solver_failed``; the command is then the shifted last
+successful plan if it still covers this step, else the LOS heading (``fallback`` True either
+way), and the episode goes on.
+
+Weaknesses (not tuned away): at the default horizon (20 steps of 1 s, i.e. 0.9 m of travel for
+the paper's rover) the MPC sees an obstacle only shortly before the safety distance binds, so it
+avoids late and slides along the ``C_s`` circle; the NLP is non-convex and IPOPT returns a local
+minimum: in an exactly aligned encounter (``overtaking``: obstacle dead ahead on the LOS, no
+lateral offset) the symmetric plan, straight on with slack, is a stationary point and the rover
+runs into the obstacle; in ``head-on`` rounding noise breaks the symmetry and it escapes.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from avo_verify.controller import MODE_AVOID, MODE_TARGET, ControlOutput, Observation
+from avo_verify.geometry import unwrap_near, wrap_angle
+from avo_verify.guidance import los_heading
+
+__all__ = ["MPC", "Plan", "rollout"]
+
+_NP = 9  # scalar parameters: x, y, psi, gx, gy, C_s, v, c, h
+
+
+def rollout(
+    state: np.ndarray, tau: np.ndarray, speed: float, c: float, step: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The MPC's prediction model in numpy (exact heading, Simpson/RK4 position).
+
+    Parameters
+    ----------
+    state : ndarray, shape (3,)
+        ``(x, y, psi)`` at the start (m, m, rad).
+    tau : ndarray, shape (N,)
+        Held heading commands (rad).
+    speed, c, step : float
+        Speed (m/s), heading rate constant (1/s), step length (s).
+
+    Returns
+    -------
+    positions : ndarray, shape (N + 1, 2)
+        Predicted positions (m), the start included.
+    headings : ndarray, shape (N + 1,)
+        Predicted headings (rad).
+    """
+    a, am = math.exp(-c * step), math.exp(-0.5 * c * step)
+    n = len(tau)
+    pos = np.empty((n + 1, 2))
+    psi = np.empty(n + 1)
+    pos[0], psi[0] = state[:2], state[2]
+    for k in range(n):
+        pm = tau[k] + (psi[k] - tau[k]) * am
+        p1 = tau[k] + (psi[k] - tau[k]) * a
+        ex = (math.cos(psi[k]) + 4.0 * math.cos(pm) + math.cos(p1)) / 6.0
+        ey = (math.sin(psi[k]) + 4.0 * math.sin(pm) + math.sin(p1)) / 6.0
+        pos[k + 1] = pos[k] + speed * step * np.array([ex, ey])
+        psi[k + 1] = p1
+    return pos, psi
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The result of one successful MPC solve (for inspection and tests).
+
+    Attributes
+    ----------
+    t : ndarray, shape (N + 1,)
+        Prediction times from the solve (s).
+    positions : ndarray, shape (N + 1, 2)
+        Predicted rover positions (m).
+    headings : ndarray, shape (N + 1,)
+        Predicted headings (rad).
+    tau : ndarray, shape (N,)
+        Planned commands (rad).
+    slack : ndarray, shape (N,)
+        Separation slacks of steps 1..N (m^2).
+    obstacles : ndarray, shape (N + 1, M, 2)
+        Predicted obstacle positions (m).
+    visible : ndarray of bool, shape (M,)
+        Obstacles the constraints covered.
+    safety_distance : float
+        ``C_s`` (m).
+    margins : ndarray, shape (M,)
+        Inter-sample margins added to ``C_s^2`` (m^2).
+    omega_max : float
+        Turn-rate bound (rad/s, inf for none).
+    step : float
+        Prediction step (s).
+    status : str
+        IPOPT's return status.
+    """
+
+    t: np.ndarray
+    positions: np.ndarray
+    headings: np.ndarray
+    tau: np.ndarray
+    slack: np.ndarray
+    obstacles: np.ndarray
+    visible: np.ndarray
+    safety_distance: float
+    margins: np.ndarray
+    omega_max: float
+    step: float
+    status: str
+
+
+@dataclass
+class _Warm:
+    x: np.ndarray
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+
+
+def _formulate(tau: Any, slack: Any, p: Any, m: int, n: int, settings: dict[str, Any]) -> Any:
+    """Cost and constraint vector ``g = [heading increments (N), separations (N M)]``.
+
+    Written once for CasADi symbols of any kind (SX for the cached solver, MX/DM for the
+    ``Opti`` reference of the benchmark), so that both solve the same problem.
+    """
+    import casadi as ca
+
+    x, y, psi, gx, gy, cs, v, c, h = (p[i] for i in range(_NP))
+    a, am = ca.exp(-c * h), ca.exp(-0.5 * c * h)
+    eps2 = settings["goal_eps"] ** 2
+    cost = 0
+    dpsi, sep = [], []
+    px, py, ps, prev = x, y, psi, psi
+    for k in range(n):
+        pm = tau[k] + (ps - tau[k]) * am
+        p1 = tau[k] + (ps - tau[k]) * a
+        px = px + v * h * (ca.cos(ps) + 4 * ca.cos(pm) + ca.cos(p1)) / 6
+        py = py + v * h * (ca.sin(ps) + 4 * ca.sin(pm) + ca.sin(p1)) / 6
+        dpsi.append(p1 - ps)
+        ps = p1
+        t = (k + 1) * h
+        for i in range(m):
+            o = _NP + 4 * i  # obstacle i: x, y, vx, vy
+            act = p[_NP + 4 * m + i]
+            dx = px - p[o] - p[o + 2] * t
+            dy = py - p[o + 1] - p[o + 3] * t
+            # inter-sample margin: a relative chord of length l between two samples outside
+            # the circle of radius sqrt(C_s^2 + l^2 / 4) stays outside C_s
+            chord = (v + ca.sqrt(p[o + 2] ** 2 + p[o + 3] ** 2)) * h
+            margin = float(settings["intersample_margin"]) * chord**2 / 4
+            # invisible obstacles (act = 0) give the inactive constraint 1 + s_k >= 0
+            sep.append(act * (dx * dx + dy * dy - cs * cs - margin) + (1 - act) + slack[k])
+        cost += ca.sqrt((px - gx) ** 2 + (py - gy) ** 2 + eps2)
+        cost += settings["rate_weight"] * (tau[k] - prev) ** 2
+        prev = tau[k]
+    cost += settings["slack_weight"] * ca.sum1(slack)
+    return cost, ca.vertcat(*dpsi, *sep)
+
+
+class _NLP:
+    """The parametric NLP for ``M`` obstacles and its two IPOPT solver objects."""
+
+    def __init__(self, m: int, n: int, settings: dict[str, Any]) -> None:
+        import casadi as ca
+
+        self.m, self.n = m, n
+        tau = ca.SX.sym("tau", n)
+        slack = ca.SX.sym("slack", n)
+        p = ca.SX.sym("p", _NP + 5 * m)
+        cost, g = _formulate(tau, slack, p, m, n, settings)
+        nlp = {"x": ca.vertcat(tau, slack), "p": p, "f": cost, "g": g}
+        base = {
+            "print_time": False,
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "ipopt.max_iter": int(settings["max_iter"]),
+            "ipopt.tol": float(settings["tol"]),
+        }
+        warm = {
+            **base,
+            "ipopt.warm_start_init_point": "yes",
+            "ipopt.mu_init": 1e-5,
+            "ipopt.warm_start_bound_push": 1e-6,
+            "ipopt.warm_start_mult_bound_push": 1e-6,
+            "ipopt.warm_start_slack_bound_push": 1e-6,
+            "ipopt.warm_start_slack_bound_frac": 1e-6,
+            "ipopt.warm_start_bound_frac": 1e-6,
+        }
+        self.cold = ca.nlpsol(f"mpc_cold_{m}", "ipopt", nlp, base)
+        self.warm = (
+            self.cold
+            if not settings["warm_start"]
+            else ca.nlpsol(f"mpc_warm_{m}", "ipopt", nlp, warm)
+        )
+        self.n_x, self.n_g = 2 * n, n + n * m
+
+
+class MPC:
+    """Nonlinear MPC with soft separation constraints (see the module docstring).
+
+    Parameters
+    ----------
+    horizon : int
+        Prediction steps ``N`` (default 20).
+    step : float, optional
+        Prediction step length (s); default the observation's ``dt``.
+    slack_weight : float
+        Exact (L1) penalty per m^2 of separation slack (default 1e3).
+    rate_weight : float
+        Weight of ``(tau_k - tau_{k-1})^2`` (m per rad^2; default 0.01).
+    goal_eps : float
+        Smoothing of the goal distance ``sqrt(d^2 + eps^2)`` (m; default 0.01).
+    tau_range : float
+        Commands stay within this of the current heading (rad; default pi).
+    max_iter : int
+        IPOPT's iteration limit (default 100); ``max_iter=1`` forces failures, for tests.
+    tol : float
+        IPOPT's convergence tolerance (default 1e-8).
+    warm_start : bool
+        Warm-start IPOPT from the shifted last solution, primal and dual (default True).
+    intersample_margin : bool
+        Inflate ``C_s^2`` by ``l_i^2 / 4`` so that the sampled constraint keeps the
+        continuous separation (default True; see the module docstring).
+    slack_tol : float
+        A slack above this (m^2) counts as used (default 1e-5).
+    mode_tol : float
+        ``|tau - psi_LOS|`` above this (rad) counts as a deviation from the LOS law (mode 1).
+    name : str
+        Name for reports.
+    """
+
+    def __init__(
+        self,
+        horizon: int = 20,
+        step: float | None = None,
+        slack_weight: float = 1e3,
+        rate_weight: float = 0.01,
+        goal_eps: float = 0.01,
+        tau_range: float = math.pi,
+        max_iter: int = 100,
+        tol: float = 1e-8,
+        warm_start: bool = True,
+        intersample_margin: bool = True,
+        slack_tol: float = 1e-5,
+        mode_tol: float = 1e-3,
+        name: str = "mpc",
+    ) -> None:
+        if horizon < 1 or max_iter < 1:
+            raise ValueError("horizon and max_iter must be >= 1")
+        if step is not None and step <= 0:
+            raise ValueError("step must be > 0 s")
+        if slack_weight <= 0 or rate_weight < 0 or goal_eps <= 0 or tau_range <= 0:
+            raise ValueError("weights, goal_eps and tau_range must be positive")
+        self.horizon = int(horizon)
+        self.step = None if step is None else float(step)
+        self.settings: dict[str, Any] = {
+            "slack_weight": float(slack_weight),
+            "rate_weight": float(rate_weight),
+            "goal_eps": float(goal_eps),
+            "max_iter": int(max_iter),
+            "tol": float(tol),
+            "warm_start": bool(warm_start),
+            "intersample_margin": bool(intersample_margin),
+        }
+        self.tau_range = float(tau_range)
+        self.slack_tol = float(slack_tol)
+        self.mode_tol = float(mode_tol)
+        self.name = name
+        self._nlps: dict[int, _NLP] = {}
+        self._best: list[_Warm | None] = []
+        self._age: list[int] = []
+        self._plans: list[Plan | None] = []
+
+    @property
+    def max_iter(self) -> int:
+        """IPOPT's iteration limit."""
+        return int(self.settings["max_iter"])
+
+    def describe(self) -> dict[str, Any]:
+        """Every parameter that changes behaviour (reports print it)."""
+        return {
+            "method": "mpc",
+            "solver": "casadi nlpsol ipopt, single shooting",
+            "horizon_steps": self.horizon,
+            "step_s": "dt" if self.step is None else self.step,
+            "heading_model": "exact exponential step",
+            "position_model": "RK4 (Simpson) on the exact heading",
+            "cost": "sum of goal distances + rate_weight * tau increments^2 + L1 slack",
+            "slack": "one per prediction step, shared by the obstacles (m^2)",
+            **self.settings,
+            "tau_range_rad": self.tau_range,
+            "slack_tol_m2": self.slack_tol,
+            "mode_tol_rad": self.mode_tol,
+            "fallback": "shifted last successful plan, else the LOS heading",
+        }
+
+    def reset(self, n_episodes: int, seed: int | None = None) -> None:
+        """Forget all per-episode state (warm starts, solvers) for ``n_episodes`` episodes."""
+        self._best = [None] * n_episodes
+        self._age = [0] * n_episodes
+        self._plans = [None] * n_episodes
+
+    def nlp(self, m: int) -> _NLP:
+        """The cached NLP and solvers for ``m`` obstacles."""
+        if m not in self._nlps:
+            self._nlps[m] = _NLP(m, self.horizon, self.settings)
+        return self._nlps[m]
+
+    def last_plan(self, b: int) -> Plan | None:
+        """The plan of episode ``b``'s last successful solve (None before the first)."""
+        return self._plans[b] if b < len(self._plans) else None
+
+    def _shift(self, w: _Warm, by: int, m: int) -> _Warm:
+        n = self.horizon
+
+        def sh(v: np.ndarray) -> np.ndarray:
+            if by <= 0:
+                return v.copy()
+            return np.concatenate([v[by:], np.repeat(v[-1:], min(by, n))])
+
+        x = np.concatenate([sh(w.x[:n]), sh(w.x[n:])])
+        lx = np.concatenate([sh(w.lam_x[:n]), sh(w.lam_x[n:])])
+        lg_rate = sh(w.lam_g[:n])
+        lg_sep = w.lam_g[n:].reshape(n, m) if m else np.zeros((n, 0))
+        if by > 0 and m:
+            lg_sep = np.concatenate([lg_sep[by:], np.repeat(lg_sep[-1:], min(by, n), axis=0)])
+        return _Warm(x, lx, np.concatenate([lg_rate, lg_sep.ravel()]))
+
+    def act(self, obs: Observation) -> ControlOutput:
+        """Heading commands (rad) for every active episode; see the class docstring."""
+        B, M = obs.n_episodes, obs.n_obstacles
+        if len(self._best) != B:
+            self.reset(B)
+        n = self.horizon
+        h = float(obs.dt if self.step is None else self.step)
+        shift = round(obs.dt / h)
+        if shift < 1 or abs(shift * h - obs.dt) > 1e-9 * obs.dt:
+            shift = 0  # the step does not tile dt: warm start without shifting
+        nlp = self.nlp(M)
+        psi = obs.rover[:, 2]
+        los = unwrap_near(los_heading(obs.rover, obs.goal), psi)
+        tau = los.copy()
+        failed = np.zeros(B, dtype=bool)
+        fallback = np.zeros(B, dtype=bool)
+        slack_used = np.zeros(B, dtype=bool)
+        solve_us = np.zeros(B)
+        iters = np.zeros(B, dtype=np.int64)
+        for b in np.flatnonzero(obs.active):
+            b = int(b)
+            vis = np.asarray(obs.visible[b], dtype=bool)
+            est = np.where(vis[:, None], obs.obstacles[b], 0.0)
+            p = np.concatenate(
+                [
+                    obs.rover[b],
+                    obs.goal[b],
+                    [obs.safety_distance[b], obs.speed[b], obs.c[b], h],
+                    est.ravel(),  # row-major (M, 4) = column-major (4, M)
+                    vis.astype(float),
+                ]
+            )
+            lbx = np.concatenate([np.full(n, psi[b] - self.tau_range), np.zeros(n)])
+            ubx = np.concatenate([np.full(n, psi[b] + self.tau_range), np.full(n, np.inf)])
+            rate = obs.omega_max[b] * h if np.isfinite(obs.omega_max[b]) else np.inf
+            lbg = np.concatenate([np.full(n, -rate), np.zeros(n * M)])
+            ubg = np.concatenate([np.full(n, rate), np.full(n * M, np.inf)])
+            best = self._best[b]
+            age = self._age[b] + 1
+            usable = best is not None and shift > 0 and age * shift < n
+            if usable:
+                assert best is not None
+                w = self._shift(best, age * shift, M)
+                solver = nlp.warm
+                kw = {"x0": w.x, "lam_x0": w.lam_x, "lam_g0": w.lam_g}
+            elif best is not None and shift == 0:
+                solver = nlp.warm
+                kw = {"x0": best.x, "lam_x0": best.lam_x, "lam_g0": best.lam_g}
+            else:
+                solver = nlp.cold
+                kw = {"x0": np.concatenate([np.full(n, los[b]), np.zeros(n)])}
+            t0 = time.perf_counter()
+            sol = solver(p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **kw)
+            solve_us[b] = (time.perf_counter() - t0) * 1e6
+            stats = solver.stats()
+            iters[b] = int(stats.get("iter_count", -1))
+            x = np.asarray(sol["x"], dtype=float).ravel()
+            ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(x)))
+            if ok:
+                self._best[b] = _Warm(
+                    x,
+                    np.asarray(sol["lam_x"], dtype=float).ravel(),
+                    np.asarray(sol["lam_g"], dtype=float).ravel(),
+                )
+                self._age[b] = 0
+                self._plans[b] = self._make_plan(obs, b, x, h, est, vis, stats)
+                tau[b] = x[0]
+                slack_used[b] = float(x[n:].max()) > self.slack_tol
+                continue
+            failed[b] = fallback[b] = True
+            self._age[b] = age
+            plan = self._plans[b]
+            k = age * shift
+            if plan is not None and shift > 0 and k < n:
+                tau[b] = plan.tau[k]  # the shifted last successful plan
+            # else: the LOS heading (already in tau)
+        tau = unwrap_near(tau, psi)
+        mode = np.where(np.abs(wrap_angle(tau - los)) > self.mode_tol, MODE_AVOID, MODE_TARGET)
+        return ControlOutput(
+            tau=tau,
+            mode=mode.astype(np.int8),
+            info={
+                "solver_failed": failed,
+                "fallback": fallback,
+                "slack_used": slack_used,
+                "solve_us": solve_us,
+                "iterations": iters,
+            },
+        )
+
+    def _make_plan(
+        self,
+        obs: Observation,
+        b: int,
+        x: np.ndarray,
+        h: float,
+        est: np.ndarray,
+        vis: np.ndarray,
+        stats: dict[str, Any],
+    ) -> Plan:
+        n = self.horizon
+        pos, headings = rollout(obs.rover[b], x[:n], float(obs.speed[b]), float(obs.c[b]), h)
+        t = np.arange(n + 1) * h
+        ob = est[None, :, :2] + t[:, None, None] * est[None, :, 2:4]
+        return Plan(
+            t=t,
+            positions=pos,
+            headings=headings,
+            tau=x[:n].copy(),
+            slack=x[n:].copy(),
+            obstacles=ob,
+            visible=vis.copy(),
+            safety_distance=float(obs.safety_distance[b]),
+            margins=float(self.settings["intersample_margin"])
+            * ((float(obs.speed[b]) + np.hypot(est[:, 2], est[:, 3])) * h) ** 2
+            / 4,
+            omega_max=float(obs.omega_max[b]),
+            step=h,
+            status=str(stats.get("return_status", "")),
+        )

@@ -1,0 +1,263 @@
+"""The MPC comparator: free space, one crossing obstacle, its own plan, forced failures."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from avo_verify.conformance import default_scenario
+from avo_verify.controller import Observation
+from avo_verify.geometry import wrap_angle
+from avo_verify.guidance import los_heading
+from avo_verify.model import step_rover
+from avo_verify.registry import load_controller
+from avo_verify.scenario import Obstacle, resolve_scenario
+from avo_verify.simulator import Batch, simulate
+from comparators.mpc import MPC, rollout
+
+# The MPC imposes the separation at the prediction instants, inflated by the inter-sample
+# margin l^2 / 4 (l = (v + v_o) dt = 0.072 m) that keeps the chord between two instants outside
+# C_s. What remains is the rover's arc against its chord (sagitta v dt |dpsi| / 8 < 1 mm),
+# IPOPT's tolerance and the model's Simpson error (1e-6 m): 1 mm bounds them all, while a
+# controller that does not avoid misses by metres (the straight line hits the obstacle: 0 m).
+SEP_TOL = 1e-3
+
+
+def _short(scenario, seconds):
+    return replace(scenario, sim=replace(scenario.sim, t_max=seconds))
+
+
+def test_registered_and_constructible_without_arguments():
+    ctrl = load_controller("mpc")
+    assert isinstance(ctrl, MPC)
+    desc = ctrl.describe()
+    assert desc["horizon_steps"] == 20 and desc["max_iter"] == 100
+
+
+def test_free_space_reaches_goal_on_the_straight_line():
+    scen = resolve_scenario("crossing").with_obstacles(())
+    mpc = MPC()
+    res = simulate(scen, mpc, record=True)
+    m = res.episode_metrics(0)
+    assert m["reached_goal"]
+    assert m["solver_failures"] == 0 and m["fallback_steps"] == 0
+    # nothing to avoid: the straight line to the goal, within a millimetre
+    assert m["path_efficiency"] > 0.9999
+    assert np.abs(res.trajectory.rover[0, res.trajectory.active[0], 1]).max() < 1e-3
+
+
+def test_keeps_the_safety_distance_against_a_crossing_obstacle():
+    scen = resolve_scenario("crossing")
+    res = simulate(scen, MPC(), record=True)
+    m = res.episode_metrics(0)
+    assert m["min_separation"] >= scen.safety.min_separation - SEP_TOL
+    assert m["reached_goal"]
+    assert m["solver_failures"] == 0
+    assert m["slack_steps"] == 0
+    # without the inter-sample margin the sampled constraint lets the continuous distance dip
+    # inside C_s between samples (by about 0.1 mm here)
+    bare = simulate(scen, MPC(intersample_margin=False)).episode_metrics(0)
+    assert bare["min_separation"] < scen.safety.min_separation < m["min_separation"]
+    # it did avoid: the rover left the straight line and went back to it
+    assert (res.trajectory.mode[0] == 1).any() and m["mode_switches"] >= 2
+
+
+@given(st.floats(0.0, 1.0), st.floats(-0.6, 0.6), st.floats(-40.0, 40.0), st.booleans())
+@settings(max_examples=8)
+def test_successful_plans_satisfy_their_own_constraints(shift_x, shift_y, heading, bounded):
+    """Every plan IPOPT reports as solved meets the NLP's constraints, recomputed here."""
+    base = default_scenario()
+    o0 = base.obstacles[0]
+    obstacles = (
+        replace(
+            o0,
+            position=(o0.position[0] + shift_x, o0.position[1] + shift_y),
+            heading_deg=o0.heading_deg + heading,
+        ),
+        *base.obstacles[1:],
+    )
+    omega = 0.03 if bounded else None
+    scen = _short(base.with_obstacles(obstacles), 12.0)
+    scen = replace(scen, rover=replace(scen.rover, omega_max=omega))
+    mpc = MPC()
+    plans = []
+
+    class Spy:
+        name = "spy"
+
+        def reset(self, n, seed=None):
+            mpc.reset(n, seed)
+
+        def describe(self):
+            return mpc.describe()
+
+        def act(self, obs):
+            out = mpc.act(obs)
+            if not out.info["solver_failed"][0]:
+                plans.append((obs.rover[0].copy(), obs.obstacles[0].copy(), mpc.last_plan(0)))
+            return out
+
+    simulate(scen, Spy())
+    assert plans, "no successful solve at all"
+    cs = scen.safety.min_separation
+    for state, est, plan in plans:
+        assert plan.status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+        n = len(plan.tau)
+        # the plan starts at the observed state and follows the MPC's model ...
+        np.testing.assert_allclose(plan.positions[0], state[:2])
+        pos, psi = rollout(state, plan.tau, scen.rover.speed, scen.rover.c, plan.step)
+        np.testing.assert_allclose(plan.positions, pos, atol=1e-12)
+        # ... which is the exact model to well under a millimetre over the horizon
+        s = state.copy()
+        for k in range(n):
+            s = step_rover(
+                s, plan.tau[k], speed=scen.rover.speed, c=scen.rover.c, omega_max=np.inf, dt=1.0
+            ).state
+            assert np.abs(s[:2] - plan.positions[k + 1]).max() < 1e-3
+        # bounds
+        assert np.all(plan.slack >= -1e-8)
+        assert np.all(np.abs(plan.tau - state[2]) <= np.pi + 1e-8)
+        if bounded:
+            assert np.all(np.abs(np.diff(psi)) <= omega * plan.step + 1e-7)
+        # soft separation at every prediction instant, obstacles at constant velocity
+        t = plan.t[1:, None]
+        ox = est[None, :, 0] + est[None, :, 2] * t
+        oy = est[None, :, 1] + est[None, :, 3] * t
+        d2 = (pos[1:, None, 0] - ox) ** 2 + (pos[1:, None, 1] - oy) ** 2
+        # with the inter-sample margin: chord l = (v + |v_o|) h between two instants
+        chord = (scen.rover.speed + np.hypot(est[:, 2], est[:, 3])) * plan.step
+        np.testing.assert_allclose(plan.margins, chord**2 / 4)
+        assert np.all(d2 >= cs**2 + chord[None, :] ** 2 / 4 - plan.slack[:, None] - 1e-6)
+
+
+def test_forced_failures_are_counted_and_fall_back_to_los():
+    scen = _short(default_scenario(), 15.0)
+    mpc = MPC(max_iter=1)
+    res = simulate(scen, mpc, record=True)
+    m = res.episode_metrics(0)
+    assert m["steps"] == 15  # the episode went on
+    assert m["solver_failures"] == 15 and m["fallback_steps"] == 15
+    # never a successful plan: the fallback is the LOS heading
+    assert mpc.last_plan(0) is None
+    tr = res.trajectory
+    los = los_heading(tr.rover[0, :15], np.broadcast_to(scen.goal.position, (15, 2)))
+    np.testing.assert_allclose(wrap_angle(tr.tau[0, :15] - los), 0.0, atol=1e-12)
+
+
+class _FailingSolver:
+    """Stands in for a cached nlpsol and always reports failure."""
+
+    calls = 0
+
+    def __call__(self, **kw):
+        _FailingSolver.calls += 1
+        return {"x": np.full(40, np.nan), "lam_x": np.zeros(40), "lam_g": np.zeros(40)}
+
+    def stats(self):
+        return {"success": False, "return_status": "Forced_Failure", "iter_count": 0}
+
+
+def test_failure_after_success_follows_the_shifted_last_plan():
+    scen = _short(default_scenario(), 30.0)
+    mpc = MPC()
+    taus, flags = [], []
+
+    class Breaker:
+        name = "breaker"
+
+        def reset(self, n, seed=None):
+            mpc.reset(n, seed)
+
+        def describe(self):
+            return {}
+
+        def act(self, obs):
+            if obs.t == 5.0:  # from now on every solve fails
+                nlp = mpc.nlp(obs.n_obstacles)
+                nlp.cold = nlp.warm = _FailingSolver()
+            out = mpc.act(obs)
+            taus.append(float(out.tau[0]))
+            flags.append((bool(out.info["solver_failed"][0]), bool(out.info["fallback"][0])))
+            return out
+
+    res = simulate(scen, Breaker(), record=True)
+    m = res.episode_metrics(0)
+    assert m["steps"] == 30
+    assert m["solver_failures"] == 25 and m["fallback_steps"] == 25
+    assert all(f == (False, False) for f in flags[:5])
+    assert all(f == (True, True) for f in flags[5:])
+    plan = mpc.last_plan(0)  # the solve at t = 4 s, the last that succeeded
+    np.testing.assert_allclose(plan.positions[0], res.trajectory.rover[0, 4, :2])
+    # ages 1..19 replay the plan's later commands, then the plan has run out: LOS heading
+    for k in range(5, 4 + 20):
+        assert taus[k] == pytest.approx(plan.tau[k - 4], abs=1e-12)
+    tr = res.trajectory
+    for k in range(24, 30):
+        los = los_heading(tr.rover[0, k], np.asarray(scen.goal.position))
+        assert wrap_angle(taus[k] - los) == pytest.approx(0.0, abs=1e-12)
+
+
+@given(
+    st.floats(-10.0, 10.0),
+    st.lists(st.floats(-np.pi, np.pi), min_size=1, max_size=20),
+)
+def test_rollout_is_the_exact_model_to_simpson_accuracy(psi0, offsets):
+    """The prediction model against the simulator's exact step: heading exact, position to
+    the Simpson error bound (6e-5 m per step for a pi heading jump)."""
+    state = np.array([1.0, -2.0, psi0])
+    tau = psi0 + np.asarray(offsets)
+    pos, psi = rollout(state, tau, 0.0444, 0.5, 1.0)
+    s = state
+    for k in range(len(tau)):
+        s = step_rover(s, tau[k], speed=0.0444, c=0.5, omega_max=np.inf, dt=1.0).state
+        assert psi[k + 1] == pytest.approx(s[2], abs=1e-12)
+        assert np.abs(pos[k + 1] - s[:2]).max() < 1e-4 * (k + 1)
+
+
+def _observation(scen, visible):
+    """The scenario's first observation, built by hand, NaN where not visible."""
+    b = Batch.from_scenarios([scen])
+    est = np.where(visible[..., None], b.obstacles0, np.nan)
+    return Observation(
+        t=0.0,
+        dt=b.dt,
+        rover=b.rover0.copy(),
+        goal=b.goal.copy(),
+        goal_radius=b.goal_radius.copy(),
+        obstacles=est,
+        covariances=np.zeros((1, b.n_obstacles, 4, 4)),
+        visible=visible,
+        obstacle_radii=b.obstacle_radii.copy(),
+        rover_radius=b.rover_radius.copy(),
+        speed=b.speed.copy(),
+        c=b.c.copy(),
+        omega_max=b.omega_max.copy(),
+        safety_distance=b.safety_distance.copy(),
+        active=np.ones(1, dtype=bool),
+    )
+
+
+def test_invisible_obstacles_do_not_constrain_the_plan():
+    """Obstacles without an estimate (NaN rows) are ignored: the command is the one with no
+    obstacle in reach, although the hidden ones are within the safety distance's reach."""
+    scen = default_scenario()
+    far = scen.with_obstacles(
+        (Obstacle(position=(40.0, 40.0), heading_deg=0.0, speed=0.0, radius=1.0),)
+    )
+    ref = MPC()
+    ref.reset(1)
+    tau_far = ref.act(_observation(far, np.ones((1, 1), dtype=bool))).tau[0]
+    seen = MPC()
+    seen.reset(1)
+    tau_seen = seen.act(_observation(scen, np.ones((1, 3), dtype=bool))).tau[0]
+    assert abs(tau_seen - tau_far) > 0.1  # the obstacles matter when visible
+    mpc = MPC()
+    mpc.reset(1)
+    obs = _observation(scen, np.zeros((1, 3), dtype=bool))
+    out = mpc.act(obs)
+    assert not out.info["solver_failed"][0]
+    assert out.tau[0] == pytest.approx(tau_far, abs=1e-6)
