@@ -6,8 +6,9 @@ visibility mask), never the true states the physics and the metrics use.
 
 Lifecycle: the simulator calls ``reset(n_episodes, seed)`` once before the first step of a
 batch, then ``act(obs)`` once per step. A controller keeps whatever per-episode state it needs
-(previous desired heading, chosen side, warm starts) in arrays of length ``B`` and must not
-modify the observation.
+(previous desired heading, chosen side, warm starts) in arrays of length ``B``. The
+observation's arrays are read-only (writing raises) and are the controller's to keep: the
+simulator hands over copies of its state, not views that change after the step.
 
 A user who wants to write one episode at a time implements ``act(obs) -> float`` on an
 :class:`EpisodeObservation` and wraps it in :class:`PerEpisode`.

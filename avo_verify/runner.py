@@ -78,7 +78,7 @@ class RunResult:
         ]
         for name, p in self.properties.items():
             verdict = "holds" if p["holds"] else "VIOLATED"
-            lines.append(f"  {name:15s} {verdict:8s} robustness {p['robustness']:+.3f}")
+            lines.append(f"  {name:15s} {verdict:8s} robustness {p['robustness']:+.6g} m")
         lines.append(f"  wrote {self.out}")
         return lines
 

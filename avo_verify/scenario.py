@@ -56,6 +56,20 @@ class ScenarioError(ValueError):
         super().__init__(f"{where}: {reason}")
 
 
+def cos_sin_deg(deg: float) -> tuple[float, float]:
+    """``(cos, sin)`` of an angle in degrees, exact at multiples of 90 deg.
+
+    ``math.sin(math.radians(180))`` is 1.2e-16, not 0: an obstacle heading 180 deg would get
+    a sideways velocity of 1e-16 times its speed, and a "head-on" scenario would not be
+    symmetric (a controller could escape by round-off). Quadrant multiples are snapped.
+    """
+    q, r = divmod(float(deg), 90.0)
+    if r == 0.0:
+        return ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))[int(q) % 4]
+    h = math.radians(deg)
+    return math.cos(h), math.sin(h)
+
+
 @dataclass(frozen=True)
 class Rover:
     """The rover.
@@ -98,9 +112,9 @@ class Obstacle:
 
     @property
     def velocity(self) -> tuple[float, float]:
-        """Velocity (m/s)."""
-        h = math.radians(self.heading_deg)
-        return (self.speed * math.cos(h), self.speed * math.sin(h))
+        """Velocity (m/s); exact for headings that are multiples of 90 deg."""
+        c, s = cos_sin_deg(self.heading_deg)
+        return (self.speed * c, self.speed * s)
 
 
 @dataclass(frozen=True)

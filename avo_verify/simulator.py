@@ -453,8 +453,8 @@ def simulate(
         obs = Observation(
             t=t,
             dt=dt,
-            rover=_readonly(state),
-            obstacles=_readonly(est),
+            rover=_readonly(state.copy()),  # copies: a controller may keep them
+            obstacles=_readonly(np.array(est, dtype=float)),
             covariances=cov,
             visible=visible,
             active=_readonly(active),
