@@ -197,6 +197,19 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
         f"linear fit in M: {fit['slope']:.4f} us per obstacle + {fit['intercept']:.3f} us, "
         f"R^2 = {fit['r2']:.4f}"
     )
+    # Campaign throughput: noisy, tracked AVO episodes of the paper scenario per second through
+    # the whole campaign path (spec, process pool, simulation, SQLite, CSV, summary).
+    from .campaign import measure_campaign_throughput
+
+    camp = measure_campaign_throughput(500 if quick else 10_000)
+    out["campaign_avo_episodes_per_s"] = camp["episodes_per_s"]
+    out["campaign_avo"] = camp
+    console.print(
+        f"campaign: [bold]{camp['episodes_per_s']:.0f} episodes/s[/bold] end to end "
+        f"({camp['episodes']} noisy tracked AVO episodes of the paper scenario, "
+        f"{camp['workers']} workers, {camp['wall_s']:.1f} s; workers' CPU "
+        f"{camp['worker_cpu_ms_per_episode']:.2f} ms per episode; target >= 170/s)"
+    )
     if json_path:
         Path(json_path).write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")
         console.print(f"wrote {json_path}")

@@ -65,6 +65,25 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_campaign(args: argparse.Namespace) -> int:
+    from .campaign import CampaignError, run_campaign
+
+    try:
+        outcome = run_campaign(
+            args.spec,
+            Path(args.out),
+            executor=args.executor,
+            workers=args.workers,
+            chunk_size=args.chunk_size,
+            resume=args.resume,
+        )
+    except CampaignError as exc:
+        raise UsageError(str(exc)) from None
+    for line in outcome.summary_lines():
+        print(line)
+    return EXIT_OK  # a completed campaign succeeds whatever its results
+
+
 def _parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -100,6 +119,27 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--quick", action="store_true", help="fewer repetitions and sizes")
     b.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     b.set_defaults(func=_cmd_bench)
+
+    c = sub.add_parser(
+        "campaign",
+        help="Monte Carlo campaign from a TOML spec: noisy episodes per method, stored in "
+        "SQLite, episodes.csv and summary.json",
+    )
+    c.add_argument("spec", help="campaign spec TOML (see examples/campaign.toml)")
+    c.add_argument("--out", required=True, help="output directory (must not exist unless --resume)")
+    c.add_argument(
+        "--executor",
+        default="local",
+        metavar="local|dask|dask://HOST:PORT",
+        help="local process pool (default), a Dask LocalCluster, a running Dask scheduler, "
+        "or serial (in this process, for debugging)",
+    )
+    c.add_argument("--workers", type=int, metavar="N", help="worker processes (default: CPUs)")
+    c.add_argument(
+        "--chunk-size", type=int, metavar="K", help="episodes per chunk (default: automatic)"
+    )
+    c.add_argument("--resume", action="store_true", help="continue the campaign stored in --out")
+    c.set_defaults(func=_cmd_campaign)
     return p
 
 
