@@ -450,7 +450,13 @@ def summarize_method(cols: Mapping[str, np.ndarray], confidence: float) -> dict[
     out["min_separation"] = _distribution(cols["min_separation"])
     out["time_to_goal"] = _distribution(cols["time_to_goal"][cols["reached_goal"]])
     out["path_length"] = _distribution(cols["path_length"])
+    out["path_efficiency"] = _distribution(cols["path_efficiency"][cols["reached_goal"]])
+    out["control_effort"] = _distribution(cols["control_effort"])
+    out["max_turn_rate"] = _distribution(cols["max_turn_rate"])
     out["mode_switches"] = _distribution(cols["mode_switches"].astype(float))
+    for c in ("step_compute_us_median_wall", "step_compute_us_p99_wall"):
+        if c in cols:  # wall clock: machine-dependent, kept apart from the deterministic rest
+            out[c] = _distribution(cols[c])
     for c in ("solver_failures", "fallback_steps", "slack_steps"):
         out[c] = int(cols[c].sum())
         out[f"episodes_with_{c}"] = int(np.count_nonzero(cols[c]))
@@ -499,9 +505,11 @@ def summarize(
         Clopper-Pearson), ``violation_upper_bound`` (one-sided; the exact zero-failure bound
         when there is none) and ``violation_statement``; the same for ``collision*``;
         ``reached``, ``success_rate``, ``success_ci``; ``min_separation``, ``time_to_goal``
-        (reached episodes only), ``path_length`` and ``mode_switches`` as ``{"n", "min",
-        "p05", "median", "mean", "p95", "max"}`` (numpy's linear percentiles; m, s, m,
-        count); the totals ``solver_failures``, ``fallback_steps``, ``slack_steps`` and the
+        (reached episodes only), ``path_length``, ``path_efficiency`` (reached episodes
+        only), ``control_effort``, ``max_turn_rate``, ``mode_switches`` and the wall-clock
+        ``step_compute_us_median_wall`` / ``step_compute_us_p99_wall`` (per-episode values)
+        as ``{"n", "min", "p05", "median", "mean", "p95", "max"}`` (numpy's linear
+        percentiles; m, s, m, 1, rad^2/s, rad/s, count, us); the totals ``solver_failures``, ``fallback_steps``, ``slack_steps`` and the
         numbers of episodes with any. Each entry of ``pairs`` compares a method with the
         reference on their common episodes: ``mcnemar_violations`` (exact McNemar on
         ``violated``: ``b01`` = reference ok and method violated, ``b10`` the reverse) and
