@@ -84,6 +84,44 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     return EXIT_OK  # a completed campaign succeeds whatever its results
 
 
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from reports.compare import run_compare
+    from reports.report import ReportError
+
+    from .campaign import CampaignError
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else None
+    try:
+        paths = run_compare(
+            args.target,
+            Path(args.out),
+            methods=methods,
+            episodes=args.episodes,
+            noise_sigma=args.noise_sigma,
+            seed=args.seed,
+            executor=args.executor,
+            workers=args.workers,
+            counterexamples=args.counterexamples,
+        )
+    except (CampaignError, ReportError) as exc:
+        raise UsageError(str(exc)) from None
+    for kind in ("html", "markdown", "summary"):
+        print(f"wrote {paths[kind]}")
+    return EXIT_OK
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from reports.report import ReportError, render_report
+
+    try:
+        paths = render_report(args.campaign_dir, args.out, args.counterexamples)
+    except ReportError as exc:
+        raise UsageError(str(exc)) from None
+    for kind in ("html", "markdown"):
+        print(f"wrote {paths[kind]}")
+    return EXIT_OK
+
+
 def _parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -140,6 +178,28 @@ def _parser() -> argparse.ArgumentParser:
     )
     c.add_argument("--resume", action="store_true", help="continue the campaign stored in --out")
     c.set_defaults(func=_cmd_campaign)
+
+    cmp_ = sub.add_parser(
+        "compare",
+        help="run every method on the same seeded episodes and write report.html/.md and "
+        "summary.json",
+    )
+    cmp_.add_argument("target", help="campaign spec TOML, scenario TOML or built-in name")
+    cmp_.add_argument("--methods", help="comma-separated methods (default: every built-in)")
+    cmp_.add_argument("--episodes", type=int, help="episodes per method (default 100)")
+    cmp_.add_argument("--noise-sigma", type=float, help="position noise sigma (m)")
+    cmp_.add_argument("--seed", type=int, help="campaign seed (default 0)")
+    cmp_.add_argument("--executor", default="local", help="local, dask or dask://HOST:PORT")
+    cmp_.add_argument("--workers", type=int, help="worker processes")
+    cmp_.add_argument("--counterexamples", help="an `avo-verify fuzz --out` directory to list")
+    cmp_.add_argument("--out", required=True, help="output directory (must not exist)")
+    cmp_.set_defaults(func=_cmd_compare)
+
+    rep = sub.add_parser("report", help="render the report of a stored campaign (no re-run)")
+    rep.add_argument("campaign_dir", help="a finished campaign directory")
+    rep.add_argument("--out", help="where to write (default: the campaign directory)")
+    rep.add_argument("--counterexamples", help="an `avo-verify fuzz --out` directory to list")
+    rep.set_defaults(func=_cmd_report)
     return p
 
 
