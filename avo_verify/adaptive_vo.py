@@ -603,7 +603,7 @@ class AdaptiveVO:
         self._mode = np.zeros(0, dtype=np.int8)
         self.last_circle: AdaptiveCircle | None = None
 
-    def reset(self, n_episodes: int, seed: int | None = None) -> None:
+    def reset(self, n_episodes: int, seed: int | np.ndarray | None = None) -> None:
         self.law.reset(n_episodes)
         self._side = np.zeros(n_episodes)
         self._mode = np.full(n_episodes, MODE_TARGET, dtype=np.int8)

@@ -211,6 +211,26 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
         f"{camp['worker_cpu_ms_per_episode']:.2f} ms per episode; target >= 170/s)"
     )
     if json_path:
-        Path(json_path).write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")
-        console.print(f"wrote {json_path}")
+        write_json(out, json_path)
     return out
+
+
+def write_json(figures: dict[str, Any], path: str | Path) -> None:
+    """Write the figures as JSON and say so."""
+    Path(path).write_text(json.dumps(figures, indent=2) + "\n", encoding="utf-8")
+    print(f"wrote {path}")
+
+
+def print_figures(title: str, figures: dict[str, Any]) -> None:
+    """A table of the scalar figures of a benchmark section (nested entries are skipped)."""
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title=title)
+    t.add_column("key")
+    t.add_column("value", justify="right")
+    for k, v in figures.items():
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            continue
+        t.add_row(k, f"{v:.4g}" if isinstance(v, float) else str(v))
+    Console().print(t)

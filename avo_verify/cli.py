@@ -59,9 +59,24 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import run_bench
+    from .bench import print_figures, run_bench, write_json
 
-    run_bench(quick=args.quick, json_path=args.json)
+    if args.target == "falsification":
+        from properties.bench import run_falsification_bench
+
+        out = run_falsification_bench(quick=args.quick)
+        print_figures("Falsification: simulations to the first counterexample", out)
+    else:
+        # one JSON for the core, the campaign path and the comparators (the CLI is the only
+        # module that may import both avo_verify and comparators)
+        from comparators.bench import run_comparator_bench
+
+        out = run_bench(quick=args.quick)
+        comp = run_comparator_bench(args.quick)
+        print_figures("Comparators: per-step cost, measured in closed loop", comp)
+        out.update(comp)
+    if args.json:
+        write_json(out, args.json)
     return EXIT_OK
 
 
@@ -154,6 +169,13 @@ def _parser() -> argparse.ArgumentParser:
     m.set_defaults(func=_cmd_methods)
 
     b = sub.add_parser("bench", help="measure per-step costs (prints figures and ratios)")
+    b.add_argument(
+        "target",
+        nargs="?",
+        default="all",
+        choices=("all", "falsification"),
+        help="all (default): core, campaign and comparators; falsification: search vs random",
+    )
     b.add_argument("--quick", action="store_true", help="fewer repetitions and sizes")
     b.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     b.set_defaults(func=_cmd_bench)

@@ -184,8 +184,14 @@ class Controller(Protocol):
 
     name: str
 
-    def reset(self, n_episodes: int, seed: int | None = None) -> None:
-        """Forget all per-episode state and prepare for ``n_episodes`` episodes."""
+    def reset(self, n_episodes: int, seed: int | np.ndarray | None = None) -> None:
+        """Forget all per-episode state and prepare for ``n_episodes`` episodes.
+
+        ``seed`` is what the simulator was given: per-episode seeds of shape ``(B,)`` (a
+        campaign passes episode indices) or None. A controller that draws random numbers
+        must derive episode ``b``'s stream from ``seed[b]`` alone, so its results do not
+        depend on which batch an episode ran in.
+        """
 
     def act(self, obs: Observation) -> ControlOutput:
         """Heading commands for every episode of the batch."""
@@ -224,7 +230,7 @@ class PerEpisode:
         self._factory = factory
         self._policies: list[Callable[[EpisodeObservation], float]] = []
 
-    def reset(self, n_episodes: int, seed: int | None = None) -> None:
+    def reset(self, n_episodes: int, seed: int | np.ndarray | None = None) -> None:
         if self._factory is not None:
             self._policies = [self._factory() for _ in range(n_episodes)]
         else:

@@ -133,7 +133,7 @@ class StraightLine:
     def __init__(self, feedforward: bool = True) -> None:
         self.law = HeadingLaw(feedforward)
 
-    def reset(self, n_episodes: int, seed: int | None = None) -> None:
+    def reset(self, n_episodes: int, seed: int | np.ndarray | None = None) -> None:
         self.law.reset(n_episodes)
 
     def act(self, obs: Observation) -> ControlOutput:

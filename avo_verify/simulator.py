@@ -399,7 +399,7 @@ def simulate(
     name = getattr(controller, "name", type(controller).__name__)
     sensor.reset(batch, seeds)
     try:
-        controller.reset(B, None if seeds is None else int(seeds[0]))
+        controller.reset(B, None if seeds is None else np.asarray(seeds))
     except Exception as exc:  # surfaced to the user, never swallowed
         raise ControllerError(f"controller {name!r} failed in reset: {exc!r}") from exc
 

@@ -509,8 +509,9 @@ def summarize(
         only), ``control_effort``, ``max_turn_rate``, ``mode_switches`` and the wall-clock
         ``step_compute_us_median_wall`` / ``step_compute_us_p99_wall`` (per-episode values)
         as ``{"n", "min", "p05", "median", "mean", "p95", "max"}`` (numpy's linear
-        percentiles; m, s, m, 1, rad^2/s, rad/s, count, us); the totals ``solver_failures``, ``fallback_steps``, ``slack_steps`` and the
-        numbers of episodes with any. Each entry of ``pairs`` compares a method with the
+        percentiles; m, s, m, 1, rad^2/s, rad/s, count, us); the totals
+        ``solver_failures``, ``fallback_steps``, ``slack_steps`` and the numbers of episodes
+        with any. Each entry of ``pairs`` compares a method with the
         reference on their common episodes: ``mcnemar_violations`` (exact McNemar on
         ``violated``: ``b01`` = reference ok and method violated, ``b10`` the reverse) and
         ``wilcoxon_min_separation`` (signed-rank on reference minus method), each with

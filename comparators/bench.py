@@ -109,7 +109,7 @@ class _Timed:
         self.solve_us: list[float] = []
         self.iterations: list[int] = []
 
-    def reset(self, n_episodes: int, seed: int | None = None) -> None:
+    def reset(self, n_episodes: int, seed: int | np.ndarray | None = None) -> None:
         self.inner.reset(n_episodes, seed)
 
     def describe(self) -> dict[str, Any]:

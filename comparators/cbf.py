@@ -364,7 +364,7 @@ class CBFQP:
             "fallback": "nominal input",
         }
 
-    def reset(self, n_episodes: int, seed: int | None = None) -> None:
+    def reset(self, n_episodes: int, seed: int | np.ndarray | None = None) -> None:
         """Forget all per-episode state (warm starts, solvers) for ``n_episodes`` episodes."""
         self.law.reset(n_episodes)
         self._solvers = [None] * n_episodes

@@ -346,7 +346,7 @@ class MPC:
             "fallback": "shifted last successful plan, else the LOS heading",
         }
 
-    def reset(self, n_episodes: int, seed: int | None = None) -> None:
+    def reset(self, n_episodes: int, seed: int | np.ndarray | None = None) -> None:
         """Forget all per-episode state (warm starts, solvers) for ``n_episodes`` episodes."""
         self._best = [None] * n_episodes
         self._age = [0] * n_episodes

@@ -129,7 +129,7 @@ class ORCA:
             "mode_tol_rad": self.mode_tol,
         }
 
-    def reset(self, n_episodes: int, seed: int | None = None) -> None:
+    def reset(self, n_episodes: int, seed: int | np.ndarray | None = None) -> None:
         """Drop the per-episode RVO2 simulators; new ones are built on the next step."""
         self._sims = [None] * n_episodes
 

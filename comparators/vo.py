@@ -101,7 +101,7 @@ class VelocityObstacle:
         self.name = name or ("vo-single" if single else "vo")
         self._offsets = _offsets(self.n_headings)
 
-    def reset(self, n_episodes: int, seed: int | None = None) -> None:
+    def reset(self, n_episodes: int, seed: int | np.ndarray | None = None) -> None:
         """Stateless: nothing to reset."""
 
     def describe(self) -> dict[str, Any]:
