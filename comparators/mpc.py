@@ -223,6 +223,9 @@ class _NLP:
         nlp = {"x": ca.vertcat(tau, slack), "p": p, "f": cost, "g": g}
         base = {
             "print_time": False,
+            # no sensitivities w.r.t. the parameters: unused, and at a parameter where the
+            # obstacle speed is 0 the sqrt in the inter-sample margin has no gradient
+            "calc_lam_p": False,
             "ipopt.print_level": 0,
             "ipopt.sb": "yes",
             "ipopt.max_iter": int(settings["max_iter"]),
