@@ -24,8 +24,13 @@ def test_bench_quick_writes_the_documented_keys(tmp_path):
     assert data["avo_batched_us_per_episode_step"] == data["avo_us_per_episode_step_by_B"]["4096"]
     # the campaign path and the comparators report into the same JSON
     assert data["campaign_avo_episodes_per_s"] > 0
-    for key in ("cbf_qp_median_us", "cbf_qp_naive_cvxpy_median_us", "mpc_median_ms",
-                "mpc_naive_opti_median_ms", "orca_median_us"):
+    for key in (
+        "cbf_qp_median_us",
+        "cbf_qp_naive_cvxpy_median_us",
+        "mpc_median_ms",
+        "mpc_naive_opti_median_ms",
+        "orca_median_us",
+    ):
         assert data[key] > 0, key
     assert data["cbf_speedup_vs_naive"] == pytest.approx(
         data["cbf_qp_naive_cvxpy_median_us"] / data["cbf_qp_median_us"]
