@@ -1,0 +1,271 @@
+"""Falsification benchmark (ARCH-COMP style): how fast does the search find known bugs?
+
+``avo-verify bench falsification --json FILE`` runs :func:`run_falsification_bench`.
+
+Protocol
+--------
+Each *mutant* (a weakened controller, :data:`properties.falsify.MUTANTS`, or ``straight``)
+is paired with a family and a property (:data:`BENCH_CASES`) on which a violation exists but
+is rare under uniform sampling. For every mutant, ``runs`` seeded runs (seeds ``0 ..
+runs - 1``) of each strategy search for a counterexample with a budget of ``budget``
+simulations and stop at the first one:
+
+* ``random``: :func:`properties.falsify.uniform_search`, uniform blocks of the box;
+* ``search``: :func:`properties.falsify.cem_search`, the cross-entropy method.
+
+Both use the same harness (:class:`properties.falsify.Evaluator`), the same family box, the
+same block size (``batch_size``: a random block and a CEM population are one batched
+simulation each) and the same accounting: the simulations spent up to and including the block
+that held the first counterexample; a run that found none counts at the budget. Run ``r`` of
+both strategies uses seed ``r``, so the CEM's uniform first generation is the random
+baseline's first block (a paired comparison). Reported per mutant: runs that found one, the
+median simulations to the first one, and how many first counterexamples also fail the
+unweakened controller (``base``; such a case shows a weakness of the base method, not only of
+the mutation). ``random_median_sims`` and ``search_median_sims`` are medians over all mutants
+and runs. The negative control runs both strategies on ``receding-fast``, where no
+counterexample can exist (:mod:`properties.families`), with the full budget.
+
+What the rows mean. In ``crossing-wide`` the *unweakened* VO and AVO are falsifiable too: at
+1.6 km/h a step moves the rover 0.44 m and a crossing obstacle up to as much, and both
+methods, which slide along the ``C_s`` boundary, overshoot it by tenths of a metre (the CEM
+falsifies ``vo`` and ``avo`` themselves in about 130-200 simulations). ``base_also_fails``
+counts, per mutant, the first counterexamples that the base method fails as well; those
+rows measure how fast the search finds *a* violation of the variant, not only the injected
+weakness. ``straight`` and ``cbf-aggressive`` (gains 2 1/s) fail on nearly every close
+encounter, so their rarity is the box's.
+
+The families run the rover at 1.6 km/h (ten times the paper's 0.16 km/h) with ``t_max`` of
+80-150 s, so that one encounter is 100-150 steps; at the paper's speed the same geometry takes
+ten times as many steps, and the 1500-simulation budgets of the QP and NLP methods would not
+fit in minutes. ``mpc-short`` runs on ``head-on-fast``, where its violations are common: an
+IPOPT solve per step and episode (about 2 ms) makes 10 random runs of a rare event cost hours,
+so that row measures that the search finds the bug, not a speed-up.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from multiprocessing import get_context
+from typing import Any
+
+import numpy as np
+
+__all__ = ["BENCH_CASES", "NEGATIVE_CONTROLS", "BenchCase", "run_falsification_bench"]
+
+
+@dataclass(frozen=True)
+class BenchCase:
+    """One row of the benchmark.
+
+    Attributes
+    ----------
+    mutant : str
+        Method under test (:func:`properties.falsify.resolve_method`).
+    family : str
+        Family searched.
+    property : str
+        Property falsified.
+    base : str or None
+        The unweakened controller, for the "also fails the base" check.
+    cheap : bool
+        Part of ``--quick``.
+    """
+
+    mutant: str
+    family: str
+    property: str
+    base: str | None
+    cheap: bool
+
+
+BENCH_CASES: tuple[BenchCase, ...] = (
+    BenchCase("straight", "crossing-wide", "min_separation", None, True),
+    BenchCase("vo-short", "crossing-wide", "min_separation", "vo", True),
+    BenchCase("avo-delay", "crossing-wide", "min_separation", "avo", True),
+    BenchCase("cbf-aggressive", "crossing-wide", "min_separation", "cbf", False),
+    BenchCase("mpc-short", "head-on-fast", "min_separation", "mpc", False),
+)
+"""Mutant, family, property, base controller, part of ``--quick``."""
+
+NEGATIVE_CONTROLS: tuple[BenchCase, ...] = (
+    BenchCase("straight", "receding-fast", "min_separation", None, True),
+    BenchCase("avo-delay", "receding-fast", "min_separation", None, False),
+)
+"""Runs on the negative control (no counterexample may be reported)."""
+
+
+def _task(case: BenchCase, strategy: str, seed: int, budget: int, batch: int) -> dict[str, Any]:
+    from properties.falsify import Evaluator, cem_search, uniform_search
+
+    t0 = time.perf_counter()
+    ev = Evaluator(case.mutant, case.property)
+    search = cem_search if strategy == "search" else uniform_search
+    res = search(case.family, ev, budget, seed, batch, stop_on_first=True)
+    out: dict[str, Any] = {
+        "mutant": case.mutant,
+        "family": case.family,
+        "strategy": strategy,
+        "seed": seed,
+        "found": res.found,
+        "sims": res.sims_to_first if res.found else budget,
+        "simulations": res.simulations,
+        "best_robustness": res.best_robustness,
+        "base_fails": None,
+    }
+    if res.found and case.base is not None and strategy == "search":
+        first = min(res.failures, key=lambda cr: cr[1])[0]
+        rob, _ = Evaluator(case.base, case.property).single(first)
+        out["base_fails"] = bool(rob < 0.0)
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def _median(xs: list[int]) -> float | None:
+    return float(np.median(xs)) if xs else None
+
+
+def run_falsification_bench(
+    quick: bool = False,
+    runs: int | None = None,
+    budget: int = 1500,
+    batch_size: int = 32,
+    workers: int | None = None,
+) -> dict[str, Any]:
+    """Run the benchmark; returns the JSON-ready report (keys in the module docstring).
+
+    Parameters
+    ----------
+    quick : bool
+        3 runs of the cheap mutants (and one negative control) instead of 10 of all.
+    runs : int, optional
+        Override the number of runs per mutant and strategy.
+    budget : int
+        Simulation budget per run.
+    batch_size : int
+        Block / population size.
+    workers : int, optional
+        Worker processes (default: 2, or 1 on a single CPU).
+
+    Returns
+    -------
+    dict
+        ``random_median_sims``, ``search_median_sims``, ``speedup``, ``mutants`` (per-mutant
+        table), ``negative_control``, ``targets`` and the settings.
+    """
+    from properties.falsify import resolve_method
+    from properties.families import get_family
+
+    n_runs = runs if runs is not None else (3 if quick else 10)
+    cases = [c for c in BENCH_CASES if c.cheap or not quick]
+    negatives = [c for c in NEGATIVE_CONTROLS if c.cheap or not quick]
+    tasks = [
+        (c, s, r, budget, batch_size)
+        for c in cases + negatives
+        for s in ("search", "random")
+        for r in range(n_runs)
+    ]
+    # the slowest first, so that two workers finish together
+    cost = {"mpc-short": 0, "cbf-aggressive": 1}
+    tasks.sort(key=lambda t: (cost.get(t[0].mutant, 2), t[0].family.startswith("receding")))
+    n_workers = workers or min(2, os.cpu_count() or 1)
+    t0 = time.perf_counter()
+    if n_workers > 1:
+        with ProcessPoolExecutor(n_workers, mp_context=get_context("fork")) as pool:
+            results = list(pool.map(_task, *zip(*tasks, strict=True)))
+    else:
+        results = [_task(*t) for t in tasks]
+    wall = time.perf_counter() - t0
+
+    def rows(c: BenchCase, strategy: str) -> list[dict[str, Any]]:
+        return [
+            r
+            for r in results
+            if r["mutant"] == c.mutant and r["family"] == c.family and r["strategy"] == strategy
+        ]
+
+    table = []
+    all_random: list[int] = []
+    all_search: list[int] = []
+    for c in cases:
+        entry: dict[str, Any] = {
+            "mutant": c.mutant,
+            "doc": resolve_method(c.mutant).doc or "LOS law, no avoidance",
+            "family": c.family,
+            "property": c.property,
+        }
+        for strategy in ("search", "random"):
+            rs = sorted(rows(c, strategy), key=lambda r: r["seed"])
+            sims = [int(r["sims"]) for r in rs]
+            (all_search if strategy == "search" else all_random).extend(sims)
+            entry[strategy] = {
+                "found": sum(r["found"] for r in rs),
+                "runs": len(rs),
+                "median_sims": _median(sims),
+                "sims": sims,
+                "wall_s": round(sum(r["wall_s"] for r in rs), 2),
+            }
+        base = [r["base_fails"] for r in rows(c, "search") if r["base_fails"] is not None]
+        entry["base"] = c.base
+        entry["base_also_fails"] = sum(base) if c.base else None
+        s, rnd = entry["search"]["median_sims"], entry["random"]["median_sims"]
+        entry["ratio"] = round(rnd / s, 2) if s else None
+        table.append(entry)
+    negative = []
+    for c in negatives:
+        rs = rows(c, "search") + rows(c, "random")
+        negative.append(
+            {
+                "method": c.mutant,
+                "family": c.family,
+                "property": c.property,
+                "search_found": sum(r["found"] for r in rows(c, "search")),
+                "random_found": sum(r["found"] for r in rows(c, "random")),
+                "runs": n_runs,
+                "simulations": sum(r["simulations"] for r in rs),
+                "lowest_robustness": min(r["best_robustness"] for r in rs),
+            }
+        )
+    rmed, smed = _median(all_random), _median(all_search)
+    speedup = rmed / smed if rmed and smed else None
+    return {
+        "quick": quick,
+        "runs": n_runs,
+        "budget": budget,
+        "batch_size": batch_size,
+        "random_median_sims": rmed,
+        "search_median_sims": smed,
+        "speedup": None if speedup is None else round(speedup, 2),
+        "mutants": table,
+        "negative_control": negative,
+        "targets": {
+            "speedup_at_least_5": bool(speedup is not None and speedup >= 5.0),
+            "search_finds_every_run_on_every_mutant": all(
+                e["search"]["found"] == e["search"]["runs"] for e in table
+            ),
+            "negative_control_never_fails": all(
+                n["search_found"] == 0 and n["random_found"] == 0 for n in negative
+            ),
+        },
+        "families": {
+            name: get_family(name).describe()
+            for name in sorted({c.family for c in cases + negatives})
+        },
+        "search": "cross-entropy method: elite fraction 0.2, rank-weighted elites, smoothing 0.7, "
+        "min std 0.02, restart on collapse",
+        "wall_time_s": round(wall, 1),
+        "workers": n_workers,
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
+        "total_simulations": int(sum(r["simulations"] for r in results)),
+        "notes": [
+            "sims: simulations up to and including the block with the first counterexample "
+            "(whole blocks); runs without one count at the budget",
+            "run r of both strategies uses seed r: the CEM's first generation is the random "
+            "baseline's first block",
+            "mpc-short runs on head-on-fast, where its violations are common (cost: one IPOPT "
+            "solve per step and episode); its row checks that the bug is found, not a speed-up",
+        ],
+    }

@@ -1,0 +1,558 @@
+"""Falsification: search a family's box for cases that violate a property.
+
+The search minimises the property's robustness (:mod:`properties.properties`) over the unit
+cube of a family (:mod:`properties.families`); a case with negative robustness is a
+counterexample. Two searches share one harness (:class:`Evaluator`: same family box, same
+batch size, same budget accounting), so their numbers compare:
+
+* :func:`uniform_search`: blocks of ``batch_size`` independent uniform points of the box;
+* :func:`cem_search`: the cross-entropy method (CEM) below.
+
+Every block or population is **one** batched ``simulate`` call over its scenarios
+(:meth:`avo_verify.simulator.Batch.from_scenarios`; a family has a fixed ``M`` and ``dt``).
+The budget is counted in simulations (episodes); a search stops when the next block would
+exceed it, or (``stop_on_first``) after the block in which it found its first counterexample,
+and reports the simulations spent up to then (:attr:`SearchResult.sims_to_first`, whole
+blocks: every simulation of that block was paid for).
+
+Cross-entropy method
+--------------------
+A diagonal Gaussian ``N(mu, diag(sigma^2))`` over the unit cube, seeded
+(``numpy.random.default_rng(seed)``). Generation 0 is uniform on the cube (the same
+distribution as the random baseline's blocks); each later generation draws ``batch_size``
+points from the Gaussian, clipped to the cube. The elites are the ``ceil(elite_frac n)``
+lowest-robustness points of the current generation together with the previous elites
+(elitist, so the best point found so far is never forgotten); then
+``mu <- a mean_w(elites) + (1 - a) mu`` and ``sigma <- a std_w(elites) + (1 - a) sigma``
+with smoothing ``a``, rank weights ``w_i ~ log(n_e + 1) - log(i)`` (the best elite weighs
+most) and ``sigma >= min_std``. When every ``sigma`` has collapsed below
+``restart_std`` without a counterexample, the search restarts from the uniform distribution
+and forgets its elites (the best case stays recorded). Noise seeds (for noisy sensing) are
+drawn per point and are not optimised: the Gaussian is over the continuous scenario
+parameters only.
+
+Methods and mutants
+-------------------
+:func:`resolve_method` turns a method name into a :class:`Method`: a controller factory and a
+sensing delay. Registered controller names and ``package.module:attribute`` plugins go
+through :func:`avo_verify.registry.load_controller`; :data:`MUTANTS` adds the weakened
+variants of the falsification benchmark (``vo-short``, ``cbf-aggressive``, ``avo-delay``,
+``mpc-short``). A new mutant is one :func:`register_mutant` call (any controller factory and
+any sensing delay), and a new sensor model is a :class:`~avo_verify.sensing.NoiseConfig`:
+neither needs a change here.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from avo_verify.controller import Controller, ControlOutput, Observation
+from avo_verify.sensing import NoiseConfig
+from avo_verify.simulator import Batch, PerfectSensor, SimResult, simulate
+from properties.families import Family, get_family
+from properties.properties import Property, get_property
+from properties.strategies import PERFECT, Case, case_sensor, corner_tags
+
+__all__ = [
+    "MUTANTS",
+    "DelayedSensor",
+    "Evaluator",
+    "Method",
+    "SearchResult",
+    "SensorInTheLoop",
+    "cem_search",
+    "register_mutant",
+    "resolve_method",
+    "uniform_search",
+]
+
+
+# --------------------------------------------------------------------------------------
+# Sensors
+# --------------------------------------------------------------------------------------
+
+
+class DelayedSensor:
+    """A Sensor wrapper that hands the controller what the inner sensor saw ``steps`` steps
+    ago (``steps * dt`` seconds of latency).
+
+    The inner sensor is called at every step, in order (a tracker keeps running); its outputs
+    are copied into a ring buffer. During the first ``steps`` steps the controller gets the
+    first observation (the sensor has nothing older).
+
+    Parameters
+    ----------
+    inner : Sensor, optional
+        The sensor whose outputs are delayed (default :class:`PerfectSensor`).
+    steps : int
+        Delay in steps (>= 0; 0 passes the inner sensor through).
+    """
+
+    def __init__(self, inner: Any = None, steps: int = 1) -> None:
+        if int(steps) != steps or steps < 0:
+            raise ValueError(f"steps must be an integer >= 0, got {steps!r}")
+        self.inner = inner if inner is not None else PerfectSensor()
+        self.steps = int(steps)
+        self._buf: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+
+    def reset(self, batch: Batch, seeds: np.ndarray | None) -> None:
+        self.inner.reset(batch, seeds)
+        self._buf = []
+
+    def observe(
+        self, t: float, rover: np.ndarray, obstacles: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        est, cov, vis = self.inner.observe(t, rover, obstacles)
+        if self.steps == 0:
+            return est, cov, vis
+        self._buf.append((np.array(est, copy=True), np.array(cov, copy=True), np.array(vis)))
+        if len(self._buf) > self.steps + 1:
+            self._buf.pop(0)
+        return self._buf[0]
+
+
+class SensorInTheLoop:
+    """A controller that runs a sensor on the (true) states it observes, then the inner one.
+
+    ``simulate(scenario, SensorInTheLoop(c, sensor, batch, seeds))`` with the default perfect
+    sensor gives exactly the numbers of ``simulate(batch, c, sensor=sensor, seeds=seeds)``:
+    the simulator's perfect sensor hands the true states over, and this wrapper calls the
+    sensor with the same ``(t, rover, obstacles)`` the simulator would. It lets a noisy or
+    delayed case go through :func:`avo_verify.runner.run_single`, which takes a method but no
+    sensor.
+
+    Parameters
+    ----------
+    inner : Controller
+        The controller under test.
+    sensor : Sensor
+        What the controller should see through.
+    batch : Batch
+        The batch the sensor is reset with.
+    seeds : ndarray of int, optional
+        Per-episode seeds for the sensor (and ``seeds[0]`` for the inner controller's reset,
+        as the simulator passes it).
+    """
+
+    def __init__(self, inner: Controller, sensor: Any, batch: Batch, seeds: Any = None) -> None:
+        self.inner, self.sensor, self.batch = inner, sensor, batch
+        self.seeds = None if seeds is None else np.asarray(seeds, dtype=np.int64)
+        self.name = getattr(inner, "name", type(inner).__name__)
+
+    def reset(self, n_episodes: int, seed: int | None = None) -> None:
+        self.sensor.reset(self.batch, self.seeds)
+        self.inner.reset(n_episodes, None if self.seeds is None else int(self.seeds[0]))
+
+    def act(self, obs: Observation) -> ControlOutput:
+        est, cov, vis = self.sensor.observe(obs.t, obs.rover, obs.obstacles)
+        est = np.array(est, dtype=float)
+        est.flags.writeable = False
+        return self.inner.act(replace(obs, obstacles=est, covariances=cov, visible=vis))
+
+    def describe(self) -> dict[str, Any]:
+        describe = getattr(self.inner, "describe", None)
+        inner = describe() if callable(describe) else {}
+        return {**inner, "sensor": type(self.sensor).__name__}
+
+
+# --------------------------------------------------------------------------------------
+# Methods and mutants
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Method:
+    """A controller under test and how it senses.
+
+    Attributes
+    ----------
+    name : str
+        The name counterexample files record (``resolve_method(name)`` rebuilds it).
+    factory : callable
+        Returns a fresh controller instance.
+    delay_steps : int
+        Sensing delay (steps) put between the sensor and the controller
+        (:class:`DelayedSensor`); 0 for none.
+    doc : str
+        What the method (or mutant) is.
+    """
+
+    name: str
+    factory: Callable[[], Controller] = field(repr=False, compare=False)
+    delay_steps: int = 0
+    doc: str = ""
+
+    def controller(self) -> Controller:
+        """A fresh controller."""
+        return self.factory()
+
+    def sensor(self, noise: NoiseConfig = PERFECT) -> Any:
+        """The sensor for a noise model, delayed by :attr:`delay_steps`."""
+        base = case_sensor(noise)
+        return DelayedSensor(base, self.delay_steps) if self.delay_steps else base
+
+
+def _vo_short() -> Controller:
+    from comparators.vo import VelocityObstacle
+
+    return VelocityObstacle(time_horizon=VO_SHORT_HORIZON, name="vo-short")
+
+
+def _cbf_aggressive() -> Controller:
+    from comparators.cbf import CBFQP
+
+    return CBFQP(a1=CBF_AGGRESSIVE_GAIN, a2=CBF_AGGRESSIVE_GAIN, name="cbf-aggressive")
+
+
+def _avo() -> Controller:
+    from avo_verify.adaptive_vo import AdaptiveVO
+
+    return AdaptiveVO(name="avo-delay")
+
+
+def _mpc_short() -> Controller:
+    from comparators.mpc import MPC
+
+    return MPC(horizon=MPC_SHORT_HORIZON, name="mpc-short")
+
+
+VO_SHORT_HORIZON = 10.0
+"""``vo-short``: VO cones truncated at 10 s (default 240 s)."""
+CBF_AGGRESSIVE_GAIN = 2.0
+"""``cbf-aggressive``: class-K gains ``a1 = a2 = 2`` 1/s (default 0.05 1/s)."""
+AVO_DELAY_STEPS = 2
+"""``avo-delay``: AVO seeing obstacle estimates 2 steps old."""
+MPC_SHORT_HORIZON = 2
+"""``mpc-short``: MPC with a 2-step horizon (default 20)."""
+
+MUTANTS: dict[str, Method] = {}
+
+
+def register_mutant(method: Method) -> Method:
+    """Make a weakened variant available by name (``--method NAME``); returns it."""
+    MUTANTS[method.name] = method
+    return method
+
+
+register_mutant(Method("vo-short", _vo_short, 0, f"VO, time horizon {VO_SHORT_HORIZON:g} s"))
+register_mutant(
+    Method("cbf-aggressive", _cbf_aggressive, 0, f"CBF-QP, a1 = a2 = {CBF_AGGRESSIVE_GAIN:g} 1/s")
+)
+register_mutant(
+    Method("avo-delay", _avo, AVO_DELAY_STEPS, f"AVO, sensing delayed {AVO_DELAY_STEPS} steps")
+)
+register_mutant(Method("mpc-short", _mpc_short, 0, f"MPC, horizon {MPC_SHORT_HORIZON} steps"))
+
+
+def resolve_method(name: str | Method) -> Method:
+    """A :class:`Method` from a mutant name, a registered controller or a plugin spec.
+
+    Raises
+    ------
+    avo_verify.registry.UnknownController
+        If the name is neither a mutant nor loadable.
+    """
+    if isinstance(name, Method):
+        return name
+    if name in MUTANTS:
+        return MUTANTS[name]
+    from avo_verify.registry import load_controller
+
+    load_controller(name)  # fail now, with the registry's message, on a bad name
+    return Method(name, lambda: load_controller(name), 0, "")
+
+
+# --------------------------------------------------------------------------------------
+# The harness
+# --------------------------------------------------------------------------------------
+
+
+class Evaluator:
+    """Robustness of cases under one method and property, counting simulations.
+
+    Cases that share the obstacle count, the step and the noise model run as one batch;
+    the controller instance is reused (``simulate`` resets it).
+
+    Parameters
+    ----------
+    method : Method or str
+    prop : Property or str
+
+    Attributes
+    ----------
+    simulations : int
+        Episodes simulated so far.
+    calls : int
+        Batched ``simulate`` calls so far.
+    """
+
+    def __init__(self, method: Method | str, prop: Property | str) -> None:
+        self.method = resolve_method(method)
+        self.prop = get_property(prop)
+        self.simulations = 0
+        self.calls = 0
+        self._controller: Controller | None = None
+
+    def _ctrl(self) -> Controller:
+        if self._controller is None:
+            self._controller = self.method.controller()
+        return self._controller
+
+    def simulate(self, cases: Sequence[Case]) -> SimResult:
+        """One batched simulation of cases that share ``M``, ``dt`` and the noise model."""
+        batch = Batch.from_scenarios([c.scenario for c in cases])
+        seeds = np.array([c.noise_seed for c in cases], dtype=np.int64)
+        noise = cases[0].noise
+        if any(c.noise != noise for c in cases):
+            raise ValueError("one batch needs one noise model")
+        result = simulate(
+            batch,
+            self._ctrl(),
+            sensor=self.method.sensor(noise),
+            seeds=seeds,
+            record=self.prop.needs_trajectory,
+        )
+        self.simulations += len(cases)
+        self.calls += 1
+        return result
+
+    def robustness(self, cases: Sequence[Case]) -> np.ndarray:
+        """Robustness of every case, shape ``(len(cases),)`` (NaN read as +inf)."""
+        out = np.empty(len(cases))
+        groups: dict[tuple, list[int]] = {}
+        for i, c in enumerate(cases):
+            key = (c.scenario.n_obstacles, c.scenario.sim.dt, c.noise)
+            groups.setdefault(key, []).append(i)
+        for idx in groups.values():
+            rob = self.prop.robustness(self.simulate([cases[i] for i in idx]))
+            out[idx] = np.where(np.isnan(rob), np.inf, rob)
+        return out
+
+    def single(self, case: Case) -> tuple[float, SimResult]:
+        """Robustness of one case by the replay path: a fresh controller, the sensor in the
+        loop (:class:`SensorInTheLoop`), one episode. ``avo-verify replay`` computes exactly
+        this; counterexample files record it."""
+        result = simulate(case.scenario, self.loop_controller(case), record=True)
+        self.simulations += 1
+        self.calls += 1
+        return float(self.prop.robustness(result)[0]), result
+
+    def loop_controller(self, case: Case) -> SensorInTheLoop:
+        """A fresh controller with the case's sensor in the loop (one episode)."""
+        return SensorInTheLoop(
+            self.method.controller(),
+            self.method.sensor(case.noise),
+            Batch.from_scenarios([case.scenario]),
+            np.array([case.noise_seed], dtype=np.int64),
+        )
+
+
+# --------------------------------------------------------------------------------------
+# Searches
+# --------------------------------------------------------------------------------------
+
+
+@dataclass
+class SearchResult:
+    """What a search found.
+
+    Attributes
+    ----------
+    strategy : str
+        ``"random"`` or ``"cem"``.
+    simulations : int
+        Simulations spent.
+    sims_to_first : int or None
+        Simulations spent up to and including the block of the first counterexample.
+    best : Case or None
+        The lowest-robustness case seen.
+    best_robustness : float
+        Its robustness.
+    failures : list of (Case, float)
+        Every counterexample seen, in order (robustness < 0).
+    history : list of float
+        The lowest robustness of each block.
+    """
+
+    strategy: str
+    simulations: int = 0
+    sims_to_first: int | None = None
+    best: Case | None = None
+    best_robustness: float = math.inf
+    failures: list[tuple[Case, float]] = field(default_factory=list)
+    history: list[float] = field(default_factory=list)
+
+    @property
+    def found(self) -> bool:
+        """A counterexample was found."""
+        return bool(self.failures)
+
+    @property
+    def worst_robustness(self) -> float:
+        """The most negative robustness seen (``best_robustness``)."""
+        return self.best_robustness
+
+
+def _cases(
+    family: Family, u: np.ndarray, noise: NoiseConfig, rng: np.random.Generator
+) -> list[Case]:
+    xs = family.from_unit(u)
+    if noise.is_perfect:
+        seeds = np.zeros(len(xs), dtype=np.int64)
+    else:
+        seeds = rng.integers(0, 2**31 - 1, size=len(xs))
+    out = []
+    for x, s in zip(xs, seeds, strict=True):
+        sc = family.scenario(x)
+        out.append(Case(sc, noise, int(s), corner_tags(sc, noise), family.name, tuple(x)))
+    return out
+
+
+def _record(res: SearchResult, cases: list[Case], rob: np.ndarray, spent: int) -> None:
+    res.simulations = spent
+    res.history.append(float(rob.min()))
+    i = int(np.argmin(rob))
+    if rob[i] < res.best_robustness:
+        res.best, res.best_robustness = cases[i], float(rob[i])
+    bad = np.flatnonzero(rob < 0.0)
+    if bad.size and res.sims_to_first is None:
+        res.sims_to_first = spent
+    res.failures.extend((cases[j], float(rob[j])) for j in bad)
+
+
+def _check(budget: int, batch_size: int) -> None:
+    if int(budget) != budget or budget < 1:
+        raise ValueError(f"budget must be a positive number of simulations, got {budget!r}")
+    if int(batch_size) != batch_size or batch_size < 1:
+        raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
+
+
+def uniform_search(
+    family: Family | str,
+    evaluator: Evaluator,
+    budget: int,
+    seed: int,
+    batch_size: int = 32,
+    noise: NoiseConfig = PERFECT,
+    stop_on_first: bool = False,
+) -> SearchResult:
+    """Uniform random sampling of the family's box, in blocks of ``batch_size``.
+
+    Parameters
+    ----------
+    family : Family or str
+    evaluator : Evaluator
+        Method and property (its simulation counter is read and advanced).
+    budget : int
+        Most simulations to spend.
+    seed : int
+        Seed of ``numpy.random.default_rng``.
+    batch_size : int
+        Points per block (one batched simulation).
+    noise : NoiseConfig
+        Sensor model; noise seeds are drawn per point.
+    stop_on_first : bool
+        Stop after the block with the first counterexample.
+    """
+    _check(budget, batch_size)
+    fam = get_family(family)
+    rng = np.random.default_rng(seed)
+    res = SearchResult("random")
+    spent = 0
+    while spent < budget:
+        n = min(batch_size, budget - spent)
+        cases = _cases(fam, rng.random((n, fam.dim)), noise, rng)
+        rob = evaluator.robustness(cases)
+        spent += n
+        _record(res, cases, rob, spent)
+        if stop_on_first and res.found:
+            break
+    return res
+
+
+def cem_search(
+    family: Family | str,
+    evaluator: Evaluator,
+    budget: int,
+    seed: int,
+    batch_size: int = 32,
+    noise: NoiseConfig = PERFECT,
+    stop_on_first: bool = False,
+    elite_frac: float = 0.2,
+    smoothing: float = 0.7,
+    min_std: float = 0.02,
+    restart_std: float = 0.05,
+    rank_weights: bool = True,
+) -> SearchResult:
+    """Cross-entropy method over the family's unit cube (see the module docstring).
+
+    Parameters
+    ----------
+    family, evaluator, budget, seed, batch_size, noise, stop_on_first
+        As for :func:`uniform_search` (``batch_size`` is the population size).
+    elite_frac : float
+        Fraction of a generation kept as elites (0-1).
+    smoothing : float
+        Weight ``a`` of the new estimate in the mean and std updates (0-1].
+    min_std : float
+        Floor of every standard deviation (unit-cube units).
+    restart_std : float
+        Restart from uniform when every std is below this without a counterexample.
+    rank_weights : bool
+        Weight the elites by rank (``log(n_e + 1) - log(i)``, the best most, as CMA-ES
+        recombines) instead of equally; on the benchmark it reaches the failure region about
+        a generation sooner.
+    """
+    _check(budget, batch_size)
+    if not (0.0 < elite_frac <= 1.0 and 0.0 < smoothing <= 1.0):
+        raise ValueError("elite_frac and smoothing must be in (0, 1]")
+    fam = get_family(family)
+    rng = np.random.default_rng(seed)
+    d = fam.dim
+    res = SearchResult("cem")
+    mu = np.full(d, 0.5)
+    sigma = np.full(d, 1.0 / math.sqrt(12.0))  # the uniform distribution's std
+    uniform = True
+    elite_u = np.zeros((0, d))
+    elite_r = np.zeros(0)
+    spent = 0
+    while spent < budget:
+        n = min(batch_size, budget - spent)
+        if uniform:
+            u = rng.random((n, d))
+        else:
+            u = np.clip(mu + sigma * rng.standard_normal((n, d)), 0.0, 1.0)
+        cases = _cases(fam, u, noise, rng)
+        rob = evaluator.robustness(cases)
+        spent += n
+        _record(res, cases, rob, spent)
+        if stop_on_first and res.found:
+            break
+        n_elite = max(2, math.ceil(elite_frac * n))
+        pool_u = np.concatenate([elite_u, u])
+        pool_r = np.concatenate([elite_r, rob])
+        order = np.argsort(pool_r, kind="stable")[:n_elite]
+        elite_u, elite_r = pool_u[order], pool_r[order]
+        if rank_weights:
+            w = np.log(n_elite + 1.0) - np.log(np.arange(1, n_elite + 1))
+        else:
+            w = np.ones(n_elite)
+        w = w / w.sum()
+        new_mu = w @ elite_u
+        new_sigma = np.sqrt(w @ (elite_u - new_mu) ** 2)
+        if uniform:
+            mu, sigma = new_mu, np.maximum(new_sigma, min_std)
+            uniform = False
+        else:
+            mu = smoothing * new_mu + (1.0 - smoothing) * mu
+            sigma = np.maximum(smoothing * new_sigma + (1.0 - smoothing) * sigma, min_std)
+        if not res.found and np.all(sigma < restart_std):
+            # collapsed on a local minimum: start afresh (the best case stays in `res`)
+            uniform = True
+            elite_u, elite_r = np.zeros((0, d)), np.zeros(0)
+    return res

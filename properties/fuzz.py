@@ -1,0 +1,814 @@
+"""Fuzzing: search for counterexamples, shrink them, write them as files that replay.
+
+:func:`fuzz` (``avo-verify fuzz``) searches a family's box (:mod:`properties.families`) for
+cases that violate a property, with one of three strategies:
+
+``hypothesis``
+    Hypothesis drives the search (:func:`properties.strategies.family_cases`: the family's
+    parameters, a subset of its obstacles, the noise seed) with ``target(-robustness)``
+    guiding generation towards low robustness; the first failure is shrunk by Hypothesis
+    (fewer obstacles, simpler parameters). Seeded with ``hypothesis.seed(S)`` and no example
+    database, so the same seed gives the same counterexample. One example is one simulation.
+``random``
+    :func:`properties.falsify.uniform_search`: uniform blocks of the box, batched.
+``cem``
+    :func:`properties.falsify.cem_search`: the cross-entropy method, batched.
+
+The budget (``--budget``) bounds the simulations of the search; shrinking and the final
+single-episode verification spend at most ``shrink_budget`` more, and ``fuzz.json`` reports
+every simulation spent.
+
+Shrinking
+---------
+After the search, the failure (for random/CEM the most negative one seen; for Hypothesis its
+shrunk example) goes through a deterministic post-hoc shrinker (:func:`shrink_case`):
+
+1. drop obstacles, one at a time, while the case still fails (all candidates of one round are
+   one batched simulation; the most negative failing one is kept);
+2. replace noisy sensing by perfect sensing, or the noise seed by 0, if it still fails;
+3. round every number of the situation (obstacle positions, headings, speeds, radii, the
+   rover's heading, the goal) to the fewest significant digits (0, then 1 to 6) that still
+   fail; the rover model, ``C_s`` and the simulation settings are the system, not the
+   situation, and are left alone.
+
+The shrunk case's robustness is then computed once more by the replay path
+(:meth:`properties.falsify.Evaluator.single`: one episode, a fresh controller), and that
+number is what the counterexample file records, with the most negative robustness seen for
+the failure (``worst_robustness``: shrinking moves a failure towards the threshold and would
+otherwise hide how bad it was).
+
+Files
+-----
+``DIR/counterexamples/NAME.toml`` is a scenario file of DESIGN section 11 followed by a
+``[replay]`` table (method, property, robustness, worst_robustness, seed, noise and the
+provenance: family, params, strategy, fuzz_seed). The scenario loader rejects unknown
+top-level keys, so :func:`load_counterexample` strips ``[replay]`` before
+:func:`avo_verify.scenario.parse_scenario`. ``DIR/fuzz.json`` has ``simulations``, ``found``
+and ``counterexamples`` (``file`` relative to ``DIR``, ``robustness``,
+``worst_robustness``), and more detail.
+
+A corpus (``--corpus DIR``) is replayed first on every run, with the run's method and
+property (it holds the *inputs* that once failed; a fixed bug stays fixed only if they pass
+now); those that still fail are counterexamples of this run too. New counterexamples are
+copied into it. :func:`replay` (``avo-verify replay``) reruns a file and writes
+``metrics.json`` and ``trajectory.csv`` through :func:`avo_verify.runner.run_single`; its
+robustness equals the recorded one bit for bit.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+import tomllib
+import types
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from avo_verify.scenario import (
+    Scenario,
+    ScenarioError,
+    dumps_scenario,
+    parse_scenario,
+    scenario_to_dict,
+)
+from avo_verify.sensing import NoiseConfig
+from properties.cli import FuzzUsageError
+from properties.falsify import Evaluator, cem_search, resolve_method, uniform_search
+from properties.families import FamilyError, get_family
+from properties.properties import PropertyError, get_property
+from properties.strategies import PERFECT, Case, corner_tags
+
+__all__ = [
+    "STRATEGIES",
+    "Counterexample",
+    "FuzzReport",
+    "FuzzUsageError",
+    "ReplayResult",
+    "dumps_counterexample",
+    "fuzz",
+    "load_counterexample",
+    "parse_noise",
+    "replay",
+    "shrink_case",
+]
+
+STRATEGIES: tuple[str, ...] = ("hypothesis", "random", "cem")
+
+
+# --------------------------------------------------------------------------------------
+# Counterexample files
+# --------------------------------------------------------------------------------------
+
+_NOISE_FIELDS = tuple(NoiseConfig.__dataclass_fields__)
+_REPLAY_REQUIRED = ("method", "property", "robustness")
+_REPLAY_KEYS = {
+    "method",
+    "property",
+    "robustness",
+    "worst_robustness",
+    "seed",
+    "noise",
+    "family",
+    "params",
+    "strategy",
+    "fuzz_seed",
+    "note",
+}
+
+
+@dataclass(frozen=True)
+class Counterexample:
+    """A counterexample file's content.
+
+    Attributes
+    ----------
+    case : Case
+        Scenario, noise model and noise seed.
+    method : str
+        The method it failed (a name :func:`properties.falsify.resolve_method` rebuilds).
+    property : str
+        The property it violated (a :func:`properties.properties.get_property` spec).
+    robustness : float
+        Robustness of the case by the replay path (what ``replay`` reproduces exactly).
+    worst_robustness : float
+        The most negative robustness seen for this failure during the search.
+    extra : dict
+        Provenance (family, params, strategy, fuzz_seed, note).
+    """
+
+    case: Case
+    method: str
+    property: str
+    robustness: float
+    worst_robustness: float
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def _noise_table(noise: NoiseConfig) -> dict[str, Any]:
+    return {
+        k: ("inf" if isinstance(v, float) and math.isinf(v) else v)
+        for k, v in ((f, getattr(noise, f)) for f in _NOISE_FIELDS)
+    }
+
+
+def _noise_from_table(raw: Any, source: str) -> NoiseConfig:
+    if not isinstance(raw, dict):
+        raise ScenarioError(source, "replay.noise", "expected a table")
+    kw: dict[str, float] = {}
+    for k, v in raw.items():
+        if k not in _NOISE_FIELDS:
+            raise ScenarioError(
+                source, f"replay.noise.{k}", f"unknown key (allowed: {', '.join(_NOISE_FIELDS)})"
+            )
+        if isinstance(v, str) and v in ("inf", "+inf"):
+            v = math.inf
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise ScenarioError(source, f"replay.noise.{k}", f"expected a number, got {v!r}")
+        kw[k] = float(v)
+    try:
+        return NoiseConfig(**kw)
+    except ValueError as exc:
+        raise ScenarioError(source, "replay.noise", str(exc)) from None
+
+
+def dumps_counterexample(cx: Counterexample) -> str:
+    """The TOML text of a counterexample: the scenario file, then the ``[replay]`` table."""
+    import tomli_w
+
+    replay_table: dict[str, Any] = {
+        "method": cx.method,
+        "property": cx.property,
+        "robustness": float(cx.robustness),
+        "worst_robustness": float(cx.worst_robustness),
+        "seed": int(cx.case.noise_seed),
+        **{k: v for k, v in cx.extra.items() if k in _REPLAY_KEYS and v is not None},
+        "noise": _noise_table(cx.case.noise),
+    }
+    return dumps_scenario(cx.case.scenario) + "\n" + tomli_w.dumps({"replay": replay_table})
+
+
+def load_counterexample(path: str | Path) -> Counterexample:
+    """Read a counterexample file (a scenario file with a ``[replay]`` table).
+
+    Raises
+    ------
+    ScenarioError
+        Naming the file, the key and the reason, for a missing or malformed ``[replay]``
+        table or a bad scenario.
+    """
+    path = Path(path)
+    source = str(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ScenarioError(source, "", f"cannot read file ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(source, "", f"not UTF-8 text ({exc.reason})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(source, "", f"not valid TOML ({exc})") from None
+    rp = data.pop("replay", None)
+    if rp is None:
+        raise ScenarioError(source, "[replay]", "missing table (not a counterexample file)")
+    if not isinstance(rp, dict):
+        raise ScenarioError(source, "replay", "expected a table")
+    for k in rp:
+        if k not in _REPLAY_KEYS:
+            raise ScenarioError(
+                source, f"replay.{k}", f"unknown key (allowed: {', '.join(sorted(_REPLAY_KEYS))})"
+            )
+    for k in _REPLAY_REQUIRED:
+        if k not in rp:
+            raise ScenarioError(source, f"replay.{k}", "missing required key")
+    for k in ("method", "property"):
+        if not isinstance(rp[k], str) or not rp[k]:
+            raise ScenarioError(
+                source, f"replay.{k}", f"expected a non-empty string, got {rp[k]!r}"
+            )
+    for k in ("robustness", "worst_robustness"):
+        if k in rp and (isinstance(rp[k], bool) or not isinstance(rp[k], int | float)):
+            raise ScenarioError(source, f"replay.{k}", f"expected a number, got {rp[k]!r}")
+    seed = rp.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ScenarioError(source, "replay.seed", f"expected an integer >= 0, got {seed!r}")
+    noise = _noise_from_table(rp["noise"], source) if "noise" in rp else PERFECT
+    scenario = parse_scenario(data, source)
+    extra = {k: rp[k] for k in ("family", "params", "strategy", "fuzz_seed", "note") if k in rp}
+    case = Case(
+        scenario,
+        noise,
+        int(seed),
+        corner_tags(scenario, noise),
+        str(extra.get("family", "")),
+        tuple(float(v) for v in extra.get("params", ())),
+    )
+    rob = float(rp["robustness"])
+    return Counterexample(
+        case, rp["method"], rp["property"], rob, float(rp.get("worst_robustness", rob)), extra
+    )
+
+
+def _file_name(cx: Counterexample) -> str:
+    text = dumps_scenario(cx.case.scenario) + repr((cx.case.noise, cx.case.noise_seed))
+    digest = hashlib.sha1(text.encode("utf-8")).hexdigest()[:10]
+    stem = f"{cx.method}-{cx.extra.get('family') or 'scenario'}-{cx.property}-{digest}"
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", stem) + ".toml"
+
+
+# --------------------------------------------------------------------------------------
+# Shrinking
+# --------------------------------------------------------------------------------------
+
+
+def _rebuild(sc: Scenario, doc: dict[str, Any]) -> Scenario | None:
+    try:
+        return parse_scenario(doc, sc.source)
+    except ScenarioError:
+        return None
+
+
+def _simpler_numbers(x: float) -> list[float]:
+    """Simpler values than ``x``: 0, then ``x`` to 1..6 significant digits (new ones only)."""
+    out: list[float] = []
+    for v in [0.0, *(float(f"{x:.{k}g}") for k in range(1, 7))]:
+        if v != x and v not in out:
+            out.append(v)
+    return out
+
+
+def _number_paths(doc: dict[str, Any]) -> list[tuple[Any, ...]]:
+    # speed before heading: a stationary obstacle's heading is free to become 0
+    paths: list[tuple[Any, ...]] = []
+    for i in range(len(doc.get("obstacles", []))):
+        paths += [
+            ("obstacles", i, "speed"),
+            ("obstacles", i, "radius"),
+            ("obstacles", i, "heading_deg"),
+            ("obstacles", i, "position", 0),
+            ("obstacles", i, "position", 1),
+        ]
+    return [*paths, ("rover", "heading_deg"), ("goal", "position", 0), ("goal", "position", 1)]
+
+
+def _get(doc: Any, path: tuple[Any, ...]) -> Any:
+    for p in path:
+        doc = doc[p]
+    return doc
+
+
+def _set(doc: Any, path: tuple[Any, ...], value: Any) -> None:
+    for p in path[:-1]:
+        doc = doc[p]
+    doc[path[-1]] = value
+
+
+@dataclass
+class _Shrinker:
+    evaluator: Evaluator
+    max_sims: int
+    spent: int = 0
+    worst: float = math.inf
+
+    def test(self, cases: Sequence[Case]) -> np.ndarray:
+        if not cases:
+            return np.zeros(0)
+        before = self.evaluator.simulations
+        rob = self.evaluator.robustness(list(cases))
+        self.spent += self.evaluator.simulations - before
+        if rob.size:
+            self.worst = min(self.worst, float(rob.min()))
+        return rob
+
+    @property
+    def exhausted(self) -> bool:
+        return self.spent >= self.max_sims
+
+
+def shrink_case(case: Case, evaluator: Evaluator, max_sims: int = 300) -> tuple[Case, int, float]:
+    """Deterministic post-hoc shrinking of a failing case (see the module docstring).
+
+    Parameters
+    ----------
+    case : Case
+        A case with negative robustness under ``evaluator``.
+    evaluator : Evaluator
+        Method and property.
+    max_sims : int
+        Simulation budget of the shrinker.
+
+    Returns
+    -------
+    case : Case
+        The shrunk case (still failing in batched evaluation).
+    spent : int
+        Simulations spent.
+    worst : float
+        The most negative robustness seen while shrinking.
+    """
+    sh = _Shrinker(evaluator, max_sims)
+    # 1. fewest obstacles
+    while case.scenario.n_obstacles and not sh.exhausted:
+        obs = case.scenario.obstacles
+        cands = [
+            case.with_scenario(case.scenario.with_obstacles(obs[:i] + obs[i + 1 :]))
+            for i in range(len(obs))
+        ]
+        rob = sh.test(cands)
+        bad = np.flatnonzero(rob < 0.0)
+        if not bad.size:
+            break
+        case = cands[int(bad[np.argmin(rob[bad])])]
+    # 2. the simplest sensing
+    if not case.noise.is_perfect and not sh.exhausted:
+        cand = replace(case, noise=PERFECT, noise_seed=0)
+        cand = cand.with_scenario(cand.scenario)
+        if sh.test([cand])[0] < 0.0:
+            case = cand
+    if case.noise_seed != 0 and not sh.exhausted:
+        cand = replace(case, noise_seed=0)
+        if sh.test([cand])[0] < 0.0:
+            case = cand
+    # 3. the simplest numbers, one field at a time, all candidates of a field in one batch
+    doc = scenario_to_dict(case.scenario)
+    for path in _number_paths(doc):
+        if sh.exhausted:
+            break
+        current = float(_get(doc, path))
+        cands, docs = [], []
+        for v in _simpler_numbers(current):
+            trial = json.loads(json.dumps(doc))
+            _set(trial, path, v)
+            sc = _rebuild(case.scenario, trial)
+            if sc is not None:
+                cands.append(case.with_scenario(sc))
+                docs.append(trial)
+        if not cands:
+            continue
+        rob = sh.test(cands)
+        bad = np.flatnonzero(rob < 0.0)
+        if bad.size:  # candidates are ordered simplest first
+            case, doc = cands[int(bad[0])], docs[int(bad[0])]
+    return case, sh.spent, sh.worst
+
+
+# --------------------------------------------------------------------------------------
+# The Hypothesis strategy
+# --------------------------------------------------------------------------------------
+
+
+class _Violation(AssertionError):
+    pass
+
+
+def _hypothesis_search(
+    family: Any, evaluator: Evaluator, budget: int, seed: int, noise: NoiseConfig
+) -> tuple[Case | None, float, float]:
+    """Hypothesis-driven search: ``(shrunk failing case or None, its robustness, worst)``."""
+    from hypothesis import HealthCheck, Phase, Verbosity, given, settings, target
+    from hypothesis import seed as hseed
+
+    from properties.strategies import family_cases
+
+    memo: dict[tuple, float] = {}
+    state: dict[str, Any] = {"worst": math.inf, "last": None, "last_rob": math.inf}
+
+    def rob_of(case: Case) -> float:
+        key = (case.scenario, case.noise, case.noise_seed)
+        if key not in memo:
+            memo[key] = float(evaluator.robustness([case])[0])
+        return memo[key]
+
+    @settings(
+        max_examples=budget,
+        database=None,
+        deadline=None,
+        derandomize=False,
+        phases=(Phase.generate, Phase.target, Phase.shrink),
+        report_multiple_bugs=False,
+        suppress_health_check=list(HealthCheck),
+        verbosity=Verbosity.quiet,
+        print_blob=False,
+    )
+    @hseed(seed)
+    @given(family_cases(family, noise=noise))
+    def probe(case: Case) -> None:
+        rob = rob_of(case)
+        target(-min(rob, 1e9), label="-robustness")
+        if rob < 0.0:
+            state["worst"] = min(state["worst"], rob)
+            state["last"], state["last_rob"] = case, rob
+            raise _Violation(f"robustness {rob!r}")
+
+    try:
+        probe()
+    except _Violation:
+        return state["last"], state["last_rob"], state["worst"]
+    return None, math.inf, state["worst"]
+
+
+# --------------------------------------------------------------------------------------
+# fuzz
+# --------------------------------------------------------------------------------------
+
+
+@dataclass
+class FuzzReport:
+    """What :func:`fuzz` did (also written to ``DIR/fuzz.json``)."""
+
+    out: Path
+    simulations: int
+    counterexamples: list[dict[str, Any]]
+    detail: dict[str, Any]
+
+    @property
+    def found(self) -> bool:
+        """Some counterexample (new or from the corpus) was found."""
+        return bool(self.counterexamples)
+
+    def summary_lines(self) -> list[str]:
+        """A few lines for the terminal."""
+        d = self.detail
+        lines = [
+            f"fuzz {d['method']} on {d['family']} for {d['property']} ({d['strategy']}, seed "
+            f"{d['seed']}): {self.simulations} simulations",
+        ]
+        if d["corpus"]:
+            still = sum(1 for c in d["corpus"] if c["still_fails"])
+            lines.append(f"  corpus: {len(d['corpus'])} replayed, {still} still fail")
+        for c in self.counterexamples:
+            lines.append(
+                f"  COUNTEREXAMPLE {c['file']}: robustness {c['robustness']:+.6g} "
+                f"(worst seen {c['worst_robustness']:+.6g})"
+            )
+        if not self.counterexamples:
+            lines.append("  no counterexample found")
+        lines.append(f"  wrote {self.out / 'fuzz.json'}")
+        return lines
+
+
+def parse_noise(spec: str | None) -> NoiseConfig:
+    """A noise model from ``KEY=VALUE[,KEY=VALUE...]`` (fields of
+    :class:`avo_verify.sensing.NoiseConfig`), or ``none`` / empty for perfect sensing.
+
+    Raises
+    ------
+    FuzzUsageError
+        Unknown key or bad value.
+    """
+    if spec is None or spec.strip().lower() in ("", "none", "perfect"):
+        return PERFECT
+    kw: dict[str, float] = {}
+    for part in spec.split(","):
+        key, sep, value = part.partition("=")
+        key = key.strip()
+        if not sep or key not in _NOISE_FIELDS:
+            raise FuzzUsageError(
+                f"--noise: bad item {part!r} (KEY=VALUE with KEY in {', '.join(_NOISE_FIELDS)})"
+            )
+        try:
+            kw[key] = float(value)
+        except ValueError:
+            raise FuzzUsageError(f"--noise: {key}: {value!r} is not a number") from None
+    try:
+        return NoiseConfig(**kw)
+    except ValueError as exc:
+        raise FuzzUsageError(f"--noise: {exc}") from None
+
+
+def _verified(history: list[Case], evaluator: Evaluator) -> tuple[Case, float] | None:
+    """The most shrunk case of ``history`` that fails by the replay path, with its robustness."""
+    for case in reversed(history):
+        rob, _ = evaluator.single(case)
+        if rob < 0.0:
+            return case, rob
+    return None
+
+
+def fuzz(
+    method: str,
+    family: str,
+    prop: str,
+    budget: int,
+    seed: int,
+    out: str | Path,
+    strategy: str = "hypothesis",
+    corpus: str | Path | None = None,
+    batch_size: int = 32,
+    noise: NoiseConfig | str | None = None,
+    stop_on_first: bool = False,
+    shrink_budget: int = 300,
+) -> FuzzReport:
+    """Search for counterexamples, shrink them and write them (``avo-verify fuzz``).
+
+    Parameters
+    ----------
+    method : str
+        Registered controller, mutant (:data:`properties.falsify.MUTANTS`) or plugin spec.
+    family : str
+        Family name (:data:`properties.families.FAMILIES`).
+    prop : str
+        Property spec (:func:`properties.properties.get_property`).
+    budget : int
+        Simulations for the search (>= 1).
+    seed : int
+        Seed of the search (>= 0).
+    out : path
+        Output directory (``counterexamples/`` and ``fuzz.json``).
+    strategy : {"hypothesis", "random", "cem"}
+    corpus : path, optional
+        Corpus directory: replayed first, new counterexamples copied in.
+    batch_size : int
+        Block / population size of random and CEM.
+    noise : NoiseConfig or str, optional
+        Sensor model (:func:`parse_noise` syntax); perfect by default.
+    stop_on_first : bool
+        Random/CEM: stop after the first block with a counterexample.
+    shrink_budget : int
+        Simulations for shrinking and verification.
+
+    Returns
+    -------
+    FuzzReport
+
+    Raises
+    ------
+    FuzzUsageError
+        Bad family, property, strategy, budget, seed or noise.
+    avo_verify.registry.UnknownController
+        Unknown method.
+    ScenarioError
+        A bad file in the corpus.
+    """
+    if strategy not in STRATEGIES:
+        raise FuzzUsageError(f"unknown strategy {strategy!r} (choose from {', '.join(STRATEGIES)})")
+    for name, v, lo in (
+        ("budget", budget, 1),
+        ("seed", seed, 0),
+        ("batch", batch_size, 1),
+        ("shrink budget", shrink_budget, 0),
+    ):
+        if isinstance(v, bool) or int(v) != v or v < lo:
+            raise FuzzUsageError(f"{name} must be an integer >= {lo}, got {v!r}")
+    try:
+        fam = get_family(family)
+    except FamilyError as exc:
+        raise FuzzUsageError(str(exc)) from None
+    try:
+        property_ = get_property(prop)
+    except PropertyError as exc:
+        raise FuzzUsageError(str(exc)) from None
+    noise_cfg = noise if isinstance(noise, NoiseConfig) else parse_noise(noise)
+    meth = resolve_method(method)
+    evaluator = Evaluator(meth, property_)
+    out = Path(out)
+    cx_dir = out / "counterexamples"
+    corpus_dir = Path(corpus) if corpus is not None else None
+    corpus_files = sorted(corpus_dir.glob("*.toml")) if corpus_dir and corpus_dir.is_dir() else []
+    corpus_cx = [load_counterexample(p) for p in corpus_files]  # bad files fail before work
+    out.mkdir(parents=True, exist_ok=True)
+    cx_dir.mkdir(exist_ok=True)
+    written: list[dict[str, Any]] = []
+    corpus_report: list[dict[str, Any]] = []
+
+    def write(cx: Counterexample, to_corpus: bool) -> str:
+        text = dumps_counterexample(cx)
+        name = _file_name(cx)
+        (cx_dir / name).write_text(text, encoding="utf-8")
+        if to_corpus and corpus_dir is not None:
+            corpus_dir.mkdir(parents=True, exist_ok=True)
+            target_file = corpus_dir / name
+            if not target_file.exists():
+                target_file.write_text(text, encoding="utf-8")
+        entry = {
+            "file": f"counterexamples/{name}",
+            "robustness": cx.robustness,
+            "worst_robustness": cx.worst_robustness,
+        }
+        written.append(entry)
+        return entry["file"]
+
+    # 1. the corpus, with this run's method and property
+    for path, old in zip(corpus_files, corpus_cx, strict=True):
+        rob, _ = evaluator.single(old.case)
+        row: dict[str, Any] = {"file": str(path), "robustness": rob, "still_fails": rob < 0.0}
+        if rob < 0.0:
+            extra = {**old.extra, "note": f"corpus file {path.name} still fails"}
+            row["counterexample"] = write(
+                Counterexample(old.case, meth.name, property_.name, rob, rob, extra), False
+            )
+        corpus_report.append(row)
+    corpus_sims = evaluator.simulations
+
+    # 2. the search
+    found: Case | None = None
+    worst = math.inf
+    sims_to_first: int | None = None
+    if strategy == "hypothesis":
+        found, _, worst = _hypothesis_search(fam, evaluator, int(budget), int(seed), noise_cfg)
+        search_sims = evaluator.simulations - corpus_sims
+        sims_to_first = None
+    else:
+        search = uniform_search if strategy == "random" else cem_search
+        res = search(
+            fam, evaluator, int(budget), int(seed), int(batch_size), noise_cfg, stop_on_first
+        )
+        search_sims = evaluator.simulations - corpus_sims
+        sims_to_first = res.sims_to_first
+        if res.found:
+            found, worst = res.best, res.best_robustness
+
+    # 3. shrink, verify by the replay path, write
+    shrink_sims = 0
+    note = None
+    if found is not None:
+        if strategy == "hypothesis":
+            sims_to_first = search_sims
+        before = evaluator.simulations
+        shrunk, _, shrink_worst = shrink_case(found, evaluator, max(shrink_budget - 2, 0))
+        worst = min(worst, shrink_worst)
+        verified = _verified([found, shrunk], evaluator)
+        shrink_sims = evaluator.simulations - before
+        if verified is None:
+            note = "the failure did not reproduce in a single-episode run; nothing written"
+        else:
+            case, rob = verified
+            extra = {
+                "family": fam.name,
+                "params": list(found.params),
+                "strategy": strategy,
+                "fuzz_seed": int(seed),
+            }
+            write(
+                Counterexample(case, meth.name, property_.name, rob, min(worst, rob), extra),
+                True,
+            )
+
+    detail = {
+        "method": meth.name,
+        "family": fam.name,
+        "property": property_.name,
+        "strategy": strategy,
+        "seed": int(seed),
+        "budget": int(budget),
+        "batch_size": int(batch_size),
+        "noise": _noise_table(noise_cfg),
+        "corpus": corpus_report,
+        "corpus_simulations": corpus_sims,
+        "search_simulations": search_sims,
+        "shrink_simulations": shrink_sims,
+        "sims_to_first": sims_to_first,
+        "worst_robustness_seen": None if not math.isfinite(worst) else worst,
+        "note": note,
+    }
+    doc = {
+        "simulations": evaluator.simulations,
+        "found": bool(written),
+        "counterexamples": written,
+        **detail,
+    }
+    (out / "fuzz.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+    return FuzzReport(out, evaluator.simulations, written, detail)
+
+
+# --------------------------------------------------------------------------------------
+# replay
+# --------------------------------------------------------------------------------------
+
+_REPLAY = types.SimpleNamespace(controller=None)
+"""The controller :func:`replay` hands :func:`avo_verify.runner.run_single` by its plugin
+spec ``properties.fuzz:_REPLAY.controller`` (``run_single`` takes a method, not a sensor)."""
+_REPLAY_SPEC = "properties.fuzz:_REPLAY.controller"
+
+
+@dataclass
+class ReplayResult:
+    """What :func:`replay` reproduced."""
+
+    counterexample: Counterexample
+    method: str
+    robustness: float
+    out: Path
+
+    @property
+    def reproduced(self) -> bool:
+        """The robustness equals the recorded one exactly."""
+        return self.robustness == self.counterexample.robustness
+
+    @property
+    def holds(self) -> bool:
+        """The property holds on the replay (the counterexample no longer fails)."""
+        return self.robustness >= 0.0
+
+    def summary_lines(self) -> list[str]:
+        """A few lines for the terminal."""
+        cx = self.counterexample
+        return [
+            f"replay {cx.property} with {self.method}: robustness {self.robustness!r}",
+            f"  recorded {cx.robustness!r}: "
+            + ("reproduced exactly" if self.reproduced else "DIFFERENT"),
+            f"  property {'holds' if self.holds else 'VIOLATED'}",
+            f"  wrote {self.out}",
+        ]
+
+
+def replay(path: str | Path, out: str | Path, method: str | None = None) -> ReplayResult:
+    """Rerun a counterexample file; write ``metrics.json`` and ``trajectory.csv``.
+
+    The episode runs through :func:`avo_verify.runner.run_single` with the file's method and
+    its sensor (noise model, noise seed and the method's sensing delay) in the loop
+    (:class:`properties.falsify.SensorInTheLoop`); ``metrics.json`` then names the real
+    method and gains a ``replay`` table.
+
+    Parameters
+    ----------
+    path : path
+        Counterexample file.
+    out : path
+        Output directory.
+    method : str, optional
+        Replay with another method than the recorded one.
+
+    Raises
+    ------
+    ScenarioError
+        Bad file.
+    avo_verify.registry.UnknownController
+        Unknown method.
+    FuzzUsageError
+        Unknown property.
+    """
+    from avo_verify.runner import run_single
+
+    cx = load_counterexample(path)
+    meth = resolve_method(method or cx.method)
+    try:
+        prop = get_property(cx.property)
+    except PropertyError as exc:
+        raise ScenarioError(str(path), "replay.property", str(exc)) from None
+    evaluator = Evaluator(meth, prop)
+    _REPLAY.controller = evaluator.loop_controller(cx.case)
+    try:
+        run = run_single(cx.case.scenario, _REPLAY_SPEC, Path(out))
+    finally:
+        _REPLAY.controller = None
+    rob = float(prop.robustness(run.result)[0])
+    metrics_path = Path(out) / "metrics.json"
+    doc = json.loads(metrics_path.read_text(encoding="utf-8"))
+    doc["method"] = meth.name
+    doc["replay"] = {
+        "file": str(path),
+        "property": prop.name,
+        "robustness": rob,
+        "recorded_robustness": cx.robustness,
+        "reproduced": rob == cx.robustness,
+        "noise": _noise_table(cx.case.noise),
+        "seed": cx.case.noise_seed,
+        "delay_steps": meth.delay_steps,
+    }
+    metrics_path.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+    return ReplayResult(cx, meth.name, rob, Path(out))
