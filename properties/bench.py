@@ -269,3 +269,28 @@ def run_falsification_bench(
             "solve per step and episode); its row checks that the bug is found, not a speed-up",
         ],
     }
+
+
+def print_mutant_table(report: dict[str, Any]) -> None:
+    """The per-mutant rows of :func:`run_falsification_bench` as a terminal table."""
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title=f"Per mutant ({report['runs']} seeded runs, budget {report['budget']})")
+    for col in ("mutant", "family", "search found", "search median", "random found",
+                "random median", "ratio", "base also fails"):  # fmt: skip
+        t.add_column(col)
+    for m in report["mutants"]:
+        s, r = m["search"], m["random"]
+        t.add_row(
+            m["mutant"], m["family"], f"{s['found']}/{s['runs']}", f"{s['median_sims']:g}",
+            f"{r['found']}/{r['runs']}", f"{r['median_sims']:g}", f"{m['ratio']:.3g}",
+            "-" if m["base_also_fails"] is None else f"{m['base_also_fails']}/{s['runs']}",
+        )  # fmt: skip
+    Console().print(t)
+    for n in report.get("negative_control") or []:
+        Console().print(
+            f"negative control {n['method']} on {n['family']}: found {n['search_found']}/"
+            f"{n['runs']} (search), {n['random_found']}/{n['runs']} (random) in "
+            f"{n['simulations']} simulations; lowest robustness {n['lowest_robustness']:.6g} m"
+        )
