@@ -351,6 +351,7 @@ def shrink_case(case: Case, evaluator: Evaluator, max_sims: int = 300) -> tuple[
         The most negative robustness seen while shrinking.
     """
     sh = _Shrinker(evaluator, max_sims)
+    original = case
     # 1. fewest obstacles
     while case.scenario.n_obstacles and not sh.exhausted:
         obs = case.scenario.obstacles
@@ -393,6 +394,13 @@ def shrink_case(case: Case, evaluator: Evaluator, max_sims: int = 300) -> tuple[
         bad = np.flatnonzero(rob < 0.0)
         if bad.size:  # candidates are ordered simplest first
             case, doc = cands[int(bad[0])], docs[int(bad[0])]
+    if case.scenario.description.startswith("family ") and doc != scenario_to_dict(
+        original.scenario
+    ):
+        # the family parameters no longer describe the shrunk scenario: say what it came from
+        case = case.with_scenario(
+            replace(case.scenario, description="shrunk from " + original.scenario.description)
+        )
     return case, sh.spent, sh.worst
 
 
