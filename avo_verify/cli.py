@@ -62,10 +62,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from .bench import print_figures, run_bench, write_json
 
     if args.target == "falsification":
-        from properties.bench import run_falsification_bench
+        from properties.bench import print_mutant_table, run_falsification_bench
 
         out = run_falsification_bench(quick=args.quick)
         print_figures("Falsification: simulations to the first counterexample", out)
+        print_mutant_table(out)
     else:
         # one JSON for the core, the campaign path and the comparators (the CLI is the only
         # module that may import both avo_verify and comparators)
@@ -135,6 +136,23 @@ def _cmd_report(args: argparse.Namespace) -> int:
     for kind in ("html", "markdown"):
         print(f"wrote {paths[kind]}")
     return EXIT_OK
+
+
+def _cmd_gate(args: argparse.Namespace) -> int:
+    from .gate import GateError, run_gate
+
+    try:
+        outcome = run_gate(
+            args.spec,
+            controller=args.controller,
+            junit=args.junit,
+            json_path=args.json,
+            counterexamples=args.counterexamples,
+            work=args.work,
+        )
+    except GateError as exc:
+        raise UsageError(str(exc)) from None
+    return outcome.exit_code
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -222,16 +240,39 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", help="where to write (default: the campaign directory)")
     rep.add_argument("--counterexamples", help="an `avo-verify fuzz --out` directory to list")
     rep.set_defaults(func=_cmd_report)
+
+    gt = sub.add_parser(
+        "gate",
+        help="CI gate: pass (exit 0) or fail (exit 1) a controller on the requirements of a "
+        "TOML spec; JUnit, JSON, step summary, replayable counterexamples",
+    )
+    gt.add_argument("spec", help="gate spec TOML (see examples/gate/avo.toml)")
+    gt.add_argument("--controller", help="override [gate].controller (name or module:attr)")
+    gt.add_argument("--junit", metavar="FILE", help="write JUnit XML (one testcase per check)")
+    gt.add_argument("--json", metavar="FILE", help="write the verdict as JSON")
+    gt.add_argument(
+        "--counterexamples", metavar="DIR", help="write replayable counterexample files here"
+    )
+    gt.add_argument(
+        "--work", metavar="DIR", help="keep the campaign stores and fuzz output here (new dir)"
+    )
+    gt.set_defaults(func=_cmd_gate)
+
+    from properties.cli import register as register_properties  # fuzz, replay, families
+
+    register_properties(sub)
     return p
 
 
 def _handled() -> tuple[type[BaseException], ...]:
     """Exceptions that are the user's input, not our bug: exit 2 with their message."""
+    from properties.cli import FuzzUsageError
+
     from .registry import UnknownController
     from .scenario import ScenarioError
     from .simulator import ControllerError
 
-    return (ScenarioError, UnknownController, ControllerError, UsageError)
+    return (ScenarioError, UnknownController, ControllerError, UsageError, FuzzUsageError)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
