@@ -139,11 +139,10 @@ the episode index, noise, strategy ``gate-monte-carlo``, a note with the spec, s
 episode and gate seed; family and params for a family), which
 ``avo-verify replay FILE --out DIR`` reruns. The recorded ``robustness`` is computed by the
 replay path itself, so ``replay`` reproduces it exactly; ``worst_robustness`` is the smaller
-of that and the Monte Carlo value. ``replay`` draws sensor noise from
-``SeedSequence([0, seed])`` (:data:`properties.strategies.NOISE_CAMPAIGN_SEED`), the Monte
-Carlo run from ``SeedSequence([gate seed, episode])``: the two coincide for perfect sensing or
-``seed = 0``; otherwise the file reruns the same scenario and noise model with other noise
-samples, and the JSON report says whether the failure reproduced.
+of that and the Monte Carlo value. The file records the gate's seed as ``campaign_seed``, so
+``replay`` draws the sensor noise from ``SeedSequence([gate seed, episode])`` like the Monte
+Carlo run: the same measurements (the replay path runs the episode alone; the JSON report
+still says whether the failure reproduced).
 
 Outputs
 -------
@@ -1636,12 +1635,11 @@ def _write_counterexamples(
     """Write the Monte Carlo counterexamples of ``checks`` into ``directory``."""
     from properties.falsify import Evaluator
     from properties.fuzz import Counterexample, dumps_counterexample
-    from properties.strategies import NOISE_CAMPAIGN_SEED, Case, corner_tags
+    from properties.strategies import Case, corner_tags
 
     directory.mkdir(parents=True, exist_ok=True)
     written: dict[tuple[str, int, str], dict[str, Any]] = {}
     evaluators: dict[str, Any] = {}
-    exact_noise = spec.noise.is_perfect or spec.seed == NOISE_CAMPAIGN_SEED
     for c in checks:
         if c.property is None or c.scenario not in runs or not c.failing_episodes:
             continue
@@ -1664,7 +1662,9 @@ def _write_counterexamples(
             if key not in written:
                 sc, params = runner.episode(entry, e)
                 fam = entry.ref if entry.kind == "family" else ""
-                case = Case(sc, spec.noise, e, corner_tags(sc, spec.noise), fam, params)
+                case = Case(
+                    sc, spec.noise, e, corner_tags(sc, spec.noise), fam, params, spec.seed
+                )
                 ev = evaluators.setdefault(prop, Evaluator(spec.controller, prop))
                 rob, _ = ev.single(case)
                 rob_mc = float(mc[i])
@@ -1673,12 +1673,6 @@ def _write_counterexamples(
                     f"seed {spec.seed} (SeedSequence([{spec.seed}, {e}])); Monte Carlo "
                     f"robustness {rob_mc!r}"
                 )
-                if not exact_noise:
-                    note += (
-                        f"; the Monte Carlo sensor noise came from SeedSequence([{spec.seed}, "
-                        f"{e}]), replay draws it from SeedSequence([{NOISE_CAMPAIGN_SEED}, {e}]):"
-                        " same scenario and noise model, other noise samples"
-                    )
                 extra: dict[str, Any] = {"strategy": MC_STRATEGY, "note": note}
                 if entry.kind == "family":
                     extra["family"] = entry.ref

@@ -191,9 +191,9 @@ class Method:
         """A fresh controller."""
         return self.factory()
 
-    def sensor(self, noise: NoiseConfig = PERFECT) -> Any:
-        """The sensor for a noise model, delayed by :attr:`delay_steps`."""
-        base = case_sensor(noise)
+    def sensor(self, noise: NoiseConfig = PERFECT, campaign_seed: int = 0) -> Any:
+        """The sensor for a noise model (and campaign seed), delayed by :attr:`delay_steps`."""
+        base = case_sensor(noise, campaign_seed)
         return DelayedSensor(base, self.delay_steps) if self.delay_steps else base
 
 
@@ -307,13 +307,13 @@ class Evaluator:
         """One batched simulation of cases that share ``M``, ``dt`` and the noise model."""
         batch = Batch.from_scenarios([c.scenario for c in cases])
         seeds = np.array([c.noise_seed for c in cases], dtype=np.int64)
-        noise = cases[0].noise
-        if any(c.noise != noise for c in cases):
-            raise ValueError("one batch needs one noise model")
+        noise, cseed = cases[0].noise, cases[0].campaign_seed
+        if any(c.noise != noise or c.campaign_seed != cseed for c in cases):
+            raise ValueError("one batch needs one noise model and one campaign seed")
         result = simulate(
             batch,
             self._ctrl(),
-            sensor=self.method.sensor(noise),
+            sensor=self.method.sensor(noise, cseed),
             seeds=seeds,
             record=self.prop.needs_trajectory,
         )
@@ -326,7 +326,7 @@ class Evaluator:
         out = np.empty(len(cases))
         groups: dict[tuple, list[int]] = {}
         for i, c in enumerate(cases):
-            key = (c.scenario.n_obstacles, c.scenario.sim.dt, c.noise)
+            key = (c.scenario.n_obstacles, c.scenario.sim.dt, c.noise, c.campaign_seed)
             groups.setdefault(key, []).append(i)
         for idx in groups.values():
             rob = self.prop.robustness(self.simulate([cases[i] for i in idx]))
@@ -346,7 +346,7 @@ class Evaluator:
         """A fresh controller with the case's sensor in the loop (one episode)."""
         return SensorInTheLoop(
             self.method.controller(),
-            self.method.sensor(case.noise),
+            self.method.sensor(case.noise, case.campaign_seed),
             Batch.from_scenarios([case.scenario]),
             np.array([case.noise_seed], dtype=np.int64),
         )

@@ -119,6 +119,7 @@ _REPLAY_KEYS = {
     "strategy",
     "fuzz_seed",
     "note",
+    "campaign_seed",
 }
 
 
@@ -187,7 +188,12 @@ def dumps_counterexample(cx: Counterexample) -> str:
         "robustness": float(cx.robustness),
         "worst_robustness": float(cx.worst_robustness),
         "seed": int(cx.case.noise_seed),
-        **{k: v for k, v in cx.extra.items() if k in _REPLAY_KEYS and v is not None},
+        **({"campaign_seed": int(cx.case.campaign_seed)} if cx.case.campaign_seed else {}),
+        **{
+            k: v
+            for k, v in cx.extra.items()
+            if k in _REPLAY_KEYS and k != "campaign_seed" and v is not None
+        },
         "noise": _noise_table(cx.case.noise),
     }
     return dumps_scenario(cx.case.scenario) + "\n" + tomli_w.dumps({"replay": replay_table})
@@ -237,6 +243,11 @@ def load_counterexample(path: str | Path) -> Counterexample:
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ScenarioError(source, "replay.seed", f"expected an integer >= 0, got {seed!r}")
     noise = _noise_from_table(rp["noise"], source) if "noise" in rp else PERFECT
+    cseed = rp.get("campaign_seed", 0)
+    if isinstance(cseed, bool) or not isinstance(cseed, int) or cseed < 0:
+        raise ScenarioError(
+            source, "replay.campaign_seed", f"expected an integer >= 0, got {cseed!r}"
+        )
     scenario = parse_scenario(data, source)
     extra = {k: rp[k] for k in ("family", "params", "strategy", "fuzz_seed", "note") if k in rp}
     case = Case(
@@ -246,6 +257,7 @@ def load_counterexample(path: str | Path) -> Counterexample:
         corner_tags(scenario, noise),
         str(extra.get("family", "")),
         tuple(float(v) for v in extra.get("params", ())),
+        int(cseed),
     )
     rob = float(rp["robustness"])
     return Counterexample(
@@ -816,6 +828,7 @@ def replay(path: str | Path, out: str | Path, method: str | None = None) -> Repl
         "reproduced": rob == cx.robustness,
         "noise": _noise_table(cx.case.noise),
         "seed": cx.case.noise_seed,
+        "campaign_seed": cx.case.campaign_seed,
         "delay_steps": meth.delay_steps,
     }
     metrics_path.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")

@@ -122,6 +122,11 @@ class Case:
         The family it was drawn from ("" for scratch cases).
     params : tuple of float
         The family parameter vector ("()" for scratch cases).
+    campaign_seed : int
+        The campaign seed of the noise streams: the measurements come from
+        ``SeedSequence([campaign_seed, noise_seed])``. Fuzzing uses
+        :data:`NOISE_CAMPAIGN_SEED`; a gate's Monte Carlo episode keeps its gate's seed, so
+        the episode replays with the very noise it failed with.
     """
 
     scenario: Scenario
@@ -130,6 +135,7 @@ class Case:
     tags: frozenset[str] = field(default_factory=frozenset)
     family: str = ""
     params: tuple[float, ...] = ()
+    campaign_seed: int = NOISE_CAMPAIGN_SEED
 
     def with_scenario(self, scenario: Scenario) -> Case:
         """The same case with another scenario (tags recomputed)."""
@@ -140,6 +146,7 @@ class Case:
         return {
             "noise": self.noise.to_dict(),
             "noise_seed": self.noise_seed,
+            "campaign_seed": self.campaign_seed,
             "tags": sorted(self.tags),
             "family": self.family,
             "params": list(self.params),
@@ -151,15 +158,15 @@ class Case:
 # --------------------------------------------------------------------------------------
 
 
-def case_sensor(noise: NoiseConfig):
+def case_sensor(noise: NoiseConfig, campaign_seed: int = NOISE_CAMPAIGN_SEED):
     """The sensor of a noise model: :class:`~avo_verify.simulator.PerfectSensor` for perfect
-    sensing, else :class:`avo_verify.sensing.NoisySensor` with campaign seed
-    :data:`NOISE_CAMPAIGN_SEED` (pass the cases' ``noise_seed`` s as ``seeds``)."""
+    sensing, else :class:`avo_verify.sensing.NoisySensor` with the campaign seed (pass the
+    cases' ``noise_seed`` s as ``seeds``)."""
     if noise.is_perfect:
         return PerfectSensor()
     from avo_verify.sensing import NoisySensor
 
-    return NoisySensor(noise, seed=NOISE_CAMPAIGN_SEED)
+    return NoisySensor(noise, seed=campaign_seed)
 
 
 def simulate_case(case: Case, controller: Any, record: bool = False) -> SimResult:
@@ -176,7 +183,7 @@ def simulate_case(case: Case, controller: Any, record: bool = False) -> SimResul
     return simulate(
         Batch.from_scenarios([case.scenario]),
         controller,
-        sensor=case_sensor(case.noise),
+        sensor=case_sensor(case.noise, case.campaign_seed),
         seeds=np.array([case.noise_seed], dtype=np.int64),
         record=record,
     )

@@ -404,7 +404,7 @@ def test_counterexamples_are_replayable_scenario_files(tmp_path, capsys):
     assert "avo-verify replay" in out
 
 
-def test_noisy_counterexamples_with_another_seed_say_whether_they_reproduce(tmp_path, capsys):
+def test_noisy_counterexamples_with_another_seed_replay_their_own_noise(tmp_path, capsys):
     from properties.fuzz import load_counterexample, replay
 
     body = SMALL.format(controller="straight", seed=5, episodes=6, extra="max_counterexamples = 1")
@@ -419,7 +419,10 @@ def test_noisy_counterexamples_with_another_seed_say_whether_they_reproduce(tmp_
         assert cx.worst_robustness == min(
             entry["replay_robustness"], entry["monte_carlo_robustness"]
         )
-        assert "other noise samples" in cx.extra["note"]
+        # the file keeps the gate's seed, so the replay sees the Monte Carlo run's noise
+        assert cx.case.campaign_seed == 5
+        assert entry["exact"] is True
+        assert entry["replay_robustness"] == entry["monte_carlo_robustness"]
         assert replay(entry["file"], tmp_path / "r").robustness == cx.robustness
 
 
