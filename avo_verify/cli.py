@@ -139,7 +139,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_gate(args: argparse.Namespace) -> int:
-    from .gate import GateError, run_gate
+    from properties.gate import GateError, run_gate
 
     try:
         outcome = run_gate(

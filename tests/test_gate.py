@@ -23,7 +23,11 @@ from hypothesis import strategies as st
 
 from avo_verify.campaign import CampaignPlan, PerturbConfig, episode_scenario, run_chunk
 from avo_verify.cli import main
-from avo_verify.gate import (
+from avo_verify.junit import JUnitCase, JUnitSuite, junit_xml, xml_safe
+from avo_verify.scenario import resolve_scenario
+from avo_verify.sensing import NoiseConfig
+from avo_verify.stats import SPRT, clopper_pearson_upper, sprt_llr, sprt_thresholds
+from properties.gate import (
     FamilyPlan,
     GateSpec,
     family_episode_scenario,
@@ -33,10 +37,6 @@ from avo_verify.gate import (
     sequential_stop,
     sprt_parameters,
 )
-from avo_verify.junit import JUnitCase, JUnitSuite, junit_xml, xml_safe
-from avo_verify.scenario import resolve_scenario
-from avo_verify.sensing import NoiseConfig
-from avo_verify.stats import SPRT, clopper_pearson_upper, sprt_llr, sprt_thresholds
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
@@ -717,7 +717,7 @@ def test_gate_help_imports_nothing_heavy():
         "import sys\n"
         "from avo_verify.cli import main\n"
         "try:\n    main(['gate', '--help'])\nexcept SystemExit:\n    pass\n"
-        "heavy = ('numba', 'scipy', 'avo_verify.gate', 'avo_verify.campaign',\n"
+        "heavy = ('numba', 'scipy', 'properties.gate', 'avo_verify.campaign',\n"
         "         'properties.fuzz', 'properties.properties', 'hypothesis')\n"
         "print([m for m in heavy if m in sys.modules])\n"
     )

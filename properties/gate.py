@@ -175,7 +175,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from .campaign import (
+from avo_verify.campaign import (
     CampaignError,
     CampaignPlan,
     CampaignSpec,
@@ -190,11 +190,11 @@ from .campaign import (
     run_campaign,
     run_chunk,
 )
-from .junit import JUnitCase, JUnitSuite, write_junit
-from .scenario import BUILTIN_SCENARIOS, Scenario, resolve_scenario
-from .sensing import NoiseConfig, NoisySensor, perturb_seed_sequence
-from .simulator import METRIC_NAMES, WALL_METRIC_NAMES, Batch, SimResult, simulate
-from .stats import SPRT, clopper_pearson_upper
+from avo_verify.junit import JUnitCase, JUnitSuite, write_junit
+from avo_verify.scenario import BUILTIN_SCENARIOS, Scenario, resolve_scenario
+from avo_verify.sensing import NoiseConfig, NoisySensor, perturb_seed_sequence
+from avo_verify.simulator import METRIC_NAMES, WALL_METRIC_NAMES, Batch, SimResult, simulate
+from avo_verify.stats import SPRT, clopper_pearson_upper
 
 __all__ = [
     "EXIT_FAILED",
@@ -639,7 +639,7 @@ def _unique_names(reqs: Sequence[Requirement]) -> tuple[Requirement, ...]:
 
 def _episodes_needed(limit: float, confidence: float, sequential: bool, ind: float) -> int:
     """Fewest episodes with which a failure-rate limit can pass at all (zero failures)."""
-    from .stats import required_episodes
+    from avo_verify.stats import required_episodes
 
     need = required_episodes(limit, confidence)
     if sequential:
@@ -749,7 +749,7 @@ def parse_gate_spec(
     else:
         raise SpecError(source, "gate.controller", "missing required key (or pass --controller)")
     ctrl = _str(ctrl, source, ckey)
-    from .registry import UnknownController, load_controller
+    from avo_verify.registry import UnknownController, load_controller
 
     try:
         load_controller(ctrl)
@@ -854,7 +854,7 @@ def run_family_chunk(
 ) -> ChunkResult:
     """:func:`avo_verify.campaign.run_chunk` for a family: the same metric columns, the same
     sensor streams (``NoisySensor(noise, seed)`` with the episode indices)."""
-    from .registry import load_controller
+    from avo_verify.registry import load_controller
 
     t0, c0 = time.perf_counter(), time.process_time()
     eps = np.asarray(episodes, dtype=np.int64)
@@ -1182,7 +1182,7 @@ class _Runner:
     # ---- running -----------------------------------------------------------------
 
     def _fixed_campaign(self, entry: ScenarioEntry) -> dict[str, np.ndarray]:
-        from .storage import CampaignStore
+        from avo_verify.storage import CampaignStore
 
         s = self.spec
         assert entry.scenario is not None
@@ -1998,7 +1998,7 @@ class GateOutcome:
             )
             case = JUnitCase(
                 name=c.requirement,
-                classname=f"avo_verify.gate.{stem}.{_safe(c.scenario)}",
+                classname=f"properties.gate.{stem}.{_safe(c.scenario)}",
                 system_out=numbers,
             )
             if c.undecided:
