@@ -560,17 +560,49 @@ def run_chunk(plan: CampaignPlan, episodes: Sequence[int], methods: Sequence[str
     ChunkResult
         Every metric column (:func:`avo_verify.storage.metric_columns`) per method.
     """
-    from .registry import load_controller
-
     _test_hooks(episodes)
     t0, c0 = time.perf_counter(), time.process_time()
     eps = np.asarray(episodes, dtype=np.int64)
-    batch = Batch.from_scenarios([episode_scenario(plan, int(e)) for e in eps])
+    scenarios = [episode_scenario(plan, int(e)) for e in eps]
+    return simulate_chunk(scenarios, eps, methods, plan.noise, plan.seed, t0, c0)
+
+
+def simulate_chunk(
+    scenarios: Sequence[Scenario],
+    episodes: np.ndarray,
+    methods: Sequence[str],
+    noise: NoiseConfig,
+    seed: int,
+    t0: float | None = None,
+    c0: float | None = None,
+) -> ChunkResult:
+    """Simulate a chunk's episodes with each method (one batched call each) and collect the
+    metric columns; shared by :func:`run_chunk` and the gate's family chunks.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+        Episode ``episodes[k]`` runs ``scenarios[k]``.
+    episodes : ndarray of int
+        Episode indices (the sensor's per-episode streams).
+    methods : sequence of str
+        Controller names.
+    noise : NoiseConfig
+        The sensor model.
+    seed : int
+        Campaign seed of the sensor streams.
+    t0, c0 : float, optional
+        Wall and process clocks at the start of the chunk (default: now).
+    """
+    from .registry import load_controller
+
+    t0 = time.perf_counter() if t0 is None else t0
+    c0 = time.process_time() if c0 is None else c0
+    eps = np.asarray(episodes, dtype=np.int64)
+    batch = Batch.from_scenarios(list(scenarios))
     results: dict[str, dict[str, np.ndarray]] = {}
     for method in methods:
-        res = simulate(
-            batch, load_controller(method), sensor=NoisySensor(plan.noise, plan.seed), seeds=eps
-        )
+        res = simulate(batch, load_controller(method), sensor=NoisySensor(noise, seed), seeds=eps)
         cols = {k: np.asarray(res.metrics[k]) for k in (*METRIC_NAMES, *WALL_METRIC_NAMES)}
         per = np.asarray(res.metrics["per_obstacle_min_separation"])
         for i in range(per.shape[1]):
@@ -594,7 +626,7 @@ Task = tuple[int, tuple[int, ...], tuple[str, ...]]  # (task id, episodes, metho
 
 
 @contextlib.contextmanager
-def _single_threaded_children() -> Iterator[None]:
+def single_threaded_children() -> Iterator[None]:
     """Spawned workers get single-threaded BLAS/OpenMP unless the user chose otherwise."""
     keys = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
     saved = {k: os.environ.get(k) for k in keys}
@@ -631,7 +663,7 @@ def _run_local(
         pool = ProcessPoolExecutor(max_workers=min(workers, len(pending)), mp_context=ctx)
         broken = False
         try:
-            with _single_threaded_children():
+            with single_threaded_children():
                 futures = {
                     pool.submit(run_chunk, plan, eps, methods): tid
                     for tid, eps, methods in pending.values()

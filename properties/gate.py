@@ -159,15 +159,14 @@ import builtins
 import json
 import math
 import os
-import platform
 import re
 import shutil
 import sys
 import tempfile
 import time
 import tomllib
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import ExitStack, contextmanager
+from collections.abc import Callable, Mapping, Sequence
+from contextlib import ExitStack
 from dataclasses import asdict, dataclass, field, fields, replace
 from datetime import UTC, datetime
 from pathlib import Path
@@ -183,17 +182,17 @@ from avo_verify.campaign import (
     PerturbConfig,
     SpecError,
     episode_scenario,
-    numba_cache_stats,
     parse_executor,
     parse_spec,
     perturb_scenario,
     run_campaign,
     run_chunk,
+    single_threaded_children,
 )
 from avo_verify.junit import JUnitCase, JUnitSuite, write_junit
 from avo_verify.scenario import BUILTIN_SCENARIOS, Scenario, resolve_scenario
-from avo_verify.sensing import NoiseConfig, NoisySensor, perturb_seed_sequence
-from avo_verify.simulator import METRIC_NAMES, WALL_METRIC_NAMES, Batch, SimResult, simulate
+from avo_verify.sensing import NoiseConfig, perturb_seed_sequence
+from avo_verify.simulator import Batch, SimResult
 from avo_verify.stats import SPRT, clopper_pearson_upper
 
 __all__ = [
@@ -854,50 +853,14 @@ def run_family_chunk(
 ) -> ChunkResult:
     """:func:`avo_verify.campaign.run_chunk` for a family: the same metric columns, the same
     sensor streams (``NoisySensor(noise, seed)`` with the episode indices)."""
-    from avo_verify.registry import load_controller
+    from avo_verify.campaign import simulate_chunk
 
-    t0, c0 = time.perf_counter(), time.process_time()
     eps = np.asarray(episodes, dtype=np.int64)
-    batch = Batch.from_scenarios([family_episode_scenario(plan, int(e))[0] for e in eps])
-    results: dict[str, dict[str, np.ndarray]] = {}
-    for method in methods:
-        res = simulate(
-            batch, load_controller(method), sensor=NoisySensor(plan.noise, plan.seed), seeds=eps
-        )
-        cols = {k: np.asarray(res.metrics[k]) for k in (*METRIC_NAMES, *WALL_METRIC_NAMES)}
-        per = np.asarray(res.metrics["per_obstacle_min_separation"])
-        for i in range(per.shape[1]):
-            cols[f"obs{i}_min_separation"] = per[:, i]
-        results[method] = cols
-    hits, misses = numba_cache_stats()
-    return ChunkResult(
-        episodes=eps,
-        results=results,
-        worker=f"{platform.node()}:{os.getpid()}",
-        wall_s=time.perf_counter() - t0,
-        cpu_s=time.process_time() - c0,
-        numba_cache_hits=hits,
-        numba_cache_misses=misses,
-    )
+    scenarios = [family_episode_scenario(plan, int(e))[0] for e in eps]
+    return simulate_chunk(scenarios, eps, methods, plan.noise, plan.seed)
 
 
 # --------------------------------------------------------------------------- executors
-
-
-@contextmanager
-def _single_threaded_children() -> Iterator[None]:
-    keys = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-    saved = {k: os.environ.get(k) for k in keys}
-    for k in keys:
-        os.environ.setdefault(k, "1")
-    try:
-        yield
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
 
 
 class _Executor:
@@ -925,14 +888,14 @@ class _Executor:
             from concurrent.futures.process import BrokenProcessPool
 
             if self._pool is None:
-                with _single_threaded_children():
+                with single_threaded_children():
                     self._pool = self._stack.enter_context(
                         ProcessPoolExecutor(
                             max_workers=self.workers,
                             mp_context=multiprocessing.get_context("spawn"),
                         )
                     )
-            with _single_threaded_children():
+            with single_threaded_children():
                 futures = [self._pool.submit(fn, *t) for t in tasks]
             try:
                 return [f.result() for f in futures]
