@@ -76,7 +76,6 @@ import platform
 import sqlite3
 import sys
 import time
-import tomllib
 import uuid
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -87,7 +86,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from . import __version__
-from .scenario import Scenario, ScenarioError, dumps_scenario, resolve_scenario
+from .scenario import Scenario, ScenarioError, dumps_scenario, read_toml, resolve_scenario
 from .sensing import NoiseConfig, NoisySensor, perturb_seed_sequence
 from .simulator import METRIC_NAMES, WALL_METRIC_NAMES, Batch, simulate
 from .storage import (
@@ -410,19 +409,8 @@ def load_spec(path: str | Path) -> CampaignSpec:
         If the file is missing, is not TOML or breaks the schema.
     """
     path = Path(path)
-    source = str(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise SpecError(source, "", f"cannot read file ({exc.strerror or exc})") from None
-    try:
-        text = raw.decode("utf-8")
-        data = tomllib.loads(text)
-    except UnicodeDecodeError as exc:
-        raise SpecError(source, "", f"not UTF-8 text ({exc.reason})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SpecError(source, "", f"not valid TOML ({exc})") from None
-    return parse_spec(data, source, path.parent, text)
+    data, text = read_toml(path, SpecError)
+    return parse_spec(data, str(path), path.parent, text)
 
 
 # --------------------------------------------------------------------------- episodes

@@ -41,6 +41,7 @@ __all__ = [
     "dumps_scenario",
     "load_scenario",
     "parse_scenario",
+    "read_toml",
     "resolve_scenario",
     "save_scenario",
     "scenario_to_dict",
@@ -308,6 +309,29 @@ def _check_semantics(s: Scenario) -> Scenario:
     return s
 
 
+def read_toml(
+    path: str | Path, error: type[ScenarioError] = ScenarioError
+) -> tuple[dict[str, Any], str]:
+    """Read a TOML file: ``(document, text)``.
+
+    The one reader of the toolkit's input files (scenarios, campaign and gate specs,
+    counterexamples): an unreadable file, bytes that are not UTF-8 and text that is not TOML
+    each raise ``error(path, "", reason)``.
+    """
+    source = str(path)
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        raise error(source, "", f"cannot read file ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8")
+        return tomllib.loads(text), text
+    except UnicodeDecodeError as exc:
+        raise error(source, "", f"not UTF-8 text ({exc.reason})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise error(source, "", f"not valid TOML ({exc})") from None
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file.
 
@@ -316,19 +340,8 @@ def load_scenario(path: str | Path) -> Scenario:
     ScenarioError
         If the file is missing, is not TOML, or breaks the schema.
     """
-    path = Path(path)
-    source = str(path)
-    try:
-        text = path.read_bytes()
-    except OSError as exc:
-        raise ScenarioError(source, "", f"cannot read file ({exc.strerror or exc})") from None
-    try:
-        data = tomllib.loads(text.decode("utf-8"))
-    except UnicodeDecodeError as exc:
-        raise ScenarioError(source, "", f"not UTF-8 text ({exc.reason})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(source, "", f"not valid TOML ({exc})") from None
-    return parse_scenario(data, source)
+    data, _ = read_toml(path)
+    return parse_scenario(data, str(path))
 
 
 def scenario_to_dict(s: Scenario) -> dict[str, Any]:

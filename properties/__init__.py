@@ -3,29 +3,12 @@
 :mod:`properties.stl` is the native numpy robustness engine the named properties build on.
 """
 
-__all__ = [
-    "Always",
-    "And",
-    "Eventually",
-    "Formula",
-    "Implies",
-    "Not",
-    "Or",
-    "Predicate",
-    "Signal",
-    "Until",
-    "always",
-    "eventually",
-    "until",
-]
-
 # Everything is imported on first use (PEP 562), so that importing ``properties`` (for
 # instance ``properties.cli`` from ``avo-verify --help``) imports neither scipy, the
 # simulator, Hypothesis nor the comparators.
 _LAZY = {
-    **{
-        name: "properties.stl"
-        for name in (
+    **dict.fromkeys(
+        (
             "Always",
             "And",
             "Eventually",
@@ -39,8 +22,9 @@ _LAZY = {
             "always",
             "eventually",
             "until",
-        )
-    },
+        ),
+        "properties.stl",
+    ),
     "Property": "properties.properties",
     "STLProperty": "properties.properties",
     "FunctionProperty": "properties.properties",
@@ -61,7 +45,7 @@ _LAZY = {
     "uniform_search": "properties.falsify",
     "run_falsification_bench": "properties.bench",
 }
-__all__ += list(_LAZY)
+__all__ = list(_LAZY)
 
 
 def __getattr__(name: str):

@@ -61,7 +61,6 @@ import hashlib
 import json
 import math
 import re
-import tomllib
 import types
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
@@ -75,6 +74,7 @@ from avo_verify.scenario import (
     ScenarioError,
     dumps_scenario,
     parse_scenario,
+    read_toml,
     scenario_to_dict,
 )
 from avo_verify.sensing import NoiseConfig
@@ -210,14 +210,7 @@ def load_counterexample(path: str | Path) -> Counterexample:
     """
     path = Path(path)
     source = str(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ScenarioError(source, "", f"cannot read file ({exc.strerror or exc})") from None
-    except UnicodeDecodeError as exc:
-        raise ScenarioError(source, "", f"not UTF-8 text ({exc.reason})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(source, "", f"not valid TOML ({exc})") from None
+    data, _ = read_toml(path)
     rp = data.pop("replay", None)
     if rp is None:
         raise ScenarioError(source, "[replay]", "missing table (not a counterexample file)")

@@ -164,7 +164,6 @@ import shutil
 import sys
 import tempfile
 import time
-import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -190,7 +189,7 @@ from avo_verify.campaign import (
     single_threaded_children,
 )
 from avo_verify.junit import JUnitCase, JUnitSuite, write_junit
-from avo_verify.scenario import BUILTIN_SCENARIOS, Scenario, resolve_scenario
+from avo_verify.scenario import BUILTIN_SCENARIOS, Scenario, read_toml, resolve_scenario
 from avo_verify.sensing import NoiseConfig, perturb_seed_sequence
 from avo_verify.simulator import Batch, SimResult
 from avo_verify.stats import SPRT, clopper_pearson_upper
@@ -800,19 +799,8 @@ def load_gate_spec(path: str | Path, controller: str | None = None) -> GateSpec:
         If the file is missing, is not TOML or breaks the schema.
     """
     path = Path(path)
-    source = str(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise SpecError(source, "", f"cannot read file ({exc.strerror or exc})") from None
-    try:
-        text = raw.decode("utf-8")
-        data = tomllib.loads(text)
-    except UnicodeDecodeError as exc:
-        raise SpecError(source, "", f"not UTF-8 text ({exc.reason})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SpecError(source, "", f"not valid TOML ({exc})") from None
-    return parse_gate_spec(data, source, path.parent, text, controller)
+    data, text = read_toml(path, SpecError)
+    return parse_gate_spec(data, str(path), path.parent, text, controller)
 
 
 # --------------------------------------------------------------------------- families
@@ -1625,9 +1613,7 @@ def _write_counterexamples(
             if key not in written:
                 sc, params = runner.episode(entry, e)
                 fam = entry.ref if entry.kind == "family" else ""
-                case = Case(
-                    sc, spec.noise, e, corner_tags(sc, spec.noise), fam, params, spec.seed
-                )
+                case = Case(sc, spec.noise, e, corner_tags(sc, spec.noise), fam, params, spec.seed)
                 ev = evaluators.setdefault(prop, Evaluator(spec.controller, prop))
                 rob, _ = ev.single(case)
                 rob_mc = float(mc[i])
