@@ -139,8 +139,14 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_gate(args: argparse.Namespace) -> int:
-    from properties.gate import GateError, run_gate
+    from properties.gate import GateError, run_characteristic, run_gate
 
+    if args.characteristic:
+        for opt in ("junit", "counterexamples", "work"):
+            if getattr(args, opt) is not None:
+                raise UsageError(f"--{opt} is not used with --characteristic (no episode runs)")
+        run_characteristic(args.spec, controller=args.controller, json_path=args.json)
+        return EXIT_OK
     try:
         outcome = run_gate(
             args.spec,
@@ -249,7 +255,14 @@ def _parser() -> argparse.ArgumentParser:
     gt.add_argument("spec", help="gate spec TOML (see examples/gate/avo.toml)")
     gt.add_argument("--controller", help="override [gate].controller (name or module:attr)")
     gt.add_argument("--junit", metavar="FILE", help="write JUnit XML (one testcase per check)")
-    gt.add_argument("--json", metavar="FILE", help="write the verdict as JSON")
+    gt.add_argument(
+        "--json", metavar="FILE", help="write the verdict (or the characteristics) as JSON"
+    )
+    gt.add_argument(
+        "--characteristic",
+        action="store_true",
+        help="run no episode: print the exact P(PASS | true rate) of every rate requirement",
+    )
     gt.add_argument(
         "--counterexamples", metavar="DIR", help="write replayable counterexample files here"
     )

@@ -23,13 +23,13 @@ from hypothesis import strategies as st
 
 from avo_verify.campaign import CampaignPlan, PerturbConfig, episode_scenario, run_chunk
 from avo_verify.cli import main
-from avo_verify.junit import JUnitCase, JUnitSuite, junit_xml, xml_safe
 from avo_verify.scenario import resolve_scenario
 from avo_verify.sensing import NoiseConfig
-from avo_verify.stats import SPRT, clopper_pearson_upper, sprt_llr, sprt_thresholds
+from avo_verify.stats import clopper_pearson_upper, sprt_llr
 from properties.gate import (
     FamilyPlan,
     GateSpec,
+    SequentialRule,
     family_episode_scenario,
     load_gate_spec,
     run_family_chunk,
@@ -37,6 +37,7 @@ from properties.gate import (
     sequential_stop,
     sprt_parameters,
 )
+from properties.gate.junit import JUnitCase, JUnitSuite, junit_xml, xml_safe
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
@@ -162,6 +163,24 @@ def test_avo_passes_the_example_spec(tmp_path, capsys):
     # 6 requirements x 3 scenarios, plus the fuzz requirement
     assert doc["checks_total"] == len(doc["checks"]) == 19
     assert all(c["status"] == "PASS" for c in doc["checks"])
+    # every rate check carries its rule's exact operating characteristic
+    rates = [c for c in doc["checks"] if c["kind"].endswith("_rate")]
+    assert len(rates) == 4 * 3
+    for c in rates:
+        ch = c["characteristic"]
+        assert ch["episodes"] == 200 and ch["sequential"] is False
+        assert 0.0 < ch["pass_probability_at_limit"] <= 0.05
+        if c["kind"] == "min_success_rate":
+            assert c["bound"] < ch["rate_at_90_percent_pass"] < 1.0
+        else:
+            assert 0.0 < ch["rate_at_90_percent_pass"] < c["bound"]
+    assert "P(PASS at the limit)" in out
+    root = ET.parse(tmp_path / "junit.xml").getroot()
+    case_props = [
+        {p.get("name"): p.get("value") for p in case.iter("property")}
+        for case in root.iter("testcase")
+    ]
+    assert sum("pass_probability_at_limit" in p for p in case_props) == 12
     assert [s["episodes_used"] for s in doc["scenarios"]] == [200, 200, 200]
     assert doc["fuzz"]["simulations"] >= 64 and doc["fuzz"]["found"] == 0
     # the numbers are the stated statistics of the stated counts
@@ -204,19 +223,29 @@ def test_straight_fails_the_example_spec_and_the_sprt_stops_early(tmp_path, caps
         assert (c["sprt"]["p0"], c["sprt"]["p1"]) == pytest.approx((0.025, 0.05))
         assert (c["sprt"]["alpha"], c["sprt"]["beta"]) == pytest.approx((0.05, 0.05))
 
-    # the clearly safe controller on the same spec: accepted after 114 clean episodes
+    # after an SPRT decision the verdict shows the LLR against its two thresholds
+    assert "LLR +3.47 (5/5) SPRT reject @ 5" in out  # 5 log 2
+    assert "PASS <= -2.996 < LLR < 2.944 <= FAIL" in out  # log 0.05, log 19
+    for c in doc["checks"]:
+        assert c["measured"] == pytest.approx(5 * math.log(2.0), rel=1e-12)
+        assert c["margin"] == pytest.approx(math.log(0.05) - 5 * math.log(2.0), rel=1e-12)
+        assert c["sprt"]["thresholds"] == pytest.approx([math.log(0.05), math.log(19.0)])
+
+    # the clearly safe controller on the same spec: accepted at the first n with
+    # n log(0.95 / 0.975) <= log(0.05), i.e. after 116 clean episodes (Wald's 114 has a
+    # likelihood-ratio threshold of beta / (1 - alpha), which lets P(PASS) exceed beta)
     code, out, _ = _run(capsys, spec, "--controller", "avo", "--json", tmp_path / "a.json")
     assert code == 0, out
     doc = _json(tmp_path / "a.json")
-    safe = SPRT(0.025, 0.05, 0.05, 0.05)
-    safe.update(np.zeros(300, dtype=bool))
-    assert safe.decision == "accept" and safe.n == 114
+    n_accept = math.ceil(math.log(0.05) / math.log(0.95 / 0.975))
+    assert n_accept == 116
     for s in doc["scenarios"]:
-        assert s["episodes_used"] == 114 < s["episodes_requested"]
+        assert s["episodes_used"] == n_accept < s["episodes_requested"]
     for c in doc["checks"]:
-        assert c["sprt"]["decision"] == "accept" and c["sprt"]["decided_at"] == 114
+        assert c["sprt"]["decision"] == "accept" and c["sprt"]["decided_at"] == n_accept
         assert c["status"] == "PASS" and c["failures"] == 0
-    assert "decided after 114 of at most 300 episodes" in out
+        assert c["measured"] <= math.log(0.05) < c["measured"] - math.log(0.95 / 0.975)
+    assert f"decided after {n_accept} of at most 300 episodes" in out
 
 
 # --------------------------------------------------------------------------- seeds, executors
@@ -279,8 +308,9 @@ def test_sequential_results_do_not_depend_on_chunks_or_executor(tmp_path):
 def _reference_stop(tests, breaches, cap):
     """Brute force: the first n at which the stopping rule holds on the first n episodes."""
     paths = []
-    for (p0, p1, alpha, beta), f in tests:
-        lo, hi = sprt_thresholds(alpha, beta)
+    for rule, f in tests:
+        p0, p1 = rule.p0, rule.p1
+        lo, hi = math.log(rule.beta), math.log((1 - rule.beta) / rule.alpha)
         k = np.cumsum(f[:cap])
         llr = np.asarray(sprt_llr(k, np.arange(1, cap + 1), p0, p1))
         paths.append((llr, lo, hi))
@@ -317,7 +347,8 @@ def test_sequential_stop_matches_brute_force_and_ignores_chunking(
     for _ in range(n_tests):
         p1 = data.draw(st.floats(0.05, 0.6))
         ind = data.draw(st.floats(0.1, 0.9))
-        tests.append(((ind * p1, p1, 0.05, 0.1), indicators([0.0, 0.03, 0.3, 1.0])))
+        rule = SequentialRule(ind * p1, p1, 0.05, 0.1, cap)
+        tests.append((rule, indicators([0.0, 0.03, 0.3, 1.0])))
     breaches = [indicators([0.0, 0.02, 0.2]) for _ in range(n_breaches)]
     expected = _reference_stop(tests, breaches, cap)
     assert sequential_stop(tests, breaches, cap, cap) == expected
@@ -533,6 +564,10 @@ def test_github_step_summary_is_appended(tmp_path, capsys, monkeypatch):
     assert first < second  # appended in order, nothing overwritten
     assert "| requirement | scenario | measured | bound | margin | result |" in text
     assert "| min_separation violation rate | head-on |" in text and "**FAIL**" in text
+    # the companion PNG of the operating characteristic, linked from the summary
+    png = tmp_path / "summary-characteristic.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert f"]({png.name})" in text and "P(PASS) at the limit" in text
 
 
 def test_step_summary_is_not_written_without_the_variable(tmp_path, capsys, monkeypatch):
@@ -760,4 +795,5 @@ def test_example_files_are_valid_and_the_workflow_runs_the_gate():
     doc = yaml.safe_load(wf)
     steps = doc["jobs"]["gate"]["steps"]
     runs = " ".join(s.get("run", "") for s in steps)
-    assert "avo-verify gate" in runs and math.isfinite(len(steps))
+    assert "avo-verify gate" in runs
+    assert any("avo-verify gate examples/gate/avo.toml" in s.get("run", "") for s in steps)

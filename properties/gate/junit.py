@@ -9,6 +9,7 @@ reporters, ``junitparser``)::
                  timestamp="2024-06-01T12:00:00">
         <properties><property name="controller" value="avo"/></properties>
         <testcase classname="..." name="..." time="t">
+          <properties><property name="pass_probability_at_limit" value="0.04"/></properties>
           <failure message="one line" type="RequirementFailed">details</failure>
           <system-out>what was measured</system-out>
         </testcase>
@@ -65,6 +66,9 @@ class JUnitCase:
         Reason the case was skipped (None: not skipped).
     system_out : str
         Free text attached to the case (``<system-out>``), e.g. what was measured.
+    properties : mapping of str to str
+        ``<properties>`` of the case (as pytest writes them; readers that do not know them
+        ignore them).
     """
 
     name: str
@@ -75,6 +79,7 @@ class JUnitCase:
     failure_type: str = "RequirementFailed"
     skipped: str | None = None
     system_out: str = ""
+    properties: Mapping[str, str] = field(default_factory=dict)
 
     @property
     def failed(self) -> bool:
@@ -125,6 +130,15 @@ def _seconds(t: float) -> str:
     return f"{max(float(t), 0.0):.3f}"
 
 
+def _properties(parent: ET.Element, values: Mapping[str, str]) -> None:
+    if values:
+        props = ET.SubElement(parent, "properties")
+        for k, v in values.items():
+            p = ET.SubElement(props, "property")
+            p.set("name", xml_safe(k))
+            p.set("value", xml_safe(v))
+
+
 def junit_xml(suites: Sequence[JUnitSuite], name: str = "avo-verify") -> str:
     """The JUnit XML document of ``suites`` (UTF-8 text with an XML declaration).
 
@@ -156,17 +170,13 @@ def junit_xml(suites: Sequence[JUnitSuite], name: str = "avo-verify") -> str:
         el.set("time", _seconds(s.time_s))
         if s.timestamp:
             el.set("timestamp", xml_safe(s.timestamp))
-        if s.properties:
-            props = ET.SubElement(el, "properties")
-            for k, v in s.properties.items():
-                p = ET.SubElement(props, "property")
-                p.set("name", xml_safe(k))
-                p.set("value", xml_safe(v))
+        _properties(el, s.properties)
         for c in s.cases:
             tc = ET.SubElement(el, "testcase")
             tc.set("classname", xml_safe(c.classname))
             tc.set("name", xml_safe(c.name))
             tc.set("time", _seconds(c.time_s))
+            _properties(tc, c.properties)
             if c.failed:
                 f = ET.SubElement(tc, "failure")
                 f.set("message", xml_safe(c.failure))

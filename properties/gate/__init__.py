@@ -1,0 +1,95 @@
+"""The CI gate: ``avo-verify gate SPEC`` passes or fails a controller on stated requirements.
+
+``avo-verify gate SPEC [--controller NAME|module:attr] [--junit FILE] [--json FILE]
+[--counterexamples DIR] [--work DIR]`` runs :func:`run_gate` and exits 0 when every
+requirement passed, 1 when any failed, 2 on a bad spec or usage (the message names the file,
+the key and the reason; no traceback). ``avo-verify gate SPEC --characteristic [--json FILE]``
+runs :func:`run_characteristic`: the exact probability that each rate requirement passes as
+a function of the true rate, without running an episode.
+
+The spec's manual is ``docs/gate-spec.md``. What the gate guarantees: for every rate
+requirement, fixed-sample or sequential and whatever the episode count,
+``P(PASS | true rate at or beyond the limit) <= 1 - confidence``, computed exactly and shown
+with every verdict (:mod:`properties.gate.characteristic`).
+
+Modules, one concept each:
+
+- :mod:`~properties.gate.spec`: the spec's dataclasses and validation;
+- :mod:`~properties.gate.plans`: episode ``i`` of a family scenario;
+- :mod:`~properties.gate.executor`: the executor seam (serial, local pool, Dask);
+- :mod:`~properties.gate.montecarlo`: the Monte Carlo runner;
+- :mod:`~properties.gate.sequential`: the truncated SPRT and where a scenario stops;
+- :mod:`~properties.gate.characteristic`: the exact operating characteristic and its plot;
+- :mod:`~properties.gate.checks`: one verdict per requirement and scenario, fuzz, corpus;
+- :mod:`~properties.gate.counterexamples`: replayable counterexample files;
+- :mod:`~properties.gate.outcome`: the verdict text, JSON and Markdown;
+- :mod:`~properties.gate.junit`: the JUnit XML writer;
+- :mod:`~properties.gate.run`: :func:`run_gate` and :func:`run_characteristic`.
+
+Like the CLI, this package is at the top of the dependency graph: it imports ``properties``
+modules lazily, when a spec is validated or run.
+"""
+
+from __future__ import annotations
+
+from .characteristic import (
+    Characteristic,
+    characteristics,
+    pass_probability,
+    rate_at_pass_probability,
+)
+from .checks import Check, Status
+from .montecarlo import ScenarioRun
+from .outcome import GateOutcome
+from .plans import FamilyPlan, family_episode_scenario, run_family_chunk
+from .run import run_characteristic, run_gate
+from .sequential import (
+    SequentialRule,
+    TruncatedSPRT,
+    sequential_rule,
+    sequential_stop,
+    sprt_parameters,
+)
+from .spec import (
+    EXIT_FAILED,
+    EXIT_OK,
+    KINDS,
+    FuzzConfig,
+    GateError,
+    GateSpec,
+    Requirement,
+    ScenarioEntry,
+    load_gate_spec,
+    parse_gate_spec,
+)
+
+__all__ = [
+    "EXIT_FAILED",
+    "EXIT_OK",
+    "KINDS",
+    "Characteristic",
+    "Check",
+    "FamilyPlan",
+    "FuzzConfig",
+    "GateError",
+    "GateOutcome",
+    "GateSpec",
+    "Requirement",
+    "ScenarioEntry",
+    "ScenarioRun",
+    "SequentialRule",
+    "Status",
+    "TruncatedSPRT",
+    "characteristics",
+    "family_episode_scenario",
+    "load_gate_spec",
+    "parse_gate_spec",
+    "pass_probability",
+    "rate_at_pass_probability",
+    "run_characteristic",
+    "run_family_chunk",
+    "run_gate",
+    "sequential_rule",
+    "sequential_stop",
+    "sprt_parameters",
+]

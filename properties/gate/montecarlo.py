@@ -1,0 +1,252 @@
+"""The Monte Carlo part of a gate: each scenario's episodes, simulated and evaluated.
+
+Without ``sequential``, a file or built-in scenario runs as a campaign
+(:func:`avo_verify.campaign.run_campaign`, one per scenario, stored under the work directory:
+``campaign.sqlite``, ``episodes.csv``, ``summary.json``), so executors, chunking and seeds are
+exactly those of ``avo-verify campaign``. Families and sequential runs go through the same chunk
+function (:func:`avo_verify.campaign.run_chunk`, or
+:func:`~properties.gate.plans.run_family_chunk` for a family) on the gate's executor
+(:mod:`properties.gate.executor`). A sequential scenario runs in rounds of ``chunk x workers``
+episodes and stops where :func:`~properties.gate.sequential.sequential_stop` says, so the
+episodes used depend on the outcomes only, never on the chunking or the executor. Property
+robustness is computed from the per-episode metrics with :mod:`properties.properties`.
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from avo_verify.campaign import CampaignError, CampaignSpec, SpecError, run_campaign, run_chunk
+from avo_verify.scenario import Scenario
+from avo_verify.simulator import Batch, SimResult
+
+from .executor import default_workers, make_executor
+from .plans import FamilyPlan, entry_episode, entry_plan, run_family_chunk
+from .sequential import sequential_rule, sequential_stop
+from .spec import (
+    DEFAULT_CHUNK,
+    RATE_KINDS,
+    GateError,
+    GateSpec,
+    Requirement,
+    ScenarioEntry,
+    gate_property,
+)
+
+__all__ = ["Runner", "ScenarioRun", "failure_indicators", "safe_name"]
+
+
+def failure_indicators(
+    r: Requirement, cols: Mapping[str, np.ndarray], rob: Mapping[str, np.ndarray]
+) -> np.ndarray:
+    """Per-episode indicators of the episodes that count against a rate requirement: a
+    violated (or NaN-robustness) property, or a solver failure."""
+    if r.kind == "max_solver_failure_rate":
+        return np.asarray(cols["solver_failures"]) > 0
+    return ~(np.asarray(rob[r.property_name]) >= 0.0)
+
+
+@dataclass
+class ScenarioRun:
+    """The Monte Carlo episodes of one scenario.
+
+    Attributes
+    ----------
+    entry : ScenarioEntry
+    columns : dict of str to ndarray
+        ``episode`` and every metric column, for the episodes used (``0 .. N-1``).
+    robustness : dict of str to ndarray
+        Per property name, the robustness of each episode used (units of the property).
+    episodes_used : int
+        ``N``: the episodes every check of this scenario is computed on.
+    episodes_simulated : int
+        Episodes simulated (``>= N``: a sequential run finishes its last round).
+    wall_s : float
+        Wall time of the simulation and evaluation (s).
+    stop : str
+        Why the scenario stopped.
+    """
+
+    entry: ScenarioEntry
+    columns: dict[str, np.ndarray]
+    robustness: dict[str, np.ndarray]
+    episodes_used: int
+    episodes_simulated: int
+    wall_s: float
+    stop: str
+
+    @property
+    def stopped_early(self) -> bool:
+        """Fewer episodes used than the scenario's count."""
+        return self.episodes_used < self.entry.episodes
+
+
+class Runner:
+    """Runs and evaluates the Monte Carlo part of a spec."""
+
+    def __init__(self, spec: GateSpec, work: Path, progress: bool | None) -> None:
+        self.spec = spec
+        self.work = work
+        self.progress = progress
+        self.props = {
+            r.property_name: gate_property(r.property_name, spec.source, "", monte_carlo=True)
+            for r in spec.requirements
+            if r.property_name
+        }
+        self.workers = spec.workers or default_workers()
+        self._executor: Any = None
+
+    def episode(self, entry: ScenarioEntry, e: int) -> tuple[Scenario, tuple[float, ...]]:
+        """Episode ``e``'s scenario and family parameters (``()`` for a scenario)."""
+        return entry_episode(self.spec, entry, e)
+
+    def executor(self) -> Any:
+        if self._executor is None:
+            self._executor = make_executor(self.spec.executor, self.workers)
+        return self._executor
+
+    def close(self) -> None:
+        if self._executor is not None:
+            self._executor.close()
+
+    # ---- evaluation --------------------------------------------------------------
+
+    def _robustness(self, entry: ScenarioEntry, cols: Mapping[str, np.ndarray]) -> dict:
+        eps = cols["episode"]
+        if not self.props or eps.size == 0:
+            return {name: np.zeros(eps.size) for name in self.props}
+        batch = Batch.from_scenarios([self.episode(entry, int(e))[0] for e in eps])
+        m = batch.n_obstacles
+        metrics = {k: np.asarray(v) for k, v in cols.items()}
+        metrics["per_obstacle_min_separation"] = (
+            np.stack([cols[f"obs{i}_min_separation"] for i in range(m)], axis=1)
+            if m
+            else np.zeros((eps.size, 0))
+        )
+        result = SimResult(metrics=metrics, trajectory=None, batch=batch)
+        from properties.properties import PropertyError
+
+        out = {}
+        for name, prop in self.props.items():
+            try:
+                out[name] = np.asarray(prop.robustness(result), dtype=float).reshape(eps.size)
+            except PropertyError as exc:
+                raise SpecError(self.spec.source, f"property {name}", str(exc)) from None
+        return out
+
+    def _indicators(
+        self, cols: Mapping[str, np.ndarray], rob: Mapping[str, np.ndarray], cap: int
+    ) -> tuple[list, list]:
+        tests, breaches = [], []
+        s = self.spec
+        for r in s.requirements:
+            if r.kind in RATE_KINDS:
+                rule = sequential_rule(r.failure_limit, s.confidence, s.indifference, cap)
+                if rule is not None:
+                    tests.append((rule, failure_indicators(r, cols, rob)))
+            elif r.kind == "min_separation_at_least":
+                breaches.append(cols["min_separation"] < r.bound)
+        return tests, breaches
+
+    # ---- running -----------------------------------------------------------------
+
+    def _fixed_campaign(self, entry: ScenarioEntry) -> dict[str, np.ndarray]:
+        from avo_verify.storage import CampaignStore
+
+        s = self.spec
+        assert entry.scenario is not None
+        cspec = CampaignSpec(
+            source=s.source,
+            text=s.text,
+            seed=s.seed,
+            episodes=entry.episodes,
+            methods=(s.controller,),
+            scenario_ref=entry.ref,
+            scenario=entry.scenario,
+            confidence=s.confidence,
+            noise=s.noise,
+            perturb=s.perturb,
+        )
+        out = self.work / "campaigns" / f"{entry.index:02d}-{safe_name(entry.label)}"
+        try:
+            run_campaign(
+                cspec,
+                out,
+                executor=s.executor,
+                workers=self.workers,
+                chunk_size=s.chunk,
+                progress=self.progress,
+            )
+        except CampaignError as exc:
+            raise GateError(str(exc)) from None
+        with CampaignStore.open(out) as store:
+            data = store.load([s.controller])[s.controller]
+        data.pop("seed", None)
+        return data
+
+    def _chunks(self, entry: ScenarioEntry, lo: int, hi: int) -> list[dict[str, np.ndarray]]:
+        size = self.spec.chunk or DEFAULT_CHUNK
+        plan = entry_plan(self.spec, entry)
+        fn = run_family_chunk if isinstance(plan, FamilyPlan) else run_chunk
+        method = self.spec.controller
+        tasks = [(plan, tuple(range(a, min(a + size, hi))), (method,)) for a in range(lo, hi, size)]
+        out = []
+        for res in self.executor().map(fn, tasks):
+            cols = dict(res.results[method])
+            cols["episode"] = np.asarray(res.episodes, dtype=np.int64)
+            out.append(cols)
+        return out
+
+    def run(self, entry: ScenarioEntry) -> ScenarioRun:
+        t0 = time.perf_counter()
+        if not self.spec.sequential:
+            if entry.kind == "scenario":
+                cols = self._fixed_campaign(entry)
+            else:
+                cols = _concat(self._chunks(entry, 0, entry.episodes))
+            rob = self._robustness(entry, cols)
+            n = entry.episodes
+            return ScenarioRun(
+                entry, cols, rob, n, n, time.perf_counter() - t0, "fixed episode count"
+            )
+        cap = entry.episodes
+        per_round = (self.spec.chunk or DEFAULT_CHUNK) * self.executor().parallelism
+        parts: list[dict[str, np.ndarray]] = []
+        robs: list[dict[str, np.ndarray]] = []
+        done = 0
+        while True:
+            hi = min(cap, done + per_round)
+            for cols in self._chunks(entry, done, hi):
+                parts.append(cols)
+                robs.append(self._robustness(entry, cols))
+            done = hi
+            cols_all, rob_all = _concat(parts), _concat(robs)
+            tests, breaches = self._indicators(cols_all, rob_all, cap)
+            n = sequential_stop(tests, breaches, done, cap)
+            if n is not None:
+                break
+        cols_all = {k: v[:n] for k, v in cols_all.items()}
+        rob_all = {k: v[:n] for k, v in rob_all.items()}
+        if n < cap:
+            stop = f"sequential: decided after {n} of at most {cap} episodes"
+        else:
+            stop = f"sequential: ran all {cap} episodes"
+        return ScenarioRun(entry, cols_all, rob_all, n, done, time.perf_counter() - t0, stop)
+
+
+def _concat(parts: Sequence[Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    if not parts:
+        return {}
+    return {k: np.concatenate([np.asarray(p[k]) for p in parts]) for k in parts[0]}
+
+
+def safe_name(text: str) -> str:
+    """``text`` as a file name: runs of other characters than ``A-Za-z0-9_.-`` become ``_``."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "x"
