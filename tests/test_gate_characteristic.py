@@ -25,6 +25,7 @@ from properties.gate import (
     ScenarioEntry,
     ScenarioRun,
     SequentialRule,
+    characteristics,
     parse_gate_spec,
     pass_probability,
     rate_at_pass_probability,
@@ -311,3 +312,39 @@ def test_characteristic_command_rejects_a_bad_spec(tmp_path, capsys):
     assert code == 2
     assert str(spec) in err and "gate.confidence" in err and "Traceback" not in err
     assert not Path(tmp_path / "c.json").exists()
+
+
+# --------------------------------------------------------------------------- the manual
+
+
+def test_the_manual_documents_every_key_the_parser_accepts_and_its_example_parses(
+    tmp_path, monkeypatch
+):
+    from properties.gate import spec as gate_spec
+
+    examples = Path(__file__).resolve().parents[1] / "examples" / "gate"
+    monkeypatch.syspath_prepend(str(examples / "my_controller"))
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "gate-spec.md").read_text("utf-8")
+    block = text.split("```toml\n", 1)[1].split("```", 1)[0]
+    spec = tmp_path / "manual.toml"
+    spec.write_text(block, encoding="utf-8")
+    parsed = gate_spec.load_gate_spec(spec)  # the manual's example is a valid spec
+    assert {r.kind for r in parsed.requirements} == set(gate_spec.KINDS)
+    for keys in (
+        gate_spec._GATE_KEYS,
+        gate_spec._SCENARIO_KEYS,
+        gate_spec._FUZZ_KEYS,
+        gate_spec._REQUIREMENT_KEYS,
+    ):
+        for key in keys:
+            assert f"\n{key} =" in block or f"# {key} =" in block or key == "scenario", key
+    # every example spec in examples/gate parses, and its characteristic is sound
+    for example in sorted(
+        (Path(__file__).resolve().parents[1] / "examples" / "gate").rglob("*.toml")
+    ):
+        if example.name == "pyproject.toml":
+            continue
+        s = gate_spec.load_gate_spec(example)
+        for c in characteristics(s):
+            assert c.pass_probability_at_limit <= 1 - s.confidence, (example, c)
