@@ -17,9 +17,10 @@ requirements on the same scenario a sequential check can also end UNDECIDED when
 fails first, so its figure is then an upper bound on its probability of PASS. Both rules
 give ``P(PASS | rate = limit) <= 1 - confidence``: the fixed rule because the bound is exact,
 the sequential one by construction (:mod:`properties.gate.sequential`). For
-``max_violation_rate = 0.05`` at 95 % with 300 episodes: 0.021 with a fixed count (a
-controller passes with 90 % probability at a violation rate up to 0.0126), 0.043 sequential
-(up to 0.0158).
+``max_violation_rate = 0.05`` at 95 % with 300 episodes: 0.0341 with a fixed count (a
+controller passes with 90 % probability at a violation rate up to 0.0182), 0.0431 sequential
+(up to 0.0185); with 200 episodes and a limit of 0.02 the fixed rule passes only on zero
+failures, so a controller needs a rate of at most 0.00053 to pass with 90 % probability.
 """
 
 from __future__ import annotations
@@ -276,11 +277,11 @@ def characteristic_lines(spec: GateSpec, chars: Sequence[Characteristic]) -> lis
     ]
     for c in chars:
         axis = "success rate" if c.kind == "min_success_rate" else "violation rate"
+        rel = ">=" if c.kind == "min_success_rate" else "<="
         lines.append(
-            f"  {c.requirement} [{c.scenario}], {c.episodes} episodes: P(PASS | {axis} = "
-            f"limit {c.limit:g}) = {c.pass_probability_at_limit:.4f} (<= "
-            f"{1 - c.confidence:.4g}); passes with 90 % probability at {axis} "
-            f"{'>=' if c.kind == 'min_success_rate' else '<='} {c.rate_at_90_percent_pass:.4g}"
+            f"  {c.requirement} [{c.scenario}] N={c.episodes}: P(PASS | {axis} = limit "
+            f"{c.limit:g}) = {c.pass_probability_at_limit:.4f} (<= {1 - c.confidence:.4g}); "
+            f"90 % pass at {rel} {c.rate_at_90_percent_pass:.4g}"
         )
         pts = c.points[:: max(1, len(c.points) // 6)]
         lines.append("    " + "  ".join(f"{x:.4g}: {y:.3f}" for x, y in pts))
@@ -307,8 +308,8 @@ def plot_characteristics(chars: Sequence[Characteristic], path: str | Path) -> P
             x, y = np.asarray(c.points).T
             ax.plot(x, y, label=f"{c.scenario} (N={c.episodes})")
         c0 = group[0]
-        ax.axvline(c0.limit, color="0.4", ls="--", lw=1)
-        ax.axhline(1 - c0.confidence, color="tab:red", ls=":", lw=1)
+        ax.axvline(c0.limit, color="0.4", ls="--", lw=1, label="limit")
+        ax.axhline(1 - c0.confidence, color="tab:red", ls=":", lw=1, label="1 - confidence")
         axis = "success rate" if c0.kind == "min_success_rate" else "violation rate"
         ax.set(title=name, xlabel=f"true {axis}", ylabel="P(PASS)", ylim=(-0.02, 1.02))
         ax.legend(fontsize=7)
