@@ -86,7 +86,8 @@ from typing import Any, TextIO
 import numpy as np
 
 from . import __version__
-from .scenario import Scenario, ScenarioError, dumps_scenario, read_toml, resolve_scenario
+from .errors import InputError
+from .scenario import Scenario, ScenarioError, dumps_scenario, resolve_scenario
 from .sensing import NoiseConfig, NoisySensor, perturb_seed_sequence
 from .simulator import METRIC_NAMES, WALL_METRIC_NAMES, Batch, simulate
 from .storage import (
@@ -98,6 +99,7 @@ from .storage import (
     write_episodes_csv,
     write_summary_json,
 )
+from .tomlspec import Table, read_toml
 
 __all__ = [
     "MAX_PERTURB_ATTEMPTS",
@@ -139,9 +141,12 @@ class SpecError(ScenarioError):
     """A campaign spec that cannot be used: names the file, the key and the reason."""
 
 
-class CampaignError(Exception):
+class CampaignError(InputError):
     """The campaign cannot run as asked (output directory exists, resume does not match,
-    workers keep dying). The CLI reports it and exits 2."""
+    workers keep dying). The CLI reports it and exits 2; ``str()`` is the message."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__("", "", message)
 
 
 # --------------------------------------------------------------------------- spec
@@ -170,6 +175,19 @@ class PerturbConfig:
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{f.name}: must be finite and >= 0, got {v!r}")
             object.__setattr__(self, f.name, float(v))
+
+    @classmethod
+    def from_table(cls, table: Table) -> PerturbConfig:
+        """The one parser of a ``[perturb]`` table (campaign and gate specs).
+
+        Raises
+        ------
+        InputError
+            (the table's error class) naming the file, ``perturb.KEY`` and the reason.
+        """
+        keys = tuple(f.name for f in fields(cls))
+        t = Table(table.data, table.source, table.path, allowed=keys, error=table.error)
+        return cls(**{k: t.number(k, lo=0.0, what="a standard deviation") for k in t})
 
     @property
     def is_zero(self) -> bool:
@@ -241,58 +259,20 @@ class CampaignSpec:
 
 
 _TABLES = ("campaign", "noise", "perturb")
-_REQUIRED_TABLES = ("campaign", "noise")
 _CAMPAIGN_KEYS = ("seed", "episodes", "methods", "scenario", "confidence")
 _CAMPAIGN_REQUIRED = ("seed", "episodes", "methods", "scenario")
-_NOISE_KEYS = tuple(f.name for f in fields(NoiseConfig))
-_PERTURB_KEYS = tuple(f.name for f in fields(PerturbConfig))
 
 
-def _int(v: Any, source: str, key: str, lo: int, hi: int) -> int:
-    if isinstance(v, bool) or not isinstance(v, int):
-        raise SpecError(source, key, f"expected an integer, got {type(v).__name__} {v!r}")
-    if not lo <= v <= hi:
-        raise SpecError(source, key, f"must be in [{lo}, {hi}], got {v!r}")
-    return int(v)
+def _parse_methods(c: Table) -> tuple[str, ...]:
+    from .registry import UnknownController, load_controller  # slow import: entry points
 
-
-def _num(v: Any, source: str, key: str, *, allow_inf: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        raise SpecError(source, key, f"expected a number, got {type(v).__name__} {v!r}")
-    f = float(v)
-    if math.isnan(f) or (math.isinf(f) and not allow_inf):
-        raise SpecError(source, key, f"must be finite, got {v!r}")
-    return f
-
-
-def _check_keys(raw: Any, table: str, allowed: Sequence[str], source: str) -> Mapping[str, Any]:
-    if not isinstance(raw, Mapping):
-        raise SpecError(source, f"[{table}]", f"expected a table, got {type(raw).__name__}")
-    for k in raw:
-        if k not in allowed:
-            raise SpecError(source, f"{table}.{k}", f"unknown key (allowed: {', '.join(allowed)})")
-    return raw
-
-
-def _parse_methods(v: Any, source: str) -> tuple[str, ...]:
-    key = "campaign.methods"
-    if not isinstance(v, list) or not v:
-        raise SpecError(source, key, f"expected a non-empty array of method names, got {v!r}")
-    from .registry import UnknownController, load_controller
-
-    out: list[str] = []
-    for i, name in enumerate(v):
-        k = f"{key}[{i}]"
-        if not isinstance(name, str) or not name:
-            raise SpecError(source, k, f"expected a method name, got {name!r}")
-        if name in out:
-            raise SpecError(source, k, f"method {name!r} listed twice")
+    names = c.string_list("methods", what="method names")
+    for i, name in enumerate(names):
         try:
             load_controller(name)
         except UnknownController as exc:
-            raise SpecError(source, k, str(exc)) from None
-        out.append(name)
-    return tuple(out)
+            c.fail(f"methods[{i}]", str(exc))
+    return names
 
 
 def _resolve(ref: str, base_dir: Path, source: str) -> Scenario:
@@ -334,57 +314,23 @@ def parse_spec(
         Naming ``source``, the key and the reason. A scenario file's own errors are raised
         as the :class:`ScenarioError` of that file.
     """
-    for k in data:
-        if k not in _TABLES:
-            raise SpecError(source, k, f"unknown key (allowed tables: {', '.join(_TABLES)})")
-    for t in _REQUIRED_TABLES:
-        if t not in data:
-            raise SpecError(source, f"[{t}]", "missing required table")
-    c = _check_keys(data["campaign"], "campaign", _CAMPAIGN_KEYS, source)
-    for k in _CAMPAIGN_REQUIRED:
-        if k not in c:
-            raise SpecError(source, f"campaign.{k}", "missing required key")
-    seed = _int(c["seed"], source, "campaign.seed", 0, 2**63 - 1)
-    episodes = _int(c["episodes"], source, "campaign.episodes", 1, 10**9)
-    confidence = 0.95
-    if "confidence" in c:
-        confidence = _num(c["confidence"], source, "campaign.confidence")
-        if not 0.0 < confidence < 1.0:
-            raise SpecError(source, "campaign.confidence", f"must be in (0, 1), got {confidence!r}")
-    ref = c["scenario"]
-    if not isinstance(ref, str) or not ref:
-        raise SpecError(
-            source, "campaign.scenario", f"expected a file or built-in name, got {ref!r}"
-        )
-
-    n = _check_keys(data["noise"], "noise", _NOISE_KEYS, source)
-    noise_kw: dict[str, float] = {}
-    for k, v in n.items():
-        key = f"noise.{k}"
-        f = _num(v, source, key, allow_inf=(k == "detection_range"))
-        if k == "detection_probability":
-            if not 0.0 <= f <= 1.0:
-                raise SpecError(source, key, f"a probability must be in [0, 1], got {v!r}")
-        elif k == "detection_range":
-            if not f > 0.0:
-                raise SpecError(source, key, f"must be > 0 m (or inf), got {v!r}")
-        elif k == "init_velocity_sigma":
-            if not f > 0.0:
-                raise SpecError(source, key, f"must be > 0 m/s, got {v!r}")
-        elif f < 0.0:
-            raise SpecError(source, key, f"a standard deviation must be >= 0, got {v!r}")
-        noise_kw[k] = f
-    perturb_kw: dict[str, float] = {}
-    if "perturb" in data:
-        pt = _check_keys(data["perturb"], "perturb", _PERTURB_KEYS, source)
-        for k, v in pt.items():
-            f = _num(v, source, f"perturb.{k}")
-            if f < 0.0:
-                raise SpecError(
-                    source, f"perturb.{k}", f"a standard deviation must be >= 0, got {v!r}"
-                )
-            perturb_kw[k] = f
-    methods = _parse_methods(c["methods"], source)
+    doc = Table(
+        data,
+        source,
+        allowed=_TABLES,
+        required=(),
+        error=SpecError,
+        allowed_label="allowed tables",
+    )
+    c = doc.table("campaign", allowed=_CAMPAIGN_KEYS, required=_CAMPAIGN_REQUIRED)
+    noise_table = doc.table("noise")
+    seed = c.integer("seed", 0, 2**63 - 1)
+    episodes = c.integer("episodes", 1, 10**9)
+    confidence = c.number("confidence", lo=0.0, hi=1.0, lo_open=True, hi_open=True, default=0.95)
+    ref = c.string("scenario", nonempty=True, what="a file or built-in name")
+    noise = NoiseConfig.from_table(noise_table)
+    perturb = PerturbConfig.from_table(doc.table("perturb", optional=True))
+    methods = _parse_methods(c)
     scenario = _resolve(ref, Path(base_dir), source)
     return CampaignSpec(
         source=source,
@@ -395,8 +341,8 @@ def parse_spec(
         scenario_ref=ref,
         scenario=scenario,
         confidence=confidence,
-        noise=NoiseConfig(**noise_kw),
-        perturb=PerturbConfig(**perturb_kw),
+        noise=noise,
+        perturb=perturb,
     )
 
 

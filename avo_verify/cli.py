@@ -20,7 +20,7 @@ EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
 
 class UsageError(Exception):
-    """Bad input: reported on stderr, exit 2, no traceback."""
+    """A command's own error wrapped for the exit-2 path (the gate's ``GateError``)."""
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
@@ -82,19 +82,16 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_campaign(args: argparse.Namespace) -> int:
-    from .campaign import CampaignError, run_campaign
+    from .campaign import run_campaign
 
-    try:
-        outcome = run_campaign(
-            args.spec,
-            Path(args.out),
-            executor=args.executor,
-            workers=args.workers,
-            chunk_size=args.chunk_size,
-            resume=args.resume,
-        )
-    except CampaignError as exc:
-        raise UsageError(str(exc)) from None
+    outcome = run_campaign(
+        args.spec,
+        Path(args.out),
+        executor=args.executor,
+        workers=args.workers,
+        chunk_size=args.chunk_size,
+        resume=args.resume,
+    )
     for line in outcome.summary_lines():
         print(line)
     return EXIT_OK  # a completed campaign succeeds whatever its results
@@ -102,37 +99,28 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     from reports.compare import run_compare
-    from reports.report import ReportError
-
-    from .campaign import CampaignError
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else None
-    try:
-        paths = run_compare(
-            args.target,
-            Path(args.out),
-            methods=methods,
-            episodes=args.episodes,
-            noise_sigma=args.noise_sigma,
-            seed=args.seed,
-            executor=args.executor,
-            workers=args.workers,
-            counterexamples=args.counterexamples,
-        )
-    except (CampaignError, ReportError) as exc:
-        raise UsageError(str(exc)) from None
+    paths = run_compare(
+        args.target,
+        Path(args.out),
+        methods=methods,
+        episodes=args.episodes,
+        noise_sigma=args.noise_sigma,
+        seed=args.seed,
+        executor=args.executor,
+        workers=args.workers,
+        counterexamples=args.counterexamples,
+    )
     for kind in ("html", "markdown", "summary"):
         print(f"wrote {paths[kind]}")
     return EXIT_OK
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from reports.report import ReportError, render_report
+    from reports.report import render_report
 
-    try:
-        paths = render_report(args.campaign_dir, args.out, args.counterexamples)
-    except ReportError as exc:
-        raise UsageError(str(exc)) from None
+    paths = render_report(args.campaign_dir, args.out, args.counterexamples)
     for kind in ("html", "markdown"):
         print(f"wrote {paths[kind]}")
     return EXIT_OK
@@ -266,13 +254,11 @@ def _parser() -> argparse.ArgumentParser:
 
 def _handled() -> tuple[type[BaseException], ...]:
     """Exceptions that are the user's input, not our bug: exit 2 with their message."""
-    from properties.cli import FuzzUsageError
-
+    from .errors import InputError
     from .registry import UnknownController
-    from .scenario import ScenarioError
     from .simulator import ControllerError
 
-    return (ScenarioError, UnknownController, ControllerError, UsageError, FuzzUsageError)
+    return (InputError, UnknownController, ControllerError, UsageError)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -28,6 +28,9 @@ from typing import Any
 
 import numpy as np
 
+from .errors import InputError
+from .tomlspec import Table, read_toml
+
 __all__ = [
     "BUILTIN_SCENARIOS",
     "Goal",
@@ -37,7 +40,6 @@ __all__ = [
     "Scenario",
     "ScenarioError",
     "SimSettings",
-    "builtin_names",
     "dumps_scenario",
     "load_scenario",
     "parse_scenario",
@@ -48,13 +50,8 @@ __all__ = [
 ]
 
 
-class ScenarioError(ValueError):
+class ScenarioError(InputError):
     """A scenario that cannot be used: names the source, the key and the reason."""
-
-    def __init__(self, source: str, key: str, reason: str) -> None:
-        self.source, self.key, self.reason = source, key, reason
-        where = f"{source}: {key}" if key else source
-        super().__init__(f"{where}: {reason}")
 
 
 def cos_sin_deg(deg: float) -> tuple[float, float]:
@@ -168,60 +165,26 @@ class Scenario:
 
 # --------------------------------------------------------------------------- parsing
 
-_SCHEMA: dict[str, dict[str, tuple[str, bool]]] = {
-    # table -> key -> (kind, required)
-    "rover": {
-        "position": ("point", True),
-        "heading_deg": ("number", True),
-        "speed": ("number", True),
-        "c": ("number", True),
-        "radius": ("number", True),
-        "omega_max": ("number", False),
-    },
-    "goal": {"position": ("point", True), "radius": ("number", True)},
-    "obstacles": {
-        "position": ("point", True),
-        "heading_deg": ("number", True),
-        "speed": ("number", True),
-        "radius": ("number", True),
-    },
-    "safety": {"min_separation": ("number", True)},
-    "sim": {"dt": ("number", True), "t_max": ("number", True)},
+_KEYS: dict[str, tuple[str, ...]] = {
+    "rover": ("position", "heading_deg", "speed", "c", "radius", "omega_max"),
+    "goal": ("position", "radius"),
+    "obstacles": ("position", "heading_deg", "speed", "radius"),
+    "safety": ("min_separation",),
+    "sim": ("dt", "t_max"),
 }
+_POINTS = ("position",)
+_OPTIONAL = ("omega_max",)
 _TOP_LEVEL = {"name", "description", "rover", "goal", "obstacles", "safety", "sim"}
 _REQUIRED_TABLES = ("rover", "goal", "safety", "sim")
 
 
-def _number(value: Any, source: str, key: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ScenarioError(source, key, f"expected a number, got {type(value).__name__} {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ScenarioError(source, key, f"must be finite, got {value!r}")
-    return v
-
-
-def _point(value: Any, source: str, key: str) -> tuple[float, float]:
-    if not isinstance(value, list | tuple) or len(value) != 2:
-        raise ScenarioError(source, key, f"expected [x, y] (two numbers, m), got {value!r}")
-    return (_number(value[0], source, f"{key}[0]"), _number(value[1], source, f"{key}[1]"))
-
-
-def _table(raw: Any, table: str, source: str, key: str) -> dict[str, Any]:
-    if not isinstance(raw, Mapping):
-        raise ScenarioError(source, key, f"expected a table, got {type(raw).__name__}")
-    schema = _SCHEMA[table]
-    for k in raw:
-        if k not in schema:
-            allowed = ", ".join(schema)
-            raise ScenarioError(source, f"{key}.{k}", f"unknown key (allowed: {allowed})")
+def _fields(table: Table, kind: str) -> dict[str, Any]:
+    """The typed values of a ``kind`` table (``rover``, ``goal``, ...), in schema order."""
     out: dict[str, Any] = {}
-    for k, (kind, required) in schema.items():
-        if k not in raw:
-            if required:
-                raise ScenarioError(source, f"{key}.{k}", "missing required key")
+    for k in _KEYS[kind]:
+        if k in _OPTIONAL and not table.has(k):
             continue
-        out[k] = (_point if kind == "point" else _number)(raw[k], source, f"{key}.{k}")
+        out[k] = table.point(k) if k in _POINTS else table.number(k)
     return out
 
 
@@ -238,40 +201,32 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<memory>") -> Scenari
     ScenarioError
         Naming ``source``, the offending key and the reason.
     """
-    for k in data:
-        if k not in _TOP_LEVEL:
-            raise ScenarioError(
-                source, k, f"unknown key (allowed: {', '.join(sorted(_TOP_LEVEL))})"
-            )
-    for k in ("name", "description"):
-        if k in data and not isinstance(data[k], str):
-            raise ScenarioError(source, k, f"expected a string, got {type(data[k]).__name__}")
-    tables: dict[str, dict[str, Any]] = {}
-    for t in _REQUIRED_TABLES:  # in file order, so the first problem is the one reported
-        if t not in data:
-            raise ScenarioError(source, f"[{t}]", "missing required table")
-        tables[t] = _table(data[t], t, source, t)
-    rover = Rover(**tables["rover"])
-    goal = Goal(**tables["goal"])
-    safety = Safety(**tables["safety"])
-    sim = SimSettings(**tables["sim"])
-    raw_obs = data.get("obstacles", [])
-    if not isinstance(raw_obs, list):
-        raise ScenarioError(source, "obstacles", "expected an array of tables ([[obstacles]])")
+    doc = Table(data, source, allowed=sorted(_TOP_LEVEL), error=ScenarioError)
+    name = doc.string("name", "")
+    description = doc.string("description", "")
+    tables = {  # in file order, so the first problem is the one reported
+        t: _fields(doc.table(t, allowed=_KEYS[t], required=_required(t)), t)
+        for t in _REQUIRED_TABLES
+    }
     obstacles = tuple(
-        Obstacle(**_table(o, "obstacles", source, f"obstacles[{i}]")) for i, o in enumerate(raw_obs)
+        Obstacle(**_fields(o, "obstacles"))
+        for o in doc.tables("obstacles", allowed=_KEYS["obstacles"], required=_KEYS["obstacles"])
     )
     scenario = Scenario(
-        rover=rover,
-        goal=goal,
-        safety=safety,
-        sim=sim,
+        rover=Rover(**tables["rover"]),
+        goal=Goal(**tables["goal"]),
+        safety=Safety(**tables["safety"]),
+        sim=SimSettings(**tables["sim"]),
         obstacles=obstacles,
-        name=data.get("name", ""),
-        description=data.get("description", ""),
+        name=name,
+        description=description,
         source=source,
     )
     return _check_semantics(scenario)
+
+
+def _required(kind: str) -> tuple[str, ...]:
+    return tuple(k for k in _KEYS[kind] if k not in _OPTIONAL)
 
 
 def _check_semantics(s: Scenario) -> Scenario:
@@ -309,29 +264,6 @@ def _check_semantics(s: Scenario) -> Scenario:
     return s
 
 
-def read_toml(
-    path: str | Path, error: type[ScenarioError] = ScenarioError
-) -> tuple[dict[str, Any], str]:
-    """Read a TOML file: ``(document, text)``.
-
-    The one reader of the toolkit's input files (scenarios, campaign and gate specs,
-    counterexamples): an unreadable file, bytes that are not UTF-8 and text that is not TOML
-    each raise ``error(path, "", reason)``.
-    """
-    source = str(path)
-    try:
-        raw = Path(path).read_bytes()
-    except OSError as exc:
-        raise error(source, "", f"cannot read file ({exc.strerror or exc})") from None
-    try:
-        text = raw.decode("utf-8")
-        return tomllib.loads(text), text
-    except UnicodeDecodeError as exc:
-        raise error(source, "", f"not UTF-8 text ({exc.reason})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise error(source, "", f"not valid TOML ({exc})") from None
-
-
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file.
 
@@ -340,7 +272,7 @@ def load_scenario(path: str | Path) -> Scenario:
     ScenarioError
         If the file is missing, is not TOML, or breaks the schema.
     """
-    data, _ = read_toml(path)
+    data, _ = read_toml(path, ScenarioError)
     return parse_scenario(data, str(path))
 
 
@@ -409,11 +341,6 @@ BUILTIN_SCENARIOS: tuple[str, ...] = (
     "swarm",
     "goal-behind",
 )
-
-
-def builtin_names() -> tuple[str, ...]:
-    """Names of the built-in scenarios."""
-    return BUILTIN_SCENARIOS
 
 
 def _builtin_resource(name: str):

@@ -71,6 +71,7 @@ from typing import Any
 import numpy as np
 
 from .simulator import Batch
+from .tomlspec import Table
 from .tracking import TrackBank
 
 __all__ = [
@@ -213,9 +214,38 @@ class NoiseConfig:
             and math.isinf(self.detection_range)
         )
 
+    @classmethod
+    def from_table(cls, table: Table) -> NoiseConfig:
+        """The one parser of a ``[noise]`` table (campaign and gate specs, counterexamples).
+
+        Every key is optional (defaults: no noise); ``detection_range`` may be ``inf`` (also
+        the string ``"inf"`` that :meth:`to_dict` writes).
+
+        Raises
+        ------
+        InputError
+            (the table's error class) naming the file, ``noise.KEY`` and the reason.
+        """
+        t = Table(table.data, table.source, table.path, allowed=_NOISE_KEYS, error=table.error)
+        kw: dict[str, float] = {}
+        for k in t:
+            if k == "detection_probability":
+                kw[k] = t.number(k, lo=0.0, hi=1.0, what="a probability")
+            elif k == "detection_range":
+                kw[k] = t.number(k, lo=0.0, lo_open=True, allow_inf=True, unit=" m (or inf)")
+            elif k == "init_velocity_sigma":
+                kw[k] = t.number(k, lo=0.0, lo_open=True, unit=" m/s")
+            else:
+                kw[k] = t.number(k, lo=0.0, what="a standard deviation")
+        return cls(**kw)
+
     def to_dict(self) -> dict[str, Any]:
-        """The parameters as a JSON-ready dict (``inf`` as the string ``"inf"``)."""
+        """The parameters as a JSON-ready dict (``inf`` as the string ``"inf"``): the one
+        serialised form, read back by :meth:`from_table`."""
         return {k: ("inf" if math.isinf(v) else v) for k, v in asdict(self).items()}
+
+
+_NOISE_KEYS = tuple(f.name for f in fields(NoiseConfig))
 
 
 def _detection_threshold(p: float) -> float:

@@ -2,7 +2,8 @@
 
 :func:`register` adds them to the CLI's subparsers; every handler imports its heavy modules
 inside itself, so ``avo-verify --help`` pays for none of them. Bad input raises
-:class:`avo_verify.scenario.ScenarioError`, :class:`FuzzUsageError` (a ``ValueError``),
+:class:`avo_verify.errors.InputError` (scenario and counterexample files,
+:class:`properties.fuzz.FuzzUsageError`),
 :class:`avo_verify.registry.UnknownController` or
 :class:`avo_verify.simulator.ControllerError`, which the CLI maps to exit code 2.
 
@@ -17,16 +18,9 @@ import argparse
 import json
 from typing import Any
 
-__all__ = ["FuzzUsageError", "register", "run_falsification_bench"]
+__all__ = ["register", "run_falsification_bench"]
 
 EXIT_OK, EXIT_FAILED = 0, 1
-
-
-class FuzzUsageError(ValueError):
-    """Bad ``fuzz`` input (unknown family, property or strategy, bad budget, seed or noise):
-    the CLI reports it and exits 2 (no traceback). Defined here, in a module that imports
-    nothing heavy, so that the CLI's error handling can name it cheaply; re-exported by
-    :mod:`properties.fuzz`."""
 
 
 def _fuzz(args: argparse.Namespace) -> int:

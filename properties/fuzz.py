@@ -69,16 +69,16 @@ from typing import Any
 
 import numpy as np
 
+from avo_verify.errors import InputError
 from avo_verify.scenario import (
     Scenario,
     ScenarioError,
     dumps_scenario,
     parse_scenario,
-    read_toml,
     scenario_to_dict,
 )
 from avo_verify.sensing import NoiseConfig
-from properties.cli import FuzzUsageError
+from avo_verify.tomlspec import Table, read_toml
 from properties.falsify import Evaluator, cem_search, resolve_method, uniform_search
 from properties.families import FamilyError, get_family
 from properties.properties import PropertyError, get_property
@@ -99,6 +99,14 @@ __all__ = [
 ]
 
 STRATEGIES: tuple[str, ...] = ("hypothesis", "random", "cem")
+
+
+class FuzzUsageError(InputError):
+    """Bad ``fuzz`` input (unknown family, property or strategy, bad budget, seed or noise):
+    the CLI reports it and exits 2 (no traceback); ``str()`` is the message."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__("", "", message)
 
 
 # --------------------------------------------------------------------------------------
@@ -151,33 +159,6 @@ class Counterexample:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
-def _noise_table(noise: NoiseConfig) -> dict[str, Any]:
-    return {
-        k: ("inf" if isinstance(v, float) and math.isinf(v) else v)
-        for k, v in ((f, getattr(noise, f)) for f in _NOISE_FIELDS)
-    }
-
-
-def _noise_from_table(raw: Any, source: str) -> NoiseConfig:
-    if not isinstance(raw, dict):
-        raise ScenarioError(source, "replay.noise", "expected a table")
-    kw: dict[str, float] = {}
-    for k, v in raw.items():
-        if k not in _NOISE_FIELDS:
-            raise ScenarioError(
-                source, f"replay.noise.{k}", f"unknown key (allowed: {', '.join(_NOISE_FIELDS)})"
-            )
-        if isinstance(v, str) and v in ("inf", "+inf"):
-            v = math.inf
-        if isinstance(v, bool) or not isinstance(v, int | float):
-            raise ScenarioError(source, f"replay.noise.{k}", f"expected a number, got {v!r}")
-        kw[k] = float(v)
-    try:
-        return NoiseConfig(**kw)
-    except ValueError as exc:
-        raise ScenarioError(source, "replay.noise", str(exc)) from None
-
-
 def dumps_counterexample(cx: Counterexample) -> str:
     """The TOML text of a counterexample: the scenario file, then the ``[replay]`` table."""
     import tomli_w
@@ -194,7 +175,7 @@ def dumps_counterexample(cx: Counterexample) -> str:
             for k, v in cx.extra.items()
             if k in _REPLAY_KEYS and k != "campaign_seed" and v is not None
         },
-        "noise": _noise_table(cx.case.noise),
+        "noise": cx.case.noise.to_dict(),
     }
     return dumps_scenario(cx.case.scenario) + "\n" + tomli_w.dumps({"replay": replay_table})
 
@@ -210,37 +191,19 @@ def load_counterexample(path: str | Path) -> Counterexample:
     """
     path = Path(path)
     source = str(path)
-    data, _ = read_toml(path)
-    rp = data.pop("replay", None)
-    if rp is None:
+    data, _ = read_toml(path, ScenarioError)
+    if "replay" not in data:
         raise ScenarioError(source, "[replay]", "missing table (not a counterexample file)")
-    if not isinstance(rp, dict):
-        raise ScenarioError(source, "replay", "expected a table")
-    for k in rp:
-        if k not in _REPLAY_KEYS:
-            raise ScenarioError(
-                source, f"replay.{k}", f"unknown key (allowed: {', '.join(sorted(_REPLAY_KEYS))})"
-            )
-    for k in _REPLAY_REQUIRED:
-        if k not in rp:
-            raise ScenarioError(source, f"replay.{k}", "missing required key")
+    doc = Table(data, source, error=ScenarioError)
+    rp = doc.table("replay", allowed=sorted(_REPLAY_KEYS), required=_REPLAY_REQUIRED)
+    data.pop("replay")
     for k in ("method", "property"):
-        if not isinstance(rp[k], str) or not rp[k]:
-            raise ScenarioError(
-                source, f"replay.{k}", f"expected a non-empty string, got {rp[k]!r}"
-            )
-    for k in ("robustness", "worst_robustness"):
-        if k in rp and (isinstance(rp[k], bool) or not isinstance(rp[k], int | float)):
-            raise ScenarioError(source, f"replay.{k}", f"expected a number, got {rp[k]!r}")
-    seed = rp.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ScenarioError(source, "replay.seed", f"expected an integer >= 0, got {seed!r}")
-    noise = _noise_from_table(rp["noise"], source) if "noise" in rp else PERFECT
-    cseed = rp.get("campaign_seed", 0)
-    if isinstance(cseed, bool) or not isinstance(cseed, int) or cseed < 0:
-        raise ScenarioError(
-            source, "replay.campaign_seed", f"expected an integer >= 0, got {cseed!r}"
-        )
+        rp.string(k, nonempty=True, what="a non-empty string")
+    rob = rp.number("robustness", allow_inf=True)
+    worst = rp.number("worst_robustness", allow_inf=True, default=rob)
+    seed = rp.integer("seed", 0, 2**63 - 1, default=0)
+    noise = NoiseConfig.from_table(rp.table("noise")) if rp.has("noise") else PERFECT
+    cseed = rp.integer("campaign_seed", 0, 2**63 - 1, default=0)
     scenario = parse_scenario(data, source)
     extra = {k: rp[k] for k in ("family", "params", "strategy", "fuzz_seed", "note") if k in rp}
     case = Case(
@@ -252,10 +215,7 @@ def load_counterexample(path: str | Path) -> Counterexample:
         tuple(float(v) for v in extra.get("params", ())),
         int(cseed),
     )
-    rob = float(rp["robustness"])
-    return Counterexample(
-        case, rp["method"], rp["property"], rob, float(rp.get("worst_robustness", rob)), extra
-    )
+    return Counterexample(case, rp["method"], rp["property"], rob, worst, extra)
 
 
 def _file_name(cx: Counterexample) -> str:
@@ -709,7 +669,7 @@ def fuzz(
         "seed": int(seed),
         "budget": int(budget),
         "batch_size": int(batch_size),
-        "noise": _noise_table(noise_cfg),
+        "noise": noise_cfg.to_dict(),
         "corpus": corpus_report,
         "corpus_simulations": corpus_sims,
         "search_simulations": search_sims,
@@ -819,7 +779,7 @@ def replay(path: str | Path, out: str | Path, method: str | None = None) -> Repl
         "robustness": rob,
         "recorded_robustness": cx.robustness,
         "reproduced": rob == cx.robustness,
-        "noise": _noise_table(cx.case.noise),
+        "noise": cx.case.noise.to_dict(),
         "seed": cx.case.noise_seed,
         "campaign_seed": cx.case.campaign_seed,
         "delay_steps": meth.delay_steps,

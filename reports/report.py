@@ -26,6 +26,7 @@ import numpy as np
 from jinja2 import Environment, PackageLoader, StrictUndefined, select_autoescape
 
 from avo_verify import __version__
+from avo_verify.errors import InputError
 from avo_verify.scenario import Scenario
 
 from .figures_svg import Figure, compute_time_figure, ecdf_figure, rates_figure, scenario_figure
@@ -33,8 +34,12 @@ from .figures_svg import Figure, compute_time_figure, ecdf_figure, rates_figure,
 __all__ = ["ReportError", "build_context", "render_report"]
 
 
-class ReportError(ValueError):
-    """The directory is not a finished campaign (or is unreadable)."""
+class ReportError(InputError):
+    """The directory is not a finished campaign (or is unreadable); ``str()`` is the
+    message."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__("", "", message)
 
 
 # --------------------------------------------------------------------------- formatting

@@ -16,7 +16,7 @@ from avo_verify.registry import load_controller
 from avo_verify.scenario import load_scenario, resolve_scenario
 from avo_verify.sensing import NoiseConfig
 from avo_verify.simulator import Batch, simulate
-from properties.cli import FuzzUsageError, register
+from properties.cli import register
 from properties.falsify import (
     MUTANTS,
     DelayedSensor,
@@ -26,7 +26,7 @@ from properties.falsify import (
     cem_search,
     uniform_search,
 )
-from properties.fuzz import fuzz, load_counterexample, parse_noise, replay
+from properties.fuzz import FuzzUsageError, fuzz, load_counterexample, parse_noise, replay
 from properties.strategies import Case, case_sensor
 
 
