@@ -100,8 +100,8 @@ def load_campaign(directory: str | Path) -> Campaign:
     ReportError
         If a file is missing or the campaign did not finish.
     """
+    from avo_verify.campaign import CampaignStore, read_episodes_csv
     from avo_verify.scenario import parse_scenario
-    from avo_verify.storage import CampaignStore, read_episodes_csv
 
     d = Path(directory)
     for name in ("campaign.sqlite", "episodes.csv", "summary.json"):

@@ -17,11 +17,14 @@ import numpy as np
 import pytest
 
 from avo_verify.campaign import (
+    DB_NAME,
     CampaignError,
     SpecError,
+    deterministic_columns,
     episode_scenario,
     load_spec,
     perturb_scenario,
+    read_episodes_csv,
     run_campaign,
     run_chunk,
 )
@@ -35,7 +38,6 @@ from avo_verify.stats import (
     wilcoxon_paired,
     zero_failure_upper_bound,
 )
-from avo_verify.storage import DB_NAME, deterministic_columns, read_episodes_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 EPISODES = 24

@@ -11,16 +11,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from avo_verify.simulator import METRIC_NAMES, WALL_METRIC_NAMES
-from avo_verify.stats import (
-    clopper_pearson,
-    clopper_pearson_upper,
-    holm,
-    mcnemar_exact,
-    wilcoxon_paired,
-    zero_failure_upper_bound,
-)
-from avo_verify.storage import (
+from avo_verify.campaign import (
     BOOL_METRICS,
     DB_NAME,
     INT_METRICS,
@@ -31,6 +22,15 @@ from avo_verify.storage import (
     summarize,
     write_episodes_csv,
     write_summary_json,
+)
+from avo_verify.simulator import METRIC_NAMES, WALL_METRIC_NAMES
+from avo_verify.stats import (
+    clopper_pearson,
+    clopper_pearson_upper,
+    holm,
+    mcnemar_exact,
+    wilcoxon_paired,
+    zero_failure_upper_bound,
 )
 
 

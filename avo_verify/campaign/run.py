@@ -1,0 +1,323 @@
+"""Running a campaign: :func:`run_campaign` (``avo-verify campaign``).
+
+The missing (method, episode) pairs are cut into chunks of ``chunk_size`` episodes
+(:func:`~avo_verify.campaign.episodes.run_chunk`), run on one
+:class:`~avo_verify.campaign.executors.Executor`; the parent writes each finished chunk to
+SQLite in one transaction (:mod:`avo_verify.campaign.storage`), so a resume runs only what is
+not stored. A worker that dies has its chunk run again: Dask reschedules it; the local
+executor restarts its pool and resubmits every unfinished chunk (at most
+:data:`~avo_verify.campaign.executors.MAX_POOL_RESTARTS` times). The results are then written
+as ``episodes.csv`` and ``summary.json`` (:mod:`avo_verify.campaign.summary`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+import sqlite3
+import sys
+import time
+from dataclasses import asdict, dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+
+from .. import __version__
+from ..scenario import dumps_scenario
+from .episodes import ChunkResult, run_chunk
+from .errors import CampaignError, ExecutorError
+from .executors import Executor, default_workers, parse_executor
+from .progress import ProgressBar
+from .spec import CampaignSpec, load_spec
+from .storage import (
+    CSV_NAME,
+    DB_NAME,
+    SUMMARY_NAME,
+    CampaignStore,
+    write_episodes_csv,
+    write_summary_json,
+)
+from .summary import summarize
+
+__all__ = ["CampaignOutcome", "default_chunk_size", "run_campaign"]
+
+Task = tuple[int, tuple[int, ...], tuple[str, ...]]  # (chunk id, episodes, methods)
+
+
+def default_chunk_size(n_episodes: int, workers: int) -> int:
+    """About four chunks per worker, between 16 and 512 episodes (512 keeps the tracker's
+    arrays in cache; smaller chunks lose less to a kill and balance better)."""
+    return int(min(512, max(16, math.ceil(n_episodes / (4 * max(workers, 1))))))
+
+
+@dataclass
+class CampaignOutcome:
+    """What :func:`run_campaign` did."""
+
+    out: Path
+    spec: CampaignSpec
+    summary: dict[str, Any]
+    runs: int
+    """(method, episode) pairs simulated by this call."""
+    wall_s: float
+    chunks: int
+
+    def summary_lines(self) -> list[str]:
+        """One line per method for the terminal."""
+        lines = []
+        conf = f"{100 * self.summary['confidence']:g} %"
+
+        def g(v: float | None, unit: str = "") -> str:
+            return "n/a" if v is None else f"{v:.3g}{unit}"
+
+        for m, s in self.summary["methods"].items():
+            sep = s["min_separation"]
+            lines.append(
+                f"{m}: {s['episodes']} episodes; violations {s['violations']} "
+                f"(rate <= {g(s['violation_upper_bound'])}); collisions {s['collisions']} "
+                f"(rate <= {g(s['collision_upper_bound'])}); reached {s['reached']}; "
+                f"min separation min {g(sep['min'], ' m')}, p05 {g(sep['p05'], ' m')} "
+                f"[{conf} one-sided bounds]"
+            )
+        lines.append(f"wrote {self.out / CSV_NAME} and {self.out / SUMMARY_NAME}")
+        return lines
+
+
+def _versions() -> dict[str, str]:
+    import scipy
+
+    try:
+        import numba
+
+        numba_v = numba.__version__
+    except ImportError:  # pragma: no cover
+        numba_v = "absent"
+    return {
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "numba": numba_v,
+        "avo-verify": __version__,
+    }
+
+
+def _now() -> str:
+    return datetime.now(UTC).isoformat(timespec="seconds")
+
+
+def _open_store(spec: CampaignSpec, out: Path, resume: bool) -> CampaignStore:
+    canonical = json.dumps(spec.canonical(), sort_keys=True)
+    if resume:
+        if not (out / DB_NAME).is_file():
+            raise CampaignError(f"{out}: --resume, but there is no {DB_NAME} to resume")
+        try:
+            store = CampaignStore.open(out)
+        except sqlite3.DatabaseError as exc:
+            raise CampaignError(
+                f"{out}: cannot resume: {exc} (a run killed while creating it? remove {out})"
+            ) from None
+        stored = store.meta().get("canonical")
+        if stored != canonical:
+            old = json.loads(stored) if stored else {}
+            new = spec.canonical()
+            diff = sorted(k for k in new.keys() | old.keys() if old.get(k) != new.get(k))
+            store.close()
+            raise CampaignError(
+                f"{out}: the spec differs from the one this campaign was started with "
+                f"(in {', '.join(diff) or 'format'}); start a new directory instead"
+            )
+        resumed = json.loads(store.meta().get("resumed_at", "[]"))
+        store.set_meta("resumed_at", [*resumed, _now()])
+        return store
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise CampaignError(
+            f"{out} already exists and is not empty: use --resume to continue the campaign "
+            "stored there, or choose another directory"
+        )
+    return CampaignStore.create(
+        out,
+        spec.scenario.n_obstacles,
+        {
+            "spec_path": spec.source,
+            "spec_text": spec.text,
+            "canonical": canonical,
+            "seed": str(spec.seed),
+            "methods": list(spec.methods),
+            "scenario_ref": spec.scenario_ref,
+            "scenario_toml": dumps_scenario(spec.scenario),
+            "versions": _versions(),
+            "started_at": _now(),
+        },
+    )
+
+
+def _tasks(spec: CampaignSpec, stored: set[tuple[str, int]], chunk_size: int) -> list[Task]:
+    need = []
+    for e in range(spec.episodes):
+        ms = tuple(m for m in spec.methods if (m, e) not in stored)
+        if ms:
+            need.append((e, ms))
+    tasks: list[Task] = []
+    for i in range(0, len(need), chunk_size):
+        part = need[i : i + chunk_size]
+        methods = tuple(m for m in spec.methods if any(m in ms for _, ms in part))
+        tasks.append((len(tasks), tuple(e for e, _ in part), methods))
+    return tasks
+
+
+def _campaign_info(spec: CampaignSpec) -> dict[str, Any]:
+    return {
+        "spec": spec.source,
+        "seed": spec.seed,
+        "episodes": spec.episodes,
+        "methods": list(spec.methods),
+        "reference": spec.methods[0],
+        "scenario": spec.scenario.name or spec.scenario_ref,
+        "noise": spec.noise.to_dict(),
+        "perturb": asdict(spec.perturb),
+    }
+
+
+def run_campaign(
+    spec: str | Path | CampaignSpec,
+    out: str | Path,
+    *,
+    executor: str = "local",
+    workers: int | None = None,
+    chunk_size: int | None = None,
+    resume: bool = False,
+    progress: bool | None = None,
+    stream: TextIO | None = None,
+) -> CampaignOutcome:
+    """Run (or resume) a campaign and write ``DIR/campaign.sqlite``, ``episodes.csv``,
+    ``summary.json``.
+
+    Parameters
+    ----------
+    spec : path or CampaignSpec
+        The spec file (or an already loaded spec).
+    out : path
+        Output directory; must not exist (or be empty) unless ``resume``.
+    executor : str
+        ``"local"``, ``"dask"``, ``"dask://HOST:PORT"`` or ``"serial"``.
+    workers : int, optional
+        Worker processes (local pool or LocalCluster); default: the CPUs available.
+    chunk_size : int, optional
+        Episodes per chunk; default about four chunks per worker, 16 to 512.
+    resume : bool
+        Continue the campaign stored in ``out`` (the spec must be the same).
+    progress : bool, optional
+        Force the progress bar on or off; default: on when ``stream`` is a TTY and the
+        ``CI`` environment variable is unset.
+    stream : text stream, optional
+        Where the progress bar goes (default ``sys.stderr``).
+
+    Returns
+    -------
+    CampaignOutcome
+
+    Raises
+    ------
+    SpecError
+        Bad spec.
+    CampaignError
+        ``out`` exists without ``resume``, or ``resume`` does not match, or workers keep dying.
+    """
+    t0 = time.perf_counter()
+    if not isinstance(spec, CampaignSpec):
+        spec = load_spec(spec)
+    parse_executor(executor)  # a bad --executor is refused before anything is written
+    if workers is not None and (isinstance(workers, bool) or workers < 1):
+        raise CampaignError(f"--workers must be >= 1, got {workers!r}")
+    if chunk_size is not None and (isinstance(chunk_size, bool) or chunk_size < 1):
+        raise CampaignError(f"--chunk-size must be >= 1, got {chunk_size!r}")
+    n_workers = workers or default_workers()
+    out = Path(out)
+    store = _open_store(spec, out, resume)
+    runs = 0
+    n_chunks = 0
+    try:
+        stored = store.done()
+        missing = spec.episodes * len(spec.methods) - len(stored)
+        size = chunk_size or default_chunk_size(
+            math.ceil(missing / max(len(spec.methods), 1)), n_workers
+        )
+        tasks = _tasks(spec, stored, size)
+        bar = ProgressBar(
+            spec.episodes * len(spec.methods), len(stored), progress, stream or sys.stderr
+        )
+        plan = spec.plan()
+
+        def done(res: ChunkResult) -> None:
+            nonlocal runs, n_chunks
+            rows = {}
+            for m, cols in res.results.items():
+                keep = np.array([(m, int(e)) not in stored for e in res.episodes], dtype=bool)
+                if keep.any():
+                    rows[m] = (
+                        res.episodes[keep],
+                        {c: np.asarray(a)[keep] for c, a in cols.items()},
+                    )
+            n = store.write_chunk(
+                spec.seed,
+                rows,
+                log={
+                    "first_episode": int(res.episodes[0]),
+                    "n_episodes": int(res.episodes.size),
+                    "methods": ",".join(res.results),
+                    "worker": res.worker,
+                    "wall_s": float(res.wall_s),
+                    "cpu_s": float(res.cpu_s),
+                    "numba_cache_hits": int(res.numba_cache_hits),
+                    "numba_cache_misses": int(res.numba_cache_misses),
+                    "finished_at": _now(),
+                },
+            )
+            for m, (eps, _) in rows.items():
+                stored.update((m, int(e)) for e in eps)
+            runs += n
+            n_chunks += 1
+            bar.advance(n)
+
+        try:
+            with Executor(executor, n_workers) as ex:
+                ex.run(run_chunk, [(plan, eps, ms) for _, eps, ms in tasks], done)
+        except ExecutorError as exc:
+            raise CampaignError(_executor_message(exc)) from None
+        finally:
+            bar.close()
+        if store.count() != spec.episodes * len(spec.methods):  # pragma: no cover - a bug
+            raise CampaignError(
+                f"{out}: {store.count()} rows stored, expected {spec.episodes * len(spec.methods)}"
+            )
+        write_episodes_csv(store, out / CSV_NAME, spec.methods)
+        summary = summarize(
+            store.load(spec.methods), spec.methods, spec.confidence, _campaign_info(spec)
+        )
+        write_summary_json(summary, out / SUMMARY_NAME)
+        store.set_meta("finished_at", _now())
+    finally:
+        store.close()
+    return CampaignOutcome(
+        out=out,
+        spec=spec,
+        summary=summary,
+        runs=runs,
+        wall_s=time.perf_counter() - t0,
+        chunks=n_chunks,
+    )
+
+
+def _executor_message(exc: ExecutorError) -> str:
+    keep = "(the stored results are kept: fix the cause and --resume)"
+    if exc.killed is not None:
+        return f"a chunk killed {exc.killed} workers repeatedly {keep}"
+    if exc.restarts is not None:
+        return (
+            f"worker processes died {exc.restarts} times; {exc.unfinished} chunks unfinished "
+            + keep
+        )
+    return str(exc)

@@ -1,0 +1,46 @@
+"""Strict JSON output: the one cleaner of documents before ``json.dumps``, and atomic writes.
+
+Every JSON file the toolkit writes (``metrics.json``, ``summary.json``, the gate's verdict,
+``fuzz.json``, the benchmark figures) goes through :func:`json_ready`, so a NaN or an infinity
+becomes ``null`` (strict JSON has neither) and NumPy scalars and paths become plain values.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["atomic_write_text", "json_ready"]
+
+
+def json_ready(obj: Any) -> Any:
+    """``obj`` with non-finite floats as ``None``, NumPy scalars as Python scalars, paths as
+    strings, mapping keys as strings and tuples as lists (recursively)."""
+    if isinstance(obj, Mapping):
+        return {str(k): json_ready(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_ready(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a ``.tmp`` file, fsync'd and renamed over it, so a
+    reader (or a crash) never sees half a file."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", encoding="utf-8", newline="") as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
