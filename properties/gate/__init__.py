@@ -16,8 +16,8 @@ Modules, one concept each:
 
 - :mod:`~properties.gate.spec`: the spec's dataclasses and validation;
 - :mod:`~properties.gate.plans`: episode ``i`` of a family scenario;
-- :mod:`~properties.gate.executor`: the executor seam (serial, local pool, Dask);
-- :mod:`~properties.gate.montecarlo`: the Monte Carlo runner;
+- :mod:`~properties.gate.montecarlo`: the Monte Carlo runner (on the one executor,
+  :class:`avo_verify.campaign.Executor`);
 - :mod:`~properties.gate.sequential`: the truncated SPRT and where a scenario stops;
 - :mod:`~properties.gate.characteristic`: the exact operating characteristic and its plot;
 - :mod:`~properties.gate.checks`: one verdict per requirement and scenario, fuzz, corpus;
@@ -26,8 +26,9 @@ Modules, one concept each:
 - :mod:`~properties.gate.junit`: the JUnit XML writer;
 - :mod:`~properties.gate.run`: :func:`run_gate` and :func:`run_characteristic`.
 
-Like the CLI, this package is at the top of the dependency graph: it imports ``properties``
-modules lazily, when a spec is validated or run.
+Like the CLI, this package is at the top of the ``properties`` layer: it imports the fuzzing
+modules (and with them Hypothesis) only when a spec has a ``[fuzz]`` table or writes
+counterexamples.
 """
 
 from __future__ import annotations

@@ -318,8 +318,8 @@ def evaluate(spec: GateSpec, r: Requirement, run: ScenarioRun) -> Check:
 
 def run_fuzz_check(spec: GateSpec, work: Path) -> tuple[Check, dict[str, Any], Path]:
     """Run ``[fuzz]``: its check, a JSON-ready summary and the fuzz output directory."""
-    from properties.fuzz import FuzzUsageError
-    from properties.fuzz import fuzz as run_fuzz
+    from properties.fuzz import FuzzUsageError  # slow import: hypothesis
+    from properties.fuzz import fuzz as run_fuzz  # slow import: hypothesis
 
     f = spec.fuzz
     assert f is not None
@@ -387,8 +387,8 @@ def corpus_check(spec: GateSpec, r: Requirement) -> Check | None:
     files = sorted(f.corpus.glob("*.toml"))
     if not files:
         return None
-    from properties.falsify import Evaluator
-    from properties.fuzz import load_counterexample
+    from properties.falsify import Evaluator  # slow import: hypothesis
+    from properties.fuzz import load_counterexample  # slow import: hypothesis
 
     t0 = time.perf_counter()
     ev = Evaluator(spec.controller, "min_separation")

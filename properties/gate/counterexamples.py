@@ -38,9 +38,9 @@ def write_counterexamples(
     directory: Path,
 ) -> list[dict[str, Any]]:
     """Write the Monte Carlo counterexamples of ``checks`` into ``directory``."""
-    from properties.falsify import Evaluator
-    from properties.fuzz import Counterexample, dumps_counterexample
-    from properties.strategies import Case, corner_tags
+    from properties.falsify import Evaluator  # slow import: hypothesis
+    from properties.fuzz import Counterexample, dumps_counterexample  # slow import: hypothesis
+    from properties.strategies import Case, corner_tags  # slow import: hypothesis
 
     directory.mkdir(parents=True, exist_ok=True)
     written: dict[tuple[str, int, str], dict[str, Any]] = {}

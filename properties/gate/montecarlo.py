@@ -5,11 +5,12 @@ Without ``sequential``, a file or built-in scenario runs as a campaign
 ``campaign.sqlite``, ``episodes.csv``, ``summary.json``), so executors, chunking and seeds are
 exactly those of ``avo-verify campaign``. Families and sequential runs go through the same chunk
 function (:func:`avo_verify.campaign.run_chunk`, or
-:func:`~properties.gate.plans.run_family_chunk` for a family) on the gate's executor
-(:mod:`properties.gate.executor`). A sequential scenario runs in rounds of ``chunk x workers``
-episodes and stops where :func:`~properties.gate.sequential.sequential_stop` says, so the
-episodes used depend on the outcomes only, never on the chunking or the executor. Property
-robustness is computed from the per-episode metrics with :mod:`properties.properties`.
+:func:`~properties.gate.plans.run_family_chunk` for a family) on the one executor
+(:class:`avo_verify.campaign.Executor`: restarts a broken local pool, unique Dask keys). A
+sequential scenario runs in rounds of ``chunk x workers`` episodes and stops where
+:func:`~properties.gate.sequential.sequential_stop` says, so the episodes used depend on the
+outcomes only, never on the chunking or the executor. Property robustness is computed from
+the per-episode metrics with :mod:`properties.properties`.
 """
 
 from __future__ import annotations
@@ -19,15 +20,24 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from avo_verify.campaign import CampaignError, CampaignSpec, SpecError, run_campaign, run_chunk
+from avo_verify.campaign import (
+    CampaignError,
+    CampaignSpec,
+    CampaignStore,
+    Executor,
+    ExecutorError,
+    SpecError,
+    default_workers,
+    run_campaign,
+    run_chunk,
+)
 from avo_verify.scenario import Scenario
 from avo_verify.simulator import Batch, SimResult
+from properties.properties import PropertyError
 
-from .executor import default_workers, make_executor
 from .plans import FamilyPlan, entry_episode, entry_plan, run_family_chunk
 from .sequential import sequential_rule, sequential_stop
 from .spec import (
@@ -101,15 +111,20 @@ class Runner:
             if r.property_name
         }
         self.workers = spec.workers or default_workers()
-        self._executor: Any = None
+        self._executor: Executor | None = None
 
     def episode(self, entry: ScenarioEntry, e: int) -> tuple[Scenario, tuple[float, ...]]:
         """Episode ``e``'s scenario and family parameters (``()`` for a scenario)."""
         return entry_episode(self.spec, entry, e)
 
-    def executor(self) -> Any:
+    def executor(self) -> Executor:
+        """The one executor of this gate (:class:`avo_verify.campaign.Executor`); a local
+        pool of one worker runs in this process (a pool buys nothing but its start-up)."""
         if self._executor is None:
-            self._executor = make_executor(self.spec.executor, self.workers)
+            kind = self.spec.executor
+            if kind == "local" and self.workers == 1:
+                kind = "serial"
+            self._executor = Executor(kind, self.workers)
         return self._executor
 
     def close(self) -> None:
@@ -131,8 +146,6 @@ class Runner:
             else np.zeros((eps.size, 0))
         )
         result = SimResult(metrics=metrics, trajectory=None, batch=batch)
-        from properties.properties import PropertyError
-
         out = {}
         for name, prop in self.props.items():
             try:
@@ -158,8 +171,6 @@ class Runner:
     # ---- running -----------------------------------------------------------------
 
     def _fixed_campaign(self, entry: ScenarioEntry) -> dict[str, np.ndarray]:
-        from avo_verify.storage import CampaignStore
-
         s = self.spec
         assert entry.scenario is not None
         cspec = CampaignSpec(
@@ -197,8 +208,12 @@ class Runner:
         fn = run_family_chunk if isinstance(plan, FamilyPlan) else run_chunk
         method = self.spec.controller
         tasks = [(plan, tuple(range(a, min(a + size, hi))), (method,)) for a in range(lo, hi, size)]
+        try:
+            results = self.executor().map(fn, tasks)
+        except ExecutorError as exc:
+            raise GateError(str(exc)) from None
         out = []
-        for res in self.executor().map(fn, tasks):
+        for res in results:
             cols = dict(res.results[method])
             cols["episode"] = np.asarray(res.episodes, dtype=np.int64)
             out.append(cols)

@@ -19,9 +19,11 @@ from avo_verify.campaign import (
     PerturbConfig,
     episode_scenario,
     perturb_scenario,
+    simulate_chunk,
 )
 from avo_verify.scenario import Scenario
 from avo_verify.sensing import NoiseConfig, perturb_seed_sequence
+from properties.families import get_family
 
 from .spec import GateSpec, ScenarioEntry
 
@@ -53,8 +55,6 @@ def family_episode_scenario(plan: FamilyPlan, episode: int) -> tuple[Scenario, t
     ``[perturb]`` is then applied from the same stream (:func:`~avo_verify.campaign.
     perturb_scenario`).
     """
-    from properties.families import get_family
-
     fam = get_family(plan.family)
     rng = np.random.Generator(np.random.PCG64(perturb_seed_sequence(plan.seed, episode)))
     x = fam.from_unit(rng.random(fam.dim))
@@ -69,8 +69,6 @@ def run_family_chunk(
 ) -> ChunkResult:
     """:func:`avo_verify.campaign.run_chunk` for a family: the same metric columns, the same
     sensor streams (``NoisySensor(noise, seed)`` with the episode indices)."""
-    from avo_verify.campaign import simulate_chunk
-
     eps = np.asarray(episodes, dtype=np.int64)
     scenarios = [family_episode_scenario(plan, int(e))[0] for e in eps]
     return simulate_chunk(scenarios, eps, methods, plan.noise, plan.seed)

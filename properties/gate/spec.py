@@ -4,21 +4,28 @@ The spec's manual (every table and key, with units and defaults) is ``docs/gate-
 ``examples/gate/*.toml`` are commented specs that the tests parse. Every error names the file,
 the key and the reason (:class:`~avo_verify.campaign.SpecError`, exit 2).
 
-Two seams keep this module's dependence on the campaign code in one place each: the typed
-TOML getters (``_int`` ... ``_tables``) and :func:`_noise_and_perturb`.
+Validation goes through :class:`avo_verify.tomlspec.Table` (typed getters, unknown and
+missing keys) and the one parser of ``[noise]`` and ``[perturb]``
+(:meth:`~avo_verify.sensing.NoiseConfig.from_table`, :meth:`PerturbConfig.from_table`), as
+for scenarios and campaign specs.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from avo_verify.campaign import CampaignError, PerturbConfig, SpecError, parse_executor, parse_spec
-from avo_verify.scenario import BUILTIN_SCENARIOS, Scenario, read_toml, resolve_scenario
+from avo_verify.campaign import CampaignError, PerturbConfig, SpecError, parse_executor
+from avo_verify.errors import InputError
+from avo_verify.registry import UnknownController, load_controller
+from avo_verify.scenario import BUILTIN_SCENARIOS, Scenario, resolve_scenario
 from avo_verify.sensing import NoiseConfig
+from avo_verify.stats import required_episodes
+from avo_verify.tomlspec import Table, read_toml
+from properties.families import FamilyError, get_family
+from properties.properties import PropertyError, get_property
 
 from .sequential import DEFAULT_INDIFFERENCE
 
@@ -86,9 +93,12 @@ MC_STRATEGY = "gate-monte-carlo"
 """``[replay].strategy`` of the counterexample files written from Monte Carlo episodes."""
 
 
-class GateError(Exception):
+class GateError(InputError):
     """The gate cannot run as asked (a work directory in the way, workers that keep dying).
-    The CLI reports it and exits 2."""
+    The CLI reports it and exits 2; ``str()`` is the message."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__("", "", message)
 
 
 # --------------------------------------------------------------------------- the spec
@@ -220,76 +230,19 @@ class GateSpec:
         }
 
 
-def _is_int(v: Any) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-def _int(v: Any, source: str, key: str, lo: int, hi: int = 2**63 - 1) -> int:
-    if not _is_int(v):
-        raise SpecError(source, key, f"expected an integer, got {type(v).__name__} {v!r}")
-    if not lo <= v <= hi:
-        what = f">= {lo}" if hi == 2**63 - 1 else f"in [{lo}, {hi}]"
-        raise SpecError(source, key, f"must be {what}, got {v!r}")
-    return int(v)
-
-
-def _num(v: Any, source: str, key: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        raise SpecError(source, key, f"expected a number, got {type(v).__name__} {v!r}")
-    f = float(v)
-    if not math.isfinite(f):
-        raise SpecError(source, key, f"must be finite, got {v!r}")
-    return f
-
-
-def _str(v: Any, source: str, key: str) -> str:
-    if not isinstance(v, str) or not v.strip():
-        raise SpecError(source, key, f"expected a non-empty string, got {v!r}")
+def _text(t: Table, name: str, default: str | None = None) -> str:
+    """A non-empty, not blank string (``default`` when the key is absent and not None)."""
+    if default is not None and not t.has(name):
+        return default
+    v = t.string(name, nonempty=True, what="a non-empty string")
+    if not v.strip():
+        t.fail(name, f"expected a non-empty string, got {v!r}")
     return v
-
-
-def _bool(v: Any, source: str, key: str) -> bool:
-    if not isinstance(v, bool):
-        raise SpecError(source, key, f"expected true or false, got {v!r}")
-    return v
-
-
-def _table(raw: Any, source: str, key: str, allowed: Sequence[str]) -> Mapping[str, Any]:
-    if not isinstance(raw, Mapping):
-        raise SpecError(source, key, f"expected a table, got {type(raw).__name__}")
-    for k in raw:
-        if k not in allowed:
-            raise SpecError(source, f"{key}.{k}", f"unknown key (allowed: {', '.join(allowed)})")
-    return raw
-
-
-def _tables(raw: Any, source: str, key: str, header: str) -> list[Mapping[str, Any]]:
-    if isinstance(raw, Mapping):
-        raise SpecError(source, key, f"expected an array of tables ({header}), got one table")
-    if not isinstance(raw, list) or not all(isinstance(t, Mapping) for t in raw):
-        raise SpecError(source, key, f"expected an array of tables ({header})")
-    return raw
-
-
-def _noise_and_perturb(data: Mapping[str, Any], source: str) -> tuple[NoiseConfig, PerturbConfig]:
-    """``[noise]`` and ``[perturb]`` validated by the campaign module's own parser."""
-    doc: dict[str, Any] = {
-        # a stand-in [campaign] table that is valid and cheap; only noise/perturb matter
-        "campaign": {"seed": 0, "episodes": 1, "methods": ["straight"], "scenario": "paper"},
-        "noise": data.get("noise", {}),
-    }
-    if "perturb" in data:
-        doc["perturb"] = data["perturb"]
-    # base_dir is this package: no file there is called "paper", so the built-in is used
-    spec = parse_spec(doc, source, Path(__file__).resolve().parent)
-    return spec.noise, spec.perturb
 
 
 def gate_property(name: str, source: str, key: str, *, monte_carlo: bool) -> Any:
     """The property ``name`` (:mod:`properties.properties`), or a :class:`SpecError` naming
     ``key``; with ``monte_carlo``, one computable from per-episode metrics."""
-    from properties.properties import PropertyError, get_property
-
     try:
         prop = get_property(name)
     except PropertyError as exc:
@@ -319,83 +272,64 @@ def _resolve_scenario_ref(ref: str, base_dir: Path, source: str, key: str) -> Sc
     )
 
 
-def _parse_scenarios(raw: Any, source: str, base_dir: Path) -> tuple[ScenarioEntry, ...]:
-    if raw is None:
+def _parse_scenarios(g: Table, base_dir: Path) -> tuple[ScenarioEntry, ...]:
+    source = g.source
+    if not g.has("scenario"):
         raise SpecError(source, "gate.scenario", "missing: add at least one [[gate.scenario]]")
-    tabs = _tables(raw, source, "gate.scenario", "[[gate.scenario]]")
+    tabs = g.tables("scenario", allowed=_SCENARIO_KEYS)
     if not tabs:
         raise SpecError(source, "gate.scenario", "empty: add at least one [[gate.scenario]]")
     out: list[ScenarioEntry] = []
     labels: set[str] = set()
     for i, t in enumerate(tabs):
-        key = f"gate.scenario[{i}]"
-        _table(t, source, key, _SCENARIO_KEYS)
-        if ("scenario" in t) == ("family" in t):
+        if t.has("scenario") == t.has("family"):
             raise SpecError(
-                source, key, "needs exactly one of scenario (a file or built-in name) or family"
+                source, t.path, "needs exactly one of scenario (a file or built-in name) or family"
             )
-        if "episodes" not in t:
-            raise SpecError(source, f"{key}.episodes", "missing required key")
-        episodes = _int(t["episodes"], source, f"{key}.episodes", 1, 10**9)
-        if "scenario" in t:
-            ref = _str(t["scenario"], source, f"{key}.scenario")
-            scenario = _resolve_scenario_ref(ref, base_dir, source, f"{key}.scenario")
+        episodes = t.integer("episodes", 1, 10**9)
+        if t.has("scenario"):
+            ref = _text(t, "scenario")
+            scenario = _resolve_scenario_ref(ref, base_dir, source, t.key("scenario"))
             kind = "scenario"
             default = ref if ref in BUILTIN_SCENARIOS else Path(ref).stem
         else:
-            from properties.families import FamilyError, get_family
-
-            ref = _str(t["family"], source, f"{key}.family")
+            ref = _text(t, "family")
             try:
                 get_family(ref)
             except FamilyError as exc:
-                raise SpecError(source, f"{key}.family", str(exc)) from None
+                t.fail("family", str(exc))
             scenario, kind, default = None, "family", f"family:{ref}"
-        label = _str(t["name"], source, f"{key}.name") if "name" in t else default
+        label = _text(t, "name", default)
         if label in labels:
-            raise SpecError(
-                source, f"{key}.name", f"scenario label {label!r} used twice: give a distinct name"
-            )
+            t.fail("name", f"scenario label {label!r} used twice: give a distinct name")
         labels.add(label)
         out.append(ScenarioEntry(i, label, kind, ref, episodes, scenario))
     return tuple(out)
 
 
-def _parse_fuzz(raw: Any, source: str, base_dir: Path, seed: int) -> FuzzConfig:
-    from properties.families import FamilyError, get_family
-    from properties.fuzz import STRATEGIES
+def _parse_fuzz(f: Table, base_dir: Path, seed: int) -> FuzzConfig:
+    from properties.fuzz import STRATEGIES  # slow import: hypothesis
 
-    f = _table(raw, source, "fuzz", _FUZZ_KEYS)
-    for k in ("family", "budget"):
-        if k not in f:
-            raise SpecError(source, f"fuzz.{k}", "missing required key")
-    family = _str(f["family"], source, "fuzz.family")
+    family = _text(f, "family")
     try:
         get_family(family)
     except FamilyError as exc:
-        raise SpecError(source, "fuzz.family", str(exc)) from None
-    budget = _int(f["budget"], source, "fuzz.budget", 1, 10**7)
-    prop = "min_separation"
-    if "property" in f:
-        prop = _str(f["property"], source, "fuzz.property")
-        gate_property(prop, source, "fuzz.property", monte_carlo=False)
-    strategy = "random"
-    if "strategy" in f:
-        strategy = _str(f["strategy"], source, "fuzz.strategy")
-        if strategy not in STRATEGIES:
-            raise SpecError(
-                source,
-                "fuzz.strategy",
-                f"unknown strategy {strategy!r} (choose from {', '.join(STRATEGIES)})",
-            )
+        f.fail("family", str(exc))
+    budget = f.integer("budget", 1, 10**7)
+    prop = _text(f, "property", "min_separation")
+    if f.has("property"):
+        gate_property(prop, f.source, "fuzz.property", monte_carlo=False)
+    strategy = _text(f, "strategy", "random")
+    if strategy not in STRATEGIES:
+        f.fail("strategy", f"unknown strategy {strategy!r} (choose from {', '.join(STRATEGIES)})")
     corpus = None
-    if "corpus" in f:
-        c = Path(_str(f["corpus"], source, "fuzz.corpus"))
+    if f.has("corpus"):
+        c = Path(_text(f, "corpus"))
         corpus = c if c.is_absolute() else base_dir / c
         if corpus.exists() and not corpus.is_dir():
-            raise SpecError(source, "fuzz.corpus", f"{corpus} exists and is not a directory")
-    fuzz_seed = _int(f["seed"], source, "fuzz.seed", 0) if "seed" in f else seed
-    noise = _bool(f["noise"], source, "fuzz.noise") if "noise" in f else False
+            f.fail("corpus", f"{corpus} exists and is not a directory")
+    fuzz_seed = f.integer("seed", 0, 2**63 - 1, default=seed)
+    noise = f.boolean("noise", default=False)
     return FuzzConfig(family, budget, prop, strategy, corpus, fuzz_seed, noise)
 
 
@@ -409,54 +343,49 @@ def _default_name(kind: str, bound: float, prop: str | None) -> str:
     }[kind]
 
 
-def _parse_requirement(t: Mapping[str, Any], i: int, source: str) -> Requirement:
-    key = f"requirement[{i}]"
-    _table(t, source, key, _REQUIREMENT_KEYS)
-    kinds = [k for k in KINDS if k in t]
+def _parse_requirement(t: Table, i: int) -> Requirement:
+    kinds = [k for k in KINDS if t.has(k)]
     if len(kinds) != 1:
         got = ", ".join(kinds) if kinds else "none"
-        raise SpecError(source, key, f"needs exactly one of {', '.join(KINDS)} (got {got})")
+        raise SpecError(t.source, t.path, f"needs exactly one of {', '.join(KINDS)} (got {got})")
     kind = kinds[0]
-    k = f"{key}.{kind}"
-    v = _num(t[kind], source, k)
+    v = t.number(kind)
     if kind in ("max_violation_rate", "max_solver_failure_rate"):
         if not 0.0 <= v <= 1.0:
-            raise SpecError(source, k, f"a rate must be in [0, 1], got {v!r}")
+            t.fail(kind, f"a rate must be in [0, 1], got {v!r}")
         if v == 0.0:
-            raise SpecError(
-                source,
-                k,
+            t.fail(
+                kind,
                 "a rate of 0 can never be demonstrated (a Clopper-Pearson upper bound is "
                 "never 0): give a small positive rate, or use min_separation_at_least for a "
                 "worst case",
             )
     elif kind == "min_success_rate":
         if not 0.0 <= v <= 1.0:
-            raise SpecError(source, k, f"a rate must be in [0, 1], got {v!r}")
+            t.fail(kind, f"a rate must be in [0, 1], got {v!r}")
         if v == 1.0:
-            raise SpecError(
-                source,
-                k,
+            t.fail(
+                kind,
                 "a success rate of 1 can never be demonstrated (a Clopper-Pearson lower "
                 "bound is never 1): give a rate below 1",
             )
     elif kind == "min_separation_at_least":
         if v < 0.0:
-            raise SpecError(source, k, f"a distance must be >= 0 m, got {v!r}")
+            t.fail(kind, f"a distance must be >= 0 m, got {v!r}")
     elif kind == "max_step_us_p99" and not v > 0.0:
-        raise SpecError(source, k, f"a time must be > 0 us, got {v!r}")
+        t.fail(kind, f"a time must be > 0 us, got {v!r}")
     prop: str | None = None
     if kind in PROPERTY_KINDS:
-        if "property" in t:
-            prop = _str(t["property"], source, f"{key}.property")
+        if t.has("property"):
+            prop = _text(t, "property")
         elif kind == "min_success_rate":
             prop = "reach_goal"
         else:
-            raise SpecError(source, f"{key}.property", f"missing: {kind} needs a property")
-        prop = gate_property(prop, source, f"{key}.property", monte_carlo=True).name
-    elif "property" in t:
-        raise SpecError(source, f"{key}.property", f"not used by {kind} (remove it)")
-    name = _str(t["name"], source, f"{key}.name") if "name" in t else _default_name(kind, v, prop)
+            t.fail("property", f"missing: {kind} needs a property")
+        prop = gate_property(prop, t.source, t.key("property"), monte_carlo=True).name
+    elif t.has("property"):
+        t.fail("property", f"not used by {kind} (remove it)")
+    name = _text(t, "name", _default_name(kind, v, prop))
     return Requirement(i, kind, v, prop, name)
 
 
@@ -475,8 +404,6 @@ def _episodes_needed(limit: float, confidence: float) -> int:
     (the clean path is the only one that could pass there), and its acceptance threshold is
     reached later (:mod:`properties.gate.sequential`).
     """
-    from avo_verify.stats import required_episodes
-
     return int(required_episodes(limit, confidence))
 
 
@@ -535,64 +462,53 @@ def parse_gate_spec(
         as the :class:`~avo_verify.scenario.ScenarioError` of that file.
     """
     base = Path(base_dir)
-    for k in data:
-        if k not in _TOP_KEYS:
-            raise SpecError(source, k, f"unknown key (allowed tables: {', '.join(_TOP_KEYS)})")
-    if "gate" not in data:
-        raise SpecError(source, "[gate]", "missing required table")
-    g = _table(data["gate"], source, "gate", _GATE_KEYS)
-    if "seed" not in g:
-        raise SpecError(source, "gate.seed", "missing required key")
-    seed = _int(g["seed"], source, "gate.seed", 0)
-    confidence = 0.95
-    if "confidence" in g:
-        confidence = _num(g["confidence"], source, "gate.confidence")
-        if not 0.0 < confidence < 1.0:
-            raise SpecError(source, "gate.confidence", f"must be in (0, 1), got {confidence!r}")
-    sequential = _bool(g["sequential"], source, "gate.sequential") if "sequential" in g else False
-    executor = "local"
-    if "executor" in g:
-        executor = _str(g["executor"], source, "gate.executor")
-        try:
-            parse_executor(executor)
-        except CampaignError as exc:
-            reason = str(exc).removeprefix("--executor: ")
-            raise SpecError(source, "gate.executor", reason) from None
-    workers = _int(g["workers"], source, "gate.workers", 1, 4096) if "workers" in g else None
-    chunk = _int(g["chunk"], source, "gate.chunk", 1, 100_000) if "chunk" in g else None
-    indifference = DEFAULT_INDIFFERENCE
-    if "indifference" in g:
-        indifference = _num(g["indifference"], source, "gate.indifference")
-        if not 0.0 < indifference < 1.0:
-            raise SpecError(
-                source, "gate.indifference", f"must be in (0, 1) (p0 / p1), got {indifference!r}"
-            )
-    max_cx = DEFAULT_MAX_COUNTEREXAMPLES
-    if "max_counterexamples" in g:
-        max_cx = _int(g["max_counterexamples"], source, "gate.max_counterexamples", 0, 10**6)
+    doc = Table(data, source, allowed=_TOP_KEYS, error=SpecError, allowed_label="allowed tables")
+    g = doc.table("gate", allowed=_GATE_KEYS, required=("seed",))
+    seed = g.integer("seed", 0, 2**63 - 1)
+    confidence = g.number("confidence", lo=0.0, hi=1.0, lo_open=True, hi_open=True, default=0.95)
+    sequential = g.boolean("sequential", default=False)
+    executor = _text(g, "executor", "local")
+    try:
+        parse_executor(executor)
+    except CampaignError as exc:
+        g.fail("executor", str(exc).removeprefix("--executor: "))
+    workers = g.integer("workers", 1, 4096, default=None) if g.has("workers") else None
+    chunk = g.integer("chunk", 1, 100_000) if g.has("chunk") else None
+    indifference = g.number(
+        "indifference",
+        lo=0.0,
+        hi=1.0,
+        lo_open=True,
+        hi_open=True,
+        default=DEFAULT_INDIFFERENCE,
+        what="p0 / p1",
+    )
+    max_cx = g.integer("max_counterexamples", 0, 10**6, default=DEFAULT_MAX_COUNTEREXAMPLES)
 
     if controller is not None:
-        ctrl, ckey = controller, "--controller"
-    elif "controller" in g:
-        ctrl, ckey = g["controller"], "gate.controller"
+        ctrl = controller
+        if not ctrl.strip():
+            raise SpecError(source, "--controller", f"expected a non-empty string, got {ctrl!r}")
+        ckey = "--controller"
+    elif g.has("controller"):
+        ctrl, ckey = _text(g, "controller"), "gate.controller"
     else:
         raise SpecError(source, "gate.controller", "missing required key (or pass --controller)")
-    ctrl = _str(ctrl, source, ckey)
-    from avo_verify.registry import UnknownController, load_controller
-
     try:
         load_controller(ctrl)
     except UnknownController as exc:
         raise SpecError(source, ckey, str(exc)) from None
 
-    noise, perturb = _noise_and_perturb(data, source)
-    scenarios = _parse_scenarios(g.get("scenario"), source, base)
-    fuzz = _parse_fuzz(data["fuzz"], source, base, seed) if "fuzz" in data else None
+    noise = NoiseConfig.from_table(doc.table("noise", optional=True))
+    perturb = PerturbConfig.from_table(doc.table("perturb", optional=True))
+    scenarios = _parse_scenarios(g, base)
+    fuzz = None
+    if doc.has("fuzz"):
+        ftab = doc.table("fuzz", allowed=_FUZZ_KEYS, required=("family", "budget"))
+        fuzz = _parse_fuzz(ftab, base, seed)
     reqs = tuple(
-        _parse_requirement(t, i, source)
-        for i, t in enumerate(
-            _tables(data.get("requirement", []), source, "requirement", "[[requirement]]")
-        )
+        _parse_requirement(t, i)
+        for i, t in enumerate(doc.tables("requirement", allowed=_REQUIREMENT_KEYS))
     )
     reqs = _unique_names(reqs)
     _check_feasible(reqs, scenarios, source, confidence)
