@@ -174,7 +174,7 @@ def test_avo_passes_the_example_spec(tmp_path, capsys):
             assert c["bound"] < ch["rate_at_90_percent_pass"] < 1.0
         else:
             assert 0.0 < ch["rate_at_90_percent_pass"] < c["bound"]
-    assert "P(PASS at the limit)" in out
+    assert "P(PASS) 0.0264 at the limit" in out  # BinomCDF(4; 200, 0.05): 4/200 passes
     root = ET.parse(tmp_path / "junit.xml").getroot()
     case_props = [
         {p.get("name"): p.get("value") for p in case.iter("property")}

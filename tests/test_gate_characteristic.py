@@ -348,3 +348,18 @@ def test_the_manual_documents_every_key_the_parser_accepts_and_its_example_parse
         s = gate_spec.load_gate_spec(example)
         for c in characteristics(s):
             assert c.pass_probability_at_limit <= 1 - s.confidence, (example, c)
+
+
+def test_fixed_sample_cutoff_by_bisection_equals_the_count_by_count_rule():
+    from properties.gate.characteristic import _fixed_kmax, fixed_rate_passes, fixed_rate_statistic
+
+    for n in (10_001, 23_457):
+        for kind, bound in (
+            ("max_violation_rate", 0.05),
+            ("min_success_rate", 0.9),
+            ("max_violation_rate", 0.0004),
+        ):
+            k = np.arange(n + 1)
+            ok = fixed_rate_passes(kind, fixed_rate_statistic(kind, k, n, 0.95), bound)
+            expected = int(np.flatnonzero(ok)[-1]) if ok.any() else -1
+            assert _fixed_kmax(kind, bound, n, 0.95) == expected

@@ -78,7 +78,23 @@ def fixed_rate_passes(kind: str, statistic: Any, bound: float) -> Any:
 
 
 def _fixed_kmax(kind: str, bound: float, n: int, confidence: float) -> int:
-    """Most failures with which the fixed-sample rule passes (-1: none)."""
+    """Most failures with which the fixed-sample rule passes (-1: none).
+
+    Evaluates the rule at every count up to 10,000 episodes (and checks that the passing
+    counts are ``0 .. k_max``); beyond, bisects on the count (the bound rises with it).
+    """
+
+    def ok_at(k: int) -> bool:
+        return bool(fixed_rate_passes(kind, fixed_rate_statistic(kind, k, n, confidence), bound))
+
+    if n > 10_000:
+        if not ok_at(0):
+            return -1
+        lo, hi = 0, n  # ok_at(lo) holds; find the last count that passes
+        while lo < hi:
+            mid = (lo + hi + 1) // 2
+            lo, hi = (mid, hi) if ok_at(mid) else (lo, mid - 1)
+        return lo
     k = np.arange(n + 1)
     ok = np.asarray(fixed_rate_passes(kind, fixed_rate_statistic(kind, k, n, confidence), bound))
     if not ok.any():
@@ -168,9 +184,15 @@ def _rate_at(key: tuple, probability: float) -> float:
 
 @lru_cache(maxsize=512)
 def _figures(key: tuple) -> dict[str, Any]:
+    kind, bound, limit, indifference = key[0], key[1], key[2], key[5]
+    p0 = indifference * limit  # the SPRT's p0 (failure rate), on the requirement's axis:
+    at_p0 = 1.0 - p0 if kind == "min_success_rate" else p0
+    at, power = _pass_probability(key, [bound, at_p0])
     return {
-        "pass_probability_at_limit": float(_pass_probability(key, [key[1]])[0]),
+        "pass_probability_at_limit": float(at),
         "rate_at_90_percent_pass": _rate_at(key, PASS_PROBABILITY),
+        "indifference_rate": at_p0,
+        "pass_probability_at_indifference": float(power),
         "episodes": key[-1],
         "sequential": _rule(*key)[0] == "sequential",
         "confidence": key[3],
@@ -178,9 +200,12 @@ def _figures(key: tuple) -> dict[str, Any]:
 
 
 def summary_figures(spec: GateSpec, r: Requirement, n: int) -> dict[str, Any]:
-    """``pass_probability_at_limit``, ``rate_at_90_percent_pass`` (the rate at which a
-    controller passes with 90 % probability), ``episodes``, ``sequential``, ``confidence``
-    of a rate requirement on a scenario of ``n`` episodes."""
+    """The figures of a rate requirement on a scenario of ``n`` episodes:
+    ``pass_probability_at_limit``, ``rate_at_90_percent_pass`` (the rate at which a
+    controller passes with 90 % probability), ``indifference_rate`` (the SPRT's ``p0``
+    on the requirement's axis: ``indifference x limit`` as a failure rate) and
+    ``pass_probability_at_indifference`` (the power there), ``episodes``, ``sequential``,
+    ``confidence``."""
     return dict(_figures(_key(spec, r, n)))
 
 
@@ -209,6 +234,8 @@ class Characteristic:
         ``P(PASS | rate = limit)``, at most ``1 - confidence``.
     rate_at_90_percent_pass : float
         The rate at which a controller passes with 90 % probability.
+    indifference_rate, pass_probability_at_indifference : float
+        The SPRT's ``p0`` on the requirement's axis, and P(PASS) there (the power).
     points : tuple of (rate, p_pass)
         The curve on the grid (0 to 3x the limit, or 0.5x to 1 for a success rate).
     """
@@ -222,6 +249,8 @@ class Characteristic:
     sequential: bool
     pass_probability_at_limit: float
     rate_at_90_percent_pass: float
+    indifference_rate: float
+    pass_probability_at_indifference: float
     points: tuple[tuple[float, float], ...]
 
     def to_dict(self) -> dict[str, Any]:
@@ -261,6 +290,8 @@ def characteristics(spec: GateSpec) -> list[Characteristic]:
                     sequential=bool(fig["sequential"]),
                     pass_probability_at_limit=float(fig["pass_probability_at_limit"]),
                     rate_at_90_percent_pass=float(fig["rate_at_90_percent_pass"]),
+                    indifference_rate=float(fig["indifference_rate"]),
+                    pass_probability_at_indifference=float(fig["pass_probability_at_indifference"]),
                     points=tuple((float(x), float(y)) for x, y in zip(grid, curve, strict=True)),
                 )
             )
@@ -281,7 +312,8 @@ def characteristic_lines(spec: GateSpec, chars: Sequence[Characteristic]) -> lis
         lines.append(
             f"  {c.requirement} [{c.scenario}] N={c.episodes}: P(PASS | {axis} = limit "
             f"{c.limit:g}) = {c.pass_probability_at_limit:.4f} (<= {1 - c.confidence:.4g}); "
-            f"90 % pass at {rel} {c.rate_at_90_percent_pass:.4g}"
+            f"90 % pass at {rel} {c.rate_at_90_percent_pass:.4g}; "
+            f"{c.pass_probability_at_indifference:.3f} at {c.indifference_rate:.4g}"
         )
         pts = c.points[:: max(1, len(c.points) // 6)]
         lines.append("    " + "  ".join(f"{x:.4g}: {y:.3f}" for x, y in pts))

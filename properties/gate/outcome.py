@@ -150,9 +150,9 @@ class GateOutcome:
     def _rows(self) -> list[tuple[str, ...]]:
         return [_row(c) for c in self.checks]
 
-    def _characteristic_rows(self) -> list[tuple[str, str, int, float, float, str]]:
-        """(requirement, scenarios, episodes, P(PASS | limit), 90 % rate, relation) per
-        rate requirement and episode count, scenarios with the same figures merged."""
+    def _characteristic_rows(self) -> list[tuple[str, str, int, dict[str, Any], str]]:
+        """(requirement, scenarios, episodes, figures, relation) per rate requirement and
+        episode count, the scenarios with the same figures merged."""
         groups: dict[tuple[str, int], list[Check]] = {}
         for c in self.checks:
             if c.characteristic is not None:
@@ -162,31 +162,24 @@ class GateOutcome:
             ch = cs[0].characteristic
             assert ch is not None
             rel = ">=" if cs[0].kind == "min_success_rate" else "<="
-            scen = ", ".join(c.scenario for c in cs)
-            out.append(
-                (
-                    name,
-                    scen,
-                    n,
-                    ch["pass_probability_at_limit"],
-                    ch["rate_at_90_percent_pass"],
-                    rel,
-                )
-            )
+            out.append((name, ", ".join(c.scenario for c in cs), n, ch, rel))
         return out
 
     def characteristic_lines(self) -> list[str]:
         """The exact operating characteristic of each rate check, one line per requirement
-        and episode count."""
+        and episode count: P(PASS) at the limit and at the SPRT's ``p0``, and the rate at
+        which a controller passes with 90 % probability."""
         rows = self._characteristic_rows()
         if not rows:
             return []
         rule = "truncated SPRT" if self.spec.sequential else "Clopper-Pearson, fixed count"
         lines = [f"  exact P(PASS | true rate) of the rate checks ({rule}):"]
-        for name, scen, n, at, r90, rel in rows:
+        for name, scen, n, ch, rel in rows:
             lines.append(
-                f"    {name} [{scen}] N={n}: P(PASS at the limit) {at:.4f}, "
-                f"90 % pass at rate {rel} {r90:.4g}"
+                f"    {name} [{scen}] N={n}: P(PASS) {ch['pass_probability_at_limit']:.4f} at "
+                f"the limit, {ch['pass_probability_at_indifference']:.3f} at "
+                f"{ch['indifference_rate']:.4g}; 90 % pass at rate {rel} "
+                f"{ch['rate_at_90_percent_pass']:.4g}"
             )
         return lines
 
@@ -319,11 +312,20 @@ class GateOutcome:
                 "",
                 "Exact operating characteristic of the rate checks:",
                 "",
-                "| requirement | scenarios | episodes | P(PASS) at the limit | 90 % pass at rate |",
-                "|---|---|---|---|---|",
+                "| requirement | scenarios | episodes | P(PASS) at the limit | "
+                "P(PASS) at p0 | 90 % pass at rate |",
+                "|---|---|---|---|---|---|",
             ]
-            for name, scen, n, at, r90, rel in rows:
-                cells = [name, scen, str(n), f"{at:.4f}", f"{rel} {r90:.4g}"]
+            for name, scen, n, ch, rel in rows:
+                cells = [
+                    name,
+                    scen,
+                    str(n),
+                    f"{ch['pass_probability_at_limit']:.4f}",
+                    f"{ch['pass_probability_at_indifference']:.3f} at "
+                    f"{ch['indifference_rate']:.4g}",
+                    f"{rel} {ch['rate_at_90_percent_pass']:.4g}",
+                ]
                 out.append("| " + " | ".join(v.replace("|", "\\|") for v in cells) + " |")
             if figure:
                 out += ["", f"![P(PASS) against the true rate]({figure})"]
