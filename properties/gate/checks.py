@@ -165,14 +165,11 @@ def _rate_check(
     pct = f"{100 * conf:g} %"
     success = r.kind == "min_success_rate"
     if success:
-        counts = f"{n - k}/{n} episodes satisfy {r.property_name}"
         what = "success"
+        counts = f"{n - k}/{n} episodes satisfy {r.property_name}"
     else:
-        what = (
-            "solver failure"
-            if r.kind == "max_solver_failure_rate"
-            else (f"{r.property_name} violation")
-        )
+        solver = r.kind == "max_solver_failure_rate"
+        what = "solver failure" if solver else f"{r.property_name} violation"
         counts = f"{k}/{n} episodes with a {what}"
     base: dict[str, Any] = dict(
         requirement=r.name,
