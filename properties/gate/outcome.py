@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from avo_verify.jsonio import json_ready
 
 from .checks import Check
 from .junit import JUnitCase, JUnitSuite
@@ -24,20 +24,6 @@ from .montecarlo import ScenarioRun, safe_name
 from .spec import EXIT_FAILED, EXIT_OK, RATE_KINDS, GateSpec
 
 __all__ = ["GateOutcome"]
-
-
-def _jsonable(o: Any) -> Any:
-    if isinstance(o, dict):
-        return {str(k): _jsonable(v) for k, v in o.items()}
-    if isinstance(o, list | tuple):
-        return [_jsonable(v) for v in o]
-    if isinstance(o, np.generic):
-        o = o.item()
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    if isinstance(o, Path):
-        return str(o)
-    return o
 
 
 def _number(v: float, significant: int) -> str:
@@ -249,7 +235,7 @@ class GateOutcome:
 
     def to_dict(self) -> dict[str, Any]:
         """The ``--json`` document (strict JSON: non-finite numbers become null)."""
-        return _jsonable(
+        return json_ready(
             {
                 "passed": self.passed,
                 "exit_code": self.exit_code,

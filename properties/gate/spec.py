@@ -350,24 +350,21 @@ def _parse_requirement(t: Table, i: int) -> Requirement:
         raise SpecError(t.source, t.path, f"needs exactly one of {', '.join(KINDS)} (got {got})")
     kind = kinds[0]
     v = t.number(kind)
-    if kind in ("max_violation_rate", "max_solver_failure_rate"):
+    if kind in RATE_KINDS:
         if not 0.0 <= v <= 1.0:
             t.fail(kind, f"a rate must be in [0, 1], got {v!r}")
-        if v == 0.0:
+        if kind == "min_success_rate" and v == 1.0:
+            t.fail(
+                kind,
+                "a success rate of 1 can never be demonstrated (a Clopper-Pearson lower "
+                "bound is never 1): give a rate below 1",
+            )
+        if kind != "min_success_rate" and v == 0.0:
             t.fail(
                 kind,
                 "a rate of 0 can never be demonstrated (a Clopper-Pearson upper bound is "
                 "never 0): give a small positive rate, or use min_separation_at_least for a "
                 "worst case",
-            )
-    elif kind == "min_success_rate":
-        if not 0.0 <= v <= 1.0:
-            t.fail(kind, f"a rate must be in [0, 1], got {v!r}")
-        if v == 1.0:
-            t.fail(
-                kind,
-                "a success rate of 1 can never be demonstrated (a Clopper-Pearson lower "
-                "bound is never 1): give a rate below 1",
             )
     elif kind == "min_separation_at_least":
         if v < 0.0:
