@@ -38,7 +38,7 @@ fraction of a microsecond each (``avo-verify bench``). The heading law is shared
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
 import numpy as np
@@ -660,8 +660,3 @@ class AdaptiveVO:
 def paper_variant() -> AdaptiveVO:
     """AVO with the paper's literal reading of every gap (registry name ``avo-paper``)."""
     return AdaptiveVO(AdaptiveVOParams.paper(), name="avo-paper")
-
-
-def with_params(**changes: Any) -> AdaptiveVO:
-    """AVO with some parameters changed from the defended defaults (for experiments)."""
-    return AdaptiveVO(replace(AdaptiveVOParams(), **changes), name="avo-custom")

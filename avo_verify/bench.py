@@ -3,7 +3,7 @@
 Every figure is measured here, now, on this machine, next to the reference it is compared
 with, and reported as a ratio: no target is asserted in a unit test.
 
-Measured (issue "foundation"):
+Measured:
 
 - ``avo_batched_us_per_episode_step``: wall time of a whole simulated step (sensing, the
   batched AVO controller, the exact rover step, the continuous separation and the metrics)

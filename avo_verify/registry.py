@@ -19,9 +19,9 @@ from functools import lru_cache
 from importlib.metadata import entry_points
 from typing import Any
 
-from .controller import Controller
+from .controller import Controller, PerEpisode
 
-__all__ = ["GROUP", "UnknownController", "available", "load_controller"]
+__all__ = ["GROUP", "UnknownController", "available", "import_attribute", "load_controller"]
 
 GROUP = "avo_verify.controllers"
 
@@ -40,20 +40,30 @@ def available() -> list[str]:
     return sorted(_entry_points())
 
 
+def import_attribute(
+    spec: str, what: str, error: Callable[[str], Exception] = UnknownController
+) -> Any:
+    """The object ``package.module:attribute`` names (``attribute`` may be dotted).
+
+    The one loader of user code named in a spec or on the command line (controllers,
+    properties). Failures raise ``error(message)``, the message naming ``what`` and
+    ``spec``: ``plugin 'm:x': cannot import 'm' (...)`` or ``... 'm' has no attribute 'x'``.
+    """
+    module, _, attr = spec.partition(":")
+    try:
+        obj: Any = importlib.import_module(module)
+    except Exception as exc:
+        raise error(f"{what} {spec!r}: cannot import {module!r} ({exc!r})") from None
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            raise error(f"{what} {spec!r}: {module!r} has no attribute {attr!r}")
+        obj = getattr(obj, part)
+    return obj
+
+
 def _factory(name: str) -> Callable[[], Any]:
     if ":" in name:
-        module, _, attr = name.partition(":")
-        try:
-            obj: Any = importlib.import_module(module)
-        except Exception as exc:
-            raise UnknownController(
-                f"plugin {name!r}: cannot import {module!r} ({exc!r})"
-            ) from None
-        for part in attr.split("."):
-            if not hasattr(obj, part):
-                raise UnknownController(f"plugin {name!r}: {module!r} has no attribute {attr!r}")
-            obj = getattr(obj, part)
-        return obj
+        return import_attribute(name, "plugin")
     eps = _entry_points()
     if name not in eps:
         raise UnknownController(
@@ -68,29 +78,52 @@ def _factory(name: str) -> Callable[[], Any]:
         ) from None
 
 
-def load_controller(name: str) -> Controller:
+def load_controller(name: str, /, **params: Any) -> Controller:
     """A fresh controller instance for a registered name or ``package.module:attribute``.
 
     A plugin attribute may be a batched Controller instance, a Controller class or factory
     (called with no arguments), a class with ``act(self, obs) -> float`` (one instance per
     episode, see :class:`avo_verify.controller.PerEpisode`) or a plain ``f(obs) -> float``.
-    """
-    from .controller import PerEpisode
 
+    Parameters
+    ----------
+    name : str
+        Registered name or ``package.module:attribute``.
+    **params
+        Keyword arguments of the class or factory (``load_controller("vo",
+        time_horizon=10.0, name="vo-short")``); refused for an instance or a plain policy.
+
+    Raises
+    ------
+    UnknownController
+        No such controller, or parameters it does not take.
+    """
     obj = _factory(name)
+
+    def made(factory: Callable[..., Any]) -> Any:
+        try:
+            return factory(**params)
+        except TypeError as exc:
+            if not params:
+                raise
+            raise UnknownController(f"method {name!r}: bad parameters {params} ({exc})") from None
+
+    takes_params = isinstance(obj, type) or (callable(obj) and ":" not in name)
+    if params and not takes_params:
+        raise UnknownController(f"method {name!r} takes no parameters (got {sorted(params)})")
     if _is_batched(obj):
         return obj
     if isinstance(obj, type):
         if _is_batched_class(obj):
-            return obj()
+            return made(obj)
         if callable(getattr(obj, "act", None)):
-            return PerEpisode(factory=lambda: obj().act, name=name)
+            return PerEpisode(factory=lambda: made(obj).act, name=name)
     elif callable(obj):
         if ":" not in name:
-            made = obj()
-            if _is_batched(made):
-                return made
-            raise UnknownController(f"method {name!r}: factory returned {type(made).__name__}")
+            inst = made(obj)
+            if _is_batched(inst):
+                return inst
+            raise UnknownController(f"method {name!r}: factory returned {type(inst).__name__}")
         return PerEpisode(policy=obj, name=name)
     raise UnknownController(f"{name!r} is not a controller (got {type(obj).__name__})")
 

@@ -18,6 +18,9 @@ from typing import Any
 import numpy as np
 
 from . import __version__
+from .contract import min_separation_robustness, no_collision_robustness, reach_goal_robustness
+from .controller import Controller
+from .jsonio import json_ready
 from .registry import load_controller
 from .scenario import Scenario, resolve_scenario, scenario_to_dict
 from .simulator import SimResult, Trajectory, simulate
@@ -32,20 +35,13 @@ def basic_properties(result: SimResult, b: int = 0) -> dict[str, dict[str, Any]]
     ``no_collision``: ``min_i (min_t |p_r - p_oi| - (R_r + R_oi))``;
     ``reach_goal``: ``r_goal - min_t |p_r - p_goal|``.
     """
-    m, batch = result.metrics, result.batch
-    sep = float(m["min_separation"][b] - batch.safety_distance[b])
-    if batch.n_obstacles:
-        margins = m["per_obstacle_min_separation"][b] - (
-            batch.rover_radius[b] + batch.obstacle_radii[b]
-        )
-        col = float(margins.min())
-    else:
-        col = math.inf
-    goal = float(batch.goal_radius[b] - m["goal_distance_min"][b])
+    sep = float(min_separation_robustness(result)[b])
+    col = float(no_collision_robustness(result)[b])
+    goal = float(reach_goal_robustness(result)[b])
     return {
         "min_separation": {"holds": bool(sep >= 0.0), "robustness": sep},
         "no_collision": {"holds": bool(col >= 0.0), "robustness": col},
-        "reach_goal": {"holds": bool(m["reached_goal"][b]), "robustness": goal},
+        "reach_goal": {"holds": bool(result.metrics["reached_goal"][b]), "robustness": goal},
     }
 
 
@@ -83,16 +79,6 @@ class RunResult:
         return lines
 
 
-def _json_safe(v: Any) -> Any:
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, dict):
-        return {k: _json_safe(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_json_safe(x) for x in v]
-    return v
-
-
 def write_trajectory_csv(path: Path, traj: Trajectory, b: int = 0) -> None:
     """Write episode ``b``'s samples while it ran (see module docstring for columns)."""
     rows = np.flatnonzero(traj.active[b])
@@ -119,8 +105,21 @@ def write_trajectory_csv(path: Path, traj: Trajectory, b: int = 0) -> None:
             w.writerow(row)
 
 
-def run_single(scenario: str | Path | Scenario, method: str, out: Path) -> RunResult:
+def run_single(
+    scenario: str | Path | Scenario,
+    method: str | Controller,
+    out: Path,
+) -> RunResult:
     """Simulate one episode and write ``metrics.json`` and ``trajectory.csv`` into ``out``.
+
+    Parameters
+    ----------
+    scenario : path, built-in name or Scenario
+    method : str or Controller
+        A registered name or ``package.module:attribute`` (loaded fresh), or a controller
+        object (used as is; ``metrics.json`` names it by its ``name`` attribute).
+    out : path
+        Output directory (created).
 
     Raises
     ------
@@ -128,7 +127,10 @@ def run_single(scenario: str | Path | Scenario, method: str, out: Path) -> RunRe
         Bad input (the CLI exits 2).
     """
     sc = scenario if isinstance(scenario, Scenario) else resolve_scenario(scenario)
-    controller = load_controller(method)
+    if isinstance(method, str):
+        name, controller = method, load_controller(method)
+    else:
+        name, controller = str(getattr(method, "name", type(method).__name__)), method
     result = simulate(sc, controller, record=True)
     metrics = result.episode_metrics(0)
     props = basic_properties(result)
@@ -137,15 +139,15 @@ def run_single(scenario: str | Path | Scenario, method: str, out: Path) -> RunRe
     doc = {
         **metrics,
         "properties": props,
-        "method": method,
+        "method": name,
         "controller": describe() if callable(describe) else {},
         "scenario": scenario_to_dict(sc),
         "scenario_source": sc.source,
         "avo_verify_version": __version__,
     }
     (out / "metrics.json").write_text(
-        json.dumps(_json_safe(doc), indent=2) + "\n", encoding="utf-8"
+        json.dumps(json_ready(doc), indent=2) + "\n", encoding="utf-8"
     )
     assert result.trajectory is not None
     write_trajectory_csv(out / "trajectory.csv", result.trajectory)
-    return RunResult(sc, method, result, metrics, props, out)
+    return RunResult(sc, name, result, metrics, props, out)

@@ -1,16 +1,9 @@
 """Scenarios: the TOML schema of DESIGN section 11, validated into frozen dataclasses.
 
-A scenario file has an optional top-level ``name`` and ``description`` and the tables::
-
-    [rover]      position = [x, y] (m), heading_deg (deg), speed (m/s), c (1/s),
-                 radius (m), omega_max (rad/s, optional: no turn-rate bound when absent)
-    [goal]       position = [x, y] (m), radius (m)
-    [[obstacles]] position = [x, y] (m), heading_deg (deg), speed (m/s), radius (m)  (zero or more)
-    [safety]     min_separation (m): the safety distance C_s, centre to centre
-    [sim]        dt (s), t_max (s)
-
-Every error names the file, the key and the reason (:class:`ScenarioError`); the CLI turns it
-into exit code 2 without a traceback. :func:`save_scenario` writes a file that
+The schema, key by key, is ``docs/scenario-schema.md`` (``examples/scenario.toml`` is a
+commented example the test-suite parses). Every error names the file, the key and the reason
+(:class:`ScenarioError`, an :class:`~avo_verify.errors.InputError`); the CLI turns it into
+exit code 2 without a traceback. :func:`save_scenario` writes a file that
 :func:`load_scenario` reads back to an equal :class:`Scenario` (floats are written with
 ``repr``, which round-trips exactly).
 """

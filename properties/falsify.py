@@ -33,25 +33,27 @@ parameters only.
 
 Methods and mutants
 -------------------
-:func:`resolve_method` turns a method name into a :class:`Method`: a controller factory and a
-sensing delay. Registered controller names and ``package.module:attribute`` plugins go
-through :func:`avo_verify.registry.load_controller`; :data:`MUTANTS` adds the weakened
-variants of the falsification benchmark (``vo-short``, ``cbf-aggressive``, ``avo-delay``,
-``mpc-short``). A new mutant is one :func:`register_mutant` call (any controller factory and
-any sensing delay), and a new sensor model is a :class:`~avo_verify.sensing.NoiseConfig`:
-neither needs a change here.
+:func:`resolve_method` turns a method name into a :class:`ControllerSpec`: a controller
+found by name in the registry, its parameters and a sensing delay. Every controller is built
+by :func:`avo_verify.registry.load_controller` (this package never imports ``comparators``);
+:data:`MUTANTS` adds the weakened variants of the falsification benchmark (``vo-short``,
+``cbf-aggressive``, ``avo-delay``, ``mpc-short``), each a registered controller with other
+parameters. A new mutant is one :func:`register_mutant` call (any registered controller, any
+parameters, any sensing delay), and a new sensor model is a
+:class:`~avo_verify.sensing.NoiseConfig`: neither needs a change here.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from avo_verify.controller import Controller, ControlOutput, Observation
+from avo_verify.registry import load_controller
 from avo_verify.sensing import NoiseConfig
 from avo_verify.simulator import Batch, PerfectSensor, SimResult, simulate
 from properties.families import Family, get_family
@@ -60,9 +62,9 @@ from properties.strategies import PERFECT, Case, case_sensor, corner_tags
 
 __all__ = [
     "MUTANTS",
+    "ControllerSpec",
     "DelayedSensor",
     "Evaluator",
-    "Method",
     "SearchResult",
     "SensorInTheLoop",
     "cem_search",
@@ -123,8 +125,8 @@ class SensorInTheLoop:
     sensor gives exactly the numbers of ``simulate(batch, c, sensor=sensor, seeds=seeds)``:
     the simulator's perfect sensor hands the true states over, and this wrapper calls the
     sensor with the same ``(t, rover, obstacles)`` the simulator would. It lets a noisy or
-    delayed case go through :func:`avo_verify.runner.run_single`, which takes a method but no
-    sensor.
+    delayed case go through :func:`avo_verify.runner.run_single` (as a controller object) by
+    exactly the path of :meth:`Evaluator.single`.
 
     Parameters
     ----------
@@ -166,15 +168,18 @@ class SensorInTheLoop:
 
 
 @dataclass(frozen=True)
-class Method:
-    """A controller under test and how it senses.
+class ControllerSpec:
+    """A controller under test, how to build it from the registry and how it senses.
 
     Attributes
     ----------
     name : str
         The name counterexample files record (``resolve_method(name)`` rebuilds it).
-    factory : callable
-        Returns a fresh controller instance.
+    controller_name : str
+        Registered controller name or ``package.module:attribute``
+        (:func:`avo_verify.registry.load_controller`).
+    params : mapping
+        Keyword arguments of the controller's factory (a mutant's weakened settings).
     delay_steps : int
         Sensing delay (steps) put between the sensor and the controller
         (:class:`DelayedSensor`); 0 for none.
@@ -183,42 +188,19 @@ class Method:
     """
 
     name: str
-    factory: Callable[[], Controller] = field(repr=False, compare=False)
+    controller_name: str
+    params: Mapping[str, Any] = field(default_factory=dict, compare=False)
     delay_steps: int = 0
     doc: str = ""
 
     def controller(self) -> Controller:
         """A fresh controller."""
-        return self.factory()
+        return load_controller(self.controller_name, **self.params)
 
     def sensor(self, noise: NoiseConfig = PERFECT, campaign_seed: int = 0) -> Any:
         """The sensor for a noise model (and campaign seed), delayed by :attr:`delay_steps`."""
         base = case_sensor(noise, campaign_seed)
         return DelayedSensor(base, self.delay_steps) if self.delay_steps else base
-
-
-def _vo_short() -> Controller:
-    from comparators.vo import VelocityObstacle
-
-    return VelocityObstacle(time_horizon=VO_SHORT_HORIZON, name="vo-short")
-
-
-def _cbf_aggressive() -> Controller:
-    from comparators.cbf import CBFQP
-
-    return CBFQP(a1=CBF_AGGRESSIVE_GAIN, a2=CBF_AGGRESSIVE_GAIN, name="cbf-aggressive")
-
-
-def _avo() -> Controller:
-    from avo_verify.adaptive_vo import AdaptiveVO
-
-    return AdaptiveVO(name="avo-delay")
-
-
-def _mpc_short() -> Controller:
-    from comparators.mpc import MPC
-
-    return MPC(horizon=MPC_SHORT_HORIZON, name="mpc-short")
 
 
 VO_SHORT_HORIZON = 10.0
@@ -230,41 +212,64 @@ AVO_DELAY_STEPS = 2
 MPC_SHORT_HORIZON = 2
 """``mpc-short``: MPC with a 2-step horizon (default 20)."""
 
-MUTANTS: dict[str, Method] = {}
+MUTANTS: dict[str, ControllerSpec] = {}
 
 
-def register_mutant(method: Method) -> Method:
+def register_mutant(spec: ControllerSpec) -> ControllerSpec:
     """Make a weakened variant available by name (``--method NAME``); returns it."""
-    MUTANTS[method.name] = method
-    return method
+    MUTANTS[spec.name] = spec
+    return spec
 
 
-register_mutant(Method("vo-short", _vo_short, 0, f"VO, time horizon {VO_SHORT_HORIZON:g} s"))
 register_mutant(
-    Method("cbf-aggressive", _cbf_aggressive, 0, f"CBF-QP, a1 = a2 = {CBF_AGGRESSIVE_GAIN:g} 1/s")
+    ControllerSpec(
+        "vo-short",
+        "vo",
+        {"time_horizon": VO_SHORT_HORIZON, "name": "vo-short"},
+        doc=f"VO, time horizon {VO_SHORT_HORIZON:g} s",
+    )
 )
 register_mutant(
-    Method("avo-delay", _avo, AVO_DELAY_STEPS, f"AVO, sensing delayed {AVO_DELAY_STEPS} steps")
+    ControllerSpec(
+        "cbf-aggressive",
+        "cbf",
+        {"a1": CBF_AGGRESSIVE_GAIN, "a2": CBF_AGGRESSIVE_GAIN, "name": "cbf-aggressive"},
+        doc=f"CBF-QP, a1 = a2 = {CBF_AGGRESSIVE_GAIN:g} 1/s",
+    )
 )
-register_mutant(Method("mpc-short", _mpc_short, 0, f"MPC, horizon {MPC_SHORT_HORIZON} steps"))
+register_mutant(
+    ControllerSpec(
+        "avo-delay",
+        "avo",
+        {"name": "avo-delay"},
+        AVO_DELAY_STEPS,
+        f"AVO, sensing delayed {AVO_DELAY_STEPS} steps",
+    )
+)
+register_mutant(
+    ControllerSpec(
+        "mpc-short",
+        "mpc",
+        {"horizon": MPC_SHORT_HORIZON, "name": "mpc-short"},
+        doc=f"MPC, horizon {MPC_SHORT_HORIZON} steps",
+    )
+)
 
 
-def resolve_method(name: str | Method) -> Method:
-    """A :class:`Method` from a mutant name, a registered controller or a plugin spec.
+def resolve_method(name: str | ControllerSpec) -> ControllerSpec:
+    """A :class:`ControllerSpec` from a mutant name, a registered controller or a plugin spec.
 
     Raises
     ------
     avo_verify.registry.UnknownController
         If the name is neither a mutant nor loadable.
     """
-    if isinstance(name, Method):
+    if isinstance(name, ControllerSpec):
         return name
     if name in MUTANTS:
         return MUTANTS[name]
-    from avo_verify.registry import load_controller
-
     load_controller(name)  # fail now, with the registry's message, on a bad name
-    return Method(name, lambda: load_controller(name), 0, "")
+    return ControllerSpec(name, name)
 
 
 # --------------------------------------------------------------------------------------
@@ -280,7 +285,7 @@ class Evaluator:
 
     Parameters
     ----------
-    method : Method or str
+    method : ControllerSpec or str
     prop : Property or str
 
     Attributes
@@ -291,7 +296,7 @@ class Evaluator:
         Batched ``simulate`` calls so far.
     """
 
-    def __init__(self, method: Method | str, prop: Property | str) -> None:
+    def __init__(self, method: ControllerSpec | str, prop: Property | str) -> None:
         self.method = resolve_method(method)
         self.prop = get_property(prop)
         self.simulations = 0

@@ -61,7 +61,6 @@ import hashlib
 import json
 import math
 import re
-import types
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -70,6 +69,7 @@ from typing import Any
 import numpy as np
 
 from avo_verify.errors import InputError
+from avo_verify.runner import run_single
 from avo_verify.scenario import (
     Scenario,
     ScenarioError,
@@ -692,11 +692,6 @@ def fuzz(
 # replay
 # --------------------------------------------------------------------------------------
 
-_REPLAY = types.SimpleNamespace(controller=None)
-"""The controller :func:`replay` hands :func:`avo_verify.runner.run_single` by its plugin
-spec ``properties.fuzz:_REPLAY.controller`` (``run_single`` takes a method, not a sensor)."""
-_REPLAY_SPEC = "properties.fuzz:_REPLAY.controller"
-
 
 @dataclass
 class ReplayResult:
@@ -755,20 +750,14 @@ def replay(path: str | Path, out: str | Path, method: str | None = None) -> Repl
     FuzzUsageError
         Unknown property.
     """
-    from avo_verify.runner import run_single
-
     cx = load_counterexample(path)
     meth = resolve_method(method or cx.method)
     try:
         prop = get_property(cx.property)
     except PropertyError as exc:
         raise ScenarioError(str(path), "replay.property", str(exc)) from None
-    evaluator = Evaluator(meth, prop)
-    _REPLAY.controller = evaluator.loop_controller(cx.case)
-    try:
-        run = run_single(cx.case.scenario, _REPLAY_SPEC, Path(out))
-    finally:
-        _REPLAY.controller = None
+    controller = Evaluator(meth, prop).loop_controller(cx.case)
+    run = run_single(cx.case.scenario, controller, Path(out))
     rob = float(prop.robustness(run.result)[0])
     metrics_path = Path(out) / "metrics.json"
     doc = json.loads(metrics_path.read_text(encoding="utf-8"))

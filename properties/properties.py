@@ -11,9 +11,10 @@ The named properties (DESIGN section 8; the names are a contract)
 ``min_separation``
     ``min_t min_i |p_r - p_oi| - C_s`` (m), with the **continuous-time** minimum the
     simulator computes over every step (``metrics["min_separation"]``), so a pass between two
-    samples is not missed. It is exactly ``metrics["min_separation"] - safety_distance``
-    (the same float operation as :func:`avo_verify.runner.basic_properties`, which is what
-    ``avo-verify replay`` compares bit for bit).
+    samples is not missed. It is exactly ``metrics["min_separation"] - safety_distance``;
+    the three contract formulas live in :mod:`avo_verify.contract`, which
+    :func:`avo_verify.runner.basic_properties` calls too (``avo-verify replay`` compares them
+    bit for bit).
 ``no_collision``
     ``min_i (min_t |p_r - p_oi| - (R_r + R_oi))`` (m), continuous minima per obstacle.
 ``reach_goal``
@@ -62,7 +63,6 @@ one without registering.
 
 from __future__ import annotations
 
-import importlib
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
@@ -70,7 +70,13 @@ from typing import Any
 
 import numpy as np
 
+from avo_verify.contract import (
+    min_separation_robustness,
+    no_collision_robustness,
+    reach_goal_robustness,
+)
 from avo_verify.geometry import wrap_angle
+from avo_verify.registry import import_attribute
 from avo_verify.simulator import SimResult
 from properties.stl import Formula
 
@@ -252,8 +258,7 @@ class MinSeparation(Property):
     units = "m"
 
     def robustness(self, result: SimResult) -> np.ndarray:
-        # exactly the float operation of avo_verify.runner.basic_properties
-        return result.metrics["min_separation"] - result.batch.safety_distance
+        return min_separation_robustness(result)
 
 
 class NoCollision(Property):
@@ -264,12 +269,7 @@ class NoCollision(Property):
     units = "m"
 
     def robustness(self, result: SimResult) -> np.ndarray:
-        batch = result.batch
-        if batch.n_obstacles == 0:
-            return np.full(batch.size, math.inf)
-        per = result.metrics["per_obstacle_min_separation"]
-        margins = per - (batch.rover_radius[:, None] + batch.obstacle_radii)
-        return margins.min(axis=1)
+        return no_collision_robustness(result)
 
 
 class ReachGoal(Property):
@@ -279,7 +279,7 @@ class ReachGoal(Property):
     units = "m"
 
     def robustness(self, result: SimResult) -> np.ndarray:
-        return result.batch.goal_radius - result.metrics["goal_distance_min"]
+        return reach_goal_robustness(result)
 
 
 class BoundedTurnRate(Property):
@@ -600,14 +600,7 @@ def get_property(spec: str | Property) -> Property:
         except TypeError:
             raise PropertyError(f"property {head!r} takes no parameter") from None
     if sep:
-        try:
-            obj: Any = importlib.import_module(head)
-        except Exception as exc:
-            raise PropertyError(f"property {spec!r}: cannot import {head!r} ({exc!r})") from None
-        for part in tail.split("."):
-            if not hasattr(obj, part):
-                raise PropertyError(f"property {spec!r}: {head!r} has no attribute {tail!r}")
-            obj = getattr(obj, part)
+        obj = import_attribute(str(spec), "property", PropertyError)
         if callable(obj) and not isinstance(obj, Property):
             obj = obj()
         if not isinstance(obj, Property):

@@ -19,9 +19,9 @@ from avo_verify.simulator import Batch, simulate
 from properties.cli import register
 from properties.falsify import (
     MUTANTS,
+    ControllerSpec,
     DelayedSensor,
     Evaluator,
-    Method,
     SensorInTheLoop,
     cem_search,
     uniform_search,
@@ -50,6 +50,10 @@ class Chaser:
         return {"method": "chaser"}
 
 
+CHASER = f"{__name__}:Chaser"
+"""The adversary as the registry finds it (this test module is importable by name)."""
+
+
 @pytest.fixture
 def cli(monkeypatch):
     """``avo_verify.cli.main`` with the properties subcommands (until the CLI registers them)."""
@@ -68,7 +72,9 @@ def cli(monkeypatch):
 
     monkeypatch.setattr(core_cli, "_parser", parser)
     monkeypatch.setattr(core_cli, "_handled", handled)
-    monkeypatch.setitem(MUTANTS, "chaser", Method("chaser", Chaser, 0, "heads for obstacles"))
+    monkeypatch.setitem(
+        MUTANTS, "chaser", ControllerSpec("chaser", CHASER, doc="heads for obstacles")
+    )
     return core_cli.main
 
 
@@ -242,7 +248,9 @@ def test_receding_never_yields_a_counterexample(cli, tmp_path, strategy) -> None
 
 def test_searches_on_receding_see_only_margins_above_one_metre() -> None:
     for search in (uniform_search, cem_search):
-        res = search("receding", Evaluator(Method("chaser", Chaser), "no_collision"), 96, 0, 32)
+        res = search(
+            "receding", Evaluator(ControllerSpec("chaser", CHASER), "no_collision"), 96, 0, 32
+        )
         assert not res.found and res.best_robustness >= 1.0 + 5.0 - 2.5 - 1e-9
         assert res.simulations == 96
 

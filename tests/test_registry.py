@@ -89,3 +89,16 @@ def test_stateful_plugin_gets_one_instance_per_episode(plugin):
     simulate(Batch.repeat(s, 2), c)
     assert len({id(p.__self__) for p in c._policies}) == 2
     assert np.all([p.__self__.calls > 0 for p in c._policies])
+
+
+def test_parameters_reach_the_registered_factory():
+    vo = load_controller("vo", time_horizon=10.0, name="vo-short")
+    assert (vo.name, vo.time_horizon) == ("vo-short", 10.0)
+    assert load_controller("vo").time_horizon == 240.0  # the defaults stay the defaults
+    with pytest.raises(UnknownController, match="bad parameters"):
+        load_controller("vo", horizon_s=10.0)
+
+
+def test_parameters_are_refused_where_nothing_takes_them(plugin):
+    with pytest.raises(UnknownController, match="takes no parameters"):
+        load_controller("myplugin:toward_goal", gain=2.0)
