@@ -74,7 +74,7 @@ def time_avo_batched(scenario: Scenario, n_episodes: int, n_steps: int, repeats:
 
 def time_orca_pyrvo(scenario: Scenario, n_steps: int, repeats: int = 3) -> tuple[float, float]:
     """``(us per adapter step, us per do_step)`` of RVO2 through pyrvo for the scenario's bodies."""
-    import pyrvo
+    import pyrvo  # slow import: the ORCA library
 
     r = scenario.rover
     states = scenario.obstacle_states()
@@ -130,7 +130,7 @@ def _fit_linear(xs: list[float], ys: list[float]) -> dict[str, float]:
 
 def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[str, Any]:
     """Run the benchmarks, print the figures and ratios, optionally write them as JSON."""
-    from rich.console import Console
+    from rich.console import Console  # slow import: rich
     from rich.table import Table
 
     console = Console()
@@ -199,7 +199,7 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
     )
     # Campaign throughput: noisy, tracked AVO episodes of the paper scenario per second through
     # the whole campaign path (spec, process pool, simulation, SQLite, CSV, summary).
-    from .campaign import measure_campaign_throughput
+    from .campaign import measure_campaign_throughput  # heavy: the campaign package
 
     camp = measure_campaign_throughput(500 if quick else 10_000)
     out["campaign_avo_episodes_per_s"] = camp["episodes_per_s"]
@@ -223,7 +223,7 @@ def write_json(figures: dict[str, Any], path: str | Path) -> None:
 
 def print_figures(title: str, figures: dict[str, Any]) -> None:
     """A table of the scalar figures of a benchmark section (nested entries are skipped)."""
-    from rich.console import Console
+    from rich.console import Console  # slow import: rich
     from rich.table import Table
 
     t = Table(title=title)

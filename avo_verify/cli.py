@@ -14,6 +14,9 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from . import __version__
+from .errors import InputError
+
 __all__ = ["main"]
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
@@ -24,7 +27,7 @@ class UsageError(Exception):
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
-    from .scenario import BUILTIN_SCENARIOS, resolve_scenario
+    from .scenario import BUILTIN_SCENARIOS, resolve_scenario  # lazy: keeps --help fast
 
     for name in BUILTIN_SCENARIOS:
         s = resolve_scenario(name)
@@ -33,7 +36,7 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def _cmd_methods(args: argparse.Namespace) -> int:
-    from .registry import available
+    from .registry import available  # lazy: keeps --help fast
 
     for name in available():
         print(name)
@@ -41,11 +44,11 @@ def _cmd_methods(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from .runner import run_single
+    from .runner import run_single  # lazy: keeps --help fast
 
     result = run_single(args.scenario, args.method, Path(args.out))
     if not args.no_figures:
-        from reports.figures import write_run_figures
+        from reports.figures import write_run_figures  # lazy: keeps --help fast
 
         write_run_figures(
             result.result,
@@ -59,10 +62,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import print_figures, run_bench, write_json
+    from .bench import print_figures, run_bench, write_json  # lazy: keeps --help fast
 
     if args.target == "falsification":
-        from properties.bench import print_mutant_table, run_falsification_bench
+        from properties.bench import (  # lazy: keeps --help fast
+            print_mutant_table,
+            run_falsification_bench,
+        )
 
         out = run_falsification_bench(quick=args.quick)
         print_figures("Falsification: simulations to the first counterexample", out)
@@ -70,7 +76,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     else:
         # one JSON for the core, the campaign path and the comparators (the CLI is the only
         # module that may import both avo_verify and comparators)
-        from comparators.bench import run_comparator_bench
+        from comparators.bench import run_comparator_bench  # lazy: keeps --help fast
 
         out = run_bench(quick=args.quick)
         comp = run_comparator_bench(args.quick)
@@ -82,7 +88,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_campaign(args: argparse.Namespace) -> int:
-    from .campaign import run_campaign
+    from .campaign import run_campaign  # lazy: keeps --help fast
 
     outcome = run_campaign(
         args.spec,
@@ -98,7 +104,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from reports.compare import run_compare
+    from reports.compare import run_compare  # lazy: keeps --help fast
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else None
     paths = run_compare(
@@ -118,7 +124,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from reports.report import render_report
+    from reports.report import render_report  # lazy: keeps --help fast
 
     paths = render_report(args.campaign_dir, args.out, args.counterexamples)
     for kind in ("html", "markdown"):
@@ -127,7 +133,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_gate(args: argparse.Namespace) -> int:
-    from properties.gate import GateError, run_gate
+    from properties.gate import GateError, run_gate  # lazy: keeps --help fast
 
     try:
         outcome = run_gate(
@@ -144,8 +150,6 @@ def _cmd_gate(args: argparse.Namespace) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
-    from . import __version__
-
     p = argparse.ArgumentParser(
         prog="avo-verify",
         description="Put reactive collision-avoidance controllers under test and compare them.",
@@ -254,8 +258,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _handled() -> tuple[type[BaseException], ...]:
     """Exceptions that are the user's input, not our bug: exit 2 with their message."""
-    from .errors import InputError
-    from .registry import UnknownController
+    from .registry import UnknownController  # lazy: keeps --help fast
     from .simulator import ControllerError
 
     return (InputError, UnknownController, ControllerError, UsageError)

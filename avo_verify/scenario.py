@@ -314,7 +314,7 @@ _NUMBER_ARRAY = re.compile(r"\[\n((?:[ ]+[-+0-9.eE]+,\n)+)\]")
 
 def dumps_scenario(s: Scenario) -> str:
     """The TOML text of a scenario (``[x, y]`` pairs kept on one line)."""
-    import tomli_w
+    import tomli_w  # lazy: only writers need it
 
     text = tomli_w.dumps(scenario_to_dict(s))
     return _NUMBER_ARRAY.sub(

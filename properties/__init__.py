@@ -51,7 +51,7 @@ __all__ = list(_LAZY)
 def __getattr__(name: str):
     """Lazy re-exports of :data:`_LAZY`."""
     if name in _LAZY:
-        import importlib
+        import importlib  # lazy: this file stays import-free
 
         return getattr(importlib.import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'properties' has no attribute {name!r}")

@@ -99,7 +99,7 @@ NEGATIVE_CONTROLS: tuple[BenchCase, ...] = (
 
 
 def _task(case: BenchCase, strategy: str, seed: int, budget: int, batch: int) -> dict[str, Any]:
-    from properties.falsify import Evaluator, cem_search, uniform_search
+    from properties.falsify import Evaluator, cem_search, uniform_search  # slow: hypothesis
 
     t0 = time.perf_counter()
     ev = Evaluator(case.mutant, case.property)
@@ -156,7 +156,7 @@ def run_falsification_bench(
         ``random_median_sims``, ``search_median_sims``, ``speedup``, ``mutants`` (per-mutant
         table), ``negative_control``, ``targets`` and the settings.
     """
-    from properties.falsify import resolve_method
+    from properties.falsify import resolve_method  # slow import: hypothesis
     from properties.families import get_family
 
     n_runs = runs if runs is not None else (3 if quick else 10)
@@ -273,7 +273,7 @@ def run_falsification_bench(
 
 def print_mutant_table(report: dict[str, Any]) -> None:
     """The per-mutant rows of :func:`run_falsification_bench` as a terminal table."""
-    from rich.console import Console
+    from rich.console import Console  # slow import: rich
     from rich.table import Table
 
     t = Table(title=f"Per mutant ({report['runs']} seeded runs, budget {report['budget']})")

@@ -24,7 +24,7 @@ EXIT_OK, EXIT_FAILED = 0, 1
 
 
 def _fuzz(args: argparse.Namespace) -> int:
-    from properties import fuzz as fz
+    from properties import fuzz as fz  # lazy: keeps --help fast
 
     report = fz.fuzz(
         method=args.method,
@@ -46,7 +46,7 @@ def _fuzz(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from properties.fuzz import replay
+    from properties.fuzz import replay  # lazy: keeps --help fast
 
     result = replay(args.file, args.out, method=args.method)
     for line in result.summary_lines():
@@ -55,7 +55,7 @@ def _replay(args: argparse.Namespace) -> int:
 
 
 def _families(args: argparse.Namespace) -> int:
-    from properties.families import FAMILIES
+    from properties.families import FAMILIES  # lazy: keeps --help fast
 
     if args.json:
         print(json.dumps([f.describe() for f in FAMILIES.values()], indent=2))
@@ -127,6 +127,6 @@ def register(subparsers: Any) -> None:
 
 def run_falsification_bench(quick: bool = False) -> dict[str, Any]:
     """The falsification benchmark (:func:`properties.bench.run_falsification_bench`)."""
-    from properties.bench import run_falsification_bench as run
+    from properties.bench import run_falsification_bench as run  # lazy: keeps --help fast
 
     return run(quick=quick)

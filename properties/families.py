@@ -11,8 +11,9 @@ Common frame (all families): the paper's rover (DESIGN section 2: 0.16 km/h = 0.
 ``c = 0.5`` 1/s, radius 1.5 m) starts at the origin with heading 0; obstacles of radius 1 m;
 ``C_s = 5`` m; ``dt = 1`` s. ``v_r`` below is the rover speed, ``t_c = x_c / v_r`` the time
 the rover would reach the point ``(x_c, 0)`` on a straight course to the goal at
-``(goal_distance, 0)``. These are :class:`Env` fields; :meth:`Family.variant` derives a family
-with other ranges or another environment (the falsification benchmark does, and says so).
+``(goal_distance, 0)``. These are :class:`FixedSetup` fields; :meth:`Family.variant` derives a
+family with other ranges or another fixed setup (the falsification benchmark does, and says
+so).
 
 Families (``avo-verify families`` prints the ranges)
 ----------------------------------------------------
@@ -54,9 +55,9 @@ from avo_verify.scenario import (
 
 __all__ = [
     "FAMILIES",
-    "Env",
     "Family",
     "FamilyError",
+    "FixedSetup",
     "Param",
     "family_names",
     "get_family",
@@ -99,8 +100,9 @@ class Param:
 
 
 @dataclass(frozen=True)
-class Env:
-    """The fixed part of a family's scenarios (SI units).
+class FixedSetup:
+    """The fixed part of a family's scenarios: rover, goal distance, safety distance and
+    simulation settings (SI units).
 
     Attributes
     ----------
@@ -156,7 +158,7 @@ class Family:
     builder : callable
         ``builder(family, values)``: rover heading (deg), goal position (m) and the list of
         :class:`~avo_verify.scenario.Obstacle`.
-    env : Env
+    setup : FixedSetup
         The fixed rover, goal distance, safety distance and simulation settings.
     negative_control : bool
         True when no controller can violate ``min_separation`` / ``no_collision`` on the
@@ -168,7 +170,7 @@ class Family:
     params: tuple[Param, ...]
     n_obstacles: int
     builder: Builder = field(repr=False, compare=False)
-    env: Env = field(default_factory=Env)
+    setup: FixedSetup = field(default_factory=FixedSetup)
     negative_control: bool = False
 
     # ---- the box -------------------------------------------------------------------
@@ -264,7 +266,7 @@ class Family:
         """
         vals = self.values(x)
         heading_deg, goal, obstacles = self.builder(self, vals)
-        e = self.env
+        e = self.setup
         sc = Scenario(
             rover=Rover(
                 position=(0.0, 0.0),
@@ -299,9 +301,9 @@ class Family:
         self,
         name: str | None = None,
         ranges: Mapping[str, tuple[float, float]] | None = None,
-        **env: Any,
+        **setup: Any,
     ) -> Family:
-        """A family with some ranges or environment fields changed.
+        """A family with some ranges or fixed-setup fields changed.
 
         Parameters
         ----------
@@ -309,8 +311,8 @@ class Family:
             New name (default: unchanged).
         ranges : mapping of str to (low, high), optional
             New ranges by parameter name.
-        **env
-            :class:`Env` fields to change (``t_max=900.0``, ...).
+        **setup
+            :class:`FixedSetup` fields to change (``t_max=900.0``, ...).
         """
         ranges = dict(ranges or {})
         unknown = set(ranges) - set(self.names)
@@ -322,7 +324,9 @@ class Family:
             else p
             for p in self.params
         )
-        return replace(self, name=name or self.name, params=params, env=replace(self.env, **env))
+        return replace(
+            self, name=name or self.name, params=params, setup=replace(self.setup, **setup)
+        )
 
     def describe(self) -> dict[str, Any]:
         """JSON-ready description: name, obstacles, parameters with ranges, environment."""
@@ -335,7 +339,7 @@ class Family:
                 {"name": p.name, "low": p.low, "high": p.high, "unit": p.unit, "doc": p.doc}
                 for p in self.params
             ],
-            "env": {k: getattr(self.env, k) for k in self.env.__dataclass_fields__},
+            "env": {k: getattr(self.setup, k) for k in self.setup.__dataclass_fields__},
         }
 
 
@@ -349,7 +353,7 @@ def _obstacle(fam: Family, x: float, y: float, heading_deg: float, speed: float)
         position=(float(x), float(y)),
         heading_deg=float(heading_deg),
         speed=float(speed),
-        radius=fam.env.obstacle_radius,
+        radius=fam.setup.obstacle_radius,
     )
 
 
@@ -368,14 +372,14 @@ def _arriving(
 
 
 def _goal(fam: Family) -> tuple[float, float]:
-    return (fam.env.goal_distance, 0.0)
+    return (fam.setup.goal_distance, 0.0)
 
 
 def _head_on(fam: Family, v: Mapping[str, float]) -> Built:
     """Reciprocal course: the obstacle moves at heading 180 deg on the line ``y = offset`` and
     reaches ``x = meet_x`` when the rover (straight) does. Its start is at ``x >= meet_x >= 10``
     m, clear of the rover."""
-    vr = fam.env.rover_speed
+    vr = fam.setup.rover_speed
     vo = v["speed_ratio"] * vr
     t_meet = v["meet_x"] / vr
     return 0.0, _goal(fam), [_arriving(fam, v["meet_x"], v["offset"], 180.0, vo, t_meet)]
@@ -385,7 +389,7 @@ def _crossing(fam: Family, v: Mapping[str, float]) -> Built:
     """Crossing: heading ``angle`` (deg, from the right for angles in (0, 180)), at the
     crossing point ``(cross_x, 0)`` at ``t_c + timing``. Its line passes the origin at distance
     ``cross_x sin(angle) >= 10 sin 30 = 5`` m, so it never starts on the rover."""
-    vr = fam.env.rover_speed
+    vr = fam.setup.rover_speed
     vo = v["speed_ratio"] * vr
     t = v["cross_x"] / vr + v["timing"]
     return 0.0, _goal(fam), [_arriving(fam, v["cross_x"], 0.0, v["angle"], vo, t)]
@@ -393,7 +397,7 @@ def _crossing(fam: Family, v: Mapping[str, float]) -> Built:
 
 def _overtaking(fam: Family, v: Mapping[str, float]) -> Built:
     """A slower obstacle ahead: at ``(gap, offset)`` with heading ``heading_dev`` (deg)."""
-    vo = v["speed_ratio"] * fam.env.rover_speed
+    vo = v["speed_ratio"] * fam.setup.rover_speed
     return 0.0, _goal(fam), [_obstacle(fam, v["gap"], v["offset"], v["heading_dev"], vo)]
 
 
@@ -402,7 +406,7 @@ def _converging(fam: Family, v: Mapping[str, float]) -> Built:
     from the left), all passing ``(meet_x, offset)`` at ``t_c + timing``: their closest
     approaches to the straight-going rover coincide. Headings stay within 20-160 deg of the
     path, so every line passes the origin at ``>= 15 sin 20 - 2 = 3.1`` m."""
-    vr = fam.env.rover_speed
+    vr = fam.setup.rover_speed
     vo = v["speed_ratio"] * vr
     t = v["meet_x"] / vr + v["timing"]
     obs = []
@@ -418,7 +422,7 @@ def _swarm(fam: Family, v: Mapping[str, float]) -> Built:
     """``M`` crossing obstacles, each with its own crossing point, angle and timing (even
     indices from the right, odd from the left); lines pass the origin at ``>= 8 sin 20 =
     2.7`` m, outside the radii sum of 2.5 m."""
-    vr = fam.env.rover_speed
+    vr = fam.setup.rover_speed
     vo = v["speed_ratio"] * vr
     obs = []
     for i in range(fam.n_obstacles):
@@ -433,7 +437,7 @@ def _goal_behind(fam: Family, v: Mapping[str, float]) -> Built:
     ``angle`` (deg) to it, ``timing`` s after the rover would (it first turns around: the
     arrival time counts ``pi / c`` s for the turn). The crossing point is ``>= 15`` m away and
     the line passes the origin at ``>= 15 sin 30`` m."""
-    e = fam.env
+    e = fam.setup
     b = math.radians(v["goal_bearing"])
     goal = (e.goal_distance * math.cos(b), e.goal_distance * math.sin(b))
     d = v["cross_frac"] * e.goal_distance
@@ -463,7 +467,7 @@ def _receding(fam: Family, v: Mapping[str, float]) -> Built:
     to floating-point round-off, ``1 - 1e-15``) for every controller, and a counterexample
     reported on this family is a bug of the search.
     """
-    e = fam.env
+    e = fam.setup
     obs = []
     for i in range(fam.n_obstacles):
         extra, ratio = v[f"extra{i}"], v[f"ratio{i}"]

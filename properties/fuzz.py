@@ -67,6 +67,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from hypothesis import HealthCheck, Phase, Verbosity, given, settings, target
+from hypothesis import seed as hseed
 
 from avo_verify.errors import InputError
 from avo_verify.runner import run_single
@@ -82,7 +84,7 @@ from avo_verify.tomlspec import Table, read_toml
 from properties.falsify import Evaluator, cem_search, resolve_method, uniform_search
 from properties.families import FamilyError, get_family
 from properties.properties import PropertyError, get_property
-from properties.strategies import PERFECT, Case, corner_tags
+from properties.strategies import PERFECT, Case, corner_tags, family_cases
 
 __all__ = [
     "STRATEGIES",
@@ -161,7 +163,7 @@ class Counterexample:
 
 def dumps_counterexample(cx: Counterexample) -> str:
     """The TOML text of a counterexample: the scenario file, then the ``[replay]`` table."""
-    import tomli_w
+    import tomli_w  # lazy: only writers need it
 
     replay_table: dict[str, Any] = {
         "method": cx.method,
@@ -382,10 +384,6 @@ def _hypothesis_search(
     family: Any, evaluator: Evaluator, budget: int, seed: int, noise: NoiseConfig
 ) -> tuple[Case | None, float, float]:
     """Hypothesis-driven search: ``(shrunk failing case or None, its robustness, worst)``."""
-    from hypothesis import HealthCheck, Phase, Verbosity, given, settings, target
-    from hypothesis import seed as hseed
-
-    from properties.strategies import family_cases
 
     memo: dict[tuple, float] = {}
     state: dict[str, Any] = {"worst": math.inf, "last": None, "last_rob": math.inf}

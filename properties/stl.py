@@ -79,7 +79,7 @@ import re
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from scipy.ndimage import maximum_filter1d, minimum_filter1d
@@ -588,51 +588,48 @@ class Not(Formula):
 
 
 @dataclass(frozen=True, init=False)
-class And(Formula):
-    """Conjunction of one or more formulas; robustness is the elementwise minimum."""
+class _NAry(Formula):
+    """One or more operands combined elementwise (:class:`And`, :class:`Or`)."""
 
     operands: tuple[Formula, ...]
+    _rob_reduce: ClassVar[Any]
+    _sat_reduce: ClassVar[Any]
+    _word: ClassVar[str]
 
     def __init__(self, *operands: Formula) -> None:
         if not operands or not all(isinstance(o, Formula) for o in operands):
-            raise TypeError("And needs one or more Formula operands")
+            raise TypeError(f"{type(self).__name__} needs one or more Formula operands")
         object.__setattr__(self, "operands", tuple(operands))
 
     def _children(self) -> tuple[Formula, ...]:
         return self.operands
 
     def _rob(self, tr: _Trace) -> np.ndarray:
-        return np.minimum.reduce([o._rob(tr) for o in self.operands])
+        return self._rob_reduce([o._rob(tr) for o in self.operands])
 
     def _sat(self, tr: _Trace) -> np.ndarray:
-        return np.logical_and.reduce([o._sat(tr) for o in self.operands])
+        return self._sat_reduce([o._sat(tr) for o in self.operands])
 
     def _rtamt(self) -> str:
-        return " and ".join(o._operand() for o in self.operands)
+        return f" {self._word} ".join(o._operand() for o in self.operands)
 
 
 @dataclass(frozen=True, init=False)
-class Or(Formula):
+class And(_NAry):
+    """Conjunction of one or more formulas; robustness is the elementwise minimum."""
+
+    _rob_reduce = staticmethod(np.minimum.reduce)
+    _sat_reduce = staticmethod(np.logical_and.reduce)
+    _word = "and"
+
+
+@dataclass(frozen=True, init=False)
+class Or(_NAry):
     """Disjunction of one or more formulas; robustness is the elementwise maximum."""
 
-    operands: tuple[Formula, ...]
-
-    def __init__(self, *operands: Formula) -> None:
-        if not operands or not all(isinstance(o, Formula) for o in operands):
-            raise TypeError("Or needs one or more Formula operands")
-        object.__setattr__(self, "operands", tuple(operands))
-
-    def _children(self) -> tuple[Formula, ...]:
-        return self.operands
-
-    def _rob(self, tr: _Trace) -> np.ndarray:
-        return np.maximum.reduce([o._rob(tr) for o in self.operands])
-
-    def _sat(self, tr: _Trace) -> np.ndarray:
-        return np.logical_or.reduce([o._sat(tr) for o in self.operands])
-
-    def _rtamt(self) -> str:
-        return " or ".join(o._operand() for o in self.operands)
+    _rob_reduce = staticmethod(np.maximum.reduce)
+    _sat_reduce = staticmethod(np.logical_or.reduce)
+    _word = "or"
 
 
 @dataclass(frozen=True)

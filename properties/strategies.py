@@ -58,9 +58,9 @@ import numpy as np
 from hypothesis import event
 from hypothesis import strategies as st
 
-from avo_verify.geometry import wrap_angle
+from avo_verify.geometry import cpa_xy, wrap_angle
 from avo_verify.scenario import Goal, Obstacle, Rover, Safety, Scenario, SimSettings
-from avo_verify.sensing import NoiseConfig
+from avo_verify.sensing import NoiseConfig, NoisySensor
 from avo_verify.simulator import Batch, PerfectSensor, SimResult, simulate
 from properties.families import OBSTACLE_SPEED, ROVER_SPEED, Family, get_family
 
@@ -164,7 +164,6 @@ def case_sensor(noise: NoiseConfig, campaign_seed: int = NOISE_CAMPAIGN_SEED):
     cases' ``noise_seed`` s as ``seeds``)."""
     if noise.is_perfect:
         return PerfectSensor()
-    from avo_verify.sensing import NoisySensor
 
     return NoisySensor(noise, seed=campaign_seed)
 
@@ -196,7 +195,6 @@ def simulate_case(case: Case, controller: Any, record: bool = False) -> SimResul
 
 def _straight_line_cpa(sc: Scenario, o: Obstacle) -> tuple[float, float]:
     """TCPA (s) and DCPA (m) of an obstacle against the rover's initial velocity."""
-    from avo_verify.geometry import cpa_xy
 
     h = sc.rover.heading
     vx, vy = o.velocity

@@ -13,7 +13,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import tomli_w
+
+from avo_verify.campaign import parse_spec, run_campaign
 from avo_verify.scenario import BUILTIN_SCENARIOS, ScenarioError
+
+from .report import render_report
 
 __all__ = ["DEFAULT_METHODS", "build_compare_spec", "run_compare"]
 
@@ -101,12 +106,6 @@ def run_compare(
     dict
         ``{"html", "markdown", "summary", "spec"}`` paths.
     """
-    import tomli_w
-
-    from avo_verify.campaign import parse_spec, run_campaign
-
-    from .report import render_report
-
     doc, base = build_compare_spec(
         target, methods=methods, episodes=episodes, noise_sigma=noise_sigma, seed=seed
     )

@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import math
 import subprocess
+import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,8 +27,18 @@ import numpy as np
 from jinja2 import Environment, PackageLoader, StrictUndefined, select_autoescape
 
 from avo_verify import __version__
+from avo_verify.campaign import (
+    CampaignPlan,
+    CampaignStore,
+    PerturbConfig,
+    episode_scenario,
+    read_episodes_csv,
+)
 from avo_verify.errors import InputError
-from avo_verify.scenario import Scenario
+from avo_verify.registry import load_controller
+from avo_verify.scenario import Scenario, parse_scenario
+from avo_verify.sensing import NoiseConfig, NoisySensor
+from avo_verify.simulator import Batch, simulate
 
 from .figures_svg import Figure, compute_time_figure, ecdf_figure, rates_figure, scenario_figure
 
@@ -100,9 +111,6 @@ def load_campaign(directory: str | Path) -> Campaign:
     ReportError
         If a file is missing or the campaign did not finish.
     """
-    from avo_verify.campaign import CampaignStore, read_episodes_csv
-    from avo_verify.scenario import parse_scenario
-
     d = Path(directory)
     for name in ("campaign.sqlite", "episodes.csv", "summary.json"):
         if not (d / name).is_file():
@@ -112,8 +120,6 @@ def load_campaign(directory: str | Path) -> Campaign:
             meta = store.meta()
     except Exception as exc:  # sqlite errors, a foreign file
         raise ReportError(f"{d / 'campaign.sqlite'}: cannot read ({exc})") from None
-    import tomllib
-
     summary = json.loads((d / "summary.json").read_text(encoding="utf-8"))
     scenario = parse_scenario(tomllib.loads(meta["scenario_toml"]), f"{d}: stored scenario")
     methods = list(json.loads(meta["methods"]))
@@ -242,12 +248,7 @@ def _git_commit() -> str:
 
 def _representative(c: Campaign, reference: str) -> tuple[int, list[dict[str, Any]], str]:
     """Re-simulate the episode whose reference min separation is the median, for each method."""
-    from avo_verify.campaign import CampaignPlan, PerturbConfig, episode_scenario
-    from avo_verify.registry import load_controller
-    from avo_verify.sensing import NoiseConfig, NoisySensor
-    from avo_verify.simulator import Batch, simulate
-
-    from .figures import plot_distances, plot_heading, plot_paths
+    from .figures import plot_distances, plot_heading, plot_paths  # slow import: matplotlib
 
     ref = c.data[reference]
     ms = ref["min_separation"]
@@ -325,8 +326,6 @@ def _counterexamples(directory: Path | None) -> list[dict[str, Any]]:
     fuzz = directory / "fuzz.json"
     if not fuzz.is_file():
         raise ReportError(f"{directory}: no fuzz.json (not an `avo-verify fuzz` output)")
-    import tomllib
-
     doc = json.loads(fuzz.read_text(encoding="utf-8"))
     rows = []
     for ce in doc.get("counterexamples", []):
@@ -350,8 +349,6 @@ def build_context(
     campaign_dir: str | Path, counterexamples_dir: str | Path | None = None
 ) -> dict[str, Any]:
     """Everything the templates show, computed once (both formats render this)."""
-    from avo_verify.registry import load_controller
-
     c = load_campaign(campaign_dir)
     summary = c.summary
     reference = c.methods[0]

@@ -8,10 +8,10 @@ import math
 
 import numpy as np
 import pytest
+from adversaries import Chaser
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from avo_verify.controller import MODE_AVOID, ControlOutput, Observation
 from avo_verify.registry import load_controller
 from avo_verify.simulator import Batch, simulate
 from properties.cli import register
@@ -25,27 +25,6 @@ from properties.families import (
 from properties.properties import MinSeparation, NoCollision
 
 REQUIRED = ("head-on", "crossing", "overtaking", "converging", "swarm", "goal-behind", "receding")
-
-
-class Chaser:
-    """An adversary: always heads for the nearest obstacle (it wants to collide)."""
-
-    name = "chaser"
-
-    def reset(self, n_episodes: int, seed: int | None = None) -> None:
-        pass
-
-    def act(self, obs: Observation) -> ControlOutput:
-        d = obs.obstacles[..., :2] - obs.rover[:, None, :2]
-        nearest = np.argmin(np.hypot(d[..., 0], d[..., 1]), axis=1)
-        tgt = d[np.arange(obs.n_episodes), nearest]
-        psi = obs.rover[:, 2]
-        heading = np.arctan2(tgt[:, 1], tgt[:, 0])
-        tau = psi + np.mod(heading - psi + np.pi, 2 * np.pi) - np.pi
-        return ControlOutput(tau=tau, mode=np.full(obs.n_episodes, MODE_AVOID, dtype=np.int8))
-
-    def describe(self) -> dict:
-        return {"method": "chaser"}
 
 
 def unit_points(dim: int) -> st.SearchStrategy[list[float]]:
@@ -75,8 +54,8 @@ def test_every_point_of_every_box_is_a_valid_deterministic_scenario(name, data) 
         x = fam.from_unit(u)
         sc = fam.scenario(x)
         assert sc == fam.scenario(x)  # deterministic
-        assert sc.n_obstacles == fam.n_obstacles and sc.sim.dt == fam.env.dt
-        assert sc.rover.speed == fam.env.rover_speed
+        assert sc.n_obstacles == fam.n_obstacles and sc.sim.dt == fam.setup.dt
+        assert sc.rover.speed == fam.setup.rover_speed
         assert np.allclose(fam.to_unit(x), np.clip(u, 0, 1))
         for o in sc.obstacles:  # validated: nothing overlaps the rover at t = 0
             assert math.dist(o.position, sc.rover.position) >= o.radius + sc.rover.radius
@@ -101,7 +80,7 @@ def test_points_outside_the_box_are_refused() -> None:
 
 def test_variants_change_ranges_and_environment() -> None:
     fam = get_family("crossing").variant(name="c2", ranges={"timing": (0.0, 10.0)}, t_max=99.0)
-    assert fam.name == "c2" and fam.params[3].high == 10.0 and fam.env.t_max == 99.0
+    assert fam.name == "c2" and fam.params[3].high == 10.0 and fam.setup.t_max == 99.0
     assert fam.scenario(fam.center()).sim.t_max == 99.0
     with pytest.raises(FamilyError, match="no parameters"):
         get_family("crossing").variant(ranges={"nope": (0.0, 1.0)})
@@ -158,7 +137,7 @@ def test_receding_can_never_be_violated_even_by_an_adversary(family) -> None:
     x[fam.names.index("bearing0")] = 0.0
     r = simulate(fam.scenario(x), Chaser())
     assert r.metrics["per_obstacle_min_separation"][0, 0] == pytest.approx(
-        fam.env.safety + RECEDING_MARGIN, abs=1e-9
+        fam.setup.safety + RECEDING_MARGIN, abs=1e-9
     )
 
 

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from adversaries import CHASER
 
 import avo_verify.cli as core_cli
-from avo_verify.controller import MODE_AVOID, ControlOutput, Observation
 from avo_verify.registry import load_controller
 from avo_verify.scenario import load_scenario, resolve_scenario
 from avo_verify.sensing import NoiseConfig
@@ -28,30 +28,6 @@ from properties.falsify import (
 )
 from properties.fuzz import FuzzUsageError, fuzz, load_counterexample, parse_noise, replay
 from properties.strategies import Case, case_sensor
-
-
-class Chaser:
-    """An adversary: always heads for the nearest obstacle."""
-
-    name = "chaser"
-
-    def reset(self, n_episodes: int, seed: int | None = None) -> None:
-        pass
-
-    def act(self, obs: Observation) -> ControlOutput:
-        d = obs.obstacles[..., :2] - obs.rover[:, None, :2]
-        nearest = np.argmin(np.hypot(d[..., 0], d[..., 1]), axis=1)
-        tgt = d[np.arange(obs.n_episodes), nearest]
-        psi = obs.rover[:, 2]
-        tau = psi + np.mod(np.arctan2(tgt[:, 1], tgt[:, 0]) - psi + np.pi, 2 * np.pi) - np.pi
-        return ControlOutput(tau=tau, mode=np.full(obs.n_episodes, MODE_AVOID, dtype=np.int8))
-
-    def describe(self) -> dict:
-        return {"method": "chaser"}
-
-
-CHASER = f"{__name__}:Chaser"
-"""The adversary as the registry finds it (this test module is importable by name)."""
 
 
 @pytest.fixture

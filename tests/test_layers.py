@@ -130,3 +130,43 @@ def test_cycle_finder_finds_a_cycle():
 
 def test_no_import_cycle_between_project_modules():
     assert _cycles(GRAPH) == []
+
+
+UNCOMMENTED_EXEMPT = {"properties/gate.py", "avo_verify/junit.py", "comparators"}
+"""Files (or packages) other engineers are restructuring right now; to be removed on merge."""
+
+
+def _deferred_without_reason(path: Path) -> list[int]:
+    """Lines of function-level imports with no ``#`` comment, unless they directly follow a
+    function-level import that has one (a commented group)."""
+    lines = path.read_text(encoding="utf-8").splitlines()
+    bad: list[int] = []
+    for fn in ast.walk(ast.parse("\n".join(lines))):
+        if not isinstance(fn, ast.FunctionDef | ast.AsyncFunctionDef):
+            continue
+        for node in ast.walk(fn):
+            for field in ("body", "orelse", "finalbody", "handlers"):
+                stmts = getattr(node, field, None)
+                if not isinstance(stmts, list):
+                    continue
+                ok_prev = False
+                for st in stmts:
+                    if not isinstance(st, ast.Import | ast.ImportFrom):
+                        ok_prev = False
+                        continue
+                    text = " ".join(lines[st.lineno - 1 : st.end_lineno])
+                    ok = "#" in text or ok_prev
+                    if not ok:
+                        bad.append(st.lineno)
+                    ok_prev = ok
+    return sorted(set(bad))
+
+
+def test_every_deferred_import_says_why():
+    offenders = []
+    for path in MODULES.values():
+        rel = path.relative_to(ROOT).as_posix()
+        if rel in UNCOMMENTED_EXEMPT or rel.split("/")[0] in UNCOMMENTED_EXEMPT:
+            continue
+        offenders += [f"{rel}:{n}" for n in _deferred_without_reason(path)]
+    assert offenders == []

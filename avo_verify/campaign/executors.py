@@ -29,6 +29,7 @@ from the task's own arguments.
 from __future__ import annotations
 
 import contextlib
+import logging
 import multiprocessing
 import os
 import uuid
@@ -253,8 +254,6 @@ class Executor:
     def _dask(self) -> Any:
         if self._client is not None:
             return self._client
-        import logging
-
         import dask  # slow import: distributed
         from distributed import Client, LocalCluster
 

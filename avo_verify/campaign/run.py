@@ -87,10 +87,10 @@ class CampaignOutcome:
 
 
 def _versions() -> dict[str, str]:
-    import scipy
+    import scipy  # slow import: only its version is read
 
     try:
-        import numba
+        import numba  # optional: the version of the JIT
 
         numba_v = numba.__version__
     except ImportError:  # pragma: no cover
