@@ -170,3 +170,16 @@ def test_every_deferred_import_says_why():
             continue
         offenders += [f"{rel}:{n}" for n in _deferred_without_reason(path)]
     assert offenders == []
+
+
+OVERSIZE_EXEMPT = {"properties/gate.py"}
+"""Being split into properties/gate/ by another engineer; to be removed on merge."""
+
+
+def test_no_module_is_over_900_lines():
+    long = {
+        path.relative_to(ROOT).as_posix(): n
+        for path in MODULES.values()
+        if (n := len(path.read_text(encoding="utf-8").splitlines())) > 900
+    }
+    assert {k: v for k, v in long.items() if k not in OVERSIZE_EXEMPT} == {}
