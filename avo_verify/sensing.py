@@ -64,6 +64,7 @@ reproduces the noiseless run" exact (a test compares every metric).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
 from statistics import NormalDist
 from typing import Any
@@ -145,6 +146,26 @@ def sensor_seed_sequence(seed: int, episode: int) -> np.random.SeedSequence:
     return _child(seed, episode, SENSOR_STREAM)
 
 
+def float_fields(obj: Any, nonnegative: Sequence[str] = ()) -> None:
+    """Coerce every field of the frozen dataclass ``obj`` to float, refusing non-numbers
+    (booleans included), and check that the fields ``nonnegative`` are finite and >= 0.
+
+    Raises
+    ------
+    ValueError
+        ``"NAME: expected a number, got ..."`` or ``"NAME: must be finite and >= 0, got ..."``.
+    """
+    for f in fields(obj):
+        v = getattr(obj, f.name)
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise ValueError(f"{f.name}: expected a number, got {v!r}")
+        object.__setattr__(obj, f.name, float(v))
+    for name in nonnegative:
+        v = getattr(obj, name)
+        if not (math.isfinite(v) and v >= 0.0):
+            raise ValueError(f"{name}: must be finite and >= 0, got {v!r}")
+
+
 @dataclass(frozen=True)
 class NoiseConfig:
     """Measurement and tracker parameters (the ``[noise]`` table of a campaign spec).
@@ -178,15 +199,7 @@ class NoiseConfig:
     init_velocity_sigma: float = 0.1
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, int | float):
-                raise ValueError(f"{f.name}: expected a number, got {v!r}")
-            object.__setattr__(self, f.name, float(v))
-        for name in ("position_sigma", "range_sigma", "bearing_sigma_deg", "accel_sigma"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0.0):
-                raise ValueError(f"{name}: must be finite and >= 0, got {v!r}")
+        float_fields(self, ("position_sigma", "range_sigma", "bearing_sigma_deg", "accel_sigma"))
         if not (math.isfinite(self.init_velocity_sigma) and self.init_velocity_sigma > 0.0):
             raise ValueError(
                 f"init_velocity_sigma: must be finite and > 0 m/s, got {self.init_velocity_sigma!r}"

@@ -142,20 +142,22 @@ class Table(Mapping[str, Any]):
         key = self.key(name) if name else (f"[{self.path}]" if self.path else "")
         raise self.error(self.source, key, reason)
 
-    def _get(self, name: str, default: Any) -> Any:
+    def _lookup(self, name: str, default: Any) -> tuple[bool, Any]:
+        """``(True, value)`` when the key is present, ``(False, default)`` when it is absent
+        and has a default; a missing required key fails."""
         if name in self.data:
-            return self.data[name]
+            return True, self.data[name]
         if default is MISSING:
             self.fail(name, "missing required key")
-        return default
+        return False, default
 
     # ------------------------------------------------------------------ typed getters
 
     def integer(self, name: str, lo: int, hi: int, default: int | _Missing = MISSING) -> int:
         """An integer in ``[lo, hi]`` (a boolean is not an integer)."""
-        if name not in self.data and default is not MISSING:
-            return default  # type: ignore[return-value]
-        v = self._get(name, default)
+        found, v = self._lookup(name, default)
+        if not found:
+            return v
         if isinstance(v, bool) or not isinstance(v, int):
             self.fail(name, f"expected an integer, got {_type(v)} {v!r}")
         if not lo <= v <= hi:
@@ -189,10 +191,11 @@ class Table(Mapping[str, Any]):
         unit, what : str
             Words of the bounds message: ``f"{what} must be > {lo}{unit}, got {v!r}"``.
         """
-        if name not in self.data and default is not MISSING:
-            return default  # type: ignore[return-value]
+        found, v = self._lookup(name, default)
+        if not found:
+            return v
         return self._number(
-            self._get(name, default),
+            v,
             self.key(name),
             lo,
             hi,
@@ -236,9 +239,9 @@ class Table(Mapping[str, Any]):
         what: str = "a string",
     ) -> str:
         """A string (``nonempty``: not ``""``); ``what`` names it in the message."""
-        if name not in self.data and default is not MISSING:
-            return default  # type: ignore[return-value]
-        v = self._get(name, default)
+        found, v = self._lookup(name, default)
+        if not found:
+            return v
         if not isinstance(v, str) or (nonempty and not v):
             self.fail(
                 name,
@@ -248,18 +251,18 @@ class Table(Mapping[str, Any]):
 
     def boolean(self, name: str, default: bool | _Missing = MISSING) -> bool:
         """``true`` or ``false``."""
-        if name not in self.data and default is not MISSING:
-            return default  # type: ignore[return-value]
-        v = self._get(name, default)
+        found, v = self._lookup(name, default)
+        if not found:
+            return v
         if not isinstance(v, bool):
             self.fail(name, f"expected true or false, got {v!r}")
         return v
 
     def point(self, name: str, default: Any = MISSING) -> tuple[float, float]:
         """``[x, y]``: two finite numbers (m)."""
-        if name not in self.data and default is not MISSING:
-            return default
-        v = self._get(name, default)
+        found, v = self._lookup(name, default)
+        if not found:
+            return v
         if not isinstance(v, list | tuple) or len(v) != 2:
             self.fail(name, f"expected [x, y] (two numbers, m), got {v!r}")
         key = self.key(name)
@@ -279,9 +282,9 @@ class Table(Mapping[str, Any]):
         The messages: ``expected a non-empty array of {what}, got ...`` for the array,
         ``expected a {singular}, got ...`` and ``{item!r} listed twice`` at ``name[i]``.
         """
-        if name not in self.data and default is not MISSING:
-            return tuple(default)  # type: ignore[arg-type]
-        v = self._get(name, default)
+        found, v = self._lookup(name, default)
+        if not found:
+            return tuple(v)
         article = "a non-empty array" if nonempty else "an array"
         if not isinstance(v, list) or (nonempty and not v):
             self.fail(name, f"expected {article} of {what}, got {v!r}")

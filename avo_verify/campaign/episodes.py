@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from ..scenario import Scenario
-from ..sensing import NoiseConfig, NoisySensor, perturb_seed_sequence
+from ..sensing import NoiseConfig, NoisySensor, float_fields, perturb_seed_sequence
 from ..simulator import METRIC_NAMES, WALL_METRIC_NAMES, Batch, simulate
 from ..tomlspec import Table
 from . import faults
@@ -74,13 +74,7 @@ class PerturbConfig:
     goal_position_sigma: float = 0.0
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, int | float):
-                raise ValueError(f"{f.name}: expected a number, got {v!r}")
-            if not (math.isfinite(v) and v >= 0.0):
-                raise ValueError(f"{f.name}: must be finite and >= 0, got {v!r}")
-            object.__setattr__(self, f.name, float(v))
+        float_fields(self, [f.name for f in fields(self)])
 
     @classmethod
     def from_table(cls, table: Table) -> PerturbConfig:
