@@ -18,7 +18,7 @@ import math
 import tomllib
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, Final, NoReturn
 
 from .errors import InputError
 
@@ -137,7 +137,7 @@ class Table(Mapping[str, Any]):
         """The dotted key path of ``name`` in this table (``"campaign.seed"``)."""
         return f"{self.path}.{name}" if self.path else name
 
-    def fail(self, name: str, reason: str) -> None:
+    def fail(self, name: str, reason: str) -> NoReturn:
         """Raise the table's error for key ``name`` (``""``: the table itself)."""
         key = self.key(name) if name else (f"[{self.path}]" if self.path else "")
         raise self.error(self.source, key, reason)

@@ -486,9 +486,9 @@ def parse_noise(spec: str | None) -> NoiseConfig:
         except ValueError:
             raise FuzzUsageError(f"--noise: {key}: {value!r} is not a number") from None
     try:
-        return NoiseConfig(**kw)
-    except ValueError as exc:
-        raise FuzzUsageError(f"--noise: {exc}") from None
+        return NoiseConfig.from_table(Table(kw, "--noise"))
+    except InputError as exc:
+        raise FuzzUsageError(str(exc)) from None
 
 
 def _verified(history: list[Case], evaluator: Evaluator) -> tuple[Case, float] | None:

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from ..registry import load_controller
 from ..scenario import Scenario
 from ..sensing import NoiseConfig, NoisySensor, float_fields, perturb_seed_sequence
 from ..simulator import METRIC_NAMES, WALL_METRIC_NAMES, Batch, simulate
@@ -256,7 +257,6 @@ def simulate_chunk(
     t0, c0 : float, optional
         Wall and process clocks at the start of the chunk (default: now).
     """
-    from ..registry import load_controller  # slow import: entry points
 
     t0 = time.perf_counter() if t0 is None else t0
     c0 = time.process_time() if c0 is None else c0

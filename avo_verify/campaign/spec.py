@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..registry import UnknownController, load_controller
 from ..scenario import BUILTIN_SCENARIOS, Scenario, dumps_scenario, resolve_scenario
 from ..sensing import NoiseConfig
 from ..tomlspec import Table, read_toml
@@ -80,7 +81,6 @@ _CAMPAIGN_REQUIRED = ("seed", "episodes", "methods", "scenario")
 
 
 def _parse_methods(c: Table) -> tuple[str, ...]:
-    from ..registry import UnknownController, load_controller  # slow import: entry points
 
     names = c.string_list("methods", what="method names")
     for i, name in enumerate(names):
