@@ -61,15 +61,17 @@ import hashlib
 import json
 import math
 import re
-import types
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from hypothesis import HealthCheck, Phase, Verbosity, given, settings, target
+from hypothesis import seed as hseed
 
 from avo_verify.errors import InputError
+from avo_verify.runner import run_single
 from avo_verify.scenario import (
     Scenario,
     ScenarioError,
@@ -82,7 +84,7 @@ from avo_verify.tomlspec import Table, read_toml
 from properties.falsify import Evaluator, cem_search, resolve_method, uniform_search
 from properties.families import FamilyError, get_family
 from properties.properties import PropertyError, get_property
-from properties.strategies import PERFECT, Case, corner_tags
+from properties.strategies import PERFECT, Case, corner_tags, family_cases
 
 __all__ = [
     "STRATEGIES",
@@ -161,7 +163,7 @@ class Counterexample:
 
 def dumps_counterexample(cx: Counterexample) -> str:
     """The TOML text of a counterexample: the scenario file, then the ``[replay]`` table."""
-    import tomli_w
+    import tomli_w  # lazy: only writers need it
 
     replay_table: dict[str, Any] = {
         "method": cx.method,
@@ -382,10 +384,6 @@ def _hypothesis_search(
     family: Any, evaluator: Evaluator, budget: int, seed: int, noise: NoiseConfig
 ) -> tuple[Case | None, float, float]:
     """Hypothesis-driven search: ``(shrunk failing case or None, its robustness, worst)``."""
-    from hypothesis import HealthCheck, Phase, Verbosity, given, settings, target
-    from hypothesis import seed as hseed
-
-    from properties.strategies import family_cases
 
     memo: dict[tuple, float] = {}
     state: dict[str, Any] = {"worst": math.inf, "last": None, "last_rob": math.inf}
@@ -488,9 +486,9 @@ def parse_noise(spec: str | None) -> NoiseConfig:
         except ValueError:
             raise FuzzUsageError(f"--noise: {key}: {value!r} is not a number") from None
     try:
-        return NoiseConfig(**kw)
-    except ValueError as exc:
-        raise FuzzUsageError(f"--noise: {exc}") from None
+        return NoiseConfig.from_table(Table(kw, "--noise"))
+    except InputError as exc:
+        raise FuzzUsageError(str(exc)) from None
 
 
 def _verified(history: list[Case], evaluator: Evaluator) -> tuple[Case, float] | None:
@@ -692,11 +690,6 @@ def fuzz(
 # replay
 # --------------------------------------------------------------------------------------
 
-_REPLAY = types.SimpleNamespace(controller=None)
-"""The controller :func:`replay` hands :func:`avo_verify.runner.run_single` by its plugin
-spec ``properties.fuzz:_REPLAY.controller`` (``run_single`` takes a method, not a sensor)."""
-_REPLAY_SPEC = "properties.fuzz:_REPLAY.controller"
-
 
 @dataclass
 class ReplayResult:
@@ -755,20 +748,14 @@ def replay(path: str | Path, out: str | Path, method: str | None = None) -> Repl
     FuzzUsageError
         Unknown property.
     """
-    from avo_verify.runner import run_single
-
     cx = load_counterexample(path)
     meth = resolve_method(method or cx.method)
     try:
         prop = get_property(cx.property)
     except PropertyError as exc:
         raise ScenarioError(str(path), "replay.property", str(exc)) from None
-    evaluator = Evaluator(meth, prop)
-    _REPLAY.controller = evaluator.loop_controller(cx.case)
-    try:
-        run = run_single(cx.case.scenario, _REPLAY_SPEC, Path(out))
-    finally:
-        _REPLAY.controller = None
+    controller = Evaluator(meth, prop).loop_controller(cx.case)
+    run = run_single(cx.case.scenario, controller, Path(out))
     rob = float(prop.robustness(run.result)[0])
     metrics_path = Path(out) / "metrics.json"
     doc = json.loads(metrics_path.read_text(encoding="utf-8"))

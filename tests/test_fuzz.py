@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from adversaries import CHASER
 
 import avo_verify.cli as core_cli
-from avo_verify.controller import MODE_AVOID, ControlOutput, Observation
 from avo_verify.registry import load_controller
 from avo_verify.scenario import load_scenario, resolve_scenario
 from avo_verify.sensing import NoiseConfig
@@ -19,35 +19,15 @@ from avo_verify.simulator import Batch, simulate
 from properties.cli import register
 from properties.falsify import (
     MUTANTS,
+    ControllerSpec,
     DelayedSensor,
     Evaluator,
-    Method,
     SensorInTheLoop,
     cem_search,
     uniform_search,
 )
 from properties.fuzz import FuzzUsageError, fuzz, load_counterexample, parse_noise, replay
 from properties.strategies import Case, case_sensor
-
-
-class Chaser:
-    """An adversary: always heads for the nearest obstacle."""
-
-    name = "chaser"
-
-    def reset(self, n_episodes: int, seed: int | None = None) -> None:
-        pass
-
-    def act(self, obs: Observation) -> ControlOutput:
-        d = obs.obstacles[..., :2] - obs.rover[:, None, :2]
-        nearest = np.argmin(np.hypot(d[..., 0], d[..., 1]), axis=1)
-        tgt = d[np.arange(obs.n_episodes), nearest]
-        psi = obs.rover[:, 2]
-        tau = psi + np.mod(np.arctan2(tgt[:, 1], tgt[:, 0]) - psi + np.pi, 2 * np.pi) - np.pi
-        return ControlOutput(tau=tau, mode=np.full(obs.n_episodes, MODE_AVOID, dtype=np.int8))
-
-    def describe(self) -> dict:
-        return {"method": "chaser"}
 
 
 @pytest.fixture
@@ -68,7 +48,9 @@ def cli(monkeypatch):
 
     monkeypatch.setattr(core_cli, "_parser", parser)
     monkeypatch.setattr(core_cli, "_handled", handled)
-    monkeypatch.setitem(MUTANTS, "chaser", Method("chaser", Chaser, 0, "heads for obstacles"))
+    monkeypatch.setitem(
+        MUTANTS, "chaser", ControllerSpec("chaser", CHASER, doc="heads for obstacles")
+    )
     return core_cli.main
 
 
@@ -242,7 +224,9 @@ def test_receding_never_yields_a_counterexample(cli, tmp_path, strategy) -> None
 
 def test_searches_on_receding_see_only_margins_above_one_metre() -> None:
     for search in (uniform_search, cem_search):
-        res = search("receding", Evaluator(Method("chaser", Chaser), "no_collision"), 96, 0, 32)
+        res = search(
+            "receding", Evaluator(ControllerSpec("chaser", CHASER), "no_collision"), 96, 0, 32
+        )
         assert not res.found and res.best_robustness >= 1.0 + 5.0 - 2.5 - 1e-9
         assert res.simulations == 96
 
