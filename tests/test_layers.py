@@ -132,7 +132,7 @@ def test_no_import_cycle_between_project_modules():
     assert _cycles(GRAPH) == []
 
 
-UNCOMMENTED_EXEMPT = {"properties/gate.py", "avo_verify/junit.py", "comparators"}
+UNCOMMENTED_EXEMPT = {"comparators"}
 """Files (or packages) other engineers are restructuring right now; to be removed on merge."""
 
 
@@ -172,8 +172,8 @@ def test_every_deferred_import_says_why():
     assert offenders == []
 
 
-OVERSIZE_EXEMPT = {"properties/gate.py"}
-"""Being split into properties/gate/ by another engineer; to be removed on merge."""
+OVERSIZE_EXEMPT: set[str] = set()
+"""None: properties/gate.py is the package properties/gate/."""
 
 
 def test_no_module_is_over_900_lines():
