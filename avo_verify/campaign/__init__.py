@@ -42,7 +42,7 @@ from .executors import (
     single_threaded_children,
 )
 from .run import CampaignOutcome, default_chunk_size, run_campaign
-from .spec import CampaignSpec, load_spec, parse_spec
+from .spec import CampaignSpec, load_spec, parse_spec, resolve_scenario_ref
 from .storage import (
     BOOL_METRICS,
     CSV_NAME,
@@ -94,6 +94,7 @@ __all__ = [
     "parse_spec",
     "perturb_scenario",
     "read_episodes_csv",
+    "resolve_scenario_ref",
     "run_campaign",
     "run_chunk",
     "simulate_chunk",

@@ -20,7 +20,7 @@ from ..tomlspec import Table, read_toml
 from .episodes import CampaignPlan, PerturbConfig
 from .errors import SpecError
 
-__all__ = ["CampaignSpec", "load_spec", "parse_spec"]
+__all__ = ["CampaignSpec", "load_spec", "parse_spec", "resolve_scenario_ref"]
 
 
 @dataclass(frozen=True)
@@ -91,7 +91,11 @@ def _parse_methods(c: Table) -> tuple[str, ...]:
     return names
 
 
-def _resolve(ref: str, base_dir: Path, source: str) -> Scenario:
+def resolve_scenario_ref(
+    ref: str, base_dir: Path, source: str, key: str = "campaign.scenario"
+) -> Scenario:
+    """The scenario a spec names: a file (relative to ``base_dir``) or else a built-in name;
+    a :class:`SpecError` at ``key`` of ``source`` for neither (campaign and gate specs)."""
     p = Path(ref)
     candidate = p if p.is_absolute() else base_dir / p
     if candidate.is_file():
@@ -100,7 +104,7 @@ def _resolve(ref: str, base_dir: Path, source: str) -> Scenario:
         return resolve_scenario(ref)
     raise SpecError(
         source,
-        "campaign.scenario",
+        key,
         f"{ref!r} is neither a file (looked for {candidate}) nor a built-in scenario "
         f"({', '.join(BUILTIN_SCENARIOS)})",
     )
@@ -145,7 +149,7 @@ def parse_spec(
     noise = NoiseConfig.from_table(noise_table)
     perturb = PerturbConfig.from_table(doc.table("perturb", optional=True))
     methods = _parse_methods(c)
-    scenario = _resolve(ref, Path(base_dir), source)
+    scenario = resolve_scenario_ref(ref, Path(base_dir), source)
     return CampaignSpec(
         source=source,
         text=text,

@@ -17,10 +17,16 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from avo_verify.campaign import CampaignError, PerturbConfig, SpecError, parse_executor
+from avo_verify.campaign import (
+    CampaignError,
+    PerturbConfig,
+    SpecError,
+    parse_executor,
+    resolve_scenario_ref,
+)
 from avo_verify.errors import InputError
 from avo_verify.registry import UnknownController, load_controller
-from avo_verify.scenario import BUILTIN_SCENARIOS, Scenario, resolve_scenario
+from avo_verify.scenario import BUILTIN_SCENARIOS, Scenario
 from avo_verify.sensing import NoiseConfig
 from avo_verify.stats import required_episodes
 from avo_verify.tomlspec import Table, read_toml
@@ -257,21 +263,6 @@ def gate_property(name: str, source: str, key: str, *, monte_carlo: bool) -> Any
     return prop
 
 
-def _resolve_scenario_ref(ref: str, base_dir: Path, source: str, key: str) -> Scenario:
-    p = Path(ref)
-    candidate = p if p.is_absolute() else base_dir / p
-    if candidate.is_file():
-        return resolve_scenario(candidate)
-    if ref in BUILTIN_SCENARIOS:
-        return resolve_scenario(ref)
-    raise SpecError(
-        source,
-        key,
-        f"{ref!r} is neither a file (looked for {candidate}) nor a built-in scenario "
-        f"({', '.join(BUILTIN_SCENARIOS)})",
-    )
-
-
 def _parse_scenarios(g: Table, base_dir: Path) -> tuple[ScenarioEntry, ...]:
     source = g.source
     if not g.has("scenario"):
@@ -289,7 +280,7 @@ def _parse_scenarios(g: Table, base_dir: Path) -> tuple[ScenarioEntry, ...]:
         episodes = t.integer("episodes", 1, 10**9)
         if t.has("scenario"):
             ref = _text(t, "scenario")
-            scenario = _resolve_scenario_ref(ref, base_dir, source, t.key("scenario"))
+            scenario = resolve_scenario_ref(ref, base_dir, source, t.key("scenario"))
             kind = "scenario"
             default = ref if ref in BUILTIN_SCENARIOS else Path(ref).stem
         else:
