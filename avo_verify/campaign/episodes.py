@@ -221,7 +221,7 @@ def run_chunk(plan: CampaignPlan, episodes: Sequence[int], methods: Sequence[str
     Returns
     -------
     ChunkResult
-        Every metric column (:func:`avo_verify.storage.metric_columns`) per method.
+        Every metric column (:func:`avo_verify.campaign.storage.metric_columns`) per method.
     """
     faults.inject(episodes)
     t0, c0 = time.perf_counter(), time.process_time()
