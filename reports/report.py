@@ -39,6 +39,7 @@ from avo_verify.registry import load_controller
 from avo_verify.scenario import Scenario, parse_scenario
 from avo_verify.sensing import NoiseConfig, NoisySensor
 from avo_verify.simulator import Batch, simulate
+from avo_verify.tomlspec import Table
 
 from .figures_svg import Figure, compute_time_figure, ecdf_figure, rates_figure, scenario_figure
 
@@ -259,10 +260,8 @@ def _representative(c: Campaign, reference: str) -> tuple[int, list[dict[str, An
         source=c.meta.get("spec_path", str(c.directory)),
         seed=int(c.meta["seed"]),
         scenario=c.scenario,
-        noise=NoiseConfig(
-            **{k: (math.inf if v == "inf" else v) for k, v in canonical["noise"].items()}
-        ),
-        perturb=PerturbConfig(**canonical["perturb"]),
+        noise=NoiseConfig.from_table(Table(canonical["noise"], str(c.directory), "noise")),
+        perturb=PerturbConfig.from_table(Table(canonical["perturb"], str(c.directory), "perturb")),
     )
     scenario = episode_scenario(plan, pick)
     out = []
