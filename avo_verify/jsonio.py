@@ -1,8 +1,9 @@
 """Strict JSON output: the one cleaner of documents before ``json.dumps``, and atomic writes.
 
-Every JSON file the toolkit writes (``metrics.json``, ``summary.json``, the gate's verdict,
-``fuzz.json``, the benchmark figures) goes through :func:`json_ready`, so a NaN or an infinity
-becomes ``null`` (strict JSON has neither) and NumPy scalars and paths become plain values.
+``metrics.json`` (:mod:`avo_verify.runner`) and ``summary.json``
+(:mod:`avo_verify.campaign.storage`) go through :func:`json_ready`, so a NaN or an infinity
+becomes ``null`` (strict JSON has neither) and NumPy scalars and paths become plain values;
+``summary.json`` and ``episodes.csv`` are written by :func:`atomic_write_text`.
 """
 
 from __future__ import annotations
