@@ -54,6 +54,15 @@ def cli(monkeypatch):
     return core_cli.main
 
 
+def fuzz_argv(method: str, family: str, budget: int | str, out: Path, **opts: object) -> list[str]:
+    """``avo-verify fuzz`` arguments; ``opts`` are further options (``batch=32`` is
+    ``--batch 32``)."""
+    argv = ["fuzz", "--method", method, "--family", family, "--budget", str(budget)]
+    for k, v in opts.items():
+        argv += [f"--{k.replace('_', '-')}", str(v)]
+    return [*argv, "--out", str(out)]
+
+
 def _only_counterexample(out: Path) -> Path:
     files = sorted((out / "counterexamples").glob("*.toml"))
     assert len(files) == 1, files
@@ -67,21 +76,7 @@ def _only_counterexample(out: Path) -> Path:
 
 def test_planted_failure_straight_head_on_is_found_shrunk_and_replays(cli, tmp_path) -> None:
     out = tmp_path / "fz"
-    code = cli(
-        [
-            "fuzz",
-            "--method",
-            "straight",
-            "--family",
-            "head-on",
-            "--budget",
-            "30",
-            "--seed",
-            "1",
-            "--out",
-            str(out),
-        ]
-    )
+    code = cli(fuzz_argv("straight", "head-on", "30", out, seed="1"))
     assert code == 1
     doc = json.loads((out / "fuzz.json").read_text())
     assert doc["found"] and doc["simulations"] >= 1
@@ -197,23 +192,7 @@ def test_receding_never_yields_a_counterexample(cli, tmp_path, strategy) -> None
     for method in ("chaser", "straight"):
         out = tmp_path / f"{method}"
         code = cli(
-            [
-                "fuzz",
-                "--method",
-                method,
-                "--family",
-                "receding-fast",
-                "--budget",
-                budget,
-                "--seed",
-                "3",
-                "--strategy",
-                strategy,
-                "--batch",
-                "32",
-                "--out",
-                str(out),
-            ]
+            fuzz_argv(method, "receding-fast", budget, out, seed="3", strategy=strategy, batch="32")
         )
         doc = json.loads((out / "fuzz.json").read_text())
         assert code == 0 and not doc["found"] and doc["counterexamples"] == []
@@ -256,72 +235,20 @@ def test_cem_needs_fewer_simulations_than_random_on_a_rare_failure() -> None:
 def test_corpus_is_replayed_first_and_collects_new_counterexamples(cli, tmp_path) -> None:
     corpus = tmp_path / "corpus"
     first = tmp_path / "first"
-    assert (
-        cli(
-            [
-                "fuzz",
-                "--method",
-                "straight",
-                "--family",
-                "head-on",
-                "--budget",
-                "20",
-                "--corpus",
-                str(corpus),
-                "--out",
-                str(first),
-            ]
-        )
-        == 1
-    )
+    assert cli(fuzz_argv("straight", "head-on", "20", first, corpus=str(corpus))) == 1
     stored = sorted(corpus.glob("*.toml"))
     assert len(stored) == 1
     # a later run on a family where nothing can fail still fails: the corpus entry does
     later = tmp_path / "later"
     assert (
-        cli(
-            [
-                "fuzz",
-                "--method",
-                "straight",
-                "--family",
-                "receding",
-                "--budget",
-                "8",
-                "--strategy",
-                "random",
-                "--corpus",
-                str(corpus),
-                "--out",
-                str(later),
-            ]
-        )
+        cli(fuzz_argv("straight", "receding", "8", later, strategy="random", corpus=str(corpus)))
         == 1
     )
     doc = json.loads((later / "fuzz.json").read_text())
     assert doc["corpus"][0]["still_fails"] and doc["found"]
     # fixed: a method that avoids the obstacle passes the corpus entry
     fixed = tmp_path / "fixed"
-    assert (
-        cli(
-            [
-                "fuzz",
-                "--method",
-                "avo",
-                "--family",
-                "receding",
-                "--budget",
-                "8",
-                "--strategy",
-                "random",
-                "--corpus",
-                str(corpus),
-                "--out",
-                str(fixed),
-            ]
-        )
-        == 0
-    )
+    assert cli(fuzz_argv("avo", "receding", "8", fixed, strategy="random", corpus=str(corpus))) == 0
     doc = json.loads((fixed / "fuzz.json").read_text())
     assert doc["corpus"][0]["still_fails"] is False and doc["corpus"][0]["robustness"] >= 0
     assert sorted(corpus.glob("*.toml")) == stored
@@ -368,24 +295,7 @@ def test_bad_counterexample_files_exit_2(cli, tmp_path, capsys) -> None:
     corpus = tmp_path / "corpus"
     corpus.mkdir()
     (corpus / "x.toml").write_text("not toml = = =")
-    assert (
-        cli(
-            [
-                "fuzz",
-                "--method",
-                "straight",
-                "--family",
-                "head-on",
-                "--budget",
-                "4",
-                "--corpus",
-                str(corpus),
-                "--out",
-                str(tmp_path / "f"),
-            ]
-        )
-        == 2
-    )
+    assert cli(fuzz_argv("straight", "head-on", "4", tmp_path / "f", corpus=str(corpus))) == 2
     assert "x.toml" in capsys.readouterr().err
     with pytest.raises(FuzzUsageError):
         parse_noise("position_sigma")
