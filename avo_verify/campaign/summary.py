@@ -15,24 +15,17 @@ from typing import Any
 
 import numpy as np
 
-from ..stats import (
-    clopper_pearson,
-    clopper_pearson_upper,
-    holm,
-    mcnemar_exact,
-    wilcoxon_paired,
-    zero_failure_upper_bound,
-)
+from .. import stats
 
 __all__ = ["summarize", "summarize_method"]
 
 
 def _rate(k: int, n: int, confidence: float) -> dict[str, Any]:
-    lo, hi = clopper_pearson(k, n, confidence)
+    lo, hi = stats.clopper_pearson(k, n, confidence)
     ub = (
-        zero_failure_upper_bound(n, confidence)
+        stats.zero_failure_upper_bound(n, confidence)
         if k == 0
-        else clopper_pearson_upper(k, n, confidence)
+        else stats.clopper_pearson_upper(k, n, confidence)
     )
     return {"rate": k / n, "ci": [float(lo), float(hi)], "upper_bound": float(ub)}
 
@@ -107,10 +100,10 @@ def _pair(
     ref: Mapping[str, np.ndarray], other: Mapping[str, np.ndarray]
 ) -> tuple[dict[str, Any], dict[str, Any] | None]:
     common, ia, ib = np.intersect1d(ref["episode"], other["episode"], return_indices=True)
-    mc = mcnemar_exact(ref["violated"][ia], other["violated"][ib]) if common.size else None
+    mc = stats.mcnemar_exact(ref["violated"][ia], other["violated"][ib]) if common.size else None
     x, y = ref["min_separation"][ia], other["min_separation"][ib]
     wx = (
-        wilcoxon_paired(x, y)
+        stats.wilcoxon_paired(x, y)
         if common.size and np.isfinite(x).all() and np.isfinite(y).all()
         else None
     )
@@ -175,7 +168,7 @@ def summarize(
         for key in ("mcnemar_violations", "wilcoxon_min_separation"):
             idx = [i for i, p in enumerate(pairs) if p[key] is not None]
             if idx:
-                adj = holm([pairs[i][key]["pvalue"] for i in idx])
+                adj = stats.holm([pairs[i][key]["pvalue"] for i in idx])
                 for i, a in zip(idx, adj, strict=True):
                     pairs[i][key]["pvalue_holm"] = float(a)
     return {
