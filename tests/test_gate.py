@@ -230,6 +230,14 @@ def test_straight_fails_the_example_spec_and_the_sprt_stops_early(tmp_path, caps
         assert c["measured"] == pytest.approx(5 * math.log(2.0), rel=1e-12)
         assert c["margin"] == pytest.approx(math.log(0.05) - 5 * math.log(2.0), rel=1e-12)
         assert c["sprt"]["thresholds"] == pytest.approx([math.log(0.05), math.log(19.0)])
+        # the truncated SPRT's exact characteristic at its cap of 300 (the Clopper-Pearson
+        # fallback it replaces gave 0.044 here and up to 0.067 at other caps)
+        ch = c["characteristic"]
+        assert ch["sequential"] is True and ch["episodes"] == 300
+        assert ch["pass_probability_at_limit"] == pytest.approx(
+            SequentialRule(0.025, 0.05, 0.05, 0.05, 300).pass_probability([0.05])[0], abs=1e-15
+        )
+        assert ch["pass_probability_at_limit"] <= 0.05
 
     # the clearly safe controller on the same spec: accepted at the first n with
     # n log(0.95 / 0.975) <= log(0.05), i.e. after 116 clean episodes (Wald's 114 has a
