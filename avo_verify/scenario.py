@@ -8,6 +8,9 @@ A scenario file has an optional top-level ``name`` and ``description`` and the t
     [[obstacles]] position = [x, y] (m), heading_deg (deg), speed (m/s), radius (m)  (zero or more)
     [safety]     min_separation (m): the safety distance C_s, centre to centre
     [sim]        dt (s), t_max (s)
+    [[tracks]]   recorded obstacle motion (zero or more; :mod:`avo_verify.tracks`,
+                 ``docs/scenario-tracks.md``): each recorded id is one more obstacle, after
+                 the ``[[obstacles]]``
 
 Every error names the file, the key and the reason (:class:`ScenarioError`); the CLI turns it
 into exit code 2 without a traceback. :func:`save_scenario` writes a file that
@@ -27,6 +30,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from .tracks import Track, TrackError, parse_track_tables, track_to_table
 
 __all__ = [
     "BUILTIN_SCENARIOS",
@@ -148,16 +153,17 @@ class Scenario:
     sim: SimSettings
     obstacles: tuple[Obstacle, ...] = ()
     name: str = ""
+    tracks: tuple[Track, ...] = ()
     description: str = ""
     source: str = field(default="<memory>", compare=False)
 
     @property
     def n_obstacles(self) -> int:
-        """Number of obstacles M."""
-        return len(self.obstacles)
+        """Number of obstacles M (constant-velocity obstacles, then recorded tracks)."""
+        return len(self.obstacles) + len(self.tracks)
 
     def obstacle_states(self) -> np.ndarray:
-        """Initial obstacle states ``(M, 4)``: x, y, vx, vy (m, m/s)."""
+        """Initial states ``(M, 4)`` of the constant-velocity obstacles: x, y, vx, vy (m, m/s)."""
         rows = [(*o.position, *o.velocity) for o in self.obstacles]
         return np.asarray(rows, dtype=float).reshape(len(rows), 4)
 
@@ -188,7 +194,7 @@ _SCHEMA: dict[str, dict[str, tuple[str, bool]]] = {
     "safety": {"min_separation": ("number", True)},
     "sim": {"dt": ("number", True), "t_max": ("number", True)},
 }
-_TOP_LEVEL = {"name", "description", "rover", "goal", "obstacles", "safety", "sim"}
+_TOP_LEVEL = {"name", "description", "rover", "goal", "obstacles", "safety", "sim", "tracks"}
 _REQUIRED_TABLES = ("rover", "goal", "safety", "sim")
 
 
@@ -261,7 +267,12 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<memory>") -> Scenari
     obstacles = tuple(
         Obstacle(**_table(o, "obstacles", source, f"obstacles[{i}]")) for i, o in enumerate(raw_obs)
     )
+    try:
+        tracks = parse_track_tables(data.get("tracks", []), source, rover.position, rover.radius)
+    except TrackError as exc:
+        raise ScenarioError(exc.source, exc.key, exc.reason) from None
     scenario = Scenario(
+        tracks=tracks,
         rover=rover,
         goal=goal,
         safety=safety,
@@ -376,6 +387,8 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
             }
             for o in s.obstacles
         ]
+    if s.tracks:  # inline samples: a saved scenario does not depend on the track file
+        doc["tracks"] = [track_to_table(t) for t in s.tracks]
     return doc
 
 

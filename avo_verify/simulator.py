@@ -3,7 +3,21 @@
 One call runs ``B`` episodes with ``M`` obstacles each as arrays (no Python loop over
 episodes). Every step: the sensor turns true obstacle states into estimates, the controller
 answers with held heading commands, the rover is advanced exactly (:mod:`avo_verify.model`),
-the obstacles move at constant velocity, and the metrics are updated from the true motion.
+the obstacles move (at constant velocity, or along their recorded track), and the metrics are
+updated from the true motion.
+
+Recorded tracks
+---------------
+An obstacle from a recorded track (:mod:`avo_verify.tracks`) moves linearly between its
+samples and exists only from its first sample to its last. Its true state is NaN while it is
+absent: sensors see nothing there (``visible`` False) and the separation metrics ignore it.
+Episodes of a batch share the recorded samples (``Batch.track_t``, ``track_xy``, one copy);
+each episode has its own transform of every track (rigid rotation about the first sample,
+offset, time offset and time scale: ``track_time_offset``, ``track_time_scale``,
+``track_affine``). Over a step, the separation from a track is minimised in closed form on
+every sub-interval between the step's ends, the track's sample times and its first and last
+sample (the relative motion is linear on each), so an obstacle that appears mid-step is
+counted from its first sample and one that leaves mid-step up to its last.
 
 Continuous-time separation
 --------------------------
@@ -106,12 +120,33 @@ class Batch:
     safety_distance: np.ndarray  # (B,)
     n_steps: np.ndarray  # (B,) int
     dt: float
+    # recorded tracks: the last N of the M obstacles (see the module docstring)
+    track_t: np.ndarray | None = None  # (N, K) sample times, track clock (s), shared
+    track_xy: np.ndarray | None = None  # (N, K, 2) recorded positions (m), shared
+    track_n: np.ndarray | None = None  # (N,) int samples per track (rows padded after)
+    track_time_offset: np.ndarray | None = None  # (B, N) track time at t = 0 (s)
+    track_time_scale: np.ndarray | None = None  # (B, N) track s per scenario s
+    track_affine: np.ndarray | None = None  # (B, N, 4) cos, sin, bx, by: R p + b (m)
+
+    _SHARED = ("track_t", "track_xy", "track_n")
 
     def __post_init__(self) -> None:
-        # the compiled kernels want contiguous float64 (and int64 steps)
+        b = self.rover0.shape[0]
+        empty = {
+            "track_t": (0, 1),
+            "track_xy": (0, 1, 2),
+            "track_n": (0,),
+            "track_time_offset": (b, 0),
+            "track_time_scale": (b, 0),
+            "track_affine": (b, 0, 4),
+        }
+        for name, shape in empty.items():
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, np.zeros(shape))
+        # the compiled kernels want contiguous float64 (and int64 counts)
         for name, value in self.__dict__.items():
             if isinstance(value, np.ndarray):
-                dtype = np.int64 if name == "n_steps" else np.float64
+                dtype = np.int64 if name in ("n_steps", "track_n") else np.float64
                 object.__setattr__(self, name, np.ascontiguousarray(value, dtype=dtype))
         object.__setattr__(self, "dt", float(self.dt))
 
@@ -122,8 +157,13 @@ class Batch:
 
     @property
     def n_obstacles(self) -> int:
-        """Number of obstacles M."""
+        """Number of obstacles M (constant-velocity ones first, then the N tracks)."""
         return self.obstacles0.shape[1]
+
+    @property
+    def n_tracks(self) -> int:
+        """Number N of obstacles that follow recorded tracks (the last N of the M)."""
+        return self.track_n.shape[0]
 
     @classmethod
     def from_scenarios(cls, scenarios: Sequence[Scenario]) -> Batch:
@@ -135,7 +175,10 @@ class Batch:
         if len(dts) != 1 or len(ms) != 1:
             raise ValueError("scenarios of one batch must share sim.dt and the obstacle count")
         m = ms.pop()
+        tracks = _track_fields(scenarios)
+        states0 = tracks.pop("_states0")
         return cls(
+            **tracks,
             rover0=np.array([[*s.rover.position, s.rover.heading] for s in scenarios]),
             speed=np.array([s.rover.speed for s in scenarios]),
             c=np.array([s.rover.c for s in scenarios]),
@@ -145,11 +188,17 @@ class Batch:
             rover_radius=np.array([s.rover.radius for s in scenarios]),
             goal=np.array([s.goal.position for s in scenarios], dtype=float),
             goal_radius=np.array([s.goal.radius for s in scenarios]),
-            obstacles0=np.stack([s.obstacle_states() for s in scenarios]).reshape(
-                len(scenarios), m, 4
+            obstacles0=np.concatenate(
+                (
+                    np.stack([s.obstacle_states() for s in scenarios]).reshape(
+                        len(scenarios), m - tracks["track_n"].shape[0], 4
+                    ),
+                    states0,
+                ),
+                axis=1,
             ),
             obstacle_radii=np.array(
-                [[o.radius for o in s.obstacles] for s in scenarios], dtype=float
+                [[o.radius for o in (*s.obstacles, *s.tracks)] for s in scenarios], dtype=float
             ).reshape(len(scenarios), m),
             safety_distance=np.array([s.safety.min_separation for s in scenarios]),
             n_steps=np.array([s.sim.n_steps for s in scenarios], dtype=np.int64),
@@ -164,8 +213,146 @@ class Batch:
             **{
                 k: (np.repeat(v, n, axis=0) if isinstance(v, np.ndarray) else v)
                 for k, v in one.__dict__.items()
-            }
+                if k not in cls._SHARED
+            },
+            **{k: getattr(one, k) for k in cls._SHARED},
         )
+
+
+def _track_fields(scenarios: Sequence[Scenario]) -> dict[str, np.ndarray]:
+    """Shared samples, per-episode transforms and ``t = 0`` states of the scenarios' tracks."""
+    first = scenarios[0].tracks
+    for s in scenarios[1:]:
+        if len(s.tracks) != len(first) or any(
+            a.t != b.t or a.xy != b.xy for a, b in zip(s.tracks, first, strict=True)
+        ):
+            raise ValueError("scenarios of one batch must share the recorded tracks' samples")
+    n, b = len(first), len(scenarios)
+    k = max((len(tr.t) for tr in first), default=1)
+    tt, txy = np.zeros((n, k)), np.zeros((n, k, 2))
+    for j, tr in enumerate(first):
+        tt[j, : len(tr.t)], tt[j, len(tr.t) :] = tr.t, tr.t[-1]
+        txy[j, : len(tr.t)], txy[j, len(tr.t) :] = tr.xy, tr.xy[-1]
+    out = {
+        "track_t": tt,
+        "track_xy": txy,
+        "track_n": np.array([len(tr.t) for tr in first], dtype=np.int64),
+        "track_time_offset": np.array([[tr.time_offset for tr in s.tracks] for s in scenarios]),
+        "track_time_scale": np.array([[tr.time_scale for tr in s.tracks] for s in scenarios]),
+        "track_affine": np.array([[tr.affine() for tr in s.tracks] for s in scenarios]),
+    }
+    for key, shape in (("track_time_offset", (b, n)), ("track_time_scale", (b, n))):
+        out[key] = out[key].reshape(shape)
+    out["track_affine"] = out["track_affine"].reshape(b, n, 4)
+    states = np.empty((b, n, 4))
+    _track_states_at(
+        tt,
+        txy,
+        out["track_n"],
+        out["track_time_offset"],
+        out["track_time_scale"],
+        out["track_affine"],
+        0.0,
+        np.zeros((b, n), dtype=np.int64),
+        states,
+    )
+    out["_states0"] = states
+    return out
+
+
+@kernel
+def _track_state(tt, txy, n, off, sc, aff, u, k):  # pragma: no cover - compiled
+    """``(x, y, vx, vy, k)`` of one transformed track at scenario time ``u`` (s).
+
+    ``k`` is a segment index at or before ``u`` to search from (the returned one is the last
+    sample at or before ``u``, at most ``n - 2``); NaN state when the track is absent."""
+    nan = math.nan
+    if u < (tt[0] - off) / sc or u > (tt[n - 1] - off) / sc:
+        return nan, nan, nan, nan, k
+    c, s, bx, by = aff[0], aff[1], aff[2], aff[3]
+    if n == 1:
+        px, py = txy[0, 0], txy[0, 1]
+        return c * px - s * py + bx, s * px + c * py + by, 0.0, 0.0, 0
+    while k + 2 < n and (tt[k + 1] - off) / sc <= u:
+        k += 1
+    h = tt[k + 1] - tt[k]
+    w = (off + sc * u - tt[k]) / h
+    dx, dy = txy[k + 1, 0] - txy[k, 0], txy[k + 1, 1] - txy[k, 1]
+    px, py = txy[k, 0] + w * dx, txy[k, 1] + w * dy
+    vx, vy = dx * sc / h, dy * sc / h
+    return c * px - s * py + bx, s * px + c * py + by, c * vx - s * vy, s * vx + c * vy, k
+
+
+@kernel
+def _track_states_at(tt, txy, tn, t0, scale, aff, u, cursor, out):  # pragma: no cover
+    """True states ``(B, N, 4)`` of every episode's tracks at scenario time ``u`` (s)."""
+    for b in range(out.shape[0]):
+        for j in range(out.shape[1]):
+            x, y, vx, vy, k = _track_state(
+                tt[j], txy[j], tn[j], t0[b, j], scale[b, j], aff[b, j], u, cursor[b, j]
+            )
+            out[b, j, 0], out[b, j, 1], out[b, j, 2], out[b, j, 3] = x, y, vx, vy
+            cursor[b, j] = k
+
+
+@kernel
+def _track_step(
+    prev,
+    state,
+    s_end,
+    active,
+    tt,
+    txy,
+    tn,
+    t0,
+    scale,
+    aff,
+    dt,
+    t,
+    mcv,
+    tracks,
+    cursor,
+    per_obs_min,
+    min_sep,
+    min_sep_time,
+    min_sep_obs,
+):  # pragma: no cover - compiled; tested through simulate()
+    """The tracks' part of one step (after :func:`_advance` moved the rover from ``prev`` to
+    ``state``): exact minimum separation on every sub-interval where the relative motion is
+    linear, within the track's presence and up to the goal entry; then the new true states."""
+    B, N = state.shape[0], tn.shape[0]
+    for b in range(B):
+        if not active[b]:
+            continue
+        rx0, ry0 = prev[b, 0], prev[b, 1]
+        rcx, rcy = (state[b, 0] - rx0) / dt, (state[b, 1] - ry0) / dt  # chord velocity
+        for j in range(N):
+            n, off, sc = tn[j], t0[b, j], scale[b, j]
+            lo = max(t, (tt[j, 0] - off) / sc)
+            hi = min(t + s_end[b] * dt, (tt[j, n - 1] - off) / sc)
+            k = cursor[b, j]
+            if lo <= hi:
+                a = lo
+                ax, ay, _, _, k = _track_state(tt[j], txy[j], n, off, sc, aff[b, j], a, k)
+                while True:
+                    e = hi
+                    if n > 1 and k + 2 < n:
+                        e = min(hi, (tt[j, k + 1] - off) / sc)
+                    ex_, ey_, _, _, _ = _track_state(tt[j], txy[j], n, off, sc, aff[b, j], e, k)
+                    d0x, d0y = ax - (rx0 + rcx * (a - t)), ay - (ry0 + rcy * (a - t))
+                    d1x, d1y = ex_ - (rx0 + rcx * (e - t)), ey_ - (ry0 + rcy * (e - t))
+                    f, dist = segment_closest_xy(d0x, d0y, d1x, d1y)
+                    i = mcv + j
+                    per_obs_min[b, i] = min(per_obs_min[b, i], dist)
+                    if dist < min_sep[b]:
+                        min_sep[b], min_sep_time[b], min_sep_obs[b] = dist, a + f * (e - a), i
+                    if e >= hi:
+                        break
+                    k += 1
+                    a, ax, ay = e, ex_, ey_
+            x, y, vx, vy, k = _track_state(tt[j], txy[j], n, off, sc, aff[b, j], t + dt, k)
+            tracks[b, j, 0], tracks[b, j, 1], tracks[b, j, 2], tracks[b, j, 3] = x, y, vx, vy
+            cursor[b, j] = k
 
 
 class Sensor(Protocol):
@@ -181,16 +368,20 @@ class Sensor(Protocol):
 
 
 class PerfectSensor:
-    """Exact obstacle states, zero covariance, everything visible."""
+    """Exact obstacle states, zero covariance, visible wherever the obstacle is present (a
+    recorded track is absent, NaN, outside its first and last sample)."""
 
     def reset(self, batch: Batch, seeds: np.ndarray | None) -> None:
         b, m = batch.size, batch.n_obstacles
         self._cov = _readonly(np.zeros((b, m, 4, 4)))
         self._visible = _readonly(np.ones((b, m), dtype=bool))
+        self._tracks = batch.n_tracks > 0
 
     def observe(
         self, t: float, rover: np.ndarray, obstacles: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self._tracks:
+            return obstacles, self._cov, _readonly(~np.isnan(obstacles[..., 0]))
         return obstacles, self._cov, self._visible
 
 
@@ -301,6 +492,7 @@ def _advance(
     steps,
     time_to_goal,
     arrive,
+    s_end_out,
 ):  # pragma: no cover - compiled; tested through simulate()
     """One step of every active episode: exact rover step, obstacle step, goal entry on the
     chord, continuous separation over the step, metric updates. Mutates its arguments."""
@@ -326,6 +518,7 @@ def _advance(
             cq = g0x * g0x + g0y * g0y - goal_radius[b] * goal_radius[b]
             root = (-bq - math.sqrt(max(bq * bq - 4.0 * a * cq, 0.0))) / (2.0 * a) if a > 0 else 0.0
             s_end = min(max(root, 0.0), 1.0)
+        s_end_out[b] = s_end
         for i in range(M):
             ox0, oy0 = obstacles[b, i, 0], obstacles[b, i, 1]
             ox1, oy1 = ox0 + obstacles[b, i, 2] * dt, oy0 + obstacles[b, i, 3] * dt
@@ -405,6 +598,12 @@ def simulate(
 
     state = batch.rover0.astype(float).copy()
     obstacles = batch.obstacles0.astype(float).copy()
+    n_tr = batch.n_tracks
+    mcv = M - n_tr
+    if n_tr:  # constant-velocity rows and track rows advance in separate kernels
+        cv, trk = obstacles[:, :mcv].copy(), obstacles[:, mcv:].copy()
+        cursor = np.zeros((B, n_tr), dtype=np.int64)
+        prev_xy = np.empty((B, 2))
     goal = batch.goal
     sum_radii = batch.rover_radius[:, None] + batch.obstacle_radii
     dist_goal0 = np.hypot(*(goal - state[:, :2]).T)
@@ -412,10 +611,11 @@ def simulate(
 
     # metrics
     d0 = np.hypot(*(obstacles[..., :2] - state[:, None, :2]).transpose(2, 0, 1))
-    per_obs_min = d0.copy() if M else np.full((B, 0), np.inf)
+    per_obs_min = np.where(np.isnan(d0), np.inf, d0) if M else np.full((B, 0), np.inf)
     min_sep = per_obs_min.min(axis=1) if M else np.full(B, np.inf)
     min_sep_time = np.zeros(B)
     min_sep_obs = (per_obs_min.argmin(axis=1) if M else np.full(B, -1)).astype(np.int64)
+    min_sep_obs[np.isinf(min_sep)] = -1  # no obstacle present (yet)
     reached = ~active
     time_to_goal = np.where(reached, 0.0, np.nan)
     path_length = np.zeros(B)
@@ -427,6 +627,7 @@ def simulate(
     counts = {k: np.zeros(B, dtype=np.int64) for k in ("solver_failed", "fallback", "slack_used")}
     prev_mode = np.zeros(B, dtype=np.int8)
     arrive = np.zeros(B, dtype=np.bool_)
+    s_end = np.ones(B)
 
     ro = dict(
         goal=_readonly(goal),
@@ -449,6 +650,8 @@ def simulate(
         if not active.any():
             break
         t = k * dt
+        if n_tr:
+            obstacles = np.concatenate((cv, trk), axis=1)
         est, cov, visible = sensor.observe(t, state, obstacles)
         obs = Observation(
             t=t,
@@ -485,9 +688,11 @@ def simulate(
             rec["obs"].append(obstacles.copy())
             rec["est"].append(np.where(active[:, None, None], est, np.nan))
             rec["act"].append(active.copy())
+        if n_tr:
+            prev_xy[:] = state[:, :2]
         _advance(
             state,
-            obstacles,
+            cv if n_tr else obstacles,
             np.ascontiguousarray(tau),
             mode,
             prev_mode,
@@ -512,11 +717,36 @@ def simulate(
             steps,
             time_to_goal,
             arrive,
+            s_end,
         )
+        if n_tr:
+            _track_step(
+                prev_xy,
+                state,
+                s_end,
+                active,
+                batch.track_t,
+                batch.track_xy,
+                batch.track_n,
+                batch.track_time_offset,
+                batch.track_time_scale,
+                batch.track_affine,
+                dt,
+                t,
+                mcv,
+                trk,
+                cursor,
+                per_obs_min,
+                min_sep,
+                min_sep_time,
+                min_sep_obs,
+            )
         reached |= arrive
         prev_mode = mode
         active = active & ~arrive & (k + 1 < batch.n_steps)
 
+    if n_tr:
+        obstacles = np.concatenate((cv, trk), axis=1)
     trajectory = None
     if record:
         run = np.stack(rec["act"], axis=1) if rec["act"] else np.zeros((B, 0), dtype=bool)
