@@ -98,6 +98,7 @@ from .storage import (
     write_episodes_csv,
     write_summary_json,
 )
+from .tracks import perturb_tracks
 
 __all__ = [
     "MAX_PERTURB_ATTEMPTS",
@@ -464,8 +465,14 @@ def perturb_scenario(
             ok = ok and o2.speed >= 0.0
             ok = ok and math.dist(o2.position, rover.position) >= o2.radius + rover.radius
             obstacles.append(o2)
-        if ok:
-            return replace(base, rover=rover, goal=goal).with_obstacles(tuple(obstacles))
+        # recorded tracks: rigid shift, rotation about the first sample, time scale
+        sig = (p.obstacle_position_sigma, p.obstacle_heading_sigma_deg, p.obstacle_speed_sigma)
+        q = n[5 + 4 * len(base.obstacles) :]
+        tracks = perturb_tracks(base.tracks, q, *sig, rover.position, rover.radius)
+        if ok and tracks is not None:
+            return replace(base, rover=rover, goal=goal, tracks=tracks).with_obstacles(
+                tuple(obstacles)
+            )
     raise SpecError(
         source,
         "[perturb]",

@@ -3,7 +3,8 @@
 ``DIR/metrics.json`` (DESIGN section 11): the per-episode metrics, the properties with their
 signed robustness (positive: satisfied with that margin), the scenario and the controller's
 parameters. ``DIR/trajectory.csv``: ``t,x,y,psi,tau,mode`` and ``obs{i}_x,obs{i}_y,obs{i}_dist``
-per obstacle ``i`` (true states; ``obs{i}_dist`` is the sampled centre distance).
+per obstacle ``i`` (true states; ``obs{i}_dist`` is the sampled centre distance; empty while a
+recorded track is absent).
 """
 
 from __future__ import annotations
@@ -115,6 +116,9 @@ def write_trajectory_csv(path: Path, traj: Trajectory, b: int = 0) -> None:
             row += ["" if not np.isfinite(tau) else repr(float(tau)), int(traj.mode[b, k])]
             for i in range(M):
                 ox, oy = traj.obstacles[b, k, i, :2]
+                if np.isnan(ox):  # a recorded track that is absent: empty cells
+                    row += ["", "", ""]
+                    continue
                 row += [repr(float(ox)), repr(float(oy)), repr(float(math.hypot(ox - x, oy - y)))]
             w.writerow(row)
 

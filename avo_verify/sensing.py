@@ -24,6 +24,11 @@ sensor gives it. :class:`NoisySensor` implements the simulator's ``Sensor`` prot
    receives the track means ``(x, y, vx, vy)``, their covariances, and ``visible`` = "the
    track has been initialised"; uninitialised rows are NaN.
 
+3. **Absent obstacles** (a recorded track before its first or after its last sample; its true
+   state is NaN): not measured (a NaN measurement; the noise draws are consumed all the same)
+   and its Kalman track is dropped (:meth:`~avo_verify.tracking.TrackBank.drop`), so it is
+   not ``visible``; an obstacle that appears starts a new track at its first detection.
+
 Random numbers and batch independence
 -------------------------------------
 Every episode has its own ``numpy.random.Generator`` (PCG64) seeded with
@@ -327,6 +332,7 @@ class NoisySensor:
             raise ValueError(f"seeds must have shape ({b},), got {episodes.shape}")
         self._k = 0
         self._dt = batch.dt
+        self._tracks = batch.n_tracks > 0
         if self.config.is_perfect:
             self._cov = np.zeros((b, m, 4, 4))
             self._visible = np.ones((b, m), dtype=bool)
@@ -341,7 +347,8 @@ class NoisySensor:
         self._buf = np.empty((b, self._block, m, DRAWS_PER_OBSTACLE))
         if m:
             d0 = batch.obstacles0[..., :2] - batch.rover0[:, None, :2]
-            r0 = np.hypot(d0[..., 0], d0[..., 1]).max(axis=1, keepdims=True)
+            d0 = np.hypot(d0[..., 0], d0[..., 1])  # NaN: a track absent at t = 0
+            r0 = np.where(np.isnan(d0), 0.0, d0).max(axis=1, keepdims=True)
             r_ref = np.minimum(r0, self.config.detection_range)
         else:
             r_ref = np.zeros((b, 1))
@@ -373,7 +380,10 @@ class NoisySensor:
                 f"(t = {self._k * self._dt!r}); call reset() and step in order"
             )
         self._k += 1
+        absent = np.isnan(obstacles[..., 0]) if self._tracks else None
         if self.config.is_perfect:
+            if absent is not None:
+                return obstacles, self._cov, ~absent
             return obstacles, self._cov, self._visible
         j = (self._k - 1) % self._block
         assert self._bank is not None, "reset() first"
@@ -381,4 +391,6 @@ class NoisySensor:
             for b, g in enumerate(self._gens):
                 g.standard_normal(out=self._buf[b])
         z = measure(rover[:, :2], obstacles, self._buf[:, j], self.config)
+        if absent is not None and absent.any():
+            self._bank.drop(absent)
         return self._bank.step(z)

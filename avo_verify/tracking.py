@@ -442,6 +442,16 @@ class TrackBank:
         self._P = np.zeros((*self._shape, 4, 4))
         self._init = np.zeros(self._shape, dtype=bool)
 
+    def drop(self, mask: ArrayLike) -> None:
+        """Forget the tracks where ``mask`` is True (they become uninitialised): an obstacle
+        that has left; if its slot is detected again, a new track starts there."""
+        m = np.asarray(mask, dtype=bool)
+        if m.shape != self._shape:
+            raise ValueError(f"mask must have shape {self._shape}, got {m.shape}")
+        self._init = self._init & ~m
+        self._x = np.where(m[..., None], 0.0, self._x)
+        self._P = np.where(m[..., None, None], 0.0, self._P)
+
     def step(self, z: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Advance every track by one time step with this step's detections.
 

@@ -49,6 +49,7 @@ __all__ = [
     "TrackError",
     "parse_track_tables",
     "perturb_track",
+    "perturb_tracks",
     "read_track_file",
     "track_to_table",
 ]
@@ -151,7 +152,9 @@ class Track:
         return float(np.hypot(*np.diff(p, axis=0).T).sum() / (self.t[-1] - self.t[0]))
 
 
-def perturb_track(track: Track, shift: tuple[float, float], rotation_deg: float, speed_delta: float):
+def perturb_track(
+    track: Track, shift: tuple[float, float], rotation_deg: float, speed_delta: float
+):
     """A rigidly shifted, rotated and time-scaled copy (a campaign perturbation).
 
     Parameters
@@ -179,6 +182,42 @@ def perturb_track(track: Track, shift: tuple[float, float], rotation_deg: float,
         rotation_deg=track.rotation_deg + rotation_deg,
         time_scale=track.time_scale * factor,
     )
+
+
+def perturb_tracks(
+    tracks: Sequence[Track],
+    draws: np.ndarray,
+    position_sigma: float,
+    heading_sigma_deg: float,
+    speed_sigma: float,
+    rover_xy: tuple[float, float],
+    rover_radius: float,
+) -> tuple[Track, ...] | None:
+    """A campaign's perturbation of the recorded tracks (four standard normals per track).
+
+    The constant-velocity sigmas act on a track as a whole: ``position_sigma`` (m) shifts it
+    rigidly (``offset``), ``heading_sigma_deg`` rotates it rigidly about its first sample, and
+    ``speed_sigma`` (m/s) scales its time so that its mean speed changes by that much
+    (:func:`perturb_track`). None when a draw is rejected (a non-positive time scale, or an
+    overlap with the rover at ``t = 0``), for the caller's rejection sampling.
+    """
+    out = []
+    for j, tr in enumerate(tracks):
+        q = draws[4 * j : 4 * j + 4]
+        t2 = perturb_track(
+            tr,
+            (position_sigma * q[0], position_sigma * q[1]),
+            heading_sigma_deg * q[2],
+            speed_sigma * q[3],
+        )
+        if t2 is None:
+            return None
+        try:
+            check_start_overlap(t2, rover_xy, rover_radius)
+        except TrackError:
+            return None
+        out.append(t2)
+    return tuple(out)
 
 
 # --------------------------------------------------------------------------- files
@@ -294,7 +333,9 @@ def read_track_file(
     """
     source = str(path)
     if fmt not in FORMATS:
-        raise TrackError(source, "format", f"unknown format {fmt!r} (allowed: {', '.join(FORMATS)})")
+        raise TrackError(
+            source, "format", f"unknown format {fmt!r} (allowed: {', '.join(FORMATS)})"
+        )
     try:
         text = Path(path).read_bytes().decode("utf-8")
     except OSError as exc:
@@ -313,7 +354,9 @@ def read_track_file(
         line, t, i = row[0], row[1], row[2]
         if (t, i) in seen:
             raise TrackError(
-                source, f"line {line}", f"duplicate (t, id) = ({t!r}, {i}) (first on line {seen[t, i]})"
+                source,
+                f"line {line}",
+                f"duplicate (t, id) = ({t!r}, {i}) (first on line {seen[t, i]})",
             )
         seen[t, i] = line
         prev = by_id.setdefault(i, [])
@@ -321,7 +364,8 @@ def read_track_file(
             raise TrackError(
                 source,
                 f"line {line}",
-                f"time {t!r} s of id {i} does not increase (line {prev[-1][0]} has {prev[-1][1]!r})",
+                f"time {t!r} s of id {i} does not increase "
+                f"(line {prev[-1][0]} has {prev[-1][1]!r})",
             )
         if prev and row[5] != prev[0][5]:
             raise TrackError(
@@ -410,11 +454,13 @@ def _from_file(raw: Mapping[str, Any], source: str, key: str) -> tuple[Track, ..
         raise TrackError(source, f"{key}.file", f"expected a file name, got {f!r}")
     fmt = raw.get("format", "csv")
     if fmt not in FORMATS:
-        raise TrackError(source, f"{key}.format", f"expected one of {', '.join(FORMATS)}, got {fmt!r}")
+        raise TrackError(
+            source, f"{key}.format", f"expected one of {', '.join(FORMATS)}, got {fmt!r}"
+        )
     frame_dt = None
     if "frame_dt" in raw:
         if fmt != "eth-ucy":
-            raise TrackError(source, f"{key}.frame_dt", "only for format = \"eth-ucy\"")
+            raise TrackError(source, f"{key}.frame_dt", 'only for format = "eth-ucy"')
         frame_dt = _number(raw["frame_dt"], source, f"{key}.frame_dt")
         if frame_dt <= 0.0:
             raise TrackError(source, f"{key}.frame_dt", f"must be > 0 s, got {frame_dt!r}")
@@ -423,7 +469,8 @@ def _from_file(raw: Mapping[str, Any], source: str, key: str) -> tuple[Track, ..
     radius = _number(raw["radius"], source, f"{key}.radius") if "radius" in raw else None
     ids = raw.get("ids")
     if ids is not None and (
-        not isinstance(ids, list) or not all(isinstance(i, int) and not isinstance(i, bool) for i in ids)
+        not isinstance(ids, list)
+        or not all(isinstance(i, int) and not isinstance(i, bool) for i in ids)
     ):
         raise TrackError(source, f"{key}.ids", f"expected an array of integers, got {ids!r}")
     path = Path(f) if Path(f).is_absolute() else _base_dir(source) / f
@@ -462,7 +509,9 @@ def parse_track_tables(
         allowed = _INLINE_KEYS if inline else _FILE_KEYS
         for k in table:
             if k not in allowed:
-                raise TrackError(source, f"{key}.{k}", f"unknown key (allowed: {', '.join(allowed)})")
+                raise TrackError(
+                    source, f"{key}.{k}", f"unknown key (allowed: {', '.join(allowed)})"
+                )
         tracks = (_inline(table, source, key),) if inline else _from_file(table, source, key)
         common: dict[str, Any] = {}
         if "offset" in table:
@@ -471,7 +520,9 @@ def parse_track_tables(
             if k in table:
                 common[k] = _number(table[k], source, f"{key}.{k}")
         if common.get("time_scale", 1.0) <= 0.0:
-            raise TrackError(source, f"{key}.time_scale", f"must be > 0, got {common['time_scale']!r}")
+            raise TrackError(
+                source, f"{key}.time_scale", f"must be > 0, got {common['time_scale']!r}"
+            )
         for tr in tracks:
             tr = replace(tr, **common)
             if tr.radius < 0.0:

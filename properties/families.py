@@ -26,6 +26,9 @@ Families (``avo-verify families`` prints the ranges)
 ``swarm``        eight crossing obstacles, each with its own crossing point, angle and timing.
 ``goal-behind``  the goal behind the rover (bearing 150-210 deg, 180 exactly on the box) and
                  one obstacle crossing the way back.
+``recorded-track`` one recorded (piecewise-linear) obstacle track that crosses the path and
+                 turns back across it: the offsets (m) and the time offset (s) of the track
+                 (:data:`TURNING_TRACK`; ``time_offset < 0`` makes it appear mid-run).
 ``receding``     the negative control: four obstacles that start outside ``C_s`` and move
                  radially away at least as fast as the rover; no controller can violate ``C_s``
                  (proof in :func:`_receding`), so a search that reports a counterexample there
@@ -51,6 +54,7 @@ from avo_verify.scenario import (
     parse_scenario,
     scenario_to_dict,
 )
+from avo_verify.tracks import Track
 
 __all__ = [
     "FAMILIES",
@@ -132,8 +136,12 @@ class Env:
     t_max: float = 3600.0
 
 
-Built = tuple[float, tuple[float, float], list[Obstacle]]
-"""A builder's result: rover heading (deg), goal position (m), obstacles."""
+Built = (
+    tuple[float, tuple[float, float], list[Obstacle]]
+    | tuple[float, tuple[float, float], list[Obstacle], tuple[Track, ...]]
+)
+"""A builder's result: rover heading (deg), goal position (m), obstacles (and, optionally,
+recorded tracks)."""
 
 Builder = Callable[["Family", Mapping[str, float]], Built]
 """``builder(family, values) -> (rover heading (deg), goal (m), obstacles)``."""
@@ -263,7 +271,7 @@ class Family:
             so the file says exactly which point of the box it came from).
         """
         vals = self.values(x)
-        heading_deg, goal, obstacles = self.builder(self, vals)
+        heading_deg, goal, obstacles, *tracks = self.builder(self, vals)
         e = self.env
         sc = Scenario(
             rover=Rover(
@@ -278,6 +286,7 @@ class Family:
             safety=Safety(min_separation=e.safety),
             sim=SimSettings(dt=e.dt, t_max=e.t_max),
             obstacles=tuple(obstacles),
+            tracks=tuple(tracks[0]) if tracks else (),
             name=self.name,
             description=f"family {self.name}: " + ", ".join(f"{k}={v!r}" for k, v in vals.items()),
             source=f"family:{self.name}",
@@ -479,6 +488,45 @@ def _receding(fam: Family, v: Mapping[str, float]) -> Built:
     return 0.0, _goal(fam), obs
 
 
+def _turning_track() -> Track:
+    """The recorded track of ``recorded-track``: samples every 40 s of an obstacle at the
+    paper's obstacle speed (0.0278 m/s) that moves +y along ``x = 25`` m from ``y = -20`` m for
+    920 s, turns left through 180 deg on a 4 m circle, and comes back along ``x = 17`` m."""
+    v, step = OBSTACLE_SPEED, 40.0
+    leg, r = 920.0, 4.0
+    turn = math.pi * r / v  # s
+    t_end = 2.0 * leg + turn
+    ts = np.arange(0.0, t_end + step / 2, step)
+    xy = []
+    for t in ts:
+        if t <= leg:
+            xy.append((25.0, -20.0 + v * t))
+        elif t <= leg + turn:
+            a = v * (t - leg) / r  # rad turned
+            y0 = -20.0 + v * leg
+            xy.append((21.0 + r * math.cos(a), y0 + r * math.sin(a)))
+        else:
+            xy.append((17.0, -20.0 + v * leg - v * (t - leg - turn)))
+    return Track(id=1, t=tuple(float(t) for t in ts), xy=tuple(xy), radius=1.0, source="family")
+
+
+TURNING_TRACK = _turning_track()
+"""The recorded track of the ``recorded-track`` family (synthetic, generated here)."""
+
+
+def _recorded_track(fam: Family, v: Mapping[str, float]) -> Built:
+    """:data:`TURNING_TRACK` shifted by ``(offset_x, offset_y)`` (m) and started at its time
+    ``time_offset`` (s). Where it is present at ``t = 0`` (``0 <= time_offset <= 600`` s) it
+    is on its first leg, at ``x >= 25 - 10 = 15`` m from the rover's start."""
+    tr = replace(
+        TURNING_TRACK,
+        offset=(v["offset_x"], v["offset_y"]),
+        time_offset=v["time_offset"],
+        radius=fam.env.obstacle_radius,
+    )
+    return 0.0, _goal(fam), [], (tr,)
+
+
 # --------------------------------------------------------------------------------------
 # The registry
 # --------------------------------------------------------------------------------------
@@ -612,6 +660,19 @@ register_family(
         ),
         1,
         _goal_behind,
+    )
+)
+register_family(
+    Family(
+        "recorded-track",
+        "one recorded track that crosses the path and turns back across it",
+        (
+            Param("offset_x", -10.0, 10.0, "m", "shift of the whole track (x)"),
+            Param("offset_y", -10.0, 10.0, "m", "shift of the whole track (y)"),
+            Param("time_offset", -600.0, 600.0, "s", "track time at t = 0 (< 0: appears later)"),
+        ),
+        1,
+        _recorded_track,
     )
 )
 _RECEDING_M = 4

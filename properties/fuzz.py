@@ -358,7 +358,7 @@ def shrink_case(case: Case, evaluator: Evaluator, max_sims: int = 300) -> tuple[
     sh = _Shrinker(evaluator, max_sims)
     original = case
     # 1. fewest obstacles
-    while case.scenario.n_obstacles and not sh.exhausted:
+    while case.scenario.obstacles and not sh.exhausted:  # recorded tracks are kept
         obs = case.scenario.obstacles
         cands = [
             case.with_scenario(case.scenario.with_obstacles(obs[:i] + obs[i + 1 :]))

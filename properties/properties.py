@@ -436,6 +436,7 @@ def trajectory_signals(result: SimResult) -> tuple[dict[str, np.ndarray], np.nda
     B, T = rover.shape[:2]
     if batch.n_obstacles:
         d = np.hypot(obs[..., 0] - rover[..., None, 0], obs[..., 1] - rover[..., None, 1])
+        d = np.where(np.isnan(d), np.inf, d)  # a recorded track absent at that sample
         sep = d.min(axis=-1)
         radii = batch.rover_radius[:, None, None] + batch.obstacle_radii[:, None, :]
         clearance = (d - radii).min(axis=-1)

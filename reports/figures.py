@@ -1,9 +1,12 @@
 """The paper's Figs. 4-6 for one episode, drawn with matplotlib (Agg, no display needed).
 
 - Fig. 4, :func:`plot_paths`: the rover's and the obstacles' paths to scale, the start, the
-  waypoint, each body drawn at the time of the minimum separation.
+  waypoint, each body drawn at the time of the minimum separation. A recorded track is drawn
+  whole (thin: its recorded path; dashed: the part the episode saw), marked where it appears
+  (o) and leaves (x).
 - Fig. 5, :func:`plot_distances`: centre distance to each obstacle over time, with the safety
-  distance ``C_s`` and the collision distances drawn.
+  distance ``C_s`` and the collision distances drawn; a recorded track's curve exists only
+  while it is present (its presence interval is in the legend).
 - Fig. 6, :func:`plot_heading`: the heading ``psi`` and the command ``tau`` over time (deg),
   with the avoidance-mode intervals shaded.
 """
@@ -38,18 +41,23 @@ def plot_paths(result: SimResult, scenario: Scenario, ax: plt.Axes, b: int = 0) 
     t_min = result.metrics["min_separation_time"][b]
     j = int(np.clip(np.searchsorted(tr.t[k], t_min), 0, k.size - 1))
     kk = k[j]
+    radii = result.batch.obstacle_radii[b]
+    n_cv = len(scenario.obstacles)
     for i in range(tr.obstacles.shape[2]):
         (line,) = ax.plot(
-            tr.obstacles[b, k, i, 0], tr.obstacles[b, k, i, 1], "--", label=f"obstacle {i}"
+            tr.obstacles[b, k, i, 0], tr.obstacles[b, k, i, 1], "--", label=_label(scenario, i)
         )
         ax.plot(*tr.obstacles[b, k[0], i, :2], "o", color=line.get_color(), ms=4)
+        if i >= n_cv:
+            track = scenario.tracks[i - n_cv]
+            p = track.scenario_xy()
+            ax.plot(p[:, 0], p[:, 1], "-", color=line.get_color(), lw=0.6, alpha=0.6)
+            ax.plot(*p[0], "o", color=line.get_color(), ms=5, mfc="none")
+            ax.plot(*p[-1], "x", color=line.get_color(), ms=6)
+        if np.isnan(tr.obstacles[b, kk, i, 0]):
+            continue  # absent at the time of the minimum
         ax.add_patch(
-            Circle(
-                tr.obstacles[b, kk, i, :2],
-                scenario.obstacles[i].radius,
-                color=line.get_color(),
-                alpha=0.5,
-            )
+            Circle(tr.obstacles[b, kk, i, :2], radii[i], color=line.get_color(), alpha=0.5)
         )
         ax.add_patch(
             Circle(
@@ -73,15 +81,24 @@ def plot_paths(result: SimResult, scenario: Scenario, ax: plt.Axes, b: int = 0) 
     ax.grid(alpha=0.3)
 
 
+def _label(scenario: Scenario, i: int) -> str:
+    n_cv = len(scenario.obstacles)
+    if i < n_cv:
+        return f"obstacle {i}"
+    tr = scenario.tracks[i - n_cv]
+    tau = tr.scenario_times()
+    return f"obstacle {i} (track {tr.id}, present {tau[0]:.4g}-{tau[-1]:.4g} s)"
+
+
 def plot_distances(result: SimResult, scenario: Scenario, ax: plt.Axes, b: int = 0) -> None:
     """Fig. 5: centre distance to each obstacle (m) over time (s)."""
     tr = result.trajectory
     k = _rows(result, b)
     for i in range(tr.obstacles.shape[2]):
         d = np.hypot(*(tr.obstacles[b, k, i, :2] - tr.rover[b, k, :2]).T)
-        ax.plot(tr.t[k], d, label=f"obstacle {i}")
+        ax.plot(tr.t[k], d, label=_label(scenario, i))
     ax.axhline(scenario.safety.min_separation, color="r", ls="--", label="safety distance $C_s$")
-    radii = {scenario.rover.radius + o.radius for o in scenario.obstacles}
+    radii = {scenario.rover.radius + r for r in result.batch.obstacle_radii[b]}
     for r in sorted(radii):
         ax.axhline(r, color="k", ls=":", lw=0.8)
     ax.plot(

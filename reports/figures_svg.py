@@ -112,15 +112,40 @@ def scenario_figure(scenario: Scenario) -> Figure:
                 )
             )
             ax.annotate(str(i), o.position, textcoords="offset points", xytext=(4, 4), fontsize=8)
+        _draw_tracks(ax, scenario, len(scenario.obstacles))
         ax.set_aspect("equal", adjustable="datalim")
         ax.autoscale_view()
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
-        ax.set_title("Scenario to scale (arrows: 10 min of obstacle motion; dotted: C_s)")
+        ax.set_title(
+            "Scenario to scale (arrows: 10 min of obstacle motion; dotted: C_s"
+            + ("; tracks: recorded path, o appears, x leaves" if scenario.tracks else "")
+            + ")"
+        )
         ax.legend(fontsize=8, loc="best")
         ax.grid(alpha=0.3)
 
     return Figure("scenario", "Scenario", draw, size=(7, 5))
+
+
+def _draw_tracks(ax: plt.Axes, scenario: Scenario, first: int) -> None:
+    """Recorded paths (solid), where each appears (o) and leaves (x), with the times (s)."""
+    for j, tr in enumerate(scenario.tracks):
+        color = f"C{(first + j) % 10}"
+        p, tau = tr.scenario_xy(), tr.scenario_times()
+        ax.plot(p[:, 0], p[:, 1], "-", color=color, lw=1.2, label=f"{first + j}: track {tr.id}")
+        ax.plot(*p[0], "o", color=color, ms=5)
+        ax.plot(*p[-1], "x", color=color, ms=6)
+        ax.annotate(
+            f"{first + j}: {tau[0]:.4g}-{tau[-1]:.4g} s",
+            p[0],
+            textcoords="offset points",
+            xytext=(4, 4),
+            fontsize=7,
+        )
+        now = tr.position_at(0.0)
+        if now is not None:
+            ax.add_patch(Circle(now, tr.radius, color=color, alpha=0.6))
 
 
 def ecdf_figure(min_sep: Mapping[str, np.ndarray], safety: float) -> Figure:
