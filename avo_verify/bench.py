@@ -35,7 +35,7 @@ from .adaptive_vo import AdaptiveVO
 from .scenario import Obstacle, Scenario, resolve_scenario
 from .simulator import Batch, simulate
 
-__all__ = ["ring_scenario", "run_bench", "time_avo_batched", "time_orca_pyrvo"]
+__all__ = ["ring_scenario", "run_bench", "time_avo_batched", "time_orca_pyrvo", "tracks_scenario"]
 
 
 def _best(fn: Callable[[], float], repeats: int) -> float:
@@ -56,6 +56,26 @@ def ring_scenario(m: int, base: Scenario | None = None, seed: int = 0) -> Scenar
         heading = math.degrees(a + math.pi) + rng.uniform(-20.0, 20.0)
         obs.append(Obstacle(position=(x, y), heading_deg=heading, speed=0.0278, radius=1.0))
     return base.with_obstacles(tuple(obs))
+
+
+def tracks_scenario(base: Scenario, sample_dt: float = 0.4) -> Scenario:
+    """``base`` with its constant-velocity obstacles written as recorded tracks sampled every
+    ``sample_dt`` s over the whole horizon (same motion, so the cost ratio is the tracks')."""
+    from .tracks import Track
+
+    ts = np.arange(0.0, base.sim.t_max + base.sim.dt + sample_dt, sample_dt)
+    tracks = tuple(
+        Track(
+            id=i,
+            t=tuple(float(t) for t in ts),
+            xy=tuple(
+                (o.position[0] + o.velocity[0] * t, o.position[1] + o.velocity[1] * t) for t in ts
+            ),
+            radius=o.radius,
+        )
+        for i, o in enumerate(base.obstacles)
+    )
+    return replace(base, obstacles=(), tracks=tracks)
 
 
 def time_avo_batched(scenario: Scenario, n_episodes: int, n_steps: int, repeats: int = 3) -> float:
@@ -152,6 +172,10 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
     sizes = [64, 256, 1024, 4096] if quick else [64, 256, 1024, 4096, 16384]
     by_b = {b: time_avo_batched(paper, b, steps, repeats) for b in sizes}
     avo = by_b[4096]
+    # recorded tracks (issue 15): the paper's 3 obstacles as tracks sampled every 0.4 s
+    trk = time_avo_batched(tracks_scenario(paper), 4096, steps, repeats)
+    out["tracks_us_per_episode_step"] = trk
+    out["tracks_vs_constant_velocity_ratio"] = trk / avo
     orca, orca_step = time_orca_pyrvo(paper, 20 * steps, repeats)
     out["avo_batched_us_per_episode_step"] = avo
     out["orca_pyrvo_us_per_step"] = orca
@@ -171,9 +195,14 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
     t.add_column("measurement")
     t.add_column("us", justify="right")
     t.add_row("AVO batched, per episode-step (B=4096, M=3)", f"{avo:.3f}")
+    t.add_row("AVO batched, 3 recorded tracks sampled every 0.4 s (B=4096)", f"{trk:.3f}")
     t.add_row("ORCA pyrvo, per step incl. adapter (4 bodies)", f"{orca:.3f}")
     t.add_row("ORCA pyrvo, do_step alone", f"{orca_step:.3f}")
     console.print(t)
+    console.print(
+        f"recorded tracks cost [bold]{trk / avo:.2f}x[/bold] the constant-velocity step "
+        "(same motion, same run; target <= 1.5x)"
+    )
     console.print(
         f"AVO per rover-step is [bold]{orca / avo:.1f}x[/bold] cheaper than ORCA with its adapter "
         f"and {orca_step / avo:.1f}x cheaper than do_step alone (target >= 10x)."

@@ -57,7 +57,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from ._jit import kernel
+from ._jit import inlined_kernel, kernel
 from .controller import Controller, ControllerError, ControlOutput, Observation
 from .geometry import segment_closest_xy
 from .model import rover_step_xy
@@ -248,6 +248,7 @@ def _track_fields(scenarios: Sequence[Scenario]) -> dict[str, np.ndarray]:
     _track_states_at(
         tt,
         txy,
+        _track_velocities(tt, txy),
         out["track_n"],
         out["track_time_offset"],
         out["track_time_scale"],
@@ -260,37 +261,46 @@ def _track_fields(scenarios: Sequence[Scenario]) -> dict[str, np.ndarray]:
     return out
 
 
-@kernel
-def _track_state(tt, txy, n, off, sc, aff, u, k):  # pragma: no cover - compiled
-    """``(x, y, vx, vy, k)`` of one transformed track at scenario time ``u`` (s).
+def _track_velocities(tt: np.ndarray, txy: np.ndarray) -> np.ndarray:
+    """Recorded velocity of every segment ``(N, K, 2)`` (m/s, track clock; 0 after the last)."""
+    v = np.zeros_like(txy)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = np.diff(txy, axis=1) / np.diff(tt, axis=1)[..., None]
+    v[:, :-1] = np.where(np.isfinite(d), d, 0.0)  # padding repeats the last sample: 0 / 0
+    return np.ascontiguousarray(v)
 
-    ``k`` is a segment index at or before ``u`` to search from (the returned one is the last
-    sample at or before ``u``, at most ``n - 2``); NaN state when the track is absent."""
-    nan = math.nan
-    if u < (tt[0] - off) / sc or u > (tt[n - 1] - off) / sc:
-        return nan, nan, nan, nan, k
-    c, s, bx, by = aff[0], aff[1], aff[2], aff[3]
-    if n == 1:
-        px, py = txy[0, 0], txy[0, 1]
-        return c * px - s * py + bx, s * px + c * py + by, 0.0, 0.0, 0
-    while k + 2 < n and (tt[k + 1] - off) / sc <= u:
+
+@inlined_kernel
+def _track_xy(tt, txy, tv, j, n, T, k):  # pragma: no cover - compiled
+    """Recorded position of track ``j`` at track time ``T`` (s), clamped to its samples, and
+    the segment ``k`` (searched forward from ``k``) it is on. No division: the segment
+    velocities are precomputed (:func:`_track_velocities`)."""
+    while k + 2 < n and tt[j, k + 1] <= T:
         k += 1
-    h = tt[k + 1] - tt[k]
-    w = (off + sc * u - tt[k]) / h
-    dx, dy = txy[k + 1, 0] - txy[k, 0], txy[k + 1, 1] - txy[k, 1]
-    px, py = txy[k, 0] + w * dx, txy[k, 1] + w * dy
-    vx, vy = dx * sc / h, dy * sc / h
+    dT = min(max(T, tt[j, 0]), tt[j, n - 1]) - tt[j, k]
+    return txy[j, k, 0] + dT * tv[j, k, 0], txy[j, k, 1] + dT * tv[j, k, 1], k
+
+
+@inlined_kernel
+def _track_state(tt, txy, tv, tn, t0, scale, aff, b, j, u, k):  # pragma: no cover - compiled
+    """``(x, y, vx, vy, k)`` of episode ``b``'s track ``j`` at scenario time ``u`` (s): NaN
+    while absent (track time before the first sample or after the last)."""
+    n, sc = tn[j], scale[b, j]
+    T = t0[b, j] + sc * u
+    if T < tt[j, 0] or T > tt[j, n - 1]:
+        return math.nan, math.nan, math.nan, math.nan, k
+    px, py, k = _track_xy(tt, txy, tv, j, n, T, k)
+    c, s, bx, by = aff[b, j, 0], aff[b, j, 1], aff[b, j, 2], aff[b, j, 3]
+    vx, vy = tv[j, k, 0] * sc, tv[j, k, 1] * sc
     return c * px - s * py + bx, s * px + c * py + by, c * vx - s * vy, s * vx + c * vy, k
 
 
 @kernel
-def _track_states_at(tt, txy, tn, t0, scale, aff, u, cursor, out):  # pragma: no cover
+def _track_states_at(tt, txy, tv, tn, t0, scale, aff, u, cursor, out):  # pragma: no cover
     """True states ``(B, N, 4)`` of every episode's tracks at scenario time ``u`` (s)."""
     for b in range(out.shape[0]):
         for j in range(out.shape[1]):
-            x, y, vx, vy, k = _track_state(
-                tt[j], txy[j], tn[j], t0[b, j], scale[b, j], aff[b, j], u, cursor[b, j]
-            )
+            x, y, vx, vy, k = _track_state(tt, txy, tv, tn, t0, scale, aff, b, j, u, cursor[b, j])
             out[b, j, 0], out[b, j, 1], out[b, j, 2], out[b, j, 3] = x, y, vx, vy
             cursor[b, j] = k
 
@@ -303,6 +313,7 @@ def _track_step(
     active,
     tt,
     txy,
+    tv,
     tn,
     t0,
     scale,
@@ -328,17 +339,23 @@ def _track_step(
         rcx, rcy = (state[b, 0] - rx0) / dt, (state[b, 1] - ry0) / dt  # chord velocity
         for j in range(N):
             n, off, sc = tn[j], t0[b, j], scale[b, j]
-            lo = max(t, (tt[j, 0] - off) / sc)
-            hi = min(t + s_end[b] * dt, (tt[j, n - 1] - off) / sc)
+            inv = 1.0 / sc
+            c, s, bx, by = aff[b, j, 0], aff[b, j, 1], aff[b, j, 2], aff[b, j, 3]
+            lo = max(t, (tt[j, 0] - off) * inv)  # scenario times (s)
+            hi = min(t + s_end[b] * dt, (tt[j, n - 1] - off) * inv)
             k = cursor[b, j]
             if lo <= hi:
                 a = lo
-                ax, ay, _, _, k = _track_state(tt[j], txy[j], n, off, sc, aff[b, j], a, k)
+                px, py, k = _track_xy(tt, txy, tv, j, n, off + sc * a, k)
+                ax, ay = c * px - s * py + bx, s * px + c * py + by
                 while True:
                     e = hi
-                    if n > 1 and k + 2 < n:
-                        e = min(hi, (tt[j, k + 1] - off) / sc)
-                    ex_, ey_, _, _, _ = _track_state(tt[j], txy[j], n, off, sc, aff[b, j], e, k)
+                    if k + 1 < n:
+                        e = min(hi, (tt[j, k + 1] - off) * inv)
+                    # on segment k up to e (clamped to it: no search past its end)
+                    dT = min(max(off + sc * e, tt[j, k]), tt[j, min(k + 1, n - 1)]) - tt[j, k]
+                    px, py = txy[j, k, 0] + dT * tv[j, k, 0], txy[j, k, 1] + dT * tv[j, k, 1]
+                    ex_, ey_ = c * px - s * py + bx, s * px + c * py + by
                     d0x, d0y = ax - (rx0 + rcx * (a - t)), ay - (ry0 + rcy * (a - t))
                     d1x, d1y = ex_ - (rx0 + rcx * (e - t)), ey_ - (ry0 + rcy * (e - t))
                     f, dist = segment_closest_xy(d0x, d0y, d1x, d1y)
@@ -346,11 +363,11 @@ def _track_step(
                     per_obs_min[b, i] = min(per_obs_min[b, i], dist)
                     if dist < min_sep[b]:
                         min_sep[b], min_sep_time[b], min_sep_obs[b] = dist, a + f * (e - a), i
-                    if e >= hi:
+                    if e >= hi or k + 2 >= n:
                         break
                     k += 1
                     a, ax, ay = e, ex_, ey_
-            x, y, vx, vy, k = _track_state(tt[j], txy[j], n, off, sc, aff[b, j], t + dt, k)
+            x, y, vx, vy, k = _track_state(tt, txy, tv, tn, t0, scale, aff, b, j, t + dt, k)
             tracks[b, j, 0], tracks[b, j, 1], tracks[b, j, 2], tracks[b, j, 3] = x, y, vx, vy
             cursor[b, j] = k
 
@@ -603,6 +620,7 @@ def simulate(
     if n_tr:  # constant-velocity rows and track rows advance in separate kernels
         cv, trk = obstacles[:, :mcv].copy(), obstacles[:, mcv:].copy()
         cursor = np.zeros((B, n_tr), dtype=np.int64)
+        track_v = _track_velocities(batch.track_t, batch.track_xy)
         prev_xy = np.empty((B, 2))
     goal = batch.goal
     sum_radii = batch.rover_radius[:, None] + batch.obstacle_radii
@@ -727,6 +745,7 @@ def simulate(
                 active,
                 batch.track_t,
                 batch.track_xy,
+                track_v,
                 batch.track_n,
                 batch.track_time_offset,
                 batch.track_time_scale,
