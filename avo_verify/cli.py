@@ -138,6 +138,18 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_import(args: argparse.Namespace) -> int:
+    from .track_import import import_tracks
+
+    opts = ("frame_dt", "rover_from", "start", "goal", "speed", "heading_deg", "radius")
+    more = ("rover_radius", "c", "safety", "goal_radius", "dt", "t_max")
+    sc = import_tracks(
+        args.file, args.format, args.out, **{k: getattr(args, k) for k in opts + more}
+    )
+    print(f"wrote {args.out}: {len(sc.tracks)} recorded obstacles, t_max {sc.sim.t_max:g} s")
+    return EXIT_OK
+
+
 def _cmd_gate(args: argparse.Namespace) -> int:
     from properties.gate import GateError, run_gate
 
@@ -257,6 +269,30 @@ def _parser() -> argparse.ArgumentParser:
         "--work", metavar="DIR", help="keep the campaign stores and fuzz output here (new dir)"
     )
     gt.set_defaults(func=_cmd_gate)
+
+    im = sub.add_parser(
+        "import", help="write a scenario around a recorded track file (CSV or ETH/UCY)"
+    )
+    im.add_argument("file", help="track file")
+    im.add_argument("--format", required=True, choices=("csv", "eth-ucy"))
+    im.add_argument("--frame-dt", type=float, metavar="S", help="seconds per frame (eth-ucy)")
+    im.add_argument("--rover-from", type=int, metavar="ID", help="the rover replaces this id")
+    im.add_argument("--start", type=float, nargs=2, metavar=("X", "Y"), help="rover start (m)")
+    im.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"), help="goal (m)")
+    im.add_argument("--speed", type=float, help="rover speed (m/s)")
+    im.add_argument("--heading-deg", type=float, help="initial heading (deg)")
+    for opt, default, unit in (
+        ("--radius", 0.3, "obstacle radius (m)"),
+        ("--rover-radius", 0.3, "rover radius (m)"),
+        ("--c", 1.0, "heading rate constant (1/s)"),
+        ("--safety", 1.0, "safety distance C_s (m)"),
+        ("--goal-radius", 0.5, "goal radius (m)"),
+    ):
+        im.add_argument(opt, type=float, default=default, help=f"{unit}, default {default}")
+    im.add_argument("--dt", type=float, help="step (s; default: the median sample interval)")
+    im.add_argument("--t-max", type=float, help="horizon (s; default: 2x straight-line time)")
+    im.add_argument("--out", required=True, metavar="SCENARIO.toml", help="scenario to write")
+    im.set_defaults(func=_cmd_import)
 
     from properties.cli import register as register_properties  # fuzz, replay, families
 

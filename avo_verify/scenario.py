@@ -421,6 +421,7 @@ BUILTIN_SCENARIOS: tuple[str, ...] = (
     "converging",
     "swarm",
     "goal-behind",
+    "crowd",
 )
 
 
