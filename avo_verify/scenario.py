@@ -397,11 +397,11 @@ def save_scenario(s: Scenario, path: str | Path) -> None:
     Path(path).write_text(dumps_scenario(s), encoding="utf-8")
 
 
-_NUMBER_ARRAY = re.compile(r"\[\n((?:[ ]+[-+0-9.eE]+,\n)+)\]")
+_NUMBER_ARRAY = re.compile(r"\[\n((?:[ ]+[-+0-9.eE]+,\n)+)[ ]*\]")  # nested: track samples
 
 
 def dumps_scenario(s: Scenario) -> str:
-    """The TOML text of a scenario (``[x, y]`` pairs kept on one line)."""
+    """The TOML text of a scenario (``[x, y]`` pairs and ``[t, x, y]`` samples on one line)."""
     import tomli_w
 
     text = tomli_w.dumps(scenario_to_dict(s))
