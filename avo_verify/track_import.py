@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -28,6 +29,8 @@ from .scenario import Scenario, ScenarioError, parse_scenario
 from .tracks import TrackError, read_track_file
 
 __all__ = ["import_tracks"]
+
+_ONE_LINE = re.compile(r"\[\n((?:[ ]+[-+0-9.eE]+,\n)+)\]")  # tomli_w's arrays, on one line
 
 
 def _err(source: str, key: str, reason: str) -> ScenarioError:
@@ -114,9 +117,9 @@ def import_tracks(
         heading_deg = math.degrees(math.atan2(goal[1] - start[1], goal[0] - start[0]))
     if dt is None:
         gaps = np.concatenate([np.diff(t.t) for t in tracks if len(t.t) > 1] or [np.ones(1)])
-        dt = float(np.median(gaps))
+        dt = round(float(np.median(gaps)), 9)  # frame * frame_dt differences: 0.4000000000004
     if t_max is None:
-        t_max = max(2.0 * math.dist(start, goal) / speed, dt) if speed > 0 else dt
+        t_max = round(max(2.0 * math.dist(start, goal) / speed, dt), 9) if speed > 0 else dt
     obstacle_ids = [i for i in ids if i != rover_from]
     if not obstacle_ids:
         raise _err(source, "", "no obstacle ids left besides the rover's")
@@ -133,7 +136,7 @@ def import_tracks(
         "rover": {
             "position": list(start),
             "heading_deg": float(heading_deg),
-            "speed": speed,
+            "speed": round(speed, 9),
             "c": float(c),
             "radius": float(rover_radius),
         },
@@ -143,5 +146,9 @@ def import_tracks(
         "tracks": [table],
     }
     scenario = parse_scenario(doc, str(out))  # the checks a load of the written file makes
-    out.write_text(tomli_w.dumps(doc), encoding="utf-8")
+    text = _ONE_LINE.sub(
+        lambda m: "[" + ", ".join(v.strip(" ,") for v in m.group(1).splitlines()) + "]",
+        tomli_w.dumps(doc),
+    )
+    out.write_text(text, encoding="utf-8")
     return scenario

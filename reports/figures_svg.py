@@ -119,7 +119,11 @@ def scenario_figure(scenario: Scenario) -> Figure:
         ax.set_ylabel("y (m)")
         ax.set_title(
             "Scenario to scale (arrows: 10 min of obstacle motion; dotted: C_s"
-            + ("; tracks: recorded path, o appears, x leaves" if scenario.tracks else "")
+            + (
+                "\ntracks: recorded path, o appears, x leaves (present, s)"
+                if scenario.tracks
+                else ""
+            )
             + ")"
         )
         ax.legend(fontsize=8, loc="best")
