@@ -35,6 +35,7 @@ from avo_verify.scenario import (
 )
 from avo_verify.sensing import NoiseConfig, NoisySensor
 from avo_verify.simulator import METRIC_NAMES, Batch, simulate
+from avo_verify.tracking import TrackBank
 from avo_verify.tracks import Track, TrackError, perturb_track, read_track_file
 
 
@@ -471,3 +472,25 @@ def test_campaign_perturbations_perturb_tracks_and_keep_old_streams() -> None:
     n = rng2.standard_normal(5 + 4 * paper.n_obstacles)
     assert got.obstacles[0].position[0] == paper.obstacles[0].position[0] + 0.5 * n[5]
     assert rng.standard_normal() == rng2.standard_normal()
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    st.integers(0, 2**32 - 1), st.integers(1, 6), st.lists(st.booleans(), min_size=3, max_size=3)
+)
+def test_a_dropped_kalman_track_restarts_and_the_others_are_untouched(seed, k_drop, mask) -> None:
+    rng = np.random.default_rng(seed)
+    z = rng.normal(size=(12, 3, 2)) + np.arange(12)[:, None, None] * 0.5
+    mk = {"meas_sigma": 0.2, "accel_sigma": 0.05, "init_vel_sigma": 0.3}
+    ref, bank = TrackBank((3,), 0.5, **mk), TrackBank((3,), 0.5, **mk)
+    drop = np.array(mask)
+    for k in range(12):
+        if k == k_drop:
+            bank.drop(drop)
+        m_ref, _, _ = ref.step(z[k])
+        m, _, live = bank.step(z[k])
+        keep = ~drop if k >= k_drop else np.ones(3, bool)
+        np.testing.assert_array_equal(m[keep], m_ref[keep])
+        if k == k_drop:  # re-born at this detection: the measurement and a zero velocity
+            np.testing.assert_array_equal(m[drop, :2], z[k][drop])
+            assert (m[drop, 2:] == 0.0).all() and live.all()
