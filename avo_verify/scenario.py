@@ -153,8 +153,8 @@ class Scenario:
     sim: SimSettings
     obstacles: tuple[Obstacle, ...] = ()
     name: str = ""
-    tracks: tuple[Track, ...] = ()
     description: str = ""
+    tracks: tuple[Track, ...] = ()
     source: str = field(default="<memory>", compare=False)
 
     @property

@@ -326,7 +326,8 @@ class Evaluator:
         out = np.empty(len(cases))
         groups: dict[tuple, list[int]] = {}
         for i, c in enumerate(cases):
-            key = (c.scenario.n_obstacles, c.scenario.sim.dt, c.noise, c.campaign_seed)
+            recorded = tuple((t.t, t.xy) for t in c.scenario.tracks)  # a batch shares them
+            key = (c.scenario.n_obstacles, c.scenario.sim.dt, c.noise, c.campaign_seed, recorded)
             groups.setdefault(key, []).append(i)
         for idx in groups.values():
             rob = self.prop.robustness(self.simulate([cases[i] for i in idx]))

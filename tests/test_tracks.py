@@ -494,3 +494,20 @@ def test_a_dropped_kalman_track_restarts_and_the_others_are_untouched(seed, k_dr
         if k == k_drop:  # re-born at this detection: the measurement and a zero velocity
             np.testing.assert_array_equal(m[drop, :2], z[k][drop])
             assert (m[drop, 2:] == 0.0).all() and live.all()
+
+
+def test_falsification_batches_cases_with_and_without_tracks_apart() -> None:
+    """A corpus may mix a track family's cases with constant-velocity ones of the same M and
+    dt: they cannot share a batch (their recorded samples differ), and each gets the
+    robustness it has alone."""
+    from properties.falsify import Evaluator  # layers: tests may import properties
+    from properties.families import get_family
+    from properties.strategies import Case
+
+    cv = Case(get_family("head-on").scenario(get_family("head-on").center()))
+    fam = get_family("recorded-track")
+    tr = Case(fam.scenario(fam.center()))
+    ev = Evaluator("straight", "min_separation")
+    both = ev.robustness([cv, tr, cv])
+    assert both[0] == both[2] == ev.robustness([cv])[0]
+    assert both[1] == ev.robustness([tr])[0]

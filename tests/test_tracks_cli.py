@@ -21,28 +21,17 @@ def _walkers_csv(path: Path) -> Path:
     return path
 
 
+def _import(src: Path, out: Path, *extra: str, goal: tuple[str, str] = ("12", "0")) -> int:
+    """``avo-verify import SRC --format csv --start 0 0 --goal X Y [extra] --out OUT``."""
+    args = ["import", str(src), "--format", "csv", "--start", "0", "0", "--goal", *goal]
+    return main([*args, *extra, "--out", str(out)])
+
+
 @pytest.fixture
 def imported(tmp_path) -> Path:
     src = _walkers_csv(tmp_path / "walkers.csv")
     out = tmp_path / "sc.toml"
-    code = main(
-        [
-            "import",
-            str(src),
-            "--format",
-            "csv",
-            "--start",
-            "0",
-            "0",
-            "--goal",
-            "12",
-            "0",
-            "--speed",
-            "0.8",
-            "--out",
-            str(out),
-        ]
-    )
+    code = _import(src, out, "--speed", "0.8")
     assert code == 0
     return out
 
@@ -166,22 +155,7 @@ def test_bad_track_files_exit_2_naming_file_and_line(tmp_path, capsys, text, lin
     assert main(["run", str(sc), "--out", str(tmp_path / "o"), "--no-figures"]) == 2
     err = capsys.readouterr().err
     assert f"{bad}: {line}: " in err and reason in err and "Traceback" not in err, err
-    code = main(
-        [
-            "import",
-            str(bad),
-            "--format",
-            "csv",
-            "--start",
-            "0",
-            "0",
-            "--goal",
-            "9",
-            "0",
-            "--out",
-            str(tmp_path / "i.toml"),
-        ]
-    )
+    code = _import(bad, tmp_path / "i.toml", goal=("9", "0"))
     assert code == 2 and not (tmp_path / "i.toml").exists()
     err = capsys.readouterr().err
     assert f"{bad}: {line}: " in err and reason in err, err
