@@ -336,9 +336,11 @@ def _track_step(
     A step whose lower bound (distance at its start minus the largest relative speed times
     its length, ``vmax``: the track's fastest recorded segment) cannot beat the obstacle's
     minimum so far is not split: the result is the same (the skipped pieces cannot lower the
-    minimum), and a receding track costs one distance per step. Measured on the bench's 3
-    tracks sampled every 0.4 s (B = 4096, the first 100 one-second steps, obstacles still
-    approaching): 2.5 ms per call without the skip, 2.0 ms with it."""
+    minimum), and a receding track costs one distance per step. The pieces compare squared
+    distances (one square root per track and step). Measured (CPU time, B = 4096, paper
+    scenario, AVO): its 3 obstacles as tracks sampled every 0.4 s cost 0.476-0.502 us per
+    episode-step against 0.337-0.346 us as constant-velocity obstacles.
+    """
     B, N = state.shape[0], tn.shape[0]
     for b in range(B):
         if not active[b]:
@@ -360,7 +362,7 @@ def _track_step(
                 if da - v * (hi - lo) - 1e-9 * (1.0 + da) > per_obs_min[b, i]:
                     hi = -math.inf  # cannot come closer than it has been: skip the split
             if lo <= hi:
-                a = lo
+                a, best2, best_t = lo, math.inf, lo
                 px, py, k = _track_xy(tt, txy, tv, j, n, off + sc * a, k)
                 ax, ay = c * px - s * py + bx, s * px + c * py + by
                 while True:
@@ -373,14 +375,22 @@ def _track_step(
                     ex_, ey_ = c * px - s * py + bx, s * px + c * py + by
                     d0x, d0y = ax - (rx0 + rcx * (a - t)), ay - (ry0 + rcy * (a - t))
                     d1x, d1y = ex_ - (rx0 + rcx * (e - t)), ey_ - (ry0 + rcy * (e - t))
-                    f, dist = segment_closest_xy(d0x, d0y, d1x, d1y)
-                    per_obs_min[b, i] = min(per_obs_min[b, i], dist)
-                    if dist < min_sep[b]:
-                        min_sep[b], min_sep_time[b], min_sep_obs[b] = dist, a + f * (e - a), i
+                    # segment_closest_xy's closed form, squared (one square root per step)
+                    gx, gy = d1x - d0x, d1y - d0y
+                    vv, dot = gx * gx + gy * gy, d0x * gx + d0y * gy
+                    f = min(-dot / vv, 1.0) if dot < 0.0 else 0.0
+                    cx, cy = d0x + gx * f, d0y + gy * f
+                    d2 = cx * cx + cy * cy
+                    if d2 < best2:
+                        best2, best_t = d2, a + f * (e - a)
                     if e >= hi or k + 2 >= n:
                         break
                     k += 1
                     a, ax, ay = e, ex_, ey_
+                dist = math.sqrt(best2)
+                per_obs_min[b, i] = min(per_obs_min[b, i], dist)
+                if dist < min_sep[b]:
+                    min_sep[b], min_sep_time[b], min_sep_obs[b] = dist, best_t, i
             x, y, vx, vy, k = _track_state(tt, txy, tv, tn, t0, scale, aff, b, j, t + dt, k)
             tracks[b, j, 0], tracks[b, j, 1], tracks[b, j, 2], tracks[b, j, 3] = x, y, vx, vy
             cursor[b, j] = k
