@@ -337,7 +337,7 @@ def read_track_file(
             source, "format", f"unknown format {fmt!r} (allowed: {', '.join(FORMATS)})"
         )
     try:
-        text = Path(path).read_bytes().decode("utf-8")
+        text = Path(path).read_bytes().decode("utf-8-sig")  # a spreadsheet's BOM is no column
     except OSError as exc:
         raise TrackError(source, "", f"cannot read file ({exc.strerror or exc})") from None
     except UnicodeDecodeError as exc:

@@ -299,6 +299,13 @@ def test_csv_files_read_back_exactly_with_ids_interleaved(tmp_path_factory, trac
         assert g.radius == 0.25
 
 
+def test_a_csv_written_by_a_spreadsheet_with_a_byte_order_mark_reads(tmp_path) -> None:
+    path = tmp_path / "bom.csv"
+    path.write_bytes("t,id,x,y\r\n0,3,1.5,2\r\n1,3,2.5,2\r\n".encode("utf-8-sig"))
+    (tr,) = read_track_file(path, "csv", radius=0.3)
+    assert tr.id == 3 and tr.t == (0.0, 1.0) and tr.xy == ((1.5, 2.0), (2.5, 2.0))
+
+
 BAD_CSV = {
     "missing": ("t,id,x\n0,1,2\n", "line 1", "missing columns y"),
     "non-numeric": ("t,id,x,y\n0,1,0,0\n1,1,abc,0\n", "line 3", "not a number"),
