@@ -37,6 +37,9 @@ from avo_verify.sensing import NoiseConfig, NoisySensor
 from avo_verify.simulator import METRIC_NAMES, Batch, simulate
 from avo_verify.tracking import TrackBank
 from avo_verify.tracks import Track, TrackError, perturb_track, read_track_file
+from properties.falsify import Evaluator
+from properties.families import get_family
+from properties.strategies import Case
 
 
 def _scenario(obstacles=(), tracks=(), t_max=20.0, dt=0.4, speed=0.8) -> Scenario:
@@ -507,10 +510,6 @@ def test_falsification_batches_cases_with_and_without_tracks_apart() -> None:
     """A corpus may mix a track family's cases with constant-velocity ones of the same M and
     dt: they cannot share a batch (their recorded samples differ), and each gets the
     robustness it has alone."""
-    from properties.falsify import Evaluator  # layers: tests may import properties
-    from properties.families import get_family
-    from properties.strategies import Case
-
     cv = Case(get_family("head-on").scenario(get_family("head-on").center()))
     fam = get_family("recorded-track")
     tr = Case(fam.scenario(fam.center()))
