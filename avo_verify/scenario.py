@@ -1,7 +1,8 @@
 """Scenarios: the TOML schema of DESIGN section 11, validated into frozen dataclasses.
 
-The schema, key by key, is ``docs/scenario-schema.md`` (``examples/scenario.toml`` is a
-commented example the test-suite parses). Every error names the file, the key and the reason
+The schema, key by key, is ``docs/scenario-schema.md`` (recorded obstacle motion,
+``[[tracks]]``, is ``docs/scenario-tracks.md``); ``examples/scenario.toml`` is a commented
+example the test-suite parses. Every error names the file, the key and the reason
 (:class:`ScenarioError`, an :class:`~avo_verify.errors.InputError`); the CLI turns it into
 exit code 2 without a traceback. :func:`save_scenario` writes a file that
 :func:`load_scenario` reads back to an equal :class:`Scenario` (floats are written with
@@ -23,6 +24,7 @@ import numpy as np
 
 from .errors import InputError
 from .tomlspec import Table, read_toml
+from .tracks import Track, TrackError, parse_track_tables, track_to_table
 
 __all__ = [
     "BUILTIN_SCENARIOS",
@@ -139,15 +141,16 @@ class Scenario:
     obstacles: tuple[Obstacle, ...] = ()
     name: str = ""
     description: str = ""
+    tracks: tuple[Track, ...] = ()
     source: str = field(default="<memory>", compare=False)
 
     @property
     def n_obstacles(self) -> int:
-        """Number of obstacles M."""
-        return len(self.obstacles)
+        """Number of obstacles M (constant-velocity obstacles, then recorded tracks)."""
+        return len(self.obstacles) + len(self.tracks)
 
     def obstacle_states(self) -> np.ndarray:
-        """Initial obstacle states ``(M, 4)``: x, y, vx, vy (m, m/s)."""
+        """Initial states ``(M, 4)`` of the constant-velocity obstacles: x, y, vx, vy (m, m/s)."""
         rows = [(*o.position, *o.velocity) for o in self.obstacles]
         return np.asarray(rows, dtype=float).reshape(len(rows), 4)
 
@@ -167,7 +170,7 @@ _KEYS: dict[str, tuple[str, ...]] = {
 }
 _POINTS = ("position",)
 _OPTIONAL = ("omega_max",)
-_TOP_LEVEL = {"name", "description", "rover", "goal", "obstacles", "safety", "sim"}
+_TOP_LEVEL = {"name", "description", "rover", "goal", "obstacles", "safety", "sim", "tracks"}
 _REQUIRED_TABLES = ("rover", "goal", "safety", "sim")
 
 
@@ -205,11 +208,17 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<memory>") -> Scenari
         Obstacle(**_fields(o, "obstacles"))
         for o in doc.tables("obstacles", allowed=_KEYS["obstacles"], required=_KEYS["obstacles"])
     )
+    rover = Rover(**tables["rover"])
+    try:
+        tracks = parse_track_tables(data.get("tracks", []), source, rover.position, rover.radius)
+    except TrackError as exc:
+        raise ScenarioError(exc.source, exc.key, exc.reason) from None
     scenario = Scenario(
-        rover=Rover(**tables["rover"]),
+        rover=rover,
         goal=Goal(**tables["goal"]),
         safety=Safety(**tables["safety"]),
         sim=SimSettings(**tables["sim"]),
+        tracks=tracks,
         obstacles=obstacles,
         name=name,
         description=description,
@@ -301,6 +310,8 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
             }
             for o in s.obstacles
         ]
+    if s.tracks:  # inline samples: a saved scenario does not depend on the track file
+        doc["tracks"] = [track_to_table(t) for t in s.tracks]
     return doc
 
 
@@ -309,11 +320,11 @@ def save_scenario(s: Scenario, path: str | Path) -> None:
     Path(path).write_text(dumps_scenario(s), encoding="utf-8")
 
 
-_NUMBER_ARRAY = re.compile(r"\[\n((?:[ ]+[-+0-9.eE]+,\n)+)\]")
+_NUMBER_ARRAY = re.compile(r"\[\n((?:[ ]+[-+0-9.eE]+,\n)+)[ ]*\]")  # nested: track samples
 
 
 def dumps_scenario(s: Scenario) -> str:
-    """The TOML text of a scenario (``[x, y]`` pairs kept on one line)."""
+    """The TOML text of a scenario (``[x, y]`` pairs and ``[t, x, y]`` samples on one line)."""
     import tomli_w  # lazy: only writers need it
 
     text = tomli_w.dumps(scenario_to_dict(s))
@@ -333,6 +344,7 @@ BUILTIN_SCENARIOS: tuple[str, ...] = (
     "converging",
     "swarm",
     "goal-behind",
+    "crowd",
 )
 
 

@@ -40,6 +40,7 @@ from ..scenario import Scenario
 from ..sensing import NoiseConfig, NoisySensor, float_fields, perturb_seed_sequence
 from ..simulator import METRIC_NAMES, WALL_METRIC_NAMES, Batch, simulate
 from ..tomlspec import Table
+from ..tracks import perturb_tracks
 from . import faults
 from .errors import SpecError
 
@@ -155,8 +156,14 @@ def perturb_scenario(
             ok = ok and o2.speed >= 0.0
             ok = ok and math.dist(o2.position, rover.position) >= o2.radius + rover.radius
             obstacles.append(o2)
-        if ok:
-            return replace(base, rover=rover, goal=goal).with_obstacles(tuple(obstacles))
+        # recorded tracks: rigid shift, rotation about the first sample, time scale
+        sig = (p.obstacle_position_sigma, p.obstacle_heading_sigma_deg, p.obstacle_speed_sigma)
+        q = n[5 + 4 * len(base.obstacles) :]
+        tracks = perturb_tracks(base.tracks, q, *sig, rover.position, rover.radius)
+        if ok and tracks is not None:
+            return replace(base, rover=rover, goal=goal, tracks=tracks).with_obstacles(
+                tuple(obstacles)
+            )
     raise SpecError(
         source,
         "[perturb]",
