@@ -22,10 +22,6 @@ __all__ = ["main"]
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
 
-class UsageError(Exception):
-    """A command's own error wrapped for the exit-2 path (the gate's ``GateError``)."""
-
-
 def _cmd_scenarios(args: argparse.Namespace) -> int:
     from .scenario import BUILTIN_SCENARIOS, resolve_scenario  # lazy: keeps --help fast
 
@@ -145,25 +141,23 @@ def _cmd_import(args: argparse.Namespace) -> int:
 
 
 def _cmd_gate(args: argparse.Namespace) -> int:
-    from properties.gate import GateError, run_characteristic, run_gate  # lazy: keeps --help fast
+    from properties.gate import run_characteristic, run_gate  # lazy: keeps --help fast
 
     if args.characteristic:
         for opt in ("junit", "counterexamples", "work"):
             if getattr(args, opt) is not None:
-                raise UsageError(f"--{opt} is not used with --characteristic (no episode runs)")
+                reason = "is not used with --characteristic (no episode runs)"
+                raise InputError(f"--{opt}", "", reason)
         run_characteristic(args.spec, controller=args.controller, json_path=args.json)
         return EXIT_OK
-    try:
-        outcome = run_gate(
-            args.spec,
-            controller=args.controller,
-            junit=args.junit,
-            json_path=args.json,
-            counterexamples=args.counterexamples,
-            work=args.work,
-        )
-    except GateError as exc:
-        raise UsageError(str(exc)) from None
+    outcome = run_gate(
+        args.spec,
+        controller=args.controller,
+        junit=args.junit,
+        json_path=args.json,
+        counterexamples=args.counterexamples,
+        work=args.work,
+    )
     return outcome.exit_code
 
 
@@ -310,7 +304,7 @@ def _handled() -> tuple[type[BaseException], ...]:
     from .registry import UnknownController  # lazy: keeps --help fast
     from .simulator import ControllerError
 
-    return (InputError, UnknownController, ControllerError, UsageError)
+    return (InputError, UnknownController, ControllerError)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
