@@ -115,6 +115,7 @@ __all__ = [
     "numba_cache_stats",
     "parse_spec",
     "perturb_scenario",
+    "perturbed_by",
     "run_campaign",
     "run_chunk",
 ]
@@ -428,50 +429,58 @@ def perturb_scenario(
     """
     if perturb.is_zero:
         return base
-    m = base.n_obstacles
-    p = perturb
-    r, g = base.rover, base.goal
     for _ in range(MAX_PERTURB_ATTEMPTS):
-        n = rng.standard_normal(5 + 4 * m)
-        rover = replace(
-            r,
-            position=(
-                r.position[0] + p.rover_position_sigma * n[0],
-                r.position[1] + p.rover_position_sigma * n[1],
-            ),
-            heading_deg=r.heading_deg + p.rover_heading_sigma_deg * n[2],
-        )
-        goal = replace(
-            g,
-            position=(
-                g.position[0] + p.goal_position_sigma * n[3],
-                g.position[1] + p.goal_position_sigma * n[4],
-            ),
-        )
-        obstacles = []
-        ok = math.dist(rover.position, goal.position) > goal.radius
-        for j, o in enumerate(base.obstacles):
-            q = n[5 + 4 * j : 9 + 4 * j]
-            o2 = replace(
-                o,
-                position=(
-                    o.position[0] + p.obstacle_position_sigma * q[0],
-                    o.position[1] + p.obstacle_position_sigma * q[1],
-                ),
-                heading_deg=o.heading_deg + p.obstacle_heading_sigma_deg * q[2],
-                speed=o.speed + p.obstacle_speed_sigma * q[3],
-            )
-            ok = ok and o2.speed >= 0.0
-            ok = ok and math.dist(o2.position, rover.position) >= o2.radius + rover.radius
-            obstacles.append(o2)
-        if ok:
-            return replace(base, rover=rover, goal=goal).with_obstacles(tuple(obstacles))
+        scenario = perturbed_by(base, perturb, rng.standard_normal(5 + 4 * base.n_obstacles))
+        if scenario is not None:
+            return scenario
     raise SpecError(
         source,
         "[perturb]",
         f"{MAX_PERTURB_ATTEMPTS} perturbations in a row overlap the rover, give a negative "
         "speed or start inside the goal: reduce the sigmas",
     )
+
+
+def perturbed_by(base: Scenario, perturb: PerturbConfig, n: np.ndarray) -> Scenario | None:
+    """``base`` perturbed by the ``5 + 4 M`` standard normals ``n`` (rover x, y, heading;
+    goal x, y; per obstacle x, y, heading, speed), or None where the module docstring's
+    rejection rule rejects the draw (one attempt of :func:`perturb_scenario`)."""
+    m, p = base.n_obstacles, perturb
+    r, g = base.rover, base.goal
+    rover = replace(
+        r,
+        position=(
+            r.position[0] + p.rover_position_sigma * n[0],
+            r.position[1] + p.rover_position_sigma * n[1],
+        ),
+        heading_deg=r.heading_deg + p.rover_heading_sigma_deg * n[2],
+    )
+    goal = replace(
+        g,
+        position=(
+            g.position[0] + p.goal_position_sigma * n[3],
+            g.position[1] + p.goal_position_sigma * n[4],
+        ),
+    )
+    obstacles = []
+    ok = math.dist(rover.position, goal.position) > goal.radius
+    for j, o in enumerate(base.obstacles[:m]):
+        q = n[5 + 4 * j : 9 + 4 * j]
+        o2 = replace(
+            o,
+            position=(
+                o.position[0] + p.obstacle_position_sigma * q[0],
+                o.position[1] + p.obstacle_position_sigma * q[1],
+            ),
+            heading_deg=o.heading_deg + p.obstacle_heading_sigma_deg * q[2],
+            speed=o.speed + p.obstacle_speed_sigma * q[3],
+        )
+        ok = ok and o2.speed >= 0.0
+        ok = ok and math.dist(o2.position, rover.position) >= o2.radius + rover.radius
+        obstacles.append(o2)
+    if not ok:
+        return None
+    return replace(base, rover=rover, goal=goal).with_obstacles(tuple(obstacles))
 
 
 def episode_scenario(plan: CampaignPlan | CampaignSpec, episode: int) -> Scenario:

@@ -86,6 +86,7 @@ __all__ = [
     "episode_seed_sequence",
     "measure",
     "perturb_seed_sequence",
+    "sensor_normals",
     "sensor_seed_sequence",
     "tracker_sigma",
 ]
@@ -142,6 +143,20 @@ def perturb_seed_sequence(seed: int, episode: int) -> np.random.SeedSequence:
 def sensor_seed_sequence(seed: int, episode: int) -> np.random.SeedSequence:
     """The sensor-noise stream of episode ``episode`` (child :data:`SENSOR_STREAM`)."""
     return _child(seed, episode, SENSOR_STREAM)
+
+
+def sensor_normals(seed: int, episode: int, n_steps: int, n_obstacles: int) -> np.ndarray:
+    """The standard normals :class:`NoisySensor` consumes in episode ``episode``.
+
+    Returns
+    -------
+    ndarray, shape (n_steps, n_obstacles, 5)
+        The first ``n_steps * n_obstacles * 5`` normals of :func:`sensor_seed_sequence`
+        ``(seed, episode)``, in the sensor's layout (step, obstacle, draw). Passing them as
+        ``NoisySensor(config, inputs=...)`` gives the numbers of the seeded sensor exactly.
+    """
+    gen = np.random.Generator(np.random.PCG64(sensor_seed_sequence(seed, episode)))
+    return gen.standard_normal((int(n_steps), int(n_obstacles), DRAWS_PER_OBSTACLE))
 
 
 @dataclass(frozen=True)
@@ -300,6 +315,10 @@ class NoisySensor:
     seed : int
         Campaign seed. Episode ``e``'s noise comes from :func:`sensor_seed_sequence`
         ``(seed, e)``.
+    inputs : ndarray, shape (B, T, M, 5), optional
+        The standard normals themselves, per batch row, step, obstacle and draw (rare-event
+        estimation chooses them, :mod:`avo_verify.estimate.inputs`); replaces the seeded
+        streams, ``seed`` and ``seeds`` are then ignored. ``T`` must cover every step run.
 
     Notes
     -----
@@ -309,9 +328,12 @@ class NoisySensor:
     (what :func:`avo_verify.simulator.simulate` does).
     """
 
-    def __init__(self, config: NoiseConfig, seed: int = 0) -> None:
+    def __init__(
+        self, config: NoiseConfig, seed: int = 0, inputs: np.ndarray | None = None
+    ) -> None:
         self.config = config
         self.seed = int(seed)
+        self.inputs = None if inputs is None else np.asarray(inputs, dtype=float)
         self._bank: TrackBank | None = None
         self._gens: list[np.random.Generator] = []
         self._buf = np.empty((0, 1, 0, DRAWS_PER_OBSTACLE))
@@ -333,12 +355,22 @@ class NoisySensor:
             self._cov.flags.writeable = False
             self._visible.flags.writeable = False
             return
-        self._gens = [
-            np.random.Generator(np.random.PCG64(sensor_seed_sequence(self.seed, int(e))))
-            for e in episodes
-        ]
-        self._block = block_steps(b, m)
-        self._buf = np.empty((b, self._block, m, DRAWS_PER_OBSTACLE))
+        if self.inputs is not None:
+            if self.inputs.shape[0] != b or self.inputs.shape[2:] != (m, DRAWS_PER_OBSTACLE):
+                raise ValueError(
+                    f"inputs must have shape ({b}, T, {m}, {DRAWS_PER_OBSTACLE}), "
+                    f"got {self.inputs.shape}"
+                )
+            self._gens = []
+            self._block = self.inputs.shape[1]
+            self._buf = self.inputs
+        else:
+            self._gens = [
+                np.random.Generator(np.random.PCG64(sensor_seed_sequence(self.seed, int(e))))
+                for e in episodes
+            ]
+            self._block = block_steps(b, m)
+            self._buf = np.empty((b, self._block, m, DRAWS_PER_OBSTACLE))
         if m:
             d0 = batch.obstacles0[..., :2] - batch.rover0[:, None, :2]
             r0 = np.hypot(d0[..., 0], d0[..., 1]).max(axis=1, keepdims=True)
@@ -375,9 +407,14 @@ class NoisySensor:
         self._k += 1
         if self.config.is_perfect:
             return obstacles, self._cov, self._visible
-        j = (self._k - 1) % self._block
         assert self._bank is not None, "reset() first"
-        if j == 0:
+        if self.inputs is not None:
+            if self._k > self._block:
+                raise RuntimeError(f"NoisySensor inputs cover {self._block} steps, not more")
+            j = self._k - 1
+        else:
+            j = (self._k - 1) % self._block
+        if j == 0 and self._gens:
             for b, g in enumerate(self._gens):
                 g.standard_normal(out=self._buf[b])
         z = measure(rover[:, :2], obstacles, self._buf[:, j], self.config)

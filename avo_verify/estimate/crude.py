@@ -1,0 +1,86 @@
+"""Crude Monte Carlo: the baseline every estimate is compared with.
+
+Batches of independent ``u ~ N(0, I)`` until the stated relative error
+``sqrt((1 - p) / (n p))`` reaches the target (once a failure was seen) or the budget is spent.
+The interval is the exact Clopper-Pearson interval of the failure count
+(:func:`avo_verify.stats.clopper_pearson`); zero failures give ``[0, upper]``, an upper bound,
+with an infinite relative error.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from ..stats import clopper_pearson
+from .result import EstimateResult, FailureSet
+
+__all__ = ["BATCH", "crude"]
+
+BATCH = 10_000
+"""Samples per batched evaluation."""
+
+LimitState = Callable[[np.ndarray], np.ndarray]
+
+
+def crude(
+    g: LimitState,
+    dim: int,
+    rng: np.random.Generator,
+    budget: int,
+    confidence: float = 0.95,
+    target_relative_error: float = 0.1,
+    batch: int = BATCH,
+    keep: int = 10,
+) -> EstimateResult:
+    """Estimate ``P(g(u) < 0)`` by crude Monte Carlo.
+
+    Parameters
+    ----------
+    g : callable
+        Batched limit state: ``(n, dim)`` standard normals to ``(n,)`` robustness.
+    dim : int
+        Dimension of ``u``.
+    rng : numpy.random.Generator
+    budget : int
+        Evaluations at most.
+    confidence : float
+    target_relative_error : float
+        Stop once the stated CoV is at most this.
+    batch : int
+        Samples per call of ``g``.
+    keep : int
+        Failing inputs kept (most likely first).
+    """
+    n = k = 0
+    failures = FailureSet(keep)
+    steps = []
+    cov = math.inf
+    while n < budget:
+        m = min(batch, budget - n)
+        u = rng.standard_normal((m, dim))
+        y = np.asarray(g(u), dtype=float)
+        failures.add(u, y)
+        k += int((y < 0.0).sum())
+        n += m
+        p = k / n
+        cov = math.sqrt((1.0 - p) / (n * p)) if k else math.inf
+        steps.append({"samples": n, "failures": k, "probability": p, "relative_error": cov})
+        if cov <= target_relative_error:
+            break
+    lo, hi = clopper_pearson(k, n, confidence)
+    return EstimateResult(
+        algorithm="crude",
+        probability=k / n if n else math.nan,
+        relative_error=cov,
+        ci_low=float(lo),
+        ci_high=float(hi),
+        confidence=confidence,
+        simulations=n,
+        steps=steps,
+        failures=failures,
+        interval="Clopper-Pearson (exact binomial)",
+        extra={"failures": k},
+    )

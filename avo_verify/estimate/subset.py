@@ -1,0 +1,262 @@
+"""Subset simulation with adaptive conditional sampling (aCS).
+
+Au & Beck, Prob. Eng. Mech. 16 (2001) 263-277, with the conditional sampler of Papaioannou,
+Betz, Zwirglmaier & Straub, Prob. Eng. Mech. 41 (2015) 89-103:
+
+- level 0: ``N`` independent ``u ~ N(0, I)``, one batched evaluation;
+- each level's threshold ``b_j`` is the ``p0``-quantile of the current robustness (the mean
+  of the ``N p0``-th and next smallest values); once at least ``N p0`` samples fail
+  (``b_j <= 0``) the last factor is the failing fraction and the run ends;
+- the ``N p0`` samples below ``b_j`` seed ``N p0`` Markov chains of ``1 / p0`` states
+  (the seed included), advanced *in parallel*: each chain step is one batched evaluation of
+  ``N p0`` inputs. The aCS move is ``u' = rho u + s xi`` per dimension, ``s_i = min(1,
+  lambda sigma_i)``, ``rho_i = sqrt(1 - s_i^2)``, ``sigma_i`` the seeds' sample standard
+  deviation; it leaves ``N(0, I)`` invariant, so a move is accepted exactly when
+  ``g(u') <= b_j``. ``lambda`` (0.6 at the first level, then carried over) is updated after
+  every parallel step towards the acceptance rate 0.44: ``lambda <- lambda exp((a - 0.44) /
+  sqrt(i))`` (Papaioannou et al. adapt after each group of ``N p0 p_a`` chains; here a
+  group is one parallel step of all chains, the batched form);
+- estimate ``p = prod p_j``; squared relative error ``sum_j delta_j^2`` with
+  ``delta_j^2 = (1 - p_j) / (N p_j) (1 + gamma_j)`` and ``gamma_j`` Au & Beck's
+  chain-correlation factor ``2 sum_k (1 - k / N_s) rho_j(k)`` from the indicator
+  autocovariance of the chains (``gamma_0 = 0``). The levels' correlation is neglected, as in
+  Au & Beck; the bias is ``O(1 / N)``. Coverage is measured, not assumed.
+
+A budget larger than one run buys independent runs, averaged (their stated variances
+combine as those of a mean) until the relative error reaches the target. Hand-written rather
+than OpenTURNS' ``SubsetSampling``: the batched chains, the kept failing inputs and the
+streaming selection of seeds (only ``2 N p0`` inputs are held, so thousands of dimensions
+fit in memory) need the samples; OpenTURNS is the oracle in the tests.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from .result import EstimateResult, FailureSet, lognormal_interval
+
+__all__ = ["ACCEPTANCE_TARGET", "MAX_LEVELS", "chain_gamma", "subset", "subset_run"]
+
+ACCEPTANCE_TARGET = 0.44
+"""aCS target acceptance rate (Papaioannou et al. 2015)."""
+MAX_LEVELS = 40
+"""Levels of one run at most (``p >= p0^40``)."""
+INITIAL_LAMBDA = 0.6
+
+LimitState = Callable[[np.ndarray], np.ndarray]
+
+
+def chain_gamma(indicator: np.ndarray) -> float:
+    """Au & Beck's ``gamma`` of chains ``indicator`` of shape (chains, length).
+
+    ``gamma = 2 sum_{k=1}^{Ns-1} (1 - k / Ns) R(k) / R(0)``, ``R(k)`` the indicator's
+    autocovariance at lag ``k`` pooled over the chains (0 when ``R(0) = 0``).
+    """
+    i = np.asarray(indicator, dtype=float)
+    nc, ns = i.shape
+    p = i.mean()
+    r0 = p * (1.0 - p)
+    if r0 <= 0.0:
+        return 0.0
+    g = 0.0
+    for k in range(1, ns):
+        rk = float((i[:, : ns - k] * i[:, k:]).sum()) / (nc * (ns - k)) - p * p
+        g += 2.0 * (1.0 - k / ns) * rk / r0
+    return g
+
+
+class _Lowest:
+    """The ``k`` inputs of smallest robustness offered so far (streaming selection)."""
+
+    def __init__(self, k: int) -> None:
+        self.k = k
+        self.u: np.ndarray | None = None
+        self.y = np.zeros(0)
+
+    def add(self, u: np.ndarray, y: np.ndarray) -> None:
+        if self.u is not None:
+            u, y = np.concatenate([self.u, u]), np.concatenate([self.y, y])
+        order = np.argsort(y, kind="stable")[: self.k]
+        self.u, self.y = u[order], y[order]
+
+
+def subset_run(
+    g: LimitState,
+    dim: int,
+    rng: np.random.Generator,
+    samples: int = 1000,
+    p0: float = 0.1,
+    failures: FailureSet | None = None,
+    max_evaluations: int | None = None,
+) -> dict[str, Any]:
+    """One run of subset simulation (module docstring).
+
+    Returns
+    -------
+    dict
+        ``probability``, ``relative_error``, ``evaluations``, ``levels`` (threshold,
+        conditional_probability, relative_error, gamma, acceptance, lambda, samples),
+        ``converged`` (the failure level was reached within ``max_evaluations`` and
+        :data:`MAX_LEVELS`).
+    """
+    nc = int(round(samples * p0))
+    ns = int(round(1.0 / p0))
+    if nc < 2 or abs(nc * ns - samples) > 0 or abs(ns * p0 - 1.0) > 1e-9:
+        raise ValueError(f"need 1/p0 integer and samples * p0 >= 2 integer: {samples}, {p0}")
+    failures = failures if failures is not None else FailureSet(0)
+    cap = math.inf if max_evaluations is None else max_evaluations
+    lowest = _Lowest(nc)
+    u = rng.standard_normal((samples, dim))
+    y = np.asarray(g(u), dtype=float)
+    n_eval = samples
+    failures.add(u, y)
+    lowest.add(u, y)
+    chains: np.ndarray | None = None  # (nc, ns) robustness of the level's chains
+    lam = INITIAL_LAMBDA
+    levels: list[dict[str, Any]] = []
+    p = 1.0
+    var = 0.0
+    converged = False
+    for _ in range(MAX_LEVELS):
+        ys = np.sort(y)
+        b = 0.5 * (ys[nc - 1] + ys[nc])
+        final = b <= 0.0
+        if final:
+            b = 0.0
+        # conditional probability of {g <= b} (final: {g < 0}) from this level's samples
+        ind = (y < 0.0) if final else (y <= b)
+        pj = float(ind.mean())
+        gamma = 0.0 if chains is None else chain_gamma(ind.reshape(chains.shape))
+        dj2 = (1.0 - pj) / (samples * pj) * (1.0 + gamma) if pj > 0 else math.inf
+        p *= pj
+        var += dj2
+        lv = {
+            "threshold": float(b),
+            "conditional_probability": pj,
+            "relative_error": math.sqrt(dj2),
+            "gamma": gamma,
+            "samples": samples,
+        }
+        levels.append(lv)
+        if final or pj == 0.0:
+            converged = final and pj > 0.0
+            break
+        if not math.isfinite(b) or (len(levels) > 1 and b >= levels[-2]["threshold"]):
+            break  # no progress (a plateau of the robustness): not converged
+        if n_eval + nc * (ns - 1) > cap:
+            break
+        # seeds: the nc lowest; chains advanced in parallel
+        assert lowest.u is not None
+        cur_u, cur_y = lowest.u.copy(), lowest.y.copy()
+        sigma = cur_u.std(axis=0, ddof=1)
+        chains = np.empty((nc, ns))
+        chains[:, 0] = cur_y
+        lowest = _Lowest(nc)
+        lowest.add(cur_u, cur_y)
+        accepted = 0
+        for t in range(1, ns):
+            s = np.minimum(1.0, lam * sigma)
+            cand = np.sqrt(1.0 - s * s) * cur_u + s * rng.standard_normal(cur_u.shape)
+            yc = np.asarray(g(cand), dtype=float)
+            n_eval += nc
+            failures.add(cand, yc)
+            acc = yc <= b
+            cur_u[acc] = cand[acc]
+            cur_y[acc] = yc[acc]
+            chains[:, t] = cur_y
+            lowest.add(cand[acc], yc[acc])
+            a = float(acc.mean())
+            accepted += int(acc.sum())
+            lam *= math.exp((a - ACCEPTANCE_TARGET) / math.sqrt(t))
+        lv["acceptance"] = accepted / (nc * (ns - 1))
+        lv["lambda"] = lam
+        y = chains.ravel()
+    return {
+        "probability": p if converged else math.nan,
+        "relative_error": math.sqrt(var) if converged else math.inf,
+        "evaluations": n_eval,
+        "levels": levels,
+        "converged": converged,
+        "bound": p,
+    }
+
+
+def subset(
+    g: LimitState,
+    dim: int,
+    rng: np.random.Generator,
+    budget: int,
+    confidence: float = 0.95,
+    target_relative_error: float = 0.1,
+    samples: int = 1000,
+    p0: float = 0.1,
+    keep: int = 10,
+) -> EstimateResult:
+    """Estimate ``P(g(u) < 0)`` by subset simulation, repeated runs averaged up to ``budget``.
+
+    Parameters
+    ----------
+    g : callable
+        Batched limit state: ``(n, dim)`` standard normals to ``(n,)`` robustness.
+    dim : int
+    rng : numpy.random.Generator
+    budget : int
+        Evaluations at most; a run that would not fit (by the previous run's cost) is not
+        started.
+    confidence, target_relative_error : float
+    samples : int
+        Samples per level ``N`` (``N p0`` and ``1 / p0`` integers).
+    p0 : float
+        Level probability.
+    keep : int
+        Failing inputs kept (most likely first).
+    """
+    failures = FailureSet(keep)
+    runs: list[dict[str, Any]] = []
+    n_eval = 0
+    p = math.nan
+    cov = math.inf
+    while True:
+        cost = runs[-1]["evaluations"] if runs else samples
+        if n_eval + cost > budget:
+            break
+        r = subset_run(g, dim, rng, samples, p0, failures, budget - n_eval)
+        n_eval += r["evaluations"]
+        runs.append(r)
+        if not r["converged"]:
+            break
+        ps = np.array([x["probability"] for x in runs])
+        sd = np.array([x["probability"] * x["relative_error"] for x in runs])
+        p = float(ps.mean())
+        cov = float(math.sqrt(float((sd**2).sum())) / len(runs) / p) if p > 0 else math.inf
+        if cov <= target_relative_error:
+            break
+    ok = bool(runs) and all(r["converged"] for r in runs)
+    if not ok:
+        p, cov = math.nan, math.inf
+    lo, hi = lognormal_interval(p, cov, confidence) if ok else (0.0, 1.0)
+    levels = [dict(lv, run=i) for i, r in enumerate(runs) for lv in r["levels"]]
+    return EstimateResult(
+        algorithm="subset",
+        probability=p,
+        relative_error=cov,
+        ci_low=lo,
+        ci_high=hi,
+        confidence=confidence,
+        simulations=n_eval,
+        steps=levels,
+        failures=failures,
+        interval="log-normal with the stated relative error (Au-Beck CoV with chain gamma)",
+        extra={
+            "runs": len(runs),
+            "run_probabilities": [r["probability"] for r in runs],
+            "samples_per_level": samples,
+            "p0": p0,
+            "reached_failure_level": ok,
+            "last_level_probability": runs[-1]["bound"] if runs else None,
+        },
+    )
