@@ -155,6 +155,28 @@ def _cmd_gate(args: argparse.Namespace) -> int:
     return outcome.exit_code
 
 
+def _cmd_estimate(args: argparse.Namespace) -> int:
+    from properties.families import get_family
+    from properties.properties import get_property
+    from reports.estimate import write_estimate_report
+
+    from .estimate import run_estimate
+
+    def prop(name: str):  # the properties layer knows every registered property
+        p = get_property(name)
+        return p.robustness, p.needs_trajectory
+
+    def family(name: str):
+        fam = get_family(name)
+        return fam.scenario(fam.center())
+
+    outcome = run_estimate(args.spec, Path(args.out), prop, family)
+    write_estimate_report(args.out)
+    for line in outcome.summary_lines():
+        print(line)
+    return EXIT_OK
+
+
 def _parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -257,6 +279,15 @@ def _parser() -> argparse.ArgumentParser:
         "--work", metavar="DIR", help="keep the campaign stores and fuzz output here (new dir)"
     )
     gt.set_defaults(func=_cmd_gate)
+
+    est = sub.add_parser(
+        "estimate",
+        help="rare-event estimate of a failure probability (CE-IS, subset simulation, crude): "
+        "estimate.json, report.html/.md, replayable counterexamples",
+    )
+    est.add_argument("spec", help="estimate spec TOML (see examples/estimate.toml)")
+    est.add_argument("--out", required=True, help="output directory")
+    est.set_defaults(func=_cmd_estimate)
 
     from properties.cli import register as register_properties  # fuzz, replay, families
 

@@ -191,9 +191,12 @@ class Method:
         """A fresh controller."""
         return self.factory()
 
-    def sensor(self, noise: NoiseConfig = PERFECT, campaign_seed: int = 0) -> Any:
-        """The sensor for a noise model (and campaign seed), delayed by :attr:`delay_steps`."""
-        base = case_sensor(noise, campaign_seed)
+    def sensor(
+        self, noise: NoiseConfig = PERFECT, campaign_seed: int = 0, inputs: Any = None
+    ) -> Any:
+        """The sensor for a noise model (and campaign seed, or given sensor normals
+        ``inputs`` ``(B, T, M, 5)``), delayed by :attr:`delay_steps`."""
+        base = case_sensor(noise, campaign_seed, inputs)
         return DelayedSensor(base, self.delay_steps) if self.delay_steps else base
 
 
@@ -310,10 +313,13 @@ class Evaluator:
         noise, cseed = cases[0].noise, cases[0].campaign_seed
         if any(c.noise != noise or c.campaign_seed != cseed for c in cases):
             raise ValueError("one batch needs one noise model and one campaign seed")
+        given = [c.inputs for c in cases if c.inputs is not None]
+        if given and len(given) != len(cases):
+            raise ValueError("one batch needs sensor inputs for every case or for none")
         result = simulate(
             batch,
             self._ctrl(),
-            sensor=self.method.sensor(noise, cseed),
+            sensor=self.method.sensor(noise, cseed, np.stack(given) if given else None),
             seeds=seeds,
             record=self.prop.needs_trajectory,
         )
@@ -326,7 +332,13 @@ class Evaluator:
         out = np.empty(len(cases))
         groups: dict[tuple, list[int]] = {}
         for i, c in enumerate(cases):
-            key = (c.scenario.n_obstacles, c.scenario.sim.dt, c.noise, c.campaign_seed)
+            key = (
+                c.scenario.n_obstacles,
+                c.scenario.sim.dt,
+                c.noise,
+                c.campaign_seed,
+                None if c.inputs is None else c.inputs.shape,
+            )
             groups.setdefault(key, []).append(i)
         for idx in groups.values():
             rob = self.prop.robustness(self.simulate([cases[i] for i in idx]))
@@ -346,7 +358,9 @@ class Evaluator:
         """A fresh controller with the case's sensor in the loop (one episode)."""
         return SensorInTheLoop(
             self.method.controller(),
-            self.method.sensor(case.noise, case.campaign_seed),
+            self.method.sensor(
+                case.noise, case.campaign_seed, None if case.inputs is None else case.inputs[None]
+            ),
             Batch.from_scenarios([case.scenario]),
             np.array([case.noise_seed], dtype=np.int64),
         )

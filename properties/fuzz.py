@@ -120,6 +120,7 @@ _REPLAY_KEYS = {
     "fuzz_seed",
     "note",
     "campaign_seed",
+    "inputs",
 }
 
 
@@ -242,6 +243,7 @@ def load_counterexample(path: str | Path) -> Counterexample:
             source, "replay.campaign_seed", f"expected an integer >= 0, got {cseed!r}"
         )
     scenario = parse_scenario(data, source)
+    inputs = _inputs_file(rp, path, scenario) if "inputs" in rp else None
     extra = {k: rp[k] for k in ("family", "params", "strategy", "fuzz_seed", "note") if k in rp}
     case = Case(
         scenario,
@@ -251,11 +253,32 @@ def load_counterexample(path: str | Path) -> Counterexample:
         str(extra.get("family", "")),
         tuple(float(v) for v in extra.get("params", ())),
         int(cseed),
+        inputs,
     )
     rob = float(rp["robustness"])
     return Counterexample(
         case, rp["method"], rp["property"], rob, float(rp.get("worst_robustness", rob)), extra
     )
+
+
+def _inputs_file(rp: dict[str, Any], path: Path, scenario: Scenario) -> np.ndarray:
+    """``replay.inputs``: a ``.npy`` file (relative to the counterexample) of the episode's
+    sensor normals, shape ``(steps, obstacles, 5)`` (written by ``avo-verify estimate``)."""
+    ref = rp["inputs"]
+    key = "replay.inputs"
+    if not isinstance(ref, str) or not ref.endswith(".npy"):
+        raise ScenarioError(str(path), key, f"expected a .npy file name, got {ref!r}")
+    file = path.parent / ref
+    try:
+        arr = np.load(file, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise ScenarioError(str(path), key, f"cannot read {file}: {exc}") from None
+    want = (scenario.sim.n_steps, scenario.n_obstacles, 5)
+    if arr.shape != want or arr.dtype != np.float64:
+        raise ScenarioError(
+            str(path), key, f"{file} must hold float64 of shape {want}, got {arr.dtype} {arr.shape}"
+        )
+    return arr
 
 
 def _file_name(cx: Counterexample) -> str:

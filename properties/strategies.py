@@ -127,6 +127,9 @@ class Case:
         ``SeedSequence([campaign_seed, noise_seed])``. Fuzzing uses
         :data:`NOISE_CAMPAIGN_SEED`; a gate's Monte Carlo episode keeps its gate's seed, so
         the episode replays with the very noise it failed with.
+    inputs : ndarray, shape (T, M, 5), optional
+        The sensor's standard normals themselves (a rare-event estimate's failing input,
+        ``replay.inputs``); they replace the seeded streams (``noise_seed`` is then unused).
     """
 
     scenario: Scenario
@@ -136,6 +139,7 @@ class Case:
     family: str = ""
     params: tuple[float, ...] = ()
     campaign_seed: int = NOISE_CAMPAIGN_SEED
+    inputs: np.ndarray | None = field(default=None, compare=False, repr=False)
 
     def with_scenario(self, scenario: Scenario) -> Case:
         """The same case with another scenario (tags recomputed)."""
@@ -158,14 +162,19 @@ class Case:
 # --------------------------------------------------------------------------------------
 
 
-def case_sensor(noise: NoiseConfig, campaign_seed: int = NOISE_CAMPAIGN_SEED):
+def case_sensor(
+    noise: NoiseConfig, campaign_seed: int = NOISE_CAMPAIGN_SEED, inputs: np.ndarray | None = None
+):
     """The sensor of a noise model: :class:`~avo_verify.simulator.PerfectSensor` for perfect
     sensing, else :class:`avo_verify.sensing.NoisySensor` with the campaign seed (pass the
-    cases' ``noise_seed`` s as ``seeds``)."""
+    cases' ``noise_seed`` s as ``seeds``), or with given sensor normals ``inputs`` of shape
+    ``(B, T, M, 5)``."""
     if noise.is_perfect:
         return PerfectSensor()
     from avo_verify.sensing import NoisySensor
 
+    if inputs is not None:
+        return NoisySensor(noise, inputs=inputs)
     return NoisySensor(noise, seed=campaign_seed)
 
 

@@ -8,8 +8,9 @@ Rubinstein & Kroese, *The Cross-Entropy Method* (2004), in the form used for rel
 2. the new mean is the likelihood-ratio-weighted mean of the elite (robustness <=
    ``gamma_t``), weights ``w = phi(u) / h_t(u) = exp(-u . mu_t + |mu_t|^2 / 2)``;
 3. once ``gamma_t = 0`` (the failure level), the proposal is fitted to the failures and
-   frozen; batches of ``samples`` are then drawn from it until the stated relative error
-   reaches the target or the budget is spent. The estimate is ``mean(w 1[g < 0])`` over these
+   frozen; a pilot batch of ``samples`` from it sets the sample size that reaches the target
+   relative error (``n (cov / target)^2``, 10 % margin), then batches are drawn up to that
+   size or the budget (no stopping on the estimate's own dips). The estimate is ``mean(w 1[g < 0])`` over these
    batches only (unbiased: the proposal was fixed before they were drawn); its relative
    error is the sample standard deviation of ``w 1[g < 0]`` over ``sqrt(n)`` and the mean.
 
@@ -112,7 +113,10 @@ def ce_is(
     k = 0
     cov = math.inf
     p = 0.0
-    while reached and n_eval + samples <= budget:
+    # a pilot batch fixes the sample size (n_pilot (cov / target)^2, 10 % margin); stopping
+    # at the first batch whose own CoV dips below the target would understate the error
+    needed = samples
+    while reached and n_final < needed and n_eval + samples <= budget:
         u = rng.standard_normal((samples, dim)) + mu
         y = np.asarray(g(u), dtype=float)
         n_eval += samples
@@ -127,6 +131,9 @@ def ce_is(
         if p > 0.0 and n_final > 1:
             var = max(total_sq / n_final - p * p, 0.0) * n_final / (n_final - 1)
             cov = math.sqrt(var / n_final) / p
+        if n_final == samples:  # the pilot
+            ratio = (cov / target_relative_error) ** 2 if math.isfinite(cov) else math.inf
+            needed = int(min(budget, math.ceil(1.1 * n_final * ratio)))
         iterations.append(
             {
                 "stage": "estimate",
@@ -138,8 +145,6 @@ def ce_is(
                 "shift_norm": float(np.linalg.norm(mu)),
             }
         )
-        if cov <= target_relative_error:
-            break
     lo, hi = lognormal_interval(p, cov, confidence) if reached and n_final else (0.0, 1.0)
     return EstimateResult(
         algorithm="ce-is",

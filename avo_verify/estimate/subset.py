@@ -120,7 +120,7 @@ def subset_run(
     levels: list[dict[str, Any]] = []
     p = 1.0
     var = 0.0
-    converged = False
+    converged = capped = False
     for _ in range(MAX_LEVELS):
         ys = np.sort(y)
         b = 0.5 * (ys[nc - 1] + ys[nc])
@@ -148,6 +148,7 @@ def subset_run(
         if not math.isfinite(b) or (len(levels) > 1 and b >= levels[-2]["threshold"]):
             break  # no progress (a plateau of the robustness): not converged
         if n_eval + nc * (ns - 1) > cap:
+            capped = True
             break
         # seeds: the nc lowest; chains advanced in parallel
         assert lowest.u is not None
@@ -168,7 +169,7 @@ def subset_run(
             cur_u[acc] = cand[acc]
             cur_y[acc] = yc[acc]
             chains[:, t] = cur_y
-            lowest.add(cand[acc], yc[acc])
+            lowest.add(cur_u.copy(), cur_y.copy())  # states with multiplicity, as in chains
             a = float(acc.mean())
             accepted += int(acc.sum())
             lam *= math.exp((a - ACCEPTANCE_TARGET) / math.sqrt(t))
@@ -181,6 +182,7 @@ def subset_run(
         "evaluations": n_eval,
         "levels": levels,
         "converged": converged,
+        "capped": capped,
         "bound": p,
     }
 
@@ -217,18 +219,25 @@ def subset(
     """
     failures = FailureSet(keep)
     runs: list[dict[str, Any]] = []
+    cut = 0
     n_eval = 0
     p = math.nan
     cov = math.inf
     while True:
-        cost = runs[-1]["evaluations"] if runs else samples
+        # start a run only if the dearest run so far plus one level fits the budget
+        cost = max((r["evaluations"] for r in runs), default=samples)
+        cost += int(round(samples * (1.0 - p0))) if runs else 0
         if n_eval + cost > budget:
             break
         r = subset_run(g, dim, rng, samples, p0, failures, budget - n_eval)
         n_eval += r["evaluations"]
-        runs.append(r)
         if not r["converged"]:
+            if r["capped"] and runs:
+                cut += 1  # stopped by the budget: not used (rare, counted in runs_cut)
+            else:
+                runs.append(r)
             break
+        runs.append(r)
         ps = np.array([x["probability"] for x in runs])
         sd = np.array([x["probability"] * x["relative_error"] for x in runs])
         p = float(ps.mean())
@@ -253,6 +262,7 @@ def subset(
         interval="log-normal with the stated relative error (Au-Beck CoV with chain gamma)",
         extra={
             "runs": len(runs),
+            "runs_cut": cut,
             "run_probabilities": [r["probability"] for r in runs],
             "samples_per_level": samples,
             "p0": p0,
