@@ -59,7 +59,7 @@ def crude(
     steps = []
     cov = math.inf
     while n < budget:
-        m = min(batch, budget - n)
+        m = min(batch, budget - n, max(1, 2**22 // max(dim, 1)))  # <= 32 MiB of inputs
         u = rng.standard_normal((m, dim))
         y = np.asarray(g(u), dtype=float)
         failures.add(u, y)

@@ -80,7 +80,9 @@ class EstimateOutcome:
                 "target_relative_error": s.target_relative_error,
                 "label": "estimate (not a bound)",
                 "input_dimension": self.dim,
-                "perturbation_dimension": 0 if s.perturb.is_zero else 5 + 4 * s.scenario.n_obstacles,
+                "perturbation_dimension": 0
+                if s.perturb.is_zero
+                else 5 + 4 * s.scenario.n_obstacles,
                 "acceptance_probability": self.acceptance[0],
                 "acceptance_relative_error": self.acceptance[1],
                 "noise": s.noise.to_dict(),

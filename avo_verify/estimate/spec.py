@@ -55,6 +55,10 @@ _KEYS = (
 )
 _REQUIRED = ("method", "property", "seed", "budget")
 MIN_BUDGET = 100
+CE_IS_MAX_DIM = 2000
+"""Most inputs ``ce-is`` accepts: its likelihood ratios degenerate in high dimension (measured:
+relative error 30 % at 20,000 samples in 100 dimensions on a linear limit state at 1e-6,
+against 7 % at 5,000 in 2)."""
 
 PropertyResolver = Callable[[str], tuple[Robustness, bool]]
 """``name -> (robustness function, needs_trajectory)``; raises ValueError for a bad name."""
@@ -203,7 +207,9 @@ def parse_estimate_spec(
     algorithm = e.get("algorithm", "auto")
     if algorithm not in ALGORITHMS:
         raise SpecError(
-            source, "estimate.algorithm", f"expected one of {', '.join(ALGORITHMS)}, got {algorithm!r}"
+            source,
+            "estimate.algorithm",
+            f"expected one of {', '.join(ALGORITHMS)}, got {algorithm!r}",
         )
     noise = _config(NoiseConfig, data.get("noise", {}), "noise", source)
     perturb = _config(PerturbConfig, data.get("perturb", {}), "perturb", source)
@@ -211,7 +217,7 @@ def parse_estimate_spec(
         raise SpecError(
             source, "[perturb]", "nothing is random: give a [noise] or a [perturb] sigma"
         )
-    return EstimateSpec(
+    spec = EstimateSpec(
         source=source,
         method=method,
         scenario=scenario,
@@ -234,6 +240,17 @@ def parse_estimate_spec(
         perturb=perturb,
         text=text,
     )
+    dim = (0 if perturb.is_zero else 5 + 4 * scenario.n_obstacles) + (
+        0 if noise.is_perfect else scenario.sim.n_steps * scenario.n_obstacles * 5
+    )
+    if spec.resolved_algorithm == "ce-is" and dim > CE_IS_MAX_DIM:
+        raise SpecError(
+            source,
+            "estimate.algorithm",
+            f"ce-is is for low-dimensional inputs (at most {CE_IS_MAX_DIM}); this spec has "
+            f"{dim} (sensor noise of every step): use subset or auto",
+        )
+    return spec
 
 
 def load_estimate_spec(

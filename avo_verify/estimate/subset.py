@@ -46,6 +46,8 @@ ACCEPTANCE_TARGET = 0.44
 MAX_LEVELS = 40
 """Levels of one run at most (``p >= p0^40``)."""
 INITIAL_LAMBDA = 0.6
+MAX_DOUBLES = 2**22
+"""Largest block of level-0 inputs drawn at once (32 MiB)."""
 
 LimitState = Callable[[np.ndarray], np.ndarray]
 
@@ -110,11 +112,16 @@ def subset_run(
     failures = failures if failures is not None else FailureSet(0)
     cap = math.inf if max_evaluations is None else max_evaluations
     lowest = _Lowest(nc)
-    u = rng.standard_normal((samples, dim))
-    y = np.asarray(g(u), dtype=float)
+    ys0 = []
+    rows = max(nc, MAX_DOUBLES // max(dim, 1))  # level 0 in chunks: memory, same stream
+    for s0 in range(0, samples, rows):
+        u = rng.standard_normal((min(rows, samples - s0), dim))
+        y = np.asarray(g(u), dtype=float)
+        failures.add(u, y)
+        lowest.add(u, y)
+        ys0.append(y)
+    y = np.concatenate(ys0)
     n_eval = samples
-    failures.add(u, y)
-    lowest.add(u, y)
     chains: np.ndarray | None = None  # (nc, ns) robustness of the level's chains
     lam = INITIAL_LAMBDA
     levels: list[dict[str, Any]] = []
