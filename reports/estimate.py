@@ -55,7 +55,7 @@ def level_figure(doc: dict[str, Any]) -> Figure:
             ax.axvline(0.0, color="r", lw=1)
             ax.legend(fontsize=7)
         else:
-            est = [s for s in doc["iterations"] if "probability" in s and s["probability"]]
+            est = [s for s in doc["iterations"] if s.get("probability")]
             if est:
                 ax.plot([s["samples"] for s in est], [s["probability"] for s in est], "o-")
                 ax.axhspan(doc["ci_low"] or 0.0, doc["ci_high"] or 0.0, alpha=0.2)

@@ -310,7 +310,7 @@ def test_bad_spec_exits_2_naming_file_and_key(tmp_path, capsys, edit, key) -> No
 def test_ce_is_refuses_sensor_dimensions(tmp_path) -> None:
     body = GOOD.replace('"auto"', '"ce-is"').replace('"lateral-offset.toml"', '"paper"')
     spec = _spec(tmp_path, body + "[noise]\nposition_sigma = 1.0\n")
-    with pytest.raises(Exception, match="estimate.algorithm"):
+    with pytest.raises(Exception, match=r"estimate\.algorithm"):
         load_estimate_spec(spec)
 
 

@@ -10,9 +10,10 @@ Rubinstein & Kroese, *The Cross-Entropy Method* (2004), in the form used for rel
 3. once ``gamma_t = 0`` (the failure level), the proposal is fitted to the failures and
    frozen; a pilot batch of ``samples`` from it sets the sample size that reaches the target
    relative error (``n (cov / target)^2``, 10 % margin), then batches are drawn up to that
-   size or the budget (no stopping on the estimate's own dips). The estimate is ``mean(w 1[g < 0])`` over these
-   batches only (unbiased: the proposal was fixed before they were drawn); its relative
-   error is the sample standard deviation of ``w 1[g < 0]`` over ``sqrt(n)`` and the mean.
+   size or the budget (no stopping on the estimate's own dips). The estimate is
+   ``mean(w 1[g < 0])`` over these batches only (unbiased: the proposal was fixed before
+   they were drawn); its relative error is the sample standard deviation of ``w 1[g < 0]``
+   over ``sqrt(n)`` and the mean.
 
 Only the mean is adapted, not the covariance: a unit-covariance proposal keeps the weights'
 second moment finite in every direction (a fitted variance below 1/2 in a direction the

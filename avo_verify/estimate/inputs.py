@@ -39,8 +39,13 @@ import numpy as np
 from ..campaign import PerturbConfig, perturbed_by
 from ..registry import load_controller
 from ..scenario import Scenario
-from ..sensing import DRAWS_PER_OBSTACLE, NoiseConfig, NoisySensor, perturb_seed_sequence
-from ..sensing import sensor_normals
+from ..sensing import (
+    DRAWS_PER_OBSTACLE,
+    NoiseConfig,
+    NoisySensor,
+    perturb_seed_sequence,
+    sensor_normals,
+)
 from ..simulator import Batch, SimResult, simulate
 
 __all__ = [

@@ -105,8 +105,8 @@ def subset_run(
         ``converged`` (the failure level was reached within ``max_evaluations`` and
         :data:`MAX_LEVELS`).
     """
-    nc = int(round(samples * p0))
-    ns = int(round(1.0 / p0))
+    nc = round(samples * p0)
+    ns = round(1.0 / p0)
     if nc < 2 or abs(nc * ns - samples) > 0 or abs(ns * p0 - 1.0) > 1e-9:
         raise ValueError(f"need 1/p0 integer and samples * p0 >= 2 integer: {samples}, {p0}")
     failures = failures if failures is not None else FailureSet(0)
@@ -233,7 +233,7 @@ def subset(
     while True:
         # start a run only if the dearest run so far plus one level fits the budget
         cost = max((r["evaluations"] for r in runs), default=samples)
-        cost += int(round(samples * (1.0 - p0))) if runs else 0
+        cost += round(samples * (1.0 - p0)) if runs else 0
         if n_eval + cost > budget:
             break
         r = subset_run(g, dim, rng, samples, p0, failures, budget - n_eval)
