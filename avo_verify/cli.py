@@ -61,7 +61,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from .bench import print_figures, run_bench, write_json
 
-    if args.target == "falsification":
+    if args.target == "rare":
+        from .estimate.bench import run_rare_bench
+
+        out = run_rare_bench(quick=args.quick)
+        print_figures("Rare-event estimation (analytic cases, paper scenario with noise)", out)
+    elif args.target == "falsification":
         from properties.bench import print_mutant_table, run_falsification_bench
 
         out = run_falsification_bench(quick=args.quick)
@@ -118,6 +123,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
             executor=args.executor,
             workers=args.workers,
             counterexamples=args.counterexamples,
+            estimate_budget=args.estimate,
         )
     except (CampaignError, ReportError) as exc:
         raise UsageError(str(exc)) from None
@@ -213,8 +219,9 @@ def _parser() -> argparse.ArgumentParser:
         "target",
         nargs="?",
         default="all",
-        choices=("all", "falsification"),
-        help="all (default): core, campaign and comparators; falsification: search vs random",
+        choices=("all", "falsification", "rare"),
+        help="all (default): core, campaign and comparators; falsification: search vs random; "
+        "rare: rare-event estimation against closed forms and crude Monte Carlo",
     )
     b.add_argument("--quick", action="store_true", help="fewer repetitions and sizes")
     b.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
@@ -254,6 +261,13 @@ def _parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--executor", default="local", help="local, dask or dask://HOST:PORT")
     cmp_.add_argument("--workers", type=int, help="worker processes")
     cmp_.add_argument("--counterexamples", help="an `avo-verify fuzz --out` directory to list")
+    cmp_.add_argument(
+        "--estimate",
+        type=int,
+        metavar="N",
+        help="for methods with < 10 violations, a rare-event estimate of the violation "
+        "probability (at most N simulations each), shown beside the Clopper-Pearson bound",
+    )
     cmp_.add_argument("--out", required=True, help="output directory (must not exist)")
     cmp_.set_defaults(func=_cmd_compare)
 

@@ -93,13 +93,19 @@ def run_compare(
     executor: str = "local",
     workers: int | None = None,
     counterexamples: str | Path | None = None,
+    estimate_budget: int | None = None,
 ) -> dict[str, Path]:
     """Run the comparison campaign into ``out`` and render its report there.
+
+    ``estimate_budget`` (``--estimate N``): for each method with fewer than 10 violations,
+    a rare-event estimate of its violation probability of at most ``N`` simulations
+    (:func:`avo_verify.estimate.compare.estimate_rare_rates`), written to
+    ``DIR/estimates.json`` and shown in the report beside the Clopper-Pearson interval.
 
     Returns
     -------
     dict
-        ``{"html", "markdown", "summary", "spec"}`` paths.
+        ``{"html", "markdown", "summary", "spec"}`` paths (and ``"estimates"``).
     """
     import tomli_w
 
@@ -115,5 +121,24 @@ def run_compare(
     out = Path(out)
     run_campaign(spec, out, executor=executor, workers=workers)
     (out / "compare-spec.toml").write_text(text, encoding="utf-8")
+    extra: dict[str, Path] = {}
+    if estimate_budget is not None:
+        import json
+
+        from avo_verify.estimate.compare import estimate_rare_rates, write_estimates
+
+        summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+        violations = {m: int(summary["methods"][m]["violations"]) for m in spec.methods}
+        est = estimate_rare_rates(
+            spec.scenario,
+            spec.noise,
+            spec.perturb,
+            violations,
+            seed=spec.seed,
+            budget=estimate_budget,
+            confidence=spec.confidence,
+            source=spec.source,
+        )
+        extra["estimates"] = write_estimates(est, out)
     paths = render_report(out, out, counterexamples)
-    return {**paths, "summary": out / "summary.json", "spec": out / "compare-spec.toml"}
+    return {**paths, **extra, "summary": out / "summary.json", "spec": out / "compare-spec.toml"}

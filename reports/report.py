@@ -341,6 +341,32 @@ def _counterexamples(directory: Path | None) -> list[dict[str, Any]]:
     return rows
 
 
+def _estimates(directory: Path, rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Rows of ``DIR/estimates.json`` (``compare --estimate``), beside the crude counts."""
+    from avo_verify.estimate.compare import ESTIMATES_JSON
+
+    path = directory / ESTIMATES_JSON
+    if not path.is_file():
+        return []
+    doc = json.loads(path.read_text(encoding="utf-8"))
+    crude = {r["method"]: r["violation_text"] for r in rows}
+    out = []
+    for method, e in doc.items():
+        p = e.get("probability")
+        out.append(
+            {
+                "method": method,
+                "crude_text": crude.get(method, ""),
+                "probability_text": "not reached" if p is None else f"{p:.3g}",
+                "interval_text": f"[{fmt(e.get('ci_low'), 3)}, {fmt(e.get('ci_high'), 3)}]",
+                "relative_error_text": fmt(e.get("relative_error"), 2),
+                "algorithm": e.get("algorithm", ""),
+                "simulations": e.get("simulations", ""),
+            }
+        )
+    return out
+
+
 def build_context(
     campaign_dir: str | Path, counterexamples_dir: str | Path | None = None
 ) -> dict[str, Any]:
@@ -387,6 +413,14 @@ def build_context(
             f"perturbation {json.dumps(info.get('perturb', {}), sort_keys=True)})."
         ),
         "rows": rows,
+        "estimates": _estimates(Path(c.directory), rows),
+        "estimates_sentence": (
+            "Methods with fewer than 10 violations: the probability of a violation on the same "
+            "episode distribution, by rare-event estimation (`compare --estimate`; "
+            "ce-is with perfect sensing, else subset simulation), with the estimator's "
+            "log-normal interval. An estimate with a stated relative error, not a bound; the "
+            "crude count and its Clopper-Pearson interval stay the campaign's result."
+        ),
         "reference": reference,
         "pairs": [_pair_row(p) for p in summary.get("pairs", [])],
         "summary_figures": figs,

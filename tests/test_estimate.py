@@ -373,3 +373,27 @@ def test_sensor_noise_counterexample_replays_with_its_inputs(tmp_path) -> None:
     assert main(["replay", str(f), "--out", str(tmp_path / "rep")]) == 1
     m = json.loads((tmp_path / "rep" / "metrics.json").read_text())
     assert m["replay"]["reproduced"] is True
+
+
+def test_compare_estimate_shows_the_estimate_beside_clopper_pearson(tmp_path) -> None:
+    """`compare --estimate`: methods with < 10 violations get an estimate in the report."""
+    from avo_verify.scenario import dumps_scenario
+
+    sc = tmp_path / "sc.toml"
+    sc.write_text(dumps_scenario(lateral_scenario(offset=1.0)))
+    out = tmp_path / "cmp"
+    args = ["compare", str(sc), "--methods", "avo,straight", "--episodes", "20"]
+    args += ["--noise-sigma", "1.5", "--seed", "3", "--executor", "serial"]
+    assert main([*args, "--estimate", "4000", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    est = json.loads((out / "estimates.json").read_text())
+    # straight ignores its sensor and passes at 1 m: 20/20 violations, no estimate needed
+    assert summary["methods"]["straight"]["violations"] == 20 and "straight" not in est
+    assert summary["methods"]["avo"]["violations"] < 10
+    e = est["avo"]
+    assert e["label"] == "estimate" and e["algorithm"] == "subset" and e["simulations"] <= 4000
+    assert e["crude_violations"] == summary["methods"]["avo"]["violations"]
+    md = (out / "report.md").read_text()
+    assert "an estimate, not a bound" in md and "Clopper-Pearson" in md
+    assert f"{e['probability']:.3g}" in md
+    assert "an estimate, not a bound" in (out / "report.html").read_text()

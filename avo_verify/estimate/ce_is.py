@@ -37,6 +37,9 @@ __all__ = ["MAX_ITERATIONS", "ce_is"]
 
 MAX_ITERATIONS = 30
 """Adaptive iterations before giving up on reaching the failure level."""
+MIN_ESTIMATION_BATCHES = 2
+"""Final-stage batches at least (1 gave 93 % coverage of the 95 % interval on the lateral
+case at 1e-6 over 300 seeds, stated relative error 7.6 % against 8.1 % measured)."""
 
 LimitState = Callable[[np.ndarray], np.ndarray]
 
@@ -134,7 +137,9 @@ def ce_is(
             cov = math.sqrt(var / n_final) / p
         if n_final == samples:  # the pilot
             ratio = (cov / target_relative_error) ** 2 if math.isfinite(cov) else math.inf
-            needed = int(min(budget, math.ceil(1.1 * n_final * ratio)))
+            needed = int(
+                min(budget, max(MIN_ESTIMATION_BATCHES * samples, math.ceil(1.1 * n_final * ratio)))
+            )
         iterations.append(
             {
                 "stage": "estimate",
