@@ -16,27 +16,29 @@
 otherwise. ``family`` (instead of ``scenario``) takes the family's centre scenario; families
 and properties beyond :data:`~avo_verify.estimate.inputs.BASIC_PROPERTIES` live in the
 ``properties`` layer, so they are resolved by callables the CLI passes in. Every error names
-the file, the key and the reason (:class:`SpecError`, exit 2).
+the file, the key and the reason (:class:`EstimateSpecError`, an
+:class:`~avo_verify.errors.InputError`: exit 2).
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..campaign import PerturbConfig, SpecError
-from ..scenario import BUILTIN_SCENARIOS, Scenario, read_toml, resolve_scenario
+from ..campaign import PerturbConfig
+from ..errors import InputError
+from ..scenario import BUILTIN_SCENARIOS, Scenario, resolve_scenario
 from ..sensing import NoiseConfig
+from ..tomlspec import Table, read_toml
 from .inputs import BASIC_PROPERTIES, Robustness, basic_robustness
 
 __all__ = [
     "ALGORITHMS",
     "EstimateSpec",
+    "EstimateSpecError",
     "PropertyResolver",
-    "SpecError",
     "load_estimate_spec",
     "parse_estimate_spec",
 ]
@@ -59,6 +61,11 @@ CE_IS_MAX_DIM = 2000
 """Most inputs ``ce-is`` accepts: its likelihood ratios degenerate in high dimension (measured:
 relative error 30 % at 20,000 samples in 100 dimensions on a linear limit state at 1e-6,
 against 7 % at 5,000 in 2)."""
+
+
+class EstimateSpecError(InputError):
+    """An estimate spec that cannot be used: names the file, the key and the reason."""
+
 
 PropertyResolver = Callable[[str], tuple[Robustness, bool]]
 """``name -> (robustness function, needs_trajectory)``; raises ValueError for a bad name."""
@@ -103,38 +110,6 @@ class EstimateSpec:
         return "ce-is" if self.noise.is_perfect else "subset"
 
 
-def _int(v: Any, source: str, key: str, lo: int) -> int:
-    if isinstance(v, bool) or not isinstance(v, int):
-        raise SpecError(source, key, f"expected an integer, got {v!r}")
-    if v < lo:
-        raise SpecError(source, key, f"must be >= {lo}, got {v!r}")
-    return int(v)
-
-
-def _float(v: Any, source: str, key: str, lo: float, hi: float) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float) or math.isnan(v):
-        raise SpecError(source, key, f"expected a number, got {v!r}")
-    if not lo < v < hi:
-        raise SpecError(source, key, f"must be in ({lo:g}, {hi:g}), got {v!r}")
-    return float(v)
-
-
-def _config(cls: type, raw: Any, table: str, source: str) -> Any:
-    if not isinstance(raw, Mapping):
-        raise SpecError(source, f"[{table}]", "expected a table")
-    names = [f.name for f in fields(cls)]
-    for k, v in raw.items():
-        if k not in names:
-            raise SpecError(source, f"{table}.{k}", f"unknown key (allowed: {', '.join(names)})")
-        if isinstance(v, bool) or not isinstance(v, int | float):
-            raise SpecError(source, f"{table}.{k}", f"expected a number, got {v!r}")
-    try:
-        return cls(**raw)
-    except ValueError as exc:
-        key, _, reason = str(exc).partition(": ")
-        raise SpecError(source, f"{table}.{key}", reason or str(exc)) from None
-
-
 def parse_estimate_spec(
     data: Mapping[str, Any],
     source: str = "<memory>",
@@ -147,74 +122,59 @@ def parse_estimate_spec(
 
     Raises
     ------
-    SpecError
+    EstimateSpecError
         Naming ``source``, the key and the reason.
     """
-    for k in data:
-        if k not in ("estimate", "noise", "perturb"):
-            raise SpecError(source, k, "unknown table (allowed: estimate, noise, perturb)")
-    e = data.get("estimate")
-    if not isinstance(e, Mapping):
-        raise SpecError(source, "[estimate]", "missing required table")
-    for k in e:
-        if k not in _KEYS:
-            raise SpecError(source, f"estimate.{k}", f"unknown key (allowed: {', '.join(_KEYS)})")
-    for k in _REQUIRED:
-        if k not in e:
-            raise SpecError(source, f"estimate.{k}", "missing required key")
-    if ("scenario" in e) == ("family" in e):
-        raise SpecError(source, "estimate.scenario", "give exactly one of scenario and family")
-    method = e["method"]
-    if not isinstance(method, str) or not method:
-        raise SpecError(source, "estimate.method", f"expected a method name, got {method!r}")
+    doc = Table(
+        data,
+        source,
+        allowed=("estimate", "noise", "perturb"),
+        error=EstimateSpecError,
+        allowed_label="allowed tables",
+    )
+    e = doc.table("estimate", allowed=_KEYS, required=_REQUIRED)
+    if e.has("scenario") == e.has("family"):
+        e.fail("scenario", "give exactly one of scenario and family")
+    method = e.string("method", nonempty=True, what="a method name")
     from ..registry import UnknownController, load_controller
 
     try:
         load_controller(method)
     except UnknownController as exc:
-        raise SpecError(source, "estimate.method", str(exc)) from None
-    if "scenario" in e:
-        ref = e["scenario"]
-        if not isinstance(ref, str) or not ref:
-            raise SpecError(source, "estimate.scenario", f"expected a file or name, got {ref!r}")
+        e.fail("method", str(exc))
+    if e.has("scenario"):
+        ref = e.string("scenario", nonempty=True, what="a file or built-in name")
         path = Path(ref) if Path(ref).is_absolute() else Path(base_dir) / ref
         if path.is_file():
             scenario = resolve_scenario(path)
         elif ref in BUILTIN_SCENARIOS:
             scenario = resolve_scenario(ref)
         else:
-            raise SpecError(
-                source,
-                "estimate.scenario",
+            e.fail(
+                "scenario",
                 f"{ref!r} is neither a file (looked for {path}) nor a built-in scenario "
                 f"({', '.join(BUILTIN_SCENARIOS)})",
             )
     else:
-        ref = e["family"]
-        if not isinstance(ref, str) or family_resolver is None:
-            raise SpecError(source, "estimate.family", "families need the CLI's resolver")
+        ref = e.string("family", nonempty=True, what="a family name")
+        if family_resolver is None:
+            e.fail("family", "families need the CLI's resolver (the properties layer)")
         try:
             scenario = family_resolver(ref)
         except ValueError as exc:
-            raise SpecError(source, "estimate.family", str(exc)) from None
-    prop = e["property"]
-    if not isinstance(prop, str) or not prop:
-        raise SpecError(source, "estimate.property", f"expected a property name, got {prop!r}")
+            e.fail("family", str(exc))
+    prop = e.string("property", nonempty=True, what="a property name")
     try:
         robustness, needs_traj = (property_resolver or _basic_property)(prop)
     except ValueError as exc:
-        raise SpecError(source, "estimate.property", str(exc)) from None
-    algorithm = e.get("algorithm", "auto")
+        e.fail("property", str(exc))
+    algorithm = e.string("algorithm", "auto")
     if algorithm not in ALGORITHMS:
-        raise SpecError(
-            source,
-            "estimate.algorithm",
-            f"expected one of {', '.join(ALGORITHMS)}, got {algorithm!r}",
-        )
-    noise = _config(NoiseConfig, data.get("noise", {}), "noise", source)
-    perturb = _config(PerturbConfig, data.get("perturb", {}), "perturb", source)
+        e.fail("algorithm", f"expected one of {', '.join(ALGORITHMS)}, got {algorithm!r}")
+    noise = NoiseConfig.from_table(doc.table("noise", optional=True))
+    perturb = PerturbConfig.from_table(doc.table("perturb", optional=True))
     if noise.is_perfect and perturb.is_zero:
-        raise SpecError(
+        raise EstimateSpecError(
             source, "[perturb]", "nothing is random: give a [noise] or a [perturb] sigma"
         )
     spec = EstimateSpec(
@@ -225,17 +185,11 @@ def parse_estimate_spec(
         property=prop,
         robustness=robustness,
         needs_trajectory=needs_traj,
-        seed=_int(e["seed"], source, "estimate.seed", 0),
-        budget=_int(e["budget"], source, "estimate.budget", MIN_BUDGET),
-        confidence=_float(e.get("confidence", 0.95), source, "estimate.confidence", 0.0, 1.0),
+        seed=e.integer("seed", 0, 2**63 - 1),
+        budget=e.integer("budget", MIN_BUDGET, 10**9),
+        confidence=e.number("confidence", lo=0.0, hi=1.0, lo_open=True, hi_open=True, default=0.95),
         algorithm=algorithm,
-        target_relative_error=_float(
-            e.get("target_relative_error", 0.1),
-            source,
-            "estimate.target_relative_error",
-            0.0,
-            math.inf,
-        ),
+        target_relative_error=e.number("target_relative_error", lo=0.0, lo_open=True, default=0.1),
         noise=noise,
         perturb=perturb,
         text=text,
@@ -244,7 +198,7 @@ def parse_estimate_spec(
         0 if noise.is_perfect else scenario.sim.n_steps * scenario.n_obstacles * 5
     )
     if spec.resolved_algorithm == "ce-is" and dim > CE_IS_MAX_DIM:
-        raise SpecError(
+        raise EstimateSpecError(
             source,
             "estimate.algorithm",
             f"ce-is is for low-dimensional inputs (at most {CE_IS_MAX_DIM}); this spec has "
@@ -260,7 +214,7 @@ def load_estimate_spec(
 ) -> EstimateSpec:
     """Read and validate an estimate spec file (module docstring)."""
     path = Path(path)
-    data, text = read_toml(path, SpecError)
+    data, text = read_toml(path, EstimateSpecError)
     return parse_estimate_spec(
         data, str(path), path.parent, text, property_resolver, family_resolver
     )
