@@ -149,22 +149,30 @@ def _cmd_gate(args: argparse.Namespace) -> int:
     return outcome.exit_code
 
 
-def _cmd_estimate(args: argparse.Namespace) -> int:
-    from properties.families import get_family
+def estimate_property(name: str):
+    """``(robustness, needs_trajectory)`` of any registered property (module level: the
+    estimate's executor workers unpickle it)."""
     from properties.properties import get_property
+
+    p = get_property(name)
+    return p.robustness, p.needs_trajectory
+
+
+def _family_centre(name: str):
+    from properties.families import get_family
+
+    fam = get_family(name)
+    return fam.scenario(fam.center())
+
+
+def _cmd_estimate(args: argparse.Namespace) -> int:
     from reports.estimate import write_estimate_report
 
+    from .campaign import Executor
     from .estimate import run_estimate
 
-    def prop(name: str):  # the properties layer knows every registered property
-        p = get_property(name)
-        return p.robustness, p.needs_trajectory
-
-    def family(name: str):
-        fam = get_family(name)
-        return fam.scenario(fam.center())
-
-    outcome = run_estimate(args.spec, Path(args.out), prop, family)
+    with Executor(args.executor, args.workers) as ex:
+        outcome = run_estimate(args.spec, Path(args.out), estimate_property, _family_centre, ex)
     write_estimate_report(args.out)
     for line in outcome.summary_lines():
         print(line)
@@ -289,6 +297,14 @@ def _parser() -> argparse.ArgumentParser:
     )
     est.add_argument("spec", help="estimate spec TOML (see examples/estimate.toml)")
     est.add_argument("--out", required=True, help="output directory")
+    est.add_argument(
+        "--executor",
+        default="serial",
+        metavar="serial|local|dask|dask://HOST:PORT",
+        help="where each batch of simulations runs (default serial: this process); the "
+        "numbers are the same on every executor",
+    )
+    est.add_argument("--workers", type=int, metavar="N", help="worker processes")
     est.set_defaults(func=_cmd_estimate)
 
     from properties.cli import register as register_properties  # fuzz, replay, families

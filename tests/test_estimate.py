@@ -397,3 +397,17 @@ def test_compare_estimate_shows_the_estimate_beside_clopper_pearson(tmp_path) ->
     assert "an estimate, not a bound" in md and "Clopper-Pearson" in md
     assert f"{e['probability']:.3g}" in md
     assert "an estimate, not a bound" in (out / "report.html").read_text()
+
+
+def test_same_estimate_on_every_executor(tmp_path) -> None:
+    """serial vs a local pool of 2 workers: the same estimate, bit for bit."""
+    from avo_verify.campaign import Executor
+
+    spec = load_estimate_spec(_spec(tmp_path, GOOD))
+    serial = estimate(spec)
+    with Executor("local", 2) as ex:
+        pooled = estimate(spec, executor=ex)
+    assert math.isfinite(serial.result.probability)
+    assert pooled.result.probability == serial.result.probability
+    assert pooled.result.relative_error == serial.result.relative_error
+    assert pooled.simulations == serial.simulations

@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -111,6 +112,15 @@ class InputModel:
         Record trajectories (STL properties need them).
     chunk : int
         Episodes per batched ``simulate`` call (memory bound).
+    executor : Executor, optional
+        The toolkit's executor (:class:`avo_verify.campaign.Executor`): a call is cut into
+        one task per worker (at most ``chunk`` rows each) run there; the numbers do not depend
+        on it (each row is a deterministic episode). Its tasks rebuild the model from
+        ``property_ref``.
+    property_ref : tuple, optional
+        ``(resolver, name)``, a picklable module-level ``resolver(name) -> (robustness,
+        needs_trajectory)``, for the executor's workers (default: the basic property of
+        ``robustness``' name).
 
     Attributes
     ----------
@@ -125,6 +135,8 @@ class InputModel:
     robustness: Robustness = field(default_factory=lambda: basic_robustness("min_separation"))
     needs_trajectory: bool = False
     chunk: int = 4096
+    executor: Any = None
+    property_ref: tuple[Callable[[str], tuple[Robustness, bool]], str] | None = None
     simulations: int = 0
 
     def __post_init__(self) -> None:
@@ -212,9 +224,38 @@ class InputModel:
         """Robustness of inputs ``(n, dim)``, simulated in chunks of :attr:`chunk`."""
         u = np.atleast_2d(np.asarray(u, dtype=float))
         out = np.empty(len(u))
+        ex = self.executor
+        if ex is not None and ex.kind != "serial" and ex.parallelism > 1 and len(u) > 1:
+            ref = self.property_ref or (_basic_pair, self.robustness.__name__)
+            head = (self.scenario, self.method, self.noise, self.perturb, ref)
+            rows = min(self.chunk, -(-len(u) // ex.parallelism))
+            tasks = [(*head, u[s : s + rows]) for s in range(0, len(u), rows)]
+            for k, (rob, n) in enumerate(ex.map(_evaluate_rows, tasks)):
+                out[k * rows : (k + 1) * rows] = rob
+                self.simulations += n
+            return out
         for s in range(0, len(u), self.chunk):
             out[s : s + self.chunk] = self.simulate(u[s : s + self.chunk])[0]
         return out
+
+
+def _basic_pair(name: str) -> tuple[Robustness, bool]:
+    return basic_robustness(name), False
+
+
+def _evaluate_rows(
+    scenario: Scenario,
+    method: str,
+    noise: NoiseConfig,
+    perturb: PerturbConfig,
+    ref: tuple[Callable[[str], tuple[Robustness, bool]], str],
+    u: np.ndarray,
+) -> tuple[np.ndarray, int]:
+    """An executor task: robustness of rows ``u`` and the episodes simulated."""
+    robustness, needs_traj = ref[0](ref[1])
+    model = InputModel(scenario, method, noise, perturb, robustness, needs_traj)
+    rob = model(u)
+    return rob, model.simulations
 
 
 def acceptance_probability(

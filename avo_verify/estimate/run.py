@@ -106,7 +106,7 @@ class EstimateOutcome:
         ]
 
 
-def _model(spec: EstimateSpec) -> InputModel:
+def _model(spec: EstimateSpec, executor: Any) -> InputModel:
     return InputModel(
         spec.scenario,
         spec.method,
@@ -114,10 +114,14 @@ def _model(spec: EstimateSpec) -> InputModel:
         spec.perturb,
         spec.robustness,
         spec.needs_trajectory,
+        executor=executor,
+        property_ref=spec.property_ref,
     )
 
 
-def estimate(spec: EstimateSpec, out: str | Path | None = None) -> EstimateOutcome:
+def estimate(
+    spec: EstimateSpec, out: str | Path | None = None, executor: Any = None
+) -> EstimateOutcome:
     """Run the estimate a spec describes (Python API of ``avo-verify estimate``).
 
     Parameters
@@ -127,9 +131,12 @@ def estimate(spec: EstimateSpec, out: str | Path | None = None) -> EstimateOutco
         :func:`~avo_verify.estimate.spec.parse_estimate_spec`.
     out : path, optional
         Write ``estimate.json`` and the counterexamples there (created).
+    executor : avo_verify.campaign.Executor, optional
+        Where the batched simulations run (default: this process); the numbers are the same
+        on every executor and worker count (``property_ref`` must then be picklable).
     """
     t0 = time.perf_counter()
-    model = _model(spec)
+    model = _model(spec, executor)
     rng = np.random.default_rng(np.random.SeedSequence([spec.seed, _STREAM]))
     algo = spec.resolved_algorithm
     kw = dict(
@@ -215,7 +222,8 @@ def run_estimate(
     out: str | Path,
     property_resolver: PropertyResolver | None = None,
     family_resolver: FamilyResolver | None = None,
+    executor: Any = None,
 ) -> EstimateOutcome:
     """``avo-verify estimate SPEC --out DIR`` without the report: load, estimate, write."""
     spec = load_estimate_spec(spec_path, property_resolver, family_resolver)
-    return estimate(spec, out)
+    return estimate(spec, out, executor)

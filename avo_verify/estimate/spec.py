@@ -101,6 +101,7 @@ class EstimateSpec:
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     perturb: PerturbConfig = field(default_factory=PerturbConfig)
     text: str = ""
+    property_ref: tuple[PropertyResolver, str] | None = field(default=None, compare=False)
 
     @property
     def resolved_algorithm(self) -> str:
@@ -185,6 +186,7 @@ def parse_estimate_spec(
         property=prop,
         robustness=robustness,
         needs_trajectory=needs_traj,
+        property_ref=(property_resolver or _basic_property, prop),
         seed=e.integer("seed", 0, 2**63 - 1),
         budget=e.integer("budget", MIN_BUDGET, 10**9),
         confidence=e.number("confidence", lo=0.0, hi=1.0, lo_open=True, hi_open=True, default=0.95),
