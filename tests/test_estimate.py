@@ -194,27 +194,10 @@ def test_chain_gamma() -> None:
 
 
 def test_subset_agrees_with_crude_on_a_sensor_noise_case() -> None:
-    """AVO behind a noisy, dropping sensor (250 inputs) at about 1e-2."""
-    sc = parse_scenario(
-        {
-            "name": "noisy-pass",
-            "rover": {
-                "position": [0.0, 0.0],
-                "heading_deg": 0.0,
-                "speed": 1.0,
-                "c": 0.5,
-                "radius": 0.5,
-            },
-            "goal": {"position": [40.0, 0.0], "radius": 0.5},
-            "safety": {"min_separation": 5.0},
-            "sim": {"dt": 1.0, "t_max": 50.0},
-            "obstacles": [
-                {"position": [20.0, 1.0], "heading_deg": 0.0, "speed": 0.0, "radius": 0.5}
-            ],
-        }
-    )
+    """AVO behind a noisy, dropping sensor (200 inputs) at about 1e-2."""
+    sc = lateral_scenario(offset=1.0)  # the obstacle 1 m off the path: AVO must avoid
     model = InputModel(sc, "avo", NoiseConfig(position_sigma=1.5, detection_probability=0.9))
-    assert model.dim == 250
+    assert model.dim == 40 * 5
     c = crude(model, model.dim, np.random.default_rng(0), 30_000, target_relative_error=0.0)
     assert 2e-3 < c.probability < 5e-2
     s = subset(model, model.dim, np.random.default_rng(1), 8_000, target_relative_error=0.1)

@@ -5,8 +5,10 @@ estimates (``auto``: CE-IS, budget 20,000, target 10 %), each on the real simula
 mean simulations spent, the mean stated relative error, the measured relative error (the
 standard deviation of the estimates over the exact probability), the bias, the coverage of the
 95 % interval, and beside them crude Monte Carlo's requirement ``(1 - p) / (p 0.1^2)`` (an
-exact formula, not a run). Then one subset-simulation estimate on the paper scenario with
-AVO behind a noisy, dropping sensor, beside the crude requirement at its estimate.
+exact formula, not a run) and two variance reductions: that requirement over the simulations
+spent, and crude's requirement at the measured relative error over them. Then one
+subset-simulation estimate on the paper scenario with AVO behind a noisy sensor
+(:data:`PAPER_NOISE`), beside the crude requirement at its estimate.
 Targets (issue 13): at most 20,000 simulations for 10 % at 1e-6 and coverage within 90-98 %.
 """
 
@@ -48,17 +50,22 @@ def _analytic(p: float, seeds: int) -> dict[str, Any]:
         hit += r.ci_low <= case.probability <= r.ci_high
     e = np.array(est)
     crude_n = (1 - case.probability) / (case.probability * TARGET**2)
+    measured = float(e.std(ddof=1) / case.probability)
     return {
         "probability_exact": case.probability,
         "seeds": seeds,
         "simulations_mean": float(np.mean(sims)),
         "simulations_max": int(np.max(sims)),
         "stated_relative_error_mean": float(np.mean(cov)),
-        "measured_relative_error": float(e.std(ddof=1) / case.probability),
+        "measured_relative_error": measured,
         "bias": float(e.mean() / case.probability - 1.0),
         "coverage_95": hit / seeds,
         "crude_simulations_for_10pc": crude_n,
-        "variance_reduction": crude_n / float(np.mean(sims)),
+        "variance_reduction_at_10pc": crude_n / float(np.mean(sims)),
+        # crude episodes for the relative error measured, over the simulations spent
+        "variance_reduction_measured": (1 - case.probability)
+        / (case.probability * measured**2)
+        / float(np.mean(sims)),
         "wall_s": time.perf_counter() - t0,
     }
 
