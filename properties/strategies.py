@@ -58,9 +58,9 @@ import numpy as np
 from hypothesis import event
 from hypothesis import strategies as st
 
-from avo_verify.geometry import wrap_angle
+from avo_verify.geometry import cpa_xy, wrap_angle
 from avo_verify.scenario import Goal, Obstacle, Rover, Safety, Scenario, SimSettings
-from avo_verify.sensing import NoiseConfig
+from avo_verify.sensing import NoiseConfig, NoisySensor
 from avo_verify.simulator import Batch, PerfectSensor, SimResult, simulate
 from properties.families import OBSTACLE_SPEED, ROVER_SPEED, Family, get_family
 
@@ -171,7 +171,6 @@ def case_sensor(
     ``(B, T, M, 5)``."""
     if noise.is_perfect:
         return PerfectSensor()
-    from avo_verify.sensing import NoisySensor
 
     if inputs is not None:
         return NoisySensor(noise, inputs=inputs)
@@ -205,7 +204,6 @@ def simulate_case(case: Case, controller: Any, record: bool = False) -> SimResul
 
 def _straight_line_cpa(sc: Scenario, o: Obstacle) -> tuple[float, float]:
     """TCPA (s) and DCPA (m) of an obstacle against the rover's initial velocity."""
-    from avo_verify.geometry import cpa_xy
 
     h = sc.rover.heading
     vx, vy = o.velocity

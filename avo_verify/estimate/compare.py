@@ -12,6 +12,7 @@ replaces the crude rate: the report shows both.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -109,7 +110,6 @@ def estimate_rare_rates(
 
 def write_estimates(estimates: Mapping[str, Any], directory: str | Path) -> Path:
     """Write ``DIR/estimates.json`` (non-finite numbers as null); returns its path."""
-    import math
 
     def clean(v: Any) -> Any:
         if isinstance(v, float) and not math.isfinite(v):

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import tomli_w
 
 from ..scenario import dumps_scenario
 from .ce_is import ce_is
@@ -167,8 +168,6 @@ def estimate(
 def _counterexample_text(
     spec: EstimateSpec, scenario: Any, robustness: float, worst: float, note: str, inputs: str
 ) -> str:
-    import tomli_w
-
     table: dict[str, Any] = {
         "method": spec.method,
         "property": spec.property,

@@ -137,7 +137,7 @@ def parse_estimate_spec(
     if e.has("scenario") == e.has("family"):
         e.fail("scenario", "give exactly one of scenario and family")
     method = e.string("method", nonempty=True, what="a method name")
-    from ..registry import UnknownController, load_controller
+    from ..registry import UnknownController, load_controller  # lazy: plugin entry points
 
     try:
         load_controller(method)
