@@ -155,7 +155,7 @@ def _cmd_gate(args: argparse.Namespace) -> int:
     return outcome.exit_code
 
 
-def estimate_property(name: str):
+def estimate_property(name: str) -> tuple[Callable[..., object], bool]:
     """``(robustness, needs_trajectory)`` of any registered property (module level: the
     estimate's executor workers unpickle it)."""
     from properties.properties import get_property  # lazy: keeps --help fast
@@ -164,7 +164,7 @@ def estimate_property(name: str):
     return p.robustness, p.needs_trajectory
 
 
-def _family_centre(name: str):
+def _family_centre(name: str) -> object:
     from properties.families import get_family  # lazy: keeps --help fast
 
     fam = get_family(name)

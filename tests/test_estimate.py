@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy import integrate
 from scipy.stats import norm
 
@@ -394,3 +396,63 @@ def test_same_estimate_on_every_executor(tmp_path) -> None:
     assert pooled.result.probability == serial.result.probability
     assert pooled.result.relative_error == serial.result.relative_error
     assert pooled.simulations == serial.simulations
+
+
+@settings(max_examples=12, deadline=None)
+@given(
+    rows=st.lists(
+        st.lists(st.floats(-4, 4, allow_nan=False), min_size=209, max_size=209),
+        min_size=2,
+        max_size=5,
+    )
+)
+def test_each_row_is_its_own_episode(rows) -> None:
+    """g(u) of a row does not depend on the batch it runs in (perturbation + sensor noise)."""
+    model = InputModel(
+        lateral_scenario(offset=3.0),
+        "avo",
+        NoiseConfig(position_sigma=0.5, detection_probability=0.7),
+        PerturbConfig(obstacle_position_sigma=1.0, obstacle_speed_sigma=0.1),
+    )
+    u = np.array(rows)
+    together = model(u)
+    alone = np.array([model(row[None, :])[0] for row in u])
+    np.testing.assert_array_equal(together, alone)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    key=st.sampled_from(["budget", "confidence", "target_relative_error", "seed"]),
+    value=st.one_of(
+        st.integers(-10, 10**6), st.floats(allow_nan=True), st.text(max_size=3), st.booleans()
+    ),
+)
+def test_spec_values_are_accepted_or_named(tmp_path_factory, key, value) -> None:
+    """Any value either parses or raises an InputError naming estimate.KEY."""
+    import tomli_w
+
+    from avo_verify.errors import InputError
+
+    d = tmp_path_factory.mktemp("s")
+    doc = {
+        "estimate": {
+            "method": "straight",
+            "scenario": "paper",
+            "property": "min_separation",
+            "seed": 1,
+            "budget": 1000,
+            key: value,
+        },
+        "perturb": {"obstacle_position_sigma": 1.0},
+    }
+    p = d / "s.toml"
+    try:
+        p.write_text(tomli_w.dumps(doc))
+    except (TypeError, ValueError):  # not representable in TOML
+        return
+    try:
+        spec = load_estimate_spec(p)
+    except InputError as exc:
+        assert exc.key == f"estimate.{key}" and exc.source == str(p)
+    else:
+        assert getattr(spec, key) == value

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from ..campaign import PerturbConfig, perturbed_by
+from ..campaign import MAX_PERTURB_ATTEMPTS, PerturbConfig, perturbed_by
 from ..registry import load_controller
 from ..scenario import Scenario
 from ..sensing import (
@@ -183,11 +183,13 @@ class InputModel:
         parts = []
         if self.n_perturb:
             rng = np.random.Generator(np.random.PCG64(perturb_seed_sequence(seed, episode)))
-            while True:  # the campaign's own loop; it raises after too many rejections
+            for _ in range(MAX_PERTURB_ATTEMPTS):  # the campaign's own loop
                 n = rng.standard_normal(self.n_perturb)
                 if perturbed_by(self.scenario, self.perturb, n) is not None:
                     parts.append(n)
                     break
+            else:
+                raise ValueError(f"{MAX_PERTURB_ATTEMPTS} perturbations in a row rejected")
         if self.n_sensor:
             m = self.scenario.n_obstacles
             parts.append(sensor_normals(seed, episode, self.n_steps, m).ravel())
