@@ -7,6 +7,15 @@ rare-event estimate of the *same* probability (``min_separation`` robustness < 0
 campaign's scenario, noise and perturbation; ``auto`` algorithm; the campaign's seed) and
 returns it labelled as an estimate, with its interval, next to the crude count. It never
 replaces the crude rate: the report shows both.
+
+For a study, per grid point (``avo_verify.study.run.summarize_point``, whose ``point.spec``
+is the point's campaign spec)::
+
+    violations = {m: summary["methods"][m]["violations"] for m in spec.methods}
+    summary["estimates"] = estimate_rare_rates(
+        point.spec.scenario, point.spec.noise, point.spec.perturb, violations,
+        seed=point.spec.seed, budget=BUDGET, confidence=spec.confidence, executor=executor,
+    )
 """
 
 from __future__ import annotations
@@ -44,6 +53,7 @@ def estimate_rare_rates(
     target_relative_error: float = 0.1,
     min_failures: int = MIN_FAILURES,
     source: str = "<campaign>",
+    executor: Any = None,
 ) -> dict[str, dict[str, Any]]:
     """Estimated violation probability of every method with fewer than ``min_failures``.
 
@@ -61,6 +71,8 @@ def estimate_rare_rates(
     min_failures : int
     source : str
         Named in the estimate's provenance.
+    executor : avo_verify.campaign.Executor, optional
+        Where the simulations run (a study's one pool); the numbers do not depend on it.
 
     Returns
     -------
@@ -91,7 +103,7 @@ def estimate_rare_rates(
             noise=noise,
             perturb=perturb,
         )
-        o = estimate(spec)
+        o = estimate(spec, executor=executor)
         r = o.result
         out[method] = {
             "label": "estimate",
