@@ -26,7 +26,6 @@ from avo_verify.estimate import (
     subset,
 )
 from avo_verify.estimate.analytic import lateral_case, lateral_scenario
-from avo_verify.scenario import parse_scenario
 from avo_verify.sensing import NoiseConfig, perturb_seed_sequence
 from avo_verify.simulator import METRIC_NAMES
 
@@ -40,25 +39,12 @@ def _within(p_hat: float, cov: float, truth: float, k: float = 4.0) -> bool:
 
 def _near_scenario():
     """A short scenario whose perturbation is rejected now and then (obstacle near start)."""
-    return parse_scenario(
-        {
-            "name": "near",
-            "rover": {
-                "position": [0.0, 0.0],
-                "heading_deg": 0.0,
-                "speed": 1.0,
-                "c": 0.5,
-                "radius": 0.5,
-            },
-            "goal": {"position": [30.0, 0.0], "radius": 0.5},
-            "safety": {"min_separation": 3.0},
-            "sim": {"dt": 1.0, "t_max": 40.0},
-            "obstacles": [
-                {"position": [2.0, 1.0], "heading_deg": 90.0, "speed": 0.3, "radius": 0.5},
-                {"position": [15.0, -4.0], "heading_deg": 90.0, "speed": 0.2, "radius": 0.5},
-            ],
-        }
-    )
+    from dataclasses import replace
+
+    base = lateral_scenario()
+    near = replace(base.obstacles[0], position=(2.0, 1.0), heading_deg=90.0, speed=0.3)
+    far = replace(base.obstacles[0], position=(15.0, -4.0), heading_deg=90.0, speed=0.2)
+    return base.with_obstacles((near, far))
 
 
 # ------------------------------------------------------------------ the u-map

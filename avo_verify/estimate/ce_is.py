@@ -27,11 +27,10 @@ continuation to a target relative error and the kept failing inputs need the sam
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
 import numpy as np
 
-from .result import EstimateResult, FailureSet, lognormal_interval
+from .result import EstimateResult, FailureSet, LimitState, lognormal_interval
 
 __all__ = ["MAX_ITERATIONS", "ce_is"]
 
@@ -40,8 +39,6 @@ MAX_ITERATIONS = 30
 MIN_ESTIMATION_BATCHES = 2
 """Final-stage batches at least (1 gave 93 % coverage of the 95 % interval on the lateral
 case at 1e-6 over 300 seeds, stated relative error 7.6 % against 8.1 % measured)."""
-
-LimitState = Callable[[np.ndarray], np.ndarray]
 
 
 def _log_weights(u: np.ndarray, mu: np.ndarray) -> np.ndarray:
@@ -63,19 +60,13 @@ def ce_is(
 
     Parameters
     ----------
-    g : callable
-        Batched limit state: ``(n, dim)`` standard normals to ``(n,)`` robustness.
-    dim : int
-    rng : numpy.random.Generator
-    budget : int
-        Evaluations at most (adaptive iterations included).
-    confidence, target_relative_error : float
+    g, dim, rng, budget, confidence, target_relative_error, keep
+        As for every estimator (:data:`~avo_verify.estimate.result.LimitState`); the budget
+        includes the adaptive iterations.
     samples : int
         Samples per iteration and per final batch.
     rho : float
         Elite fraction of the adaptive iterations.
-    keep : int
-        Failing inputs kept (most likely first).
     """
     samples = max(2, min(int(samples), int(budget)))
     mu = np.zeros(dim)

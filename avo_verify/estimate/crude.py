@@ -10,19 +10,16 @@ with an infinite relative error.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
 import numpy as np
 
 from ..stats import clopper_pearson
-from .result import EstimateResult, FailureSet
+from .result import EstimateResult, FailureSet, LimitState
 
 __all__ = ["BATCH", "crude"]
 
 BATCH = 10_000
 """Samples per batched evaluation."""
-
-LimitState = Callable[[np.ndarray], np.ndarray]
 
 
 def crude(
@@ -39,20 +36,10 @@ def crude(
 
     Parameters
     ----------
-    g : callable
-        Batched limit state: ``(n, dim)`` standard normals to ``(n,)`` robustness.
-    dim : int
-        Dimension of ``u``.
-    rng : numpy.random.Generator
-    budget : int
-        Evaluations at most.
-    confidence : float
-    target_relative_error : float
-        Stop once the stated CoV is at most this.
+    g, dim, rng, budget, confidence, target_relative_error, keep
+        As for every estimator (:data:`~avo_verify.estimate.result.LimitState`).
     batch : int
         Samples per call of ``g``.
-    keep : int
-        Failing inputs kept (most likely first).
     """
     n = k = 0
     failures = FailureSet(keep)

@@ -13,13 +13,20 @@ measured (``tests/test_estimate.py``, ``avo-verify bench rare``), not assumed.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from statistics import NormalDist
 from typing import Any
 
 import numpy as np
 
-__all__ = ["EstimateResult", "FailureSet", "crude_equivalent", "lognormal_interval"]
+__all__ = ["EstimateResult", "FailureSet", "LimitState", "crude_equivalent", "lognormal_interval"]
+
+LimitState = Callable[[np.ndarray], np.ndarray]
+"""A batched limit state: ``(n, dim)`` standard normals to ``(n,)`` robustness (< 0 fails).
+Every estimator takes ``(g, dim, rng, budget, confidence, target_relative_error, ...,
+keep)``: ``budget`` evaluations at most, stop once the stated relative error is at most
+``target_relative_error``, keep the ``keep`` most likely failing inputs."""
 
 
 def lognormal_interval(p: float, cov: float, confidence: float) -> tuple[float, float]:

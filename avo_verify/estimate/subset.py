@@ -32,12 +32,11 @@ fit in memory) need the samples; OpenTURNS is the oracle in the tests.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-from .result import EstimateResult, FailureSet, lognormal_interval
+from .result import EstimateResult, FailureSet, LimitState, lognormal_interval
 
 __all__ = ["ACCEPTANCE_TARGET", "MAX_LEVELS", "chain_gamma", "subset", "subset_run"]
 
@@ -48,8 +47,6 @@ MAX_LEVELS = 40
 INITIAL_LAMBDA = 0.6
 MAX_DOUBLES = 2**22
 """Largest block of level-0 inputs drawn at once (32 MiB)."""
-
-LimitState = Callable[[np.ndarray], np.ndarray]
 
 
 def chain_gamma(indicator: np.ndarray) -> float:
@@ -209,20 +206,13 @@ def subset(
 
     Parameters
     ----------
-    g : callable
-        Batched limit state: ``(n, dim)`` standard normals to ``(n,)`` robustness.
-    dim : int
-    rng : numpy.random.Generator
-    budget : int
-        Evaluations at most; a run that would not fit (by the previous run's cost) is not
-        started.
-    confidence, target_relative_error : float
+    g, dim, rng, budget, confidence, target_relative_error, keep
+        As for every estimator (:data:`~avo_verify.estimate.result.LimitState`); a run that
+        would not fit the budget (by the dearest run so far plus a level) is not started.
     samples : int
         Samples per level ``N`` (``N p0`` and ``1 / p0`` integers).
     p0 : float
         Level probability.
-    keep : int
-        Failing inputs kept (most likely first).
     """
     failures = FailureSet(keep)
     runs: list[dict[str, Any]] = []
