@@ -442,3 +442,27 @@ def test_spec_values_are_accepted_or_named(tmp_path_factory, key, value) -> None
         assert exc.key == f"estimate.{key}" and exc.source == str(p)
     else:
         assert getattr(spec, key) == value
+
+
+def test_family_and_registered_property_through_the_cli_resolvers(tmp_path) -> None:
+    """`family = ...` takes the family's centre scenario; any registered property resolves,
+    and its robustness is what the properties layer computes."""
+    from avo_verify.cli import _family_centre, estimate_property
+    from properties.families import get_family
+
+    spec_path = tmp_path / "s.toml"
+    spec_path.write_text(
+        '[estimate]\nmethod = "straight"\nfamily = "head-on"\nproperty = "safe_and_reach"\n'
+        "seed = 1\nbudget = 1000\n[perturb]\nobstacle_position_sigma = 1.0\n"
+    )
+    spec = load_estimate_spec(spec_path, estimate_property, _family_centre)
+    fam = get_family("head-on")
+    assert spec.scenario == fam.scenario(fam.center())
+    model = InputModel(spec.scenario, "straight", perturb=spec.perturb, robustness=spec.robustness)
+    u = np.random.default_rng(0).standard_normal((3, model.dim))
+    from properties.properties import get_property
+
+    _, result = model.simulate(u)
+    np.testing.assert_array_equal(model(u), get_property("safe_and_reach").robustness(result))
+    with pytest.raises(Exception, match=r"estimate\.family"):
+        load_estimate_spec(spec_path)  # no resolver: families live in the properties layer
