@@ -21,12 +21,12 @@ is the point's campaign spec)::
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 from ..campaign import PerturbConfig
+from ..jsonio import json_ready
 from ..scenario import Scenario
 from ..sensing import NoiseConfig
 from .inputs import basic_robustness
@@ -122,14 +122,6 @@ def estimate_rare_rates(
 
 def write_estimates(estimates: Mapping[str, Any], directory: str | Path) -> Path:
     """Write ``DIR/estimates.json`` (non-finite numbers as null); returns its path."""
-
-    def clean(v: Any) -> Any:
-        if isinstance(v, float) and not math.isfinite(v):
-            return None
-        if isinstance(v, dict):
-            return {k: clean(x) for k, x in v.items()}
-        return v
-
     path = Path(directory) / ESTIMATES_JSON
-    path.write_text(json.dumps(clean(dict(estimates)), indent=2) + "\n", encoding="utf-8")
+    path.write_text(json.dumps(json_ready(dict(estimates)), indent=2) + "\n", encoding="utf-8")
     return path

@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from ..jsonio import json_ready
+
 __all__ = ["EstimateResult", "FailureSet", "LimitState", "crude_equivalent", "lognormal_interval"]
 
 LimitState = Callable[[np.ndarray], np.ndarray]
@@ -134,20 +136,8 @@ class EstimateResult:
         return "levels" if self.algorithm == "subset" else "iterations"
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready (non-finite numbers as None)."""
-
-        def clean(v: Any) -> Any:
-            if isinstance(v, float | np.floating):
-                return float(v) if math.isfinite(v) else None
-            if isinstance(v, np.integer):
-                return int(v)
-            if isinstance(v, dict):
-                return {k: clean(x) for k, x in v.items()}
-            if isinstance(v, list | tuple):
-                return [clean(x) for x in v]
-            return v
-
-        return clean(
+        """JSON-ready (non-finite numbers as None: :func:`avo_verify.jsonio.json_ready`)."""
+        return json_ready(
             {
                 "algorithm": self.algorithm,
                 "probability": self.probability,

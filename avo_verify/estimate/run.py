@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 import tomli_w
 
+from ..jsonio import json_ready
 from ..scenario import dumps_scenario
 from .ce_is import ce_is
 from .crude import crude
@@ -212,7 +213,8 @@ def write_outputs(outcome: EstimateOutcome, model: InputModel, out: Path) -> Non
     outcome.counterexamples = files
     outcome.out = out
     (out / ESTIMATE_JSON).write_text(
-        json.dumps(outcome.to_dict(), indent=2, allow_nan=False) + "\n", encoding="utf-8"
+        json.dumps(json_ready(outcome.to_dict()), indent=2, allow_nan=False) + "\n",
+        encoding="utf-8",
     )
 
 
