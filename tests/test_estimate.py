@@ -156,17 +156,19 @@ def test_subset_relative_error_matches_spread() -> None:
     """100 seeds of subset simulation at 1e-4 on a linear limit state in 10 dimensions."""
     beta = -norm.ppf(1e-4)
     g = lambda u: beta - u.sum(axis=1) / math.sqrt(u.shape[1])  # noqa: E731
-    est, cov, hit = [], [], 0
+    est, cov, upper, hit = [], [], [], 0
     for s in range(100):
         r = subset(g, 10, np.random.default_rng(s), 5_000, samples=1000, target_relative_error=1.0)
         est.append(r.probability)
         cov.append(r.relative_error)
+        upper.append(r.extra["relative_error_upper"])
         hit += r.ci_low <= 1e-4 <= r.ci_high
     est_a = np.array(est)
     assert abs(est_a.mean() / 1e-4 - 1) < 4 * est_a.std() / est_a.mean() / 10
     ratio = (est_a.std(ddof=1) / est_a.mean()) / float(np.mean(cov))
     # Au & Beck's CoV neglects the correlation between levels: it may understate, not double
     assert 0.8 <= ratio <= 1.5
+    assert est_a.std(ddof=1) / est_a.mean() <= np.mean(upper)  # Au & Beck's bracket holds
     assert hit / 100 >= 0.85
 
 

@@ -20,7 +20,9 @@ Betz, Zwirglmaier & Straub, Prob. Eng. Mech. 41 (2015) 89-103:
   ``delta_j^2 = (1 - p_j) / (N p_j) (1 + gamma_j)`` and ``gamma_j`` Au & Beck's
   chain-correlation factor ``2 sum_k (1 - k / N_s) rho_j(k)`` from the indicator
   autocovariance of the chains (``gamma_0 = 0``). The levels' correlation is neglected, as in
-  Au & Beck; the bias is ``O(1 / N)``. Coverage is measured, not assumed.
+  Au & Beck; the bias is ``O(1 / N)``. Their upper bound (levels fully correlated,
+  ``delta <= sum_j delta_j``) is reported beside it as ``relative_error_upper``. Coverage is
+  measured, not assumed.
 
 A budget larger than one run buys independent runs, averaged (their stated variances
 combine as those of a mean) until the relative error reaches the target. Hand-written rather
@@ -124,6 +126,7 @@ def subset_run(
     levels: list[dict[str, Any]] = []
     p = 1.0
     var = 0.0
+    linear = 0.0  # sum of the levels' deltas: the CoV if the levels were fully correlated
     converged = capped = False
     for _ in range(MAX_LEVELS):
         ys = np.sort(y)
@@ -138,6 +141,7 @@ def subset_run(
         dj2 = (1.0 - pj) / (samples * pj) * (1.0 + gamma) if pj > 0 else math.inf
         p *= pj
         var += dj2
+        linear += math.sqrt(dj2)
         lv = {
             "threshold": float(b),
             "conditional_probability": pj,
@@ -183,6 +187,7 @@ def subset_run(
     return {
         "probability": p if converged else math.nan,
         "relative_error": math.sqrt(var) if converged else math.inf,
+        "relative_error_upper": linear if converged else math.inf,
         "evaluations": n_eval,
         "levels": levels,
         "converged": converged,
@@ -241,6 +246,10 @@ def subset(
         cov = float(math.sqrt(float((sd**2).sum())) / len(runs) / p) if p > 0 else math.inf
         if cov <= target_relative_error:
             break
+    upper = math.inf
+    if runs and p > 0 and math.isfinite(p):
+        su = np.array([x["probability"] * x["relative_error_upper"] for x in runs])
+        upper = float(math.sqrt(float((su**2).sum())) / len(runs) / p)
     ok = bool(runs) and all(r["converged"] for r in runs)
     if not ok:
         p, cov = math.nan, math.inf
@@ -264,6 +273,8 @@ def subset(
             "samples_per_level": samples,
             "p0": p0,
             "reached_failure_level": ok,
+            # Au & Beck's upper bound: levels fully correlated (the stated error assumes none)
+            "relative_error_upper": upper if ok else None,
             "last_level_probability": runs[-1]["bound"] if runs else None,
         },
     )
