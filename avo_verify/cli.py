@@ -60,7 +60,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from .bench import print_figures, run_bench, write_json  # lazy: keeps --help fast
 
-    if args.target == "falsification":
+    if args.target == "rare":
+        from .estimate.bench import run_rare_bench  # lazy: keeps --help fast
+
+        out = run_rare_bench(quick=args.quick)
+        print_figures("Rare-event estimation (analytic cases, paper scenario with noise)", out)
+    elif args.target == "falsification":
         from properties.bench import (  # lazy: keeps --help fast
             print_mutant_table,
             run_falsification_bench,
@@ -113,6 +118,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         executor=args.executor,
         workers=args.workers,
         counterexamples=args.counterexamples,
+        estimate_budget=args.estimate,
     )
     for kind in ("html", "markdown", "summary"):
         print(f"wrote {paths[kind]}")
@@ -161,6 +167,36 @@ def _cmd_gate(args: argparse.Namespace) -> int:
     return outcome.exit_code
 
 
+def estimate_property(name: str) -> tuple[Callable[..., object], bool]:
+    """``(robustness, needs_trajectory)`` of any registered property (module level: the
+    estimate's executor workers unpickle it)."""
+    from properties.properties import get_property  # lazy: keeps --help fast
+
+    p = get_property(name)
+    return p.robustness, p.needs_trajectory
+
+
+def _family_centre(name: str) -> object:
+    from properties.families import get_family  # lazy: keeps --help fast
+
+    fam = get_family(name)
+    return fam.scenario(fam.center())
+
+
+def _cmd_estimate(args: argparse.Namespace) -> int:
+    from reports.estimate import write_estimate_report  # lazy: keeps --help fast
+
+    from .campaign import Executor  # lazy: keeps --help fast
+    from .estimate import run_estimate
+
+    with Executor(args.executor, args.workers) as ex:
+        outcome = run_estimate(args.spec, Path(args.out), estimate_property, _family_centre, ex)
+    write_estimate_report(args.out)
+    for line in outcome.summary_lines():
+        print(line)
+    return EXIT_OK
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="avo-verify",
@@ -195,8 +231,9 @@ def _parser() -> argparse.ArgumentParser:
         "target",
         nargs="?",
         default="all",
-        choices=("all", "falsification"),
-        help="all (default): core, campaign and comparators; falsification: search vs random",
+        choices=("all", "falsification", "rare"),
+        help="all (default): core, campaign and comparators; falsification: search vs random; "
+        "rare: rare-event estimation against closed forms and crude Monte Carlo",
     )
     b.add_argument("--quick", action="store_true", help="fewer repetitions and sizes")
     b.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
@@ -236,6 +273,13 @@ def _parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--executor", default="local", help="local, dask or dask://HOST:PORT")
     cmp_.add_argument("--workers", type=int, help="worker processes")
     cmp_.add_argument("--counterexamples", help="an `avo-verify fuzz --out` directory to list")
+    cmp_.add_argument(
+        "--estimate",
+        type=int,
+        metavar="N",
+        help="for methods with < 10 violations, a rare-event estimate of the violation "
+        "probability (at most N simulations each), shown beside the Clopper-Pearson bound",
+    )
     cmp_.add_argument("--out", required=True, help="output directory (must not exist)")
     cmp_.set_defaults(func=_cmd_compare)
 
@@ -292,6 +336,23 @@ def _parser() -> argparse.ArgumentParser:
     im.add_argument("--t-max", type=float, help="horizon (s; default: 2x straight-line time)")
     im.add_argument("--out", required=True, metavar="SCENARIO.toml", help="scenario to write")
     im.set_defaults(func=_cmd_import)
+
+    est = sub.add_parser(
+        "estimate",
+        help="rare-event estimate of a failure probability (CE-IS, subset simulation, crude): "
+        "estimate.json, report.html/.md, replayable counterexamples",
+    )
+    est.add_argument("spec", help="estimate spec TOML (see examples/estimate/)")
+    est.add_argument("--out", required=True, help="output directory")
+    est.add_argument(
+        "--executor",
+        default="serial",
+        metavar="serial|local|dask|dask://HOST:PORT",
+        help="where each batch of simulations runs (default serial: this process); the "
+        "numbers are the same on every executor",
+    )
+    est.add_argument("--workers", type=int, metavar="N", help="worker processes")
+    est.set_defaults(func=_cmd_estimate)
 
     from properties.cli import register as register_properties  # fuzz, replay, families
 

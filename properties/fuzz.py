@@ -130,6 +130,7 @@ _REPLAY_KEYS = {
     "fuzz_seed",
     "note",
     "campaign_seed",
+    "inputs",
 }
 
 
@@ -207,6 +208,7 @@ def load_counterexample(path: str | Path) -> Counterexample:
     noise = NoiseConfig.from_table(rp.table("noise")) if rp.has("noise") else PERFECT
     cseed = rp.integer("campaign_seed", 0, 2**63 - 1, default=0)
     scenario = parse_scenario(data, source)
+    inputs = _inputs_file(rp, path, scenario) if "inputs" in rp else None
     extra = {k: rp[k] for k in ("family", "params", "strategy", "fuzz_seed", "note") if k in rp}
     case = Case(
         scenario,
@@ -216,8 +218,29 @@ def load_counterexample(path: str | Path) -> Counterexample:
         str(extra.get("family", "")),
         tuple(float(v) for v in extra.get("params", ())),
         int(cseed),
+        inputs,
     )
     return Counterexample(case, rp["method"], rp["property"], rob, worst, extra)
+
+
+def _inputs_file(rp: dict[str, Any], path: Path, scenario: Scenario) -> np.ndarray:
+    """``replay.inputs``: a ``.npy`` file (relative to the counterexample) of the episode's
+    sensor normals, shape ``(steps, obstacles, 5)`` (written by ``avo-verify estimate``)."""
+    ref = rp["inputs"]
+    key = "replay.inputs"
+    if not isinstance(ref, str) or not ref.endswith(".npy"):
+        raise ScenarioError(str(path), key, f"expected a .npy file name, got {ref!r}")
+    file = path.parent / ref
+    try:
+        arr = np.load(file, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise ScenarioError(str(path), key, f"cannot read {file}: {exc}") from None
+    want = (scenario.sim.n_steps, scenario.n_obstacles, 5)
+    if arr.shape != want or arr.dtype != np.float64:
+        raise ScenarioError(
+            str(path), key, f"{file} must hold float64 of shape {want}, got {arr.dtype} {arr.shape}"
+        )
+    return arr
 
 
 def _file_name(cx: Counterexample) -> str:

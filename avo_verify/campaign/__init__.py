@@ -30,6 +30,7 @@ from .episodes import (
     episode_scenario,
     numba_cache_stats,
     perturb_scenario,
+    perturbed_by,
     run_chunk,
     simulate_chunk,
 )
@@ -93,6 +94,7 @@ __all__ = [
     "parse_executor",
     "parse_spec",
     "perturb_scenario",
+    "perturbed_by",
     "read_episodes_csv",
     "resolve_scenario_ref",
     "run_campaign",
