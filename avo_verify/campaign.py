@@ -44,8 +44,9 @@ perturbed scenario with the same noise draws (common random numbers), and nothin
 the batch, the chunk, the worker or the executor. A perturbation is drawn as
 ``5 + 4 M`` standard normals (rover x, y, heading; goal x, y; per obstacle x, y, heading,
 speed); a draw that makes an obstacle overlap the rover at ``t = 0``, gives an obstacle a
-negative speed or puts the rover inside the goal circle is rejected and drawn again from the
-same stream (a truncated normal), at most :data:`MAX_PERTURB_ATTEMPTS` times.
+negative speed or puts the rover inside the goal circle (unless the base scenario starts
+there) is rejected and drawn again from the same stream (a truncated normal), at most
+:data:`MAX_PERTURB_ATTEMPTS` times.
 
 Execution
 ---------
@@ -431,6 +432,7 @@ def perturb_scenario(
     m = base.n_obstacles
     p = perturb
     r, g = base.rover, base.goal
+    starts_in_goal = math.dist(r.position, g.position) <= g.radius
     for _ in range(MAX_PERTURB_ATTEMPTS):
         n = rng.standard_normal(5 + 4 * m)
         rover = replace(
@@ -449,7 +451,8 @@ def perturb_scenario(
             ),
         )
         obstacles = []
-        ok = math.dist(rover.position, goal.position) > goal.radius
+        # a start inside the goal is rejected unless the base scenario starts there too
+        ok = starts_in_goal or math.dist(rover.position, goal.position) > goal.radius
         for j, o in enumerate(base.obstacles):
             q = n[5 + 4 * j : 9 + 4 * j]
             o2 = replace(

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -108,7 +109,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else None
     try:
-        paths = run_compare(
+        paths, outcome = run_compare(
             args.target,
             Path(args.out),
             methods=methods,
@@ -121,7 +122,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         )
     except (CampaignError, ReportError) as exc:
         raise UsageError(str(exc)) from None
-    for kind in ("html", "markdown", "summary"):
+    for line in outcome.summary_lines()[:-1]:  # one line per method
+        print(line)
+    # the report last: the one path a first-time user needs
+    for kind in ("summary", "markdown", "html"):
         print(f"wrote {paths[kind]}")
     return EXIT_OK
 
@@ -226,8 +230,16 @@ def _parser() -> argparse.ArgumentParser:
     )
     cmp_.add_argument("target", help="campaign spec TOML, scenario TOML or built-in name")
     cmp_.add_argument("--methods", help="comma-separated methods (default: every built-in)")
-    cmp_.add_argument("--episodes", type=int, help="episodes per method (default 100)")
-    cmp_.add_argument("--noise-sigma", type=float, help="position noise sigma (m)")
+    cmp_.add_argument(
+        "--episodes",
+        type=int,
+        help="episodes per method (default: the spec's, or 20 for a scenario)",
+    )
+    cmp_.add_argument(
+        "--noise-sigma",
+        type=float,
+        help="position noise sigma (m; default: the spec's, or 0.5 for a scenario)",
+    )
     cmp_.add_argument("--seed", type=int, help="campaign seed (default 0)")
     cmp_.add_argument("--executor", default="local", help="local, dask or dask://HOST:PORT")
     cmp_.add_argument("--workers", type=int, help="worker processes")
@@ -283,8 +295,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     if func is None:
         parser.print_help()
         return EXIT_USAGE
+    from .scenario import CoarseStepWarning
+
+    shown: set[str] = set()
+
+    def show(message, category, *_: object, **__: object) -> None:
+        if str(message) not in shown:  # once per run, however often the file is read
+            shown.add(str(message))
+            print(f"avo-verify {args.command}: warning: {message}", file=sys.stderr)
+
     try:
-        return func(args)
+        with warnings.catch_warnings():
+            warnings.simplefilter("always", CoarseStepWarning)
+            warnings.showwarning = show
+            return func(args)
     except _handled() as exc:
         print(f"avo-verify {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE

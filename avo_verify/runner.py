@@ -22,7 +22,19 @@ from .registry import load_controller
 from .scenario import Scenario, resolve_scenario, scenario_to_dict
 from .simulator import SimResult, Trajectory, simulate
 
-__all__ = ["RunResult", "basic_properties", "run_single", "write_trajectory_csv"]
+__all__ = [
+    "NO_OBSTACLE_NOTE",
+    "RunResult",
+    "basic_properties",
+    "run_single",
+    "write_trajectory_csv",
+]
+
+NO_OBSTACLE_NOTE = (
+    "no obstacle: min_separation and the robustness of min_separation and no_collision are "
+    "+inf, written as null; min_separation_time is null and min_separation_obstacle -1"
+)
+"""The note ``metrics.json`` carries (key ``notes``) for a scenario without obstacles."""
 
 
 def basic_properties(result: SimResult, b: int = 0) -> dict[str, dict[str, Any]]:
@@ -69,10 +81,14 @@ class RunResult:
         """A few lines for the terminal."""
         m = self.metrics
         ttg = m["time_to_goal"]
+        sep = (
+            f"  min separation {m['min_separation']:.3f} m at t = {m['min_separation_time']:.1f} s"
+            if m["min_separation"] is not None
+            else "  min separation: no obstacle (+inf)"
+        )
         lines = [
             f"scenario {self.scenario.name or self.scenario.source}, method {self.method}",
-            f"  min separation {m['min_separation']:.3f} m at t = {m['min_separation_time']:.1f} s"
-            f" (safety distance {self.scenario.safety.min_separation:g} m)",
+            f"{sep} (safety distance {self.scenario.safety.min_separation:g} m)",
             f"  reached goal: {m['reached_goal']}"
             + (f" at t = {ttg:.1f} s" if ttg is not None else ""),
         ]
@@ -143,6 +159,8 @@ def run_single(scenario: str | Path | Scenario, method: str, out: Path) -> RunRe
         "scenario_source": sc.source,
         "avo_verify_version": __version__,
     }
+    if not sc.obstacles:
+        doc["notes"] = [NO_OBSTACLE_NOTE]
     (out / "metrics.json").write_text(
         json.dumps(_json_safe(doc), indent=2) + "\n", encoding="utf-8"
     )

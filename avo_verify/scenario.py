@@ -30,6 +30,8 @@ import numpy as np
 
 __all__ = [
     "BUILTIN_SCENARIOS",
+    "MAX_STEPS",
+    "CoarseStepWarning",
     "Goal",
     "Obstacle",
     "Rover",
@@ -38,6 +40,7 @@ __all__ = [
     "ScenarioError",
     "SimSettings",
     "builtin_names",
+    "coarse_step_message",
     "dumps_scenario",
     "load_scenario",
     "parse_scenario",
@@ -46,6 +49,17 @@ __all__ = [
     "save_scenario",
     "scenario_to_dict",
 ]
+
+
+MAX_STEPS = 100_000
+"""The most steps (``ceil(t_max / dt)``) a scenario may ask for: 100,000 (the built-ins use
+3600). It bounds every run: a recorded ``run`` keeps about ``10 + 8 M`` floats per step, and
+MPC costs milliseconds per step; beyond it the file is rejected (exit 2) naming ``sim.t_max``."""
+
+
+class CoarseStepWarning(UserWarning):
+    """A step so coarse that the separation can shrink by more than ``C_s`` within one step;
+    the CLI prints it on stderr (``avo-verify CMD: warning: FILE: sim.dt: ...``)."""
 
 
 class ScenarioError(ValueError):
@@ -293,7 +307,13 @@ def _check_semantics(s: Scenario) -> Scenario:
     )
     _require(s.sim.dt > 0.0, src, "sim.dt", f"must be > 0 s, got {s.sim.dt!r}")
     _require(s.sim.t_max >= s.sim.dt, src, "sim.t_max", f"must be >= sim.dt, got {s.sim.t_max!r}")
-    _require(s.sim.n_steps <= 10_000_000, src, "sim.t_max", "more than 1e7 steps: use a larger dt")
+    _require(
+        s.sim.n_steps <= MAX_STEPS,
+        src,
+        "sim.t_max",
+        f"{s.sim.n_steps} steps of dt = {s.sim.dt:g} s, more than the {MAX_STEPS} allowed: "
+        "use a larger dt or a shorter t_max",
+    )
     for i, o in enumerate(s.obstacles):
         key = f"obstacles[{i}]"
         _require(o.speed >= 0.0, src, f"{key}.speed", f"must be >= 0 m/s, got {o.speed!r}")
@@ -306,6 +326,37 @@ def _check_semantics(s: Scenario) -> Scenario:
             f"overlaps the rover at t = 0 (distance {d:.6g} m < radii sum "
             f"{o.radius + r.radius:.6g} m)",
         )
+    return s
+
+
+def coarse_step_message(s: Scenario) -> str | None:
+    """Why the step is too coarse for the safety distance, or None when it is not.
+
+    Within one step of ``dt`` the rover (speed ``v``) and the fastest obstacle (``v_o``) can
+    close their distance by up to ``(v + v_o) dt``; when that exceeds ``C_s`` the controller,
+    which acts once per step, may first see a conflict when it is already inside ``C_s``.
+    Scenarios without obstacles never warn.
+    """
+    if not s.obstacles:
+        return None
+    v_o = max(o.speed for o in s.obstacles)
+    closing = (s.rover.speed + v_o) * s.sim.dt
+    if closing <= s.safety.min_separation:
+        return None
+    return (
+        f"{s.source}: sim.dt: one step of {s.sim.dt:g} s closes up to {closing:.4g} m "
+        f"(rover {s.rover.speed:g} m/s + fastest obstacle {v_o:g} m/s), more than "
+        f"safety.min_separation = {s.safety.min_separation:g} m: the controller acts once per "
+        "step and may first react inside the safety distance"
+    )
+
+
+def _warn_coarse(s: Scenario) -> Scenario:
+    import warnings
+
+    msg = coarse_step_message(s)
+    if msg is not None:
+        warnings.warn(msg, CoarseStepWarning, stacklevel=3)
     return s
 
 
@@ -341,7 +392,7 @@ def load_scenario(path: str | Path) -> Scenario:
         If the file is missing, is not TOML, or breaks the schema.
     """
     data, _ = read_toml(path)
-    return parse_scenario(data, str(path))
+    return _warn_coarse(parse_scenario(data, str(path)))
 
 
 def scenario_to_dict(s: Scenario) -> dict[str, Any]:

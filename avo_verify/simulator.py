@@ -25,7 +25,9 @@ radii), ``violated`` (closer than the safety distance), ``reached_goal``, ``time
 ``path_efficiency`` (straight-line distance to the goal circle over the path length, NaN when
 not reached), ``mode_switches``, ``max_turn_rate`` (rad/s), ``control_effort`` (integral of
 ``psi'^2``, rad^2/s), ``steps``, ``goal_distance_min`` (m, continuous), and the diagnostic
-counts ``solver_failures``, ``fallback_steps``, ``slack_steps``.
+counts ``solver_failures``, ``fallback_steps``, ``slack_steps``. Without obstacles
+``min_separation`` is ``+inf``, ``min_separation_time`` NaN and ``min_separation_obstacle`` -1
+(JSON writers turn both non-finite values into ``null``).
 
 Wall-clock metrics end in ``_wall``: ``step_compute_us_median_wall`` and
 ``step_compute_us_p99_wall`` are the median and 99th percentile, over the steps an episode
@@ -414,7 +416,7 @@ def simulate(
     d0 = np.hypot(*(obstacles[..., :2] - state[:, None, :2]).transpose(2, 0, 1))
     per_obs_min = d0.copy() if M else np.full((B, 0), np.inf)
     min_sep = per_obs_min.min(axis=1) if M else np.full(B, np.inf)
-    min_sep_time = np.zeros(B)
+    min_sep_time = np.zeros(B) if M else np.full(B, np.nan)  # no obstacle: no such time
     min_sep_obs = (per_obs_min.argmin(axis=1) if M else np.full(B, -1)).astype(np.int64)
     reached = ~active
     time_to_goal = np.where(reached, 0.0, np.nan)

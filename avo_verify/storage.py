@@ -447,7 +447,10 @@ def summarize_method(cols: Mapping[str, np.ndarray], confidence: float) -> dict[
     out["reached"] = reached
     out["success_rate"] = r["rate"]
     out["success_ci"] = r["ci"]
-    out["min_separation"] = _distribution(cols["min_separation"])
+    out["min_separation"] = _distribution(cols["min_separation"])  # over finite values
+    out["min_separation"]["no_obstacle"] = int(
+        np.count_nonzero(np.isposinf(cols["min_separation"]))
+    )
     out["time_to_goal"] = _distribution(cols["time_to_goal"][cols["reached_goal"]])
     out["path_length"] = _distribution(cols["path_length"])
     out["path_efficiency"] = _distribution(cols["path_efficiency"][cols["reached_goal"]])
@@ -549,6 +552,8 @@ def summarize(
             "1 - (1 - confidence)^(1/n), about 3/n at 95 %: a bound, not a proof of safety",
             "holm": "p-values adjusted over the pairs, separately for each test",
             "percentiles": "numpy linear interpolation",
+            "min_separation": "statistics over the episodes with an obstacle; no_obstacle "
+            "counts those without any (separation +inf, null in metrics.json)",
         },
     }
 

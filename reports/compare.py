@@ -8,14 +8,27 @@ the campaign's files to ``DIR`` and the report beside them.
 
 from __future__ import annotations
 
+import math
+import os
 import tomllib
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from avo_verify.scenario import BUILTIN_SCENARIOS, ScenarioError
 
-__all__ = ["DEFAULT_METHODS", "build_compare_spec", "run_compare"]
+if TYPE_CHECKING:  # annotations only
+    from avo_verify.campaign import CampaignOutcome
+
+__all__ = [
+    "DEFAULT_EPISODES",
+    "DEFAULT_METHODS",
+    "DEFAULT_NOISE",
+    "DEFAULT_PERTURB",
+    "build_compare_spec",
+    "compare_chunk_size",
+    "run_compare",
+]
 
 DEFAULT_METHODS: tuple[str, ...] = (
     "avo",
@@ -28,6 +41,28 @@ DEFAULT_METHODS: tuple[str, ...] = (
     "straight",
 )
 """Every built-in method, the reference (AVO) first."""
+
+DEFAULT_EPISODES = 20
+"""Episodes per method when the target is a scenario: all eight built-ins on the paper
+scenario take about a minute on a 2-core machine (MPC's IPOPT solve per step is most of it;
+notes in the module docstring)."""
+
+DEFAULT_NOISE: dict[str, float] = {
+    "position_sigma": 0.5,
+    "detection_range": 40.0,
+    "detection_probability": 0.9,
+    "accel_sigma": 0.001,
+}
+"""The sensing of a scenario target (that of ``examples/campaign.toml``): m, m, 1, m/s^2."""
+
+DEFAULT_PERTURB: dict[str, float] = {
+    "obstacle_position_sigma": 1.0,
+    "obstacle_heading_sigma_deg": 5.0,
+    "obstacle_speed_sigma": 0.002,
+    "rover_heading_sigma_deg": 2.0,
+}
+"""The per-episode scenario variation of a scenario target (``examples/campaign.toml``'s):
+m, deg, m/s, deg."""
 
 
 def _is_spec(path: Path) -> bool:
@@ -60,8 +95,16 @@ def build_compare_spec(
         base = path.parent
     elif path.is_file() or target in BUILTIN_SCENARIOS:
         scenario = str(path.resolve()) if path.is_file() else target
-        doc = {"campaign": {"seed": 0, "episodes": 100, "scenario": scenario,
-                            "methods": list(DEFAULT_METHODS)}, "noise": {}}  # fmt: skip
+        doc = {
+            "campaign": {
+                "seed": 0,
+                "episodes": DEFAULT_EPISODES,
+                "scenario": scenario,
+                "methods": list(DEFAULT_METHODS),
+            },
+            "noise": dict(DEFAULT_NOISE),
+            "perturb": dict(DEFAULT_PERTURB),
+        }
         base = Path.cwd()
     else:
         raise ScenarioError(
@@ -82,6 +125,16 @@ def build_compare_spec(
     return doc, base
 
 
+def compare_chunk_size(episodes: int, workers: int) -> int:
+    """Episodes per chunk of a comparison: about five chunks per worker, 1 to 16.
+
+    A chunk runs every method on its episodes; MPC costs seconds per episode, so small chunks
+    keep both workers busy to the end and move the progress bar every few seconds (a new MPC
+    controller per chunk costs 0.4 s of CasADi set-up, measured).
+    """
+    return int(min(16, max(1, math.ceil(episodes / (5 * max(workers, 1))))))
+
+
 def run_compare(
     target: str,
     out: str | Path,
@@ -93,13 +146,22 @@ def run_compare(
     executor: str = "local",
     workers: int | None = None,
     counterexamples: str | Path | None = None,
-) -> dict[str, Path]:
+    progress: bool | None = None,
+) -> tuple[dict[str, Path], CampaignOutcome]:
     """Run the comparison campaign into ``out`` and render its report there.
+
+    Parameters
+    ----------
+    progress : bool, optional
+        The progress bar over all (method, episode) runs: default on when stderr is a
+        terminal and ``CI`` is unset.
 
     Returns
     -------
-    dict
+    paths : dict
         ``{"html", "markdown", "summary", "spec"}`` paths.
+    outcome : CampaignOutcome
+        The campaign that ran (its ``summary_lines()`` for the terminal).
     """
     import tomli_w
 
@@ -113,7 +175,11 @@ def run_compare(
     text = tomli_w.dumps(doc)
     spec = parse_spec(doc, f"{target} (compare)", base, text)
     out = Path(out)
-    run_campaign(spec, out, executor=executor, workers=workers)
+    chunk = compare_chunk_size(spec.episodes, workers or os.cpu_count() or 1)
+    outcome = run_campaign(
+        spec, out, executor=executor, workers=workers, chunk_size=chunk, progress=progress
+    )
     (out / "compare-spec.toml").write_text(text, encoding="utf-8")
     paths = render_report(out, out, counterexamples)
-    return {**paths, "summary": out / "summary.json", "spec": out / "compare-spec.toml"}
+    paths = {**paths, "summary": out / "summary.json", "spec": out / "compare-spec.toml"}
+    return paths, outcome

@@ -35,8 +35,8 @@ def plot_paths(result: SimResult, scenario: Scenario, ax: plt.Axes, b: int = 0) 
     tr = result.trajectory
     k = _rows(result, b)
     ax.plot(tr.rover[b, k, 0], tr.rover[b, k, 1], "k-", lw=2, label="rover")
-    t_min = result.metrics["min_separation_time"][b]
-    j = int(np.clip(np.searchsorted(tr.t[k], t_min), 0, k.size - 1))
+    t_min = result.metrics["min_separation_time"][b]  # NaN without obstacles: the last sample
+    j = int(np.clip(np.searchsorted(tr.t[k], t_min), 0, k.size - 1)) if np.isfinite(t_min) else -1
     kk = k[j]
     for i in range(tr.obstacles.shape[2]):
         (line,) = ax.plot(
@@ -68,7 +68,11 @@ def plot_paths(result: SimResult, scenario: Scenario, ax: plt.Axes, b: int = 0) 
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(f"Paths (bodies at t = {t_min:.0f} s, minimum separation)")
+    ax.set_title(
+        f"Paths (bodies at t = {t_min:.0f} s, minimum separation)"
+        if np.isfinite(t_min)
+        else "Paths (no obstacle; rover at the end)"
+    )
     ax.legend(fontsize=8, loc="best")
     ax.grid(alpha=0.3)
 
@@ -84,12 +88,15 @@ def plot_distances(result: SimResult, scenario: Scenario, ax: plt.Axes, b: int =
     radii = {scenario.rover.radius + o.radius for o in scenario.obstacles}
     for r in sorted(radii):
         ax.axhline(r, color="k", ls=":", lw=0.8)
-    ax.plot(
-        result.metrics["min_separation_time"][b],
-        result.metrics["min_separation"][b],
-        "rv",
-        label=f"min {result.metrics['min_separation'][b]:.2f} m (continuous)",
-    )
+    if tr.obstacles.shape[2]:
+        ax.plot(
+            result.metrics["min_separation_time"][b],
+            result.metrics["min_separation"][b],
+            "rv",
+            label=f"min {result.metrics['min_separation'][b]:.2f} m (continuous)",
+        )
+    else:
+        ax.text(0.5, 0.5, "no obstacle: separation +inf", ha="center", transform=ax.transAxes)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("distance (m)")
     ax.set_ylim(bottom=0)

@@ -124,13 +124,19 @@ def scenario_figure(scenario: Scenario) -> Figure:
 
 
 def ecdf_figure(min_sep: Mapping[str, np.ndarray], safety: float) -> Figure:
-    """Empirical CDF of the minimum separation per method, with ``C_s`` marked."""
+    """Empirical CDF of the minimum separation per method, with ``C_s`` marked (episodes
+    without obstacles, separation ``+inf``, are left out; with none left the plot says so)."""
 
     def draw(ax: plt.Axes) -> None:
+        drawn = 0
         for name, x in min_sep.items():
             x = np.sort(np.asarray(x, dtype=float)[np.isfinite(x)])
             if x.size:
+                drawn += 1
                 ax.step(x, np.arange(1, x.size + 1) / x.size, where="post", label=name)
+        if not drawn:  # no obstacle in any episode: every separation is +inf
+            ax.text(0.5, 0.5, "no obstacle: every separation is +inf", ha="center",
+                    transform=ax.transAxes)  # fmt: skip
         ax.axvline(safety, color="r", ls="--", label=f"C_s = {safety:g} m")
         ax.set_xlabel("minimum separation over the episode (m)")
         ax.set_ylabel("fraction of episodes")

@@ -41,7 +41,7 @@ class ReportError(ValueError):
 
 
 def fmt(x: Any, digits: int = 4) -> str:
-    """A number as the report prints it (``n/a`` for missing or non-finite)."""
+    """A number as the report prints it (``n/a`` for missing or NaN, ``+inf``/``-inf``)."""
     if x is None:
         return "n/a"
     if isinstance(x, bool | np.bool_):
@@ -49,8 +49,10 @@ def fmt(x: Any, digits: int = 4) -> str:
     if isinstance(x, int | np.integer):
         return str(int(x))
     x = float(x)
-    if not math.isfinite(x):
+    if math.isnan(x):
         return "n/a"
+    if math.isinf(x):  # e.g. the separation of an episode without obstacles
+        return "+inf" if x > 0 else "-inf"
     return f"{x:.{digits}g}"
 
 
@@ -139,7 +141,11 @@ def _method_row(name: str, s: Mapping[str, Any]) -> dict[str, Any]:
         "collision_text": _rate_text(s["collisions"], n, s["collision_rate"], s["collision_ci"]),
         "violation_statement": s.get("violation_statement", ""),
         "collision_statement": s.get("collision_statement", ""),
-        "min_sep_text": " / ".join(fmt(_dist(ms, k)) for k in ("min", "p05", "median")),
+        "min_sep_text": (
+            " / ".join(fmt(_dist(ms, k)) for k in ("min", "p05", "median"))
+            if not (ms and ms.get("n") == 0 and ms.get("no_obstacle"))
+            else "+inf (no obstacle)"
+        ),
         "ttg_text": fmt(_dist(s.get("time_to_goal"), "median")),
         "efficiency_text": fmt(_dist(s.get("path_efficiency"), "median")),
         "effort_text": fmt(_dist(s.get("control_effort"), "median")),
@@ -292,7 +298,7 @@ def _representative(c: Campaign, reference: str) -> tuple[int, list[dict[str, An
             {
                 "method": m,
                 "figures": figs,
-                "min_sep": fmt(em["min_separation"]),
+                "min_sep": fmt(float(res.metrics["min_separation"][0])),  # +inf: no obstacle
                 "min_sep_time": fmt(em["min_separation_time"]),
                 "reached": em["reached_goal"],
                 "ttg": fmt(em["time_to_goal"]),

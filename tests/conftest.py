@@ -1,4 +1,4 @@
-"""Shared test configuration: Hypothesis profiles and small helpers.
+"""Shared test configuration: Hypothesis profiles, the browser the report tests need.
 
 Profiles (select with ``HYPOTHESIS_PROFILE``):
 
@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import os
 
+import pytest
+from browser import BrowserUnavailable, ensure_command
 from hypothesis import HealthCheck, settings
 
 settings.register_profile(
@@ -30,3 +32,13 @@ settings.register_profile(
     suppress_health_check=[HealthCheck.too_slow],
 )
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+
+@pytest.fixture(scope="session")
+def chromium() -> str:
+    """The path of a headless Chromium, installed with apt-get on first use when missing and
+    root (see ``tests/browser.py``); a clear failure otherwise, never a skip."""
+    try:
+        return ensure_command()
+    except BrowserUnavailable as exc:
+        pytest.fail(f"the browser tests need Debian's chromium: {exc}", pytrace=False)

@@ -122,20 +122,12 @@ def test_compare_bad_target_exits_2(tmp_path, capsys):
     assert "neither a campaign spec" in capsys.readouterr().err
 
 
-def _chromium() -> str:
-    for name in ("chromium", "chromium-browser", "google-chrome"):
-        path = shutil.which(name)
-        if path:
-            return path
-    raise AssertionError("the browser test needs Debian's chromium (installed by .ci/run)")
-
-
-def _render(url: str, png: Path) -> str:
+def _render(browser: str, url: str, png: Path) -> str:
     profile = tempfile.mkdtemp()
     try:
         r = subprocess.run(
             [
-                _chromium(),
+                browser,
                 "--headless",
                 "--no-sandbox",
                 "--disable-gpu",
@@ -169,21 +161,21 @@ def _not_blank(png: Path) -> float:
     return float(img.std())
 
 
-def test_report_in_a_real_browser(campaign, tmp_path):
+def test_report_in_a_real_browser(campaign, tmp_path, chromium):
     png = tmp_path / "report.png"
-    log = _render((campaign / "report.html").as_uri(), png)
+    log = _render(chromium, (campaign / "report.html").as_uri(), png)
     console = [line for line in log.splitlines() if ":CONSOLE" in line]
     assert console == [], console
     assert _not_blank(png) > 0.05
 
 
-def test_the_browser_check_catches_errors_and_blank_pages(tmp_path):
+def test_the_browser_check_catches_errors_and_blank_pages(tmp_path, chromium):
     # negative controls: a page with a script error, and an empty page
     bad = tmp_path / "bad.html"
     bad.write_text("<html><body><script>undefinedFunction();</script></body></html>")
-    log = _render(bad.as_uri(), tmp_path / "bad.png")
+    log = _render(chromium, bad.as_uri(), tmp_path / "bad.png")
     assert any(":CONSOLE" in line and "undefinedFunction" in line for line in log.splitlines())
     blank = tmp_path / "blank.html"
     blank.write_text("<html><body></body></html>")
-    _render(blank.as_uri(), tmp_path / "blank.png")
+    _render(chromium, blank.as_uri(), tmp_path / "blank.png")
     assert _not_blank(tmp_path / "blank.png") < 0.01
