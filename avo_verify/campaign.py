@@ -794,7 +794,7 @@ class _Progress:
             return
         self._n += n
         rate = self._n / max(time.perf_counter() - self._t0, 1e-9)
-        self._bar.update(self._task, advance=n, rate=f"{rate:.0f}")
+        self._bar.update(self._task, advance=n, rate=f"{rate:.3g}")
 
     def close(self) -> None:
         if self._bar is not None:

@@ -233,7 +233,7 @@ def _parser() -> argparse.ArgumentParser:
     cmp_.add_argument(
         "--episodes",
         type=int,
-        help="episodes per method (default: the spec's, or 20 for a scenario)",
+        help="episodes per method (default: the spec's, or 4 for a scenario)",
     )
     cmp_.add_argument(
         "--noise-sigma",

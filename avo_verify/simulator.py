@@ -10,8 +10,12 @@ Continuous-time separation
 Over one step the relative position of an obstacle is taken as the straight segment between
 the two samples and its minimum is found in closed form (:func:`geometry.segment_closest`), so
 a pass between samples is not missed. The obstacle's motion is exactly linear; the rover's
-arc deviates from its chord by at most the sagitta ``v dt |dpsi| / 8`` (for the paper's rover,
-``0.044 m/s * 1 s * 0.1 rad / 8 = 0.6 mm``), which bounds the error of the reported minimum.
+arc deviates from its chord by about the sagitta ``v dt |dpsi| / 8`` (``dpsi`` the step's
+heading change), which bounds the error of the reported minimum. For the paper's rover
+(``v = 0.0444 m/s``, ``dt = 1 s``, ``c = 0.5 1/s``) the built-ins turn up to 1.54 rad in one
+step (``avo-paper`` in ``converging``; 1.24 rad for every method in the first step of
+``goal-behind``, 0.62 rad for ``avo`` elsewhere): 8.5 mm, 6.9 mm and 3.4 mm. The exact
+deviation of the integrated arc from its chord at those turns is 8.1, 6.6 and 3.4 mm.
 
 Episodes end at the goal (entering the goal circle, located on the step's chord to a fraction
 of a step) or at their ``t_max``; an ended episode is frozen and its metrics stop changing.

@@ -42,10 +42,12 @@ DEFAULT_METHODS: tuple[str, ...] = (
 )
 """Every built-in method, the reference (AVO) first."""
 
-DEFAULT_EPISODES = 20
-"""Episodes per method when the target is a scenario: all eight built-ins on the paper
-scenario take about a minute on a 2-core machine (MPC's IPOPT solve per step is most of it;
-notes in the module docstring)."""
+DEFAULT_EPISODES = 4
+"""Episodes per method when the target is a scenario. MPC dominates the cost: under this
+sensing it fails to converge (IPOPT's iteration limit) on 9-11 % of its steps and spends
+13-25 s of CPU per paper episode, against about 3 s for the other seven methods together
+(measured on the 2-core machine, shared); 4 episodes of all eight methods are about 120 s of
+CPU, a minute on two free cores. ``--episodes N`` runs more."""
 
 DEFAULT_NOISE: dict[str, float] = {
     "position_sigma": 0.5,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 
@@ -10,18 +11,34 @@ from avo_verify.bench import ring_scenario
 from avo_verify.cli import main
 
 
-def test_bench_quick_writes_the_documented_keys(tmp_path):
+def test_bench_quick_prints_each_figure_beside_its_reference(tmp_path, capsys):
     out = tmp_path / "bench.json"
     assert main(["bench", "--quick", "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
     data = json.loads(out.read_text())
-    for key in ("avo_batched_us_per_episode_step", "orca_pyrvo_us_per_step", "avo_vs_orca_speedup"):
+    avo, orca = data["avo_batched_us_per_episode_step"], data["orca_pyrvo_us_per_step"]
+    for key in (
+        "avo_batched_us_per_episode_step",
+        "orca_pyrvo_us_per_step",
+        "orca_pyrvo_do_step_us",
+    ):
         assert data[key] > 0
-    assert (
-        data["avo_vs_orca_speedup"]
-        == data["orca_pyrvo_us_per_step"] / data["avo_batched_us_per_episode_step"]
-    )
-    assert set(data["avo_us_per_episode_step_by_M"]) >= {"1", "64"}
+    # the figure and its reference are printed from this run's measurements, and the ratio
+    # the sentence states is the one of the printed numbers (not of a stored reference)
+    row = {
+        ln.split("│")[1].strip(): float(ln.split("│")[2])
+        for ln in printed.splitlines()
+        if ln.count("│") == 3 and re.search(r"│\s*[0-9.]+\s*│$", ln)
+    }
+    assert row["AVO batched, per episode-step (B=4096, M=3)"] == pytest.approx(avo, abs=5e-4)
+    assert row["ORCA pyrvo, per step incl. adapter (4 bodies)"] == pytest.approx(orca, abs=5e-4)
+    stated = float(re.search(r"AVO per rover-step is ([0-9.]+)x cheaper", printed).group(1))
+    low, high = (orca - 5e-4) / (avo + 5e-4), (orca + 5e-4) / max(avo - 5e-4, 1e-12)
+    assert round(low, 1) - 0.05 <= stated <= round(high, 1) + 0.05
+    # the headline figure is the B = 4096 entry of the batch-size sweep of the same run
+    assert set(data["avo_us_per_episode_step_by_B"]) == {"64", "256", "1024", "4096"}
     assert data["avo_batched_us_per_episode_step"] == data["avo_us_per_episode_step_by_B"]["4096"]
+    assert set(data["avo_us_per_episode_step_by_M"]) == {"1", "3", "16", "64"}
     # the campaign path and the comparators report into the same JSON
     assert data["campaign_avo_episodes_per_s"] > 0
     for key in (
@@ -32,9 +49,6 @@ def test_bench_quick_writes_the_documented_keys(tmp_path):
         "orca_median_us",
     ):
         assert data[key] > 0, key
-    assert data["cbf_speedup_vs_naive"] == pytest.approx(
-        data["cbf_qp_naive_cvxpy_median_us"] / data["cbf_qp_median_us"]
-    )
 
 
 def test_ring_scenario_is_valid_for_every_size():

@@ -9,7 +9,6 @@ a temporary directory so that a fuzz corpus never lands in the checkout. Gate ru
 from __future__ import annotations
 
 import json
-import math
 import shutil
 import subprocess
 import sys
@@ -759,5 +758,19 @@ def test_example_files_are_valid_and_the_workflow_runs_the_gate():
         return
     doc = yaml.safe_load(wf)
     steps = doc["jobs"]["gate"]["steps"]
-    runs = " ".join(s.get("run", "") for s in steps)
-    assert "avo-verify gate" in runs and math.isfinite(len(steps))
+
+    def index(pred) -> int:
+        return next(i for i, s in enumerate(steps) if pred(s))
+
+    checkout = index(lambda s: s.get("uses", "").startswith("actions/checkout"))
+    install = index(lambda s: "pip install -e ." in s.get("run", ""))
+    gate = index(lambda s: "avo-verify gate examples/gate/avo.toml" in s.get("run", ""))
+    upload = index(lambda s: s.get("uses", "").startswith("actions/upload-artifact"))
+    # checkout, install, gate, then the upload, which runs even when the gate failed and
+    # keeps the directory the gate wrote its JUnit, JSON and counterexamples to
+    assert checkout < install < gate < upload
+    assert steps[upload]["if"] == "always()"
+    out_dir = steps[upload]["with"]["path"].rstrip("/")
+    for flag in ("--junit", "--json", "--counterexamples"):
+        arg = steps[gate]["run"].split(flag, 1)[1].split()[0]
+        assert arg.startswith(out_dir + "/"), (flag, arg, out_dir)

@@ -128,7 +128,8 @@ def ref_rob(f: Formula, sig: dict[str, np.ndarray], t: np.ndarray, valid: np.nda
 
 
 def assert_same(actual: np.ndarray, expected: np.ndarray, atol: float = 1e-9) -> None:
-    """Equal within atol; infinities must match in position and sign."""
+    """Equal within atol (``atol=0``: bit for bit); infinities must match in position and
+    sign."""
     actual, expected = np.asarray(actual, float), np.asarray(expected, float)
     assert actual.shape == expected.shape
     np.testing.assert_array_equal(np.isposinf(actual), np.isposinf(expected))
@@ -203,8 +204,8 @@ def test_matches_rtamt_on_every_sample(case) -> None:
     formula, sig, t = case
     ours = formula.robustness(sig, t)
     theirs = rtamt_robustness(formula, sig, t)
-    assert_same(ours, theirs)
-    assert_same(formula.evaluate(sig, t), theirs[0])
+    assert_same(ours, theirs, atol=0.0)  # bit for bit
+    assert_same(formula.evaluate(sig, t), theirs[0], atol=0.0)
 
 
 @given(scenarios(), st.data())
@@ -214,7 +215,7 @@ def test_valid_prefix_equals_rtamt_on_truncated_trace(case, data) -> None:
     valid = np.arange(len(t)) < n
     ours = formula.robustness(sig, t, valid)
     theirs = rtamt_robustness(formula, {k: v[:n] for k, v in sig.items()}, t[:n])
-    assert_same(ours[:n], theirs)
+    assert_same(ours[:n], theirs, atol=0.0)  # bit for bit
 
 
 @given(scenarios(min_T=1, max_T=25, rtamt_ok=False, multiples=False), st.data())
