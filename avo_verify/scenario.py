@@ -7,7 +7,7 @@ A scenario file has an optional top-level ``name`` and ``description`` and the t
     [goal]       position = [x, y] (m), radius (m)
     [[obstacles]] position = [x, y] (m), heading_deg (deg), speed (m/s), radius (m)  (zero or more)
     [safety]     min_separation (m): the safety distance C_s, centre to centre
-    [sim]        dt (s), t_max (s)
+    [sim]        dt (s), t_max (s): at most MAX_STEPS = 100,000 steps
 
 Every error names the file, the key and the reason (:class:`ScenarioError`); the CLI turns it
 into exit code 2 without a traceback. :func:`save_scenario` writes a file that

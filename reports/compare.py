@@ -44,10 +44,11 @@ DEFAULT_METHODS: tuple[str, ...] = (
 
 DEFAULT_EPISODES = 4
 """Episodes per method when the target is a scenario. MPC dominates the cost: under this
-sensing it fails to converge (IPOPT's iteration limit) on 9-11 % of its steps and spends
-13-25 s of CPU per paper episode, against about 3 s for the other seven methods together
-(measured on the 2-core machine, shared); 4 episodes of all eight methods are about 120 s of
-CPU, a minute on two free cores. ``--episodes N`` runs more."""
+sensing IPOPT hits its iteration limit on about 10 % of MPC's steps, and one noisy paper
+episode took 25.6 s of CPU for MPC against 3.2 s for the other seven methods together
+(measured on the shared 2-core machine); 4 episodes of all eight are about 120 s of CPU plus
+the start-up and the report, an estimated minute or so on two free cores.
+``--episodes N`` runs more."""
 
 DEFAULT_NOISE: dict[str, float] = {
     "position_sigma": 0.5,
