@@ -24,8 +24,12 @@ Continuous-time separation
 Over one step the relative position of an obstacle is taken as the straight segment between
 the two samples and its minimum is found in closed form (:func:`geometry.segment_closest`), so
 a pass between samples is not missed. The obstacle's motion is exactly linear; the rover's
-arc deviates from its chord by at most the sagitta ``v dt |dpsi| / 8`` (for the paper's rover,
-``0.044 m/s * 1 s * 0.1 rad / 8 = 0.6 mm``), which bounds the error of the reported minimum.
+arc deviates from its chord by about the sagitta ``v dt |dpsi| / 8`` (``dpsi`` the step's
+heading change), which bounds the error of the reported minimum. For the paper's rover
+(``v = 0.0444 m/s``, ``dt = 1 s``, ``c = 0.5 1/s``) the built-ins turn up to 1.54 rad in one
+step (``avo-paper`` in ``converging``; 1.24 rad for every method in the first step of
+``goal-behind``, 0.62 rad for ``avo`` elsewhere): 8.5 mm, 6.9 mm and 3.4 mm. The exact
+deviation of the integrated arc from its chord at those turns is 8.1, 6.6 and 3.4 mm.
 
 Episodes end at the goal (entering the goal circle, located on the step's chord to a fraction
 of a step) or at their ``t_max``; an ended episode is frozen and its metrics stop changing.
@@ -39,7 +43,9 @@ radii), ``violated`` (closer than the safety distance), ``reached_goal``, ``time
 ``path_efficiency`` (straight-line distance to the goal circle over the path length, NaN when
 not reached), ``mode_switches``, ``max_turn_rate`` (rad/s), ``control_effort`` (integral of
 ``psi'^2``, rad^2/s), ``steps``, ``goal_distance_min`` (m, continuous), and the diagnostic
-counts ``solver_failures``, ``fallback_steps``, ``slack_steps``.
+counts ``solver_failures``, ``fallback_steps``, ``slack_steps``. Without obstacles
+``min_separation`` is ``+inf``, ``min_separation_time`` NaN and ``min_separation_obstacle`` -1
+(JSON writers turn both non-finite values into ``null``).
 
 Wall-clock metrics end in ``_wall``: ``step_compute_us_median_wall`` and
 ``step_compute_us_p99_wall`` are the median and 99th percentile, over the steps an episode
@@ -656,7 +662,7 @@ def simulate(
     d0 = np.hypot(*(obstacles[..., :2] - state[:, None, :2]).transpose(2, 0, 1))
     per_obs_min = np.where(np.isnan(d0), np.inf, d0) if M else np.full((B, 0), np.inf)
     min_sep = per_obs_min.min(axis=1) if M else np.full(B, np.inf)
-    min_sep_time = np.zeros(B)
+    min_sep_time = np.zeros(B) if M else np.full(B, np.nan)  # no obstacle: no such time
     min_sep_obs = (per_obs_min.argmin(axis=1) if M else np.full(B, -1)).astype(np.int64)
     min_sep_obs[np.isinf(min_sep)] = -1  # no obstacle present (yet)
     reached = ~active

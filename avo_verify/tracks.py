@@ -148,6 +148,13 @@ class Track:
         p = np.asarray(self.xy)
         return float(np.hypot(*np.diff(p, axis=0).T).sum() / (self.t[-1] - self.t[0]))
 
+    def max_speed(self) -> float:
+        """Fastest piece between two samples (m/s, scenario clock); 0 for one sample."""
+        if len(self.t) < 2:
+            return 0.0
+        step = np.hypot(*np.diff(np.asarray(self.xy), axis=0).T)
+        return float((step / np.diff(self.scenario_times())).max())
+
 
 def perturb_track(
     track: Track, shift: tuple[float, float], rotation_deg: float, speed_delta: float
