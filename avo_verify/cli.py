@@ -100,6 +100,33 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     return EXIT_OK  # a completed campaign succeeds whatever its results
 
 
+def _cmd_study(args: argparse.Namespace) -> int:
+    from properties.study_families import study_families  # families live in properties
+
+    from .campaign import CampaignError
+    from .study import run_study
+
+    try:
+        outcome = run_study(
+            args.spec,
+            Path(args.out),
+            executor=args.executor,
+            workers=args.workers,
+            chunk_size=args.chunk_size,
+            resume=args.resume,
+            families=study_families(),
+        )
+        from reports.study import render_study_report  # slow import: matplotlib
+
+        paths = render_study_report(outcome.out)
+    except CampaignError as exc:
+        raise UsageError(str(exc)) from None
+    for line in outcome.summary_lines():
+        print(line)
+    print(f"wrote {paths['html']} and {paths['markdown']}")
+    return EXIT_OK  # a completed study succeeds whatever its results
+
+
 def _cmd_compare(args: argparse.Namespace) -> int:
     from reports.compare import run_compare
     from reports.report import ReportError
@@ -218,6 +245,20 @@ def _parser() -> argparse.ArgumentParser:
     )
     c.add_argument("--resume", action="store_true", help="continue the campaign stored in --out")
     c.set_defaults(func=_cmd_campaign)
+
+    st = sub.add_parser(
+        "study",
+        help="sweep conditions x scenarios x methods on common random numbers: one store, "
+        "study.csv, episodes.csv, summary.json, report.html/.md",
+    )
+    st.add_argument("spec", help="study spec TOML (see examples/study.toml)")
+    st.add_argument("--out", required=True, help="output directory (must not exist unless --resume)")
+    st.add_argument("--executor", default="local", metavar="local|dask|dask://HOST:PORT",
+                    help="as for campaign (default local; serial for debugging)")  # fmt: skip
+    st.add_argument("--workers", type=int, metavar="N", help="worker processes (default: CPUs)")
+    st.add_argument("--chunk-size", type=int, metavar="K", help="episodes per chunk (default: automatic)")
+    st.add_argument("--resume", action="store_true", help="continue the study stored in --out")
+    st.set_defaults(func=_cmd_study)
 
     cmp_ = sub.add_parser(
         "compare",

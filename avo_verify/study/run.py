@@ -225,6 +225,7 @@ def _finish(store: StudyStore, spec: StudySpec, out: Path) -> dict[str, Any]:
                 "point": p.index,
                 "scenario": p.scenario,
                 "values": dict(zip(spec.keys, p.values, strict=True)),
+                "safety_distance": p.spec.scenario.safety.min_separation,
                 "grid": grid,
                 "rows": prow,
                 "pairs": summary["pairs"],
