@@ -252,11 +252,15 @@ def _parser() -> argparse.ArgumentParser:
         "study.csv, episodes.csv, summary.json, report.html/.md",
     )
     st.add_argument("spec", help="study spec TOML (see examples/study.toml)")
-    st.add_argument("--out", required=True, help="output directory (must not exist unless --resume)")
+    st.add_argument(
+        "--out", required=True, help="output directory (must not exist unless --resume)"
+    )
     st.add_argument("--executor", default="local", metavar="local|dask|dask://HOST:PORT",
                     help="as for campaign (default local; serial for debugging)")  # fmt: skip
     st.add_argument("--workers", type=int, metavar="N", help="worker processes (default: CPUs)")
-    st.add_argument("--chunk-size", type=int, metavar="K", help="episodes per chunk (default: automatic)")
+    st.add_argument(
+        "--chunk-size", type=int, metavar="K", help="episodes per chunk (default: automatic)"
+    )
     st.add_argument("--resume", action="store_true", help="continue the study stored in --out")
     st.set_defaults(func=_cmd_study)
 

@@ -50,7 +50,7 @@ def _grid_of(row: Mapping[str, Any], axes: Sequence[str]) -> tuple[Any, ...]:
 def build_study_context(study_dir: str | Path) -> dict[str, Any]:
     """Everything the two templates show, computed once from the study's files."""
     d = Path(study_dir)
-    header, rows, summary, meta = _load(d)
+    _, rows, summary, meta = _load(d)
     info = summary["study"]
     keys = [s["key"] for s in info["sweeps"]]
     axes = list(info["axes"])
@@ -145,7 +145,8 @@ def build_study_context(study_dir: str | Path) -> dict[str, Any]:
             f"confidence {_pct(confidence)}; avo-verify {__version__}"
         ),
         "grid_sentence": (
-            f"Grid: {sizes} = {n_points} points; methods {', '.join(methods)} (reference {methods[0]}). "
+            f"Grid: {sizes} = {n_points} points; methods {', '.join(methods)} "
+            f"(reference {methods[0]}). "
             "Episode i of every point and method draws its perturbation and sensor noise from "
             "SeedSequence([seed, i]), as a campaign does (common random numbers): neighbouring "
             "points differ only by the swept value, and paired tests are valid."
@@ -177,7 +178,9 @@ def build_study_context(study_dir: str | Path) -> dict[str, Any]:
     }
 
 
-def render_study_report(study_dir: str | Path, out_dir: str | Path | None = None) -> dict[str, Path]:
+def render_study_report(
+    study_dir: str | Path, out_dir: str | Path | None = None
+) -> dict[str, Path]:
     """Write ``report.html``, ``report.md`` and ``figures/*.png`` for a finished study.
 
     Returns

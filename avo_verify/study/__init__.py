@@ -12,7 +12,7 @@ from .spec import FamilySupport, GridPoint, StudyError, StudySpec, Sweep, load_s
 from .statements import compute_statements
 from .store import STUDY_DB_NAME, StudyStore
 from .sweep import apply_sweep, known_keys
-from .table import STUDY_CSV_NAME, read_study_csv, study_columns
+from .table import STUDY_CSV_NAME, read_study_csv, read_study_episodes_csv, study_columns
 
 __all__ = [
     "STUDY_CSV_NAME",
@@ -22,6 +22,7 @@ __all__ = [
     "StudyError",
     "StudyOutcome",
     "StudySpec",
+    "StudyStore",
     "Sweep",
     "apply_sweep",
     "compute_statements",
@@ -29,6 +30,7 @@ __all__ = [
     "load_study",
     "parse_study",
     "read_study_csv",
+    "read_study_episodes_csv",
     "run_study",
     "study_columns",
     "summarize_point",

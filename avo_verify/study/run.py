@@ -340,7 +340,10 @@ def run_study(
             for m, cols in res.results.items():
                 keep = np.array([(chunk.point, m, int(e)) not in stored for e in res.episodes])
                 if keep.any():
-                    rows[m] = (res.episodes[keep], {c: np.asarray(a)[keep] for c, a in cols.items()})
+                    rows[m] = (
+                        res.episodes[keep],
+                        {c: np.asarray(a)[keep] for c, a in cols.items()},
+                    )
             n = store.write_chunk(
                 chunk.point,
                 spec.seed,
@@ -376,4 +379,3 @@ def run_study(
     finally:
         store.close()
     return StudyOutcome(out, spec, summary, runs, time.perf_counter() - t0, n_chunks)
-

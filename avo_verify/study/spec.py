@@ -49,8 +49,8 @@ __all__ = [
     "StudyError",
     "StudySpec",
     "Sweep",
-    "load_study",
     "grid_axes",
+    "load_study",
     "parse_study",
     "point_label",
 ]
@@ -197,7 +197,9 @@ def _entries(study: Mapping[str, Any], source: str) -> list[tuple[str, str, str]
         if isinstance(item, Mapping):
             for x in item:
                 if x not in _ENTRY_KEYS:
-                    raise StudyError(source, f"{key}.{x}", "unknown key (allowed: scenario, family)")
+                    raise StudyError(
+                        source, f"{key}.{x}", "unknown key (allowed: scenario, family)"
+                    )
             if ("scenario" in item) == ("family" in item):
                 raise StudyError(source, key, "needs exactly one of scenario and family")
             k = "scenario" if "scenario" in item else "family"
@@ -285,7 +287,9 @@ def parse_study(
         raise StudyError(source, "[study]", f"expected a table, got {type(study).__name__}")
     for k in study:
         if k not in _STUDY_KEYS:
-            raise StudyError(source, f"study.{k}", f"unknown key (allowed: {', '.join(_STUDY_KEYS)})")
+            raise StudyError(
+                source, f"study.{k}", f"unknown key (allowed: {', '.join(_STUDY_KEYS)})"
+            )
     threshold = study.get("threshold", 0.05)
     if isinstance(threshold, bool) or not isinstance(threshold, int | float):
         raise StudyError(source, "study.threshold", f"expected a number, got {threshold!r}")

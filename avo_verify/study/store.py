@@ -172,7 +172,10 @@ class StudyStore:
         for method, (episodes, cols) in results.items():
             arrays = [cols.get(c) for c in self.columns]
             for j, e in enumerate(episodes):
-                vals = (None if a is None else _py(c, a[j]) for c, a in zip(self.columns, arrays))
+                vals = (
+                    None if a is None else _py(c, a[j])
+                    for c, a in zip(self.columns, arrays, strict=True)
+                )
                 rows.append((int(point), method, int(e), int(seed), *vals))
         conn = self._conn
         conn.execute("BEGIN IMMEDIATE")
@@ -206,7 +209,8 @@ class StudyStore:
             ).fetchall()
             vals = list(zip(*rows, strict=True)) if rows else [()] * (2 + len(cols))
             out[m] = {
-                c: _column_array(c, v) for c, v in zip(("episode", "seed", *cols), vals, strict=True)
+                c: _column_array(c, v)
+                for c, v in zip(("episode", "seed", *cols), vals, strict=True)
             }
         return out
 
@@ -229,4 +233,3 @@ class StudyStore:
         cur = self._conn.execute("SELECT * FROM chunks ORDER BY id")
         keys = [d[0] for d in cur.description]
         return [dict(zip(keys, r, strict=True)) for r in cur.fetchall()]
-

@@ -24,10 +24,15 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from ..storage import BOOL_METRICS, INT_METRICS, _atomic_write
+
 __all__ = [
     "STUDY_CSV_NAME",
     "WALL_COLUMNS",
     "read_study_csv",
+    "read_study_episodes_csv",
     "study_columns",
     "study_row",
     "write_study_csv",
@@ -64,9 +69,7 @@ def _get(d: Mapping[str, Any] | None, key: str) -> Any:
     return None if not d else d.get(key)
 
 
-def study_row(
-    method: str, grid: Mapping[str, Any], s: Mapping[str, Any]
-) -> dict[str, Any]:
+def study_row(method: str, grid: Mapping[str, Any], s: Mapping[str, Any]) -> dict[str, Any]:
     """One row from a method's campaign summary ``s`` (``summary["methods"][method]``) and the
     point's grid columns ``grid`` (``{key: value, ..., "scenario": label}``)."""
     return {
@@ -101,8 +104,6 @@ def _cell(v: Any) -> str:
 
 def write_study_csv(rows: Sequence[Mapping[str, Any]], keys: Sequence[str], path: Path) -> None:
     """Write ``study.csv`` atomically (the rows in the given order)."""
-    from ..storage import _atomic_write
-
     cols = study_columns(keys)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -130,3 +131,29 @@ def read_study_csv(path: str | Path) -> tuple[list[str], list[dict[str, Any]]]:
                     row[c] = float(v) if v else math.nan
             rows.append(row)
     return header, rows
+
+
+def read_study_episodes_csv(path: str | Path) -> dict[str, dict[str, Any]]:
+    """A study's ``episodes.csv`` as ``method -> column -> array`` in file order, typed as
+    :func:`avo_verify.storage.read_episodes_csv` types a campaign's (``scenario`` as str)."""
+    with open(path, newline="", encoding="utf-8") as fh:
+        reader = csv.DictReader(fh)
+        cols = [c for c in (reader.fieldnames or []) if c != "method"]
+        raw: dict[str, dict[str, list[str]]] = {}
+        for row in reader:
+            d = raw.setdefault(row["method"], {c: [] for c in cols})
+            for c in cols:
+                d[c].append(row[c])
+    out: dict[str, dict[str, Any]] = {}
+    for m, d in raw.items():
+        out[m] = {}
+        for c, vals in d.items():
+            if c == "scenario":
+                out[m][c] = np.array(vals, dtype=str)
+            elif c in ("episode", "seed") or c in INT_METRICS:
+                out[m][c] = np.array([int(v) for v in vals], dtype=np.int64)
+            elif c in BOOL_METRICS:
+                out[m][c] = np.array([v == "1" for v in vals], dtype=bool)
+            else:
+                out[m][c] = np.array([float(v) if v else np.nan for v in vals], dtype=float)
+    return out
