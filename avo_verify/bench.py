@@ -210,6 +210,17 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
         f"{camp['workers']} workers, {camp['wall_s']:.1f} s; workers' CPU "
         f"{camp['worker_cpu_ms_per_episode']:.2f} ms per episode; target >= 170/s)"
     )
+    # Study overhead: a small grid as one study vs as its plain campaigns (issue "studies").
+    from .study.bench import measure_study_overhead
+
+    so = measure_study_overhead(100 if quick else 500)
+    out["study_overhead_ratio"] = so["ratio"]
+    out["study_overhead"] = so
+    console.print(
+        f"study: [bold]{so['ratio']:.3f}[/bold] x the equivalent campaigns' wall time "
+        f"({so['points']} grid points x {so['episodes']} AVO episodes: study "
+        f"{so['study_wall_s']:.1f} s, campaigns {so['campaigns_wall_s']:.1f} s; target <= 1.05)"
+    )
     if json_path:
         write_json(out, json_path)
     return out

@@ -24,6 +24,9 @@ def test_bench_quick_writes_the_documented_keys(tmp_path):
     assert data["avo_batched_us_per_episode_step"] == data["avo_us_per_episode_step_by_B"]["4096"]
     # the campaign path and the comparators report into the same JSON
     assert data["campaign_avo_episodes_per_s"] > 0
+    so = data["study_overhead"]
+    assert so["points"] == 3 and len(so["campaign_wall_s"]) == 3
+    assert data["study_overhead_ratio"] == so["study_wall_s"] / sum(so["campaign_wall_s"])
     for key in (
         "cbf_qp_median_us",
         "cbf_qp_naive_cvxpy_median_us",
