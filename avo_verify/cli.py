@@ -99,25 +99,20 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
 
 def _cmd_study(args: argparse.Namespace) -> int:
     from properties.study_families import study_families  # families live in properties
+    from reports.study import render_study_report  # slow import: matplotlib
 
-    from .campaign import CampaignError
     from .study import run_study
 
-    try:
-        outcome = run_study(
-            args.spec,
-            Path(args.out),
-            executor=args.executor,
-            workers=args.workers,
-            chunk_size=args.chunk_size,
-            resume=args.resume,
-            families=study_families(),
-        )
-        from reports.study import render_study_report  # slow import: matplotlib
-
-        paths = render_study_report(outcome.out)
-    except CampaignError as exc:
-        raise UsageError(str(exc)) from None
+    outcome = run_study(
+        args.spec,
+        Path(args.out),
+        executor=args.executor,
+        workers=args.workers,
+        chunk_size=args.chunk_size,
+        resume=args.resume,
+        families=study_families(),
+    )
+    paths = render_study_report(outcome.out)
     for line in outcome.summary_lines():
         print(line)
     print(f"wrote {paths['html']} and {paths['markdown']}")

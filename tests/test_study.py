@@ -23,10 +23,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.stats import binomtest
 
-from avo_verify.campaign import load_spec, run_campaign
+from avo_verify.campaign import deterministic_columns, load_spec, read_episodes_csv, run_campaign
 from avo_verify.cli import main
 from avo_verify.scenario import load_scenario, save_scenario
-from avo_verify.storage import deterministic_columns, read_episodes_csv
 from avo_verify.study import (
     STUDY_DB_NAME,
     apply_sweep,

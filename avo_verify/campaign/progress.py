@@ -12,7 +12,9 @@ __all__ = ["ProgressBar"]
 class ProgressBar:
     """A rich progress bar on a TTY stderr outside CI; nothing otherwise."""
 
-    def __init__(self, total: int, done: int, enabled: bool | None, stream: TextIO) -> None:
+    def __init__(
+        self, total: int, done: int, enabled: bool | None, stream: TextIO, label: str = "campaign"
+    ) -> None:
         if enabled is None:
             isatty = getattr(stream, "isatty", None)
             enabled = bool(isatty and isatty()) and not os.environ.get("CI")
@@ -30,7 +32,7 @@ class ProgressBar:
         )
 
         self._bar = Progress(
-            TextColumn("campaign"),
+            TextColumn(label),
             BarColumn(),
             MofNCompleteColumn(),
             TextColumn("{task.fields[rate]} episodes/s"),
@@ -40,7 +42,7 @@ class ProgressBar:
             console=Console(file=stream),
             transient=False,
         )
-        self._task = self._bar.add_task("campaign", total=total, completed=done, rate="-")
+        self._task = self._bar.add_task(label, total=total, completed=done, rate="-")
         self._t0 = time.perf_counter()
         self._n = 0
         self._bar.start()

@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ..campaign import BENCH_SPEC, _default_workers, run_campaign
+from ..campaign import BENCH_SPEC, default_workers, run_campaign
 from .run import run_study
 
 __all__ = ["SIGMAS", "measure_study_overhead"]
@@ -35,7 +35,7 @@ def measure_study_overhead(
         ``campaigns_wall_s`` (the sum), ``campaign_wall_s`` (each) and ``ratio``
         (``study_wall_s / campaigns_wall_s``).
     """
-    n_workers = workers or _default_workers()
+    n_workers = workers or default_workers()
     base = BENCH_SPEC.format(seed=seed, episodes=episodes)
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)

@@ -18,7 +18,7 @@ Outputs (``DIR``)
 ``study.sqlite`` (the store), ``episodes.csv`` (every episode as a campaign writes it, with the
 grid columns -- one per swept key, then ``scenario`` -- after ``method``), ``study.csv``
 (:mod:`avo_verify.study.table`) and ``summary.json``: the study's settings, per grid point its
-grid values and its campaign summary (:func:`avo_verify.storage.summarize`: rates with
+grid values and its campaign summary (:func:`avo_verify.campaign.summarize`: rates with
 Clopper-Pearson intervals, distributions, and the paired tests of every method against the
 reference: exact McNemar on violations, Wilcoxon signed-rank on the minimum separation, each
 Holm-adjusted over the methods of the point), and the computed statements
@@ -48,17 +48,17 @@ import numpy as np
 from ..campaign import (
     CampaignError,
     ChunkResult,
-    _campaign_info,
-    _default_chunk_size,
-    _default_workers,
-    _now,
-    _Progress,
-    _versions,
-    parse_executor,
+    Executor,
+    ExecutorError,
+    default_chunk_size,
+    default_workers,
     run_chunk,
+    summarize,
+    write_summary_json,
 )
-from ..storage import _atomic_write, summarize, write_summary_json
-from ._interim_executor import Executor
+from ..campaign.progress import ProgressBar
+from ..campaign.run import _campaign_info, _executor_message, _now, _versions
+from ..jsonio import atomic_write_text
 from .spec import FamilySupport, GridPoint, StudySpec, grid_axes, load_study, point_label
 from .statements import compute_statements
 from .store import STUDY_DB_NAME, StudyStore
@@ -191,7 +191,7 @@ def _tasks(
 
 
 def summarize_point(store: StudyStore, spec: StudySpec, point: GridPoint) -> dict[str, Any]:
-    """The campaign summary of one grid point (:func:`avo_verify.storage.summarize` of its
+    """The campaign summary of one grid point (:func:`avo_verify.campaign.summarize` of its
     stored rows), with the campaign description of the point."""
     data = store.load_point(point.index, spec.methods)
     info = _campaign_info(point.spec) | {"scenario": point.scenario}
@@ -208,7 +208,7 @@ def _write_episodes_csv(store: StudyStore, spec: StudySpec, path: Path) -> None:
         grid = [*(repr(float(v)) for v in p.values), p.scenario]
         for row in store.csv_rows(p.index, spec.methods):
             w.writerow([row[0], *grid, *row[1:]])
-    _atomic_write(path, buf.getvalue())
+    atomic_write_text(path, buf.getvalue())
 
 
 def _finish(store: StudyStore, spec: StudySpec, out: Path) -> dict[str, Any]:
@@ -314,12 +314,10 @@ def run_study(
     t0 = time.perf_counter()
     if not isinstance(spec, StudySpec):
         spec = load_study(spec, families)
-    parse_executor(executor)
-    if workers is not None and (isinstance(workers, bool) or workers < 1):
-        raise CampaignError(f"--workers must be >= 1, got {workers!r}")
+    Executor(executor, workers)  # validates --executor and --workers before anything runs
     if chunk_size is not None and (isinstance(chunk_size, bool) or chunk_size < 1):
         raise CampaignError(f"--chunk-size must be >= 1, got {chunk_size!r}")
-    n_workers = workers or _default_workers()
+    n_workers = workers or default_workers()
     out = Path(out)
     store = _open_store(spec, out, resume)
     runs = n_chunks = 0
@@ -328,10 +326,12 @@ def run_study(
         missing = spec.total_runs - len(stored)
         size = chunk_size or min(
             spec.episodes,
-            _default_chunk_size(math.ceil(missing / max(len(spec.methods), 1)), n_workers),
+            default_chunk_size(math.ceil(missing / max(len(spec.methods), 1)), n_workers),
         )
         tasks = _tasks(spec, stored, size, families)
-        bar = _Progress(spec.total_runs, len(stored), progress, stream or sys.stderr)
+        bar = ProgressBar(
+            spec.total_runs, len(stored), progress, stream or sys.stderr, label="study"
+        )
 
         def done(chunk: PointChunk) -> None:
             nonlocal runs, n_chunks
@@ -367,9 +367,10 @@ def run_study(
             bar.advance(n)
 
         try:
-            if tasks:
-                with Executor(executor, n_workers) as ex:
-                    ex.run(run_point_chunk, tasks, done)
+            with Executor(executor, n_workers) as ex:  # one pool for the whole grid
+                ex.run(run_point_chunk, tasks, done)
+        except ExecutorError as exc:
+            raise CampaignError(_executor_message(exc)) from None
         finally:
             bar.close()
         if store.count() != spec.total_runs:  # pragma: no cover - a bug

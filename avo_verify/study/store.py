@@ -7,7 +7,7 @@ Tables (journal mode WAL, ``synchronous = FULL``, as the campaign store):
 - ``points(point, scenario, grid_values)``: the grid (``grid_values`` is JSON ``{key: value}``);
 - ``episodes``: one row per finished (point, method, episode), primary key
   ``(point, method, episode)`` (a duplicate is impossible), with ``seed`` and every metric
-  column of the campaign store (:func:`avo_verify.storage.metric_columns` for the largest
+  column of the campaign store (:func:`avo_verify.campaign.metric_columns` for the largest
   obstacle count of the grid; a point with fewer obstacles stores NULL in the columns it
   lacks);
 - ``chunks``: one row per finished chunk, for diagnosis.
@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from ..storage import KEY_COLUMNS, _column_array, _csv_cell, _py, _sql_type, metric_columns
+from ..campaign.storage import KEY_COLUMNS, _column_array, _csv_cell, _py, _sql_type, metric_columns
 
 __all__ = ["STUDY_DB_NAME", "StudyStore"]
 
@@ -197,7 +197,7 @@ class StudyStore:
         self, point: int, methods: Sequence[str], columns: Sequence[str] | None = None
     ) -> dict[str, dict[str, np.ndarray]]:
         """One grid point's rows, ``method -> column -> array`` ordered by episode, as
-        :meth:`avo_verify.storage.CampaignStore.load` returns a campaign's (``columns``:
+        :meth:`avo_verify.campaign.CampaignStore.load` returns a campaign's (``columns``:
         the metric columns to read, default all)."""
         cols = tuple(columns) if columns is not None else self.columns
         names = ", ".join(f'"{c}"' for c in ("episode", "seed", *cols))

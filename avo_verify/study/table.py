@@ -10,7 +10,7 @@ the wall-clock columns ``step_compute_us_median_wall`` and ``step_compute_us_p99
 step: the median over the point's episodes of each episode's median and 99th percentile).
 
 The intervals are the two-sided Clopper-Pearson intervals at the study's confidence of the
-point's campaign summary (:func:`avo_verify.storage.summarize`, through
+point's campaign summary (:func:`avo_verify.campaign.summarize`, through
 :func:`avo_verify.stats.clopper_pearson`). Floats are written with ``repr`` (they read back
 to the same double); a missing value (no episode reached the goal) is an empty field.
 """
@@ -26,7 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from ..storage import BOOL_METRICS, INT_METRICS, _atomic_write
+from ..campaign import BOOL_METRICS, INT_METRICS
+from ..jsonio import atomic_write_text
 
 __all__ = [
     "STUDY_CSV_NAME",
@@ -110,7 +111,7 @@ def write_study_csv(rows: Sequence[Mapping[str, Any]], keys: Sequence[str], path
     w.writerow(cols)
     for r in rows:
         w.writerow([_cell(r[c]) for c in cols])
-    _atomic_write(Path(path), buf.getvalue())
+    atomic_write_text(path, buf.getvalue())
 
 
 def read_study_csv(path: str | Path) -> tuple[list[str], list[dict[str, Any]]]:
@@ -135,7 +136,7 @@ def read_study_csv(path: str | Path) -> tuple[list[str], list[dict[str, Any]]]:
 
 def read_study_episodes_csv(path: str | Path) -> dict[str, dict[str, Any]]:
     """A study's ``episodes.csv`` as ``method -> column -> array`` in file order, typed as
-    :func:`avo_verify.storage.read_episodes_csv` types a campaign's (``scenario`` as str)."""
+    :func:`avo_verify.campaign.read_episodes_csv` types a campaign's (``scenario`` as str)."""
     with open(path, newline="", encoding="utf-8") as fh:
         reader = csv.DictReader(fh)
         cols = [c for c in (reader.fieldnames or []) if c != "method"]
