@@ -29,7 +29,7 @@ import os
 import platform
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
@@ -195,6 +195,32 @@ class ChunkResult:
     cpu_s: float
     numba_cache_hits: int
     numba_cache_misses: int
+
+    def new_rows(
+        self, stored: Callable[[str, int], bool]
+    ) -> dict[str, tuple[np.ndarray, dict[str, np.ndarray]]]:
+        """``method -> (episodes, column -> array)`` of the rows ``stored(method, episode)``
+        says are not stored yet (what a store's ``write_chunk`` takes)."""
+        rows = {}
+        for m, cols in self.results.items():
+            keep = np.array([not stored(m, int(e)) for e in self.episodes], dtype=bool)
+            if keep.any():
+                rows[m] = (self.episodes[keep], {c: np.asarray(a)[keep] for c, a in cols.items()})
+        return rows
+
+    def log_row(self, finished_at: str) -> dict[str, Any]:
+        """The chunk's row of a store's ``chunks`` table."""
+        return {
+            "first_episode": int(self.episodes[0]),
+            "n_episodes": int(self.episodes.size),
+            "methods": ",".join(self.results),
+            "worker": self.worker,
+            "wall_s": float(self.wall_s),
+            "cpu_s": float(self.cpu_s),
+            "numba_cache_hits": int(self.numba_cache_hits),
+            "numba_cache_misses": int(self.numba_cache_misses),
+            "finished_at": finished_at,
+        }
 
 
 def numba_cache_stats() -> tuple[int, int]:

@@ -34,7 +34,6 @@ from .progress import ProgressBar
 from .spec import CampaignSpec, load_spec
 from .storage import (
     CSV_NAME,
-    DB_NAME,
     SUMMARY_NAME,
     CampaignStore,
     write_episodes_csv,
@@ -108,35 +107,54 @@ def _now() -> str:
     return datetime.now(UTC).isoformat(timespec="seconds")
 
 
+def reopen_store(
+    store_cls: type[CampaignStore], out: Path, canonical: dict[str, Any], what: str
+) -> Any:
+    """Open the store in ``out`` to resume it, if it was started with the same ``canonical``
+    settings (a run of ``what``: "campaign", "study"); records the resume time.
+
+    Raises
+    ------
+    CampaignError
+        No store, a store cut short while being created, or other settings (named).
+    """
+    name = store_cls.FILE
+    if not (out / name).is_file():
+        raise CampaignError(f"{out}: --resume, but there is no {name} to resume")
+    try:
+        store = store_cls.open(out)
+    except sqlite3.DatabaseError as exc:
+        raise CampaignError(
+            f"{out}: cannot resume: {exc} (a run killed while creating it? remove {out})"
+        ) from None
+    stored = store.meta().get("canonical")
+    if stored != json.dumps(canonical, sort_keys=True):
+        old = json.loads(stored) if stored else {}
+        diff = sorted(k for k in canonical.keys() | old.keys() if old.get(k) != canonical.get(k))
+        store.close()
+        raise CampaignError(
+            f"{out}: the spec differs from the one this {what} was started with "
+            f"(in {', '.join(diff) or 'format'}); start a new directory instead"
+        )
+    resumed = json.loads(store.meta().get("resumed_at", "[]"))
+    store.set_meta("resumed_at", [*resumed, _now()])
+    return store
+
+
+def require_new_directory(out: Path, what: str) -> None:
+    """Refuse an ``out`` that exists and is not empty (a run of ``what`` without --resume)."""
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise CampaignError(
+            f"{out} already exists and is not empty: use --resume to continue the {what} "
+            "stored there, or choose another directory"
+        )
+
+
 def _open_store(spec: CampaignSpec, out: Path, resume: bool) -> CampaignStore:
     canonical = json.dumps(spec.canonical(), sort_keys=True)
     if resume:
-        if not (out / DB_NAME).is_file():
-            raise CampaignError(f"{out}: --resume, but there is no {DB_NAME} to resume")
-        try:
-            store = CampaignStore.open(out)
-        except sqlite3.DatabaseError as exc:
-            raise CampaignError(
-                f"{out}: cannot resume: {exc} (a run killed while creating it? remove {out})"
-            ) from None
-        stored = store.meta().get("canonical")
-        if stored != canonical:
-            old = json.loads(stored) if stored else {}
-            new = spec.canonical()
-            diff = sorted(k for k in new.keys() | old.keys() if old.get(k) != new.get(k))
-            store.close()
-            raise CampaignError(
-                f"{out}: the spec differs from the one this campaign was started with "
-                f"(in {', '.join(diff) or 'format'}); start a new directory instead"
-            )
-        resumed = json.loads(store.meta().get("resumed_at", "[]"))
-        store.set_meta("resumed_at", [*resumed, _now()])
-        return store
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise CampaignError(
-            f"{out} already exists and is not empty: use --resume to continue the campaign "
-            "stored there, or choose another directory"
-        )
+        return reopen_store(CampaignStore, out, spec.canonical(), "campaign")
+    require_new_directory(out, "campaign")
     return CampaignStore.create(
         out,
         spec.scenario.n_obstacles,
@@ -253,29 +271,8 @@ def run_campaign(
 
         def done(res: ChunkResult) -> None:
             nonlocal runs, n_chunks
-            rows = {}
-            for m, cols in res.results.items():
-                keep = np.array([(m, int(e)) not in stored for e in res.episodes], dtype=bool)
-                if keep.any():
-                    rows[m] = (
-                        res.episodes[keep],
-                        {c: np.asarray(a)[keep] for c, a in cols.items()},
-                    )
-            n = store.write_chunk(
-                spec.seed,
-                rows,
-                log={
-                    "first_episode": int(res.episodes[0]),
-                    "n_episodes": int(res.episodes.size),
-                    "methods": ",".join(res.results),
-                    "worker": res.worker,
-                    "wall_s": float(res.wall_s),
-                    "cpu_s": float(res.cpu_s),
-                    "numba_cache_hits": int(res.numba_cache_hits),
-                    "numba_cache_misses": int(res.numba_cache_misses),
-                    "finished_at": _now(),
-                },
-            )
+            rows = res.new_rows(lambda m, e: (m, e) in stored)
+            n = store.write_chunk(spec.seed, rows, log=res.log_row(_now()))
             for m, (eps, _) in rows.items():
                 stored.update((m, int(e)) for e in eps)
             runs += n

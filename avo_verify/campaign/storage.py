@@ -114,6 +114,9 @@ class CampaignStore:
     method that writes commits before it returns.
     """
 
+    FILE = DB_NAME
+    """The store's file name inside its directory."""
+
     def __init__(self, path: Path, conn: sqlite3.Connection, columns: tuple[str, ...]) -> None:
         self.path = path
         self._conn = conn
@@ -144,7 +147,7 @@ class CampaignStore:
         """
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
-        path = directory / DB_NAME
+        path = directory / cls.FILE
         if path.exists():
             raise FileExistsError(path)
         columns = metric_columns(n_obstacles)
@@ -152,16 +155,8 @@ class CampaignStore:
         cols_sql = ",\n  ".join(f'"{c}" {_sql_type(c)}' for c in columns)
         conn.execute("BEGIN IMMEDIATE")
         conn.execute("CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)")
-        conn.execute(
-            "CREATE TABLE episodes (\n  method TEXT NOT NULL,\n  episode INTEGER NOT NULL,\n"
-            f"  seed INTEGER NOT NULL,\n  {cols_sql},\n  PRIMARY KEY (method, episode)\n"
-            ") WITHOUT ROWID"
-        )
-        conn.execute(
-            "CREATE TABLE chunks (id INTEGER PRIMARY KEY AUTOINCREMENT, first_episode INTEGER,"
-            " n_episodes INTEGER, methods TEXT, worker TEXT, wall_s REAL, cpu_s REAL,"
-            " numba_cache_hits INTEGER, numba_cache_misses INTEGER, finished_at TEXT)"
-        )
+        for sql in cls._tables(cols_sql):
+            conn.execute(sql)
         rows = {
             "schema_version": SCHEMA_VERSION,
             "n_obstacles": str(int(n_obstacles)),
@@ -173,10 +168,23 @@ class CampaignStore:
         conn.execute("COMMIT")
         return cls(path, conn, columns)
 
+    @staticmethod
+    def _tables(cols_sql: str) -> list[str]:
+        """``CREATE TABLE`` statements of the rows and the chunk log (``cols_sql``: the metric
+        columns' definitions)."""
+        return [
+            "CREATE TABLE episodes (\n  method TEXT NOT NULL,\n  episode INTEGER NOT NULL,\n"
+            f"  seed INTEGER NOT NULL,\n  {cols_sql},\n  PRIMARY KEY (method, episode)\n"
+            ") WITHOUT ROWID",
+            "CREATE TABLE chunks (id INTEGER PRIMARY KEY AUTOINCREMENT, first_episode INTEGER,"
+            " n_episodes INTEGER, methods TEXT, worker TEXT, wall_s REAL, cpu_s REAL,"
+            " numba_cache_hits INTEGER, numba_cache_misses INTEGER, finished_at TEXT)",
+        ]
+
     @classmethod
     def open(cls, directory: str | Path) -> CampaignStore:
-        """Open an existing campaign store (raises FileNotFoundError if there is none)."""
-        path = Path(directory) / DB_NAME
+        """Open an existing store (raises FileNotFoundError if there is none)."""
+        path = Path(directory) / cls.FILE
         if not path.is_file():
             raise FileNotFoundError(path)
         conn = cls._connect(path)
@@ -184,7 +192,7 @@ class CampaignStore:
             (cols,) = conn.execute("SELECT value FROM meta WHERE key = 'columns'").fetchone()
         except (sqlite3.DatabaseError, TypeError) as exc:
             conn.close()
-            raise sqlite3.DatabaseError(f"{path}: not a campaign store ({exc})") from None
+            raise sqlite3.DatabaseError(f"{path}: not a {cls.__name__} ({exc})") from None
         return cls(path, conn, tuple(json.loads(cols)))
 
     def close(self) -> None:
@@ -337,10 +345,13 @@ def write_episodes_csv(store: CampaignStore, path: str | Path, methods: Sequence
     return n
 
 
-def read_episodes_csv(path: str | Path) -> dict[str, dict[str, np.ndarray]]:
+def read_episodes_csv(
+    path: str | Path, text_columns: Sequence[str] = ()
+) -> dict[str, dict[str, np.ndarray]]:
     """Read ``episodes.csv`` back as ``method -> column -> array`` (in file order).
 
-    Empty fields become NaN; boolean and integer columns come back as bool and int64.
+    Empty fields become NaN; boolean and integer columns come back as bool and int64, the
+    ``text_columns`` (a study's ``scenario``) as str.
     """
     with open(path, newline="", encoding="utf-8") as fh:
         reader = csv.DictReader(fh)
@@ -354,7 +365,9 @@ def read_episodes_csv(path: str | Path) -> dict[str, dict[str, np.ndarray]]:
     for m, d in raw.items():
         out[m] = {}
         for c, vals in d.items():
-            if c in ("episode", "seed") or c in INT_METRICS:
+            if c in text_columns:
+                out[m][c] = np.array(vals, dtype=str)
+            elif c in ("episode", "seed") or c in INT_METRICS:
                 out[m][c] = np.array([int(v) for v in vals], dtype=np.int64)
             elif c in BOOL_METRICS:
                 out[m][c] = np.array([v == "1" for v in vals], dtype=bool)

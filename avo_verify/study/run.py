@@ -36,14 +36,11 @@ import csv
 import io
 import json
 import math
-import sqlite3
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
-
-import numpy as np
 
 from ..campaign import (
     CampaignError,
@@ -57,11 +54,18 @@ from ..campaign import (
     write_summary_json,
 )
 from ..campaign.progress import ProgressBar
-from ..campaign.run import _campaign_info, _executor_message, _now, _versions
+from ..campaign.run import (
+    _campaign_info,
+    _executor_message,
+    _now,
+    _versions,
+    reopen_store,
+    require_new_directory,
+)
 from ..jsonio import atomic_write_text
 from .spec import FamilySupport, GridPoint, StudySpec, grid_axes, load_study, point_label
 from .statements import compute_statements
-from .store import STUDY_DB_NAME, StudyStore
+from .store import StudyStore
 from .table import STUDY_CSV_NAME, study_row, write_study_csv
 
 __all__ = [
@@ -128,44 +132,20 @@ def _chunk_fn(point: GridPoint, families: FamilySupport | None) -> tuple[Any, An
 
 
 def _open_store(spec: StudySpec, out: Path, resume: bool) -> StudyStore:
-    canonical = json.dumps(spec.canonical(), sort_keys=True)
     if resume:
-        if not (out / STUDY_DB_NAME).is_file():
-            raise CampaignError(f"{out}: --resume, but there is no {STUDY_DB_NAME} to resume")
-        try:
-            store = StudyStore.open(out)
-        except sqlite3.DatabaseError as exc:
-            raise CampaignError(
-                f"{out}: cannot resume: {exc} (a run killed while creating it? remove {out})"
-            ) from None
-        if store.meta().get("canonical") != canonical:
-            old = json.loads(store.meta().get("canonical") or "{}")
-            new = spec.canonical()
-            diff = sorted(k for k in new.keys() | old.keys() if old.get(k) != new.get(k))
-            store.close()
-            raise CampaignError(
-                f"{out}: the spec differs from the one this study was started with "
-                f"(in {', '.join(diff) or 'format'}); start a new directory instead"
-            )
-        resumed = json.loads(store.meta().get("resumed_at", "[]"))
-        store.set_meta("resumed_at", [*resumed, _now()])
-        return store
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise CampaignError(
-            f"{out} already exists and is not empty: use --resume to continue the study "
-            "stored there, or choose another directory"
-        )
+        return reopen_store(StudyStore, out, spec.canonical(), "study")
+    require_new_directory(out, "study")
     return StudyStore.create(
         out,
         max(p.spec.scenario.n_obstacles for p in spec.points),
-        [(p.scenario, dict(zip(spec.keys, p.values, strict=True))) for p in spec.points],
         {
             "spec_path": spec.source,
             "spec_text": spec.text,
-            "canonical": canonical,
+            "canonical": json.dumps(spec.canonical(), sort_keys=True),
             "seed": str(spec.seed),
             "methods": list(spec.methods),
             "keys": list(spec.keys),
+            "points": [{"scenario": p.scenario, "values": list(p.values)} for p in spec.points],
             "versions": _versions(),
             "started_at": _now(),
         },
@@ -335,31 +315,9 @@ def run_study(
 
         def done(chunk: PointChunk) -> None:
             nonlocal runs, n_chunks
-            res = chunk.result
-            rows = {}
-            for m, cols in res.results.items():
-                keep = np.array([(chunk.point, m, int(e)) not in stored for e in res.episodes])
-                if keep.any():
-                    rows[m] = (
-                        res.episodes[keep],
-                        {c: np.asarray(a)[keep] for c, a in cols.items()},
-                    )
-            n = store.write_chunk(
-                chunk.point,
-                spec.seed,
-                rows,
-                log={
-                    "first_episode": int(res.episodes[0]),
-                    "n_episodes": int(res.episodes.size),
-                    "methods": ",".join(res.results),
-                    "worker": res.worker,
-                    "wall_s": float(res.wall_s),
-                    "cpu_s": float(res.cpu_s),
-                    "numba_cache_hits": int(res.numba_cache_hits),
-                    "numba_cache_misses": int(res.numba_cache_misses),
-                    "finished_at": _now(),
-                },
-            )
+            res, point = chunk.result, chunk.point
+            rows = res.new_rows(lambda m, e: (point, m, e) in stored)
+            n = store.write_point_chunk(point, spec.seed, rows, res.log_row(_now()))
             for m, (eps, _) in rows.items():
                 stored.update((chunk.point, m, int(e)) for e in eps)
             runs += n

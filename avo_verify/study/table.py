@@ -24,9 +24,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from ..campaign import BOOL_METRICS, INT_METRICS
+from ..campaign import read_episodes_csv
 from ..jsonio import atomic_write_text
 
 __all__ = [
@@ -137,24 +135,4 @@ def read_study_csv(path: str | Path) -> tuple[list[str], list[dict[str, Any]]]:
 def read_study_episodes_csv(path: str | Path) -> dict[str, dict[str, Any]]:
     """A study's ``episodes.csv`` as ``method -> column -> array`` in file order, typed as
     :func:`avo_verify.campaign.read_episodes_csv` types a campaign's (``scenario`` as str)."""
-    with open(path, newline="", encoding="utf-8") as fh:
-        reader = csv.DictReader(fh)
-        cols = [c for c in (reader.fieldnames or []) if c != "method"]
-        raw: dict[str, dict[str, list[str]]] = {}
-        for row in reader:
-            d = raw.setdefault(row["method"], {c: [] for c in cols})
-            for c in cols:
-                d[c].append(row[c])
-    out: dict[str, dict[str, Any]] = {}
-    for m, d in raw.items():
-        out[m] = {}
-        for c, vals in d.items():
-            if c == "scenario":
-                out[m][c] = np.array(vals, dtype=str)
-            elif c in ("episode", "seed") or c in INT_METRICS:
-                out[m][c] = np.array([int(v) for v in vals], dtype=np.int64)
-            elif c in BOOL_METRICS:
-                out[m][c] = np.array([v == "1" for v in vals], dtype=bool)
-            else:
-                out[m][c] = np.array([float(v) if v else np.nan for v in vals], dtype=float)
-    return out
+    return read_episodes_csv(path, text_columns=("scenario",))
