@@ -40,7 +40,8 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from ..campaign import CampaignSpec, SpecError, parse_spec
-from ..scenario import ScenarioError, dumps_scenario, read_toml
+from ..scenario import ScenarioError, dumps_scenario
+from ..tomlspec import Table, read_toml
 from .sweep import SweepValueError, apply_sweep, is_scenario_key, unknown_key_reason
 
 __all__ = [
@@ -213,18 +214,10 @@ def _entries(study: Mapping[str, Any], source: str) -> list[tuple[str, str, str]
     return out
 
 
-def _sweeps(raw: Any, source: str) -> tuple[Sweep, ...]:
-    if not isinstance(raw, list) or not all(isinstance(t, Mapping) for t in raw):
-        raise StudyError(source, "sweep", "expected an array of tables ([[sweep]])")
+def _sweeps(tables: Sequence[Table], source: str) -> tuple[Sweep, ...]:
     out: list[Sweep] = []
-    for i, t in enumerate(raw):
+    for i, t in enumerate(tables):
         where = f"sweep[{i}]"
-        for x in t:
-            if x not in _SWEEP_KEYS:
-                raise StudyError(source, f"{where}.{x}", "unknown key (allowed: key, values)")
-        for x in _SWEEP_KEYS:
-            if x not in t:
-                raise StudyError(source, f"{where}.{x}", "missing required key")
         key = t["key"]
         reason = unknown_key_reason(key)
         if reason:
@@ -277,26 +270,11 @@ def parse_study(
         Naming ``source``, the key (``sweep[0].values[3]`` for a bad value, with the sweep key
         and the value in the reason) and the reason.
     """
-    for k in data:
-        if k not in _TABLES:
-            raise StudyError(source, k, f"unknown key (allowed tables: {', '.join(_TABLES)})")
-    if "study" not in data:
-        raise StudyError(source, "[study]", "missing required table")
-    study = data["study"]
-    if not isinstance(study, Mapping):
-        raise StudyError(source, "[study]", f"expected a table, got {type(study).__name__}")
-    for k in study:
-        if k not in _STUDY_KEYS:
-            raise StudyError(
-                source, f"study.{k}", f"unknown key (allowed: {', '.join(_STUDY_KEYS)})"
-            )
-    threshold = study.get("threshold", 0.05)
-    if isinstance(threshold, bool) or not isinstance(threshold, int | float):
-        raise StudyError(source, "study.threshold", f"expected a number, got {threshold!r}")
-    if not 0.0 < float(threshold) < 1.0:
-        raise StudyError(source, "study.threshold", f"must be in (0, 1), got {threshold!r}")
+    doc = Table(data, source, allowed=_TABLES, error=StudyError, allowed_label="allowed tables")
+    study = doc.table("study", allowed=_STUDY_KEYS)
+    threshold = study.number("threshold", lo=0.0, hi=1.0, lo_open=True, hi_open=True, default=0.05)
     entries = _entries(study, source)
-    sweeps = _sweeps(data.get("sweep", []), source)
+    sweeps = _sweeps(doc.tables("sweep", allowed=_SWEEP_KEYS, required=_SWEEP_KEYS), source)
     campaign = {k: study[k] for k in ("seed", "episodes", "methods", "confidence") if k in study}
     bases: list[tuple[str, str | None, CampaignSpec, str]] = []
     for kind, label, key in entries:
