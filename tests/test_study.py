@@ -571,3 +571,20 @@ def test_study_help_imports_nothing_heavy():
                        check=True)  # fmt: skip
     assert "--resume" in r.stdout
     assert r.stdout.strip().splitlines()[-1] == "heavy:"
+
+
+def test_the_built_in_study_parses_and_its_page_names_every_key():
+    from avo_verify.study.spec import _STUDY_KEYS, _SWEEP_KEYS
+    from avo_verify.study.sweep import SCALE_KEYS, SCENARIO_KEYS
+    from properties.study_families import study_families
+
+    spec = load_study(ROOT / "examples" / "study.toml", study_families())
+    assert len(spec.scenarios) == 7 and len(spec.methods) == 8
+    assert spec.keys == ("noise.position_sigma", "noise.detection_probability")
+    assert len(spec.points) == 7 * 5 * 2
+    quick = load_study(ROOT / "examples" / "study-quick.toml")
+    same_grid = lambda s: [(p.spec.scenario, p.spec.noise, p.spec.perturb) for p in s.points]  # noqa: E731
+    assert same_grid(quick) == same_grid(spec) and quick.seed == spec.seed
+    page = (ROOT / "docs" / "study-spec.md").read_text()
+    for k in (*_STUDY_KEYS, *_SWEEP_KEYS, *SCENARIO_KEYS, *SCALE_KEYS):
+        assert f"`{k}`" in page, k
