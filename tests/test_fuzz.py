@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from adversaries import CHASER
 
 import avo_verify.cli as core_cli
-from avo_verify.controller import MODE_AVOID, ControlOutput, Observation
 from avo_verify.registry import load_controller
 from avo_verify.scenario import load_scenario, resolve_scenario
 from avo_verify.sensing import NoiseConfig
@@ -28,30 +28,6 @@ from properties.falsify import (
 )
 from properties.fuzz import FuzzUsageError, fuzz, load_counterexample, parse_noise, replay
 from properties.strategies import Case, case_sensor
-
-
-class Chaser:
-    """An adversary: always heads for the nearest obstacle."""
-
-    name = "chaser"
-
-    def reset(self, n_episodes: int, seed: int | None = None) -> None:
-        pass
-
-    def act(self, obs: Observation) -> ControlOutput:
-        d = obs.obstacles[..., :2] - obs.rover[:, None, :2]
-        nearest = np.argmin(np.hypot(d[..., 0], d[..., 1]), axis=1)
-        tgt = d[np.arange(obs.n_episodes), nearest]
-        psi = obs.rover[:, 2]
-        tau = psi + np.mod(np.arctan2(tgt[:, 1], tgt[:, 0]) - psi + np.pi, 2 * np.pi) - np.pi
-        return ControlOutput(tau=tau, mode=np.full(obs.n_episodes, MODE_AVOID, dtype=np.int8))
-
-    def describe(self) -> dict:
-        return {"method": "chaser"}
-
-
-CHASER = f"{__name__}:Chaser"
-"""The adversary as the registry finds it (this test module is importable by name)."""
 
 
 @pytest.fixture
@@ -78,6 +54,15 @@ def cli(monkeypatch):
     return core_cli.main
 
 
+def fuzz_argv(method: str, family: str, budget: int | str, out: Path, **opts: object) -> list[str]:
+    """``avo-verify fuzz`` arguments; ``opts`` are further options (``batch=32`` is
+    ``--batch 32``)."""
+    argv = ["fuzz", "--method", method, "--family", family, "--budget", str(budget)]
+    for k, v in opts.items():
+        argv += [f"--{k.replace('_', '-')}", str(v)]
+    return [*argv, "--out", str(out)]
+
+
 def _only_counterexample(out: Path) -> Path:
     files = sorted((out / "counterexamples").glob("*.toml"))
     assert len(files) == 1, files
@@ -91,21 +76,7 @@ def _only_counterexample(out: Path) -> Path:
 
 def test_planted_failure_straight_head_on_is_found_shrunk_and_replays(cli, tmp_path) -> None:
     out = tmp_path / "fz"
-    code = cli(
-        [
-            "fuzz",
-            "--method",
-            "straight",
-            "--family",
-            "head-on",
-            "--budget",
-            "30",
-            "--seed",
-            "1",
-            "--out",
-            str(out),
-        ]
-    )
+    code = cli(fuzz_argv("straight", "head-on", "30", out, seed="1"))
     assert code == 1
     doc = json.loads((out / "fuzz.json").read_text())
     assert doc["found"] and doc["simulations"] >= 1
@@ -221,23 +192,7 @@ def test_receding_never_yields_a_counterexample(cli, tmp_path, strategy) -> None
     for method in ("chaser", "straight"):
         out = tmp_path / f"{method}"
         code = cli(
-            [
-                "fuzz",
-                "--method",
-                method,
-                "--family",
-                "receding-fast",
-                "--budget",
-                budget,
-                "--seed",
-                "3",
-                "--strategy",
-                strategy,
-                "--batch",
-                "32",
-                "--out",
-                str(out),
-            ]
+            fuzz_argv(method, "receding-fast", budget, out, seed="3", strategy=strategy, batch="32")
         )
         doc = json.loads((out / "fuzz.json").read_text())
         assert code == 0 and not doc["found"] and doc["counterexamples"] == []
@@ -280,72 +235,20 @@ def test_cem_needs_fewer_simulations_than_random_on_a_rare_failure() -> None:
 def test_corpus_is_replayed_first_and_collects_new_counterexamples(cli, tmp_path) -> None:
     corpus = tmp_path / "corpus"
     first = tmp_path / "first"
-    assert (
-        cli(
-            [
-                "fuzz",
-                "--method",
-                "straight",
-                "--family",
-                "head-on",
-                "--budget",
-                "20",
-                "--corpus",
-                str(corpus),
-                "--out",
-                str(first),
-            ]
-        )
-        == 1
-    )
+    assert cli(fuzz_argv("straight", "head-on", "20", first, corpus=str(corpus))) == 1
     stored = sorted(corpus.glob("*.toml"))
     assert len(stored) == 1
     # a later run on a family where nothing can fail still fails: the corpus entry does
     later = tmp_path / "later"
     assert (
-        cli(
-            [
-                "fuzz",
-                "--method",
-                "straight",
-                "--family",
-                "receding",
-                "--budget",
-                "8",
-                "--strategy",
-                "random",
-                "--corpus",
-                str(corpus),
-                "--out",
-                str(later),
-            ]
-        )
+        cli(fuzz_argv("straight", "receding", "8", later, strategy="random", corpus=str(corpus)))
         == 1
     )
     doc = json.loads((later / "fuzz.json").read_text())
     assert doc["corpus"][0]["still_fails"] and doc["found"]
     # fixed: a method that avoids the obstacle passes the corpus entry
     fixed = tmp_path / "fixed"
-    assert (
-        cli(
-            [
-                "fuzz",
-                "--method",
-                "avo",
-                "--family",
-                "receding",
-                "--budget",
-                "8",
-                "--strategy",
-                "random",
-                "--corpus",
-                str(corpus),
-                "--out",
-                str(fixed),
-            ]
-        )
-        == 0
-    )
+    assert cli(fuzz_argv("avo", "receding", "8", fixed, strategy="random", corpus=str(corpus))) == 0
     doc = json.loads((fixed / "fuzz.json").read_text())
     assert doc["corpus"][0]["still_fails"] is False and doc["corpus"][0]["robustness"] >= 0
     assert sorted(corpus.glob("*.toml")) == stored
@@ -392,24 +295,7 @@ def test_bad_counterexample_files_exit_2(cli, tmp_path, capsys) -> None:
     corpus = tmp_path / "corpus"
     corpus.mkdir()
     (corpus / "x.toml").write_text("not toml = = =")
-    assert (
-        cli(
-            [
-                "fuzz",
-                "--method",
-                "straight",
-                "--family",
-                "head-on",
-                "--budget",
-                "4",
-                "--corpus",
-                str(corpus),
-                "--out",
-                str(tmp_path / "f"),
-            ]
-        )
-        == 2
-    )
+    assert cli(fuzz_argv("straight", "head-on", "4", tmp_path / "f", corpus=str(corpus))) == 2
     assert "x.toml" in capsys.readouterr().err
     with pytest.raises(FuzzUsageError):
         parse_noise("position_sigma")

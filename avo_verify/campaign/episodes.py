@@ -35,8 +35,9 @@ from typing import Any
 
 import numpy as np
 
+from ..registry import load_controller
 from ..scenario import Scenario
-from ..sensing import NoiseConfig, NoisySensor, perturb_seed_sequence
+from ..sensing import NoiseConfig, NoisySensor, float_fields, perturb_seed_sequence
 from ..simulator import METRIC_NAMES, WALL_METRIC_NAMES, Batch, simulate
 from ..tomlspec import Table
 from . import faults
@@ -74,13 +75,7 @@ class PerturbConfig:
     goal_position_sigma: float = 0.0
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, int | float):
-                raise ValueError(f"{f.name}: expected a number, got {v!r}")
-            if not (math.isfinite(v) and v >= 0.0):
-                raise ValueError(f"{f.name}: must be finite and >= 0, got {v!r}")
-            object.__setattr__(self, f.name, float(v))
+        float_fields(self, [f.name for f in fields(self)])
 
     @classmethod
     def from_table(cls, table: Table) -> PerturbConfig:
@@ -252,7 +247,7 @@ def run_chunk(plan: CampaignPlan, episodes: Sequence[int], methods: Sequence[str
     Returns
     -------
     ChunkResult
-        Every metric column (:func:`avo_verify.storage.metric_columns`) per method.
+        Every metric column (:func:`avo_verify.campaign.storage.metric_columns`) per method.
     """
     faults.inject(episodes)
     t0, c0 = time.perf_counter(), time.process_time()
@@ -288,7 +283,6 @@ def simulate_chunk(
     t0, c0 : float, optional
         Wall and process clocks at the start of the chunk (default: now).
     """
-    from ..registry import load_controller  # slow import: entry points
 
     t0 = time.perf_counter() if t0 is None else t0
     c0 = time.process_time() if c0 is None else c0
