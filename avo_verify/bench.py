@@ -211,7 +211,7 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
         f"{camp['worker_cpu_ms_per_episode']:.2f} ms per episode; target >= 170/s)"
     )
     # Study overhead: a small grid as one study vs as its plain campaigns (issue "studies").
-    from .study.bench import measure_study_overhead
+    from .study.bench import measure_study_overhead  # heavy: the study package
 
     so = measure_study_overhead(100 if quick else 500)
     out["study_overhead_ratio"] = so["ratio"]
