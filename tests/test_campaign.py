@@ -6,15 +6,14 @@ import contextlib
 import io
 import json
 import os
-import signal
 import sqlite3
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from kill_run import run_and_kill
 
 from avo_verify.campaign import (
     DB_NAME,
@@ -408,45 +407,10 @@ def test_kill_9_then_resume_loses_and_duplicates_nothing(reference, spec_path, t
     # kill below is guaranteed to come mid-run, after chunks 0-3 (episodes 0-11) are stored
     env["AVO_VERIFY_TEST_HOLD_EPISODE"] = "12"
     env["AVO_VERIFY_TEST_HOLD_FILE"] = str(tmp_path / "never")
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "avo_verify.cli",
-            "campaign",
-            str(spec_path),
-            "--out",
-            str(out),
-            "--workers",
-            "1",
-            "--chunk-size",
-            "3",
-        ],
-        cwd=ROOT,
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        start_new_session=True,
-    )
+    cmd = [sys.executable, "-m", "avo_verify.cli", "campaign", str(spec_path), "--out",
+           str(out), "--workers", "1", "--chunk-size", "3"]  # fmt: skip
     want = 12 * len(METHODS)
-    deadline = time.monotonic() + 120.0
-    n = 0
-    try:
-        while time.monotonic() < deadline and proc.poll() is None:
-            if (out / DB_NAME).exists():
-                try:
-                    with sqlite3.connect(f"file:{out / DB_NAME}?mode=ro", uri=True) as conn:
-                        n = conn.execute("SELECT COUNT(*) FROM episodes").fetchone()[0]
-                except sqlite3.OperationalError:
-                    n = 0  # tables not created yet
-                if n >= want:
-                    break
-            time.sleep(0.02)  # polling interval, not a wait that makes the test pass
-    finally:
-        os.killpg(proc.pid, signal.SIGKILL)  # the campaign and its worker, by group id
-        proc.wait()
-    assert proc.returncode == -signal.SIGKILL, proc.stderr.read().decode() if proc.stderr else ""
-    proc.stderr.close()
+    run_and_kill(cmd, ROOT, env, out / DB_NAME, want, timeout=120.0)
     stored = stored_pairs(out)
     assert want <= len(stored) < EPISODES * len(METHODS)
     assert not (out / "episodes.csv").exists()

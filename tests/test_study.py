@@ -8,11 +8,9 @@ import json
 import math
 import os
 import re
-import signal
 import sqlite3
 import subprocess
 import sys
-import time
 from dataclasses import replace
 from html import unescape
 from pathlib import Path
@@ -21,6 +19,7 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from kill_run import run_and_kill
 from scipy.stats import binomtest
 
 from avo_verify.campaign import deterministic_columns, load_spec, read_episodes_csv, run_campaign
@@ -248,26 +247,8 @@ def test_kill_9_then_resume_gives_the_identical_study_csv(reference, spec_path, 
     env["AVO_VERIFY_TEST_HOLD_FILE"] = str(tmp_path / "never")
     cmd = [sys.executable, "-m", "avo_verify.cli", "study", str(spec_path), "--out", str(out),
            "--workers", "1", "--chunk-size", "3"]  # fmt: skip
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, start_new_session=True)  # fmt: skip
     want = 6 * len(METHODS)
-    deadline = time.monotonic() + 180.0
-    try:
-        while time.monotonic() < deadline and proc.poll() is None:
-            if (out / STUDY_DB_NAME).exists():
-                try:
-                    with sqlite3.connect(f"file:{out / STUDY_DB_NAME}?mode=ro", uri=True) as conn:
-                        n = conn.execute("SELECT COUNT(*) FROM episodes").fetchone()[0]
-                except sqlite3.OperationalError:
-                    n = 0  # tables not created yet
-                if n >= want:
-                    break
-            time.sleep(0.02)  # polling interval, not a wait that makes the test pass
-    finally:
-        os.killpg(proc.pid, signal.SIGKILL)  # the study and its worker, by group id
-        proc.wait()
-    assert proc.returncode == -signal.SIGKILL, proc.stderr.read().decode() if proc.stderr else ""
-    proc.stderr.close()
+    run_and_kill(cmd, ROOT, env, out / STUDY_DB_NAME, want, timeout=180.0)
     before = stored_triples(out)
     assert want <= len(before) < 4 * len(METHODS) * EPISODES
     assert not (out / "study.csv").exists()
