@@ -44,9 +44,19 @@ def _context_title(ctx: Mapping[str, Any]) -> str:
     return ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{v}" for k, v in ctx.items())
 
 
-def _legend(fig: plt.Figure, handles: Sequence[Any], labels: Sequence[str]) -> None:
-    fig.legend(handles, labels, loc="upper center", ncol=min(len(labels), 8), fontsize=8,
+def _style(a: plt.Axes, ctx: Mapping[str, Any], key: str, ylabel: str) -> None:
+    a.set_title(_context_title(ctx), fontsize=8)
+    a.set_xlabel(key, fontsize=8)
+    a.set_ylabel(ylabel, fontsize=8)
+    a.tick_params(labelsize=7)
+    a.grid(alpha=0.3)
+
+
+def _finish(fig: plt.Figure, handles: Sequence[Any], labels: Sequence[str], title: str) -> None:
+    """One legend for every panel (top) and the caption line (bottom)."""
+    fig.legend(handles, list(labels), loc="upper center", ncol=min(len(labels), 8), fontsize=8,
                bbox_to_anchor=(0.5, 1.0), frameon=False)  # fmt: skip
+    fig.suptitle(title, fontsize=9, y=0.0, va="bottom")
 
 
 def rate_figure(
@@ -78,16 +88,9 @@ def rate_figure(
                 a.fill_between(x, lo, hi, color=f"C{j % 10}", alpha=0.15, lw=0)
                 handles.append(h)
             a.set_ylim(-0.02, 1.02)
-            a.set_title(_context_title(ctx), fontsize=8)
-            a.set_xlabel(key, fontsize=8)
-            a.set_ylabel(rate, fontsize=8)
-            a.tick_params(labelsize=7)
-            a.grid(alpha=0.3)
-        _legend(fig, handles, list(methods))
-        fig.suptitle(
-            f"{_RATE_LABEL[rate]} vs {key}; bands: {100 * confidence:g} % Clopper-Pearson",
-            fontsize=9, y=0.0, va="bottom",
-        )  # fmt: skip
+            _style(a, ctx, key, rate)
+        band = f"bands: {100 * confidence:g} % Clopper-Pearson"
+        _finish(fig, handles, methods, f"{_RATE_LABEL[rate]} vs {key}; {band}")
 
     return Figure(f"study_{_slug(key)}_{rate}", f"{_RATE_LABEL[rate]} against {key}", draw)
 
@@ -116,16 +119,10 @@ def separation_figure(
                 a.plot(x, [p[m]["min"] for p in pts], ":", color=c, lw=0.9)
                 handles.append(h)
             a.plot(x, [p["cs"] for p in pts], color="r", lw=1.4, drawstyle="default")
-            a.set_title(_context_title(ctx), fontsize=8)
-            a.set_xlabel(key, fontsize=8)
-            a.set_ylabel("min separation (m)", fontsize=8)
-            a.tick_params(labelsize=7)
-            a.grid(alpha=0.3)
-        _legend(fig, handles, list(methods))
-        fig.suptitle(
-            f"minimum separation vs {key}: median (solid), p05 (dashed), min (dotted); red: C_s",
-            fontsize=9, y=0.0, va="bottom",
-        )  # fmt: skip
+            _style(a, ctx, key, "min separation (m)")
+        _finish(fig, handles, methods,
+                f"minimum separation vs {key}: median (solid), p05 (dashed), min (dotted); "
+                "red: C_s")  # fmt: skip
 
     return Figure(f"study_{_slug(key)}_separation", f"minimum separation against {key}", draw)
 
