@@ -532,11 +532,11 @@ def test_the_reports_numbers_equal_the_csvs(reference):
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", html)
 
 
-def test_the_study_report_renders_in_a_real_browser(reference, tmp_path):
+def test_the_study_report_renders_in_a_real_browser(chromium, reference, tmp_path):
     from test_report import _not_blank, _render
 
     png = tmp_path / "study.png"
-    log = _render((reference / "report.html").as_uri(), png)
+    log = _render(chromium, (reference / "report.html").as_uri(), png)
     assert [line for line in log.splitlines() if ":CONSOLE" in line] == []
     assert _not_blank(png) > 0.05
 
