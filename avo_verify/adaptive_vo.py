@@ -47,7 +47,7 @@ from ._jit import inlined_kernel, kernel
 from .controller import MODE_TARGET, ControlOutput, Observation
 from .geometry import cpa_xy
 from .guidance import HeadingLaw, los_angle
-from .risk import RiskParams, index_scalar
+from .risk import RiskParams, chance_margin, index_scalar, quantile
 
 __all__ = [
     "AdaptiveCircle",
@@ -55,6 +55,7 @@ __all__ = [
     "AdaptiveVOParams",
     "adaptive_circle",
     "paper_variant",
+    "uncertainty_aware",
 ]
 
 _CHOICES: dict[str, tuple[str, ...]] = {
@@ -62,7 +63,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "danger": ("first-conflict", "dcpa", "point"),
     "rule2": ("transitive", "once"),
     "rule4": ("predicted", "current"),
-    "cone_angle": ("tangent", "atan2"),
+    "cone_angle": ("tangent-cpa", "atan2", "tangent"),
     "side": ("safest", "least-turn", "away"),
     "assess_velocity": ("los", "current"),
 }
@@ -107,10 +108,20 @@ class AdaptiveVOParams:
         *current* position (paper, literal). Under ``rule3="dcpa"`` the predicted reading adds
         no obstacle (being within ``d_safe`` at a future time implies ``DCPA < d_safe``); it
         matters with the literal rule 3.
-    cone_angle : {"tangent", "atan2"}
-        Half-angle of the avoidance cone: ``asin(min(1, R / d_s))``, the tangent to the circle
-        (default: the edge actually clears the circle), or ``atan2(R, d_s)`` as eq. (9) writes
-        it (the edge passes through the circle when ``d_s`` is small).
+    cone_angle : {"tangent-cpa", "atan2", "tangent"}
+        Half-angle ``alpha`` of the avoidance cone around the LOS, from ``R`` and ``d_s =
+        |CPA_d| = hypot(x_mc, y_mc)``. ``"tangent-cpa"`` (default): ``asin(min(1, R / d_s))``,
+        the tangent angle of a circle of radius ``R`` seen at distance ``d_s``. It is *not* the
+        tangent to the circle as constructed: that circle is centred at ``(x_mc, 0)``, and
+        ``d_s >= |x_mc|``, so whenever ``y_mc != 0`` this edge is narrower and passes inside
+        the circle (a static obstacle at (12, 4.9) m: 49.8 deg against 55.6 deg, the edge
+        0.73 m inside). ``"tangent"``: ``asin(min(1, R / |x_mc|))``, the tangent to the circle
+        as constructed (``pi / 2`` when the rover is inside it). ``"atan2"``: ``atan2(R, d_s)``
+        as eq. (9) writes it (the edge passes through the circle when ``d_s`` is small). The
+        default stays ``"tangent-cpa"`` because it is what measures better: on the built-ins
+        the exact tangent violates ``C_s`` in ``swarm`` (2.57 m: the rover sits inside a circle
+        of R = 26-33 m, runs at ``alpha = pi / 2`` beside an obstacle the circle contains),
+        ``"tangent-cpa"`` keeps it everywhere (``python benchmarks/ablation.py``).
     side : {"safest", "least-turn", "away"}
         The ``+/-`` of eq. (9). ``"safest"`` (default): the edge whose heading gives the larger
         smallest DCPA over the visible obstacles (ties: least turn). ``"least-turn"``: the edge
@@ -137,7 +148,7 @@ class AdaptiveVOParams:
     danger: Literal["first-conflict", "dcpa", "point"] = "first-conflict"
     rule2: Literal["transitive", "once"] = "transitive"
     rule4: Literal["predicted", "current"] = "predicted"
-    cone_angle: Literal["tangent", "atan2"] = "tangent"
+    cone_angle: Literal["tangent-cpa", "atan2", "tangent"] = "tangent-cpa"
     side: Literal["safest", "least-turn", "away"] = "safest"
     hold_side: bool = True
     feedforward: bool = True
@@ -249,6 +260,7 @@ def _circle_one(
     obs,
     vis,
     d_safe,
+    margin,
     risk_p,
     rule3,
     danger,
@@ -264,7 +276,10 @@ def _circle_one(
 
     Episode ``b`` of the batch arrays: ``(px, py)`` rover position (m), ``(vx, vy)`` its
     assessed velocity (m/s), ``(ex, ey)`` the unit LOS axis; ``obs`` (B, M, 4) estimates,
-    ``vis`` (B, M) mask. Fills row ``b`` of ``inside``, ``tcpa``, ``dcpa``, ``dist`` and returns
+    ``vis`` (B, M) mask; obstacle ``i``'s safety distance is ``d_safe + margin[b, i]`` (m;
+    ``margin`` is 0 for ``avo``, the chance-constraint tightening for ``avo-ua``), and its
+    DCPA and distance enter the risk index reduced by ``margin[b, i]``. Fills row ``b`` of
+    ``inside``, ``tcpa``, ``dcpa``, ``dist`` and returns
     ``(count, d, x_mc, y_mc, R, d_s, risk)``. ``scratch`` is a (4, M) work buffer (CPA x,
     CPA y, distance to the CPA, rule-2 seed). Rows are indexed, never sliced: a numba array
     view per episode costs more than the whole rule set.
@@ -283,7 +298,8 @@ def _circle_one(
         scratch[1, i] = obs[b, i, 1] + obs[b, i, 3] * s
         qx, qy = scratch[0, i] - px, scratch[1, i] - py
         scratch[2, i] = math.sqrt(qx * qx + qy * qy)
-        risk = max(risk, index_scalar(dc, t, dist[b, i], risk_p))
+        mi = margin[b, i]
+        risk = max(risk, index_scalar(dc - mi, t, dist[b, i] - mi, risk_p))
 
     # the most dangerous obstacle d
     d = -1
@@ -293,7 +309,7 @@ def _circle_one(
             continue
         approaching = tcpa[b, i] > 0.0
         if danger == 0:  # first conflict
-            if approaching and dcpa[b, i] < d_safe:
+            if approaching and dcpa[b, i] < d_safe + margin[b, i]:
                 key = tcpa[b, i]
             elif approaching:
                 key = _BIG + dcpa[b, i]
@@ -315,17 +331,17 @@ def _circle_one(
     for i in range(M):
         if not vis[b, i]:
             continue
-        r1 = dist[b, i] < d_safe
-        r3 = (dcpa[b, i] if rule3 == 0 else scratch[2, i]) < d_safe
+        ds = d_safe + margin[b, i]
+        r1 = dist[b, i] < ds
+        r3 = (dcpa[b, i] if rule3 == 0 else scratch[2, i]) < ds
         ax = obs[b, i, 0] + obs[b, i, 2] * t_d
         ay = obs[b, i, 1] + obs[b, i, 3] * t_d
-        r4 = (ax - rx) ** 2 + (ay - ry) ** 2 < d_safe * d_safe
+        r4 = (ax - rx) ** 2 + (ay - ry) ** 2 < ds * ds
         inside[b, i] = r1 or r3 or r4
     # rule (2): neighbours within 2 d_safe of an inside obstacle; to a fixed point or once
     passes = M if rule2 == 0 else 1
     for i in range(M):
         scratch[3, i] = 1.0 if inside[b, i] else 0.0
-    reach2 = 4.0 * d_safe * d_safe
     for _ in range(passes):
         changed = False
         for j in range(M):
@@ -334,7 +350,9 @@ def _circle_one(
             for i in range(M):
                 if scratch[3, i] > 0.0 and i != j:
                     sx, sy = obs[b, i, 0] - obs[b, j, 0], obs[b, i, 1] - obs[b, j, 1]
-                    if sx * sx + sy * sy <= reach2:
+                    # 2 d_safe with equal distances (and bit-equal to 4 d_safe^2 then)
+                    reach = 2.0 * d_safe + margin[b, i] + margin[b, j]
+                    if sx * sx + sy * sy <= reach * reach:
                         inside[b, j] = True
                         changed = True
                         break
@@ -354,9 +372,11 @@ def _circle_one(
             count += 1
             xq = (obs[b, i, 0] - px) * ex + (obs[b, i, 1] - py) * ey
             yq = -(obs[b, i, 0] - px) * ey + (obs[b, i, 1] - py) * ex
-            h = max(h, abs(yq))
-            w = max(w, abs(xq - x_mc))
-    radius = max(w, h) + d_safe if count > 0 else 0.0
+            # max(a_q) + d equals max(a_q + d) bit for bit (rounding is monotone)
+            ds = d_safe + margin[b, i]
+            h = max(h, abs(yq) + ds)
+            w = max(w, abs(xq - x_mc) + ds)
+    radius = max(w, h) if count > 0 else 0.0
     return count, d, x_mc, y_mc, radius, scratch[2, d], risk
 
 
@@ -368,6 +388,7 @@ def _circle_batch(
     obstacles,
     visible,
     d_safe,
+    margin,
     risk_p,
     codes,
     out_i,
@@ -393,6 +414,7 @@ def _circle_batch(
             obstacles,
             visible,
             d_safe[b],
+            margin,
             risk_p,
             codes[0],
             codes[1],
@@ -421,6 +443,7 @@ def adaptive_circle(
     visible: np.ndarray,
     d_safe: np.ndarray,
     params: AdaptiveVOParams | None = None,
+    margin: np.ndarray | None = None,
 ) -> AdaptiveCircle:
     """Build the adaptive circle of section 3.2, rules (1)-(4), for a batch.
 
@@ -438,6 +461,9 @@ def adaptive_circle(
         ``d_safe = C_s`` (m).
     params : AdaptiveVOParams, optional
         Gap resolutions (defaults: the defended reading).
+    margin : ndarray, shape (B, M), optional
+        Per-obstacle inflation of ``d_safe`` (m), e.g. :func:`avo_verify.risk.chance_margin`;
+        default 0.
 
     Returns
     -------
@@ -456,6 +482,7 @@ def adaptive_circle(
         obstacles,
         np.ascontiguousarray(visible, dtype=np.bool_),
         np.ascontiguousarray(np.broadcast_to(d_safe, (B,)), dtype=float),
+        np.zeros((B, M)) if margin is None else np.ascontiguousarray(margin, dtype=float),
         params.risk.bounds(),
         _kernel_codes(params),
         out_i,
@@ -476,8 +503,9 @@ def _wrap(a: float) -> float:
 
 
 @kernel
-def _worst_dcpa(b, px, py, speed, heading, obs, vis):  # pragma: no cover - compiled
-    """Smallest DCPA over episode ``b``'s visible obstacles if the rover held ``heading`` (m)."""
+def _worst_dcpa(b, px, py, speed, heading, obs, vis, margin):  # pragma: no cover - compiled
+    """Smallest ``DCPA - margin`` over episode ``b``'s visible obstacles if the rover held
+    ``heading`` (m)."""
     vx, vy = speed * math.cos(heading), speed * math.sin(heading)
     worst = np.inf
     for i in range(obs.shape[1]):
@@ -485,7 +513,7 @@ def _worst_dcpa(b, px, py, speed, heading, obs, vis):  # pragma: no cover - comp
             _, dc = cpa_xy(
                 obs[b, i, 0] - px, obs[b, i, 1] - py, obs[b, i, 2] - vx, obs[b, i, 3] - vy
             )
-            worst = min(worst, dc)
+            worst = min(worst, dc - margin[b, i])
     return worst
 
 
@@ -497,6 +525,7 @@ def _decide_batch(
     obstacles,
     visible,
     d_safe,
+    margin,
     risk_p,
     threshold,
     codes,
@@ -535,6 +564,7 @@ def _decide_batch(
             obstacles,
             visible,
             d_safe[b],
+            margin,
             risk_p,
             codes[0],
             codes[1],
@@ -559,8 +589,11 @@ def _decide_batch(
         if not avoid:
             side[b], mode[b], psi_des[b] = 0.0, 0, psi_los
             continue
-        if cone_angle == 0:
+        if cone_angle == 0:  # tangent angle of a circle R at distance d_s (not the circle's)
             alpha = math.asin(min(1.0, radius / d_s)) if d_s > 0.0 else 0.5 * math.pi
+        elif cone_angle == 2:  # tangent to the circle as constructed, centred at (x_mc, 0)
+            c_d = abs(x_mc)
+            alpha = math.asin(min(1.0, radius / c_d)) if c_d > 0.0 else 0.5 * math.pi
         else:
             alpha = math.atan2(radius, d_s)
         least_turn = -1.0 if _wrap(psi - psi_los) < 0.0 else 1.0
@@ -571,8 +604,8 @@ def _decide_batch(
         elif side_rule == 2:
             s = -1.0 if y_mc > 0.0 else (1.0 if y_mc < 0.0 else least_turn)
         else:
-            left = _worst_dcpa(b, px, py, speed[b], psi_los + alpha, obstacles, visible)
-            right = _worst_dcpa(b, px, py, speed[b], psi_los - alpha, obstacles, visible)
+            left = _worst_dcpa(b, px, py, speed[b], psi_los + alpha, obstacles, visible, margin)
+            right = _worst_dcpa(b, px, py, speed[b], psi_los - alpha, obstacles, visible, margin)
             s = 1.0 if left > right else (-1.0 if right > left else least_turn)
         side[b], mode[b], psi_des[b] = s, 1, psi_los + s * alpha
 
@@ -586,6 +619,14 @@ class AdaptiveVO:
         Gap resolutions; defaults to the defended reading.
     name : str
         Name for reports.
+    risk_level : float, optional
+        ``delta`` (per obstacle and step) of the chance-constraint tightening: each
+        obstacle's ``d_safe`` becomes ``C_s + Phi^-1(1 - delta) sqrt(n^T Sigma n)``
+        (:func:`avo_verify.risk.chance_margin`, the track's position covariance along the line
+        of sight), in the circle rules (1)-(4), the circle's ``W`` and ``H`` (so the cone), the
+        side choice, and the risk index (DCPA and distance reduced by the margin). None
+        (default, ``avo``): no tightening. With zero covariance the margin is exactly 0 and
+        ``avo-ua`` computes bit for bit what ``avo`` does.
 
     Attributes
     ----------
@@ -593,9 +634,16 @@ class AdaptiveVO:
         The circle of the last step (for inspection and figures).
     """
 
-    def __init__(self, params: AdaptiveVOParams | None = None, name: str = "avo") -> None:
+    def __init__(
+        self,
+        params: AdaptiveVOParams | None = None,
+        name: str = "avo",
+        risk_level: float | None = None,
+    ) -> None:
         self.params = params or AdaptiveVOParams()
         self.name = name
+        self.risk_level = risk_level
+        self._kappa = None if risk_level is None else quantile(risk_level)
         self.law = HeadingLaw(self.params.feedforward, jump_limit=self.params.feedforward_jump)
         self._codes = _kernel_codes(self.params)
         self._risk = self.params.risk.bounds()
@@ -609,7 +657,11 @@ class AdaptiveVO:
         self._mode = np.full(n_episodes, MODE_TARGET, dtype=np.int8)
 
     def describe(self) -> dict[str, Any]:
-        return {"method": "adaptive_vo", "variant": self.name, **self.params.as_dict()}
+        d = {"method": "adaptive_vo", "variant": self.name, **self.params.as_dict()}
+        if self.risk_level is not None:
+            d["risk_level"] = self.risk_level
+            d["tightening"] = "C_s + Phi^-1(1 - risk_level) sqrt(n^T Sigma_pos n), per obstacle"
+        return d
 
     def act(self, obs: Observation) -> ControlOutput:
         B, M = obs.n_episodes, obs.n_obstacles
@@ -621,6 +673,12 @@ class AdaptiveVO:
         side = np.empty(B)
         out_i = np.empty((B, 2), dtype=np.int64)
         out_f = np.empty((B, 5))
+        if self._kappa is None:
+            margin = np.zeros((B, M))
+        else:
+            margin = chance_margin(
+                obs.rover, obs.obstacles, obs.covariances, obs.visible, self._kappa
+            )
         _decide_batch(
             np.ascontiguousarray(obs.rover),
             np.ascontiguousarray(obs.speed),
@@ -628,6 +686,7 @@ class AdaptiveVO:
             np.ascontiguousarray(obs.obstacles),
             np.ascontiguousarray(obs.visible),
             np.ascontiguousarray(obs.safety_distance),
+            margin,
             self._risk,
             float(self.params.risk.threshold),
             self._codes,
@@ -660,6 +719,11 @@ class AdaptiveVO:
 def paper_variant() -> AdaptiveVO:
     """AVO with the paper's literal reading of every gap (registry name ``avo-paper``)."""
     return AdaptiveVO(AdaptiveVOParams.paper(), name="avo-paper")
+
+
+def uncertainty_aware(risk_level: float = 0.01) -> AdaptiveVO:
+    """``avo-ua``: AVO with the chance-constraint tightening at ``risk_level`` (default 0.01)."""
+    return AdaptiveVO(name="avo-ua", risk_level=risk_level)
 
 
 def with_params(**changes: Any) -> AdaptiveVO:

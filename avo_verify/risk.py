@@ -4,6 +4,9 @@
 (piecewise quadratic, C1) fall to 0 at ``d2``. The risk index (eq. 12) is the mean of
 ``F(DCPA)``, ``F(TCPA)`` and ``F(|D|)``; its flag (eq. 11) is raised at ``RI >= C_t``.
 
+:func:`chance_margin` is the chance-constraint tightening the uncertainty-aware variants
+(``avo-ua``, ``vo-ua``, ``mpc-cc``) add to ``C_s``.
+
 Gap resolutions (DESIGN section 4): a negative TCPA (the obstacle is receding) gives
 ``F(TCPA) = 0``, since eq. (13) is defined on ``[0, inf)`` only and a past closest approach is no
 threat; the risk index of an encounter is the maximum over the obstacles.
@@ -12,6 +15,7 @@ threat; the risk index of an encounter is the maximum over the obstacles.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
 
@@ -19,8 +23,10 @@ from ._jit import kernel
 
 __all__ = [
     "RiskParams",
+    "chance_margin",
     "index_scalar",
     "membership_scalar",
+    "quantile",
     "risk_flag",
     "risk_index",
     "risk_membership",
@@ -120,3 +126,67 @@ def risk_index(
 def risk_flag(ri: np.ndarray, threshold: float = RiskParams.threshold) -> np.ndarray:
     """``RI_Flag`` of eq. (11): True where ``RI >= C_t``."""
     return np.asarray(ri) >= threshold
+
+
+def quantile(risk_level: float) -> float:
+    """``Phi^-1(1 - delta)``, the standard-normal quantile of a chance constraint.
+
+    Parameters
+    ----------
+    risk_level : float
+        ``delta`` in (0, 1): the accepted probability of the constraint failing.
+
+    Returns
+    -------
+    float
+        ``kappa`` (dimensionless); 2.326 for ``delta = 0.01``. ``statistics.NormalDist`` (the
+        standard library, exact to ~1e-15) rather than ``scipy.stats``, whose import costs
+        0.3 s for one number.
+    """
+    if not 0.0 < risk_level < 1.0:
+        raise ValueError(f"risk_level must be in (0, 1), got {risk_level!r}")
+    return NormalDist().inv_cdf(1.0 - risk_level)
+
+
+def chance_margin(
+    rover_xy: np.ndarray,
+    obstacles: np.ndarray,
+    covariances: np.ndarray,
+    visible: np.ndarray,
+    kappa: float,
+) -> np.ndarray:
+    """Chance-constraint tightening of the safety distance along the line of sight.
+
+    ``kappa * sqrt(n^T (Sigma_r + Sigma_o) n)`` with ``n`` the unit vector from the rover to
+    the obstacle's estimated position and ``Sigma_o`` the position block (x, y) of the track
+    covariance (Zhu & Alonso-Mora, RA-L 2019, for a Gaussian position error). ``Sigma_r = 0``:
+    the observation carries the rover's own state exactly (DESIGN section 6). With ``kappa =
+    Phi^-1(1 - delta)`` the true separation along ``n`` is at least the estimated one minus the
+    margin with probability ``1 - delta`` (linearised at the estimate), per obstacle and step.
+
+    Parameters
+    ----------
+    rover_xy : ndarray, shape (B, >=2)
+        Rover positions (m) in the first two columns.
+    obstacles : ndarray, shape (B, M, 4)
+        Estimates ``(x, y, vx, vy)`` (m, m/s).
+    covariances : ndarray, shape (B, M, 4, 4)
+        Their covariances (m^2 in the position block).
+    visible : ndarray of bool, shape (B, M)
+        Obstacles with an estimate; the others get 0.
+    kappa : float
+        ``Phi^-1(1 - delta)``, see :func:`quantile`.
+
+    Returns
+    -------
+    ndarray, shape (B, M)
+        The margin (m), exactly 0 where the covariance is zero.
+    """
+    rover_xy = np.asarray(rover_xy, dtype=float)
+    d = np.where(visible[..., None], obstacles[..., :2] - rover_xy[:, None, :2], 0.0)
+    r = np.hypot(d[..., 0], d[..., 1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n = np.where(r[..., None] > 0.0, d / r[..., None], np.array([1.0, 0.0]))
+    P = np.where(visible[..., None, None], covariances[..., :2, :2], 0.0)
+    var = np.einsum("bmi,bmij,bmj->bm", n, P, n)
+    return kappa * np.sqrt(np.maximum(var, 0.0))

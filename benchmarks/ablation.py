@@ -1,8 +1,10 @@
 """Ablation of AVO's gap resolutions over the built-in scenarios.
 
 Starts from the defended defaults (`avo`) and switches one resolution at a time to the
-paper's literal reading, then all of them (`avo-paper`). Prints a Markdown table; every
-number is simulated in this run.
+paper's literal reading, then all of them (`avo-paper`); one more row runs the exact tangent to
+the circle as constructed (`tangent`: ``asin(R / |x_mc|)``, the circle being centred at
+``(x_mc, 0)``) instead of the default ``asin(R / d_s)`` with ``d_s = |CPA_d|``. Prints a
+Markdown table; every number is simulated in this run.
 
     python benchmarks/ablation.py
 """
@@ -45,6 +47,8 @@ def main() -> None:
         if value != getattr(defaults, f.name):
             row = summarise(replace(defaults, **{f.name: value}), scenarios)
             print(f"| only `{f.name}` = `{value!r}` | {row} |")
+    row = summarise(replace(defaults, cone_angle="tangent"), scenarios)
+    print(f"| only `cone_angle` = `'tangent'` (exact tangent to the circle) | {row} |")
     print(f"| paper's literal reading (`avo-paper`) | {summarise(paper, scenarios)} |")
 
 

@@ -34,20 +34,32 @@ holds (the plant saturates beyond it).
 Nominal input: the LOS law of eq. (8), :class:`avo_verify.guidance.HeadingLaw` with the
 ``psi_d' / c`` feed-forward (the ``straight`` baseline's command), unwrapped near the heading.
 
-Where the filter loses authority
---------------------------------
+Where the filter loses authority, and the remedy
+------------------------------------------------
 The ``tau`` coefficient ``A_i = 2 c v (p - p_o) . e_perp(psi)`` is zero when the heading points
 along the line to the obstacle (head-on, overtaking, or straight away from it). There the
 condition does not depend on ``tau`` at all: the filter cannot steer, only the slack can satisfy
-it, and the rover holds its nominal course into the obstacle. In an exactly aligned encounter
-(the ``overtaking`` scenario: obstacle dead ahead on the LOS, no lateral offset or velocity)
-this lasts until contact: the slack is used on every such step and counted (``slack_used``,
-``slack_steps``), and the rover collides. In ``head-on`` the obstacle's velocity has a lateral
-component of 3.4e-18 m/s (its speed times ``sin(pi) = 1.2e-16`` in floating point) and the QP
-has round-off; that asymmetry grows, the slack is used on a few steps and the filter escapes:
-luck of floating point, not a property of the filter. Near the
-line ``|A_i|`` is small and the filter needs large heading changes, which the box ``d_max``
-and the slack weight cap. This is a property of the method, not hidden here.
+it, and the rover holds its nominal course into the obstacle. This is the CBF-QP's known
+undesirable equilibrium (Reis, Aguiar, Silvestre, "Control barrier function-based quadratic
+programs introduce undesirable asymptotically stable equilibria", IEEE L-CSS 2021) and the
+deadlock of Grover, Liu, Sycara ("Deadlock analysis and resolution for multi-robot systems",
+WAFR 2020), whose remedy is a perturbation of the nominal input when the deadlock is detected.
+
+``cbf-naive`` (``deadlock_bias=0``) is the filter without remedy. In both exactly aligned
+built-ins it holds its course on slack until contact and collides: ``head-on`` (minimum
+separation 7e-18 m, 150 slack steps; the obstacle's lateral velocity of 3.4e-18 m/s from
+``sin(pi)`` in floating point does not break the deadlock) and ``overtaking``.
+
+``cbf`` (default) perturbs the nominal heading before the QP, braking-free (the speed is
+constant anyway): when a visible obstacle is ahead (``(p_o - p) . e(psi) > 0``), within
+``deadlock_angle`` of the heading (``|sin| < sin(deadlock_angle)``, default 0.1 rad), and the
+HOCBF condition is violated at ``tau = psi`` (the filter would have to act), the nominal is
+rotated by ``deadlock_bias`` (default 0.3 rad) away from the obstacle's side, to the right on an
+exact tie (starboard, COLREG rule 14). Once the heading is off the line, ``A_i`` is no longer
+zero and the filter steers. Off the line nothing changes, so the filter is the same QP
+whenever no obstacle is nearly aligned. Measured: it keeps ``C_s`` in ``head-on`` and
+``overtaking`` (notes/ua.md). Near the line ``|A_i|`` is small and the filter needs large
+heading changes, which the box ``d_max`` and the slack weight cap.
 
 Solver
 ------
@@ -67,6 +79,7 @@ input applied instead (``fallback``).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -77,7 +90,7 @@ from avo_verify.controller import MODE_AVOID, MODE_TARGET, ControlOutput, Observ
 from avo_verify.geometry import unwrap_near, wrap_angle
 from avo_verify.guidance import HeadingLaw, los_heading
 
-__all__ = ["CBFQP", "QPData", "hocbf_terms"]
+__all__ = ["CBFQP", "QPData", "deadlock_perturbation", "hocbf_terms", "naive"]
 
 _OK_STATUS = ("Solved", "AlmostSolved")
 
@@ -129,6 +142,57 @@ def hocbf_terms(
     return A, B
 
 
+def deadlock_perturbation(
+    rover: np.ndarray,
+    obstacles: np.ndarray,
+    visible: np.ndarray,
+    A: np.ndarray,
+    B: np.ndarray,
+    angle: float,
+    bias: float,
+) -> np.ndarray:
+    """The heading perturbation of the nominal input that breaks the aligned deadlock.
+
+    Parameters
+    ----------
+    rover : ndarray, shape (B, 3)
+        Rover states (m, m, rad).
+    obstacles : ndarray, shape (B, M, 4)
+        Obstacle estimates (m, m/s).
+    visible : ndarray of bool, shape (B, M)
+        Obstacles with an estimate.
+    A, B : ndarray, shape (B, M)
+        HOCBF coefficients (:func:`hocbf_terms`).
+    angle : float
+        An obstacle ahead within this angle of the heading is aligned (rad).
+    bias : float
+        Size of the perturbation (rad).
+
+    Returns
+    -------
+    ndarray, shape (B,)
+        The offset to add to the nominal heading (rad): ``-bias`` (right) when the nearest
+        triggering obstacle is on the left or exactly ahead, ``+bias`` when it is on the right,
+        0 where no obstacle triggers (see the module docstring).
+    """
+    psi = rover[:, 2][:, None]
+    rx = obstacles[..., 0] - rover[:, 0][:, None]
+    ry = obstacles[..., 1] - rover[:, 1][:, None]
+    along = rx * np.cos(psi) + ry * np.sin(psi)
+    lateral = -rx * np.sin(psi) + ry * np.cos(psi)
+    dist = np.hypot(rx, ry)
+    trig = (
+        visible & (along > 0.0) & (np.abs(lateral) < math.sin(angle) * dist) & (A * psi + B < 0.0)
+    )
+    key = np.where(trig, dist, np.inf)
+    nearest = np.argmin(key, axis=1) if key.shape[1] else np.zeros(len(key), dtype=int)
+    rows = np.arange(len(key))
+    any_trig = trig.any(axis=1)
+    lat = lateral[rows, nearest] if key.shape[1] else np.zeros(len(key))
+    side = np.where(lat < 0.0, 1.0, -1.0)
+    return np.where(any_trig, side * bias, 0.0)
+
+
 @dataclass(frozen=True)
 class QPData:
     """One QP instance in the parameters of the cvxpy problem (units as in the module text).
@@ -148,15 +212,24 @@ class QPData:
     nominal: float
     lo: float
     hi: float
+    LA: np.ndarray | None = None
+    LB: np.ndarray | None = None
 
 
 class _ParametricQP:
-    """The cvxpy QP for ``M`` obstacles and its affine map to Clarabel's data."""
+    """The cvxpy QP for ``M`` obstacles and its affine map to Clarabel's data.
 
-    def __init__(self, m: int, slack_weight: float) -> None:
+    With ``cc=True`` it is the chance-constrained SOCP of ``cbf-cc``
+    (:mod:`comparators.cbf_cc`): each linear HOCBF row becomes
+    ``||LA_i tau + LB_i|| <= A_i tau + B_i + s_i`` with the 4-vectors ``LA_i``, ``LB_i``
+    (parameters, ``kappa L^T`` times the gradient of the condition in the obstacle's state).
+    """
+
+    def __init__(self, m: int, slack_weight: float, cc: bool = False) -> None:
         import cvxpy as cp
 
         self.m = m
+        self.cc = cc
         self.tau = cp.Variable(name="tau")
         self.slack = cp.Variable(m, name="slack")
         self.A = cp.Parameter(m, name="A")
@@ -166,22 +239,35 @@ class _ParametricQP:
         self.hi = cp.Parameter(name="tau_hi")
         objective = cp.square(self.tau - self.nominal) + slack_weight * cp.sum(self.slack)
         constraints = [
-            cp.multiply(self.A, self.tau) + self.B + self.slack >= 0,
             self.slack >= 0,
             self.tau >= self.lo,
             self.tau <= self.hi,
         ]
+        self._params: tuple[Any, ...] = (self.A, self.B, self.nominal, self.lo, self.hi)
+        if cc:
+            self.LA = cp.Parameter((m, 4), name="LA")
+            self.LB = cp.Parameter((m, 4), name="LB")
+            constraints += [
+                cp.norm(self.LA[i] * self.tau + self.LB[i])
+                <= self.A[i] * self.tau + self.B[i] + self.slack[i]
+                for i in range(m)
+            ]
+            self._params += (self.LA, self.LB)
+        else:
+            constraints.insert(0, cp.multiply(self.A, self.tau) + self.B + self.slack >= 0)
         self.problem = cp.Problem(cp.Minimize(objective), constraints)
         if not self.problem.is_dcp(dpp=True):  # pragma: no cover - a formulation bug
             raise RuntimeError("the CBF-QP is not DPP: it would be re-canonicalised every step")
-        self._params = (self.A, self.B, self.nominal, self.lo, self.hi)
         self.set(QPData(np.zeros(m), np.ones(m), 0.0, -1.0, 1.0))
         data, _, _ = self.problem.get_problem_data(cp.CLARABEL, enforce_dpp=True)
         prog = data["param_prob"]
         dims = data["dims"]
-        if dims.exp or dims.soc or dims.psd or dims.p3d or dims.pnd:  # pragma: no cover
-            raise RuntimeError(f"unexpected cones in the CBF-QP canonical form: {dims}")
+        if dims.exp or dims.psd or dims.p3d or dims.pnd or (dims.soc and not cc):
+            raise RuntimeError(  # pragma: no cover - cvxpy changed its canonical form
+                f"unexpected cones in the CBF-QP canonical form: {dims}"
+            )
         self.n_zero, self.n_nonneg = int(dims.zero), int(dims.nonneg)
+        self.soc = [int(k) for k in dims.soc]
         self._cols = {p.id: prog.param_id_to_col[p.id] for p in self._params}
         self._size = prog.total_param_size
         self.tau_col = prog.var_id_to_col[self.tau.id]
@@ -258,6 +344,11 @@ class _ParametricQP:
         pv[self._cols[self.nominal.id]] = d.nominal
         pv[self._cols[self.lo.id]] = d.lo
         pv[self._cols[self.hi.id]] = d.hi
+        if self.cc:
+            for par, val in ((self.LA, d.LA), (self.LB, d.LB)):
+                v = np.zeros((m, 4)) if val is None else np.asarray(val, dtype=float)
+                c0 = self._cols[par.id]
+                pv[c0 : c0 + 4 * m] = v.ravel()  # the order dense() reshapes with
         return pv
 
     def data(self, pv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -276,6 +367,7 @@ class _ParametricQP:
             cones.append(clarabel.ZeroConeT(self.n_zero))
         if self.n_nonneg:
             cones.append(clarabel.NonnegativeConeT(self.n_nonneg))
+        cones.extend(clarabel.SecondOrderConeT(k) for k in self.soc)
         return clarabel.DefaultSolver(P, q, A, b, cones, settings)
 
     def set(self, d: QPData) -> None:
@@ -285,6 +377,9 @@ class _ParametricQP:
         self.nominal.value = float(d.nominal)
         self.lo.value = float(d.lo)
         self.hi.value = float(d.hi)
+        if self.cc:
+            self.LA.value = np.zeros((self.m, 4)) if d.LA is None else np.asarray(d.LA, float)
+            self.LB.value = np.zeros((self.m, 4)) if d.LB is None else np.asarray(d.LB, float)
 
 
 class CBFQP:
@@ -308,6 +403,11 @@ class CBFQP:
         ``|tau - tau_nom|`` above this (rad) counts as a deviation from the LOS law (mode 1).
     feedforward : bool
         Nominal LOS law with the ``psi_d' / c`` term of eq. (8) (default True).
+    deadlock_angle : float
+        An obstacle ahead within this angle of the heading counts as aligned (rad; 0.1).
+    deadlock_bias : float
+        Perturbation of the nominal heading when an aligned obstacle makes the condition bind
+        (rad; default 0.3; 0 disables the remedy: ``cbf-naive``).
     name : str
         Name for reports.
 
@@ -327,6 +427,8 @@ class CBFQP:
         slack_tol: float = 1e-6,
         mode_tol: float = 1e-6,
         feedforward: bool = True,
+        deadlock_angle: float = 0.1,
+        deadlock_bias: float = 0.3,
         name: str = "cbf",
     ) -> None:
         if a1 <= 0 or a2 <= 0:
@@ -339,9 +441,13 @@ class CBFQP:
         self.max_iter = int(max_iter)
         self.slack_tol = float(slack_tol)
         self.mode_tol = float(mode_tol)
+        if deadlock_angle < 0 or deadlock_bias < 0:
+            raise ValueError("deadlock_angle and deadlock_bias must be >= 0 (rad)")
+        self.deadlock_angle = float(deadlock_angle)
+        self.deadlock_bias = float(deadlock_bias)
         self.name = name
         self.law = HeadingLaw(feedforward)
-        self._qps: dict[int, _ParametricQP] = {}
+        self._qps: dict[tuple[int, bool], _ParametricQP] = {}
         self._solvers: list[Any] = []
         self.last_qp: list[QPData | None] = []
 
@@ -362,12 +468,19 @@ class CBFQP:
             "slack_tol": self.slack_tol,
             "mode_tol_rad": self.mode_tol,
             "fallback": "nominal input",
+            "deadlock_remedy": (
+                "nominal heading perturbation (Grover et al. 2020)"
+                if self.deadlock_bias > 0
+                else "none (naive)"
+            ),
+            "deadlock_angle_rad": self.deadlock_angle,
+            "deadlock_bias_rad": self.deadlock_bias,
         }
 
     def reset(self, n_episodes: int, seed: int | np.ndarray | None = None) -> None:
         """Forget all per-episode state (warm starts, solvers) for ``n_episodes`` episodes."""
         self.law.reset(n_episodes)
-        self._solvers = [None] * n_episodes
+        self._solvers = [{} for _ in range(n_episodes)]
         self.last_qp = [None] * n_episodes
 
     def _settings(self) -> Any:
@@ -379,20 +492,25 @@ class CBFQP:
         s.max_iter = self.max_iter
         return s
 
-    def qp(self, m: int) -> _ParametricQP:
-        """The parametric QP for ``m`` obstacles (built once, cached)."""
-        key = max(m, 1)
+    def qp(self, m: int, cc: bool = False) -> _ParametricQP:
+        """The parametric QP (``cc``: the chance-constrained SOCP) for ``m`` obstacles (built
+        once, cached)."""
+        key = (max(m, 1), bool(cc))
         if key not in self._qps:
-            self._qps[key] = _ParametricQP(key, self.slack_weight)
+            self._qps[key] = _ParametricQP(key[0], self.slack_weight, cc=key[1])
         return self._qps[key]
 
     def instances(self, obs: Observation, nominal: np.ndarray) -> list[QPData]:
-        """The QP instance of every episode (inactive ones included) for an observation."""
+        """The QP instance of every episode (inactive ones included) for an observation.
+
+        ``nominal`` is the LOS law's command (rad); the deadlock perturbation is added here.
+        """
         B, M = obs.n_episodes, obs.n_obstacles
         m = max(M, 1)
         psi = obs.rover[:, 2]
         A = np.zeros((B, m))
         Bc = np.ones((B, m))
+        nominal = np.asarray(nominal, dtype=float)
         if M:
             est = np.where(obs.visible[..., None], obs.obstacles, 0.0)
             a, b = hocbf_terms(
@@ -400,6 +518,10 @@ class CBFQP:
             )
             A[:, :M] = np.where(obs.visible, a, 0.0)
             Bc[:, :M] = np.where(obs.visible, b, 1.0)
+            if self.deadlock_bias > 0:
+                nominal = nominal + deadlock_perturbation(
+                    obs.rover, est, obs.visible, a, b, self.deadlock_angle, self.deadlock_bias
+                )
         with np.errstate(divide="ignore"):
             d = np.minimum(self.tau_range, obs.omega_max / obs.c)
         return [
@@ -421,7 +543,7 @@ class CBFQP:
         """
         import cvxpy as cp
 
-        qp = self.qp(len(d.A))
+        qp = self.qp(len(d.A), cc=d.LA is not None)
         qp.set(d)
         qp.problem.solve(solver=cp.CLARABEL)
         tau = float("nan") if qp.tau.value is None else float(qp.tau.value)
@@ -447,13 +569,13 @@ class CBFQP:
         status : str
             Clarabel's status.
         """
-        qp = self.qp(len(d.A))
+        qp = self.qp(len(d.A), cc=d.LA is not None)
         pv = qp.vector(d)
-        solver = None if b is None else self._solvers[b]
+        solver = None if b is None else self._solvers[b].get(qp.cc)
         if solver is None:
             solver = qp.new_solver(pv, self._settings())
             if b is not None:
-                self._solvers[b] = solver
+                self._solvers[b][qp.cc] = solver
         else:
             Pv, q, Av, bv = qp.data(pv)
             solver.update(P=Pv, q=q, A=Av, b=bv)
@@ -502,3 +624,8 @@ class CBFQP:
                 "solve_us": solve_us,
             },
         )
+
+
+def naive() -> CBFQP:
+    """``cbf-naive``: the filter without the deadlock remedy (collides when aligned)."""
+    return CBFQP(deadlock_bias=0.0, name="cbf-naive")

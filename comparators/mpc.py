@@ -19,7 +19,7 @@ Problem (per episode and step)::
     minimise   sum_k sqrt(|p_k - g|^2 + eps^2)                      goal tracking (m)
                + rate_weight sum_k (tau_k - tau_{k-1})^2            (tau_{-1} = psi_0)
                + slack_weight sum_k s_k                             exact L1 penalty
-    subject to |p_k - p_oi(t_k)|^2 >= C_s^2 + l_i^2 / 4 - s_k,     k = 1..N, visible i
+    subject to |p_k - p_oi(t_k)|^2 >= (C_s + t_ki)^2 + l_i^2 / 4 - s_k,   k = 1..N, visible i
                s_k >= 0
                |psi_k - psi_{k-1}| <= omega_max h                   (finite omega_max)
                psi_0 - tau_range <= tau_k <= psi_0 + tau_range
@@ -33,6 +33,14 @@ rides the ``C_s`` circle about 0.1 mm inside between samples, and every run "vio
 One slack per prediction step, shared by the obstacles (m^2). The L1 penalty is exact: with
 ``slack_weight`` above the constraint multipliers (about ``N / (2 C_s)`` for this cost), the
 slack is zero whenever the separation can be kept.
+
+``t_ki`` is 0 for ``mpc`` and ``mpc-naive``; ``mpc-cc`` sets it to the chance-constraint
+tightening ``kappa sqrt(n^T P_k n)`` (``kappa = Phi^-1(1 - risk_level)``) with the track's
+position covariance propagated by the constant-velocity model, ``P_k = P_pp + t_k (P_pv +
+P_vp) + t_k^2 P_vv`` (no process noise: the controller does not know the tracker's), and ``n``
+the unit vector from the rover's position predicted at ``t_k`` (the last plan shifted, or the
+straight LOS course at first) to the obstacle's predicted mean. Every variant runs the same
+NLP, so with zero covariance ``mpc-cc`` is ``mpc`` bit for bit.
 
 Single shooting, not multiple shooting: the states are an explicit, cheap function of the
 commands (the heading recursion is exponentially stable, so a rollout over 20 steps is well
@@ -50,16 +58,27 @@ absent, which IPOPT treats as no constraint). Two solver objects share the NLP: 
 small ``mu_init``) started from the last solution shifted by one step, primal and multipliers.
 
 Failures are never swallowed: a solve whose ``stats()['success']`` is False (or returns
-non-finite numbers) is counted in ``solver_failed``; the command is then the shifted last
-successful plan if it still covers this step, else the LOS heading (``fallback`` True either
-way), and the episode goes on.
+non-finite numbers) is counted in ``solver_failed``; by default (``cold_retry``) a failed warm
+solve is retried once cold from the LOS guess, and only if that fails too is the command the
+shifted last successful plan if it still covers this step, else the LOS heading (``fallback``
+True either way), and the episode goes on.
 
-Weaknesses (not tuned away): at the default horizon (20 steps of 1 s, i.e. 0.9 m of travel for
-the paper's rover) the MPC sees an obstacle only shortly before the safety distance binds, so it
-avoids late and slides along the ``C_s`` circle; the NLP is non-convex and IPOPT returns a local
-minimum: in an exactly aligned encounter (``overtaking``: obstacle dead ahead on the LOS, no
-lateral offset) the symmetric plan, straight on with slack, is a stationary point and the rover
-runs into the obstacle; in ``head-on`` rounding noise breaks the symmetry and it escapes.
+The symmetric stationary point, and the remedy
+----------------------------------------------
+The NLP is non-convex and IPOPT returns a local minimum. In an exactly aligned encounter
+(``head-on``, ``overtaking``: obstacle dead ahead on the LOS) the symmetric plan, straight on
+with slack, is a stationary point: the separation's gradient in the lateral direction is zero
+on the line, and a solver started on the line stays there. ``mpc-naive`` (``multistart=False``,
+``cold_retry=False``) runs into the obstacle in both built-ins. ``mpc`` (default) multi-starts
+when the solution uses slack: two more cold solves from the constant plans
+``psi_LOS +/- start_offset`` (default 0.5 rad, the two avoidance sides), and the plan of least
+cost among the successful solves is taken (a standard globalisation of local NMPC solvers; the
+warm start then keeps the chosen side). It keeps ``C_s`` in both (notes/ua.md). It costs two
+extra solves on slack steps only.
+
+Another weakness (not tuned away): at the default horizon (20 steps of 1 s, i.e. 0.9 m of
+travel for the paper's rover) the MPC sees an obstacle only shortly before the safety distance
+binds, so it avoids late and slides along the ``C_s`` circle.
 """
 
 from __future__ import annotations
@@ -74,8 +93,9 @@ import numpy as np
 from avo_verify.controller import MODE_AVOID, MODE_TARGET, ControlOutput, Observation
 from avo_verify.geometry import unwrap_near, wrap_angle
 from avo_verify.guidance import los_heading
+from avo_verify.risk import quantile
 
-__all__ = ["MPC", "Plan", "rollout"]
+__all__ = ["MPC", "Plan", "chance_constrained", "naive", "rollout"]
 
 _NP = 9  # scalar parameters: x, y, psi, gx, gy, C_s, v, c, h
 
@@ -194,6 +214,7 @@ def _formulate(tau: Any, slack: Any, p: Any, m: int, n: int, settings: dict[str,
         for i in range(m):
             o = _NP + 4 * i  # obstacle i: x, y, vx, vy
             act = p[_NP + 4 * m + i]
+            rad = cs + p[_NP + 5 * m + k * m + i]  # C_s + t_ki (m)
             dx = px - p[o] - p[o + 2] * t
             dy = py - p[o + 1] - p[o + 3] * t
             # inter-sample margin: a relative chord of length l between two samples outside
@@ -201,7 +222,7 @@ def _formulate(tau: Any, slack: Any, p: Any, m: int, n: int, settings: dict[str,
             chord = (v + ca.sqrt(p[o + 2] ** 2 + p[o + 3] ** 2)) * h
             margin = float(settings["intersample_margin"]) * chord**2 / 4
             # invisible obstacles (act = 0) give the inactive constraint 1 + s_k >= 0
-            sep.append(act * (dx * dx + dy * dy - cs * cs - margin) + (1 - act) + slack[k])
+            sep.append(act * (dx * dx + dy * dy - rad * rad - margin) + (1 - act) + slack[k])
         cost += ca.sqrt((px - gx) ** 2 + (py - gy) ** 2 + eps2)
         cost += settings["rate_weight"] * (tau[k] - prev) ** 2
         prev = tau[k]
@@ -218,7 +239,7 @@ class _NLP:
         self.m, self.n = m, n
         tau = ca.SX.sym("tau", n)
         slack = ca.SX.sym("slack", n)
-        p = ca.SX.sym("p", _NP + 5 * m)
+        p = ca.SX.sym("p", _NP + 5 * m + n * m)
         cost, g = _formulate(tau, slack, p, m, n, settings)
         nlp = {"x": ca.vertcat(tau, slack), "p": p, "f": cost, "g": g}
         base = {
@@ -280,6 +301,15 @@ class MPC:
         A slack above this (m^2) counts as used (default 1e-5).
     mode_tol : float
         ``|tau - psi_LOS|`` above this (rad) counts as a deviation from the LOS law (mode 1).
+    multistart : bool
+        When the solution uses slack, also solve cold from ``psi_LOS +/- start_offset`` and
+        keep the cheapest (default True; False for ``mpc-naive``).
+    start_offset : float
+        Lateral offset of the extra initial guesses (rad; default 0.5).
+    cold_retry : bool
+        Retry a failed warm solve once cold from the LOS guess (default True).
+    risk_level : float, optional
+        ``delta`` of the chance-constraint tightening (``mpc-cc``); None: no tightening.
     name : str
         Name for reports.
     """
@@ -298,6 +328,10 @@ class MPC:
         intersample_margin: bool = True,
         slack_tol: float = 1e-5,
         mode_tol: float = 1e-3,
+        multistart: bool = True,
+        start_offset: float = 0.5,
+        cold_retry: bool = True,
+        risk_level: float | None = None,
         name: str = "mpc",
     ) -> None:
         if horizon < 1 or max_iter < 1:
@@ -320,6 +354,11 @@ class MPC:
         self.tau_range = float(tau_range)
         self.slack_tol = float(slack_tol)
         self.mode_tol = float(mode_tol)
+        self.multistart = bool(multistart)
+        self.start_offset = float(start_offset)
+        self.cold_retry = bool(cold_retry)
+        self.risk_level = risk_level
+        self._kappa = None if risk_level is None else quantile(risk_level)
         self.name = name
         self._nlps: dict[int, _NLP] = {}
         self._best: list[_Warm | None] = []
@@ -347,6 +386,17 @@ class MPC:
             "slack_tol_m2": self.slack_tol,
             "mode_tol_rad": self.mode_tol,
             "fallback": "shifted last successful plan, else the LOS heading",
+            "multistart": self.multistart,
+            "start_offset_rad": self.start_offset,
+            "cold_retry": self.cold_retry,
+            **(
+                {}
+                if self.risk_level is None
+                else {
+                    "risk_level": self.risk_level,
+                    "tightening": "C_s + Phi^-1(1 - risk_level) sqrt(n^T P_k n), CV-propagated",
+                }
+            ),
         }
 
     def reset(self, n_episodes: int, seed: int | np.ndarray | None = None) -> None:
@@ -411,6 +461,7 @@ class MPC:
                     [obs.safety_distance[b], obs.speed[b], obs.c[b], h],
                     est.ravel(),  # row-major (M, 4) = column-major (4, M)
                     vis.astype(float),
+                    self._tightening(obs, b, est, vis, los[b], h, shift).ravel(),  # (N, M)
                 ]
             )
             lbx = np.concatenate([np.full(n, psi[b] - self.tau_range), np.zeros(n)])
@@ -433,12 +484,20 @@ class MPC:
                 solver = nlp.cold
                 kw = {"x0": np.concatenate([np.full(n, los[b]), np.zeros(n)])}
             t0 = time.perf_counter()
-            sol = solver(p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **kw)
-            solve_us[b] = (time.perf_counter() - t0) * 1e6
-            stats = solver.stats()
+            bounds = {"p": p, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
+            ok, sol, x, stats = self._solve(solver, bounds, kw)
             iters[b] = int(stats.get("iter_count", -1))
-            x = np.asarray(sol["x"], dtype=float).ravel()
-            ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(x)))
+            if not ok and self.cold_retry and solver is not nlp.cold:
+                ok, sol, x, stats = self._solve(nlp.cold, bounds, self._guess(los[b], 0.0))
+                iters[b] += int(stats.get("iter_count", -1))
+            if ok and self.multistart and float(x[n:].max()) > self.slack_tol:
+                for side in (1.0, -1.0):
+                    guess = self._guess(los[b], side * self.start_offset)
+                    ok2, sol2, x2, stats2 = self._solve(nlp.cold, bounds, guess)
+                    iters[b] += int(stats2.get("iter_count", -1))
+                    if ok2 and float(sol2["f"]) < float(sol["f"]):
+                        sol, x, stats = sol2, x2, stats2
+            solve_us[b] = (time.perf_counter() - t0) * 1e6
             if ok:
                 self._best[b] = _Warm(
                     x,
@@ -471,6 +530,62 @@ class MPC:
             },
         )
 
+    def _guess(self, los: float, offset: float) -> dict[str, np.ndarray]:
+        """A cold initial guess: the constant plan ``los + offset`` (rad), no slack."""
+        n = self.horizon
+        return {"x0": np.concatenate([np.full(n, los + offset), np.zeros(n)])}
+
+    @staticmethod
+    def _solve(
+        solver: Any, bounds: dict[str, np.ndarray], kw: dict[str, np.ndarray]
+    ) -> tuple[bool, Any, np.ndarray, dict[str, Any]]:
+        sol = solver(**bounds, **kw)
+        stats = solver.stats()
+        x = np.asarray(sol["x"], dtype=float).ravel()
+        ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(x)))
+        return ok, sol, x, stats
+
+    def _tightening(
+        self,
+        obs: Observation,
+        b: int,
+        est: np.ndarray,
+        vis: np.ndarray,
+        los: float,
+        h: float,
+        shift: int,
+    ) -> np.ndarray:
+        """``t_ki`` (m), shape (N, M): 0 without ``risk_level`` or with zero covariance."""
+        n, M = self.horizon, obs.n_obstacles
+        if self._kappa is None or not M:
+            return np.zeros((n, M))
+        P = np.where(vis[:, None, None], obs.covariances[b], 0.0)
+        if not np.any(P):
+            return np.zeros((n, M))
+        t = (np.arange(1, n + 1) * h)[:, None, None, None]
+        Pk = (
+            P[None, :, :2, :2]
+            + t * (P[None, :, :2, 2:] + P[None, :, 2:, :2])
+            + t * t * P[None, :, 2:, 2:]
+        )  # (N, M, 2, 2)
+        plan = self._plans[b]
+        k0 = (self._age[b] + 1) * shift
+        if plan is not None and shift > 0 and k0 < n:
+            idx = np.minimum(np.arange(1, n + 1) + k0, n)
+            rover = plan.positions[idx]  # the last plan, shifted (held at its end)
+        else:
+            v = float(obs.speed[b])
+            k = np.arange(1, n + 1)[:, None] * h
+            rover = obs.rover[b, :2] + v * k * np.array([math.cos(los), math.sin(los)])
+        tt = t[:, :, 0, 0]
+        mean = est[None, :, :2] + tt[..., None] * est[None, :, 2:4]  # (N, M, 2)
+        d = mean - rover[:, None, :]
+        r = np.hypot(d[..., 0], d[..., 1])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            u = np.where(r[..., None] > 0.0, d / r[..., None], np.array([1.0, 0.0]))
+        var = np.einsum("kmi,kmij,kmj->km", u, Pk, u)
+        return np.where(vis[None, :], self._kappa * np.sqrt(np.maximum(var, 0.0)), 0.0)
+
     def _make_plan(
         self,
         obs: Observation,
@@ -501,3 +616,13 @@ class MPC:
             step=h,
             status=str(stats.get("return_status", "")),
         )
+
+
+def naive() -> MPC:
+    """``mpc-naive``: no multi-start, no cold retry (stays in the symmetric stationary point)."""
+    return MPC(multistart=False, cold_retry=False, name="mpc-naive")
+
+
+def chance_constrained(risk_level: float = 0.01) -> MPC:
+    """``mpc-cc``: the separation tightened by the CV-propagated track covariance."""
+    return MPC(risk_level=risk_level, name="mpc-cc")

@@ -20,12 +20,23 @@ One ``pyrvo.RVOSimulator`` per episode, created lazily on the first step after
 What this reference does and does not do
 ----------------------------------------
 RVO2 assumes reciprocal agents: each of two agents takes half of the velocity change needed to
-avoid the other (ORCA's ``u / 2``). Our obstacles do not react, so the rover takes only its
-half and may under-avoid, passing closer than ``C_s``. ORCA also chooses a velocity inside the
-speed disc, often slower than ``v``; the constant-speed rover can only take its direction, so
-the realised velocity differs from ORCA's whenever ORCA slows down, and the heading dynamics
-lag the commanded direction by the time constant ``1 / c``. This is the ORCA that users
-already have, used as documented, not a straw man.
+avoid the other (ORCA's ``u / 2``: the half-plane of admissible velocities of agent A passes
+through ``v_A + u / 2``, where ``u`` is the smallest change of the relative velocity that leaves
+the truncated velocity obstacle). Our obstacles do not react, so ``orca`` (the library used as
+documented) takes only its half and may under-avoid, passing closer than ``C_s``.
+
+``orca-full`` (``full_responsibility=True``) makes the rover take the whole avoidance: the
+ORCA step is iterated with the rover's current velocity replaced by the previous iterate's new
+velocity (obstacles reset to their estimates every time), ``v_{j+1} = ORCA(v_cur = v_j)``. For
+a locally flat velocity-obstacle boundary each iteration halves the remaining ``u``, and the
+fixed point lies on the boundary of the obstacle's own (non-reciprocal) velocity obstacle: the
+full change ``u`` instead of ``u / 2``. ``full_iterations`` (default 8, at most ``u / 256``
+left) bounds the loop; it stops early when an iterate moves by less than 1e-9 m/s.
+
+ORCA also chooses a velocity inside the speed disc, often slower than ``v``; the constant-speed
+rover can only take its direction, so the realised velocity differs from ORCA's whenever ORCA
+slows down, and the heading dynamics lag the commanded direction by the time constant
+``1 / c``. This is the ORCA that users already have, used as documented, not a straw man.
 """
 
 from __future__ import annotations
@@ -86,6 +97,10 @@ class ORCA:
         A new velocity slower than this fraction of the rover's speed counts as zero.
     mode_tol : float
         ``|tau - psi_LOS|`` above this (rad) counts as a deviation from the LOS (mode 1).
+    full_responsibility : bool
+        The rover takes the whole avoidance (``orca-full``, see the module docstring).
+    full_iterations : int
+        Iterations of the ORCA step for ``full_responsibility`` (default 8).
     name : str
         Name for reports.
     """
@@ -98,6 +113,8 @@ class ORCA:
         rover_share: float = 0.5,
         zero_speed: float = 1e-6,
         mode_tol: float = 1e-6,
+        full_responsibility: bool = False,
+        full_iterations: int = 8,
         name: str = "orca",
     ) -> None:
         if time_horizon <= 0 or neighbor_dist <= 0:
@@ -110,6 +127,10 @@ class ORCA:
         self.rover_share = float(rover_share)
         self.zero_speed = float(zero_speed)
         self.mode_tol = float(mode_tol)
+        if full_iterations < 1:
+            raise ValueError("full_iterations must be >= 1")
+        self.full_responsibility = bool(full_responsibility)
+        self.full_iterations = int(full_iterations)
         self.name = name
         self._sims: list[Any] = []
 
@@ -123,7 +144,12 @@ class ORCA:
             "neighbor_dist_m": self.neighbor_dist,
             "max_neighbors": "M" if self.max_neighbors is None else self.max_neighbors,
             "radii": f"rover {self.rover_share:g} C_s, obstacles {1 - self.rover_share:g} C_s",
-            "reciprocal": "assumed by RVO2; obstacles do not react",
+            "reciprocal": (
+                "rover takes the whole avoidance (ORCA step iterated to its fixed point)"
+                if self.full_responsibility
+                else "assumed by RVO2 (each takes half); obstacles do not react"
+            ),
+            "full_iterations": self.full_iterations if self.full_responsibility else 0,
             "command": "direction of RVO2's new velocity",
             "zero_speed_fraction": self.zero_speed,
             "mode_tol_rad": self.mode_tol,
@@ -154,7 +180,7 @@ class ORCA:
 
     def act(self, obs: Observation) -> ControlOutput:
         """Heading commands (rad) for every active episode; see the class docstring."""
-        B, M = obs.n_episodes, obs.n_obstacles
+        B = obs.n_episodes
         if len(self._sims) != B:
             self.reset(B)
         psi = obs.rover[:, 2]
@@ -169,28 +195,17 @@ class ORCA:
                 sim = self._sims[b] = self._simulator(obs, b)
             t0 = time.perf_counter()
             v = float(obs.speed[b])
-            cs = float(obs.safety_distance[b])
-            x, y, heading = (float(u) for u in obs.rover[b])
-            sim.set_agent_position(0, (x, y))
-            sim.set_agent_velocity(0, (v * math.cos(heading), v * math.sin(heading)))
-            sim.set_agent_pref_velocity(0, (v * math.cos(los[b]), v * math.sin(los[b])))
-            sim.set_agent_radius(0, self.rover_share * cs)
-            sim.set_agent_max_speed(0, v)
-            for i in range(M):
-                if obs.visible[b, i]:
-                    ox, oy, ovx, ovy = (float(u) for u in obs.obstacles[b, i])
-                    sim.set_agent_position(i + 1, (ox, oy))
-                    sim.set_agent_velocity(i + 1, (ovx, ovy))
-                    sim.set_agent_pref_velocity(i + 1, (ovx, ovy))
-                    sim.set_agent_max_speed(i + 1, math.hypot(ovx, ovy))
-                    sim.set_agent_radius(i + 1, (1.0 - self.rover_share) * cs)
-                else:
-                    sim.set_agent_position(i + 1, (HIDDEN + 100.0 * i, HIDDEN))
-                    sim.set_agent_velocity(i + 1, (0.0, 0.0))
-                    sim.set_agent_pref_velocity(i + 1, (0.0, 0.0))
-                    sim.set_agent_max_speed(i + 1, 0.0)
-            sim.do_step()
-            ux, uy = sim.get_agent_velocity(0).to_tuple()
+            heading = float(obs.rover[b, 2])
+            ux, uy = self._orca_step(
+                sim, obs, b, (v * math.cos(heading), v * math.sin(heading)), los[b]
+            )
+            if self.full_responsibility:
+                for _ in range(self.full_iterations):
+                    nx, ny = self._orca_step(sim, obs, b, (ux, uy), los[b])
+                    moved = math.hypot(nx - ux, ny - uy)
+                    ux, uy = nx, ny
+                    if not moved > 1e-9:
+                        break
             solve_us[b] = (time.perf_counter() - t0) * 1e6
             if math.hypot(ux, uy) > self.zero_speed * v and math.isfinite(ux + uy):
                 tau[b] = float(velocity_to_heading(ux, uy, psi[b]))
@@ -203,3 +218,39 @@ class ORCA:
             mode=mode.astype(np.int8),
             info={"fallback": fallback, "solve_us": solve_us},
         )
+
+    def _orca_step(
+        self, sim: Any, obs: Observation, b: int, velocity: tuple[float, float], los: float
+    ) -> tuple[float, float]:
+        """Place every agent (the rover with current ``velocity``, m/s), run one RVO2 step and
+        return the rover's new velocity (m/s)."""
+        M = obs.n_obstacles
+        v = float(obs.speed[b])
+        cs = float(obs.safety_distance[b])
+        x, y = float(obs.rover[b, 0]), float(obs.rover[b, 1])
+        sim.set_agent_position(0, (x, y))
+        sim.set_agent_velocity(0, velocity)
+        sim.set_agent_pref_velocity(0, (v * math.cos(los), v * math.sin(los)))
+        sim.set_agent_radius(0, self.rover_share * cs)
+        sim.set_agent_max_speed(0, v)
+        for i in range(M):
+            if obs.visible[b, i]:
+                ox, oy, ovx, ovy = (float(u) for u in obs.obstacles[b, i])
+                sim.set_agent_position(i + 1, (ox, oy))
+                sim.set_agent_velocity(i + 1, (ovx, ovy))
+                sim.set_agent_pref_velocity(i + 1, (ovx, ovy))
+                sim.set_agent_max_speed(i + 1, math.hypot(ovx, ovy))
+                sim.set_agent_radius(i + 1, (1.0 - self.rover_share) * cs)
+            else:
+                sim.set_agent_position(i + 1, (HIDDEN + 100.0 * i, HIDDEN))
+                sim.set_agent_velocity(i + 1, (0.0, 0.0))
+                sim.set_agent_pref_velocity(i + 1, (0.0, 0.0))
+                sim.set_agent_max_speed(i + 1, 0.0)
+        sim.do_step()
+        ux, uy = sim.get_agent_velocity(0).to_tuple()
+        return float(ux), float(uy)
+
+
+def full_responsibility() -> ORCA:
+    """``orca-full``: the rover takes the whole avoidance against non-reactive obstacles."""
+    return ORCA(full_responsibility=True, name="orca-full")

@@ -12,6 +12,12 @@ none is admissible, the heading with the latest time to collision.
 LOS heading), so the rover takes the nearer edge ``psi_d +/- beta`` of that one cone (paper
 eq. 3); the paper's motivation for AVO is that this ignores the other obstacles.
 
+``vo-ua``: every cone inflated by the chance-constraint tightening of its obstacle's track,
+``C_s + Phi^-1(1 - delta) sqrt(n^T Sigma n)`` (:func:`avo_verify.risk.chance_margin`): the
+Gaussian reading of the probabilistic velocity obstacle (Fulgenzi, Spalanzani, Laugier, ICRA
+2007), with ``delta = risk_level`` per obstacle and step. With zero covariance the radius is
+``C_s + 0`` and ``vo-ua`` is ``vo`` bit for bit.
+
 Inside an inflated disc, a heading is admissible when it increases the distance (the time to
 collision is 0 for closing headings and infinite for opening ones).
 
@@ -28,8 +34,9 @@ import numpy as np
 from avo_verify.controller import MODE_AVOID, MODE_TARGET, ControlOutput, Observation
 from avo_verify.geometry import unwrap_near
 from avo_verify.guidance import los_heading
+from avo_verify.risk import chance_margin, quantile
 
-__all__ = ["VelocityObstacle", "single_cone", "time_to_collision"]
+__all__ = ["VelocityObstacle", "single_cone", "time_to_collision", "uncertainty_aware"]
 
 
 def time_to_collision(D: np.ndarray, u: np.ndarray, radius: np.ndarray) -> np.ndarray:
@@ -84,6 +91,8 @@ class VelocityObstacle:
         Avoid only the most dangerous obstacle's cone (``vo-single``).
     name : str
         Name for reports.
+    risk_level : float, optional
+        ``delta`` of the chance-constraint inflation of each cone (``vo-ua``); None: none.
     """
 
     def __init__(
@@ -92,6 +101,7 @@ class VelocityObstacle:
         n_headings: int = 180,
         single: bool = False,
         name: str | None = None,
+        risk_level: float | None = None,
     ) -> None:
         if time_horizon <= 0 or n_headings < 2:
             raise ValueError("time_horizon must be > 0 s and n_headings >= 2")
@@ -100,18 +110,24 @@ class VelocityObstacle:
         self.single = single
         self.name = name or ("vo-single" if single else "vo")
         self._offsets = _offsets(self.n_headings)
+        self.risk_level = risk_level
+        self._kappa = None if risk_level is None else quantile(risk_level)
 
     def reset(self, n_episodes: int, seed: int | np.ndarray | None = None) -> None:
         """Stateless: nothing to reset."""
 
     def describe(self) -> dict[str, Any]:
-        return {
+        d: dict[str, Any] = {
             "method": self.name,
             "time_horizon_s": self.time_horizon,
             "n_headings": self.n_headings,
             "single_cone": self.single,
             "inflated_radius": "safety distance C_s",
         }
+        if self.risk_level is not None:
+            d["risk_level"] = self.risk_level
+            d["inflated_radius"] = "C_s + Phi^-1(1 - risk_level) sqrt(n^T Sigma_pos n)"
+        return d
 
     def act(self, obs: Observation) -> ControlOutput:
         psi = obs.rover[:, 2]
@@ -120,7 +136,12 @@ class VelocityObstacle:
         v = obs.speed[:, None, None] * np.stack([np.cos(heads), np.sin(heads)], axis=-1)
         D = obs.obstacles[:, None, :, :2] - obs.rover[:, None, None, :2]  # (B, 1, M, 2)
         u = v[:, :, None, :] - obs.obstacles[:, None, :, 2:4]  # (B, K, M, 2)
-        ttc = time_to_collision(D, u, obs.safety_distance[:, None, None])
+        radius = np.broadcast_to(obs.safety_distance[:, None], obs.visible.shape)
+        if self._kappa is not None:
+            radius = radius + chance_margin(
+                obs.rover, obs.obstacles, obs.covariances, obs.visible, self._kappa
+            )
+        ttc = time_to_collision(D, u, radius[:, None, :])
         ttc = np.where(obs.visible[:, None, :], ttc, np.inf)
         if self.single and obs.n_obstacles:
             worst = np.argmin(ttc[:, 0, :], axis=1)
@@ -138,3 +159,8 @@ class VelocityObstacle:
 def single_cone() -> VelocityObstacle:
     """``vo-single``: the most dangerous obstacle's cone only (paper eq. 3)."""
     return VelocityObstacle(single=True)
+
+
+def uncertainty_aware(risk_level: float = 0.01) -> VelocityObstacle:
+    """``vo-ua``: every cone inflated by its track's chance-constraint margin at ``risk_level``."""
+    return VelocityObstacle(name="vo-ua", risk_level=risk_level)

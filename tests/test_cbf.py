@@ -197,15 +197,15 @@ def test_hocbf_condition_holds_whenever_no_slack_was_used(name):
     assert tight > 20  # the condition was binding on many steps: the check is not vacuous
 
 
-def test_head_on_alignment_leaves_no_authority_and_uses_slack():
-    """Documented weakness: with the heading along the line to the obstacle, the tau
-    coefficient vanishes; in the exactly aligned overtaking encounter the filter relies on
-    slack, every such step is counted, and the safety distance is violated."""
+def test_head_on_alignment_leaves_the_naive_filter_no_authority_and_uses_slack():
+    """Documented weakness of ``cbf-naive``: with the heading along the line to the obstacle,
+    the tau coefficient vanishes; in the exactly aligned overtaking encounter the filter relies
+    on slack, every such step is counted, and the safety distance is violated."""
     rover = np.array([0.0, 0.0, 0.0])
     A, _ = hocbf_terms(rover, np.array([[12.0, 0.0, 0.012, 0.0]]), 0.0444, 0.5, 5.0, 0.05, 0.05)
     assert A[0] == 0.0
     scen = resolve_scenario("overtaking")
-    m = simulate(scen, CBFQP()).episode_metrics(0)
+    m = simulate(scen, CBFQP(deadlock_bias=0.0)).episode_metrics(0)
     assert m["slack_steps"] > 100
     assert m["min_separation"] < scen.safety.min_separation
 
