@@ -13,6 +13,8 @@ Measured (issue "foundation"):
   set the rover's preferred velocity, ``do_step``, read the rover's new velocity);
   ``orca_pyrvo_do_step_us`` is ``do_step`` alone;
 - the ratio of the two, and how the AVO cost per episode-step grows with ``B`` and with ``M``.
+- ``avo_ua_us_per_episode_step``: the same for ``avo-ua`` (target within 1.2x of ``avo``),
+  beside ``avo`` in the same run, and their ratio ``avo_ua_vs_avo_ratio``.
 
 Timings are the best of several repetitions (the least-disturbed run), in microseconds.
 """
@@ -31,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from . import __version__
-from .adaptive_vo import AdaptiveVO
+from .adaptive_vo import AdaptiveVO, uncertainty_aware
 from .scenario import Obstacle, Scenario, resolve_scenario
 from .simulator import Batch, simulate
 
@@ -58,14 +60,21 @@ def ring_scenario(m: int, base: Scenario | None = None, seed: int = 0) -> Scenar
     return base.with_obstacles(tuple(obs))
 
 
-def time_avo_batched(scenario: Scenario, n_episodes: int, n_steps: int, repeats: int = 3) -> float:
-    """Microseconds per simulated episode-step of the batched AVO (best of ``repeats``)."""
+def time_avo_batched(
+    scenario: Scenario,
+    n_episodes: int,
+    n_steps: int,
+    repeats: int = 3,
+    factory: Callable[[], Any] = AdaptiveVO,
+) -> float:
+    """Microseconds per simulated episode-step of the batched AVO (best of ``repeats``);
+    ``factory`` builds the controller (``avo-ua``: :func:`uncertainty_aware`)."""
     batch = Batch.repeat(scenario, n_episodes)
     batch = replace(batch, n_steps=np.full(n_episodes, n_steps, dtype=np.int64))
 
     def once() -> float:
         t0 = time.perf_counter()
-        res = simulate(batch, AdaptiveVO())
+        res = simulate(batch, factory())
         elapsed = time.perf_counter() - t0
         return elapsed / float(res.metrics["steps"].sum()) * 1e6
 
@@ -152,6 +161,10 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
     sizes = [64, 256, 1024, 4096] if quick else [64, 256, 1024, 4096, 16384]
     by_b = {b: time_avo_batched(paper, b, steps, repeats) for b in sizes}
     avo = by_b[4096]
+    # avo-ua beside avo, same batch and steps (its margins are computed even when zero)
+    avo_ua = time_avo_batched(paper, 4096, steps, repeats, uncertainty_aware)
+    out["avo_ua_us_per_episode_step"] = avo_ua
+    out["avo_ua_vs_avo_ratio"] = avo_ua / avo
     orca, orca_step = time_orca_pyrvo(paper, 20 * steps, repeats)
     out["avo_batched_us_per_episode_step"] = avo
     out["orca_pyrvo_us_per_step"] = orca
@@ -171,6 +184,7 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
     t.add_column("measurement")
     t.add_column("us", justify="right")
     t.add_row("AVO batched, per episode-step (B=4096, M=3)", f"{avo:.3f}")
+    t.add_row(f"AVO-UA batched, same (target <= 1.2x avo: {avo_ua / avo:.2f}x)", f"{avo_ua:.3f}")
     t.add_row("ORCA pyrvo, per step incl. adapter (4 bodies)", f"{orca:.3f}")
     t.add_row("ORCA pyrvo, do_step alone", f"{orca_step:.3f}")
     console.print(t)

@@ -17,6 +17,11 @@ References, each run on the same closed loop:
   window inside the encounter; ``mpc_window_median_ms`` is the cached solver on that window,
   and ``mpc_speedup_vs_naive`` compares the two.
 
+The chance-constrained variants are timed beside their nominal methods under the same noisy
+tracked sensing (0.5 m position noise, seed 0, so the tracks carry covariances and ``cbf-cc``
+solves its SOCP): ``cbf_cc_median_us`` beside ``cbf_qp_noisy_median_us`` on both windows, and
+``mpc_cc_median_ms`` beside ``mpc_noisy_median_ms`` on the ``crossing`` window.
+
 Nothing is printed; the CLI prints and merges the dict.
 """
 
@@ -31,9 +36,11 @@ import numpy as np
 
 from avo_verify.controller import ControlOutput, Observation
 from avo_verify.scenario import Scenario, resolve_scenario
+from avo_verify.sensing import NoiseConfig, NoisySensor
 from avo_verify.simulator import simulate
 
 from .cbf import CBFQP, QPData
+from .cbf_cc import ChanceConstrainedCBF
 from .mpc import MPC, _formulate
 from .orca import ORCA
 
@@ -217,11 +224,16 @@ class NaiveOptiMPC(MPC):
 
 
 def _run(
-    scenario: Scenario, controller: Any, record: bool = False
+    scenario: Scenario, controller: Any, record: bool = False, sensor: Any = None
 ) -> tuple[_Timed, dict[str, Any], Any]:
     timed = _Timed(controller)
-    res = simulate(scenario, timed, record=record)
+    res = simulate(scenario, timed, record=record, sensor=sensor)
     return timed, res.episode_metrics(0), res.trajectory
+
+
+def _noisy() -> Any:
+    """A fresh noisy tracked sensor (0.5 m position noise, seed 0)."""
+    return NoisySensor(NoiseConfig(position_sigma=0.5, accel_sigma=0.001), seed=0)
 
 
 def _stat(values: list[float], q: float) -> float:
@@ -303,6 +315,19 @@ def run_comparator_bench(quick: bool = False) -> dict[str, Any]:
         count("mpc_naive_solver_failures", m["solver_failures"])
         info["mpc_naive_window"] = {"t0_s": t_naive, "steps": naive_steps}
 
+        # the chance-constrained variants beside their nominal methods, same noisy tracks
+        cbf_n, _, _ = _run(scen, CBFQP(), sensor=_noisy())
+        add("cbf_noisy", cbf_n.call_us)
+        cbf_cc, m, _ = _run(scen, ChanceConstrainedCBF(), sensor=_noisy())
+        add("cbf_cc", cbf_cc.call_us)
+        count("cbf_cc_solver_failures", m["solver_failures"])
+        if name == "crossing":
+            mpc_n, _, _ = _run(scen, MPC(), sensor=_noisy())
+            add("mpc_noisy", [u / 1e3 for u in mpc_n.call_us])
+            mpc_cc, m, _ = _run(scen, MPC(risk_level=0.01, name="mpc-cc"), sensor=_noisy())
+            add("mpc_cc", [u / 1e3 for u in mpc_cc.call_us])
+            count("mpc_cc_solver_failures", m["solver_failures"])
+
         orca, m, _ = _run(scen, ORCA())
         add("orca_call", orca.call_us)
         count("orca_fallback_steps", m["fallback_steps"])
@@ -323,6 +348,11 @@ def run_comparator_bench(quick: bool = False) -> dict[str, Any]:
         "mpc_window_iterations_median": _stat(pooled["mpc_window_iter"], 50),
         "mpc_naive_opti_median_ms": _stat(pooled["mpc_naive"], 50),
         "mpc_naive_opti_iterations_median": _stat(pooled["mpc_naive_iter"], 50),
+        "cbf_qp_noisy_median_us": _stat(pooled["cbf_noisy"], 50),
+        "cbf_cc_median_us": _stat(pooled["cbf_cc"], 50),
+        "cbf_cc_p99_us": _stat(pooled["cbf_cc"], 99),
+        "mpc_noisy_median_ms": _stat(pooled["mpc_noisy"], 50),
+        "mpc_cc_median_ms": _stat(pooled["mpc_cc"], 50),
         "orca_median_us": _stat(pooled["orca_call"], 50),
         "orca_p99_us": _stat(pooled["orca_call"], 99),
         **counts,

@@ -89,7 +89,9 @@ def cone_terms(
     wy = v * sin - obstacles[..., 3]
     k = 2.0 * cc * v
     zero = np.zeros_like(rx)
-    gA = np.stack([k * sin + zero, -k * cos + zero, zero, zero], axis=-1)  # -2 c v e_perp, e_perp = (-s, c)
+    gA = np.stack(
+        [k * sin + zero, -k * cos + zero, zero, zero], axis=-1
+    )  # -2 c v e_perp, e_perp = (-s, c)
     gB = np.stack(
         [
             -k * sin * psi + zero - 2.0 * (a1 + a2) * wx - 2.0 * a1 * a2 * rx,

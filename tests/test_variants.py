@@ -10,7 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from avo_verify.adaptive_vo import AdaptiveVO, AdaptiveVOParams
 from avo_verify.conformance import check_controller
+from avo_verify.controller import Observation
 from avo_verify.registry import available, load_controller
 from avo_verify.risk import chance_margin, quantile
 from avo_verify.scenario import BUILTIN_SCENARIOS, resolve_scenario
@@ -24,6 +26,34 @@ from properties.families import get_family
 
 NEW = ["avo-ua", "vo-ua", "cbf-cc", "mpc-cc", "cbf-naive", "mpc-naive", "orca-full"]
 UA = {"avo-ua": "avo", "vo-ua": "vo", "cbf-cc": "cbf", "mpc-cc": "mpc"}
+
+
+def one_obstacle(
+    obstacle: tuple[float, float, float, float], sigma_pos: float = 0.0, sigma_vel: float = 0.0
+) -> Observation:
+    """One episode at the origin, heading 0, waypoint (50, 0) m, C_s = 5 m, the paper's
+    rover, one obstacle ``(x, y, vx, vy)`` with a diagonal covariance (m, m/s)."""
+    cov = np.zeros((1, 1, 4, 4))
+    cov[0, 0, 0, 0] = cov[0, 0, 1, 1] = sigma_pos**2
+    cov[0, 0, 2, 2] = cov[0, 0, 3, 3] = sigma_vel**2
+    one = np.ones(1)
+    return Observation(
+        t=0.0,
+        dt=1.0,
+        rover=np.array([[0.0, 0.0, 0.0]]),
+        goal=np.array([[50.0, 0.0]]),
+        goal_radius=0.5 * one,
+        obstacles=np.array([[obstacle]], dtype=float),
+        covariances=cov,
+        visible=np.array([[True]]),
+        obstacle_radii=one[:, None],
+        rover_radius=1.5 * one,
+        speed=0.044444444444444446 * one,
+        c=0.5 * one,
+        omega_max=np.full(1, np.inf),
+        safety_distance=5.0 * one,
+        active=np.array([True]),
+    )
 
 
 def _metrics(scenario, method: str) -> dict:
@@ -126,30 +156,9 @@ def test_chance_margin_is_the_quantile_of_the_position_error_along_the_los(
 def test_vo_ua_cone_is_wider_under_covariance():
     """One static obstacle off the LOS: with a 2 m position sigma the cone inflated by the
     margin blocks the LOS heading, which plain VO admits."""
-    scen = resolve_scenario("crossing")
-    from avo_verify.controller import Observation
 
-    def obs(cov_sigma: float) -> Observation:
-        cov = np.zeros((1, 1, 4, 4))
-        cov[0, 0, 0, 0] = cov[0, 0, 1, 1] = cov_sigma**2
-        one = np.ones(1)
-        return Observation(
-            t=0.0,
-            dt=1.0,
-            rover=np.array([[0.0, 0.0, 0.0]]),
-            goal=np.array([[50.0, 0.0]]),
-            goal_radius=0.5 * one,
-            obstacles=np.array([[[8.0, 6.0, 0.0, 0.0]]]),
-            covariances=cov,
-            visible=np.array([[True]]),
-            obstacle_radii=one[:, None],
-            rover_radius=1.5 * one,
-            speed=scen.rover.speed * one,
-            c=0.5 * one,
-            omega_max=np.full(1, np.inf),
-            safety_distance=5.0 * one,
-            active=np.array([True]),
-        )
+    def obs(sigma: float) -> Observation:
+        return one_obstacle((8.0, 6.0, 0.0, 0.0), sigma_pos=sigma)
 
     vo, ua = load_controller("vo"), load_controller("vo-ua")
     assert vo.act(obs(2.0)).mode[0] == 0  # 6 m off the line: the LOS clears 5 m
@@ -213,32 +222,9 @@ def test_cbf_cc_cone_is_the_linearised_standard_deviation_of_the_condition():
 
 
 def test_mpc_cc_tightening_grows_along_the_horizon_with_the_velocity_covariance():
-    scen = resolve_scenario("head-on")
     mpc = MPC(risk_level=0.01)
     mpc.reset(1)
-    from avo_verify.controller import Observation
-
-    cov = np.zeros((1, 1, 4, 4))
-    cov[0, 0, 0, 0] = cov[0, 0, 1, 1] = 0.25
-    cov[0, 0, 2, 2] = cov[0, 0, 3, 3] = 1e-4
-    one = np.ones(1)
-    o = Observation(
-        t=0.0,
-        dt=1.0,
-        rover=np.array([[0.0, 0.0, 0.0]]),
-        goal=np.array([[50.0, 0.0]]),
-        goal_radius=0.5 * one,
-        obstacles=np.array([[[20.0, 0.0, -0.03, 0.0]]]),
-        covariances=cov,
-        visible=np.array([[True]]),
-        obstacle_radii=one[:, None],
-        rover_radius=1.5 * one,
-        speed=scen.rover.speed * one,
-        c=0.5 * one,
-        omega_max=np.full(1, np.inf),
-        safety_distance=5.0 * one,
-        active=np.array([True]),
-    )
+    o = one_obstacle((20.0, 0.0, -0.03, 0.0), sigma_pos=0.5, sigma_vel=0.01)
     t = mpc._tightening(o, 0, o.obstacles[0], o.visible[0], 0.0, 1.0, 1)
     k = np.arange(1, 21)
     expect = quantile(0.01) * np.sqrt(0.25 + k**2 * 1e-4)  # along x: P_xx + t^2 P_vxvx
@@ -249,28 +235,8 @@ def test_mpc_cc_tightening_grows_along_the_horizon_with_the_velocity_covariance(
 def test_orca_full_takes_the_whole_avoidance():
     """One RVO2 step against a non-reactive obstacle on a collision course: plain ORCA's new
     velocity still collides within the horizon (it takes half), orca-full's does not."""
-    scen = resolve_scenario("head-on")
-    from avo_verify.controller import Observation
-
-    one = np.ones(1)
-    v = scen.rover.speed
-    o = Observation(
-        t=0.0,
-        dt=1.0,
-        rover=np.array([[0.0, 0.0, 0.0]]),
-        goal=np.array([[50.0, 0.0]]),
-        goal_radius=0.5 * one,
-        obstacles=np.array([[[12.0, 1.0, -0.02, 0.0]]]),
-        covariances=np.zeros((1, 1, 4, 4)),
-        visible=np.array([[True]]),
-        obstacle_radii=one[:, None],
-        rover_radius=1.5 * one,
-        speed=v * one,
-        c=0.5 * one,
-        omega_max=np.full(1, np.inf),
-        safety_distance=5.0 * one,
-        active=np.array([True]),
-    )
+    o = one_obstacle((12.0, 1.0, -0.02, 0.0))
+    v = float(o.speed[0])
     D = o.obstacles[0, 0, :2] - o.rover[0, :2]
     ttc = {}
     for ctrl in (ORCA(), ORCA(full_responsibility=True, full_iterations=30)):
@@ -285,3 +251,37 @@ def test_orca_full_takes_the_whole_avoidance():
         )
     assert ttc[False] < 240.0
     assert ttc[True] >= 240.0 * 0.99
+
+
+def _first_heading(cone_angle: str, obstacle: tuple[float, float]) -> tuple[float, object]:
+    """Desired heading (rad) of AVO's first step (no derivative term yet) for one static
+    obstacle, and the circle it built."""
+    o = one_obstacle((obstacle[0], obstacle[1], 0.0, 0.0))
+    ctrl = AdaptiveVO(AdaptiveVOParams(cone_angle=cone_angle))
+    ctrl.reset(1)
+    out = ctrl.act(o)
+    assert out.mode[0] == 1
+    return float(out.tau[0]), ctrl.last_circle
+
+
+@given(y=st.floats(0.5, 4.9), x=st.floats(8.0, 13.0))
+def test_tangent_edge_touches_the_circle_as_constructed(x, y):
+    """``tangent``: the edge line's distance to the circle's centre (x_mc, 0) equals R."""
+    tau, c = _first_heading("tangent", (x, y))
+    x_mc, R = float(c.center_x[0]), float(c.radius[0])
+    if abs(x_mc) > R:
+        assert abs(x_mc) * math.sin(abs(tau)) == pytest.approx(R, rel=1e-9)
+    else:
+        assert abs(tau) == pytest.approx(math.pi / 2)
+
+
+def test_default_edge_is_narrower_than_the_tangent_and_cuts_the_circle():
+    """The issue-11 example: a static obstacle at (12, 4.9) m. The default ``tangent-cpa``
+    half-angle uses d_s = |CPA_d| and cuts 0.73 m into the circle; the tangent does not."""
+    tau_cpa, c = _first_heading("tangent-cpa", (12.0, 4.9))
+    tau_tan, _ = _first_heading("tangent", (12.0, 4.9))
+    x_mc, R = float(c.center_x[0]), float(c.radius[0])
+    assert math.degrees(abs(tau_cpa)) == pytest.approx(49.8, abs=0.05)
+    assert math.degrees(abs(tau_tan)) == pytest.approx(55.6, abs=0.05)
+    inside = R - abs(x_mc) * math.sin(abs(tau_cpa))
+    assert inside == pytest.approx(0.73, abs=0.01)
