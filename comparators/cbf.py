@@ -48,7 +48,10 @@ WAFR 2020), whose remedy is a perturbation of the nominal input when the deadloc
 ``cbf-naive`` (``deadlock_bias=0``) is the filter without remedy. In both exactly aligned
 built-ins it holds its course on slack until contact and collides: ``head-on`` (minimum
 separation 7e-18 m, 150 slack steps; the obstacle's lateral velocity of 3.4e-18 m/s from
-``sin(pi)`` in floating point does not break the deadlock) and ``overtaking``.
+``sin(pi)`` in floating point does not break the deadlock) and ``overtaking``. Members of the
+``head-on`` family start 1e-15 m off the line (trigonometric round-off of their start point),
+and there the naive filter does escape after about 5 slack steps: whether it deadlocks depends
+on round-off, which is why the remedy is the default.
 
 ``cbf`` (default) perturbs the nominal heading before the QP, braking-free (the speed is
 constant anyway): when a visible obstacle is ahead (``(p_o - p) . e(psi) > 0``), within

@@ -104,23 +104,45 @@ def test_naive_forms_still_collide_in_aligned_encounters(method, scenario):
     assert m["slack_steps"] > 100
 
 
-@pytest.mark.parametrize(
-    ("family", "values"),
-    [
-        ("head-on", {"offset": 0.0, "meet_x": 25.0, "speed_ratio": 0.6}),
-        ("head-on", {"offset": 0.0, "meet_x": 35.0, "speed_ratio": 1.0}),
-        ("overtaking", {"offset": 0.0, "heading_dev": 0.0, "gap": 15.0, "speed_ratio": 0.3}),
-        ("overtaking", {"offset": 0.0, "heading_dev": 0.0, "gap": 25.0, "speed_ratio": 0.6}),
-    ],
-)
-def test_cbf_keeps_cs_on_aligned_family_members_where_naive_collides(family, values):
+def _member(family: str, values: dict[str, float]):
     fam = get_family(family)
     x = dict(fam.values(fam.center()))
     x.update(values)
-    s = fam.scenario(x)
-    good, bad = _metrics(s, "cbf"), _metrics(s, "cbf-naive")
-    assert good["min_separation"] >= s.safety.min_separation - 0.05
-    assert bad["collided"]
+    return fam.scenario(x)
+
+
+ALIGNED_MEMBERS = [
+    ("head-on", {"offset": 0.0, "meet_x": 25.0, "speed_ratio": 0.6}),
+    ("head-on", {"offset": 0.0, "meet_x": 35.0, "speed_ratio": 1.0}),
+    ("head-on", {"offset": 0.0, "meet_x": 30.0, "speed_ratio": 0.3}),
+    ("overtaking", {"offset": 0.0, "heading_dev": 0.0, "gap": 15.0, "speed_ratio": 0.3}),
+    ("overtaking", {"offset": 0.0, "heading_dev": 0.0, "gap": 25.0, "speed_ratio": 0.6}),
+]
+
+
+@pytest.mark.parametrize(("family", "values"), ALIGNED_MEMBERS)
+def test_cbf_keeps_cs_on_aligned_family_members(family, values):
+    s = _member(family, values)
+    m = _metrics(s, "cbf")
+    assert m["min_separation"] >= s.safety.min_separation - 0.05
+    assert m["reached_goal"]
+
+
+@pytest.mark.parametrize(("family", "values"), [ALIGNED_MEMBERS[0], ALIGNED_MEMBERS[3]])
+def test_mpc_keeps_cs_on_aligned_family_members(family, values):
+    s = _member(family, values)
+    m = _metrics(s, "mpc")
+    assert m["min_separation"] >= s.safety.min_separation - 0.05
+    assert m["reached_goal"]
+
+
+def test_cbf_naive_collides_on_the_exactly_aligned_overtaking_member():
+    """The family's overtaking obstacle starts exactly on the line (y = 0); its head-on
+    members start 1e-15 m off it (trigonometric round-off), enough for the naive filter to
+    escape after a few slack steps, so only the overtaking member shows the deadlock."""
+    m = _metrics(_member(*ALIGNED_MEMBERS[3]), "cbf-naive")
+    assert m["collided"]
+    assert m["slack_steps"] > 100
 
 
 def test_quantile_is_the_normal_quantile():
