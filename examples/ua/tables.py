@@ -6,7 +6,8 @@
 OUT_ROOT/<spec stem>``). For every cell and method: violation and collision rates with exact
 two-sided 95 % Clopper-Pearson intervals, median time to goal, mean path efficiency, the
 per-encounter violation rate (an encounter: one obstacle of one episode; violated when that
-obstacle's minimum separation is below C_s) with its interval, and for each nominal/variant
+obstacle's minimum separation is below C_s) with its interval, the worst minimum separation,
+and for each nominal/variant
 pair the paired discordant counts (episodes where only one of the two violated) with the exact
 McNemar p-value (two-sided binomial test on the discordant pairs).
 """
@@ -51,6 +52,7 @@ def cell_rows(out: Path) -> list[str]:
         ttg = sorted(float(e["time_to_goal"]) for e in eps if e["reached_goal"] == "1")
         med = f"{ttg[len(ttg) // 2]:.0f}" if ttg else "-"
         eff = sum(float(e["path_efficiency"]) for e in eps) / n
+        worst = min(float(e["min_separation"]) for e in eps)
         keys = [k for k in eps[0] if k.startswith("obs") and k.endswith("_min_separation")]
         enc = [float(e[k]) for e in eps for k in keys if e[k] not in ("", "nan")]
         enc_v = sum(d < cs for d in enc)
@@ -66,7 +68,8 @@ def cell_rows(out: Path) -> list[str]:
                 paired = f"{only_nom} / {only_var}, p = {p:.2g}"
         lines.append(
             f"| {scen} | {sigma:g} | {method} | {n} | {_ci(viol, n)} | {_ci(coll, n)} | "
-            f"{_ci(enc_v, len(enc)) if enc else '-'} | {med} | {eff:.3f} | {paired} |"
+            f"{_ci(enc_v, len(enc)) if enc else '-'} | {worst:.2f} | {med} | {eff:.3f} | "
+            f"{paired} |"
         )
     return lines
 
@@ -75,10 +78,11 @@ def main(root: str) -> None:
     print(
         "| scenario | sigma (m) | method | episodes | violation rate [95 % CI] "
         "| collision rate [95 % CI] | per-encounter violation rate [95 % CI] "
+        "| worst min separation (m) "
         "| median time to goal (s) | mean path efficiency "
         "| paired: only nominal / only variant violated, McNemar p |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for out in sorted(Path(root).iterdir()):
         if (out / "summary.json").exists():
             for line in cell_rows(out):
