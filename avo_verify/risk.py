@@ -14,6 +14,7 @@ threat; the risk index of an encounter is the maximum over the obstacles.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from statistics import NormalDist
 
@@ -182,11 +183,34 @@ def chance_margin(
     ndarray, shape (B, M)
         The margin (m), exactly 0 where the covariance is zero.
     """
-    rover_xy = np.asarray(rover_xy, dtype=float)
-    d = np.where(visible[..., None], obstacles[..., :2] - rover_xy[:, None, :2], 0.0)
-    r = np.hypot(d[..., 0], d[..., 1])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        n = np.where(r[..., None] > 0.0, d / r[..., None], np.array([1.0, 0.0]))
-    P = np.where(visible[..., None, None], covariances[..., :2, :2], 0.0)
-    var = np.einsum("bmi,bmij,bmj->bm", n, P, n)
-    return kappa * np.sqrt(np.maximum(var, 0.0))
+    out = np.empty(np.shape(visible))
+    _margin_batch(
+        np.ascontiguousarray(rover_xy, dtype=float),
+        np.ascontiguousarray(obstacles, dtype=float),
+        np.ascontiguousarray(covariances, dtype=float),
+        np.ascontiguousarray(visible, dtype=np.bool_),
+        float(kappa),
+        out,
+    )
+    return out
+
+
+@kernel
+def _margin_batch(rover_xy, obstacles, cov, visible, kappa, out):  # pragma: no cover - compiled
+    """The loop of :func:`chance_margin`, compiled: a numpy ``einsum`` over ``(B, M)`` cost
+    2.3 us per episode-step at B = 4096, more than AVO's whole step (``avo-verify bench``)."""
+    for b in range(out.shape[0]):
+        for i in range(out.shape[1]):
+            if not visible[b, i]:
+                out[b, i] = 0.0
+                continue
+            dx = obstacles[b, i, 0] - rover_xy[b, 0]
+            dy = obstacles[b, i, 1] - rover_xy[b, 1]
+            r = math.sqrt(dx * dx + dy * dy)
+            nx, ny = (dx / r, dy / r) if r > 0.0 else (1.0, 0.0)
+            var = (
+                nx * nx * cov[b, i, 0, 0]
+                + nx * ny * (cov[b, i, 0, 1] + cov[b, i, 1, 0])
+                + ny * ny * cov[b, i, 1, 1]
+            )
+            out[b, i] = kappa * math.sqrt(max(var, 0.0))
