@@ -11,7 +11,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from avo_verify.adaptive_vo import AdaptiveVO, AdaptiveVOParams
-from avo_verify.conformance import check_controller
 from avo_verify.controller import Observation
 from avo_verify.registry import available, load_controller
 from avo_verify.risk import chance_margin, quantile
@@ -62,10 +61,9 @@ def _metrics(scenario, method: str) -> dict:
     return {k: v for k, v in m.items() if "compute_us" not in k}
 
 
-@pytest.mark.parametrize("name", NEW)
-def test_every_new_name_is_registered_and_conforms(name):
-    assert name in available()
-    check_controller(lambda: load_controller(name))
+def test_every_new_name_is_registered():
+    """``tests/test_conformance.py`` runs ``check_controller`` on every registered name."""
+    assert set(NEW) <= set(available())
 
 
 @pytest.mark.parametrize("name", ["avo-ua", "vo-ua", "cbf-cc", "mpc-cc"])
