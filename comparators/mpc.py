@@ -71,9 +71,13 @@ with slack, is a stationary point: the separation's gradient in the lateral dire
 on the line, and a solver started on the line stays there. ``mpc-naive`` (``multistart=False``,
 ``cold_retry=False``) runs into the obstacle in both built-ins. ``mpc`` (default) multi-starts
 when the solution uses slack: two more cold solves from the constant plans
-``psi_LOS +/- start_offset`` (default 0.5 rad, the two avoidance sides), and the plan of least
-cost among the successful solves is taken (a standard globalisation of local NMPC solvers; the
-warm start then keeps the chosen side). It keeps ``C_s`` in both (notes/ua.md). It costs two
+``psi_LOS +/- start_offset`` (default 0.5 rad, the two avoidance sides), and the first of them
+that needs no slack and costs less replaces the plan (a standard globalisation of local NMPC
+solvers; the warm start then keeps the chosen side). Requiring a slack-free alternative is
+hysteresis: taking whichever start was cheapest flipped the side from step to step under
+sensing noise, where the slack is used on many steps, and drove the rover into the obstacle
+(perturbed ``head-on``, 0.5 m noise: 2 / 2 collisions, against none for ``mpc-naive``). It
+keeps ``C_s`` in both aligned built-ins (notes/ua.md). It costs two
 extra solves on slack steps only.
 
 Another weakness (not tuned away): at the default horizon (20 steps of 1 s, i.e. 0.9 m of
@@ -495,8 +499,13 @@ class MPC:
                     guess = self._guess(los[b], side * self.start_offset)
                     ok2, sol2, x2, stats2 = self._solve(nlp.cold, bounds, guess)
                     iters[b] += int(stats2.get("iter_count", -1))
-                    if ok2 and float(sol2["f"]) < float(sol["f"]):
+                    # switch only to a plan that needs no slack: under noise the slack is
+                    # used on many steps, and taking whichever start is cheaper flips the
+                    # side from step to step (measured: collisions in head-on at 0.5 m)
+                    feasible = ok2 and float(x2[n:].max()) <= self.slack_tol
+                    if feasible and float(sol2["f"]) < float(sol["f"]):
                         sol, x, stats = sol2, x2, stats2
+                        break
             solve_us[b] = (time.perf_counter() - t0) * 1e6
             if ok:
                 self._best[b] = _Warm(
