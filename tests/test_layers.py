@@ -132,8 +132,8 @@ def test_no_import_cycle_between_project_modules():
     assert _cycles(GRAPH) == []
 
 
-UNCOMMENTED_EXEMPT = {"comparators"}
-"""Files (or packages) other engineers are restructuring right now; to be removed on merge."""
+UNCOMMENTED_EXEMPT: set[str] = set()
+"""Files exempt from the check (none)."""
 
 
 def _deferred_without_reason(path: Path) -> list[int]:
