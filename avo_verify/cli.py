@@ -120,6 +120,15 @@ def _cmd_study(args: argparse.Namespace) -> int:
         resume=args.resume,
         families=study_families(),
     )
+    if args.estimate is not None:
+        from .campaign import Executor  # lazy: keeps --help fast
+        from .study.estimates import estimate_study_points
+
+        with Executor(args.executor, args.workers) as ex:
+            path = estimate_study_points(
+                outcome.spec, outcome.summary, args.estimate, outcome.out, executor=ex
+            )
+        print(f"wrote {path}")
     paths = render_study_report(outcome.out)
     for line in outcome.summary_lines():
         print(line)
@@ -302,6 +311,13 @@ def _parser() -> argparse.ArgumentParser:
         "--chunk-size", type=int, metavar="K", help="episodes per chunk (default: automatic)"
     )
     st.add_argument("--resume", action="store_true", help="continue the study stored in --out")
+    st.add_argument(
+        "--estimate",
+        type=int,
+        metavar="N",
+        help="per grid point, for methods with < 10 violations, a rare-event estimate of the "
+        "violation probability from at most N simulations (estimates.json, in the report)",
+    )
     st.set_defaults(func=_cmd_study)
 
     cmp_ = sub.add_parser(

@@ -175,7 +175,44 @@ def build_study_context(study_dir: str | Path) -> dict[str, Any]:
             ("finished", meta.get("finished_at", "")),
         ],
         "spec_text": meta.get("spec_text", ""),
+        "estimates": _estimates(d, rows, axes),
     }
+
+
+def _estimates(d: Path, rows: list[dict[str, Any]], axes: Sequence[str]) -> list[dict[str, Any]]:
+    """Rows of ``DIR/estimates.json`` (``study --estimate``), beside the crude counts of
+    ``study.csv``; empty when the study ran without ``--estimate``."""
+    from avo_verify.study.estimates import STUDY_ESTIMATES_JSON  # lazy: most studies have none
+
+    path = d / STUDY_ESTIMATES_JSON
+    if not path.is_file():
+        return []
+    crude = {(*_grid_of(r, axes), r["method"]): r for r in rows}
+    out = []
+    for point in json.loads(path.read_text(encoding="utf-8"))["points"]:
+        grid = tuple(point["grid"][a] for a in axes)
+        label = ", ".join(f"{a} = {point['grid'][a]}" for a in axes)
+        if point.get("note"):
+            out.append({"grid": label, "method": "", "crude": "", "probability": "",
+                        "interval": "", "relative_error": "", "simulations": "",
+                        "algorithm": point["note"]})  # fmt: skip
+        for method, e in point["estimates"].items():
+            r = crude.get((*grid, method), {})
+            p = e.get("probability")
+            out.append(
+                {
+                    "grid": label,
+                    "method": method,
+                    "crude": f"{r.get('violations', '')}/{r.get('episodes', '')} "
+                    f"[{fmt(r.get('violation_ci_low'))}, {fmt(r.get('violation_ci_high'))}]",
+                    "probability": "not reached" if p is None else f"{p:.3g}",
+                    "interval": f"[{fmt(e.get('ci_low'))}, {fmt(e.get('ci_high'))}]",
+                    "relative_error": fmt(e.get("relative_error")),
+                    "simulations": e.get("simulations", ""),
+                    "algorithm": e.get("algorithm", ""),
+                }
+            )
+    return out
 
 
 def render_study_report(
