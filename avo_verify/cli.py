@@ -217,10 +217,12 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--out", required=True, help="output directory (must not exist unless --resume)")
     c.add_argument(
         "--executor",
-        default="local",
-        metavar="local|dask|dask://HOST:PORT",
-        help="local process pool (default), a Dask LocalCluster, a running Dask scheduler, "
-        "or serial (in this process, for debugging)",
+        default="auto",
+        metavar="auto|local|dask|dask://HOST:PORT|serial",
+        help="auto (default): in this process for a small campaign of compiled methods "
+        "(<= 200 method-episode pairs of avo, avo-paper, vo, vo-single, straight), else the "
+        "local pool; an explicit choice is always honoured: local (process pool), dask (a "
+        "LocalCluster), dask://HOST:PORT (a running scheduler) or serial (this process)",
     )
     c.add_argument("--workers", type=int, metavar="N", help="worker processes (default: CPUs)")
     c.add_argument(

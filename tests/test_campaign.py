@@ -6,6 +6,7 @@ import contextlib
 import io
 import json
 import os
+import platform
 import signal
 import sqlite3
 import subprocess
@@ -28,6 +29,7 @@ from avo_verify.campaign import (
     run_campaign,
     run_chunk,
 )
+from avo_verify.campaign.run import SERIAL_MAX_RUNS, choose_executor
 from avo_verify.cli import main
 from avo_verify.registry import load_controller
 from avo_verify.sensing import perturb_seed_sequence
@@ -385,6 +387,44 @@ def test_every_executor_worker_count_and_chunk_size_gives_the_same_results(
     assert all(h > 0 and m == 0 for _, h, m in log), log
 
 
+def test_the_automatic_executor_runs_a_small_campaign_here_with_the_same_results(
+    reference, spec_path, tmp_path
+):
+    # 24 episodes x 3 compiled methods: below SERIAL_MAX_RUNS, so no pool is started
+    outcome = run_campaign(spec_path, tmp_path / "out", workers=2, progress=False)
+    assert outcome.executor == "serial"
+    assert_complete_once(tmp_path / "out")
+    assert_same_results(reference, tmp_path / "out")
+    with sqlite3.connect(tmp_path / "out" / DB_NAME) as conn:
+        workers = {w for (w,) in conn.execute("SELECT worker FROM chunks")}
+    assert workers == {f"{platform.node()}:{os.getpid()}"}  # this very process
+    # an explicit pool is honoured however small the campaign
+    pooled = run_campaign(spec_path, tmp_path / "pool", executor="local", workers=2,
+                          progress=False)  # fmt: skip
+    assert pooled.executor == "local"
+    with sqlite3.connect(tmp_path / "pool" / DB_NAME) as conn:
+        workers = {w for (w,) in conn.execute("SELECT worker FROM chunks")}
+    assert f"{platform.node()}:{os.getpid()}" not in workers
+    assert_same_results(reference, tmp_path / "pool")
+
+
+@pytest.mark.parametrize(
+    ("executor", "runs", "methods", "workers", "want"),
+    [
+        ("auto", SERIAL_MAX_RUNS, ("avo", "vo"), 2, "serial"),
+        ("auto", SERIAL_MAX_RUNS + 1, ("avo",), 2, "local"),
+        ("auto", 10**6, ("avo", "straight"), 1, "serial"),  # one worker: a pool never pays
+        ("auto", 2, ("avo", "mpc"), 2, "local"),  # a solver per step: the pool pays at once
+        ("auto", 2, ("my-plugin",), 1, "local"),
+        ("local", 1, ("avo",), 2, "local"),
+        ("dask", 1, ("avo",), 2, "dask"),
+        ("serial", 10**6, ("mpc",), 2, "serial"),
+    ],
+)
+def test_choose_executor_applies_only_to_auto(executor, runs, methods, workers, want):
+    assert choose_executor(executor, runs, methods, workers) == want
+
+
 @pytest.mark.parametrize("executor", ["dask", "local"])
 def test_a_worker_that_dies_mid_chunk_has_its_chunk_run_again(
     reference, spec_path, tmp_path, monkeypatch, executor
@@ -417,6 +457,8 @@ def test_kill_9_then_resume_loses_and_duplicates_nothing(reference, spec_path, t
             str(spec_path),
             "--out",
             str(out),
+            "--executor",
+            "local",
             "--workers",
             "1",
             "--chunk-size",

@@ -22,44 +22,97 @@ Modules, one concept each:
 Every public name of these modules is importable from ``avo_verify.campaign``.
 """
 
-from .episodes import (
-    MAX_PERTURB_ATTEMPTS,
-    CampaignPlan,
-    ChunkResult,
-    PerturbConfig,
-    episode_scenario,
-    numba_cache_stats,
-    perturb_scenario,
-    run_chunk,
-    simulate_chunk,
-)
-from .errors import CampaignError, ExecutorError, SpecError
-from .executors import (
-    MAX_POOL_RESTARTS,
-    Executor,
-    default_workers,
-    parse_executor,
-    single_threaded_children,
-)
-from .run import CampaignOutcome, default_chunk_size, run_campaign
-from .spec import CampaignSpec, load_spec, parse_spec, resolve_scenario_ref
-from .storage import (
-    BOOL_METRICS,
-    CSV_NAME,
-    DB_NAME,
-    INT_METRICS,
-    KEY_COLUMNS,
-    SCHEMA_VERSION,
-    SUMMARY_NAME,
-    CampaignStore,
-    deterministic_columns,
-    metric_columns,
-    read_episodes_csv,
-    write_episodes_csv,
-    write_summary_json,
-)
-from .summary import summarize, summarize_method
-from .throughput import BENCH_SPEC, measure_campaign_throughput
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # the names, for type checkers and IDEs
+    from .episodes import (
+        MAX_PERTURB_ATTEMPTS,
+        CampaignPlan,
+        ChunkResult,
+        PerturbConfig,
+        episode_scenario,
+        numba_cache_stats,
+        perturb_scenario,
+        run_chunk,
+        simulate_chunk,
+    )
+    from .errors import CampaignError, ExecutorError, SpecError
+    from .executors import (
+        MAX_POOL_RESTARTS,
+        Executor,
+        default_workers,
+        parse_executor,
+        single_threaded_children,
+    )
+    from .run import CampaignOutcome, default_chunk_size, run_campaign
+    from .spec import CampaignSpec, load_spec, parse_spec, resolve_scenario_ref
+    from .storage import (
+        BOOL_METRICS,
+        CSV_NAME,
+        DB_NAME,
+        INT_METRICS,
+        KEY_COLUMNS,
+        SCHEMA_VERSION,
+        SUMMARY_NAME,
+        CampaignStore,
+        deterministic_columns,
+        metric_columns,
+        read_episodes_csv,
+        write_episodes_csv,
+        write_summary_json,
+    )
+    from .summary import summarize, summarize_method
+    from .throughput import BENCH_SPEC, measure_campaign_throughput
+
+_SUBMODULE = {
+    "MAX_PERTURB_ATTEMPTS": "episodes",
+    "CampaignPlan": "episodes",
+    "ChunkResult": "episodes",
+    "PerturbConfig": "episodes",
+    "episode_scenario": "episodes",
+    "numba_cache_stats": "episodes",
+    "perturb_scenario": "episodes",
+    "run_chunk": "episodes",
+    "simulate_chunk": "episodes",
+    "CampaignError": "errors",
+    "ExecutorError": "errors",
+    "SpecError": "errors",
+    "MAX_POOL_RESTARTS": "executors",
+    "Executor": "executors",
+    "default_workers": "executors",
+    "parse_executor": "executors",
+    "single_threaded_children": "executors",
+    "CampaignOutcome": "run",
+    "default_chunk_size": "run",
+    "run_campaign": "run",
+    "CampaignSpec": "spec",
+    "load_spec": "spec",
+    "parse_spec": "spec",
+    "resolve_scenario_ref": "spec",
+    "BOOL_METRICS": "storage",
+    "CSV_NAME": "storage",
+    "DB_NAME": "storage",
+    "INT_METRICS": "storage",
+    "KEY_COLUMNS": "storage",
+    "SCHEMA_VERSION": "storage",
+    "SUMMARY_NAME": "storage",
+    "CampaignStore": "storage",
+    "deterministic_columns": "storage",
+    "metric_columns": "storage",
+    "read_episodes_csv": "storage",
+    "write_episodes_csv": "storage",
+    "write_summary_json": "storage",
+    "summarize": "summary",
+    "summarize_method": "summary",
+    "BENCH_SPEC": "throughput",
+    "measure_campaign_throughput": "throughput",
+}
+"""Where each public name lives: imported on first use (PEP 562), so that a worker that
+unpickles :func:`run_chunk` imports the episodes and the simulator, not the summary's
+``scipy.stats`` (about 0.5 s of a worker's start-up), SQLite or the benchmark."""
+
 
 __all__ = [
     "BENCH_SPEC",
@@ -104,3 +157,20 @@ __all__ = [
     "write_episodes_csv",
     "write_summary_json",
 ]
+
+
+def __getattr__(name: str) -> object:
+    """``avo_verify.campaign.NAME``, imported from its submodule on first use."""
+    try:
+        module = _SUBMODULE[name]
+    except KeyError:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+    import importlib  # lazy: the submodules (see _SUBMODULE)
+
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_SUBMODULE])

@@ -42,9 +42,47 @@ from .storage import (
 )
 from .summary import summarize
 
-__all__ = ["CampaignOutcome", "default_chunk_size", "run_campaign"]
+__all__ = [
+    "COMPILED_METHODS",
+    "SERIAL_MAX_RUNS",
+    "CampaignOutcome",
+    "choose_executor",
+    "default_chunk_size",
+    "run_campaign",
+]
 
 Task = tuple[int, tuple[int, ...], tuple[str, ...]]  # (chunk id, episodes, methods)
+
+
+SERIAL_MAX_RUNS = 200
+"""The automatic executor (``"auto"``, the default) runs a campaign in this process when at
+most this many (method, episode) pairs are missing and every method is compiled
+(:data:`COMPILED_METHODS`). Measured on the 2-core machine (notes/speed.md): a spawned worker
+costs about 0.1 s to start, 0.4-0.9 s to import the simulator and 0.3-0.7 s to load the
+numba kernels, while a noisy AVO episode of the paper scenario costs 5-20 ms of CPU (the
+spread is the machine's load); two workers save half the simulation, so the pool pays from
+about 2 x (start + import) / per-episode cost, 100-200 pairs: below 200 the serial path is as
+fast or faster and never slower by more than a fraction of a second."""
+
+COMPILED_METHODS = frozenset({"avo", "avo-paper", "straight", "vo", "vo-single"})
+"""Built-in methods whose step is a compiled batched kernel (milliseconds per episode). Any
+other method (a solver per step and episode, or a user plugin) keeps the process pool: one
+episode of ``mpc`` costs seconds, so the pool pays from two episodes."""
+
+
+def choose_executor(executor: str, runs: int, methods: tuple[str, ...], workers: int) -> str:
+    """The executor a campaign runs on: ``executor`` itself unless it is ``"auto"``.
+
+    ``"auto"`` is ``"serial"`` for a small campaign of compiled methods (at most
+    :data:`SERIAL_MAX_RUNS` missing pairs, or one worker) and ``"local"`` otherwise. An
+    explicit ``"local"``, ``"dask"``, ``"dask://..."`` or ``"serial"`` is always honoured.
+    The results are the same on every executor (the seeding rule of
+    :mod:`avo_verify.campaign.episodes`).
+    """
+    if executor != "auto":
+        return executor
+    compiled = all(m in COMPILED_METHODS for m in methods)
+    return "serial" if compiled and (runs <= SERIAL_MAX_RUNS or workers == 1) else "local"
 
 
 def default_chunk_size(n_episodes: int, workers: int) -> int:
@@ -64,6 +102,8 @@ class CampaignOutcome:
     """(method, episode) pairs simulated by this call."""
     wall_s: float
     chunks: int
+    executor: str = "local"
+    """The executor the chunks ran on (``"auto"`` resolved by :func:`choose_executor`)."""
 
     def summary_lines(self) -> list[str]:
         """One line per method for the terminal."""
@@ -185,7 +225,7 @@ def run_campaign(
     spec: str | Path | CampaignSpec,
     out: str | Path,
     *,
-    executor: str = "local",
+    executor: str = "auto",
     workers: int | None = None,
     chunk_size: int | None = None,
     resume: bool = False,
@@ -202,7 +242,9 @@ def run_campaign(
     out : path
         Output directory; must not exist (or be empty) unless ``resume``.
     executor : str
-        ``"local"``, ``"dask"``, ``"dask://HOST:PORT"`` or ``"serial"``.
+        ``"auto"`` (default: :func:`choose_executor`, serial for small campaigns of compiled
+        methods, else ``"local"``), ``"local"``, ``"dask"``, ``"dask://HOST:PORT"`` or
+        ``"serial"``.
     workers : int, optional
         Worker processes (local pool or LocalCluster); default: the CPUs available.
     chunk_size : int, optional
@@ -229,7 +271,8 @@ def run_campaign(
     t0 = time.perf_counter()
     if not isinstance(spec, CampaignSpec):
         spec = load_spec(spec)
-    parse_executor(executor)  # a bad --executor is refused before anything is written
+    if executor != "auto":
+        parse_executor(executor)  # a bad --executor is refused before anything is written
     if workers is not None and (isinstance(workers, bool) or workers < 1):
         raise CampaignError(f"--workers must be >= 1, got {workers!r}")
     if chunk_size is not None and (isinstance(chunk_size, bool) or chunk_size < 1):
@@ -242,9 +285,12 @@ def run_campaign(
     try:
         stored = store.done()
         missing = spec.episodes * len(spec.methods) - len(stored)
-        size = chunk_size or default_chunk_size(
-            math.ceil(missing / max(len(spec.methods), 1)), n_workers
-        )
+        kind = choose_executor(executor, missing, spec.methods, n_workers)
+        per_method = math.ceil(missing / max(len(spec.methods), 1))
+        # serially a chunk is only a transaction: one chunk of up to 512 episodes costs the
+        # per-step Python overhead once (about 15 % less CPU than 63-episode chunks)
+        auto_size = min(512, max(1, per_method)) if kind == "serial" else None
+        size = chunk_size or auto_size or default_chunk_size(per_method, n_workers)
         tasks = _tasks(spec, stored, size)
         bar = ProgressBar(
             spec.episodes * len(spec.methods), len(stored), progress, stream or sys.stderr
@@ -283,7 +329,7 @@ def run_campaign(
             bar.advance(n)
 
         try:
-            with Executor(executor, n_workers) as ex:
+            with Executor(kind, n_workers) as ex:
                 ex.run(run_chunk, [(plan, eps, ms) for _, eps, ms in tasks], done)
         except ExecutorError as exc:
             raise CampaignError(_executor_message(exc)) from None
@@ -308,6 +354,7 @@ def run_campaign(
         runs=runs,
         wall_s=time.perf_counter() - t0,
         chunks=n_chunks,
+        executor=kind,
     )
 
 
