@@ -12,7 +12,13 @@ Measured:
   what a controller adapter must each step (place the three obstacles and their velocities,
   set the rover's preferred velocity, ``do_step``, read the rover's new velocity);
   ``orca_pyrvo_do_step_us`` is ``do_step`` alone;
-- the ratio of the two, and how the AVO cost per episode-step grows with ``B`` and with ``M``.
+- the ratio of the two (``avo_vs_rvo2_do_step_speedup`` against ``do_step`` alone), and how
+  the AVO cost per episode-step grows with ``B`` and with ``M``;
+- ``campaign_avo_episodes_per_s``: noisy, tracked AVO episodes of the paper scenario through
+  :func:`~avo_verify.campaign.run_campaign` (10,000 episodes; 1,000 with ``--quick``), and
+  the same for 500 episodes (start-up included);
+- ``campaign_startup_s``: wall time of a one-episode ``avo-verify campaign`` in a fresh
+  process (automatic executor), beside the same on the local pool and a bare ``python``.
 
 Timings are the best of several repetitions (the least-disturbed run), in microseconds.
 """
@@ -181,6 +187,7 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
     out["orca_pyrvo_do_step_us"] = orca_step
     out["avo_vs_orca_speedup"] = orca / avo
     out["avo_vs_orca_do_step_speedup"] = orca_step / avo
+    out["avo_vs_rvo2_do_step_speedup"] = orca_step / avo  # the issue-16 key (same ratio)
 
     out["avo_us_per_episode_step_by_B"] = {str(b): v for b, v in by_b.items()}
     ms = [1, 3, 8, 16, 32, 64] if not quick else [1, 3, 16, 64]
@@ -204,7 +211,8 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
     )
     console.print(
         f"AVO per rover-step is [bold]{orca / avo:.1f}x[/bold] cheaper than ORCA with its adapter "
-        f"and {orca_step / avo:.1f}x cheaper than do_step alone (target >= 10x)."
+        f"and [bold]{orca_step / avo:.1f}x[/bold] cheaper than do_step alone "
+        "(avo_vs_rvo2_do_step_speedup; target >= 10x)."
     )
     tb = Table(title="AVO cost vs batch size B (M = 3)")
     tb.add_column("B", justify="right")
@@ -227,16 +235,38 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
     )
     # Campaign throughput: noisy, tracked AVO episodes of the paper scenario per second through
     # the whole campaign path (spec, process pool, simulation, SQLite, CSV, summary).
-    from .campaign import measure_campaign_throughput  # heavy: the campaign package
+    from .campaign import (  # heavy: the campaign package
+        measure_campaign_startup,
+        measure_campaign_throughput,
+    )
 
-    camp = measure_campaign_throughput(500 if quick else 10_000)
+    camp = measure_campaign_throughput(1000 if quick else 10_000)
     out["campaign_avo_episodes_per_s"] = camp["episodes_per_s"]
     out["campaign_avo"] = camp
+    small = measure_campaign_throughput(500)
+    out["campaign_avo_500_episodes_per_s"] = small["episodes_per_s"]
+    out["campaign_avo_500"] = small
+    console.print(
+        f"campaign, 500 episodes (start-up included): [bold]{small['episodes_per_s']:.0f} "
+        f"episodes/s[/bold] ({small['wall_s']:.2f} s on {small['executor']}; target >= 400/s)"
+    )
     console.print(
         f"campaign: [bold]{camp['episodes_per_s']:.0f} episodes/s[/bold] end to end "
         f"({camp['episodes']} noisy tracked AVO episodes of the paper scenario, "
         f"{camp['workers']} workers, {camp['wall_s']:.1f} s; workers' CPU "
-        f"{camp['worker_cpu_ms_per_episode']:.2f} ms per episode; target >= 170/s)"
+        f"{camp['worker_cpu_ms_per_episode']:.2f} ms per episode; target >= 1000/s)"
+    )
+    # Start-up: a one-episode campaign in a fresh process (the automatic executor: this
+    # process), beside the same on the local pool and a bare interpreter, same run.
+    start = measure_campaign_startup()
+    start_pool = measure_campaign_startup("local")
+    out["campaign_startup_s"] = start["wall_s"]
+    out["campaign_startup_local_pool_s"] = start_pool["wall_s"]
+    out["python_startup_s"] = start["python_s"]
+    console.print(
+        f"one-episode campaign, fresh process: [bold]{start['wall_s']:.2f} s[/bold] "
+        f"(automatic executor) vs {start_pool['wall_s']:.2f} s on the local pool; a bare "
+        f"python starts in {start['python_s']:.2f} s"
     )
     if json_path:
         write_json(out, json_path)

@@ -24,6 +24,14 @@ def test_bench_quick_writes_the_documented_keys(tmp_path):
     assert data["avo_batched_us_per_episode_step"] == data["avo_us_per_episode_step_by_B"]["4096"]
     # the campaign path and the comparators report into the same JSON
     assert data["campaign_avo_episodes_per_s"] > 0
+    assert data["campaign_avo"]["episodes"] == 1000 and data["campaign_avo"]["executor"] == "local"
+    assert data["campaign_avo_500"]["episodes"] == 500
+    # a fresh process cannot start a campaign faster than a bare interpreter starts
+    assert data["campaign_startup_s"] > data["python_startup_s"] > 0
+    assert data["campaign_startup_local_pool_s"] > data["python_startup_s"]
+    assert data["avo_vs_rvo2_do_step_speedup"] == (
+        data["orca_pyrvo_do_step_us"] / data["avo_batched_us_per_episode_step"]
+    )
     for key in (
         "cbf_qp_median_us",
         "cbf_qp_naive_cvxpy_median_us",

@@ -46,7 +46,14 @@ if TYPE_CHECKING:  # the names, for type checkers and IDEs
         parse_executor,
         single_threaded_children,
     )
-    from .run import CampaignOutcome, default_chunk_size, run_campaign
+    from .run import (
+        COMPILED_METHODS,
+        SERIAL_MAX_RUNS,
+        CampaignOutcome,
+        choose_executor,
+        default_chunk_size,
+        run_campaign,
+    )
     from .spec import CampaignSpec, load_spec, parse_spec, resolve_scenario_ref
     from .storage import (
         BOOL_METRICS,
@@ -64,7 +71,7 @@ if TYPE_CHECKING:  # the names, for type checkers and IDEs
         write_summary_json,
     )
     from .summary import summarize, summarize_method
-    from .throughput import BENCH_SPEC, measure_campaign_throughput
+    from .throughput import BENCH_SPEC, measure_campaign_startup, measure_campaign_throughput
 
 _SUBMODULE = {
     "MAX_PERTURB_ATTEMPTS": "episodes",
@@ -84,7 +91,10 @@ _SUBMODULE = {
     "default_workers": "executors",
     "parse_executor": "executors",
     "single_threaded_children": "executors",
+    "COMPILED_METHODS": "run",
+    "SERIAL_MAX_RUNS": "run",
     "CampaignOutcome": "run",
+    "choose_executor": "run",
     "default_chunk_size": "run",
     "run_campaign": "run",
     "CampaignSpec": "spec",
@@ -107,6 +117,7 @@ _SUBMODULE = {
     "summarize": "summary",
     "summarize_method": "summary",
     "BENCH_SPEC": "throughput",
+    "measure_campaign_startup": "throughput",
     "measure_campaign_throughput": "throughput",
 }
 """Where each public name lives: imported on first use (PEP 562), so that a worker that
@@ -117,6 +128,7 @@ unpickles :func:`run_chunk` imports the episodes and the simulator, not the summ
 __all__ = [
     "BENCH_SPEC",
     "BOOL_METRICS",
+    "COMPILED_METHODS",
     "CSV_NAME",
     "DB_NAME",
     "INT_METRICS",
@@ -124,6 +136,7 @@ __all__ = [
     "MAX_PERTURB_ATTEMPTS",
     "MAX_POOL_RESTARTS",
     "SCHEMA_VERSION",
+    "SERIAL_MAX_RUNS",
     "SUMMARY_NAME",
     "CampaignError",
     "CampaignOutcome",
@@ -135,11 +148,13 @@ __all__ = [
     "ExecutorError",
     "PerturbConfig",
     "SpecError",
+    "choose_executor",
     "default_chunk_size",
     "default_workers",
     "deterministic_columns",
     "episode_scenario",
     "load_spec",
+    "measure_campaign_startup",
     "measure_campaign_throughput",
     "metric_columns",
     "numba_cache_stats",

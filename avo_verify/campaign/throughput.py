@@ -12,10 +12,10 @@ from pathlib import Path
 from typing import Any
 
 from .executors import default_workers
-from .run import default_chunk_size, run_campaign
+from .run import run_campaign
 from .storage import CampaignStore
 
-__all__ = ["BENCH_SPEC", "measure_campaign_throughput"]
+__all__ = ["BENCH_SPEC", "measure_campaign_startup", "measure_campaign_throughput"]
 
 BENCH_SPEC = """\
 # The campaign `avo-verify bench` times: noisy, tracked AVO episodes of the paper scenario.
@@ -42,7 +42,7 @@ def measure_campaign_throughput(
     episodes: int = 2000,
     *,
     workers: int | None = None,
-    executor: str = "local",
+    executor: str = "auto",
     chunk_size: int | None = None,
     seed: int = 1,
     directory: str | Path | None = None,
@@ -74,7 +74,7 @@ def measure_campaign_throughput(
         compiled instead of loading; 0 with a warm cache).
     """
     n_workers = workers or default_workers()
-    size = chunk_size or default_chunk_size(episodes, n_workers)
+    size = chunk_size
     with contextlib.ExitStack() as stack:
         if directory:
             root = Path(directory)
@@ -99,8 +99,8 @@ def measure_campaign_throughput(
     return {
         "episodes": episodes,
         "workers": n_workers,
-        "executor": executor,
-        "chunk_size": size,
+        "executor": outcome.executor,
+        "chunk_size": size or "automatic",
         "chunks": outcome.chunks,
         "wall_s": wall,
         "episodes_per_s": episodes / wall,
@@ -108,3 +108,46 @@ def measure_campaign_throughput(
         "worker_cpu_ms_per_episode": cpu / episodes * 1e3,
         "worker_numba_cache_misses": int(sum(misses.values())),
     }
+
+
+def measure_campaign_startup(
+    executor: str | None = None, episodes: int = 1, seed: int = 1
+) -> dict[str, float]:
+    """Wall time of ``avo-verify campaign`` in a fresh process for a tiny campaign (s).
+
+    Runs ``python -m avo_verify.cli campaign`` on :data:`BENCH_SPEC` with ``episodes``
+    episodes, as a user does: interpreter start, imports, spec, executor, kernel loads,
+    SQLite, CSV and summary. ``python_s`` is a bare ``python -c pass`` in the same run (the
+    floor no campaign goes below).
+
+    Parameters
+    ----------
+    executor : str, optional
+        ``--executor`` (default: none given, the automatic choice).
+    episodes : int
+        Campaign size.
+    seed : int
+        Campaign seed.
+
+    Returns
+    -------
+    dict
+        ``wall_s`` (s, the figure) and ``python_s`` (s, the reference).
+    """
+    import subprocess  # lazy: only the benchmark spawns
+    import sys
+
+    with tempfile.TemporaryDirectory() as tmp:
+        spec_path = Path(tmp) / "startup.toml"
+        spec_path.write_text(BENCH_SPEC.format(seed=seed, episodes=episodes), encoding="utf-8")
+        cmd = [sys.executable, "-m", "avo_verify.cli", "campaign", str(spec_path)]
+        cmd += ["--out", str(Path(tmp) / "out")]
+        if executor:
+            cmd += ["--executor", executor]
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", "pass"], check=True)
+        python_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+        wall = time.perf_counter() - t0
+    return {"wall_s": wall, "python_s": python_s}
