@@ -54,7 +54,20 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["BENCH_CASES", "NEGATIVE_CONTROLS", "BenchCase", "run_falsification_bench"]
+__all__ = ["BENCH_CASES", "NEGATIVE_CONTROLS", "ROW_KEYS", "BenchCase", "run_falsification_bench"]
+
+ROW_KEYS: tuple[str, ...] = (
+    "mutant",
+    "family",
+    "runs",
+    "search_found",
+    "search_median_sims",
+    "random_found",
+    "random_median_sims",
+    "base_also_fails",
+    "negative_control",
+)
+"""The keys of every entry of the report's ``rows`` (issue 16's contract)."""
 
 
 @dataclass(frozen=True)
@@ -83,11 +96,13 @@ class BenchCase:
 
 
 BENCH_CASES: tuple[BenchCase, ...] = (
-    BenchCase("straight", "crossing-wide", "min_separation", None, True),
-    BenchCase("vo-short", "crossing-wide", "min_separation", "vo", True),
-    BenchCase("avo-delay", "crossing-wide", "min_separation", "avo", True),
-    BenchCase("cbf-aggressive", "crossing-wide", "min_separation", "cbf", False),
-    BenchCase("mpc-short", "head-on-fast", "min_separation", "mpc", False),
+    BenchCase("straight", "crossing-clear", "min_separation", None, True),
+    BenchCase("vo-short", "crossing-clear", "min_separation", "vo", True),
+    BenchCase("avo-delay", "crossing-clear", "min_separation", "avo", True),
+    BenchCase("avo-delay1", "crossing-clear", "min_separation", "avo", False),
+    BenchCase("avo-delay", "converging-clear", "min_separation", "avo", False),
+    BenchCase("avo-delay1", "converging-clear", "min_separation", "avo", False),
+    BenchCase("cbf-aggressive", "crossing-clear", "min_separation", "cbf", False),
 )
 """Mutant, family, property, base controller, part of ``--quick``."""
 
@@ -102,10 +117,12 @@ def _task(case: BenchCase, strategy: str, seed: int, budget: int, batch: int) ->
     from properties.falsify import Evaluator, cem_search, uniform_search  # slow: hypothesis
 
     t0 = time.perf_counter()
-    ev = Evaluator(case.mutant, case.property)
-    search = cem_search if strategy == "search" else uniform_search
+    # "base": the same search, same seed and budget, on the unweakened controller
+    method = case.base if strategy == "base" else case.mutant
+    ev = Evaluator(method, case.property)
+    search = uniform_search if strategy == "random" else cem_search
     res = search(case.family, ev, budget, seed, batch, stop_on_first=True)
-    out: dict[str, Any] = {
+    return {
         "mutant": case.mutant,
         "family": case.family,
         "strategy": strategy,
@@ -114,14 +131,8 @@ def _task(case: BenchCase, strategy: str, seed: int, budget: int, batch: int) ->
         "sims": res.sims_to_first if res.found else budget,
         "simulations": res.simulations,
         "best_robustness": res.best_robustness,
-        "base_fails": None,
+        "wall_s": time.perf_counter() - t0,
     }
-    if res.found and case.base is not None and strategy == "search":
-        first = min(res.failures, key=lambda cr: cr[1])[0]
-        rob, _ = Evaluator(case.base, case.property).single(first)
-        out["base_fails"] = bool(rob < 0.0)
-    out["wall_s"] = time.perf_counter() - t0
-    return out
 
 
 def _median(xs: list[int]) -> float | None:
@@ -153,8 +164,10 @@ def run_falsification_bench(
     Returns
     -------
     dict
-        ``random_median_sims``, ``search_median_sims``, ``speedup``, ``mutants`` (per-mutant
-        table), ``negative_control``, ``targets`` and the settings.
+        ``rows`` (one per mutant and family, and per negative control, with exactly the
+        keys of :data:`ROW_KEYS`), ``clean_ratio`` (the headline), ``clean_rows``,
+        ``clean_ratio_is_lower_bound``, the per-mutant table ``mutants``,
+        ``negative_control``, ``targets`` and the settings.
     """
     from properties.falsify import resolve_method  # slow import: hypothesis
     from properties.families import get_family
@@ -165,11 +178,12 @@ def run_falsification_bench(
     tasks = [
         (c, s, r, budget, batch_size)
         for c in cases + negatives
-        for s in ("search", "random")
+        for s in ("search", "random", "base")
         for r in range(n_runs)
+        if s != "base" or c.base is not None
     ]
     # the slowest first, so that two workers finish together
-    cost = {"mpc-short": 0, "cbf-aggressive": 1}
+    cost = {"cbf-aggressive": 0, "vo-short": 1}
     tasks.sort(key=lambda t: (cost.get(t[0].mutant, 2), t[0].family.startswith("receding")))
     n_workers = workers or min(2, os.cpu_count() or 1)
     t0 = time.perf_counter()
@@ -180,17 +194,22 @@ def run_falsification_bench(
         results = [_task(*t) for t in tasks]
     wall = time.perf_counter() - t0
 
-    def rows(c: BenchCase, strategy: str) -> list[dict[str, Any]]:
-        return [
+    def rows_of(c: BenchCase, strategy: str) -> list[dict[str, Any]]:
+        out = [
             r
             for r in results
             if r["mutant"] == c.mutant and r["family"] == c.family and r["strategy"] == strategy
         ]
+        return sorted(out, key=lambda r: r["seed"])
 
     table = []
+    rows: list[dict[str, Any]] = []
     all_random: list[int] = []
     all_search: list[int] = []
-    for c in cases:
+    clean_random: list[int] = []
+    clean_search: list[int] = []
+    for c in cases + negatives:
+        negative = c in negatives
         entry: dict[str, Any] = {
             "mutant": c.mutant,
             "doc": resolve_method(c.mutant).doc or "LOS law, no avoidance",
@@ -198,32 +217,51 @@ def run_falsification_bench(
             "property": c.property,
         }
         for strategy in ("search", "random"):
-            rs = sorted(rows(c, strategy), key=lambda r: r["seed"])
-            sims = [int(r["sims"]) for r in rs]
-            (all_search if strategy == "search" else all_random).extend(sims)
+            rs = rows_of(c, strategy)
             entry[strategy] = {
                 "found": sum(r["found"] for r in rs),
                 "runs": len(rs),
-                "median_sims": _median(sims),
-                "sims": sims,
+                "median_sims": _median([int(r["sims"]) for r in rs]),
+                "sims": [int(r["sims"]) for r in rs],
                 "wall_s": round(sum(r["wall_s"] for r in rs), 2),
             }
-        base = [r["base_fails"] for r in rows(c, "search") if r["base_fails"] is not None]
+        base = rows_of(c, "base")
         entry["base"] = c.base
-        entry["base_also_fails"] = sum(base) if c.base else None
+        entry["base_also_fails"] = sum(r["found"] for r in base) if c.base else None
         s, rnd = entry["search"]["median_sims"], entry["random"]["median_sims"]
         entry["ratio"] = round(rnd / s, 2) if s else None
+        entry["random_censored"] = sum(not x for x in (r["found"] for r in rows_of(c, "random")))
+        rows.append(
+            {
+                "mutant": c.mutant,
+                "family": c.family,
+                "runs": n_runs,
+                "search_found": entry["search"]["found"],
+                "search_median_sims": s,
+                "random_found": entry["random"]["found"],
+                "random_median_sims": rnd,
+                "base_also_fails": entry["base_also_fails"],
+                "negative_control": negative,
+            }
+        )
+        if negative:
+            continue
         table.append(entry)
-    negative = []
+        all_search.extend(entry["search"]["sims"])
+        all_random.extend(entry["random"]["sims"])
+        if entry["base_also_fails"] == 0:
+            clean_search.extend(entry["search"]["sims"])
+            clean_random.extend(entry["random"]["sims"])
+    negative_table = []
     for c in negatives:
-        rs = rows(c, "search") + rows(c, "random")
-        negative.append(
+        rs = rows_of(c, "search") + rows_of(c, "random")
+        negative_table.append(
             {
                 "method": c.mutant,
                 "family": c.family,
                 "property": c.property,
-                "search_found": sum(r["found"] for r in rows(c, "search")),
-                "random_found": sum(r["found"] for r in rows(c, "random")),
+                "search_found": sum(r["found"] for r in rows_of(c, "search")),
+                "random_found": sum(r["found"] for r in rows_of(c, "random")),
                 "runs": n_runs,
                 "simulations": sum(r["simulations"] for r in rs),
                 "lowest_robustness": min(r["best_robustness"] for r in rs),
@@ -231,23 +269,47 @@ def run_falsification_bench(
         )
     rmed, smed = _median(all_random), _median(all_search)
     speedup = rmed / smed if rmed and smed else None
+    crmed, csmed = _median(clean_random), _median(clean_search)
+    clean_ratio = round(crmed / csmed, 2) if crmed and csmed else None
+    clean = [e for e in table if e["base_also_fails"] == 0]
+    censored = sum(e["random_censored"] for e in clean)
     return {
         "quick": quick,
         "runs": n_runs,
         "budget": budget,
         "batch_size": batch_size,
+        "rows": rows,
+        "clean_ratio": clean_ratio,
+        "clean_rows": len(clean),
+        "clean_random_median_sims": crmed,
+        "clean_search_median_sims": csmed,
+        "clean_random_runs_censored": censored,
+        "clean_search_runs_censored": sum(
+            e["search"]["runs"] - e["search"]["found"] for e in clean
+        ),
+        "clean_ratio_is_lower_bound": bool(censored),
+        "clean_ratio_note": (
+            "clean_ratio = median simulations to the first counterexample of uniform random "
+            "over that of the search, pooled over the runs of the rows whose unweakened "
+            "controller survived the same search (base_also_fails == 0); a run that found "
+            f"none counts at the budget ({budget}), so with {censored} censored random runs "
+            "the random median, and the ratio, are lower bounds"
+            + (" (the ratio is exact: no random run was censored)" if not censored else "")
+        ),
         "random_median_sims": rmed,
         "search_median_sims": smed,
         "speedup": None if speedup is None else round(speedup, 2),
         "mutants": table,
-        "negative_control": negative,
+        "negative_control": negative_table,
         "targets": {
-            "speedup_at_least_5": bool(speedup is not None and speedup >= 5.0),
+            "clean_ratio_at_least_12_over_4_rows": bool(
+                clean_ratio is not None and clean_ratio >= 12.0 and len(clean) >= 4
+            ),
             "search_finds_every_run_on_every_mutant": all(
                 e["search"]["found"] == e["search"]["runs"] for e in table
             ),
             "negative_control_never_fails": all(
-                n["search_found"] == 0 and n["random_found"] == 0 for n in negative
+                n["search_found"] == 0 and n["random_found"] == 0 for n in negative_table
             ),
         },
         "families": {
@@ -263,10 +325,10 @@ def run_falsification_bench(
         "notes": [
             "sims: simulations up to and including the block with the first counterexample "
             "(whole blocks); runs without one count at the budget",
-            "run r of both strategies uses seed r: the CEM's first generation is the random "
+            "run r of every strategy uses seed r: the CEM's first generation is the random "
             "baseline's first block",
-            "mpc-short runs on head-on-fast, where its violations are common (cost: one IPOPT "
-            "solve per step and episode); its row checks that the bug is found, not a speed-up",
+            "base_also_fails: runs of the same search (same seed, budget) on the unweakened "
+            "controller that found a counterexample; null for straight (no base controller)",
         ],
     }
 

@@ -37,9 +37,9 @@ Methods and mutants
 found by name in the registry, its parameters and a sensing delay. Every controller is built
 by :func:`avo_verify.registry.load_controller` (this package never imports ``comparators``);
 :data:`MUTANTS` adds the weakened variants of the falsification benchmark (``vo-short``,
-``cbf-aggressive``, ``avo-delay``, ``mpc-short``), each a registered controller with other
-parameters. A new mutant is one :func:`register_mutant` call (any registered controller, any
-parameters, any sensing delay), and a new sensor model is a
+``cbf-aggressive``, ``avo-delay``, ``avo-delay1``, ``mpc-short``), each a registered
+controller with other parameters. A new mutant is one :func:`register_mutant` call (any
+registered controller, any parameters, any sensing delay), and a new sensor model is a
 :class:`~avo_verify.sensing.NoiseConfig`: neither needs a change here.
 """
 
@@ -244,6 +244,15 @@ register_mutant(
         {"name": "avo-delay"},
         AVO_DELAY_STEPS,
         f"AVO, sensing delayed {AVO_DELAY_STEPS} steps",
+    )
+)
+register_mutant(
+    ControllerSpec(
+        "avo-delay1",
+        "avo",
+        {"name": "avo-delay1"},
+        1,
+        "AVO, sensing delayed 1 step",
     )
 )
 register_mutant(

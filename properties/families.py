@@ -731,6 +731,31 @@ register_family(
     )
 )
 register_family(FAMILIES["receding"].variant(name="receding-fast", t_max=150.0, **_FAST))
+
+CLEAR_ROVER_SPEED = 0.8 / 3.6
+"""m/s (0.8 km/h): the rover of the benchmark's *clear* families, in which the unmodified
+``avo`` and ``vo`` survive the benchmark's search (10 seeded CEM runs of 1500 simulations
+each found no counterexample; at 1.6 km/h VO overshoots ``C_s`` by millimetres once in three
+runs). A step moves the rover 0.22 m."""
+
+_CLEAR = {"rover_speed": CLEAR_ROVER_SPEED}
+
+register_family(
+    FAMILIES["crossing"].variant(
+        name="crossing-clear",
+        ranges={"speed_ratio": (0.1, 0.5), "cross_x": (10.0, 35.0), "timing": (-1500.0, 1500.0)},
+        t_max=300.0,
+        **_CLEAR,
+    )
+)
+register_family(
+    FAMILIES["converging"].variant(
+        name="converging-clear",
+        ranges={"meet_x": (15.0, 35.0), "speed_ratio": (0.1, 0.5), "timing": (-1500.0, 1500.0)},
+        t_max=300.0,
+        **_CLEAR,
+    )
+)
 for _name, _text in (
     (
         "crossing-wide",
@@ -739,5 +764,16 @@ for _name, _text in (
     ),
     ("head-on-fast", "benchmark: head-on at 1.6 km/h, t_max 80 s"),
     ("receding-fast", "benchmark negative control: receding at 1.6 km/h, t_max 150 s"),
+    (
+        "crossing-clear",
+        "benchmark: a slow obstacle (0.1-0.5 x the rover) crossing 10-35 m ahead within "
+        "+-25 min of the rover (rover 0.8 km/h, t_max 300 s); the goal (50 m) lies at least "
+        "15 m beyond every crossing point",
+    ),
+    (
+        "converging-clear",
+        "benchmark: three slow obstacles (0.1-0.5 x the rover) from both sides meeting 15-35 m "
+        "ahead within +-25 min of the rover (rover 0.8 km/h, t_max 300 s)",
+    ),
 ):
     FAMILIES[_name] = replace(FAMILIES[_name], description=_text)
