@@ -135,6 +135,29 @@ def _task(case: BenchCase, strategy: str, seed: int, budget: int, batch: int) ->
     }
 
 
+def _clean_note(budget: int, censored: int, search_censored: int) -> str:
+    """What ``clean_ratio`` is, and which way its censored runs bias it."""
+    text = (
+        "clean_ratio = median simulations to the first counterexample of uniform random over "
+        "that of the search, pooled over the runs of the rows whose unweakened controller "
+        f"survived the same search (base_also_fails == 0); a run that finds none counts at "
+        f"the budget ({budget}). "
+    )
+    if censored:
+        text += (
+            f"{censored} random runs found none: the random median, and so the ratio, are "
+            "lower bounds."
+        )
+    else:
+        text += "No random run was censored (a censored one would make the ratio a lower bound)."
+    if search_censored:
+        text += (
+            f" {search_censored} search runs found none either: counted at the budget, they "
+            "understate the search's median, so the ratio is then no bound either way."
+        )
+    return text
+
+
 def _median(xs: list[int]) -> float | None:
     return float(np.median(xs)) if xs else None
 
@@ -273,6 +296,7 @@ def run_falsification_bench(
     clean_ratio = round(crmed / csmed, 2) if crmed and csmed else None
     clean = [e for e in table if e["base_also_fails"] == 0]
     censored = sum(e["random_censored"] for e in clean)
+    search_censored = sum(e["search"]["runs"] - e["search"]["found"] for e in clean)
     return {
         "quick": quick,
         "runs": n_runs,
@@ -284,18 +308,9 @@ def run_falsification_bench(
         "clean_random_median_sims": crmed,
         "clean_search_median_sims": csmed,
         "clean_random_runs_censored": censored,
-        "clean_search_runs_censored": sum(
-            e["search"]["runs"] - e["search"]["found"] for e in clean
-        ),
+        "clean_search_runs_censored": search_censored,
         "clean_ratio_is_lower_bound": bool(censored),
-        "clean_ratio_note": (
-            "clean_ratio = median simulations to the first counterexample of uniform random "
-            "over that of the search, pooled over the runs of the rows whose unweakened "
-            "controller survived the same search (base_also_fails == 0); a run that found "
-            f"none counts at the budget ({budget}), so with {censored} censored random runs "
-            "the random median, and the ratio, are lower bounds"
-            + (" (the ratio is exact: no random run was censored)" if not censored else "")
-        ),
+        "clean_ratio_note": _clean_note(budget, censored, search_censored),
         "random_median_sims": rmed,
         "search_median_sims": smed,
         "speedup": None if speedup is None else round(speedup, 2),
