@@ -25,21 +25,22 @@ the mutation). ``random_median_sims`` and ``search_median_sims`` are medians ove
 and runs. The negative control runs both strategies on ``receding-fast``, where no
 counterexample can exist (:mod:`properties.families`), with the full budget.
 
-What the rows mean. In ``crossing-wide`` the *unweakened* VO and AVO are falsifiable too: at
-1.6 km/h a step moves the rover 0.44 m and a crossing obstacle up to as much, and both
-methods, which slide along the ``C_s`` boundary, overshoot it by tenths of a metre (the CEM
-falsifies ``vo`` and ``avo`` themselves in about 130-200 simulations). ``base_also_fails``
-counts, per mutant, the first counterexamples that the base method fails as well; those
-rows measure how fast the search finds *a* violation of the variant, not only the injected
-weakness. ``straight`` and ``cbf-aggressive`` (gains 2 1/s) fail on nearly every close
-encounter, so their rarity is the box's.
-
-The families run the rover at 1.6 km/h (ten times the paper's 0.16 km/h) with ``t_max`` of
-80-150 s, so that one encounter is 100-150 steps; at the paper's speed the same geometry takes
-ten times as many steps, and the 1500-simulation budgets of the QP and NLP methods would not
-fit in minutes. ``mpc-short`` runs on ``head-on-fast``, where its violations are common: an
-IPOPT solve per step and episode (about 2 ms) makes 10 random runs of a rare event cost hours,
-so that row measures that the search finds the bug, not a speed-up.
+What the rows mean (issue 16). The families are the *clear* ones (:mod:`properties.families`:
+``crossing-clear``, ``converging-clear``; rover 0.8 km/h, slow obstacles), in which the
+unweakened ``avo`` and ``vo`` survive the same search: every mutant with a base controller is
+also searched as its base (same seed, same budget), and ``base_also_fails`` counts the runs in
+which that broke the base. Only rows with ``base_also_fails == 0`` measure finding an injected
+bug; ``clean_ratio`` pools their runs (random median over search median; random runs censored
+at the budget make it a lower bound, and the report says how many). At 1.6 km/h (the former
+``crossing-wide``) the base VO and AVO were falsifiable themselves (overshoot of ``C_s`` by a
+step, and crossings at the goal), so no row there was clean. ``straight`` has no base (its
+``base_also_fails`` is null) and ``cbf-aggressive``'s base (``cbf``) fails in these families
+too: both rows are reported but not clean. Measured (10 runs, budget 1500, 2 workers, load
+about 8): ``clean_ratio`` 6.7 over 3 clean rows (``vo-short``, ``avo-delay``, ``avo-delay1``
+on ``crossing-clear``; a lower bound: 18 of the 30 random runs found nothing), in 450 s; the
+unweakened ``avo`` failed once in 10 runs on ``converging-clear``, so its two rows there are
+not clean. The MPC mutant is not in the rows: an IPOPT solve per step and episode makes a
+base-MPC search of 10 x 1500 simulations cost hours.
 """
 
 from __future__ import annotations
