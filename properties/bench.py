@@ -19,11 +19,11 @@ simulation each) and the same accounting: the simulations spent up to and includ
 that held the first counterexample; a run that found none counts at the budget. Run ``r`` of
 both strategies uses seed ``r``, so the CEM's uniform first generation is the random
 baseline's first block (a paired comparison). Reported per mutant: runs that found one, the
-median simulations to the first one, and how many first counterexamples also fail the
-unweakened controller (``base``; such a case shows a weakness of the base method, not only of
-the mutation). ``random_median_sims`` and ``search_median_sims`` are medians over all mutants
-and runs. The negative control runs both strategies on ``receding-fast``, where no
-counterexample can exist (:mod:`properties.families`), with the full budget.
+median simulations to the first one, and in how many runs the same search broke the
+unweakened controller (``base_also_fails``). ``random_median_sims`` and
+``search_median_sims`` are medians over all mutants and runs. The negative control runs both
+strategies on ``receding-fast``, where no counterexample can exist
+(:mod:`properties.families`), with the full budget.
 
 What the rows mean (issue 16). The families are the *clear* ones (:mod:`properties.families`:
 ``crossing-clear``, ``converging-clear``; rover 0.8 km/h, slow obstacles), in which the
