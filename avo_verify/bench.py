@@ -15,7 +15,7 @@ Measured:
 - the ratio of the two (``avo_vs_rvo2_do_step_speedup`` against ``do_step`` alone), and how
   the AVO cost per episode-step grows with ``B`` and with ``M``;
 - ``campaign_avo_episodes_per_s``: noisy, tracked AVO episodes of the paper scenario through
-  :func:`~avo_verify.campaign.run_campaign` (10,000 episodes; 1,000 with ``--quick``), and
+  :func:`~avo_verify.campaign.run_campaign` (10,000 episodes; 2,000 with ``--quick``), and
   the same for 500 episodes (start-up included);
 - ``campaign_startup_s``: wall time of a one-episode ``avo-verify campaign`` in a fresh
   process (automatic executor), beside the same on the local pool and a bare ``python``.
@@ -240,7 +240,7 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
         measure_campaign_throughput,
     )
 
-    camp = measure_campaign_throughput(1000 if quick else 10_000)
+    camp = measure_campaign_throughput(2000 if quick else 10_000)
     out["campaign_avo_episodes_per_s"] = camp["episodes_per_s"]
     out["campaign_avo"] = camp
     small = measure_campaign_throughput(500)

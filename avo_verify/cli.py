@@ -220,7 +220,7 @@ def _parser() -> argparse.ArgumentParser:
         default="auto",
         metavar="auto|local|dask|dask://HOST:PORT|serial",
         help="auto (default): in this process for a small campaign of compiled methods "
-        "(<= 200 method-episode pairs of avo, avo-paper, vo, vo-single, straight), else the "
+        "(<= 1000 method-episode pairs of avo, avo-paper, vo, vo-single, straight), else the "
         "local pool; an explicit choice is always honoured: local (process pool), dask (a "
         "LocalCluster), dask://HOST:PORT (a running scheduler) or serial (this process)",
     )

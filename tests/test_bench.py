@@ -24,8 +24,11 @@ def test_bench_quick_writes_the_documented_keys(tmp_path):
     assert data["avo_batched_us_per_episode_step"] == data["avo_us_per_episode_step_by_B"]["4096"]
     # the campaign path and the comparators report into the same JSON
     assert data["campaign_avo_episodes_per_s"] > 0
-    assert data["campaign_avo"]["episodes"] == 1000 and data["campaign_avo"]["executor"] == "local"
-    assert data["campaign_avo_500"]["episodes"] == 500
+    # above SERIAL_MAX_RUNS the pool (with more than one CPU), below it this process
+    big, small = data["campaign_avo"], data["campaign_avo_500"]
+    assert big["episodes"] == 2000 and small["episodes"] == 500
+    assert big["executor"] == ("local" if big["workers"] > 1 else "serial")
+    assert small["executor"] == "serial"
     # a fresh process cannot start a campaign faster than a bare interpreter starts
     assert data["campaign_startup_s"] > data["python_startup_s"] > 0
     assert data["campaign_startup_local_pool_s"] > data["python_startup_s"]
