@@ -1,7 +1,8 @@
 """Monte Carlo campaigns: a TOML spec, many noisy episodes per method, stored and summarised.
 
-``avo-verify campaign SPEC --out DIR [--executor local|dask|dask://HOST:PORT] [--workers N]
-[--chunk-size K] [--resume]`` runs :func:`run_campaign`. The spec's keys are documented in
+``avo-verify campaign SPEC --out DIR [--executor auto|local|dask|dask://HOST:PORT|serial]
+[--workers N] [--chunk-size K] [--resume]`` runs :func:`run_campaign` (``auto``, the default:
+:func:`choose_executor`). The spec's keys are documented in
 ``docs/campaign-spec.md`` (``examples/campaign.toml`` is a commented example).
 
 Modules, one concept each:
