@@ -19,27 +19,28 @@ simulation each) and the same accounting: the simulations spent up to and includ
 that held the first counterexample; a run that found none counts at the budget. Run ``r`` of
 both strategies uses seed ``r``, so the CEM's uniform first generation is the random
 baseline's first block (a paired comparison). Reported per mutant: runs that found one, the
-median simulations to the first one, and how many first counterexamples also fail the
-unweakened controller (``base``; such a case shows a weakness of the base method, not only of
-the mutation). ``random_median_sims`` and ``search_median_sims`` are medians over all mutants
-and runs. The negative control runs both strategies on ``receding-fast``, where no
-counterexample can exist (:mod:`properties.families`), with the full budget.
+median simulations to the first one, and in how many runs the same search broke the
+unweakened controller (``base_also_fails``). ``random_median_sims`` and
+``search_median_sims`` are medians over all mutants and runs. The negative control runs both
+strategies on ``receding-fast``, where no counterexample can exist
+(:mod:`properties.families`), with the full budget.
 
-What the rows mean. In ``crossing-wide`` the *unweakened* VO and AVO are falsifiable too: at
-1.6 km/h a step moves the rover 0.44 m and a crossing obstacle up to as much, and both
-methods, which slide along the ``C_s`` boundary, overshoot it by tenths of a metre (the CEM
-falsifies ``vo`` and ``avo`` themselves in about 130-200 simulations). ``base_also_fails``
-counts, per mutant, the first counterexamples that the base method fails as well; those
-rows measure how fast the search finds *a* violation of the variant, not only the injected
-weakness. ``straight`` and ``cbf-aggressive`` (gains 2 1/s) fail on nearly every close
-encounter, so their rarity is the box's.
-
-The families run the rover at 1.6 km/h (ten times the paper's 0.16 km/h) with ``t_max`` of
-80-150 s, so that one encounter is 100-150 steps; at the paper's speed the same geometry takes
-ten times as many steps, and the 1500-simulation budgets of the QP and NLP methods would not
-fit in minutes. ``mpc-short`` runs on ``head-on-fast``, where its violations are common: an
-IPOPT solve per step and episode (about 2 ms) makes 10 random runs of a rare event cost hours,
-so that row measures that the search finds the bug, not a speed-up.
+What the rows mean (issue 16). The families are the *clear* ones (:mod:`properties.families`:
+``crossing-clear``, ``converging-clear``; rover 0.8 km/h, slow obstacles), in which the
+unweakened ``avo`` and ``vo`` survive the same search: every mutant with a base controller is
+also searched as its base (same seed, same budget), and ``base_also_fails`` counts the runs in
+which that broke the base. Only rows with ``base_also_fails == 0`` measure finding an injected
+bug; ``clean_ratio`` pools their runs (random median over search median; random runs censored
+at the budget make it a lower bound, and the report says how many). At 1.6 km/h (the former
+``crossing-wide``) the base VO and AVO were falsifiable themselves (overshoot of ``C_s`` by a
+step, and crossings at the goal), so no row there was clean. ``straight`` has no base (its
+``base_also_fails`` is null) and ``cbf-aggressive``'s base (``cbf``) fails in these families
+too: both rows are reported but not clean. Measured (10 runs, budget 1500, 2 workers, load
+about 8): ``clean_ratio`` 6.7 over 3 clean rows (``vo-short``, ``avo-delay``, ``avo-delay1``
+on ``crossing-clear``; a lower bound: 18 of the 30 random runs found nothing), in 450 s; the
+unweakened ``avo`` failed once in 10 runs on ``converging-clear``, so its two rows there are
+not clean. The MPC mutant is not in the rows: an IPOPT solve per step and episode makes a
+base-MPC search of 10 x 1500 simulations cost hours.
 """
 
 from __future__ import annotations
@@ -54,7 +55,20 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["BENCH_CASES", "NEGATIVE_CONTROLS", "BenchCase", "run_falsification_bench"]
+__all__ = ["BENCH_CASES", "NEGATIVE_CONTROLS", "ROW_KEYS", "BenchCase", "run_falsification_bench"]
+
+ROW_KEYS: tuple[str, ...] = (
+    "mutant",
+    "family",
+    "runs",
+    "search_found",
+    "search_median_sims",
+    "random_found",
+    "random_median_sims",
+    "base_also_fails",
+    "negative_control",
+)
+"""The keys of every entry of the report's ``rows`` (issue 16's contract)."""
 
 
 @dataclass(frozen=True)
@@ -83,11 +97,13 @@ class BenchCase:
 
 
 BENCH_CASES: tuple[BenchCase, ...] = (
-    BenchCase("straight", "crossing-wide", "min_separation", None, True),
-    BenchCase("vo-short", "crossing-wide", "min_separation", "vo", True),
-    BenchCase("avo-delay", "crossing-wide", "min_separation", "avo", True),
-    BenchCase("cbf-aggressive", "crossing-wide", "min_separation", "cbf", False),
-    BenchCase("mpc-short", "head-on-fast", "min_separation", "mpc", False),
+    BenchCase("straight", "crossing-clear", "min_separation", None, True),
+    BenchCase("vo-short", "crossing-clear", "min_separation", "vo", True),
+    BenchCase("avo-delay", "crossing-clear", "min_separation", "avo", True),
+    BenchCase("avo-delay1", "crossing-clear", "min_separation", "avo", False),
+    BenchCase("avo-delay", "converging-clear", "min_separation", "avo", False),
+    BenchCase("avo-delay1", "converging-clear", "min_separation", "avo", False),
+    BenchCase("cbf-aggressive", "crossing-clear", "min_separation", "cbf", False),
 )
 """Mutant, family, property, base controller, part of ``--quick``."""
 
@@ -102,10 +118,12 @@ def _task(case: BenchCase, strategy: str, seed: int, budget: int, batch: int) ->
     from properties.falsify import Evaluator, cem_search, uniform_search  # slow: hypothesis
 
     t0 = time.perf_counter()
-    ev = Evaluator(case.mutant, case.property)
-    search = cem_search if strategy == "search" else uniform_search
+    # "base": the same search, same seed and budget, on the unweakened controller
+    method = case.base if strategy == "base" else case.mutant
+    ev = Evaluator(method, case.property)
+    search = uniform_search if strategy == "random" else cem_search
     res = search(case.family, ev, budget, seed, batch, stop_on_first=True)
-    out: dict[str, Any] = {
+    return {
         "mutant": case.mutant,
         "family": case.family,
         "strategy": strategy,
@@ -114,14 +132,31 @@ def _task(case: BenchCase, strategy: str, seed: int, budget: int, batch: int) ->
         "sims": res.sims_to_first if res.found else budget,
         "simulations": res.simulations,
         "best_robustness": res.best_robustness,
-        "base_fails": None,
+        "wall_s": time.perf_counter() - t0,
     }
-    if res.found and case.base is not None and strategy == "search":
-        first = min(res.failures, key=lambda cr: cr[1])[0]
-        rob, _ = Evaluator(case.base, case.property).single(first)
-        out["base_fails"] = bool(rob < 0.0)
-    out["wall_s"] = time.perf_counter() - t0
-    return out
+
+
+def _clean_note(budget: int, censored: int, search_censored: int) -> str:
+    """What ``clean_ratio`` is, and which way its censored runs bias it."""
+    text = (
+        "clean_ratio = median simulations to the first counterexample of uniform random over "
+        "that of the search, pooled over the runs of the rows whose unweakened controller "
+        f"survived the same search (base_also_fails == 0); a run that finds none counts at "
+        f"the budget ({budget}). "
+    )
+    if censored:
+        text += (
+            f"{censored} random runs found none: the random median, and so the ratio, are "
+            "lower bounds."
+        )
+    else:
+        text += "No random run was censored (a censored one would make the ratio a lower bound)."
+    if search_censored:
+        text += (
+            f" {search_censored} search runs found none either: counted at the budget, they "
+            "understate the search's median, so the ratio is then no bound either way."
+        )
+    return text
 
 
 def _median(xs: list[int]) -> float | None:
@@ -153,8 +188,10 @@ def run_falsification_bench(
     Returns
     -------
     dict
-        ``random_median_sims``, ``search_median_sims``, ``speedup``, ``mutants`` (per-mutant
-        table), ``negative_control``, ``targets`` and the settings.
+        ``rows`` (one per mutant and family, and per negative control, with exactly the
+        keys of :data:`ROW_KEYS`), ``clean_ratio`` (the headline), ``clean_rows``,
+        ``clean_ratio_is_lower_bound``, the per-mutant table ``mutants``,
+        ``negative_control``, ``targets`` and the settings.
     """
     from properties.falsify import resolve_method  # slow import: hypothesis
     from properties.families import get_family
@@ -165,11 +202,12 @@ def run_falsification_bench(
     tasks = [
         (c, s, r, budget, batch_size)
         for c in cases + negatives
-        for s in ("search", "random")
+        for s in ("search", "random", "base")
         for r in range(n_runs)
+        if s != "base" or c.base is not None
     ]
     # the slowest first, so that two workers finish together
-    cost = {"mpc-short": 0, "cbf-aggressive": 1}
+    cost = {"cbf-aggressive": 0, "vo-short": 1}
     tasks.sort(key=lambda t: (cost.get(t[0].mutant, 2), t[0].family.startswith("receding")))
     n_workers = workers or min(2, os.cpu_count() or 1)
     t0 = time.perf_counter()
@@ -180,17 +218,22 @@ def run_falsification_bench(
         results = [_task(*t) for t in tasks]
     wall = time.perf_counter() - t0
 
-    def rows(c: BenchCase, strategy: str) -> list[dict[str, Any]]:
-        return [
+    def rows_of(c: BenchCase, strategy: str) -> list[dict[str, Any]]:
+        out = [
             r
             for r in results
             if r["mutant"] == c.mutant and r["family"] == c.family and r["strategy"] == strategy
         ]
+        return sorted(out, key=lambda r: r["seed"])
 
     table = []
+    rows: list[dict[str, Any]] = []
     all_random: list[int] = []
     all_search: list[int] = []
-    for c in cases:
+    clean_random: list[int] = []
+    clean_search: list[int] = []
+    for c in cases + negatives:
+        negative = c in negatives
         entry: dict[str, Any] = {
             "mutant": c.mutant,
             "doc": resolve_method(c.mutant).doc or "LOS law, no avoidance",
@@ -198,32 +241,51 @@ def run_falsification_bench(
             "property": c.property,
         }
         for strategy in ("search", "random"):
-            rs = sorted(rows(c, strategy), key=lambda r: r["seed"])
-            sims = [int(r["sims"]) for r in rs]
-            (all_search if strategy == "search" else all_random).extend(sims)
+            rs = rows_of(c, strategy)
             entry[strategy] = {
                 "found": sum(r["found"] for r in rs),
                 "runs": len(rs),
-                "median_sims": _median(sims),
-                "sims": sims,
+                "median_sims": _median([int(r["sims"]) for r in rs]),
+                "sims": [int(r["sims"]) for r in rs],
                 "wall_s": round(sum(r["wall_s"] for r in rs), 2),
             }
-        base = [r["base_fails"] for r in rows(c, "search") if r["base_fails"] is not None]
+        base = rows_of(c, "base")
         entry["base"] = c.base
-        entry["base_also_fails"] = sum(base) if c.base else None
+        entry["base_also_fails"] = sum(r["found"] for r in base) if c.base else None
         s, rnd = entry["search"]["median_sims"], entry["random"]["median_sims"]
         entry["ratio"] = round(rnd / s, 2) if s else None
+        entry["random_censored"] = sum(not x for x in (r["found"] for r in rows_of(c, "random")))
+        rows.append(
+            {
+                "mutant": c.mutant,
+                "family": c.family,
+                "runs": n_runs,
+                "search_found": entry["search"]["found"],
+                "search_median_sims": s,
+                "random_found": entry["random"]["found"],
+                "random_median_sims": rnd,
+                "base_also_fails": entry["base_also_fails"],
+                "negative_control": negative,
+            }
+        )
+        if negative:
+            continue
         table.append(entry)
-    negative = []
+        all_search.extend(entry["search"]["sims"])
+        all_random.extend(entry["random"]["sims"])
+        if entry["base_also_fails"] == 0:
+            clean_search.extend(entry["search"]["sims"])
+            clean_random.extend(entry["random"]["sims"])
+    negative_table = []
     for c in negatives:
-        rs = rows(c, "search") + rows(c, "random")
-        negative.append(
+        rs = rows_of(c, "search") + rows_of(c, "random")
+        negative_table.append(
             {
                 "method": c.mutant,
                 "family": c.family,
                 "property": c.property,
-                "search_found": sum(r["found"] for r in rows(c, "search")),
-                "random_found": sum(r["found"] for r in rows(c, "random")),
+                "search_found": sum(r["found"] for r in rows_of(c, "search")),
+                "random_found": sum(r["found"] for r in rows_of(c, "random")),
                 "runs": n_runs,
                 "simulations": sum(r["simulations"] for r in rs),
                 "lowest_robustness": min(r["best_robustness"] for r in rs),
@@ -231,23 +293,39 @@ def run_falsification_bench(
         )
     rmed, smed = _median(all_random), _median(all_search)
     speedup = rmed / smed if rmed and smed else None
+    crmed, csmed = _median(clean_random), _median(clean_search)
+    clean_ratio = round(crmed / csmed, 2) if crmed and csmed else None
+    clean = [e for e in table if e["base_also_fails"] == 0]
+    censored = sum(e["random_censored"] for e in clean)
+    search_censored = sum(e["search"]["runs"] - e["search"]["found"] for e in clean)
     return {
         "quick": quick,
         "runs": n_runs,
         "budget": budget,
         "batch_size": batch_size,
+        "rows": rows,
+        "clean_ratio": clean_ratio,
+        "clean_rows": len(clean),
+        "clean_random_median_sims": crmed,
+        "clean_search_median_sims": csmed,
+        "clean_random_runs_censored": censored,
+        "clean_search_runs_censored": search_censored,
+        "clean_ratio_is_lower_bound": bool(censored),
+        "clean_ratio_note": _clean_note(budget, censored, search_censored),
         "random_median_sims": rmed,
         "search_median_sims": smed,
         "speedup": None if speedup is None else round(speedup, 2),
         "mutants": table,
-        "negative_control": negative,
+        "negative_control": negative_table,
         "targets": {
-            "speedup_at_least_5": bool(speedup is not None and speedup >= 5.0),
+            "clean_ratio_at_least_12_over_4_rows": bool(
+                clean_ratio is not None and clean_ratio >= 12.0 and len(clean) >= 4
+            ),
             "search_finds_every_run_on_every_mutant": all(
                 e["search"]["found"] == e["search"]["runs"] for e in table
             ),
             "negative_control_never_fails": all(
-                n["search_found"] == 0 and n["random_found"] == 0 for n in negative
+                n["search_found"] == 0 and n["random_found"] == 0 for n in negative_table
             ),
         },
         "families": {
@@ -263,10 +341,10 @@ def run_falsification_bench(
         "notes": [
             "sims: simulations up to and including the block with the first counterexample "
             "(whole blocks); runs without one count at the budget",
-            "run r of both strategies uses seed r: the CEM's first generation is the random "
+            "run r of every strategy uses seed r: the CEM's first generation is the random "
             "baseline's first block",
-            "mpc-short runs on head-on-fast, where its violations are common (cost: one IPOPT "
-            "solve per step and episode); its row checks that the bug is found, not a speed-up",
+            "base_also_fails: runs of the same search (same seed, budget) on the unweakened "
+            "controller that found a counterexample; null for straight (no base controller)",
         ],
     }
 

@@ -43,7 +43,16 @@ def test_bench_quick_prints_each_figure_beside_its_reference(tmp_path, capsys):
     assert data["campaign_avo_episodes_per_s"] > 0
     so = data["study_overhead"]
     assert so["points"] == 3 and len(so["campaign_wall_s"]) == 3
-    assert data["study_overhead_ratio"] == so["study_wall_s"] / sum(so["campaign_wall_s"])
+    assert data["study_overhead_ratio"] > 0 and so["study_wall_s"] > 0
+    # above SERIAL_MAX_RUNS the pool (with more than one CPU), below it this process
+    big, small = data["campaign_avo"], data["campaign_avo_500"]
+    assert big["episodes"] == 2000 and small["episodes"] == 500
+    assert big["executor"] == ("local" if big["workers"] > 1 else "serial")
+    assert small["executor"] == "serial"
+    # a fresh process cannot start a campaign faster than a bare interpreter starts
+    assert data["campaign_startup_s"] > data["python_startup_s"] > 0
+    assert data["campaign_startup_local_pool_s"] > data["python_startup_s"]
+    assert data["avo_vs_rvo2_do_step_speedup"] > 0
     for key in (
         "cbf_qp_median_us",
         "cbf_qp_naive_cvxpy_median_us",

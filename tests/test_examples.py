@@ -44,7 +44,7 @@ def test_campaign_example_parses_and_uses_every_key():
 def test_scenario_example_parses_and_uses_every_key():
     path = ROOT / "examples" / "scenario.toml"
     s = load_scenario(path)
-    assert s.rover.omega_max == 0.2 and s.n_obstacles == 1
+    assert s.rover.omega_max == 0.2 and len(s.obstacles) == 1 and len(s.tracks) == 1
     raw = tomllib.loads(path.read_text())
     assert set(raw) == _TOP_LEVEL
     for table, keys in _KEYS.items():
