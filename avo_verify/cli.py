@@ -92,14 +92,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 def _cmd_campaign(args: argparse.Namespace) -> int:
     from .campaign import run_campaign  # lazy: keeps --help fast
 
-    outcome = run_campaign(
-        args.spec,
-        Path(args.out),
-        executor=args.executor,
-        workers=args.workers,
-        chunk_size=args.chunk_size,
-        resume=args.resume,
-    )
+    outcome = run_campaign(args.spec, Path(args.out), **_store_options(args))
     for line in outcome.summary_lines():
         print(line)
     return EXIT_OK  # a completed campaign succeeds whatever its results
@@ -112,13 +105,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
     from .study import run_study
 
     outcome = run_study(
-        args.spec,
-        Path(args.out),
-        executor=args.executor,
-        workers=args.workers,
-        chunk_size=args.chunk_size,
-        resume=args.resume,
-        families=study_families(),
+        args.spec, Path(args.out), families=study_families(), **_store_options(args)
     )
     paths = render_study_report(outcome.out)
     for line in outcome.summary_lines():
@@ -223,6 +210,31 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _add_store_arguments(p: argparse.ArgumentParser, kind: str, executor_help: str) -> None:
+    """The arguments ``campaign`` and ``study`` share: the spec, ``--out``, ``--executor``,
+    ``--workers``, ``--chunk-size`` and ``--resume``."""
+    p.add_argument("spec", help=f"{kind} spec TOML (see examples/{kind}.toml)")
+    p.add_argument("--out", required=True, help="output directory (must not exist unless --resume)")
+    p.add_argument(
+        "--executor", default="local", metavar="local|dask|dask://HOST:PORT", help=executor_help
+    )
+    p.add_argument("--workers", type=int, metavar="N", help="worker processes (default: CPUs)")
+    p.add_argument(
+        "--chunk-size", type=int, metavar="K", help="episodes per chunk (default: automatic)"
+    )
+    p.add_argument("--resume", action="store_true", help=f"continue the {kind} stored in --out")
+
+
+def _store_options(args: argparse.Namespace) -> dict[str, object]:
+    """The keyword arguments of ``run_campaign`` and ``run_study`` from their shared options."""
+    return {
+        "executor": args.executor,
+        "workers": args.workers,
+        "chunk_size": args.chunk_size,
+        "resume": args.resume,
+    }
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="avo-verify",
@@ -270,20 +282,12 @@ def _parser() -> argparse.ArgumentParser:
         help="Monte Carlo campaign from a TOML spec: noisy episodes per method, stored in "
         "SQLite, episodes.csv and summary.json",
     )
-    c.add_argument("spec", help="campaign spec TOML (see examples/campaign.toml)")
-    c.add_argument("--out", required=True, help="output directory (must not exist unless --resume)")
-    c.add_argument(
-        "--executor",
-        default="local",
-        metavar="local|dask|dask://HOST:PORT",
-        help="local process pool (default), a Dask LocalCluster, a running Dask scheduler, "
+    _add_store_arguments(
+        c,
+        "campaign",
+        "local process pool (default), a Dask LocalCluster, a running Dask scheduler, "
         "or serial (in this process, for debugging)",
     )
-    c.add_argument("--workers", type=int, metavar="N", help="worker processes (default: CPUs)")
-    c.add_argument(
-        "--chunk-size", type=int, metavar="K", help="episodes per chunk (default: automatic)"
-    )
-    c.add_argument("--resume", action="store_true", help="continue the campaign stored in --out")
     c.set_defaults(func=_cmd_campaign)
 
     st = sub.add_parser(
@@ -291,17 +295,7 @@ def _parser() -> argparse.ArgumentParser:
         help="sweep conditions x scenarios x methods on common random numbers: one store, "
         "study.csv, episodes.csv, summary.json, report.html/.md",
     )
-    st.add_argument("spec", help="study spec TOML (see examples/study.toml)")
-    st.add_argument(
-        "--out", required=True, help="output directory (must not exist unless --resume)"
-    )
-    st.add_argument("--executor", default="local", metavar="local|dask|dask://HOST:PORT",
-                    help="as for campaign (default local; serial for debugging)")  # fmt: skip
-    st.add_argument("--workers", type=int, metavar="N", help="worker processes (default: CPUs)")
-    st.add_argument(
-        "--chunk-size", type=int, metavar="K", help="episodes per chunk (default: automatic)"
-    )
-    st.add_argument("--resume", action="store_true", help="continue the study stored in --out")
+    _add_store_arguments(st, "study", "as for campaign (default local; serial for debugging)")
     st.set_defaults(func=_cmd_study)
 
     cmp_ = sub.add_parser(
