@@ -106,6 +106,42 @@ class Campaign:
     methods: list[str]
 
 
+def read_finished(
+    d: Path, kind: str, store_class: Any, db_name: str, files: Sequence[str]
+) -> tuple[dict[str, str], dict[str, Any]]:
+    """Check that ``d`` holds a finished campaign or study and read its store's metadata and
+    its ``summary.json``.
+
+    Parameters
+    ----------
+    d : Path
+        The directory.
+    kind : str
+        ``"campaign"`` or ``"study"``, for messages.
+    store_class : type
+        The store (``CampaignStore`` or ``StudyStore``); its ``open(d)`` is a context manager
+        with a ``meta()`` method.
+    db_name : str
+        The store's file name inside ``d``.
+    files : sequence of str
+        The other files that must be there (``summary.json`` among them).
+
+    Raises
+    ------
+    ReportError
+        If a file is missing or the store cannot be read.
+    """
+    for name in (db_name, *files):
+        if not (d / name).is_file():
+            raise ReportError(f"{d}: no {name} (not a finished {kind} directory)")
+    try:
+        with store_class.open(d) as store:
+            meta = store.meta()
+    except Exception as exc:  # sqlite errors, a foreign file
+        raise ReportError(f"{d / db_name}: cannot read ({exc})") from None
+    return meta, json.loads((d / "summary.json").read_text(encoding="utf-8"))
+
+
 def load_campaign(directory: str | Path) -> Campaign:
     """Read a finished campaign directory.
 
@@ -115,15 +151,9 @@ def load_campaign(directory: str | Path) -> Campaign:
         If a file is missing or the campaign did not finish.
     """
     d = Path(directory)
-    for name in ("campaign.sqlite", "episodes.csv", "summary.json"):
-        if not (d / name).is_file():
-            raise ReportError(f"{d}: no {name} (not a finished campaign directory)")
-    try:
-        with CampaignStore.open(d) as store:
-            meta = store.meta()
-    except Exception as exc:  # sqlite errors, a foreign file
-        raise ReportError(f"{d / 'campaign.sqlite'}: cannot read ({exc})") from None
-    summary = json.loads((d / "summary.json").read_text(encoding="utf-8"))
+    meta, summary = read_finished(
+        d, "campaign", CampaignStore, "campaign.sqlite", ("episodes.csv", "summary.json")
+    )
     scenario = parse_scenario(tomllib.loads(meta["scenario_toml"]), f"{d}: stored scenario")
     methods = list(json.loads(meta["methods"]))
     return Campaign(d, summary, read_episodes_csv(d / "episodes.csv"), meta, scenario, methods)

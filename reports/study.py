@@ -23,23 +23,17 @@ from avo_verify import __version__
 from avo_verify.study import STUDY_CSV_NAME, STUDY_DB_NAME, StudyStore, read_study_csv
 from avo_verify.study.statements import lines_along
 
-from .report import ReportError, _environment, _git_commit, _pct, fmt
+from .report import _environment, _git_commit, _pct, fmt, read_finished
 from .study_figures import heatmap_figure, rate_figure, separation_figure
 
 __all__ = ["build_study_context", "render_study_report"]
 
 
 def _load(d: Path) -> tuple[list[str], list[dict[str, Any]], dict[str, Any], dict[str, str]]:
-    for name in (STUDY_DB_NAME, STUDY_CSV_NAME, "summary.json"):
-        if not (d / name).is_file():
-            raise ReportError(f"{d}: no {name} (not a finished study directory)")
-    try:
-        with StudyStore.open(d) as store:
-            meta = store.meta()
-    except Exception as exc:  # sqlite errors, a foreign file
-        raise ReportError(f"{d / STUDY_DB_NAME}: cannot read ({exc})") from None
+    meta, summary = read_finished(
+        d, "study", StudyStore, STUDY_DB_NAME, (STUDY_CSV_NAME, "summary.json")
+    )
     header, rows = read_study_csv(d / STUDY_CSV_NAME)
-    summary = json.loads((d / "summary.json").read_text(encoding="utf-8"))
     return header, rows, summary, meta
 
 
