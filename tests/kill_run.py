@@ -46,3 +46,13 @@ def run_and_kill(
     if proc.stderr:
         proc.stderr.close()
     assert proc.returncode == -signal.SIGKILL, err
+
+
+def held_env(episode: int, never: Path) -> dict[str, str]:
+    """This process's environment without ``CI``, with the hook that holds the run on the
+    chunk holding ``episode`` until the file ``never`` appears (it never does)."""
+    env = dict(os.environ)
+    env.pop("CI", None)
+    env["AVO_VERIFY_TEST_HOLD_EPISODE"] = str(episode)
+    env["AVO_VERIFY_TEST_HOLD_FILE"] = str(never)
+    return env

@@ -7,13 +7,13 @@ import io
 import json
 import os
 import sqlite3
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from kill_run import run_and_kill
+from cli_help import FakeTTY, help_and_imports
+from kill_run import held_env, run_and_kill
 
 from avo_verify.campaign import (
     DB_NAME,
@@ -401,12 +401,9 @@ def test_a_worker_that_dies_mid_chunk_has_its_chunk_run_again(
 
 def test_kill_9_then_resume_loses_and_duplicates_nothing(reference, spec_path, tmp_path):
     out = tmp_path / "out"
-    env = dict(os.environ)
-    env.pop("CI", None)
     # the worker holds on the chunk with episode 12 (until a file that never appears), so the
     # kill below is guaranteed to come mid-run, after chunks 0-3 (episodes 0-11) are stored
-    env["AVO_VERIFY_TEST_HOLD_EPISODE"] = "12"
-    env["AVO_VERIFY_TEST_HOLD_FILE"] = str(tmp_path / "never")
+    env = held_env(12, tmp_path / "never")
     cmd = [sys.executable, "-m", "avo_verify.cli", "campaign", str(spec_path), "--out",
            str(out), "--workers", "1", "--chunk-size", "3"]  # fmt: skip
     want = 12 * len(METHODS)
@@ -423,11 +420,6 @@ def test_kill_9_then_resume_loses_and_duplicates_nothing(reference, spec_path, t
 
 
 # --------------------------------------------------------------------------- progress, CLI
-
-
-class FakeTTY(io.StringIO):
-    def isatty(self) -> bool:
-        return True
 
 
 @pytest.mark.parametrize("ci", [None, "true"])
@@ -448,16 +440,10 @@ def test_progress_bar_only_on_a_tty_outside_ci(tmp_path, monkeypatch, ci):
 
 
 def test_campaign_help_imports_nothing_heavy():
-    code = (
-        "import sys\nfrom avo_verify.cli import main\n"
-        "try:\n    main(['campaign', '--help'])\nexcept SystemExit:\n    pass\n"
-        "heavy = ('numba', 'numpy', 'dask', 'distributed', 'scipy', 'avo_verify.campaign')\n"
-        "print(sorted(m for m in heavy if m in sys.modules))\n"
-    )
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
-    assert r.returncode == 0, r.stderr
-    assert "--resume" in r.stdout and "--chunk-size" in r.stdout
-    assert r.stdout.strip().splitlines()[-1] == "[]"
+    heavy = ("numba", "numpy", "dask", "distributed", "scipy", "avo_verify.campaign")
+    text, loaded = help_and_imports("campaign", heavy)
+    assert "--resume" in text and "--chunk-size" in text
+    assert loaded == []
 
 
 def test_bad_executor_and_workers_exit_2(spec_path, tmp_path, capsys):

@@ -11,13 +11,12 @@ from __future__ import annotations
 import json
 import math
 import shutil
-import subprocess
-import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_help import help_and_imports
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -756,17 +755,11 @@ def test_bad_usage_exits_2(tmp_path, capsys):
 
 
 def test_gate_help_imports_nothing_heavy():
-    code = (
-        "import sys\n"
-        "from avo_verify.cli import main\n"
-        "try:\n    main(['gate', '--help'])\nexcept SystemExit:\n    pass\n"
-        "heavy = ('numba', 'scipy', 'properties.gate', 'avo_verify.campaign',\n"
-        "         'properties.fuzz', 'properties.properties', 'hypothesis')\n"
-        "print([m for m in heavy if m in sys.modules])\n"
-    )
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert "--counterexamples DIR" in r.stdout
-    assert r.stdout.strip().splitlines()[-1] == "[]"
+    heavy = ("numba", "scipy", "properties.gate", "avo_verify.campaign", "properties.fuzz",
+             "properties.properties", "hypothesis")  # fmt: skip
+    text, loaded = help_and_imports("gate", heavy)
+    assert "--counterexamples DIR" in text
+    assert loaded == []
 
 
 # --------------------------------------------------------------------------- examples

@@ -3,13 +3,10 @@ executors, the report's numbers and its browser rendering, and the computed stat
 
 from __future__ import annotations
 
-import io
 import json
 import math
-import os
 import re
 import sqlite3
-import subprocess
 import sys
 from dataclasses import replace
 from html import unescape
@@ -17,9 +14,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_help import FakeTTY, help_and_imports
 from hypothesis import given
 from hypothesis import strategies as st
-from kill_run import run_and_kill
+from kill_run import held_env, run_and_kill
 from scipy.stats import binomtest
 
 from avo_verify.campaign import deterministic_columns, load_spec, read_episodes_csv, run_campaign
@@ -239,12 +237,9 @@ def test_neighbouring_points_share_their_episodes_random_numbers(reference):
 
 def test_kill_9_then_resume_gives_the_identical_study_csv(reference, spec_path, tmp_path):
     out = tmp_path / "out"
-    env = dict(os.environ)
-    env.pop("CI", None)
     # the worker holds on the chunk with episode 6 (until a file that never appears): the kill
     # comes mid-run, after point 0's chunks with episodes 0-5 are stored
-    env["AVO_VERIFY_TEST_HOLD_EPISODE"] = "6"
-    env["AVO_VERIFY_TEST_HOLD_FILE"] = str(tmp_path / "never")
+    env = held_env(6, tmp_path / "never")
     cmd = [sys.executable, "-m", "avo_verify.cli", "study", str(spec_path), "--out", str(out),
            "--workers", "1", "--chunk-size", "3"]  # fmt: skip
     want = 6 * len(METHODS)
@@ -280,11 +275,6 @@ def test_every_executor_gives_the_same_numbers(reference, spec_path, tmp_path, e
         for c in deterministic_columns(x[m]):
             assert np.array_equal(x[m][c], y[m][c], equal_nan=x[m][c].dtype.kind == "f"), (m, c)
     assert x[m]["scenario"].tolist() == ["pair.toml"] * 4 * EPISODES
-
-
-class FakeTTY(io.StringIO):
-    def isatty(self) -> bool:
-        return True
 
 
 def test_one_progress_bar_for_the_whole_study_with_its_rate(spec_path, tmp_path, monkeypatch):
@@ -542,16 +532,9 @@ def test_the_study_report_renders_in_a_real_browser(chromium, reference, tmp_pat
 
 
 def test_study_help_imports_nothing_heavy():
-    code = (
-        "import sys; from avo_verify.cli import main\n"
-        "try:\n    main(['study', '--help'])\nexcept SystemExit:\n    pass\n"
-        "heavy = ('casadi', 'cvxpy', 'matplotlib')\n"
-        "print('heavy:' + ','.join(m for m in heavy if m in sys.modules))"
-    )
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
-                       check=True)  # fmt: skip
-    assert "--resume" in r.stdout
-    assert r.stdout.strip().splitlines()[-1] == "heavy:"
+    text, loaded = help_and_imports("study", ("casadi", "cvxpy", "matplotlib"))
+    assert "--resume" in text
+    assert loaded == []
 
 
 def test_the_built_in_study_parses_and_its_page_names_every_key():
