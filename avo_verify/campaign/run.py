@@ -250,8 +250,7 @@ def run_campaign(
     parse_executor(executor)  # a bad --executor is refused before anything is written
     if workers is not None and (isinstance(workers, bool) or workers < 1):
         raise CampaignError(f"--workers must be >= 1, got {workers!r}")
-    if chunk_size is not None and (isinstance(chunk_size, bool) or chunk_size < 1):
-        raise CampaignError(f"--chunk-size must be >= 1, got {chunk_size!r}")
+    _check_chunk_size(chunk_size)
     n_workers = workers or default_workers()
     out = Path(out)
     store = _open_store(spec, out, resume)
@@ -306,6 +305,12 @@ def run_campaign(
         wall_s=time.perf_counter() - t0,
         chunks=n_chunks,
     )
+
+
+def _check_chunk_size(chunk_size: int | None) -> None:
+    """Refuse a ``--chunk-size`` below 1 (or a bool) with :class:`CampaignError`."""
+    if chunk_size is not None and (isinstance(chunk_size, bool) or chunk_size < 1):
+        raise CampaignError(f"--chunk-size must be >= 1, got {chunk_size!r}")
 
 
 def _executor_message(exc: ExecutorError) -> str:

@@ -56,6 +56,7 @@ from ..campaign import (
 from ..campaign.progress import ProgressBar
 from ..campaign.run import (
     _campaign_info,
+    _check_chunk_size,
     _executor_message,
     _now,
     _versions,
@@ -266,21 +267,12 @@ def run_study(
     ----------
     spec : path or StudySpec
         The study spec file (or a loaded spec).
-    out : path
-        Output directory; must not exist (or be empty) unless ``resume``.
-    executor : str
-        ``"local"``, ``"dask"``, ``"dask://HOST:PORT"`` or ``"serial"``.
-    workers : int, optional
-        Worker processes; default the CPUs available.
+    out, executor, workers, resume, progress, stream
+        As for :func:`~avo_verify.campaign.run_campaign` (``resume`` continues the study
+        stored in ``out``; one progress bar for the whole grid).
     chunk_size : int, optional
         Episodes per chunk (of one grid point); default about four chunks per worker over
         the whole study, 16 to 512.
-    resume : bool
-        Continue the study stored in ``out`` (the spec must be the same).
-    progress : bool, optional
-        Force the progress bar on or off (default: on a TTY outside CI).
-    stream : text stream, optional
-        Where the bar goes (default ``sys.stderr``).
     families : FamilySupport, optional
         Needed for ``family`` entries.
 
@@ -295,8 +287,7 @@ def run_study(
     if not isinstance(spec, StudySpec):
         spec = load_study(spec, families)
     Executor(executor, workers)  # validates --executor and --workers before anything runs
-    if chunk_size is not None and (isinstance(chunk_size, bool) or chunk_size < 1):
-        raise CampaignError(f"--chunk-size must be >= 1, got {chunk_size!r}")
+    _check_chunk_size(chunk_size)
     n_workers = workers or default_workers()
     out = Path(out)
     store = _open_store(spec, out, resume)
