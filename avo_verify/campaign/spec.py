@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..errors import InputError
 from ..registry import UnknownController, load_controller
 from ..scenario import BUILTIN_SCENARIOS, Scenario, dumps_scenario, resolve_scenario
 from ..sensing import NoiseConfig
@@ -92,17 +93,22 @@ def _parse_methods(c: Table) -> tuple[str, ...]:
 
 
 def resolve_scenario_ref(
-    ref: str, base_dir: Path, source: str, key: str = "campaign.scenario"
+    ref: str,
+    base_dir: Path,
+    source: str,
+    key: str = "campaign.scenario",
+    error: type[InputError] = SpecError,
 ) -> Scenario:
     """The scenario a spec names: a file (relative to ``base_dir``) or else a built-in name;
-    a :class:`SpecError` at ``key`` of ``source`` for neither (campaign and gate specs)."""
+    an ``error`` (default :class:`SpecError`) at ``key`` of ``source`` for neither (campaign,
+    gate and estimate specs)."""
     p = Path(ref)
     candidate = p if p.is_absolute() else base_dir / p
     if candidate.is_file():
         return resolve_scenario(candidate)
     if ref in BUILTIN_SCENARIOS:
         return resolve_scenario(ref)
-    raise SpecError(
+    raise error(
         source,
         key,
         f"{ref!r} is neither a file (looked for {candidate}) nor a built-in scenario "

@@ -27,9 +27,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..campaign import PerturbConfig
+from ..campaign import PerturbConfig, resolve_scenario_ref
 from ..errors import InputError
-from ..scenario import BUILTIN_SCENARIOS, Scenario, resolve_scenario
+from ..scenario import Scenario
 from ..sensing import NoiseConfig
 from ..tomlspec import Table, read_toml
 from .inputs import BASIC_PROPERTIES, Robustness, basic_robustness
@@ -145,17 +145,9 @@ def parse_estimate_spec(
         e.fail("method", str(exc))
     if e.has("scenario"):
         ref = e.string("scenario", nonempty=True, what="a file or built-in name")
-        path = Path(ref) if Path(ref).is_absolute() else Path(base_dir) / ref
-        if path.is_file():
-            scenario = resolve_scenario(path)
-        elif ref in BUILTIN_SCENARIOS:
-            scenario = resolve_scenario(ref)
-        else:
-            e.fail(
-                "scenario",
-                f"{ref!r} is neither a file (looked for {path}) nor a built-in scenario "
-                f"({', '.join(BUILTIN_SCENARIOS)})",
-            )
+        scenario = resolve_scenario_ref(
+            ref, Path(base_dir), source, e.key("scenario"), EstimateSpecError
+        )
     else:
         ref = e.string("family", nonempty=True, what="a family name")
         if family_resolver is None:
