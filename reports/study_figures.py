@@ -10,7 +10,7 @@ of ``summary.json``); nothing is recomputed.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import matplotlib.pyplot as plt
@@ -59,6 +59,29 @@ def _finish(fig: plt.Figure, handles: Sequence[Any], labels: Sequence[str], titl
     fig.suptitle(title, fontsize=9, y=0.0, va="bottom")
 
 
+def _curves(
+    ax: plt.Axes,
+    lines: Sequence[tuple[Mapping[str, Any], Sequence[Mapping[str, Any]]]],
+    methods: Sequence[str],
+    key: str,
+    ylabel: str,
+    caption: str,
+    curve: Callable[[plt.Axes, np.ndarray, Sequence[Mapping[str, Any]], str, str], Any],
+    after: Callable[[plt.Axes, np.ndarray, Sequence[Mapping[str, Any]]], Any],
+) -> None:
+    """One panel per line: ``curve(a, x, points, method, colour)`` for every method (it
+    returns the legend handle), then ``after(a, x, points)``, the panel style, and one legend
+    and ``caption`` for the figure."""
+    fig, axes = _panels(ax, len(lines))
+    handles = []
+    for a, (ctx, pts) in zip(axes, lines, strict=True):
+        x = np.array([p["x"] for p in pts], dtype=float)
+        handles = [curve(a, x, pts, m, f"C{j % 10}") for j, m in enumerate(methods)]
+        after(a, x, pts)
+        _style(a, ctx, key, ylabel)
+    _finish(fig, handles, methods, caption)
+
+
 def rate_figure(
     name: str,
     key: str,
@@ -74,23 +97,18 @@ def rate_figure(
     {"rate", "low", "high"}}`` in increasing ``x``.
     """
 
+    def curve(a: plt.Axes, x: np.ndarray, pts: Sequence[Mapping[str, Any]], m: str, c: str) -> Any:
+        y = np.array([p[m]["rate"] for p in pts], dtype=float)
+        lo = np.array([p[m]["low"] for p in pts], dtype=float)
+        hi = np.array([p[m]["high"] for p in pts], dtype=float)
+        (h,) = a.plot(x, y, "o-", color=c, ms=3, lw=1.2)
+        a.fill_between(x, lo, hi, color=c, alpha=0.15, lw=0)
+        return h
+
     def draw(ax: plt.Axes) -> None:
-        fig, axes = _panels(ax, len(lines))
-        handles = []
-        for a, (ctx, pts) in zip(axes, lines, strict=True):
-            x = np.array([p["x"] for p in pts], dtype=float)
-            handles = []
-            for j, m in enumerate(methods):
-                y = np.array([p[m]["rate"] for p in pts], dtype=float)
-                lo = np.array([p[m]["low"] for p in pts], dtype=float)
-                hi = np.array([p[m]["high"] for p in pts], dtype=float)
-                (h,) = a.plot(x, y, "o-", color=f"C{j % 10}", ms=3, lw=1.2)
-                a.fill_between(x, lo, hi, color=f"C{j % 10}", alpha=0.15, lw=0)
-                handles.append(h)
-            a.set_ylim(-0.02, 1.02)
-            _style(a, ctx, key, rate)
         band = f"bands: {100 * confidence:g} % Clopper-Pearson"
-        _finish(fig, handles, methods, f"{_RATE_LABEL[rate]} vs {key}; {band}")
+        _curves(ax, lines, methods, key, rate, f"{_RATE_LABEL[rate]} vs {key}; {band}", curve,
+                lambda a, x, pts: a.set_ylim(-0.02, 1.02))  # fmt: skip
 
     return Figure(f"study_{_slug(key)}_{rate}", f"{_RATE_LABEL[rate]} against {key}", draw)
 
@@ -106,23 +124,18 @@ def separation_figure(
     Each point of ``lines`` is ``{"x", "cs", method: {"min", "p05", "median"}}``.
     """
 
+    def curve(a: plt.Axes, x: np.ndarray, pts: Sequence[Mapping[str, Any]], m: str, c: str) -> Any:
+        (h,) = a.plot(x, [p[m]["median"] for p in pts], "-", color=c, lw=1.2)
+        a.plot(x, [p[m]["p05"] for p in pts], "--", color=c, lw=0.9)
+        a.plot(x, [p[m]["min"] for p in pts], ":", color=c, lw=0.9)
+        return h
+
     def draw(ax: plt.Axes) -> None:
-        fig, axes = _panels(ax, len(lines))
-        handles = []
-        for a, (ctx, pts) in zip(axes, lines, strict=True):
-            x = np.array([p["x"] for p in pts], dtype=float)
-            handles = []
-            for j, m in enumerate(methods):
-                c = f"C{j % 10}"
-                (h,) = a.plot(x, [p[m]["median"] for p in pts], "-", color=c, lw=1.2)
-                a.plot(x, [p[m]["p05"] for p in pts], "--", color=c, lw=0.9)
-                a.plot(x, [p[m]["min"] for p in pts], ":", color=c, lw=0.9)
-                handles.append(h)
-            a.plot(x, [p["cs"] for p in pts], color="r", lw=1.4, drawstyle="default")
-            _style(a, ctx, key, "min separation (m)")
-        _finish(fig, handles, methods,
+        _curves(ax, lines, methods, key, "min separation (m)",
                 f"minimum separation vs {key}: median (solid), p05 (dashed), min (dotted); "
-                "red: C_s")  # fmt: skip
+                "red: C_s", curve,
+                lambda a, x, pts: a.plot(x, [p["cs"] for p in pts], color="r", lw=1.4,
+                                         drawstyle="default"))  # fmt: skip
 
     return Figure(f"study_{_slug(key)}_separation", f"minimum separation against {key}", draw)
 
