@@ -30,7 +30,7 @@ import math
 
 import numpy as np
 
-from .result import EstimateResult, FailureSet, LimitState, lognormal_interval
+from .result import EstimateResult, FailureSet, LimitState, lognormal_result
 
 __all__ = ["MAX_ITERATIONS", "ce_is"]
 
@@ -142,19 +142,17 @@ def ce_is(
                 "shift_norm": float(np.linalg.norm(mu)),
             }
         )
-    lo, hi = lognormal_interval(p, cov, confidence) if reached and n_final else (0.0, 1.0)
-    return EstimateResult(
-        algorithm="ce-is",
-        probability=p if n_final else math.nan,
-        relative_error=cov,
-        ci_low=lo,
-        ci_high=hi,
-        confidence=confidence,
-        simulations=n_eval,
-        steps=iterations,
-        failures=failures,
-        interval="log-normal with the stated relative error",
-        extra={
+    return lognormal_result(
+        "ce-is",
+        p if n_final else math.nan,
+        cov,
+        bool(reached and n_final),
+        confidence,
+        n_eval,
+        iterations,
+        failures,
+        "log-normal with the stated relative error",
+        {
             "reached_failure_level": reached,
             "proposal_shift": [float(v) for v in mu] if dim <= 64 else None,
             "estimation_samples": n_final,

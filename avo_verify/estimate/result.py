@@ -22,7 +22,14 @@ import numpy as np
 
 from ..jsonio import json_ready
 
-__all__ = ["EstimateResult", "FailureSet", "LimitState", "crude_equivalent", "lognormal_interval"]
+__all__ = [
+    "EstimateResult",
+    "FailureSet",
+    "LimitState",
+    "crude_equivalent",
+    "lognormal_interval",
+    "lognormal_result",
+]
 
 LimitState = Callable[[np.ndarray], np.ndarray]
 """A batched limit state: ``(n, dim)`` standard normals to ``(n,)`` robustness (< 0 fails).
@@ -154,3 +161,37 @@ class EstimateResult:
                 **self.extra,
             }
         )
+
+
+def lognormal_result(
+    algorithm: str,
+    p: float,
+    cov: float,
+    reached: bool,
+    confidence: float,
+    simulations: int,
+    steps: list[dict[str, Any]],
+    failures: FailureSet,
+    interval: str,
+    extra: dict[str, Any],
+) -> EstimateResult:
+    """The result of an estimator with a log-normal interval (CE-IS, subset simulation).
+
+    The interval is :func:`lognormal_interval` of ``(p, cov)`` where the failure level was
+    ``reached``, else the uninformative ``[0, 1]``; the other arguments are the fields of
+    :class:`EstimateResult` (``p`` its ``probability``, ``cov`` its ``relative_error``).
+    """
+    lo, hi = lognormal_interval(p, cov, confidence) if reached else (0.0, 1.0)
+    return EstimateResult(
+        algorithm=algorithm,
+        probability=p,
+        relative_error=cov,
+        ci_low=lo,
+        ci_high=hi,
+        confidence=confidence,
+        simulations=simulations,
+        steps=steps,
+        failures=failures,
+        interval=interval,
+        extra=extra,
+    )

@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from .result import EstimateResult, FailureSet, LimitState, lognormal_interval
+from .result import EstimateResult, FailureSet, LimitState, lognormal_result
 
 __all__ = ["ACCEPTANCE_TARGET", "MAX_LEVELS", "chain_gamma", "subset", "subset_run"]
 
@@ -253,20 +253,18 @@ def subset(
     ok = bool(runs) and all(r["converged"] for r in runs)
     if not ok:
         p, cov = math.nan, math.inf
-    lo, hi = lognormal_interval(p, cov, confidence) if ok else (0.0, 1.0)
     levels = [dict(lv, run=i) for i, r in enumerate(runs) for lv in r["levels"]]
-    return EstimateResult(
-        algorithm="subset",
-        probability=p,
-        relative_error=cov,
-        ci_low=lo,
-        ci_high=hi,
-        confidence=confidence,
-        simulations=n_eval,
-        steps=levels,
-        failures=failures,
-        interval="log-normal with the stated relative error (Au-Beck CoV with chain gamma)",
-        extra={
+    return lognormal_result(
+        "subset",
+        p,
+        cov,
+        ok,
+        confidence,
+        n_eval,
+        levels,
+        failures,
+        "log-normal with the stated relative error (Au-Beck CoV with chain gamma)",
+        {
             "runs": len(runs),
             "runs_cut": cut,
             "run_probabilities": [r["probability"] for r in runs],
