@@ -126,10 +126,8 @@ def clopper_pearson_upper(
 
     Parameters
     ----------
-    k : int or array_like of int
-        Number of failures, ``0 <= k <= n``.
-    n : int or array_like of int
-        Number of episodes, ``n >= 1``.
+    k, n : int or array_like of int
+        Failures and episodes, as for :func:`clopper_pearson`.
     confidence : float, default 0.95
         One-sided confidence level in (0, 1).
 
@@ -157,12 +155,8 @@ def wilson(
 
     Parameters
     ----------
-    k : int or array_like of int
-        Number of failures, ``0 <= k <= n``.
-    n : int or array_like of int
-        Number of episodes, ``n >= 1``.
-    confidence : float, default 0.95
-        Two-sided confidence level in (0, 1).
+    k, n, confidence
+        As for :func:`clopper_pearson` (``confidence`` two-sided).
 
     Returns
     -------
