@@ -142,6 +142,17 @@ def read_finished(
     return meta, json.loads((d / "summary.json").read_text(encoding="utf-8"))
 
 
+def write_report_files(out: Path, template: str, ctx: Mapping[str, Any]) -> dict[str, Path]:
+    """Render ``TEMPLATE.html.j2`` and ``TEMPLATE.md.j2`` with ``ctx`` into ``out/report.html``
+    and ``out/report.md``; return their paths (keys ``html``, ``markdown``)."""
+    env = _environment()
+    html = env.get_template(f"{template}.html.j2").render(**ctx)
+    md = env.get_template(f"{template}.md.j2").render(**ctx)
+    (out / "report.html").write_text(html, encoding="utf-8")
+    (out / "report.md").write_text(md, encoding="utf-8")
+    return {"html": out / "report.html", "markdown": out / "report.md"}
+
+
 def load_campaign(directory: str | Path) -> Campaign:
     """Read a finished campaign directory.
 
@@ -530,9 +541,4 @@ def render_report(
     for m in ctx["representative"]:
         for f in m["figures"]:
             f.write_png(fig_dir)
-    env = _environment()
-    html = env.get_template("report.html.j2").render(**ctx)
-    md = env.get_template("report.md.j2").render(**ctx)
-    (out / "report.html").write_text(html, encoding="utf-8")
-    (out / "report.md").write_text(md, encoding="utf-8")
-    return {"html": out / "report.html", "markdown": out / "report.md"}
+    return write_report_files(out, "report", ctx)

@@ -23,7 +23,7 @@ from avo_verify import __version__
 from avo_verify.study import STUDY_CSV_NAME, STUDY_DB_NAME, StudyStore, read_study_csv
 from avo_verify.study.statements import lines_along
 
-from .report import _environment, _git_commit, _pct, fmt, read_finished
+from .report import _git_commit, _pct, fmt, read_finished, write_report_files
 from .study_figures import heatmap_figure, rate_figure, separation_figure
 
 __all__ = ["build_study_context", "render_study_report"]
@@ -192,9 +192,4 @@ def render_study_report(
     out.mkdir(parents=True, exist_ok=True)
     for f in ctx["figures"]:
         f.write_png(out / "figures")
-    env = _environment()
-    html = env.get_template("study.html.j2").render(**ctx)
-    md = env.get_template("study.md.j2").render(**ctx)
-    (out / "report.html").write_text(html, encoding="utf-8")
-    (out / "report.md").write_text(md, encoding="utf-8")
-    return {"html": out / "report.html", "markdown": out / "report.md"}
+    return write_report_files(out, "study", ctx)
