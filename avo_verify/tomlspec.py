@@ -16,13 +16,15 @@ from __future__ import annotations
 
 import math
 import tomllib
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Final, NoReturn
+from typing import Any, Final, NoReturn, TypeVar
 
 from .errors import InputError
 
-__all__ = ["MISSING", "Table", "read_toml"]
+__all__ = ["MISSING", "Table", "load_spec_file", "read_toml"]
+
+_Spec = TypeVar("_Spec")
 
 
 class _Missing:
@@ -52,6 +54,27 @@ def read_toml(path: str | Path, error: type[InputError] = InputError) -> tuple[d
         raise error(source, "", f"not UTF-8 text ({exc.reason})") from None
     except tomllib.TOMLDecodeError as exc:
         raise error(source, "", f"not valid TOML ({exc})") from None
+
+
+def load_spec_file(
+    path: str | Path,
+    error: type[InputError],
+    parse: Callable[..., _Spec],
+    *args: Any,
+) -> _Spec:
+    """Read a spec file with :func:`read_toml` and validate it: ``parse(data, source,
+    base_dir, text, *args)`` with ``source`` the path as given and ``base_dir`` its folder
+    (relative paths in the spec are resolved against it).
+
+    Raises
+    ------
+    InputError
+        (``error``) if the file is missing or is not TOML; whatever ``parse`` raises if it
+        breaks the schema.
+    """
+    path = Path(path)
+    data, text = read_toml(path, error)
+    return parse(data, str(path), path.parent, text, *args)
 
 
 def _type(v: Any) -> str:

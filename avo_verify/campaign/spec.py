@@ -17,11 +17,22 @@ from ..errors import InputError
 from ..registry import UnknownController, load_controller
 from ..scenario import BUILTIN_SCENARIOS, Scenario, dumps_scenario, resolve_scenario
 from ..sensing import NoiseConfig
-from ..tomlspec import Table, read_toml
+from ..tomlspec import Table, load_spec_file
 from .episodes import CampaignPlan, PerturbConfig
 from .errors import SpecError
 
 __all__ = ["CampaignSpec", "load_spec", "parse_spec", "resolve_scenario_ref"]
+
+
+def canonical_head(spec: Any) -> dict[str, Any]:
+    """The first keys of a campaign's or a study's resume check: ``seed``, ``episodes``,
+    ``methods`` (a list), ``confidence``."""
+    return {
+        "seed": spec.seed,
+        "episodes": spec.episodes,
+        "methods": list(spec.methods),
+        "confidence": spec.confidence,
+    }
 
 
 @dataclass(frozen=True)
@@ -66,10 +77,7 @@ class CampaignSpec:
     def canonical(self) -> dict[str, Any]:
         """Everything that determines the results, as JSON-ready data (the resume check)."""
         return {
-            "seed": self.seed,
-            "episodes": self.episodes,
-            "methods": list(self.methods),
-            "confidence": self.confidence,
+            **canonical_head(self),
             "scenario": dumps_scenario(self.scenario),
             "noise": self.noise.to_dict(),
             "perturb": asdict(self.perturb),
@@ -178,6 +186,4 @@ def load_spec(path: str | Path) -> CampaignSpec:
     SpecError
         If the file is missing, is not TOML or breaks the schema.
     """
-    path = Path(path)
-    data, text = read_toml(path, SpecError)
-    return parse_spec(data, str(path), path.parent, text)
+    return load_spec_file(path, SpecError, parse_spec)

@@ -31,7 +31,7 @@ from ..campaign import PerturbConfig, resolve_scenario_ref
 from ..errors import InputError
 from ..scenario import Scenario
 from ..sensing import NoiseConfig
-from ..tomlspec import Table, read_toml
+from ..tomlspec import Table, load_spec_file
 from .inputs import BASIC_PROPERTIES, Robustness, basic_robustness
 
 __all__ = [
@@ -207,8 +207,6 @@ def load_estimate_spec(
     family_resolver: FamilyResolver | None = None,
 ) -> EstimateSpec:
     """Read and validate an estimate spec file (module docstring)."""
-    path = Path(path)
-    data, text = read_toml(path, EstimateSpecError)
-    return parse_estimate_spec(
-        data, str(path), path.parent, text, property_resolver, family_resolver
+    return load_spec_file(
+        path, EstimateSpecError, parse_estimate_spec, property_resolver, family_resolver
     )

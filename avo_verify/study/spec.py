@@ -40,8 +40,9 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from ..campaign import CampaignSpec, SpecError, parse_spec
+from ..campaign.spec import canonical_head
 from ..scenario import ScenarioError, dumps_scenario
-from ..tomlspec import Table, read_toml
+from ..tomlspec import Table, load_spec_file
 from .sweep import SweepValueError, apply_sweep, is_scenario_key, unknown_key_reason
 
 __all__ = [
@@ -144,10 +145,7 @@ class StudySpec:
     def canonical(self) -> dict[str, Any]:
         """Everything that determines the results, JSON-ready (the resume check)."""
         return {
-            "seed": self.seed,
-            "episodes": self.episodes,
-            "methods": list(self.methods),
-            "confidence": self.confidence,
+            **canonical_head(self),
             "threshold": self.threshold,
             "sweeps": [{"key": s.key, "values": list(s.values)} for s in self.sweeps],
             "points": [
@@ -340,9 +338,7 @@ def load_study(path: str | Path, families: FamilySupport | None = None) -> Study
     StudyError
         If the file is missing, is not TOML or breaks the schema.
     """
-    path = Path(path)
-    data, text = read_toml(path, StudyError)
-    return parse_study(data, str(path), path.parent, text, families)
+    return load_spec_file(path, StudyError, parse_study, families)
 
 
 def point_label(spec: StudySpec, point: GridPoint) -> dict[str, Any]:

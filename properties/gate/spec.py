@@ -29,7 +29,7 @@ from avo_verify.registry import UnknownController, load_controller
 from avo_verify.scenario import BUILTIN_SCENARIOS, Scenario
 from avo_verify.sensing import NoiseConfig
 from avo_verify.stats import required_episodes
-from avo_verify.tomlspec import Table, read_toml
+from avo_verify.tomlspec import Table, load_spec_file
 from properties.families import FamilyError, get_family
 from properties.properties import PropertyError, get_property
 
@@ -533,6 +533,4 @@ def load_gate_spec(path: str | Path, controller: str | None = None) -> GateSpec:
     SpecError
         If the file is missing, is not TOML or breaks the schema.
     """
-    path = Path(path)
-    data, text = read_toml(path, SpecError)
-    return parse_gate_spec(data, str(path), path.parent, text, controller)
+    return load_spec_file(path, SpecError, parse_gate_spec, controller)
