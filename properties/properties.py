@@ -66,7 +66,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -251,35 +251,37 @@ class Negation(Property):
 # --------------------------------------------------------------------------------------
 
 
-class MinSeparation(Property):
+class _ContractProperty(Property):
+    """A property whose robustness is one of the contract formulas of
+    :mod:`avo_verify.contract` (``formula``, the same function the runner uses)."""
+
+    units = "m"
+    formula: ClassVar[Callable[[SimResult], np.ndarray]]
+
+    def robustness(self, result: SimResult) -> np.ndarray:
+        return type(self).formula(result)
+
+
+class MinSeparation(_ContractProperty):
     """``min_separation``: continuous minimum centre distance minus ``C_s`` (m)."""
 
     name = "min_separation"
-    units = "m"
-
-    def robustness(self, result: SimResult) -> np.ndarray:
-        return min_separation_robustness(result)
+    formula = staticmethod(min_separation_robustness)
 
 
-class NoCollision(Property):
+class NoCollision(_ContractProperty):
     """``no_collision``: ``min_i (min_t |p_r - p_oi| - (R_r + R_oi))`` (m); inf without
     obstacles."""
 
     name = "no_collision"
-    units = "m"
-
-    def robustness(self, result: SimResult) -> np.ndarray:
-        return no_collision_robustness(result)
+    formula = staticmethod(no_collision_robustness)
 
 
-class ReachGoal(Property):
+class ReachGoal(_ContractProperty):
     """``reach_goal``: ``r_goal - min_t |p_r - p_goal|`` (m), continuous minimum."""
 
     name = "reach_goal"
-    units = "m"
-
-    def robustness(self, result: SimResult) -> np.ndarray:
-        return reach_goal_robustness(result)
+    formula = staticmethod(reach_goal_robustness)
 
 
 class BoundedTurnRate(Property):
