@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from cli_help import FakeTTY, help_and_imports
 from kill_run import held_env, run_and_kill
+from scenario_text import scenario_toml, write_spec_dir
 
 from avo_verify.campaign import (
     DB_NAME,
@@ -42,38 +43,15 @@ ROOT = Path(__file__).resolve().parents[1]
 EPISODES = 24
 METHODS = ["avo", "vo", "straight"]
 
-SCENARIO = """\
-name = "tiny"
-[rover]
-position = [0.0, 0.0]
-heading_deg = 0.0
-speed = 0.5
-c = 0.5
-radius = 1.0
-[goal]
-position = [40.0, 0.0]
-radius = 1.0
-[safety]
-min_separation = 4.0
-[sim]
-dt = 1.0
-t_max = 150.0
-[[obstacles]]
-position = [15.0, 9.0]
-heading_deg = -90.0
-speed = 0.3
-radius = 1.0
-[[obstacles]]
-position = [25.0, -12.0]
-heading_deg = 90.0
-speed = 0.25
-radius = 1.0
-[[obstacles]]
-position = [45.0, 5.0]
-heading_deg = 190.0
-speed = 0.2
-radius = 1.0
-"""
+SCENARIO = scenario_toml(
+    "tiny",
+    speed=0.5,
+    goal=(40.0, 0.0),
+    goal_radius=1.0,
+    min_separation=4.0,
+    t_max=150.0,
+    obstacles=[(15.0, 9.0, -90.0, 0.3), (25.0, -12.0, 90.0, 0.25), (45.0, 5.0, 190.0, 0.2)],
+)
 
 SPEC = """\
 [campaign]
@@ -100,13 +78,8 @@ rover_heading_sigma_deg = 2.0
 
 
 def write_spec(d: Path, text: str | None = None, name: str = "spec.toml") -> Path:
-    d.mkdir(parents=True, exist_ok=True)
-    (d / "tiny.toml").write_text(SCENARIO)
-    p = d / name
-    p.write_text(
-        text if text is not None else SPEC.format(episodes=EPISODES, methods=json.dumps(METHODS))
-    )
-    return p
+    text = text if text is not None else SPEC.format(episodes=EPISODES, methods=json.dumps(METHODS))
+    return write_spec_dir(d, "tiny.toml", SCENARIO, name, text)
 
 
 @pytest.fixture(scope="module")

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from scenario_text import scenario_toml
 
 from avo_verify.scenario import (
     BUILTIN_SCENARIOS,
@@ -26,28 +27,15 @@ from avo_verify.scenario import (
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
-GOOD = """
-name = "t"
-[rover]
-position = [0.0, 0.0]
-heading_deg = 0.0
-speed = 0.05
-c = 0.5
-radius = 1.0
-[goal]
-position = [50.0, 0.0]
-radius = 0.5
-[safety]
-min_separation = 5.0
-[sim]
-dt = 1.0
-t_max = 100.0
-[[obstacles]]
-position = [20.0, 5.0]
-heading_deg = -90.0
-speed = 0.02
-radius = 1.0
-"""
+GOOD = "\n" + scenario_toml(
+    "t",
+    speed=0.05,
+    goal=(50.0, 0.0),
+    goal_radius=0.5,
+    min_separation=5.0,
+    t_max=100.0,
+    obstacles=[(20.0, 5.0, -90.0, 0.02)],
+)
 
 
 def write(tmp_path: Path, text: str) -> Path:

@@ -18,6 +18,7 @@ from cli_help import FakeTTY, help_and_imports
 from hypothesis import given
 from hypothesis import strategies as st
 from kill_run import held_env, run_and_kill
+from scenario_text import scenario_toml, write_spec_dir
 from scipy.stats import binomtest
 
 from avo_verify.campaign import deterministic_columns, load_spec, read_episodes_csv, run_campaign
@@ -39,33 +40,15 @@ ROOT = Path(__file__).resolve().parents[1]
 EPISODES = 9
 METHODS = ["avo", "straight"]
 
-SCENARIO = """\
-name = "pair"
-[rover]
-position = [0.0, 0.0]
-heading_deg = 0.0
-speed = 0.5
-c = 0.5
-radius = 1.0
-[goal]
-position = [36.0, 0.0]
-radius = 1.0
-[safety]
-min_separation = 4.0
-[sim]
-dt = 1.0
-t_max = 120.0
-[[obstacles]]
-position = [14.0, 8.0]
-heading_deg = -90.0
-speed = 0.3
-radius = 1.0
-[[obstacles]]
-position = [24.0, -10.0]
-heading_deg = 90.0
-speed = 0.25
-radius = 1.0
-"""
+SCENARIO = scenario_toml(
+    "pair",
+    speed=0.5,
+    goal=(36.0, 0.0),
+    goal_radius=1.0,
+    min_separation=4.0,
+    t_max=120.0,
+    obstacles=[(14.0, 8.0, -90.0, 0.3), (24.0, -10.0, 90.0, 0.25)],
+)
 
 STUDY = """\
 [study]
@@ -95,13 +78,10 @@ values = [1.0, 1.5]
 
 
 def write_study(d: Path, text: str | None = None) -> Path:
-    d.mkdir(parents=True, exist_ok=True)
-    (d / "pair.toml").write_text(SCENARIO)
-    p = d / "study.toml"
-    p.write_text(
+    text = (
         text if text is not None else STUDY.format(episodes=EPISODES, methods=json.dumps(METHODS))
     )
-    return p
+    return write_spec_dir(d, "pair.toml", SCENARIO, "study.toml", text)
 
 
 @pytest.fixture(scope="module")

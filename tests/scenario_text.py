@@ -1,0 +1,52 @@
+"""Test helper: the text of a small scenario file, written the way the tests' string edits
+expect (one key a line, in the schema's order)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+
+def scenario_toml(
+    name: str,
+    *,
+    speed: float,
+    goal: tuple[float, float],
+    goal_radius: float,
+    min_separation: float,
+    t_max: float,
+    obstacles: Sequence[tuple[float, float, float, float]],
+) -> str:
+    """A scenario with the rover at the origin heading east (``c = 0.5``, radius 1 m,
+    ``dt = 1`` s) and obstacles of radius 1 m given as ``(x, y, heading_deg, speed)``."""
+    lines = [
+        f'name = "{name}"',
+        "[rover]",
+        "position = [0.0, 0.0]",
+        "heading_deg = 0.0",
+        f"speed = {speed!r}",
+        "c = 0.5",
+        "radius = 1.0",
+        "[goal]",
+        f"position = [{goal[0]!r}, {goal[1]!r}]",
+        f"radius = {goal_radius!r}",
+        "[safety]",
+        f"min_separation = {min_separation!r}",
+        "[sim]",
+        "dt = 1.0",
+        f"t_max = {t_max!r}",
+    ]
+    for x, y, heading, v in obstacles:
+        lines += ["[[obstacles]]", f"position = [{x!r}, {y!r}]", f"heading_deg = {heading!r}",
+                  f"speed = {v!r}", "radius = 1.0"]  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def write_spec_dir(d: Path, scenario_name: str, scenario: str, spec_name: str, spec: str) -> Path:
+    """Write the scenario file ``scenario_name`` and the spec ``spec_name`` beside it into
+    ``d`` (created if missing); return the spec's path."""
+    d.mkdir(parents=True, exist_ok=True)
+    (d / scenario_name).write_text(scenario)
+    p = d / spec_name
+    p.write_text(spec)
+    return p
