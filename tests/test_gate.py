@@ -92,12 +92,7 @@ def _junit_counts(path: Path) -> tuple[ET.Element, int, int, int]:
     return root, total, fails, skips
 
 
-SMALL = """\
-[gate]
-controller = "{controller}"
-seed = {seed}
-executor = "serial"
-{extra}
+HEAD_ON = """\
 [[gate.scenario]]
 scenario = "head-on"
 episodes = {episodes}
@@ -110,33 +105,38 @@ obstacle_position_sigma = 1.0
 
 [[requirement]]
 property = "min_separation"
+"""
+"""The one noisy head-on entry and the start of a min_separation requirement ({episodes})."""
+
+SMALL = (
+    """\
+[gate]
+controller = "{controller}"
+seed = {seed}
+executor = "serial"
+{extra}
+"""
+    + HEAD_ON
+    + """\
 max_violation_rate = 0.6          # loose: 4 clean episodes can show it
 
 [[requirement]]
 min_separation_at_least = 2.5
 """
+)
 
-SEQUENTIAL = """\
+SEQUENTIAL = (
+    """\
 [gate]
 controller = "straight"
 seed = 3
 sequential = true
 {executor}
 
-[[gate.scenario]]
-scenario = "head-on"
-episodes = 40
-
-[noise]
-position_sigma = 0.2
-
-[perturb]
-obstacle_position_sigma = 1.0
-
-[[requirement]]
-property = "min_separation"
-max_violation_rate = 0.1
 """
+    + HEAD_ON.replace("{episodes}", "40")
+    + "max_violation_rate = 0.1\n"
+)
 
 
 # --------------------------------------------------------------------------- dogfooding
