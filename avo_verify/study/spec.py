@@ -251,14 +251,9 @@ def parse_study(
 
     Parameters
     ----------
-    data : mapping
-        The decoded TOML.
-    source : str
-        The file's name, for messages.
-    base_dir : path
-        Directory relative scenario files are resolved against.
-    text : str
-        The file's text (stored with the results).
+    data, source, base_dir, text
+        As for :func:`avo_verify.campaign.parse_spec` (relative scenario files of every entry
+        are resolved against ``base_dir``; ``text`` is stored with the results).
     families : FamilySupport, optional
         Needed for ``family`` entries (without it they are refused with a reason).
 

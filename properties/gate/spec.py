@@ -432,14 +432,9 @@ def parse_gate_spec(
 
     Parameters
     ----------
-    data : mapping
-        The decoded TOML.
-    source : str
-        The file's name, for messages.
-    base_dir : path
-        Directory relative paths (scenario files, the corpus) are resolved against.
-    text : str
-        The file's text.
+    data, source, base_dir, text
+        As for :func:`avo_verify.campaign.parse_spec` (``base_dir`` also resolves the fuzz
+        corpus).
     controller : str, optional
         Overrides ``[gate].controller`` (the ``--controller`` option).
 
