@@ -10,11 +10,11 @@ from pathlib import Path
 def scenario_toml(
     name: str,
     *,
-    speed: float,
     goal: tuple[float, float],
-    goal_radius: float,
-    min_separation: float,
     t_max: float,
+    speed: float = 0.5,
+    goal_radius: float = 1.0,
+    min_separation: float = 4.0,
     obstacles: Sequence[tuple[float, float, float, float]],
 ) -> str:
     """A scenario with the rover at the origin heading east (``c = 0.5``, radius 1 m,

@@ -43,15 +43,8 @@ ROOT = Path(__file__).resolve().parents[1]
 EPISODES = 24
 METHODS = ["avo", "vo", "straight"]
 
-SCENARIO = scenario_toml(
-    "tiny",
-    speed=0.5,
-    goal=(40.0, 0.0),
-    goal_radius=1.0,
-    min_separation=4.0,
-    t_max=150.0,
-    obstacles=[(15.0, 9.0, -90.0, 0.3), (25.0, -12.0, 90.0, 0.25), (45.0, 5.0, 190.0, 0.2)],
-)
+OBSTACLES = [(15.0, 9.0, -90.0, 0.3), (25.0, -12.0, 90.0, 0.25), (45.0, 5.0, 190.0, 0.2)]
+SCENARIO = scenario_toml("tiny", goal=(40.0, 0.0), t_max=150.0, obstacles=OBSTACLES)
 
 SPEC = """\
 [campaign]

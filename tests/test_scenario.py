@@ -27,15 +27,8 @@ from avo_verify.scenario import (
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
-GOOD = "\n" + scenario_toml(
-    "t",
-    speed=0.05,
-    goal=(50.0, 0.0),
-    goal_radius=0.5,
-    min_separation=5.0,
-    t_max=100.0,
-    obstacles=[(20.0, 5.0, -90.0, 0.02)],
-)
+GOOD = "\n" + scenario_toml("t", goal=(50.0, 0.0), t_max=100.0, speed=0.05, goal_radius=0.5,
+                            min_separation=5.0, obstacles=[(20.0, 5.0, -90.0, 0.02)])  # fmt: skip
 
 
 def write(tmp_path: Path, text: str) -> Path:

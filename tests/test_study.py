@@ -40,15 +40,8 @@ ROOT = Path(__file__).resolve().parents[1]
 EPISODES = 9
 METHODS = ["avo", "straight"]
 
-SCENARIO = scenario_toml(
-    "pair",
-    speed=0.5,
-    goal=(36.0, 0.0),
-    goal_radius=1.0,
-    min_separation=4.0,
-    t_max=120.0,
-    obstacles=[(14.0, 8.0, -90.0, 0.3), (24.0, -10.0, 90.0, 0.25)],
-)
+OBSTACLES = [(14.0, 8.0, -90.0, 0.3), (24.0, -10.0, 90.0, 0.25)]
+SCENARIO = scenario_toml("pair", goal=(36.0, 0.0), t_max=120.0, obstacles=OBSTACLES)
 
 STUDY = """\
 [study]
