@@ -8,13 +8,14 @@ import json
 import os
 import platform
 import sqlite3
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from kill_run import run_and_kill
+from cli_help import FakeTTY, help_and_imports
+from kill_run import held_env, run_and_kill
+from scenario_text import scenario_toml, write_spec_dir
 
 from avo_verify.campaign import (
     DB_NAME,
@@ -44,38 +45,8 @@ ROOT = Path(__file__).resolve().parents[1]
 EPISODES = 24
 METHODS = ["avo", "vo", "straight"]
 
-SCENARIO = """\
-name = "tiny"
-[rover]
-position = [0.0, 0.0]
-heading_deg = 0.0
-speed = 0.5
-c = 0.5
-radius = 1.0
-[goal]
-position = [40.0, 0.0]
-radius = 1.0
-[safety]
-min_separation = 4.0
-[sim]
-dt = 1.0
-t_max = 150.0
-[[obstacles]]
-position = [15.0, 9.0]
-heading_deg = -90.0
-speed = 0.3
-radius = 1.0
-[[obstacles]]
-position = [25.0, -12.0]
-heading_deg = 90.0
-speed = 0.25
-radius = 1.0
-[[obstacles]]
-position = [45.0, 5.0]
-heading_deg = 190.0
-speed = 0.2
-radius = 1.0
-"""
+OBSTACLES = [(15.0, 9.0, -90.0, 0.3), (25.0, -12.0, 90.0, 0.25), (45.0, 5.0, 190.0, 0.2)]
+SCENARIO = scenario_toml("tiny", goal=(40.0, 0.0), t_max=150.0, obstacles=OBSTACLES)
 
 SPEC = """\
 [campaign]
@@ -102,13 +73,8 @@ rover_heading_sigma_deg = 2.0
 
 
 def write_spec(d: Path, text: str | None = None, name: str = "spec.toml") -> Path:
-    d.mkdir(parents=True, exist_ok=True)
-    (d / "tiny.toml").write_text(SCENARIO)
-    p = d / name
-    p.write_text(
-        text if text is not None else SPEC.format(episodes=EPISODES, methods=json.dumps(METHODS))
-    )
-    return p
+    text = text if text is not None else SPEC.format(episodes=EPISODES, methods=json.dumps(METHODS))
+    return write_spec_dir(d, "tiny.toml", SCENARIO, name, text)
 
 
 @pytest.fixture(scope="module")
@@ -441,12 +407,9 @@ def test_a_worker_that_dies_mid_chunk_has_its_chunk_run_again(
 
 def test_kill_9_then_resume_loses_and_duplicates_nothing(reference, spec_path, tmp_path):
     out = tmp_path / "out"
-    env = dict(os.environ)
-    env.pop("CI", None)
     # the worker holds on the chunk with episode 12 (until a file that never appears), so the
     # kill below is guaranteed to come mid-run, after chunks 0-3 (episodes 0-11) are stored
-    env["AVO_VERIFY_TEST_HOLD_EPISODE"] = "12"
-    env["AVO_VERIFY_TEST_HOLD_FILE"] = str(tmp_path / "never")
+    env = held_env(12, tmp_path / "never")
     cmd = [sys.executable, "-m", "avo_verify.cli", "campaign", str(spec_path), "--out",
            str(out), "--executor", "local", "--workers", "1", "--chunk-size", "3"]  # fmt: skip
     want = 12 * len(METHODS)
@@ -463,11 +426,6 @@ def test_kill_9_then_resume_loses_and_duplicates_nothing(reference, spec_path, t
 
 
 # --------------------------------------------------------------------------- progress, CLI
-
-
-class FakeTTY(io.StringIO):
-    def isatty(self) -> bool:
-        return True
 
 
 @pytest.mark.parametrize("ci", [None, "true"])
@@ -488,16 +446,10 @@ def test_progress_bar_only_on_a_tty_outside_ci(tmp_path, monkeypatch, ci):
 
 
 def test_campaign_help_imports_nothing_heavy():
-    code = (
-        "import sys\nfrom avo_verify.cli import main\n"
-        "try:\n    main(['campaign', '--help'])\nexcept SystemExit:\n    pass\n"
-        "heavy = ('numba', 'numpy', 'dask', 'distributed', 'scipy', 'avo_verify.campaign')\n"
-        "print(sorted(m for m in heavy if m in sys.modules))\n"
-    )
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
-    assert r.returncode == 0, r.stderr
-    assert "--resume" in r.stdout and "--chunk-size" in r.stdout
-    assert r.stdout.strip().splitlines()[-1] == "[]"
+    heavy = ("numba", "numpy", "dask", "distributed", "scipy", "avo_verify.campaign")
+    text, loaded = help_and_imports("campaign", heavy)
+    assert "--resume" in text and "--chunk-size" in text
+    assert loaded == []
 
 
 def test_bad_executor_and_workers_exit_2(spec_path, tmp_path, capsys):

@@ -11,13 +11,12 @@ from __future__ import annotations
 import json
 import math
 import shutil
-import subprocess
-import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_help import help_and_imports
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -93,12 +92,7 @@ def _junit_counts(path: Path) -> tuple[ET.Element, int, int, int]:
     return root, total, fails, skips
 
 
-SMALL = """\
-[gate]
-controller = "{controller}"
-seed = {seed}
-executor = "serial"
-{extra}
+HEAD_ON = """\
 [[gate.scenario]]
 scenario = "head-on"
 episodes = {episodes}
@@ -111,33 +105,38 @@ obstacle_position_sigma = 1.0
 
 [[requirement]]
 property = "min_separation"
+"""
+"""The one noisy head-on entry and the start of a min_separation requirement ({episodes})."""
+
+SMALL = (
+    """\
+[gate]
+controller = "{controller}"
+seed = {seed}
+executor = "serial"
+{extra}
+"""
+    + HEAD_ON
+    + """\
 max_violation_rate = 0.6          # loose: 4 clean episodes can show it
 
 [[requirement]]
 min_separation_at_least = 2.5
 """
+)
 
-SEQUENTIAL = """\
+SEQUENTIAL = (
+    """\
 [gate]
 controller = "straight"
 seed = 3
 sequential = true
 {executor}
 
-[[gate.scenario]]
-scenario = "head-on"
-episodes = 40
-
-[noise]
-position_sigma = 0.2
-
-[perturb]
-obstacle_position_sigma = 1.0
-
-[[requirement]]
-property = "min_separation"
-max_violation_rate = 0.1
 """
+    + HEAD_ON.replace("{episodes}", "40")
+    + "max_violation_rate = 0.1\n"
+)
 
 
 # --------------------------------------------------------------------------- dogfooding
@@ -756,17 +755,11 @@ def test_bad_usage_exits_2(tmp_path, capsys):
 
 
 def test_gate_help_imports_nothing_heavy():
-    code = (
-        "import sys\n"
-        "from avo_verify.cli import main\n"
-        "try:\n    main(['gate', '--help'])\nexcept SystemExit:\n    pass\n"
-        "heavy = ('numba', 'scipy', 'properties.gate', 'avo_verify.campaign',\n"
-        "         'properties.fuzz', 'properties.properties', 'hypothesis')\n"
-        "print([m for m in heavy if m in sys.modules])\n"
-    )
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert "--counterexamples DIR" in r.stdout
-    assert r.stdout.strip().splitlines()[-1] == "[]"
+    heavy = ("numba", "scipy", "properties.gate", "avo_verify.campaign", "properties.fuzz",
+             "properties.properties", "hypothesis")  # fmt: skip
+    text, loaded = help_and_imports("gate", heavy)
+    assert "--counterexamples DIR" in text
+    assert loaded == []
 
 
 # --------------------------------------------------------------------------- examples

@@ -13,14 +13,26 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..errors import InputError
 from ..registry import UnknownController, load_controller
 from ..scenario import BUILTIN_SCENARIOS, Scenario, dumps_scenario, resolve_scenario
 from ..sensing import NoiseConfig
-from ..tomlspec import Table, read_toml
+from ..tomlspec import Table, load_spec_file
 from .episodes import CampaignPlan, PerturbConfig
 from .errors import SpecError
 
 __all__ = ["CampaignSpec", "load_spec", "parse_spec", "resolve_scenario_ref"]
+
+
+def canonical_head(spec: Any) -> dict[str, Any]:
+    """The first keys of a campaign's or a study's resume check: ``seed``, ``episodes``,
+    ``methods`` (a list), ``confidence``."""
+    return {
+        "seed": spec.seed,
+        "episodes": spec.episodes,
+        "methods": list(spec.methods),
+        "confidence": spec.confidence,
+    }
 
 
 @dataclass(frozen=True)
@@ -65,10 +77,7 @@ class CampaignSpec:
     def canonical(self) -> dict[str, Any]:
         """Everything that determines the results, as JSON-ready data (the resume check)."""
         return {
-            "seed": self.seed,
-            "episodes": self.episodes,
-            "methods": list(self.methods),
-            "confidence": self.confidence,
+            **canonical_head(self),
             "scenario": dumps_scenario(self.scenario),
             "noise": self.noise.to_dict(),
             "perturb": asdict(self.perturb),
@@ -92,17 +101,22 @@ def _parse_methods(c: Table) -> tuple[str, ...]:
 
 
 def resolve_scenario_ref(
-    ref: str, base_dir: Path, source: str, key: str = "campaign.scenario"
+    ref: str,
+    base_dir: Path,
+    source: str,
+    key: str = "campaign.scenario",
+    error: type[InputError] = SpecError,
 ) -> Scenario:
     """The scenario a spec names: a file (relative to ``base_dir``) or else a built-in name;
-    a :class:`SpecError` at ``key`` of ``source`` for neither (campaign and gate specs)."""
+    an ``error`` (default :class:`SpecError`) at ``key`` of ``source`` for neither (campaign,
+    gate and estimate specs)."""
     p = Path(ref)
     candidate = p if p.is_absolute() else base_dir / p
     if candidate.is_file():
         return resolve_scenario(candidate)
     if ref in BUILTIN_SCENARIOS:
         return resolve_scenario(ref)
-    raise SpecError(
+    raise error(
         source,
         key,
         f"{ref!r} is neither a file (looked for {candidate}) nor a built-in scenario "
@@ -172,6 +186,4 @@ def load_spec(path: str | Path) -> CampaignSpec:
     SpecError
         If the file is missing, is not TOML or breaks the schema.
     """
-    path = Path(path)
-    data, text = read_toml(path, SpecError)
-    return parse_spec(data, str(path), path.parent, text)
+    return load_spec_file(path, SpecError, parse_spec)
