@@ -200,7 +200,7 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
     out["orca_pyrvo_do_step_us"] = orca_step
     out["avo_vs_orca_speedup"] = orca / avo
     out["avo_vs_orca_do_step_speedup"] = orca_step / avo
-    out["avo_vs_rvo2_do_step_speedup"] = orca_step / avo  # the issue-16 key (same ratio)
+    out["avo_vs_rvo2_do_step_speedup"] = orca_step / avo  # against do_step alone
 
     out["avo_us_per_episode_step_by_B"] = {str(b): v for b, v in by_b.items()}
     ms = [1, 3, 8, 16, 32, 64] if not quick else [1, 3, 16, 64]
@@ -282,7 +282,7 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
         f"(automatic executor) vs {start_pool['wall_s']:.2f} s on the local pool; a bare "
         f"python starts in {start['python_s']:.2f} s"
     )
-    # Study overhead: a small grid as one study vs as its plain campaigns (issue "studies").
+    # Study overhead: a small grid as one study vs as its plain campaigns.
     from .study.bench import measure_study_overhead  # heavy: the study package
 
     so = measure_study_overhead(100 if quick else 500)

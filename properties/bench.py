@@ -25,7 +25,7 @@ unweakened controller (``base_also_fails``). ``random_median_sims`` and
 strategies on ``receding-fast``, where no counterexample can exist
 (:mod:`properties.families`), with the full budget.
 
-What the rows mean (issue 16). The families are the *clear* ones (:mod:`properties.families`:
+What the rows mean. The families are the *clear* ones (:mod:`properties.families`:
 ``crossing-clear``, ``converging-clear``; rover 0.8 km/h, slow obstacles), in which the
 unweakened ``avo`` and ``vo`` survive the same search: every mutant with a base controller is
 also searched as its base (same seed, same budget), and ``base_also_fails`` counts the runs in
@@ -68,7 +68,7 @@ ROW_KEYS: tuple[str, ...] = (
     "base_also_fails",
     "negative_control",
 )
-"""The keys of every entry of the report's ``rows`` (issue 16's contract)."""
+"""The keys of every entry of the report's ``rows`` (a contract of the benchmark's JSON)."""
 
 
 @dataclass(frozen=True)

@@ -359,7 +359,7 @@ def test_falsification_bench_reports_the_keys() -> None:
     assert r["negative_control"][0]["search_found"] == r["negative_control"][0]["random_found"] == 0
     assert r["negative_control"][0]["simulations"] == 2 * 64
     assert math.isfinite(r["search_median_sims"])
-    # issue 16's rows: exactly these keys; the negative control is a row marked as such
+    # the rows: exactly these keys; the negative control is a row marked as such
     assert all(tuple(row) == ROW_KEYS for row in r["rows"])
     assert [(row["mutant"], row["negative_control"]) for row in r["rows"]] == [
         ("straight", False), ("vo-short", False), ("avo-delay", False), ("straight", True)

@@ -122,7 +122,7 @@ def _wald_with_clopper_pearson_fallback(limit: float, cap: int) -> float:
 
 
 def test_the_old_fallback_exceeded_beta_and_the_dynamic_programme_reproduces_it():
-    # the figures, by its independent computation: 0.044, 0.055, 0.067 at caps
+    # the old rule's figures, by an independent computation: 0.044, 0.055, 0.067 at caps
     # 300, 500, 650
     for cap, figure in ((300, 0.044), (500, 0.055), (650, 0.067)):
         assert _wald_with_clopper_pearson_fallback(0.05, cap) == pytest.approx(figure, abs=6e-4)
@@ -291,7 +291,7 @@ min_separation_at_least = 3.0
             assert xs[0] == pytest.approx(0.5 * c["limit"]) and xs[-1] == 1.0
         at = dict(map(tuple, c["points"]))[c["limit"]]
         assert at == c["pass_probability_at_limit"]
-    # the same figure as the rule itself, at the cap of 650 (before: 0.067)
+    # the same figure as the rule itself, at the cap of 650 (before: 0.067)
     assert chars[0]["episodes"] == 650
     rule = SequentialRule(0.025, 0.05, 0.05, 0.05, 650)
     assert chars[0]["pass_probability_at_limit"] == pytest.approx(

@@ -116,7 +116,7 @@ def stored_triples(out: Path) -> list[tuple[int, str, int]]:
 # --------------------------------------------------------------------------- outputs
 
 
-def test_study_writes_its_files_with_the_issue_columns(reference):
+def test_study_writes_its_files_with_the_contract_columns(reference):
     for name in ("study.sqlite", "study.csv", "episodes.csv", "summary.json", "report.html",
                  "report.md"):  # fmt: skip
         assert (reference / name).is_file(), name

@@ -1,4 +1,4 @@
-"""Recorded obstacle tracks (issue 15): files, scenarios, exact separation, sensing, batches.
+"""Recorded obstacle tracks: files, scenarios, exact separation, sensing, batches.
 
 Oracles: the native constant-velocity obstacle (a track sampled from it must give the same
 metrics to round-off, every metric, every method), hand-computed geometry (a turning track

@@ -1,4 +1,4 @@
-"""The uncertainty-aware variants and the competent / naive comparator pairs (issue 14)."""
+"""The uncertainty-aware variants and the competent / naive comparator pairs."""
 
 from __future__ import annotations
 
@@ -302,7 +302,7 @@ def test_tangent_edge_touches_the_circle_as_constructed(x, y):
 
 
 def test_default_edge_is_narrower_than_the_tangent_and_cuts_the_circle():
-    """The issue-11 example: a static obstacle at (12, 4.9) m. The default ``tangent-cpa``
+    """A static obstacle at (12, 4.9) m. The default ``tangent-cpa``
     half-angle uses d_s = |CPA_d| and cuts 0.73 m into the circle; the tangent does not."""
     tau_cpa, c = _first_heading("tangent-cpa", (12.0, 4.9))
     tau_tan, _ = _first_heading("tangent", (12.0, 4.9))

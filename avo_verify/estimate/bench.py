@@ -9,7 +9,7 @@ exact formula, not a run) and two variance reductions: that requirement over the
 spent, and crude's requirement at the measured relative error over them. Then one
 subset-simulation estimate on the paper scenario with AVO behind a noisy sensor
 (:data:`PAPER_NOISE`), beside the crude requirement at its estimate.
-Targets (issue 13): at most 20,000 simulations for 10 % at 1e-6 and coverage within 90-98 %.
+Targets: at most 20,000 simulations for 10 % at 1e-6 and coverage within 90-98 %.
 """
 
 from __future__ import annotations

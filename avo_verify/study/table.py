@@ -1,6 +1,6 @@
 """``study.csv``: one row per grid point and method, computed from the points' campaign summaries.
 
-Columns (the issue's contract, in this order): ``method``; one column per swept key, named
+Columns (a contract, in this order): ``method``; one column per swept key, named
 by the key (``noise.position_sigma``); ``scenario``; ``episodes``; ``violations``,
 ``violation_rate``, ``violation_ci_low``, ``violation_ci_high``; ``collisions``,
 ``collision_rate``, ``collision_ci_low``, ``collision_ci_high``; ``success_rate``;
