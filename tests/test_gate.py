@@ -789,10 +789,8 @@ def test_example_files_are_valid_and_the_workflow_runs_the_gate():
         "if: always()",
     ):
         assert needle in wf
-    try:
-        import yaml
-    except ImportError:  # pragma: no cover - PyYAML is not a dependency
-        return
+    import yaml  # PyYAML: in the test extra
+
     doc = yaml.safe_load(wf)
     steps = doc["jobs"]["gate"]["steps"]
 
