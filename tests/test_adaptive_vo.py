@@ -9,18 +9,11 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from scenarios import origin_scenario
 
 from avo_verify.adaptive_vo import AdaptiveVO, AdaptiveVOParams, adaptive_circle, paper_variant
 from avo_verify.guidance import StraightLine
-from avo_verify.scenario import (
-    Goal,
-    Obstacle,
-    Rover,
-    Safety,
-    Scenario,
-    SimSettings,
-    resolve_scenario,
-)
+from avo_verify.scenario import Obstacle, resolve_scenario
 from avo_verify.simulator import simulate
 
 CS = 5.0
@@ -115,11 +108,14 @@ def test_paper_variant_is_a_different_reading():
 
 
 def free_space(goal, heading_deg, **kw):
-    return Scenario(
-        rover=Rover((0.0, 0.0), heading_deg, 0.0444, 0.5, 1.5),
-        goal=Goal(goal, 0.5),
-        safety=Safety(CS),
-        sim=SimSettings(1.0, 3000.0),
+    return origin_scenario(
+        goal=goal,
+        heading_deg=heading_deg,
+        speed=0.0444,
+        radius=1.5,
+        goal_radius=0.5,
+        min_separation=CS,
+        t_max=3000.0,
         obstacles=kw.get("obstacles", ()),
     )
 

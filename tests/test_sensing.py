@@ -8,19 +8,12 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from scenarios import origin_scenario
 
 from avo_verify.controller import ControlOutput
 from avo_verify.geometry import segment_closest
 from avo_verify.registry import load_controller
-from avo_verify.scenario import (
-    Goal,
-    Obstacle,
-    Rover,
-    Safety,
-    Scenario,
-    SimSettings,
-    resolve_scenario,
-)
+from avo_verify.scenario import Obstacle, Scenario, resolve_scenario
 from avo_verify.sensing import (
     DRAWS_PER_OBSTACLE,
     MIN_TRACKER_SIGMA,
@@ -36,11 +29,13 @@ from avo_verify.simulator import METRIC_NAMES, Batch, PerfectSensor, simulate
 
 def tiny(t_max: float = 150.0) -> Scenario:
     """A short scenario: three crossing obstacles, the rover at 0.5 m/s to (40, 0)."""
-    return Scenario(
-        rover=Rover((0.0, 0.0), 0.0, 0.5, 0.5, 1.0),
-        goal=Goal((40.0, 0.0), 1.0),
-        safety=Safety(4.0),
-        sim=SimSettings(1.0, t_max),
+    return origin_scenario(
+        goal=(40.0, 0.0),
+        speed=0.5,
+        radius=1.0,
+        goal_radius=1.0,
+        min_separation=4.0,
+        t_max=t_max,
         obstacles=(
             Obstacle((15.0, 9.0), -90.0, 0.3, 1.0),
             Obstacle((25.0, -12.0), 90.0, 0.25, 1.0),

@@ -9,19 +9,12 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from scenarios import origin_scenario
 
 from avo_verify.controller import ControlOutput
 from avo_verify.guidance import StraightLine
 from avo_verify.registry import load_controller
-from avo_verify.scenario import (
-    Goal,
-    Obstacle,
-    Rover,
-    Safety,
-    Scenario,
-    SimSettings,
-    resolve_scenario,
-)
+from avo_verify.scenario import Obstacle, SimSettings, resolve_scenario
 from avo_verify.simulator import (
     METRIC_NAMES,
     WALL_METRIC_NAMES,
@@ -32,12 +25,16 @@ from avo_verify.simulator import (
 
 
 def make(obstacles=(), *, dt=1.0, t_max=100.0, speed=1.0, goal=(50.0, 0.0), heading=0.0):
-    return Scenario(
-        rover=Rover((0.0, 0.0), heading, speed, 0.5, 0.5),
-        goal=Goal(goal, 0.5),
-        safety=Safety(2.0),
-        sim=SimSettings(dt, t_max),
-        obstacles=tuple(obstacles),
+    return origin_scenario(
+        goal=goal,
+        heading_deg=heading,
+        speed=speed,
+        radius=0.5,
+        goal_radius=0.5,
+        min_separation=2.0,
+        dt=dt,
+        t_max=t_max,
+        obstacles=obstacles,
     )
 
 
