@@ -715,65 +715,59 @@ FAST_ROVER_SPEED = 1.6 / 3.6
 """m/s (1.6 km/h): the benchmark's rover, ten times the paper's, so that an encounter takes a
 tenth of the steps and 1500-simulation budgets stay affordable for the QP and NLP methods."""
 
-_FAST = {"rover_speed": FAST_ROVER_SPEED}
-
-register_family(
-    FAMILIES["crossing"].variant(
-        name="crossing-wide",
-        ranges={"speed_ratio": (0.25, 1.0), "cross_x": (10.0, 500.0), "timing": (-1500.0, 1500.0)},
-        t_max=150.0,
-        **_FAST,
-    )
-)
-register_family(
-    FAMILIES["head-on"].variant(
-        name="head-on-fast", ranges={"meet_x": (10.0, 25.0)}, t_max=80.0, **_FAST
-    )
-)
-register_family(FAMILIES["receding"].variant(name="receding-fast", t_max=150.0, **_FAST))
-
 CLEAR_ROVER_SPEED = 0.8 / 3.6
 """m/s (0.8 km/h): the rover of the benchmark's *clear* families, in which the unmodified
 ``avo`` and ``vo`` survive the benchmark's search (10 seeded CEM runs of 1500 simulations
 each found no counterexample; at 1.6 km/h VO overshoots ``C_s`` by millimetres once in three
 runs). A step moves the rover 0.22 m."""
 
-_CLEAR = {"rover_speed": CLEAR_ROVER_SPEED}
-
-register_family(
-    FAMILIES["crossing"].variant(
-        name="crossing-clear",
-        ranges={"speed_ratio": (0.1, 0.5), "cross_x": (10.0, 35.0), "timing": (-1500.0, 1500.0)},
-        t_max=300.0,
-        **_CLEAR,
-    )
-)
-register_family(
-    FAMILIES["converging"].variant(
-        name="converging-clear",
-        ranges={"meet_x": (15.0, 35.0), "speed_ratio": (0.1, 0.5), "timing": (-1500.0, 1500.0)},
-        t_max=300.0,
-        **_CLEAR,
-    )
-)
-for _name, _text in (
+_BENCH_VARIANTS: tuple[tuple[str, str, float, float, dict[str, tuple[float, float]], str], ...] = (
+    # (base family, name, rover speed m/s, t_max s, ranges, description)
     (
+        "crossing",
         "crossing-wide",
+        FAST_ROVER_SPEED,
+        150.0,
+        {"speed_ratio": (0.25, 1.0), "cross_x": (10.0, 500.0), "timing": (-1500.0, 1500.0)},
         "benchmark: a crossing obstacle anywhere within 500 m and +-25 min of the "
         "rover's path (rover 1.6 km/h, t_max 150 s); encounters are rare",
     ),
-    ("head-on-fast", "benchmark: head-on at 1.6 km/h, t_max 80 s"),
-    ("receding-fast", "benchmark negative control: receding at 1.6 km/h, t_max 150 s"),
     (
+        "head-on",
+        "head-on-fast",
+        FAST_ROVER_SPEED,
+        80.0,
+        {"meet_x": (10.0, 25.0)},
+        "benchmark: head-on at 1.6 km/h, t_max 80 s",
+    ),
+    (
+        "receding",
+        "receding-fast",
+        FAST_ROVER_SPEED,
+        150.0,
+        {},
+        "benchmark negative control: receding at 1.6 km/h, t_max 150 s",
+    ),
+    (
+        "crossing",
         "crossing-clear",
+        CLEAR_ROVER_SPEED,
+        300.0,
+        {"speed_ratio": (0.1, 0.5), "cross_x": (10.0, 35.0), "timing": (-1500.0, 1500.0)},
         "benchmark: a slow obstacle (0.1-0.5 x the rover) crossing 10-35 m ahead within "
         "+-25 min of the rover (rover 0.8 km/h, t_max 300 s); the goal (50 m) lies at least "
         "15 m beyond every crossing point",
     ),
     (
+        "converging",
         "converging-clear",
+        CLEAR_ROVER_SPEED,
+        300.0,
+        {"meet_x": (15.0, 35.0), "speed_ratio": (0.1, 0.5), "timing": (-1500.0, 1500.0)},
         "benchmark: three slow obstacles (0.1-0.5 x the rover) from both sides meeting 15-35 m "
         "ahead within +-25 min of the rover (rover 0.8 km/h, t_max 300 s)",
     ),
-):
-    FAMILIES[_name] = replace(FAMILIES[_name], description=_text)
+)
+for _base, _name, _speed, _t_max, _ranges, _text in _BENCH_VARIANTS:
+    _fam = FAMILIES[_base].variant(name=_name, ranges=_ranges, t_max=_t_max, rover_speed=_speed)
+    register_family(replace(_fam, description=_text))
