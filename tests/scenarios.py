@@ -9,13 +9,13 @@ from avo_verify.scenario import Goal, Obstacle, Rover, Safety, Scenario, SimSett
 
 
 def origin_scenario(
-    *,
     goal: tuple[float, float],
     speed: float,
     radius: float,
-    goal_radius: float,
+    *,
     min_separation: float,
     t_max: float,
+    goal_radius: float = 0.5,
     heading_deg: float = 0.0,
     c: float = 0.5,
     dt: float = 1.0,

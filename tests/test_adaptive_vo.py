@@ -108,15 +108,10 @@ def test_paper_variant_is_a_different_reading():
 
 
 def free_space(goal, heading_deg, **kw):
+    obstacles = kw.get("obstacles", ())
+    limits = {"min_separation": CS, "t_max": 3000.0}
     return origin_scenario(
-        goal=goal,
-        heading_deg=heading_deg,
-        speed=0.0444,
-        radius=1.5,
-        goal_radius=0.5,
-        min_separation=CS,
-        t_max=3000.0,
-        obstacles=kw.get("obstacles", ()),
+        goal, 0.0444, 1.5, heading_deg=heading_deg, obstacles=obstacles, **limits
     )
 
 

@@ -30,9 +30,9 @@ from avo_verify.simulator import METRIC_NAMES, Batch, PerfectSensor, simulate
 def tiny(t_max: float = 150.0) -> Scenario:
     """A short scenario: three crossing obstacles, the rover at 0.5 m/s to (40, 0)."""
     return origin_scenario(
-        goal=(40.0, 0.0),
-        speed=0.5,
-        radius=1.0,
+        (40.0, 0.0),
+        0.5,
+        1.0,
         goal_radius=1.0,
         min_separation=4.0,
         t_max=t_max,

@@ -25,17 +25,8 @@ from avo_verify.simulator import (
 
 
 def make(obstacles=(), *, dt=1.0, t_max=100.0, speed=1.0, goal=(50.0, 0.0), heading=0.0):
-    return origin_scenario(
-        goal=goal,
-        heading_deg=heading,
-        speed=speed,
-        radius=0.5,
-        goal_radius=0.5,
-        min_separation=2.0,
-        dt=dt,
-        t_max=t_max,
-        obstacles=obstacles,
-    )
+    kw = {"min_separation": 2.0, "heading_deg": heading, "dt": dt, "t_max": t_max}
+    return origin_scenario(goal, speed, 0.5, obstacles=obstacles, **kw)
 
 
 def test_head_on_pass_between_samples_is_exact():
