@@ -228,20 +228,11 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
         f"and [bold]{orca_step / avo:.1f}x[/bold] cheaper than do_step alone "
         "(avo_vs_rvo2_do_step_speedup; target >= 10x)."
     )
-    tb = Table(title="AVO cost vs batch size B (M = 3)")
-    tb.add_column("B", justify="right")
-    tb.add_column("us / episode-step", justify="right")
-    tb.add_column("ms / batched step", justify="right")
-    for b, v in by_b.items():
-        tb.add_row(str(b), f"{v:.3f}", f"{v * b / 1000:.3f}")
-    console.print(tb)
-    tm = Table(title=f"AVO cost vs obstacles M (B = {b_m})")
-    tm.add_column("M", justify="right")
-    tm.add_column("us / episode-step", justify="right")
-    tm.add_column("us / episode-step / obstacle", justify="right")
-    for m, v in by_m.items():
-        tm.add_row(str(m), f"{v:.3f}", f"{v / m:.3f}")
-    console.print(tm)
+    per_b = {b: (v, v * b / 1000) for b, v in by_b.items()}
+    console.print(_cost_table("AVO cost vs batch size B (M = 3)", "B", "ms / batched step", per_b))
+    per_m = {m: (v, v / m) for m, v in by_m.items()}
+    title_m = f"AVO cost vs obstacles M (B = {b_m})"
+    console.print(_cost_table(title_m, "M", "us / episode-step / obstacle", per_m))
     fit = out["avo_by_M_linear_fit"]
     console.print(
         f"linear fit in M: {fit['slope']:.4f} us per obstacle + {fit['intercept']:.3f} us, "
@@ -302,6 +293,19 @@ def write_json(figures: dict[str, Any], path: str | Path) -> None:
     """Write the figures as JSON and say so."""
     Path(path).write_text(json.dumps(figures, indent=2) + "\n", encoding="utf-8")
     print(f"wrote {path}")
+
+
+def _cost_table(title: str, key: str, third: str, rows: dict[int, tuple[float, float]]) -> Any:
+    """A rich table of AVO's cost (us / episode-step) by ``key``, with the derived column
+    ``third``."""
+    from rich.table import Table  # slow import: rich
+
+    table = Table(title=title)
+    for column in (key, "us / episode-step", third):
+        table.add_column(column, justify="right")
+    for n, (v, derived) in rows.items():
+        table.add_row(str(n), f"{v:.3f}", f"{derived:.3f}")
+    return table
 
 
 def print_figures(title: str, figures: dict[str, Any]) -> None:
