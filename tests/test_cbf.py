@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scenarios import crossing_run
 
 from avo_verify.conformance import default_scenario
 from avo_verify.guidance import StraightLine
@@ -168,11 +169,7 @@ def test_free_space_reaches_goal_with_the_nominal_law():
 
 
 def test_keeps_the_safety_distance_against_a_crossing_obstacle():
-    scen = resolve_scenario("crossing")
-    res = simulate(scen, CBFQP())
-    m = res.episode_metrics(0)
-    assert m["min_separation"] >= scen.safety.min_separation - SEP_TOL
-    assert m["reached_goal"]
+    _, m = crossing_run(CBFQP(), SEP_TOL)
     assert m["slack_steps"] == 0 and m["solver_failures"] == 0
     assert m["mode_switches"] >= 2
 

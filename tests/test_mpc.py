@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scenarios import crossing_run
 
 from avo_verify.conformance import default_scenario
 from avo_verify.controller import Observation
@@ -51,15 +52,12 @@ def test_free_space_reaches_goal_on_the_straight_line():
 
 
 def test_keeps_the_safety_distance_against_a_crossing_obstacle():
-    scen = resolve_scenario("crossing")
-    res = simulate(scen, MPC(), record=True)
-    m = res.episode_metrics(0)
-    assert m["min_separation"] >= scen.safety.min_separation - SEP_TOL
-    assert m["reached_goal"]
+    res, m = crossing_run(MPC(), SEP_TOL, record=True)
     assert m["solver_failures"] == 0
     assert m["slack_steps"] == 0
     # without the inter-sample margin the sampled constraint lets the continuous distance dip
     # inside C_s between samples (by about 0.1 mm here)
+    scen = resolve_scenario("crossing")
     bare = simulate(scen, MPC(intersample_margin=False)).episode_metrics(0)
     assert bare["min_separation"] < scen.safety.min_separation < m["min_separation"]
     # it did avoid: the rover left the straight line and went back to it

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from scenarios import crossing_run
 
 from avo_verify.controller import Observation
 from avo_verify.guidance import los_heading
@@ -158,11 +159,7 @@ def test_free_space_reaches_goal_on_the_los():
 
 
 def test_keeps_the_safety_distance_against_a_crossing_obstacle():
-    scen = resolve_scenario("crossing")
-    res = simulate(scen, ORCA(), record=True)
-    m = res.episode_metrics(0)
-    assert m["min_separation"] >= scen.safety.min_separation - SEP_TOL
-    assert m["reached_goal"]
+    res, _ = crossing_run(ORCA(), SEP_TOL, record=True)
     assert (res.trajectory.mode[0] == 1).any()
 
 
