@@ -1,22 +1,11 @@
-"""Test helpers: a small in-memory scenario with the rover at the origin, the way the unit tests
-of the controllers, the sensor and the simulator build theirs, and the comparators' common
-check on the ``crossing`` scenario."""
+"""Test helper: a small in-memory scenario with the rover at the origin, the way the unit tests
+of the controllers, the sensor and the simulator build theirs."""
 
 from __future__ import annotations
 
 from collections.abc import Iterable
 
-from avo_verify.controller import Controller
-from avo_verify.scenario import (
-    Goal,
-    Obstacle,
-    Rover,
-    Safety,
-    Scenario,
-    SimSettings,
-    resolve_scenario,
-)
-from avo_verify.simulator import SimResult, simulate
+from avo_verify.scenario import Goal, Obstacle, Rover, Safety, Scenario, SimSettings
 
 
 def origin_scenario(
@@ -43,17 +32,3 @@ def origin_scenario(
         obstacles=tuple(obstacles),
         name=name,
     )
-
-
-def crossing_run(
-    controller: Controller, tol: float, *, record: bool = False
-) -> tuple[SimResult, dict]:
-    """Run ``controller`` on the built-in ``crossing`` scenario and check what every avoiding
-    comparator must do there: keep the safety distance (within ``tol`` m, the test file's
-    bound) and reach the goal. Returns the result and the metrics of its one episode."""
-    scen = resolve_scenario("crossing")
-    res = simulate(scen, controller, record=record)
-    m = res.episode_metrics(0)
-    assert m["min_separation"] >= scen.safety.min_separation - tol
-    assert m["reached_goal"]
-    return res, m

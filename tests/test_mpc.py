@@ -6,9 +6,9 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from closed_loop import crossing_run
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scenarios import crossing_run
 
 from avo_verify.conformance import default_scenario
 from avo_verify.controller import Observation

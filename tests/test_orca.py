@@ -7,9 +7,9 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from closed_loop import crossing_run
 from hypothesis import given
 from hypothesis import strategies as st
-from scenarios import crossing_run
 
 from avo_verify.controller import Observation
 from avo_verify.guidance import los_heading
