@@ -10,8 +10,8 @@ from closed_loop import crossing_run
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from avo_verify.conformance import _observation as conformance_observation
 from avo_verify.conformance import default_scenario
-from avo_verify.controller import Observation
 from avo_verify.geometry import wrap_angle
 from avo_verify.guidance import los_heading
 from avo_verify.model import step_rover
@@ -217,26 +217,9 @@ def test_rollout_is_the_exact_model_to_simpson_accuracy(psi0, offsets):
 
 
 def _observation(scen, visible):
-    """The scenario's first observation, built by hand, NaN where not visible."""
+    """The scenario's first observation, NaN where not visible (the conformance checker's)."""
     b = Batch.from_scenarios([scen])
-    est = np.where(visible[..., None], b.obstacles0, np.nan)
-    return Observation(
-        t=0.0,
-        dt=b.dt,
-        rover=b.rover0.copy(),
-        goal=b.goal.copy(),
-        goal_radius=b.goal_radius.copy(),
-        obstacles=est,
-        covariances=np.zeros((1, b.n_obstacles, 4, 4)),
-        visible=visible,
-        obstacle_radii=b.obstacle_radii.copy(),
-        rover_radius=b.rover_radius.copy(),
-        speed=b.speed.copy(),
-        c=b.c.copy(),
-        omega_max=b.omega_max.copy(),
-        safety_distance=b.safety_distance.copy(),
-        active=np.ones(1, dtype=bool),
-    )
+    return conformance_observation(b, 0.0, b.rover0, b.obstacles0, visible, np.ones(1, dtype=bool))
 
 
 def test_invisible_obstacles_do_not_constrain_the_plan():
