@@ -6,11 +6,12 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from closed_loop import crossing_run
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from avo_verify.conformance import _observation as conformance_observation
 from avo_verify.conformance import default_scenario
-from avo_verify.controller import Observation
 from avo_verify.geometry import wrap_angle
 from avo_verify.guidance import los_heading
 from avo_verify.model import step_rover
@@ -51,15 +52,12 @@ def test_free_space_reaches_goal_on_the_straight_line():
 
 
 def test_keeps_the_safety_distance_against_a_crossing_obstacle():
-    scen = resolve_scenario("crossing")
-    res = simulate(scen, MPC(), record=True)
-    m = res.episode_metrics(0)
-    assert m["min_separation"] >= scen.safety.min_separation - SEP_TOL
-    assert m["reached_goal"]
+    res, m = crossing_run(MPC(), SEP_TOL, record=True)
     assert m["solver_failures"] == 0
     assert m["slack_steps"] == 0
     # without the inter-sample margin the sampled constraint lets the continuous distance dip
     # inside C_s between samples (by about 0.1 mm here)
+    scen = resolve_scenario("crossing")
     bare = simulate(scen, MPC(intersample_margin=False)).episode_metrics(0)
     assert bare["min_separation"] < scen.safety.min_separation < m["min_separation"]
     # it did avoid: the rover left the straight line and went back to it
@@ -219,26 +217,9 @@ def test_rollout_is_the_exact_model_to_simpson_accuracy(psi0, offsets):
 
 
 def _observation(scen, visible):
-    """The scenario's first observation, built by hand, NaN where not visible."""
+    """The scenario's first observation, NaN where not visible (the conformance checker's)."""
     b = Batch.from_scenarios([scen])
-    est = np.where(visible[..., None], b.obstacles0, np.nan)
-    return Observation(
-        t=0.0,
-        dt=b.dt,
-        rover=b.rover0.copy(),
-        goal=b.goal.copy(),
-        goal_radius=b.goal_radius.copy(),
-        obstacles=est,
-        covariances=np.zeros((1, b.n_obstacles, 4, 4)),
-        visible=visible,
-        obstacle_radii=b.obstacle_radii.copy(),
-        rover_radius=b.rover_radius.copy(),
-        speed=b.speed.copy(),
-        c=b.c.copy(),
-        omega_max=b.omega_max.copy(),
-        safety_distance=b.safety_distance.copy(),
-        active=np.ones(1, dtype=bool),
-    )
+    return conformance_observation(b, 0.0, b.rover0, b.obstacles0, visible, np.ones(1, dtype=bool))
 
 
 def test_invisible_obstacles_do_not_constrain_the_plan():

@@ -9,19 +9,12 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from scenarios import origin_scenario
 
 from avo_verify.controller import ControlOutput
 from avo_verify.guidance import StraightLine
 from avo_verify.registry import load_controller
-from avo_verify.scenario import (
-    Goal,
-    Obstacle,
-    Rover,
-    Safety,
-    Scenario,
-    SimSettings,
-    resolve_scenario,
-)
+from avo_verify.scenario import Obstacle, SimSettings, resolve_scenario
 from avo_verify.simulator import (
     METRIC_NAMES,
     WALL_METRIC_NAMES,
@@ -32,13 +25,8 @@ from avo_verify.simulator import (
 
 
 def make(obstacles=(), *, dt=1.0, t_max=100.0, speed=1.0, goal=(50.0, 0.0), heading=0.0):
-    return Scenario(
-        rover=Rover((0.0, 0.0), heading, speed, 0.5, 0.5),
-        goal=Goal(goal, 0.5),
-        safety=Safety(2.0),
-        sim=SimSettings(dt, t_max),
-        obstacles=tuple(obstacles),
-    )
+    kw = {"min_separation": 2.0, "heading_deg": heading, "dt": dt, "t_max": t_max}
+    return origin_scenario(goal, speed, 0.5, obstacles=obstacles, **kw)
 
 
 def test_head_on_pass_between_samples_is_exact():
