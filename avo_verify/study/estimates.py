@@ -16,6 +16,7 @@ shows them beside the crude counts.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -59,8 +60,6 @@ def estimate_study_points(
     Path
         ``out / estimates.json``.
     """
-    import json  # stdlib; kept beside its one use
-
     points_doc = {int(p["point"]): p for p in summary["points"]}
     entries: list[dict[str, Any]] = []
     for p in spec.points:
