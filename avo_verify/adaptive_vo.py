@@ -517,6 +517,103 @@ def _worst_dcpa(b, px, py, speed, heading, obs, vis, margin):  # pragma: no cove
     return worst
 
 
+@inlined_kernel
+def _decide_one(
+    b,
+    rover,
+    speed,
+    goal,
+    obstacles,
+    visible,
+    d_safe,
+    margin,
+    risk_p,
+    threshold,
+    codes,
+    hold_side,
+    prev_side,
+    prev_mode,
+    psi_des,
+    mode,
+    side,
+    out_i,
+    out_f,
+    inside,
+    tcpa,
+    dcpa,
+    dist,
+    scratch,
+):  # pragma: no cover - compiled; tested through AdaptiveVO
+    """Section 3.3's switch and eq. (9) for episode ``b``; fills row ``b`` of the outputs.
+
+    The batch arrays are those of :func:`_decide_batch`; ``scratch`` is a (4, M) work buffer.
+    The fused episode kernel (:mod:`avo_verify.fused`) calls it for its active rows only.
+    """
+    cone_angle, side_rule, assess = codes[4], codes[5], codes[6]
+    px, py, psi = rover[b, 0], rover[b, 1], rover[b, 2]
+    gx, gy = goal[b, 0] - px, goal[b, 1] - py
+    d_goal = math.hypot(gx, gy)
+    psi_los = los_angle(px, py, goal[b, 0], goal[b, 1])
+    ex, ey = (gx / d_goal, gy / d_goal) if d_goal > 0.0 else (1.0, 0.0)
+    h = psi_los if assess == 0 else psi
+    vx, vy = speed[b] * math.cos(h), speed[b] * math.sin(h)
+    count, d, x_mc, y_mc, radius, d_s, risk = _circle_one(
+        b,
+        px,
+        py,
+        vx,
+        vy,
+        ex,
+        ey,
+        obstacles,
+        visible,
+        d_safe[b],
+        margin,
+        risk_p,
+        codes[0],
+        codes[1],
+        codes[2],
+        codes[3],
+        inside,
+        tcpa,
+        dcpa,
+        dist,
+        scratch,
+    )
+    out_i[b, 0], out_i[b, 1] = count, d
+    out_f[b, 0], out_f[b, 1], out_f[b, 2], out_f[b, 3], out_f[b, 4] = (
+        x_mc,
+        y_mc,
+        radius,
+        d_s,
+        risk,
+    )
+    obstructed = count > 0 and x_mc - radius < d_goal and x_mc + radius > 0.0
+    avoid = risk >= threshold and obstructed
+    if not avoid:
+        side[b], mode[b], psi_des[b] = 0.0, 0, psi_los
+        return
+    if cone_angle == 0:  # tangent angle of a circle R at distance d_s (not the circle's)
+        alpha = math.asin(min(1.0, radius / d_s)) if d_s > 0.0 else 0.5 * math.pi
+    elif cone_angle == 2:  # tangent to the circle as constructed, centred at (x_mc, 0)
+        c_d = abs(x_mc)
+        alpha = math.asin(min(1.0, radius / c_d)) if c_d > 0.0 else 0.5 * math.pi
+    else:
+        alpha = math.atan2(radius, d_s)
+    least_turn = -1.0 if _wrap(psi - psi_los) < 0.0 else 1.0
+    if hold_side and prev_mode[b] == 1 and prev_side[b] != 0.0:
+        s = prev_side[b]
+    elif side_rule == 1:
+        s = least_turn
+    elif side_rule == 2:
+        s = -1.0 if y_mc > 0.0 else (1.0 if y_mc < 0.0 else least_turn)
+    else:
+        left = _worst_dcpa(b, px, py, speed[b], psi_los + alpha, obstacles, visible, margin)
+        right = _worst_dcpa(b, px, py, speed[b], psi_los - alpha, obstacles, visible, margin)
+        s = 1.0 if left > right else (-1.0 if right > left else least_turn)
+    side[b], mode[b], psi_des[b] = s, 1, psi_los + s * alpha
+
+
 @kernel
 def _decide_batch(
     rover,
@@ -542,72 +639,35 @@ def _decide_batch(
     dcpa,
     dist,
 ):  # pragma: no cover - compiled
-    """Section 3.3's switch and eq. (9) for every episode; fills the output arrays."""
-    cone_angle, side_rule, assess = codes[4], codes[5], codes[6]
+    """:func:`_decide_one` for every episode of the batch."""
     scratch = np.empty((4, obstacles.shape[1]))
     for b in range(rover.shape[0]):
-        px, py, psi = rover[b, 0], rover[b, 1], rover[b, 2]
-        gx, gy = goal[b, 0] - px, goal[b, 1] - py
-        d_goal = math.hypot(gx, gy)
-        psi_los = los_angle(px, py, goal[b, 0], goal[b, 1])
-        ex, ey = (gx / d_goal, gy / d_goal) if d_goal > 0.0 else (1.0, 0.0)
-        h = psi_los if assess == 0 else psi
-        vx, vy = speed[b] * math.cos(h), speed[b] * math.sin(h)
-        count, d, x_mc, y_mc, radius, d_s, risk = _circle_one(
+        _decide_one(
             b,
-            px,
-            py,
-            vx,
-            vy,
-            ex,
-            ey,
+            rover,
+            speed,
+            goal,
             obstacles,
             visible,
-            d_safe[b],
+            d_safe,
             margin,
             risk_p,
-            codes[0],
-            codes[1],
-            codes[2],
-            codes[3],
+            threshold,
+            codes,
+            hold_side,
+            prev_side,
+            prev_mode,
+            psi_des,
+            mode,
+            side,
+            out_i,
+            out_f,
             inside,
             tcpa,
             dcpa,
             dist,
             scratch,
         )
-        out_i[b, 0], out_i[b, 1] = count, d
-        out_f[b, 0], out_f[b, 1], out_f[b, 2], out_f[b, 3], out_f[b, 4] = (
-            x_mc,
-            y_mc,
-            radius,
-            d_s,
-            risk,
-        )
-        obstructed = count > 0 and x_mc - radius < d_goal and x_mc + radius > 0.0
-        avoid = risk >= threshold and obstructed
-        if not avoid:
-            side[b], mode[b], psi_des[b] = 0.0, 0, psi_los
-            continue
-        if cone_angle == 0:  # tangent angle of a circle R at distance d_s (not the circle's)
-            alpha = math.asin(min(1.0, radius / d_s)) if d_s > 0.0 else 0.5 * math.pi
-        elif cone_angle == 2:  # tangent to the circle as constructed, centred at (x_mc, 0)
-            c_d = abs(x_mc)
-            alpha = math.asin(min(1.0, radius / c_d)) if c_d > 0.0 else 0.5 * math.pi
-        else:
-            alpha = math.atan2(radius, d_s)
-        least_turn = -1.0 if _wrap(psi - psi_los) < 0.0 else 1.0
-        if hold_side and prev_mode[b] == 1 and prev_side[b] != 0.0:
-            s = prev_side[b]
-        elif side_rule == 1:
-            s = least_turn
-        elif side_rule == 2:
-            s = -1.0 if y_mc > 0.0 else (1.0 if y_mc < 0.0 else least_turn)
-        else:
-            left = _worst_dcpa(b, px, py, speed[b], psi_los + alpha, obstacles, visible, margin)
-            right = _worst_dcpa(b, px, py, speed[b], psi_los - alpha, obstacles, visible, margin)
-            s = 1.0 if left > right else (-1.0 if right > left else least_turn)
-        side[b], mode[b], psi_des[b] = s, 1, psi_los + s * alpha
 
 
 class AdaptiveVO:
