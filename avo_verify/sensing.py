@@ -76,6 +76,8 @@ from typing import Any
 
 import numpy as np
 
+from .fused import SensorFeed
+from .measurement import measure_batch
 from .simulator import Batch
 from .tomlspec import Table
 from .tracking import TrackBank
@@ -92,6 +94,7 @@ __all__ = [
     "block_steps",
     "episode_seed_sequence",
     "measure",
+    "noise_numbers",
     "perturb_seed_sequence",
     "sensor_normals",
     "sensor_seed_sequence",
@@ -330,27 +333,28 @@ def measure(
     ndarray, shape (B, M, 2)
         Measured positions (m); NaN where the obstacle was not detected.
     """
-    pos = truth[..., :2]
-    detected = draws[..., 0] < _detection_threshold(config.detection_probability)
-    polar = config.range_sigma > 0.0 or config.bearing_sigma > 0.0
-    limited = math.isfinite(config.detection_range)
-    if polar or limited:
-        rel = pos - rover_xy[:, None, :]
-        dist = np.hypot(rel[..., 0], rel[..., 1])
-        if limited:
-            detected &= dist <= config.detection_range
-    if polar:
-        r = dist + config.range_sigma * draws[..., 1]
-        b = np.arctan2(rel[..., 1], rel[..., 0]) + config.bearing_sigma * draws[..., 2]
-        z = np.empty(pos.shape)
-        z[..., 0] = rover_xy[:, None, 0] + r * np.cos(b)
-        z[..., 1] = rover_xy[:, None, 1] + r * np.sin(b)
-    else:
-        z = np.array(pos, dtype=float)
-    if config.position_sigma > 0.0:
-        z += config.position_sigma * draws[..., 3:5]
-    z = np.where(detected[..., None], z, np.nan)
+    z = np.empty((*truth.shape[:2], 2))
+    measure_batch(
+        np.ascontiguousarray(rover_xy, dtype=float),
+        np.ascontiguousarray(truth, dtype=float),
+        np.ascontiguousarray(draws, dtype=float),
+        noise_numbers(config),
+        z,
+    )
     return z
+
+
+def noise_numbers(config: NoiseConfig) -> tuple[float, float, float, float, float]:
+    """``(Phi^-1(detection_probability), range_sigma, bearing_sigma, position_sigma,
+    detection_range)`` (-, m, rad, m, m): the measurement model as the compiled code takes it
+    (:func:`avo_verify.measurement.measure_xy`)."""
+    return (
+        _detection_threshold(config.detection_probability),
+        float(config.range_sigma),
+        float(config.bearing_sigma),
+        float(config.position_sigma),
+        float(config.detection_range),
+    )
 
 
 class NoisySensor:
@@ -474,3 +478,34 @@ class NoisySensor:
         if absent is not None and absent.any():
             self._bank.drop(absent)
         return self._bank.step(z)
+
+    def fused_feed(self) -> SensorFeed | None:
+        """This sensor for the fused episode loop (:mod:`avo_verify.fused`), after
+        :meth:`reset`; None for a subclass that changes :meth:`observe`."""
+        if type(self).observe is not NoisySensor.observe:
+            return None
+        if self.config.is_perfect:
+            return SensorFeed(perfect=True)
+        bank = self._bank
+        assert bank is not None, "reset() first"
+        F, Q, R, P_init = bank.matrices()
+        return SensorFeed(
+            perfect=False,
+            noise=noise_numbers(self.config),
+            F=F,
+            Q=Q,
+            R=R,
+            P_init=P_init,
+            block=self._block,
+            draws=self._draws,
+        )
+
+    def _draws(self, k0: int, active: np.ndarray) -> np.ndarray:
+        """The normals of steps ``k0 ..`` for the fused loop (only the active rows drawn)."""
+        if self.inputs is not None:
+            if k0 >= self._block:
+                raise RuntimeError(f"NoisySensor inputs cover {self._block} steps, not more")
+            return self._buf
+        for b in np.flatnonzero(active):
+            self._gens[b].standard_normal(out=self._buf[b])
+        return self._buf

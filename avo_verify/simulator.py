@@ -64,9 +64,9 @@ from typing import Any, Protocol
 import numpy as np
 
 from ._jit import inlined_kernel, kernel
+from .advance import advance, new_metrics, rover_params
 from .controller import Controller, ControllerError, ControlOutput, Observation
-from .geometry import segment_closest_xy
-from .model import rover_step_xy
+from .fused import SensorFeed, fused_law, run_fused
 from .scenario import Scenario
 
 __all__ = [
@@ -424,6 +424,11 @@ class PerfectSensor:
         self._visible = _readonly(np.ones((b, m), dtype=bool))
         self._tracks = batch.n_tracks > 0
 
+    def fused_feed(self) -> SensorFeed | None:
+        """This sensor for the fused episode loop (None for a subclass that changes
+        :meth:`observe`)."""
+        return SensorFeed(perfect=True) if type(self).observe is PerfectSensor.observe else None
+
     def observe(
         self, t: float, rover: np.ndarray, obstacles: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -511,85 +516,6 @@ def _check_output(out: Any, b: int, active: np.ndarray, name: str) -> np.ndarray
     return tau
 
 
-@kernel
-def _advance(
-    state,
-    obstacles,
-    tau,
-    mode,
-    prev_mode,
-    first,
-    active,
-    speed,
-    c,
-    omega,
-    goal,
-    goal_radius,
-    dt,
-    t,
-    per_obs_min,
-    min_sep,
-    min_sep_time,
-    min_sep_obs,
-    goal_min,
-    path_length,
-    max_turn,
-    effort,
-    mode_switches,
-    steps,
-    time_to_goal,
-    arrive,
-    s_end_out,
-):  # pragma: no cover - compiled; tested through simulate()
-    """One step of every active episode: exact rover step, obstacle step, goal entry on the
-    chord, continuous separation over the step, metric updates. Mutates its arguments."""
-    B, M = obstacles.shape[0], obstacles.shape[1]
-    for b in range(B):
-        arrive[b] = False
-        if not active[b]:
-            continue
-        x0, y0 = state[b, 0], state[b, 1]
-        x1, y1, p1, rate, eff = rover_step_xy(
-            x0, y0, state[b, 2], tau[b], speed[b], c[b], omega[b], dt
-        )
-        cx, cy = x1 - x0, y1 - y0
-        g0x, g0y = goal[b, 0] - x0, goal[b, 1] - y0
-        _, dg = segment_closest_xy(g0x, g0y, goal[b, 0] - x1, goal[b, 1] - y1)
-        goal_min[b] = min(goal_min[b], dg)
-        s_end = 1.0
-        if dg <= goal_radius[b]:
-            # smallest s in [0, 1] with |g0 - s chord| = r
-            arrive[b] = True
-            a = cx * cx + cy * cy
-            bq = -2.0 * (g0x * cx + g0y * cy)
-            cq = g0x * g0x + g0y * g0y - goal_radius[b] * goal_radius[b]
-            root = (-bq - math.sqrt(max(bq * bq - 4.0 * a * cq, 0.0))) / (2.0 * a) if a > 0 else 0.0
-            s_end = min(max(root, 0.0), 1.0)
-        s_end_out[b] = s_end
-        for i in range(M):
-            ox0, oy0 = obstacles[b, i, 0], obstacles[b, i, 1]
-            ox1, oy1 = ox0 + obstacles[b, i, 2] * dt, oy0 + obstacles[b, i, 3] * dt
-            d0x, d0y = ox0 - x0, oy0 - y0
-            d1x, d1y = ox1 - x1, oy1 - y1
-            s, _ = segment_closest_xy(d0x, d0y, d1x, d1y)
-            s = min(s, s_end)
-            ex, ey = d0x + (d1x - d0x) * s, d0y + (d1y - d0y) * s
-            dist = math.sqrt(ex * ex + ey * ey)
-            per_obs_min[b, i] = min(per_obs_min[b, i], dist)
-            if dist < min_sep[b]:
-                min_sep[b], min_sep_time[b], min_sep_obs[b] = dist, t + s * dt, i
-            obstacles[b, i, 0], obstacles[b, i, 1] = ox1, oy1
-        path_length[b] += math.sqrt(cx * cx + cy * cy) * s_end
-        max_turn[b] = max(max_turn[b], rate)
-        effort[b] += eff
-        if not first and mode[b] != prev_mode[b]:
-            mode_switches[b] += 1
-        steps[b] += 1
-        if arrive[b]:
-            time_to_goal[b] = t + s_end * dt
-        state[b, 0], state[b, 1], state[b, 2] = x1, y1, p1
-
-
 def _compute_time_metrics(step_us: np.ndarray, steps: np.ndarray) -> dict[str, np.ndarray]:
     """Per-episode median and p99 of the per-step compute time (us) over its own steps."""
     med = np.full(steps.shape, np.nan)
@@ -600,51 +526,23 @@ def _compute_time_metrics(step_us: np.ndarray, steps: np.ndarray) -> dict[str, n
     return {"step_compute_us_median_wall": med, "step_compute_us_p99_wall": p99}
 
 
-def simulate(
-    batch: Batch | Scenario,
+def _step_loop(
+    batch: Batch,
     controller: Controller,
-    *,
-    sensor: Sensor | None = None,
-    seeds: np.ndarray | None = None,
-    record: bool = False,
-) -> SimResult:
-    """Run a batch of episodes to the goal or ``t_max``.
-
-    Parameters
-    ----------
-    batch : Batch or Scenario
-        The episodes (a Scenario is one episode).
-    controller : Controller
-        Batched controller; reset here before the first step.
-    sensor : Sensor, optional
-        Defaults to :class:`PerfectSensor`.
-    seeds : ndarray of int, shape (B,), optional
-        Per-episode seeds handed to the sensor and the controller.
-    record : bool
-        Keep the full trajectory (memory ``~ B T (10 + 8 M)`` floats).
-
-    Returns
-    -------
-    SimResult
-
-    Raises
-    ------
-    ControllerError
-        If the controller raises or returns an unusable command.
-    """
-    if isinstance(batch, Scenario):
-        batch = Batch.from_scenarios([batch])
-    sensor = sensor or PerfectSensor()
+    sensor: Sensor,
+    name: str,
+    state: np.ndarray,
+    obstacles: np.ndarray,
+    active: np.ndarray,
+    reached: np.ndarray,
+    rover: tuple[np.ndarray, ...],
+    metrics: tuple[np.ndarray, ...],
+    counts: dict[str, np.ndarray],
+    rec: dict[str, list[np.ndarray]] | None,
+) -> tuple[int, list[float], np.ndarray]:
+    """The step-by-step loop of :func:`simulate` (any controller and sensor); mutates the
+    state and metric arrays, returns ``(last step, per-step act time (us), obstacles)``."""
     B, M, dt = batch.size, batch.n_obstacles, batch.dt
-    name = getattr(controller, "name", type(controller).__name__)
-    sensor.reset(batch, seeds)
-    try:
-        controller.reset(B, None if seeds is None else np.asarray(seeds))
-    except Exception as exc:  # surfaced to the user, never swallowed
-        raise ControllerError(f"controller {name!r} failed in reset: {exc!r}") from exc
-
-    state = batch.rover0.astype(float).copy()
-    obstacles = batch.obstacles0.astype(float).copy()
     n_tr = batch.n_tracks
     mcv = M - n_tr
     if n_tr:  # constant-velocity rows and track rows advance in separate kernels
@@ -653,33 +551,12 @@ def simulate(
         track_v = _track_velocities(batch.track_t, batch.track_xy)
         track_vmax = np.hypot(track_v[..., 0], track_v[..., 1]).max(axis=1)
         prev_xy = np.empty((B, 2))
-    goal = batch.goal
-    sum_radii = batch.rover_radius[:, None] + batch.obstacle_radii
-    dist_goal0 = np.hypot(*(goal - state[:, :2]).T)
-    active = dist_goal0 > batch.goal_radius
-
-    # metrics
-    d0 = np.hypot(*(obstacles[..., :2] - state[:, None, :2]).transpose(2, 0, 1))
-    per_obs_min = np.where(np.isnan(d0), np.inf, d0) if M else np.full((B, 0), np.inf)
-    min_sep = per_obs_min.min(axis=1) if M else np.full(B, np.inf)
-    min_sep_time = np.zeros(B) if M else np.full(B, np.nan)  # no obstacle: no such time
-    min_sep_obs = (per_obs_min.argmin(axis=1) if M else np.full(B, -1)).astype(np.int64)
-    min_sep_obs[np.isinf(min_sep)] = -1  # no obstacle present (yet)
-    reached = ~active
-    time_to_goal = np.where(reached, 0.0, np.nan)
-    path_length = np.zeros(B)
-    mode_switches = np.zeros(B, dtype=np.int64)
-    max_turn = np.zeros(B)
-    effort = np.zeros(B)
-    steps = np.zeros(B, dtype=np.int64)
-    goal_min = dist_goal0.copy()
-    counts = {k: np.zeros(B, dtype=np.int64) for k in ("solver_failed", "fallback", "slack_used")}
+    per_obs_min, min_sep, min_sep_time, min_sep_obs = metrics[:4]
     prev_mode = np.zeros(B, dtype=np.int8)
     arrive = np.zeros(B, dtype=np.bool_)
     s_end = np.ones(B)
-
     ro = dict(
-        goal=_readonly(goal),
+        goal=_readonly(batch.goal),
         goal_radius=_readonly(batch.goal_radius),
         obstacle_radii=_readonly(batch.obstacle_radii),
         rover_radius=_readonly(batch.rover_radius),
@@ -688,10 +565,6 @@ def simulate(
         omega_max=_readonly(batch.omega_max),
         safety_distance=_readonly(batch.safety_distance),
     )
-    rec: dict[str, list[np.ndarray]] = {
-        k: [] for k in ("rover", "tau", "mode", "obs", "est", "act")
-    }
-
     n_max = int(batch.n_steps.max())
     step_us: list[float] = []
     k = 0
@@ -709,7 +582,7 @@ def simulate(
             obstacles=_readonly(np.array(est, dtype=float)),
             covariances=cov,
             visible=visible,
-            active=_readonly(active),
+            active=_readonly(active.copy()),
             **ro,
         )
         t_act = time.perf_counter()
@@ -730,7 +603,7 @@ def simulate(
             if flag is not None:
                 counts[key] += (np.asarray(flag, dtype=bool) & active).astype(np.int64)
 
-        if record:
+        if rec is not None:
             rec["rover"].append(state.copy())
             rec["tau"].append(np.where(active, tau, np.nan))
             rec["mode"].append(np.where(active, mode, -1).astype(np.int8))
@@ -739,35 +612,10 @@ def simulate(
             rec["act"].append(active.copy())
         if n_tr:
             prev_xy[:] = state[:, :2]
-        _advance(
-            state,
-            cv if n_tr else obstacles,
-            np.ascontiguousarray(tau),
-            mode,
-            prev_mode,
-            k == 0,
-            active,
-            batch.speed,
-            batch.c,
-            batch.omega_max,
-            goal,
-            batch.goal_radius,
-            dt,
-            t,
-            per_obs_min,
-            min_sep,
-            min_sep_time,
-            min_sep_obs,
-            goal_min,
-            path_length,
-            max_turn,
-            effort,
-            mode_switches,
-            steps,
-            time_to_goal,
-            arrive,
-            s_end,
-        )
+        advance(
+            state, cv if n_tr else obstacles, np.ascontiguousarray(tau), mode, prev_mode, k == 0,
+            active, rover, dt, t, metrics, arrive, s_end,
+        )  # fmt: skip
         if n_tr:
             _track_step(
                 prev_xy,
@@ -794,10 +642,91 @@ def simulate(
             )
         reached |= arrive
         prev_mode = mode
-        active = active & ~arrive & (k + 1 < batch.n_steps)
-
+        active &= ~arrive & (k + 1 < batch.n_steps)
     if n_tr:
         obstacles = np.concatenate((cv, trk), axis=1)
+    return k, step_us, obstacles
+
+
+def simulate(
+    batch: Batch | Scenario,
+    controller: Controller,
+    *,
+    sensor: Sensor | None = None,
+    seeds: np.ndarray | None = None,
+    record: bool = False,
+    fused: bool = True,
+) -> SimResult:
+    """Run a batch of episodes to the goal or ``t_max``.
+
+    Parameters
+    ----------
+    batch : Batch or Scenario
+        The episodes (a Scenario is one episode).
+    controller : Controller
+        Batched controller; reset here before the first step.
+    sensor : Sensor, optional
+        Defaults to :class:`PerfectSensor`.
+    seeds : ndarray of int, shape (B,), optional
+        Per-episode seeds handed to the sensor and the controller.
+    record : bool
+        Keep the full trajectory (memory ``~ B T (10 + 8 M)`` floats).
+    fused : bool
+        Run the compiled controllers in the fused episode loop (:mod:`avo_verify.fused`)
+        when it applies (default); False always steps from Python. Both give the same
+        deterministic metrics, bit for bit (a test).
+
+    Returns
+    -------
+    SimResult
+
+    Raises
+    ------
+    ControllerError
+        If the controller raises or returns an unusable command.
+    """
+    if isinstance(batch, Scenario):
+        batch = Batch.from_scenarios([batch])
+    sensor = sensor or PerfectSensor()
+    B, M, dt = batch.size, batch.n_obstacles, batch.dt
+    name = getattr(controller, "name", type(controller).__name__)
+    sensor.reset(batch, seeds)
+    try:
+        controller.reset(B, None if seeds is None else np.asarray(seeds))
+    except Exception as exc:  # surfaced to the user, never swallowed
+        raise ControllerError(f"controller {name!r} failed in reset: {exc!r}") from exc
+
+    state = batch.rover0.astype(float).copy()
+    obstacles = batch.obstacles0.astype(float).copy()
+    goal = batch.goal
+    sum_radii = batch.rover_radius[:, None] + batch.obstacle_radii
+    dist_goal0 = np.hypot(*(goal - state[:, :2]).T)
+    rover = rover_params(batch)
+    metrics, active = new_metrics(state, obstacles, goal, batch.goal_radius)
+    per_obs_min, min_sep, min_sep_time, min_sep_obs, goal_min, path_length = metrics[:6]
+    max_turn, effort, mode_switches, steps, time_to_goal = metrics[6:]
+    reached = ~active
+    counts = {k: np.zeros(B, dtype=np.int64) for k in ("solver_failed", "fallback", "slack_used")}
+    rec: dict[str, list[np.ndarray]] = {
+        k: [] for k in ("rover", "tau", "mode", "obs", "est", "act")
+    }
+
+    law = fused_law(controller) if fused and not record and not batch.n_tracks else None
+    feed = getattr(sensor, "fused_feed", lambda: None)() if law is not None else None
+    if law is not None and feed is not None:
+        k, step_times, bad = run_fused(
+            batch, law, feed, state, obstacles, active, reached, rover, metrics
+        )
+        if bad >= 0:
+            raise ControllerError(
+                f"controller {name!r} returned a non-finite tau for episode {bad}"
+            )
+        step_us = step_times[: k + 1]
+    else:
+        k, step_us, obstacles = _step_loop(
+            batch, controller, sensor, name, state, obstacles, active, reached, rover, metrics,
+            counts, rec if record else None,
+        )  # fmt: skip
     trajectory = None
     if record:
         run = np.stack(rec["act"], axis=1) if rec["act"] else np.zeros((B, 0), dtype=bool)

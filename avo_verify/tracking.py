@@ -36,7 +36,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._jit import kernel
+from ._jit import inlined_kernel, kernel
 
 __all__ = [
     "TrackBank",
@@ -142,85 +142,97 @@ def measurement_noise(meas_sigma: ArrayLike) -> np.ndarray:
 # ---------------------------------------------------------------------------------------
 
 
-@kernel
-def _kf_step_kernel(x, P, z, F, Q, R, update, active, x_out, P_out):  # pragma: no cover
-    """Predict every active track, then update those flagged in ``update`` (Joseph form).
+@inlined_kernel
+def kf_track(n, x, P, z, F, Q, R, update, w):  # pragma: no cover - compiled
+    """Predict track ``n``, then update it with ``z[n]`` if ``update`` (Joseph form), in place.
 
     ``x`` (N, 4), ``P`` (N, 4, 4), ``z`` (N, 2); ``F`` (4, 4); ``Q`` (N or 1, 4, 4) and ``R``
-    (N or 1, 2, 2); ``update`` and ``active`` (N,) bools. Inactive tracks are copied through.
+    (N or 1, 2, 2); ``w`` is :func:`kf_workspace`'s tuple of buffers. Every read of
+    ``x[n]`` and ``P[n]`` comes before the first write, so the result can overwrite them.
     Same equations and the same order of operations as ``filterpy.kalman.KalmanFilter``:
     ``P = (F P) F^T + Q``, ``S = H P H^T + R``, ``K = P H^T S^-1`` (closed-form 2x2 inverse),
     ``x += K y``, ``P = (I - K H) P (I - K H)^T + K R K^T``.
     """
-    xp = np.empty(4)
-    FP = np.empty((4, 4))
-    Pp = np.empty((4, 4))
-    K = np.empty((4, 2))
-    A = np.empty((4, 4))
-    AP = np.empty((4, 4))
-    KR = np.empty((4, 2))
-    one_q = Q.shape[0] == 1
-    one_r = R.shape[0] == 1
-    for n in range(x.shape[0]):
-        if not active[n]:
-            for i in range(4):
-                x_out[n, i] = x[n, i]
-                for j in range(4):
-                    P_out[n, i, j] = P[n, i, j]
-            continue
-        iq = 0 if one_q else n
-        ir = 0 if one_r else n
-        for i in range(4):
+    xp, FP, Pp, K, A, AP, KR = w
+    iq = 0 if Q.shape[0] == 1 else n
+    ir = 0 if R.shape[0] == 1 else n
+    for i in range(4):
+        acc = 0.0
+        for j in range(4):
+            acc += F[i, j] * x[n, j]
+        xp[i] = acc
+        for j in range(4):
             acc = 0.0
-            for j in range(4):
-                acc += F[i, j] * x[n, j]
-            xp[i] = acc
-            for j in range(4):
-                acc = 0.0
-                for k in range(4):
-                    acc += F[i, k] * P[n, k, j]
-                FP[i, j] = acc
+            for k in range(4):
+                acc += F[i, k] * P[n, k, j]
+            FP[i, j] = acc
+    for i in range(4):
+        for j in range(4):
+            acc = 0.0
+            for k in range(4):
+                acc += FP[i, k] * F[j, k]
+            Pp[i, j] = acc + Q[iq, i, j]
+    if not update:
         for i in range(4):
+            x[n, i] = xp[i]
             for j in range(4):
-                acc = 0.0
-                for k in range(4):
-                    acc += FP[i, k] * F[j, k]
-                Pp[i, j] = acc + Q[iq, i, j]
-        if not update[n]:
-            for i in range(4):
-                x_out[n, i] = xp[i]
-                for j in range(4):
-                    P_out[n, i, j] = Pp[i, j]
-            continue
-        y0 = z[n, 0] - xp[0]
-        y1 = z[n, 1] - xp[1]
-        a = Pp[0, 0] + R[ir, 0, 0]
-        b = Pp[0, 1] + R[ir, 0, 1]
-        c = Pp[1, 0] + R[ir, 1, 0]
-        d = Pp[1, 1] + R[ir, 1, 1]
-        det = a * d - b * c
-        s00, s01, s10, s11 = d / det, -b / det, -c / det, a / det
-        for i in range(4):
-            K[i, 0] = Pp[i, 0] * s00 + Pp[i, 1] * s10
-            K[i, 1] = Pp[i, 0] * s01 + Pp[i, 1] * s11
-            x_out[n, i] = xp[i] + (K[i, 0] * y0 + K[i, 1] * y1)
-        for i in range(4):  # A = I - K H
-            for j in range(4):
-                A[i, j] = (1.0 if i == j else 0.0) - (K[i, j] if j < 2 else 0.0)
-        for i in range(4):
-            for j in range(4):
-                acc = 0.0
-                for k in range(4):
-                    acc += A[i, k] * Pp[k, j]
-                AP[i, j] = acc
-            KR[i, 0] = K[i, 0] * R[ir, 0, 0] + K[i, 1] * R[ir, 1, 0]
-            KR[i, 1] = K[i, 0] * R[ir, 0, 1] + K[i, 1] * R[ir, 1, 1]
-        for i in range(4):
-            for j in range(4):
-                acc = 0.0
-                for k in range(4):
-                    acc += AP[i, k] * A[j, k]
-                P_out[n, i, j] = acc + (KR[i, 0] * K[j, 0] + KR[i, 1] * K[j, 1])
+                P[n, i, j] = Pp[i, j]
+        return
+    y0 = z[n, 0] - xp[0]
+    y1 = z[n, 1] - xp[1]
+    a = Pp[0, 0] + R[ir, 0, 0]
+    b = Pp[0, 1] + R[ir, 0, 1]
+    c = Pp[1, 0] + R[ir, 1, 0]
+    d = Pp[1, 1] + R[ir, 1, 1]
+    det = a * d - b * c
+    s00, s01, s10, s11 = d / det, -b / det, -c / det, a / det
+    for i in range(4):
+        K[i, 0] = Pp[i, 0] * s00 + Pp[i, 1] * s10
+        K[i, 1] = Pp[i, 0] * s01 + Pp[i, 1] * s11
+        x[n, i] = xp[i] + (K[i, 0] * y0 + K[i, 1] * y1)
+    for i in range(4):  # A = I - K H
+        for j in range(4):
+            A[i, j] = (1.0 if i == j else 0.0) - (K[i, j] if j < 2 else 0.0)
+    for i in range(4):
+        for j in range(4):
+            acc = 0.0
+            for k in range(4):
+                acc += A[i, k] * Pp[k, j]
+            AP[i, j] = acc
+        KR[i, 0] = K[i, 0] * R[ir, 0, 0] + K[i, 1] * R[ir, 1, 0]
+        KR[i, 1] = K[i, 0] * R[ir, 0, 1] + K[i, 1] * R[ir, 1, 1]
+    for i in range(4):
+        for j in range(4):
+            acc = 0.0
+            for k in range(4):
+                acc += AP[i, k] * A[j, k]
+            P[n, i, j] = acc + (KR[i, 0] * K[j, 0] + KR[i, 1] * K[j, 1])
+
+
+@kernel
+def kf_workspace():  # pragma: no cover - compiled
+    """The work buffers of :func:`kf_track`: ``(xp, FP, Pp, K, A, AP, KR)``."""
+    return (
+        np.empty(4),
+        np.empty((4, 4)),
+        np.empty((4, 4)),
+        np.empty((4, 2)),
+        np.empty((4, 4)),
+        np.empty((4, 4)),
+        np.empty((4, 2)),
+    )
+
+
+@kernel
+def _kf_step_kernel(x, P, z, F, Q, R, update, active):  # pragma: no cover - compiled
+    """:func:`kf_track` for every active track (in place); inactive tracks are left alone.
+
+    ``update`` and ``active`` are (N,) bools.
+    """
+    w = kf_workspace()
+    for n in range(x.shape[0]):
+        if active[n]:
+            kf_track(n, x, P, z, F, Q, R, update[n], w)
 
 
 def _flat_noise(M: np.ndarray, batch: tuple[int, ...], n: int) -> np.ndarray:
@@ -259,11 +271,10 @@ def _step(
         if active is None
         else np.ascontiguousarray(np.broadcast_to(active, batch), dtype=np.bool_).reshape(n)
     )
-    x_out = np.empty_like(xf)
-    P_out = np.empty_like(Pf)
+    x_out, P_out = xf.copy(), Pf.copy()
     _kf_step_kernel(
-        xf, Pf, zf, np.ascontiguousarray(F, dtype=float), _flat_noise(Q, batch, n),
-        _flat_noise(R, batch, n), upd, act, x_out, P_out,
+        x_out, P_out, zf, np.ascontiguousarray(F, dtype=float), _flat_noise(Q, batch, n),
+        _flat_noise(R, batch, n), upd, act,
     )  # fmt: skip
     return x_out.reshape(*batch, 4), P_out.reshape(*batch, 4, 4)
 
@@ -435,6 +446,17 @@ class TrackBank:
     def initialized(self) -> np.ndarray:
         """Boolean array of ``shape``: which tracks have had their first detection."""
         return self._init.copy()
+
+    def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(F, Q, R, P_init)`` as the compiled step takes them: ``F`` (4, 4), ``Q`` (1 or N,
+        4, 4), ``R`` (1 or N, 2, 2), ``P_init`` (N, 4, 4), with ``N`` the tracks in C order."""
+        n = int(np.prod(self._shape, dtype=np.int64))
+        return (
+            self._F,
+            _flat_noise(self._Q, self._shape, n),
+            _flat_noise(self._R, self._shape, n),
+            np.ascontiguousarray(self._P_init.reshape(n, 4, 4)),
+        )
 
     def reset(self) -> None:
         """Forget all tracks (every track becomes uninitialised)."""

@@ -1,0 +1,427 @@
+"""The fused episode loop: sensing, tracking, the decision and the rover step, compiled.
+
+:func:`avo_verify.simulator.simulate` steps a batch from Python: per step it asks the sensor
+for estimates, builds an :class:`~avo_verify.controller.Observation`, calls the controller and
+then the compiled rover step. For the compiled controllers that is mostly overhead: on the
+paper scenario with sensor noise a campaign worker spent 4.2-4.8 ms of CPU per episode, of which
+the simulation itself was about 0.6 ms (64 % went to sensing and tracking in small numpy
+calls). This module runs the same steps in one compiled loop per block of steps
+(:func:`_run_steps`): the measurement model of :func:`avo_verify.sensing.measure`, the track
+bank of :class:`avo_verify.tracking.TrackBank` (its per-track Kalman step,
+:func:`avo_verify.tracking.kf_track`), the controller's decision
+(:func:`avo_verify.adaptive_vo._decide_one`, or the LOS law for ``straight``), the heading law
+of :class:`avo_verify.guidance.HeadingLaw`, and :func:`avo_verify.advance.advance`. Finished
+episodes are skipped, their noise is not even drawn.
+
+Same numbers
+------------
+Every function on the path is the one the step-by-step simulator uses, or (the measurement and
+the heading law, a few lines each) the same operations in the same order on scalars; the
+noise is the same standard normals (the per-episode streams of
+:func:`avo_verify.sensing.sensor_seed_sequence`, drawn in the same order, or the input vector
+of rare-event estimation, :class:`avo_verify.sensing.NoisySensor` ``inputs``). A test runs
+every built-in scenario, every fused controller and several noise models both ways and
+requires every deterministic metric to be equal, bit for bit.
+
+Which runs are fused
+--------------------
+:func:`fused_law` decides: the controller must be exactly an
+:class:`~avo_verify.adaptive_vo.AdaptiveVO` (``avo``, ``avo-paper``, ``avo-ua`` and every
+parameter option) or a :class:`~avo_verify.guidance.StraightLine` (not a subclass: a subclass
+may change ``act``), the sensor must offer a feed (:class:`SensorFeed`: ``PerfectSensor`` and
+``NoisySensor``, not subclasses that override ``observe``), the run must not record a
+trajectory, and the batch must have no recorded tracks. Everything else (VO, the solver-based
+comparators, user controllers) runs step by step as before.
+
+Wall-clock metrics
+------------------
+``step_compute_us_*_wall`` keep their meaning, the decision's time per step over the active
+episodes: the loop reads ``clock_gettime(CLOCK_MONOTONIC)`` (the clock of
+``time.perf_counter``) around the decisions of each step; what they measure is now the
+compiled decision, not a Python call.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numba import types
+
+from ._jit import kernel
+from .adaptive_vo import AdaptiveVO, _decide_one
+from .advance import advance
+from .geometry import TWO_PI
+from .guidance import StraightLine, los_angle
+from .measurement import measure_xy
+from .risk import _margin_batch
+from .tracking import kf_track, kf_workspace
+
+__all__ = ["FusedLaw", "SensorFeed", "fused_law", "run_fused"]
+
+KIND_STRAIGHT = 0
+KIND_AVO = 1
+
+_clock_gettime = types.ExternalFunction("clock_gettime", types.int32(types.int32, types.voidptr))
+_CLOCK = getattr(time, "CLOCK_MONOTONIC", -1)
+AVAILABLE = sys.platform.startswith("linux") and _CLOCK >= 0
+"""The loop reads the clock through libc's ``clock_gettime`` (Linux); elsewhere nothing is
+fused."""
+
+
+@dataclass(frozen=True)
+class FusedLaw:
+    """A compiled controller's decision, as numbers the fused loop takes.
+
+    Attributes
+    ----------
+    kind : int
+        ``KIND_AVO`` or ``KIND_STRAIGHT``.
+    codes : ndarray of int64
+        AVO's option codes (:func:`avo_verify.adaptive_vo._kernel_codes`).
+    risk_p : tuple of float
+        Risk-index bounds (:meth:`avo_verify.risk.RiskParams.bounds`).
+    threshold : float
+        ``C_t``.
+    hold_side : bool
+    kappa : float
+        Chance-constraint quantile; NaN for no tightening.
+    feedforward : bool
+        The heading law's ``psi_d' / c`` term.
+    jump_limit : float
+        The heading law's discontinuity limit (rad).
+    restart_on_switch : bool
+        No derivative term on a step whose mode differs from the last.
+    """
+
+    kind: int
+    codes: np.ndarray
+    risk_p: tuple[float, ...]
+    threshold: float
+    hold_side: bool
+    kappa: float
+    feedforward: bool
+    jump_limit: float
+    restart_on_switch: bool
+
+    def numbers(self) -> tuple[Any, ...]:
+        """The tuple :func:`_run_steps` takes."""
+        return (
+            self.kind,
+            self.codes,
+            self.risk_p,
+            float(self.threshold),
+            bool(self.hold_side),
+            float(self.kappa),
+            bool(self.feedforward),
+            float(self.jump_limit),
+            bool(self.restart_on_switch),
+        )
+
+
+def _avo_law(c: AdaptiveVO) -> FusedLaw:
+    p = c.params
+    return FusedLaw(
+        kind=KIND_AVO,
+        codes=c._codes,
+        risk_p=c._risk,
+        threshold=float(p.risk.threshold),
+        hold_side=bool(p.hold_side),
+        kappa=math.nan if c._kappa is None else float(c._kappa),
+        feedforward=c.law.feedforward,
+        jump_limit=c.law.jump_limit,
+        restart_on_switch=not p.derivative_on_switch,
+    )
+
+
+def _straight_law(c: StraightLine) -> FusedLaw:
+    return FusedLaw(
+        kind=KIND_STRAIGHT,
+        codes=np.zeros(7, dtype=np.int64),
+        risk_p=(0.0,) * 6,
+        threshold=0.0,
+        hold_side=False,
+        kappa=math.nan,
+        feedforward=c.law.feedforward,
+        jump_limit=c.law.jump_limit,
+        restart_on_switch=False,
+    )
+
+
+_LAWS: dict[type, Callable[[Any], FusedLaw]] = {AdaptiveVO: _avo_law, StraightLine: _straight_law}
+"""Controller classes the loop can run, by exact type."""
+
+
+def fused_law(controller: Any) -> FusedLaw | None:
+    """The compiled decision of ``controller``, or None when it must run step by step."""
+    make = _LAWS.get(type(controller))
+    return make(controller) if make is not None and AVAILABLE else None
+
+
+@dataclass
+class SensorFeed:
+    """What the fused loop needs of a sensor, after its ``reset``.
+
+    Attributes
+    ----------
+    perfect : bool
+        True states, zero covariance, everything visible (no tracker, no draws).
+    noise : tuple of float
+        ``(Phi^-1(detection_probability), range_sigma, bearing_sigma, position_sigma,
+        detection_range)`` (-, m, rad, m, m).
+    F, Q, R, P_init : ndarray
+        The track bank's transition (4, 4), process noise (1, 4, 4), measurement noise
+        (1 or B M, 2, 2) and initial covariance (B M, 4, 4).
+    block : int
+        Steps per buffer of draws.
+    draws : callable
+        ``draws(k0, active)``: the standard normals of steps ``k0 .. k0 + block - 1``,
+        shape (B, block, M, 5), drawn for the ``active`` rows (the others may hold anything).
+        Called with ``k0 = 0, block, 2 block, ...`` in order.
+    """
+
+    perfect: bool
+    noise: tuple[float, ...] = (0.0,) * 5
+    F: np.ndarray | None = None
+    Q: np.ndarray | None = None
+    R: np.ndarray | None = None
+    P_init: np.ndarray | None = None
+    block: int = 1 << 30
+    draws: Callable[[int, np.ndarray], np.ndarray] | None = None
+
+
+@kernel
+def _now_ns(buf):  # pragma: no cover - compiled
+    _clock_gettime(buf[2], buf.ctypes.data)
+    return buf[0] * 1_000_000_000 + buf[1]
+
+
+@kernel
+def _wrap(a):  # pragma: no cover - compiled
+    """``np.mod(a + pi, 2 pi) - pi``, as :func:`avo_verify.geometry.wrap_angle` (Python's
+    float ``%`` and numpy's ``mod`` are the same floored remainder)."""
+    return (a + np.pi) % TWO_PI - np.pi
+
+
+@kernel
+def _observe_row(
+    b, k0, k, draws, noise, track, obstacles, state, est, cov, vis
+):  # pragma: no cover
+    """Measure episode ``b``'s obstacles at step ``k`` and advance its tracks
+    (:func:`avo_verify.measurement.measure_xy`, then what
+    :meth:`avo_verify.tracking.TrackBank.step` does for one row)."""
+    F, Q, R, P_init, x, P, init, z, w = track
+    M = obstacles.shape[1]
+    j = k - k0
+    for i in range(M):
+        n = b * M + i
+        zx, zy, detected = measure_xy(
+            state[b, 0], state[b, 1], obstacles[b, i, 0], obstacles[b, i, 1], draws[b, j, i], noise
+        )
+        if init[n]:
+            z[n, 0], z[n, 1] = zx, zy
+            kf_track(n, x, P, z, F, Q, R, detected, w)
+        elif detected:
+            init[n] = True
+            x[n, 0], x[n, 1], x[n, 2], x[n, 3] = zx, zy, 0.0, 0.0
+            for p in range(4):
+                for q in range(4):
+                    P[n, p, q] = P_init[n, p, q]
+        vis[b, i] = init[n]
+        for p in range(4):
+            est[b, i, p] = x[n, p] if init[n] else np.nan
+            for q in range(4):
+                cov[b, i, p, q] = P[n, p, q] if init[n] else np.nan
+
+
+@kernel
+def _run_steps(
+    k0, k1, draws, perfect, noise, track, law, sim, ctrl, metrics, step_us, clock
+):  # pragma: no cover - compiled; tested against simulate()'s step-by-step path
+    """Steps ``k0 .. k1 - 1`` of every active episode. Returns ``(k, status)``: status 0 ran
+    them all (``k = k1 - 1``), 1 stopped at ``k`` with no episode left, 2 stopped at ``k``
+    on a non-finite command (episode in ``ctrl``'s last slot)."""
+    kind, codes, risk_p, threshold, hold_side, kappa, feedforward, jump_limit, restart = law
+    (state, obstacles, active, reached, n_steps, dt, rover, safety, est, cov, vis) = sim
+    speed, c, _, goal, _ = rover
+    (prev, side, mode_prev, mode, psi_des, tau, margin, out_i, out_f, circ, bad) = ctrl
+    inside, tcpa, dcpa, dist = circ
+    B, M = obstacles.shape[0], obstacles.shape[1]
+    scratch = np.empty((4, M))
+    arrive = np.zeros(B, dtype=np.bool_)
+    s_end = np.ones(B)
+    for k in range(k0, k1):
+        n_active = 0
+        for b in range(B):
+            n_active += active[b]
+        if n_active == 0:
+            return k, 1
+        t = k * dt
+        if not perfect:
+            for b in range(B):
+                if active[b]:
+                    _observe_row(b, k0, k, draws, noise, track, obstacles, state, est, cov, vis)
+        else:
+            est[:] = obstacles
+        t0 = _now_ns(clock)
+        if kind == 1 and not math.isnan(kappa):
+            _margin_batch(state, est, cov, vis, kappa, margin)
+        for b in range(B):
+            if not active[b]:
+                tau[b] = state[b, 2]
+                continue
+            if kind == 1:
+                _decide_one(
+                    b, state, speed, goal, est, vis, safety, margin, risk_p, threshold, codes,
+                    hold_side, side, mode_prev, psi_des, mode, side, out_i, out_f, inside, tcpa,
+                    dcpa, dist, scratch,
+                )  # fmt: skip
+            else:
+                psi_des[b] = los_angle(state[b, 0], state[b, 1], goal[b, 0], goal[b, 1])
+                mode[b] = 0
+            psi = state[b, 2]
+            target = psi + _wrap(psi_des[b] - psi)
+            if feedforward:
+                change = _wrap(psi_des[b] - prev[b])
+                rate = change / dt
+                if math.isnan(prev[b]) or abs(change) > jump_limit:
+                    rate = 0.0
+                elif restart and mode[b] != mode_prev[b]:
+                    rate = 0.0
+                tau[b] = target + rate / c[b]
+            else:
+                tau[b] = target
+            prev[b] = psi_des[b]
+            if not math.isfinite(tau[b]):
+                bad[0] = b
+                return k, 2
+        step_us[k] = (_now_ns(clock) - t0) * 1e-3 / n_active
+        advance(state, obstacles, tau, mode, mode_prev, k == 0, active, rover, dt, t, metrics,
+                arrive, s_end)  # fmt: skip
+        for b in range(B):
+            if active[b]:
+                reached[b] = reached[b] or arrive[b]
+                mode_prev[b] = mode[b]
+                active[b] = not arrive[b] and k + 1 < n_steps[b]
+    return k1 - 1, 0
+
+
+def run_fused(
+    batch: Any,
+    law: FusedLaw,
+    feed: SensorFeed,
+    state: np.ndarray,
+    obstacles: np.ndarray,
+    active: np.ndarray,
+    reached: np.ndarray,
+    rover: tuple[np.ndarray, ...],
+    metrics: tuple[np.ndarray, ...],
+) -> tuple[int, np.ndarray, int]:
+    """Run a batch to its end in the fused loop; mutates the state and metric arrays.
+
+    Parameters
+    ----------
+    batch : avo_verify.simulator.Batch
+        The episodes (no recorded tracks).
+    law : FusedLaw
+    feed : SensorFeed
+        From the sensor, after its ``reset``.
+    state, obstacles, active, reached : ndarray
+        The simulator's arrays at ``t = 0`` (mutated).
+    rover, metrics : tuple of ndarray
+        :func:`avo_verify.advance.rover_params` and :func:`~avo_verify.advance.new_metrics`.
+
+    Returns
+    -------
+    last_step : int
+        The step index the simulator's loop would end on.
+    step_us : ndarray, shape (n_max,)
+        Decision time per step over the active episodes (us).
+    bad : int
+        -1, or the batch row whose command was not finite (the run stopped there).
+    """
+    B, M, dt = batch.size, batch.n_obstacles, batch.dt
+    n_max = int(batch.n_steps.max())
+    est = np.full((B, M, 4), np.nan)
+    cov = np.zeros((B, M, 4, 4)) if feed.perfect else np.full((B, M, 4, 4), np.nan)
+    vis = np.full((B, M), feed.perfect)
+    if feed.perfect:
+        track: tuple[Any, ...] = _empty_track()
+    else:
+        assert feed.F is not None and feed.Q is not None and feed.R is not None
+        assert feed.P_init is not None
+        track = (
+            feed.F,
+            feed.Q,
+            feed.R,
+            feed.P_init,
+            np.zeros((B * M, 4)),
+            np.zeros((B * M, 4, 4)),
+            np.zeros(B * M, dtype=np.bool_),
+            np.zeros((B * M, 2)),
+            kf_workspace(),
+        )
+    circ = tuple(np.full((B, M), np.nan) for _ in range(3))
+    ctrl = (
+        np.full(B, np.nan),
+        np.zeros(B),
+        np.zeros(B, dtype=np.int8),
+        np.zeros(B, dtype=np.int8),
+        np.empty(B),
+        np.empty(B),
+        np.zeros((B, M)),
+        np.zeros((B, 2), dtype=np.int64),
+        np.zeros((B, 5)),
+        (np.zeros((B, M), dtype=np.bool_), *circ),
+        np.full(1, -1, dtype=np.int64),
+    )
+    sim = (
+        state,
+        obstacles,
+        active,
+        reached,
+        batch.n_steps.astype(np.int64),
+        float(dt),
+        rover,
+        np.ascontiguousarray(batch.safety_distance, dtype=float),
+        est,
+        cov,
+        vis,
+    )
+    step_us = np.zeros(max(n_max, 0))
+    clock = np.array([0, 0, _CLOCK], dtype=np.int64)
+    none = np.zeros((B, 1, M, 5))
+    k0, last = 0, 0
+    while k0 < n_max:
+        k1 = min(k0 + feed.block, n_max)
+        draws = none if feed.perfect or feed.draws is None else feed.draws(k0, active)
+        last, status = _run_steps(
+            k0, k1, draws, feed.perfect, feed.noise, track, law.numbers(), sim, ctrl,
+            metrics, step_us, clock,
+        )  # fmt: skip
+        if status == 2:
+            return last, step_us, int(ctrl[-1][0])
+        if status == 1:
+            break
+        k0 = k1
+    return last, step_us, -1
+
+
+def _empty_track() -> tuple[Any, ...]:
+    """Placeholder track arrays for a perfect sensor (the loop never reads them)."""
+    return (
+        np.eye(4),
+        np.zeros((1, 4, 4)),
+        np.zeros((1, 2, 2)),
+        np.zeros((0, 4, 4)),
+        np.zeros((0, 4)),
+        np.zeros((0, 4, 4)),
+        np.zeros(0, dtype=np.bool_),
+        np.zeros((0, 2)),
+        kf_workspace(),
+    )
