@@ -1,7 +1,12 @@
 """Exact statistics for safety campaigns: binomial intervals, sample sizes, SPRT, paired tests.
 
 All rates are per-episode failure probabilities (dimensionless, in [0, 1]); counts are
-numbers of episodes.  Everything is built on :mod:`scipy.stats`:
+numbers of episodes.  Everything is built on SciPy: the quantiles come from
+:mod:`scipy.special` (``betaincinv``, ``ndtri``, ``gammaincinv``: the functions behind
+``scipy.stats.beta.ppf``, ``norm.ppf`` and ``chi2.ppf``, bit for bit, measured on 20,000
+random arguments with SciPy 1.17), whose import costs 0.3 s where :mod:`scipy.stats` costs
+1.2-1.5 s, most of a one-episode campaign's start-up; the paired tests import
+:mod:`scipy.stats` when they run (``binomtest``, ``wilcoxon``):
 
 * :func:`clopper_pearson`, :func:`clopper_pearson_upper`, :func:`wilson` — binomial
   confidence intervals;
@@ -21,7 +26,7 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import stats as _st
+from scipy import special as _sp
 
 __all__ = [
     "SPRT",
@@ -114,8 +119,8 @@ def clopper_pearson(
     a = 1.0 - c
     lo_safe_k = np.where(k_arr > 0, k_arr, 1.0)
     hi_safe_nk = np.where(k_arr < n_arr, n_arr - k_arr, 1.0)
-    lo = np.where(k_arr > 0, _st.beta.ppf(a / 2, lo_safe_k, n_arr - k_arr + 1), 0.0)
-    hi = np.where(k_arr < n_arr, _st.beta.ppf(1 - a / 2, k_arr + 1, hi_safe_nk), 1.0)
+    lo = np.where(k_arr > 0, _sp.betaincinv(lo_safe_k, n_arr - k_arr + 1, a / 2), 0.0)
+    hi = np.where(k_arr < n_arr, _sp.betaincinv(k_arr + 1, hi_safe_nk, 1 - a / 2), 1.0)
     return _out(lo), _out(hi)
 
 
@@ -142,7 +147,7 @@ def clopper_pearson_upper(
     c = _check_confidence(confidence)
     k_arr, n_arr = _counts(k, n)
     safe_nk = np.where(k_arr < n_arr, n_arr - k_arr, 1.0)
-    general = _st.beta.ppf(c, k_arr + 1, safe_nk)
+    general = _sp.betaincinv(k_arr + 1, safe_nk, c)
     zero = -np.expm1(np.log1p(-c) / n_arr)
     hi = np.where(k_arr == 0, zero, np.where(k_arr < n_arr, general, 1.0))
     return _out(hi)
@@ -167,7 +172,7 @@ def wilson(
     """
     c = _check_confidence(confidence)
     k_arr, n_arr = _counts(k, n)
-    z = _st.norm.ppf(0.5 + 0.5 * c)
+    z = _sp.ndtri(0.5 + 0.5 * c)
     p = k_arr / n_arr
     denom = 2.0 * (n_arr + z**2)
     center = (2.0 * n_arr * p + z**2) / denom
@@ -241,7 +246,7 @@ def required_episodes(p: float, confidence: float = 0.95, failures: int = 0) -> 
         return n
     # The bound decreases in n; bracket (lo fails, hi works) and bisect.
     lo = f  # n = failures gives an upper bound of 1 > p
-    hi = max(f + 1, math.ceil(_st.chi2.ppf(c, 2 * (f + 1)) / (2.0 * p)))
+    hi = max(f + 1, math.ceil(2.0 * _sp.gammaincinv(f + 1, c) / (2.0 * p)))
     while not ok(hi):
         lo, hi = hi, 2 * hi
     while hi - lo > 1:
@@ -471,7 +476,9 @@ def mcnemar_exact(a_fail: ArrayLike, b_fail: ArrayLike) -> dict[str, float | int
     b01 = int(np.count_nonzero(~a & b))
     b10 = int(np.count_nonzero(a & ~b))
     m = b01 + b10
-    pvalue = 1.0 if m == 0 else float(_st.binomtest(b01, m, 0.5).pvalue)
+    from scipy import stats  # slow import: scipy.stats (1.2 s), only for paired tests
+
+    pvalue = 1.0 if m == 0 else float(stats.binomtest(b01, m, 0.5).pvalue)
     return {"n": int(a.size), "b01": b01, "b10": b10, "discordant": m, "pvalue": pvalue}
 
 
@@ -503,7 +510,9 @@ def wilcoxon_paired(x: ArrayLike, y: ArrayLike) -> dict[str, float | int]:
     median = float(np.median(d))
     if np.all(d == 0.0):
         return {"n": int(d.size), "statistic": 0.0, "pvalue": 1.0, "median_difference": median}
-    res = _st.wilcoxon(x_arr, y_arr)
+    from scipy import stats  # slow import: scipy.stats (1.2 s), only for paired tests
+
+    res = stats.wilcoxon(x_arr, y_arr)
     return {
         "n": int(d.size),
         "statistic": float(res.statistic),

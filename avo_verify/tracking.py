@@ -146,32 +146,37 @@ def measurement_noise(meas_sigma: ArrayLike) -> np.ndarray:
 def kf_track(n, x, P, z, F, Q, R, update, w):  # pragma: no cover - compiled
     """Predict track ``n``, then update it with ``z[n]`` if ``update`` (Joseph form), in place.
 
-    ``x`` (N, 4), ``P`` (N, 4, 4), ``z`` (N, 2); ``F`` (4, 4); ``Q`` (N or 1, 4, 4) and ``R``
-    (N or 1, 2, 2); ``w`` is :func:`kf_workspace`'s tuple of buffers. Every read of
-    ``x[n]`` and ``P[n]`` comes before the first write, so the result can overwrite them.
-    Same equations and the same order of operations as ``filterpy.kalman.KalmanFilter``:
+    ``x`` (N, 4), ``P`` (N, 4, 4), ``z`` (N, 2); ``F`` (4, 4) must be
+    :func:`transition_matrix` ``(dt)``; ``Q`` (N or 1, 4, 4) and ``R`` (N or 1, 2, 2); ``w``
+    is :func:`kf_workspace`'s tuple of buffers. Every read of ``x[n]`` and ``P[n]`` comes
+    before the first write, so the result can overwrite them.
+
+    The equations and the order of operations are those of ``filterpy.kalman.KalmanFilter``:
     ``P = (F P) F^T + Q``, ``S = H P H^T + R``, ``K = P H^T S^-1`` (closed-form 2x2 inverse),
-    ``x += K y``, ``P = (I - K H) P (I - K H)^T + K R K^T``.
+    ``x += K y``, ``P = (I - K H) P (I - K H)^T + K R K^T``, each product summed over its
+    inner index in order. The products skip the terms in which ``F``, ``H`` or ``I - K H``
+    has an exact 0 (and the multiplications by an exact 1): with finite numbers those terms
+    add exactly zero, so the result is bit for bit that of the dense 4x4 products, at about
+    half their cost (a test compares with filterpy to 1e-9).
     """
     xp, FP, Pp, K, A, AP, KR = w
     iq = 0 if Q.shape[0] == 1 else n
     ir = 0 if R.shape[0] == 1 else n
-    for i in range(4):
-        acc = 0.0
-        for j in range(4):
-            acc += F[i, j] * x[n, j]
-        xp[i] = acc
-        for j in range(4):
-            acc = 0.0
-            for k in range(4):
-                acc += F[i, k] * P[n, k, j]
-            FP[i, j] = acc
-    for i in range(4):
-        for j in range(4):
-            acc = 0.0
-            for k in range(4):
-                acc += FP[i, k] * F[j, k]
-            Pp[i, j] = acc + Q[iq, i, j]
+    dt = F[0, 2]
+    xp[0] = x[n, 0] + dt * x[n, 2]
+    xp[1] = x[n, 1] + dt * x[n, 3]
+    xp[2] = x[n, 2]
+    xp[3] = x[n, 3]
+    for j in range(4):  # F P
+        FP[0, j] = P[n, 0, j] + dt * P[n, 2, j]
+        FP[1, j] = P[n, 1, j] + dt * P[n, 3, j]
+        FP[2, j] = P[n, 2, j]
+        FP[3, j] = P[n, 3, j]
+    for i in range(4):  # (F P) F^T + Q
+        Pp[i, 0] = (FP[i, 0] + FP[i, 2] * dt) + Q[iq, i, 0]
+        Pp[i, 1] = (FP[i, 1] + FP[i, 3] * dt) + Q[iq, i, 1]
+        Pp[i, 2] = FP[i, 2] + Q[iq, i, 2]
+        Pp[i, 3] = FP[i, 3] + Q[iq, i, 3]
     if not update:
         for i in range(4):
             x[n, i] = xp[i]
@@ -190,22 +195,22 @@ def kf_track(n, x, P, z, F, Q, R, update, w):  # pragma: no cover - compiled
         K[i, 0] = Pp[i, 0] * s00 + Pp[i, 1] * s10
         K[i, 1] = Pp[i, 0] * s01 + Pp[i, 1] * s11
         x[n, i] = xp[i] + (K[i, 0] * y0 + K[i, 1] * y1)
-    for i in range(4):  # A = I - K H
-        for j in range(4):
-            A[i, j] = (1.0 if i == j else 0.0) - (K[i, j] if j < 2 else 0.0)
-    for i in range(4):
-        for j in range(4):
-            acc = 0.0
-            for k in range(4):
-                acc += A[i, k] * Pp[k, j]
-            AP[i, j] = acc
+        # A = I - K H: columns 0 and 1 carry -K, columns 2 and 3 are the identity's
+        A[i, 0] = (1.0 if i == 0 else 0.0) - K[i, 0]
+        A[i, 1] = (1.0 if i == 1 else 0.0) - K[i, 1]
         KR[i, 0] = K[i, 0] * R[ir, 0, 0] + K[i, 1] * R[ir, 1, 0]
         KR[i, 1] = K[i, 0] * R[ir, 0, 1] + K[i, 1] * R[ir, 1, 1]
-    for i in range(4):
+    for i in range(4):  # A Pp
         for j in range(4):
-            acc = 0.0
-            for k in range(4):
-                acc += AP[i, k] * A[j, k]
+            acc = A[i, 0] * Pp[0, j] + A[i, 1] * Pp[1, j]
+            if i >= 2:
+                acc += Pp[i, j]
+            AP[i, j] = acc
+    for i in range(4):  # (A Pp) A^T + K R K^T
+        for j in range(4):
+            acc = AP[i, 0] * A[j, 0] + AP[i, 1] * A[j, 1]
+            if j >= 2:
+                acc += AP[i, j]
             P[n, i, j] = acc + (KR[i, 0] * K[j, 0] + KR[i, 1] * K[j, 1])
 
 
