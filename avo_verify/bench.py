@@ -17,6 +17,8 @@ Measured:
 - ``campaign_avo_episodes_per_s``: noisy, tracked AVO episodes of the paper scenario through
   :func:`~avo_verify.campaign.run_campaign` (10,000 episodes; 2,000 with ``--quick``), and
   the same for 500 episodes (start-up included);
+- ``campaign_fused_vs_stepwise_speedup``: CPU per episode of one campaign chunk through the
+  fused episode loop (:mod:`avo_verify.fused`) against the step-by-step simulator, same run;
 - ``campaign_startup_s``: wall time of a one-episode ``avo-verify campaign`` in a fresh
   process (automatic executor), beside the same on the local pool and a bare ``python``;
 - ``avo_ua_us_per_episode_step``: the same for ``avo-ua`` (target within 1.2x of ``avo``),
@@ -243,6 +245,16 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
     from .campaign import (  # heavy: the campaign package
         measure_campaign_startup,
         measure_campaign_throughput,
+        measure_fused_loop,
+    )
+
+    loop = measure_fused_loop(250, 2 if quick else 3)
+    out["campaign_fused_loop"] = loop
+    out["campaign_fused_vs_stepwise_speedup"] = loop["speedup"]
+    console.print(
+        f"one campaign chunk ({loop['episodes']} noisy AVO episodes), CPU per episode: fused "
+        f"loop [bold]{loop['fused_ms_per_episode']:.2f} ms[/bold] vs step by step "
+        f"{loop['stepwise_ms_per_episode']:.2f} ms ({loop['speedup']:.1f}x, same run)"
     )
 
     camp = measure_campaign_throughput(2000 if quick else 10_000)

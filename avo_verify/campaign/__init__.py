@@ -73,7 +73,12 @@ if TYPE_CHECKING:  # the names, for type checkers and IDEs
         write_summary_json,
     )
     from .summary import summarize, summarize_method
-    from .throughput import BENCH_SPEC, measure_campaign_startup, measure_campaign_throughput
+    from .throughput import (
+        BENCH_SPEC,
+        measure_campaign_startup,
+        measure_campaign_throughput,
+        measure_fused_loop,
+    )
 
 _SUBMODULE = {
     "MAX_PERTURB_ATTEMPTS": "episodes",
@@ -122,6 +127,7 @@ _SUBMODULE = {
     "BENCH_SPEC": "throughput",
     "measure_campaign_startup": "throughput",
     "measure_campaign_throughput": "throughput",
+    "measure_fused_loop": "throughput",
 }
 """Where each public name lives: imported on first use (PEP 562), so that a worker that
 unpickles :func:`run_chunk` imports the episodes and the simulator, not the summary's
@@ -159,6 +165,7 @@ __all__ = [
     "load_spec",
     "measure_campaign_startup",
     "measure_campaign_throughput",
+    "measure_fused_loop",
     "metric_columns",
     "numba_cache_stats",
     "parse_executor",

@@ -8,14 +8,27 @@ from __future__ import annotations
 import contextlib
 import tempfile
 import time
+import tomllib
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from ..registry import load_controller
+from ..sensing import NoisySensor
+from ..simulator import Batch, simulate
+from .episodes import CampaignPlan, episode_scenario
 from .executors import default_workers
 from .run import run_campaign
+from .spec import parse_spec
 from .storage import CampaignStore
 
-__all__ = ["BENCH_SPEC", "measure_campaign_startup", "measure_campaign_throughput"]
+__all__ = [
+    "BENCH_SPEC",
+    "measure_campaign_startup",
+    "measure_campaign_throughput",
+    "measure_fused_loop",
+]
 
 BENCH_SPEC = """\
 # The campaign `avo-verify bench` times: noisy, tracked AVO episodes of the paper scenario.
@@ -151,3 +164,42 @@ def measure_campaign_startup(
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
         wall = time.perf_counter() - t0
     return {"wall_s": wall, "python_s": python_s}
+
+
+def measure_fused_loop(episodes: int = 250, repeats: int = 3, seed: int = 1) -> dict[str, float]:
+    """CPU time per episode of one campaign chunk, fused loop against step by step.
+
+    The chunk a worker runs for :data:`BENCH_SPEC` (``episodes`` perturbed, noisy, tracked
+    AVO episodes of the paper scenario, one batch), simulated through
+    :func:`avo_verify.simulator.simulate` with ``fused=True`` and with ``fused=False`` in the
+    same process, best of ``repeats`` each (process CPU time, which the machine's load
+    inflates less than wall time). The two runs' metrics are equal (``tests/test_fused.py``).
+
+    Returns
+    -------
+    dict
+        ``fused_ms_per_episode``, ``stepwise_ms_per_episode`` (ms of CPU) and ``speedup``.
+    """
+    text = BENCH_SPEC.format(seed=seed, episodes=episodes)
+    spec = parse_spec(tomllib.loads(text), "<bench>", text=text)
+    plan = CampaignPlan("<bench>", spec.seed, spec.scenario, spec.noise, spec.perturb)
+    eps = np.arange(episodes, dtype=np.int64)
+    batch = Batch.from_scenarios([episode_scenario(plan, int(e)) for e in eps])
+
+    def cpu_ms(fused: bool) -> float:
+        best = np.inf
+        for _ in range(repeats):
+            c0 = time.process_time()
+            sensor = NoisySensor(plan.noise, plan.seed)
+            simulate(batch, load_controller("avo"), sensor=sensor, seeds=eps, fused=fused)
+            best = min(best, time.process_time() - c0)
+        return best / episodes * 1e3
+
+    fused_ms = cpu_ms(True)
+    step_ms = cpu_ms(False)
+    return {
+        "episodes": episodes,
+        "fused_ms_per_episode": fused_ms,
+        "stepwise_ms_per_episode": step_ms,
+        "speedup": step_ms / fused_ms,
+    }
