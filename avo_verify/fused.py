@@ -209,12 +209,12 @@ def _wrap(a):  # pragma: no cover - compiled
 
 
 @kernel
-def _observe_row(
-    b, k0, k, draws, noise, track, obstacles, state, est, cov, vis
-):  # pragma: no cover
+def _observe_row(b, k0, k, draws, noise, track, obstacles, state):  # pragma: no cover
     """Measure episode ``b``'s obstacles at step ``k`` and advance its tracks
     (:func:`avo_verify.measurement.measure_xy`, then what
-    :meth:`avo_verify.tracking.TrackBank.step` does for one row)."""
+    :meth:`avo_verify.tracking.TrackBank.step` does for one row). The track means and
+    covariances are the controller's estimates (the arrays share memory); a track that has
+    not started holds NaN, as ``TrackBank.step`` returns it."""
     F, Q, R, P_init, x, P, init, z, w = track
     M = obstacles.shape[1]
     j = k - k0
@@ -232,11 +232,6 @@ def _observe_row(
             for p in range(4):
                 for q in range(4):
                     P[n, p, q] = P_init[n, p, q]
-        vis[b, i] = init[n]
-        for p in range(4):
-            est[b, i, p] = x[n, p] if init[n] else np.nan
-            for q in range(4):
-                cov[b, i, p, q] = P[n, p, q] if init[n] else np.nan
 
 
 @kernel
@@ -265,7 +260,7 @@ def _run_steps(
         if not perfect:
             for b in range(B):
                 if active[b]:
-                    _observe_row(b, k0, k, draws, noise, track, obstacles, state, est, cov, vis)
+                    _observe_row(b, k0, k, draws, noise, track, obstacles, state)
         else:
             est[:] = obstacles
         t0 = _now_ns(clock)
@@ -347,25 +342,20 @@ def run_fused(
     """
     B, M, dt = batch.size, batch.n_obstacles, batch.dt
     n_max = int(batch.n_steps.max())
-    est = np.full((B, M, 4), np.nan)
-    cov = np.zeros((B, M, 4, 4)) if feed.perfect else np.full((B, M, 4, 4), np.nan)
-    vis = np.full((B, M), feed.perfect)
     if feed.perfect:
         track: tuple[Any, ...] = _empty_track()
+        est = np.full((B, M, 4), np.nan)
+        cov = np.zeros((B, M, 4, 4))
+        vis = np.ones((B, M), dtype=np.bool_)
     else:
         assert feed.F is not None and feed.Q is not None and feed.R is not None
         assert feed.P_init is not None
-        track = (
-            feed.F,
-            feed.Q,
-            feed.R,
-            feed.P_init,
-            np.zeros((B * M, 4)),
-            np.zeros((B * M, 4, 4)),
-            np.zeros(B * M, dtype=np.bool_),
-            np.zeros((B * M, 2)),
-            kf_workspace(),
-        )
+        x = np.full((B * M, 4), np.nan)  # the estimates themselves, NaN until a track starts
+        P = np.full((B * M, 4, 4), np.nan)
+        init = np.zeros(B * M, dtype=np.bool_)
+        est, cov, vis = x.reshape(B, M, 4), P.reshape(B, M, 4, 4), init.reshape(B, M)
+        track = (feed.F, feed.Q, feed.R, feed.P_init, x, P, init, np.zeros((B * M, 2)))
+        track = (*track, kf_workspace())
     circ = tuple(np.full((B, M), np.nan) for _ in range(3))
     ctrl = (
         np.full(B, np.nan),
