@@ -47,10 +47,22 @@ counts ``solver_failures``, ``fallback_steps``, ``slack_steps``. Without obstacl
 ``min_separation`` is ``+inf``, ``min_separation_time`` NaN and ``min_separation_obstacle`` -1
 (JSON writers turn both non-finite values into ``null``).
 
+Two paths, one set of numbers
+-----------------------------
+The loop below steps from Python and serves every controller and sensor. The compiled
+controllers (exactly :class:`~avo_verify.adaptive_vo.AdaptiveVO` and
+:class:`~avo_verify.guidance.StraightLine`) under :class:`PerfectSensor` or
+:class:`~avo_verify.sensing.NoisySensor`, without recorded tracks or a recorded trajectory,
+run instead in the fused episode loop of :mod:`avo_verify.fused` (one compiled call per block
+of steps; 2-3x less CPU per noisy campaign episode, ``avo-verify bench``). Both call the same
+compiled step (:func:`avo_verify.advance.advance`) and give the same deterministic metrics
+bit for bit (``tests/test_fused.py``); ``simulate(..., fused=False)`` forces the Python loop.
+
 Wall-clock metrics end in ``_wall``: ``step_compute_us_median_wall`` and
 ``step_compute_us_p99_wall`` are the median and 99th percentile, over the steps an episode
 ran, of the controller's ``act`` time for that step divided by the number of active episodes
-(for a batch of one, exactly the per-step compute time).
+(for a batch of one, exactly the per-step compute time); in the fused loop, the compiled
+decision's time for that step, read with ``clock_gettime``.
 """
 
 from __future__ import annotations
