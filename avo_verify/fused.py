@@ -53,7 +53,7 @@ from typing import Any
 import numpy as np
 from numba import types
 
-from ._jit import kernel
+from ._jit import kernel, refcount_free_kernel
 from .adaptive_vo import AdaptiveVO, _decide_one
 from .advance import advance
 from .geometry import TWO_PI
@@ -208,7 +208,7 @@ def _wrap(a):  # pragma: no cover - compiled
     return (a + np.pi) % TWO_PI - np.pi
 
 
-@kernel
+@refcount_free_kernel
 def _observe_row(b, k0, k, draws, noise, track, obstacles, state):  # pragma: no cover
     """Measure episode ``b``'s obstacles at step ``k`` and advance its tracks
     (:func:`avo_verify.measurement.measure_xy`, then what
