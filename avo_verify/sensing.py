@@ -76,6 +76,7 @@ from typing import Any
 
 import numpy as np
 
+from ._jit import kernel
 from .fused import SensorFeed
 from .measurement import measure_batch
 from .simulator import Batch
@@ -284,6 +285,17 @@ class NoiseConfig:
 _NOISE_KEYS = tuple(f.name for f in fields(NoiseConfig))
 
 
+@kernel
+def _fill_normals(gen, out):  # pragma: no cover - compiled
+    """``gen.standard_normal(out=out)`` for a C-contiguous ``out``, compiled: numba's
+    ``Generator`` draws the same numbers as numpy's (same ziggurat, same bit generator; a test
+    compares them), at about 2/3 of numpy's cost per normal for this block size (18.6 against
+    27.8 ns, a (256, 3, 5) block, contended machine)."""
+    flat = out.reshape(-1)
+    for i in range(flat.size):
+        flat[i] = gen.standard_normal()
+
+
 def _detection_threshold(p: float) -> float:
     """``Phi^-1(p)``: a standard normal is below it with probability ``p``."""
     if p >= 1.0:
@@ -473,7 +485,7 @@ class NoisySensor:
             j = (self._k - 1) % self._block
         if j == 0 and self._gens:
             for b, g in enumerate(self._gens):
-                g.standard_normal(out=self._buf[b])
+                _fill_normals(g, self._buf[b])
         z = measure(rover[:, :2], obstacles, self._buf[:, j], self.config)
         if absent is not None and absent.any():
             self._bank.drop(absent)
@@ -507,5 +519,5 @@ class NoisySensor:
                 raise RuntimeError(f"NoisySensor inputs cover {self._block} steps, not more")
             return self._buf
         for b in np.flatnonzero(active):
-            self._gens[b].standard_normal(out=self._buf[b])
+            _fill_normals(self._gens[b], self._buf[b])
         return self._buf
