@@ -528,13 +528,41 @@ def _check_output(out: Any, b: int, active: np.ndarray, name: str) -> np.ndarray
     return tau
 
 
+@kernel
+def _prefix_quantiles(x, lengths, q, out):  # pragma: no cover - compiled
+    """``out[j, :]`` = the ``q`` quantiles (numpy's default, linear) of ``x[:lengths[j]]``
+    for increasing ``lengths``: one insertion-sorted pass over ``x`` instead of a
+    ``np.percentile`` per length (170 of them in a 250-episode chunk, 8 % of its time)."""
+    srt = np.empty(x.shape[0])
+    n = 0
+    for j in range(lengths.shape[0]):
+        while n < lengths[j]:
+            v = x[n]
+            i = n
+            while i > 0 and srt[i - 1] > v:
+                srt[i] = srt[i - 1]
+                i -= 1
+            srt[i] = v
+            n += 1
+        for m in range(q.shape[0]):
+            pos = q[m] * (n - 1)
+            lo = math.floor(pos)
+            hi = min(lo + 1, n - 1)
+            t = pos - lo
+            a, b = srt[lo], srt[hi]
+            out[j, m] = a + (b - a) * t if t < 0.5 else b - (b - a) * (1.0 - t)
+
+
 def _compute_time_metrics(step_us: np.ndarray, steps: np.ndarray) -> dict[str, np.ndarray]:
     """Per-episode median and p99 of the per-step compute time (us) over its own steps."""
     med = np.full(steps.shape, np.nan)
     p99 = np.full(steps.shape, np.nan)
-    for n in np.unique(steps[steps > 0]):
-        lo, hi = np.percentile(step_us[:n], [50.0, 99.0])
-        med[steps == n], p99[steps == n] = lo, hi
+    ran = steps > 0
+    lengths = np.unique(steps[ran]).astype(np.int64)
+    qs = np.empty((lengths.size, 2))
+    _prefix_quantiles(np.asarray(step_us, dtype=float), lengths, np.array([0.5, 0.99]), qs)
+    row = np.searchsorted(lengths, steps[ran])
+    med[ran], p99[ran] = qs[row, 0], qs[row, 1]
     return {"step_compute_us_median_wall": med, "step_compute_us_p99_wall": p99}
 
 

@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from scenarios import origin_scenario
 
@@ -164,3 +164,23 @@ def test_controller_cannot_mutate_the_observation():
 
     with pytest.raises(ControllerError, match="read-only"):
         simulate(make(), Mutator(lambda obs: np.zeros(obs.n_episodes)))
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    x=st.lists(st.floats(0.0, 1e4), min_size=1, max_size=300),
+    steps=st.lists(st.integers(0, 300), min_size=1, max_size=40),
+)
+def test_wall_time_quantiles_are_numpys_percentiles_of_each_prefix(x, steps):
+    from avo_verify.simulator import _compute_time_metrics
+
+    xs = np.asarray(x)
+    n = np.minimum(np.asarray(steps, dtype=np.int64), xs.size)
+    got = _compute_time_metrics(xs, n)
+    for j, k in enumerate(n):
+        want = np.percentile(xs[:k], [50.0, 99.0]) if k else (np.nan, np.nan)
+        np.testing.assert_allclose(
+            [got["step_compute_us_median_wall"][j], got["step_compute_us_p99_wall"][j]],
+            want,
+            rtol=1e-12,
+        )
