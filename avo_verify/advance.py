@@ -10,6 +10,7 @@ code.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -17,7 +18,7 @@ from ._jit import kernel
 from .geometry import segment_closest_xy
 from .model import rover_step_xy
 
-__all__ = ["METRIC_ARRAYS", "advance", "new_metrics", "rover_params"]
+__all__ = ["METRIC_ARRAYS", "LoopArrays", "advance", "new_metrics", "rover_params"]
 
 METRIC_ARRAYS: tuple[str, ...] = (
     "per_obs_min",
@@ -33,6 +34,32 @@ METRIC_ARRAYS: tuple[str, ...] = (
     "time_to_goal",
 )
 """The order of the arrays in the ``metrics`` tuple of :func:`advance`."""
+
+
+@dataclass
+class LoopArrays:
+    """What both simulation loops advance, built once per batch (mutated in place).
+
+    Attributes
+    ----------
+    state : ndarray, shape (B, 3)
+        Rover states (m, m, rad).
+    obstacles : ndarray, shape (B, M, 4)
+        True obstacle states (m, m/s).
+    active, reached : ndarray of bool, shape (B,)
+        Episodes still running; episodes that entered the goal circle.
+    rover : tuple of ndarray
+        :func:`rover_params`.
+    metrics : tuple of ndarray
+        :func:`new_metrics` (order :data:`METRIC_ARRAYS`).
+    """
+
+    state: np.ndarray
+    obstacles: np.ndarray
+    active: np.ndarray
+    reached: np.ndarray
+    rover: tuple[np.ndarray, ...]
+    metrics: tuple[np.ndarray, ...]
 
 
 def rover_params(batch) -> tuple[np.ndarray, ...]:

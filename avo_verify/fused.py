@@ -55,7 +55,7 @@ from numba import types
 
 from ._jit import kernel, refcount_free_kernel
 from .adaptive_vo import AdaptiveVO, _decide_one
-from .advance import advance
+from .advance import LoopArrays, advance
 from .geometry import TWO_PI
 from .guidance import StraightLine, los_angle
 from .measurement import measure_xy
@@ -307,17 +307,9 @@ def _run_steps(
 
 
 def run_fused(
-    batch: Any,
-    law: FusedLaw,
-    feed: SensorFeed,
-    state: np.ndarray,
-    obstacles: np.ndarray,
-    active: np.ndarray,
-    reached: np.ndarray,
-    rover: tuple[np.ndarray, ...],
-    metrics: tuple[np.ndarray, ...],
+    batch: Any, law: FusedLaw, feed: SensorFeed, run: LoopArrays
 ) -> tuple[int, np.ndarray, int]:
-    """Run a batch to its end in the fused loop; mutates the state and metric arrays.
+    """Run a batch to its end in the fused loop; mutates ``run``'s arrays.
 
     Parameters
     ----------
@@ -326,10 +318,8 @@ def run_fused(
     law : FusedLaw
     feed : SensorFeed
         From the sensor, after its ``reset``.
-    state, obstacles, active, reached : ndarray
-        The simulator's arrays at ``t = 0`` (mutated).
-    rover, metrics : tuple of ndarray
-        :func:`avo_verify.advance.rover_params` and :func:`~avo_verify.advance.new_metrics`.
+    run : LoopArrays
+        The simulator's arrays at ``t = 0``.
 
     Returns
     -------
@@ -342,6 +332,7 @@ def run_fused(
     """
     B, M, dt = batch.size, batch.n_obstacles, batch.dt
     n_max = int(batch.n_steps.max())
+    state, obstacles, active, metrics = run.state, run.obstacles, run.active, run.metrics
     if feed.perfect:
         track: tuple[Any, ...] = _empty_track()
         est = np.full((B, M, 4), np.nan)
@@ -374,10 +365,10 @@ def run_fused(
         state,
         obstacles,
         active,
-        reached,
+        run.reached,
         batch.n_steps.astype(np.int64),
         float(dt),
-        rover,
+        run.rover,
         np.ascontiguousarray(batch.safety_distance, dtype=float),
         est,
         cov,

@@ -76,7 +76,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from ._jit import inlined_kernel, kernel
-from .advance import advance, new_metrics, rover_params
+from .advance import LoopArrays, advance, new_metrics, rover_params
 from .controller import Controller, ControllerError, ControlOutput, Observation
 from .fused import SensorFeed, fused_law, run_fused
 from .scenario import Scenario
@@ -571,18 +571,15 @@ def _step_loop(
     controller: Controller,
     sensor: Sensor,
     name: str,
-    state: np.ndarray,
-    obstacles: np.ndarray,
-    active: np.ndarray,
-    reached: np.ndarray,
-    rover: tuple[np.ndarray, ...],
-    metrics: tuple[np.ndarray, ...],
+    run: LoopArrays,
     counts: dict[str, np.ndarray],
     rec: dict[str, list[np.ndarray]] | None,
 ) -> tuple[int, list[float], np.ndarray]:
-    """The step-by-step loop of :func:`simulate` (any controller and sensor); mutates the
-    state and metric arrays, returns ``(last step, per-step act time (us), obstacles)``."""
+    """The step-by-step loop of :func:`simulate` (any controller and sensor); mutates
+    ``run``'s arrays, returns ``(last step, per-step act time (us), obstacles)``."""
     B, M, dt = batch.size, batch.n_obstacles, batch.dt
+    state, obstacles, active, reached = run.state, run.obstacles, run.active, run.reached
+    rover, metrics = run.rover, run.metrics
     n_tr = batch.n_tracks
     mcv = M - n_tr
     if n_tr:  # constant-velocity rows and track rows advance in separate kernels
@@ -753,10 +750,9 @@ def simulate(
 
     law = fused_law(controller) if fused and not record and not batch.n_tracks else None
     feed = getattr(sensor, "fused_feed", lambda: None)() if law is not None else None
+    run = LoopArrays(state, obstacles, active, reached, rover, metrics)
     if law is not None and feed is not None:
-        k, step_times, bad = run_fused(
-            batch, law, feed, state, obstacles, active, reached, rover, metrics
-        )
+        k, step_times, bad = run_fused(batch, law, feed, run)
         if bad >= 0:
             raise ControllerError(
                 f"controller {name!r} returned a non-finite tau for episode {bad}"
@@ -764,9 +760,8 @@ def simulate(
         step_us = step_times[: k + 1]
     else:
         k, step_us, obstacles = _step_loop(
-            batch, controller, sensor, name, state, obstacles, active, reached, rover, metrics,
-            counts, rec if record else None,
-        )  # fmt: skip
+            batch, controller, sensor, name, run, counts, rec if record else None
+        )
     trajectory = None
     if record:
         run = np.stack(rec["act"], axis=1) if rec["act"] else np.zeros((B, 0), dtype=bool)
