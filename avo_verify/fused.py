@@ -261,8 +261,6 @@ def _run_steps(
             for b in range(B):
                 if active[b]:
                     _observe_row(b, k0, k, draws, noise, track, obstacles, state)
-        else:
-            est[:] = obstacles
         t0 = _now_ns(clock)
         if kind == 1 and not math.isnan(kappa):
             _margin_batch(state, est, cov, vis, kappa, margin)
@@ -335,7 +333,7 @@ def run_fused(
     state, obstacles, active, metrics = run.state, run.obstacles, run.active, run.metrics
     if feed.perfect:
         track: tuple[Any, ...] = _empty_track()
-        est = np.full((B, M, 4), np.nan)
+        est = obstacles  # the true states, read before the step moves them
         cov = np.zeros((B, M, 4, 4))
         vis = np.ones((B, M), dtype=np.bool_)
     else:
