@@ -5,6 +5,12 @@ workers) run kernels side by side; ``error_model="numpy"`` makes a division by z
 inf/NaN like numpy instead of raising, which also removes a branch from every division.
 ``fastmath`` stays off: kernels rely on inf and NaN, and results must not depend on how the
 compiler reassociates sums.
+
+numba keys a cached kernel by its own source file only: a kernel that inlines functions of
+another module (the fused episode loop inlines the decision, the Kalman step, the
+measurement and the rover step) is not recompiled when only that other module changes. An
+installed package is replaced whole; in an editable checkout, after editing a kernel, remove
+the stale caches (``find avo_verify comparators -name '*.nbi' -delete``).
 """
 
 from __future__ import annotations
