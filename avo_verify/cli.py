@@ -219,6 +219,34 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _command(
+    sub: argparse._SubParsersAction, name: str, func: Callable[[argparse.Namespace], int], help: str
+) -> argparse.ArgumentParser:
+    """Add the subcommand ``name`` (one line of ``help``) that runs ``func``."""
+    p = sub.add_parser(name, help=help)
+    p.set_defaults(func=func)
+    return p
+
+
+def _add_executor_arguments(
+    p: argparse.ArgumentParser,
+    executor_help: str,
+    default: str,
+    metavar: str | None = None,
+    workers_help: str = "worker processes",
+    workers_metavar: str | None = "N",
+) -> None:
+    """``--executor`` (``default``, shown as ``metavar``) and ``--workers``, the options of
+    every subcommand that runs episodes on :class:`~avo_verify.campaign.Executor`."""
+    p.add_argument("--executor", default=default, metavar=metavar, help=executor_help)
+    p.add_argument("--workers", type=int, metavar=workers_metavar, help=workers_help)
+
+
+def _add_estimate_argument(p: argparse.ArgumentParser, help: str) -> None:
+    """``--estimate N``: rare-event estimates of at most N simulations (compare, study)."""
+    p.add_argument("--estimate", type=int, metavar="N", help=help)
+
+
 def _add_store_arguments(
     p: argparse.ArgumentParser,
     kind: str,
@@ -230,8 +258,7 @@ def _add_store_arguments(
     (``default``, shown as ``metavar``), ``--workers``, ``--chunk-size`` and ``--resume``."""
     p.add_argument("spec", help=f"{kind} spec TOML (see examples/{kind}.toml)")
     p.add_argument("--out", required=True, help="output directory (must not exist unless --resume)")
-    p.add_argument("--executor", default=default, metavar=metavar, help=executor_help)
-    p.add_argument("--workers", type=int, metavar="N", help="worker processes (default: CPUs)")
+    _add_executor_arguments(p, executor_help, default, metavar, "worker processes (default: CPUs)")
     p.add_argument(
         "--chunk-size", type=int, metavar="K", help="episodes per chunk (default: automatic)"
     )
@@ -256,8 +283,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"avo-verify {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
 
-    r = sub.add_parser(
-        "run", help="simulate one scenario with one method; write metrics, trajectory, figures"
+    r = _command(
+        sub,
+        "run",
+        _cmd_run,
+        "simulate one scenario with one method; write metrics, trajectory, figures",
     )
     r.add_argument(
         "scenario", help="scenario TOML file or built-in name (see `avo-verify scenarios`)"
@@ -269,15 +299,11 @@ def _parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--out", required=True, help="output directory")
     r.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    r.set_defaults(func=_cmd_run)
 
-    s = sub.add_parser("scenarios", help="list the built-in scenarios")
-    s.set_defaults(func=_cmd_scenarios)
+    _command(sub, "scenarios", _cmd_scenarios, "list the built-in scenarios")
+    _command(sub, "methods", _cmd_methods, "list the registered controllers")
 
-    m = sub.add_parser("methods", help="list the registered controllers")
-    m.set_defaults(func=_cmd_methods)
-
-    b = sub.add_parser("bench", help="measure per-step costs (prints figures and ratios)")
+    b = _command(sub, "bench", _cmd_bench, "measure per-step costs (prints figures and ratios)")
     b.add_argument(
         "target",
         nargs="?",
@@ -288,11 +314,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     b.add_argument("--quick", action="store_true", help="fewer repetitions and sizes")
     b.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
-    b.set_defaults(func=_cmd_bench)
 
-    c = sub.add_parser(
+    c = _command(
+        sub,
         "campaign",
-        help="Monte Carlo campaign from a TOML spec: noisy episodes per method, stored in "
+        _cmd_campaign,
+        "Monte Carlo campaign from a TOML spec: noisy episodes per method, stored in "
         "SQLite, episodes.csv and summary.json",
     )
     _add_store_arguments(
@@ -305,27 +332,26 @@ def _parser() -> argparse.ArgumentParser:
         default="auto",
         metavar="auto|local|dask|dask://HOST:PORT|serial",
     )
-    c.set_defaults(func=_cmd_campaign)
 
-    st = sub.add_parser(
+    st = _command(
+        sub,
         "study",
-        help="sweep conditions x scenarios x methods on common random numbers: one store, "
+        _cmd_study,
+        "sweep conditions x scenarios x methods on common random numbers: one store, "
         "study.csv, episodes.csv, summary.json, report.html/.md",
     )
     _add_store_arguments(st, "study", "as for campaign (default local; serial for debugging)")
-    st.add_argument(
-        "--estimate",
-        type=int,
-        metavar="N",
-        help="per grid point, for methods with < 10 violations, a rare-event estimate of the "
+    _add_estimate_argument(
+        st,
+        "per grid point, for methods with < 10 violations, a rare-event estimate of the "
         "violation probability from at most N simulations (estimates.json, in the report)",
     )
-    st.set_defaults(func=_cmd_study)
 
-    cmp_ = sub.add_parser(
+    cmp_ = _command(
+        sub,
         "compare",
-        help="run every method on the same seeded episodes and write report.html/.md and "
-        "summary.json",
+        _cmd_compare,
+        "run every method on the same seeded episodes and write report.html/.md and summary.json",
     )
     cmp_.add_argument("target", help="campaign spec TOML, scenario TOML or built-in name")
     cmp_.add_argument("--methods", help="comma-separated methods (default: every built-in)")
@@ -340,28 +366,25 @@ def _parser() -> argparse.ArgumentParser:
         help="position noise sigma (m; default: the spec's, or 0.5 for a scenario)",
     )
     cmp_.add_argument("--seed", type=int, help="campaign seed (default 0)")
-    cmp_.add_argument("--executor", default="local", help="local, dask or dask://HOST:PORT")
-    cmp_.add_argument("--workers", type=int, help="worker processes")
+    _add_executor_arguments(cmp_, "local, dask or dask://HOST:PORT", "local", workers_metavar=None)
     cmp_.add_argument("--counterexamples", help="an `avo-verify fuzz --out` directory to list")
-    cmp_.add_argument(
-        "--estimate",
-        type=int,
-        metavar="N",
-        help="for methods with < 10 violations, a rare-event estimate of the violation "
+    _add_estimate_argument(
+        cmp_,
+        "for methods with < 10 violations, a rare-event estimate of the violation "
         "probability (at most N simulations each), shown beside the Clopper-Pearson bound",
     )
     cmp_.add_argument("--out", required=True, help="output directory (must not exist)")
-    cmp_.set_defaults(func=_cmd_compare)
 
-    rep = sub.add_parser("report", help="render the report of a stored campaign (no re-run)")
+    rep = _command(sub, "report", _cmd_report, "render the report of a stored campaign (no re-run)")
     rep.add_argument("campaign_dir", help="a finished campaign directory")
     rep.add_argument("--out", help="where to write (default: the campaign directory)")
     rep.add_argument("--counterexamples", help="an `avo-verify fuzz --out` directory to list")
-    rep.set_defaults(func=_cmd_report)
 
-    gt = sub.add_parser(
+    gt = _command(
+        sub,
         "gate",
-        help="CI gate: pass (exit 0) or fail (exit 1) a controller on the requirements of a "
+        _cmd_gate,
+        "CI gate: pass (exit 0) or fail (exit 1) a controller on the requirements of a "
         "TOML spec; JUnit, JSON, step summary, replayable counterexamples",
     )
     gt.add_argument("spec", help="gate spec TOML (see examples/gate/avo.toml)")
@@ -381,10 +404,9 @@ def _parser() -> argparse.ArgumentParser:
     gt.add_argument(
         "--work", metavar="DIR", help="keep the campaign stores and fuzz output here (new dir)"
     )
-    gt.set_defaults(func=_cmd_gate)
 
-    im = sub.add_parser(
-        "import", help="write a scenario around a recorded track file (CSV or ETH/UCY)"
+    im = _command(
+        sub, "import", _cmd_import, "write a scenario around a recorded track file (CSV or ETH/UCY)"
     )
     im.add_argument("file", help="track file")
     im.add_argument("--format", required=True, choices=("csv", "eth-ucy"))
@@ -405,24 +427,23 @@ def _parser() -> argparse.ArgumentParser:
     im.add_argument("--dt", type=float, help="step (s; default: the median sample interval)")
     im.add_argument("--t-max", type=float, help="horizon (s; default: 2x straight-line time)")
     im.add_argument("--out", required=True, metavar="SCENARIO.toml", help="scenario to write")
-    im.set_defaults(func=_cmd_import)
 
-    est = sub.add_parser(
+    est = _command(
+        sub,
         "estimate",
-        help="rare-event estimate of a failure probability (CE-IS, subset simulation, crude): "
+        _cmd_estimate,
+        "rare-event estimate of a failure probability (CE-IS, subset simulation, crude): "
         "estimate.json, report.html/.md, replayable counterexamples",
     )
     est.add_argument("spec", help="estimate spec TOML (see examples/estimate/)")
     est.add_argument("--out", required=True, help="output directory")
-    est.add_argument(
-        "--executor",
-        default="serial",
-        metavar="serial|local|dask|dask://HOST:PORT",
-        help="where each batch of simulations runs (default serial: this process); the "
+    _add_executor_arguments(
+        est,
+        "where each batch of simulations runs (default serial: this process); the "
         "numbers are the same on every executor",
+        "serial",
+        "serial|local|dask|dask://HOST:PORT",
     )
-    est.add_argument("--workers", type=int, metavar="N", help="worker processes")
-    est.set_defaults(func=_cmd_estimate)
 
     from properties.cli import register as register_properties  # fuzz, replay, families
 
