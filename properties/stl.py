@@ -105,6 +105,9 @@ __all__ = [
 Interval = tuple[float, float]
 """A time window ``(a, b)`` relative to the current sample, in seconds; ``b`` may be inf."""
 
+Signals = Mapping[str, np.ndarray]
+"""Signal name to samples of shape ``(..., T)``, each in the signal's own units (m, m/s, ...)."""
+
 ComparisonOp = Literal[">=", "<=", ">", "<"]
 
 #: Names that RTAMT 0.4.10's lexer takes as keywords (operators, aliases such as ``G``, ``F``,
@@ -133,7 +136,7 @@ class _Trace:
     def __init__(
         self,
         formula: Formula,
-        signals: Mapping[str, np.ndarray],
+        signals: Signals,
         t: np.ndarray,
         valid: np.ndarray | None,
     ) -> None:
@@ -320,10 +323,7 @@ class Formula(ABC):
     # ---- public API ------------------------------------------------------------------
 
     def robustness(
-        self,
-        signals: Mapping[str, np.ndarray],
-        t: np.ndarray,
-        valid: np.ndarray | None = None,
+        self, signals: Signals, t: np.ndarray, valid: np.ndarray | None = None
     ) -> np.ndarray:
         """Robustness signal: the formula's robustness from every sample on.
 
@@ -347,10 +347,7 @@ class Formula(ABC):
         return self._rob(_Trace(self, signals, t, valid))
 
     def evaluate(
-        self,
-        signals: Mapping[str, np.ndarray],
-        t: np.ndarray,
-        valid: np.ndarray | None = None,
+        self, signals: Signals, t: np.ndarray, valid: np.ndarray | None = None
     ) -> np.ndarray:
         """Robustness of each whole trace: the robustness signal at the first sample.
 
@@ -367,10 +364,7 @@ class Formula(ABC):
         return self.robustness(signals, t, valid)[..., 0]
 
     def satisfied(
-        self,
-        signals: Mapping[str, np.ndarray],
-        t: np.ndarray,
-        valid: np.ndarray | None = None,
+        self, signals: Signals, t: np.ndarray, valid: np.ndarray | None = None
     ) -> np.ndarray:
         """Boolean semantics: whether the formula holds from every sample on.
 
@@ -390,12 +384,7 @@ class Formula(ABC):
         """
         return self._sat(_Trace(self, signals, t, valid))
 
-    def holds(
-        self,
-        signals: Mapping[str, np.ndarray],
-        t: np.ndarray,
-        valid: np.ndarray | None = None,
-    ) -> np.ndarray:
+    def holds(self, signals: Signals, t: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
         """Boolean verdict for each whole trace (:meth:`satisfied` at the first sample).
 
         Returns
@@ -655,9 +644,18 @@ class Implies(Formula):
 # ---- temporal operators --------------------------------------------------------------
 
 
-class _Unary(Formula):
+@dataclass(frozen=True)
+class _Window(Formula):
+    """A temporal operator over one window of one operand (:class:`Always`,
+    :class:`Eventually`): the ``min`` or ``max`` of the operand's robustness over the window,
+    and, Boolean, whether the window holds a sample where the operand's truth is ``_witness``
+    (a violation for ``always``, a witness for ``eventually``)."""
+
     phi: Formula
-    interval: Interval | None
+    interval: Interval | None = None
+    _extremum: ClassVar[str]
+    _witness: ClassVar[bool]
+    _keyword: ClassVar[str]
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "interval", _check_interval(self.interval))
@@ -668,8 +666,21 @@ class _Unary(Formula):
     def _operand(self) -> str:
         return self._rtamt()
 
-    def _rtamt_with(self, keyword: str) -> str:
+    def _rob(self, tr: _Trace) -> np.ndarray:
+        lo, hi = tr.offsets(self.interval)
+        neutral = math.inf if self._extremum == "min" else -math.inf
+        return _window_extremum(tr.mask(self.phi._rob(tr), neutral), lo, hi, self._extremum)
+
+    def _sat(self, tr: _Trace) -> np.ndarray:
+        lo, hi = tr.offsets(self.interval)
+        hits = tr.mask_bool(self.phi._sat(tr) == self._witness, False)
+        start, stop = _window_bounds(tr.T, lo, hi)
+        found = _window_count(hits, start, stop) > 0
+        return found if self._witness else ~found
+
+    def _rtamt(self) -> str:
         inner = self.phi._rtamt()
+        keyword = self._keyword
         if self.interval is None or self.interval == (0.0, math.inf):
             return f"{keyword}({inner})"
         a, b = self.interval
@@ -679,7 +690,7 @@ class _Unary(Formula):
 
 
 @dataclass(frozen=True)
-class Always(_Unary):
+class Always(_Window):
     """``always[a, b] phi``: minimum of ``phi`` over the window (``+inf`` if empty).
 
     Parameters
@@ -691,50 +702,22 @@ class Always(_Unary):
         ``math.inf``. None (default) means ``[0, inf)``, to the end of the trace.
     """
 
-    phi: Formula
-    interval: Interval | None = None
-
-    def _rob(self, tr: _Trace) -> np.ndarray:
-        lo, hi = tr.offsets(self.interval)
-        return _window_extremum(tr.mask(self.phi._rob(tr), math.inf), lo, hi, "min")
-
-    def _sat(self, tr: _Trace) -> np.ndarray:
-        lo, hi = tr.offsets(self.interval)
-        violated = ~tr.mask_bool(self.phi._sat(tr), True)
-        start, stop = _window_bounds(tr.T, lo, hi)
-        return _window_count(violated, start, stop) == 0
-
-    def _rtamt(self) -> str:
-        return self._rtamt_with("always")
+    _extremum = "min"
+    _witness = False  # a sample where phi fails violates it
+    _keyword = "always"
 
 
 @dataclass(frozen=True)
-class Eventually(_Unary):
+class Eventually(_Window):
     """``eventually[a, b] phi``: maximum of ``phi`` over the window (``-inf`` if empty).
 
-    Parameters
-    ----------
-    phi : Formula
-        Operand.
-    interval : tuple of float, optional
-        ``(a, b)`` in seconds, as for :class:`Always`; None means ``[0, inf)``.
+    The parameters are those of :class:`Always`: the operand ``phi`` and the ``interval``
+    ``(a, b)`` in seconds (None means ``[0, inf)``).
     """
 
-    phi: Formula
-    interval: Interval | None = None
-
-    def _rob(self, tr: _Trace) -> np.ndarray:
-        lo, hi = tr.offsets(self.interval)
-        return _window_extremum(tr.mask(self.phi._rob(tr), -math.inf), lo, hi, "max")
-
-    def _sat(self, tr: _Trace) -> np.ndarray:
-        lo, hi = tr.offsets(self.interval)
-        witness = tr.mask_bool(self.phi._sat(tr), False)
-        start, stop = _window_bounds(tr.T, lo, hi)
-        return _window_count(witness, start, stop) > 0
-
-    def _rtamt(self) -> str:
-        return self._rtamt_with("eventually")
+    _extremum = "max"
+    _witness = True  # a sample where phi holds satisfies it
+    _keyword = "eventually"
 
 
 @dataclass(frozen=True)
