@@ -404,19 +404,14 @@ class Formula(ABC):
     def to_rtamt(self) -> str:
         """Equivalent RTAMT STL specification text (intervals in seconds).
 
-        Evaluate it with RTAMT's discrete-time offline monitor::
-
-            spec = rtamt.StlDiscreteTimeOfflineSpecification()
-            for name in sorted(formula.signals()):
-                spec.declare_var(name, "float")
-            spec.set_sampling_period(dt, "s", 0.1)
-            spec.spec = formula.to_rtamt()
-            spec.parse()
-            spec.evaluate({"time": list(t), **{n: list(x[n]) for n in formula.signals()}})
-
-        which returns ``[[t_k, robustness_k], ...]`` for a single trace. RTAMT requires the
-        interval bounds to be multiples of ``dt`` and at least two samples (rtamt 0.4.10
-        raises ``UnboundLocalError`` on a one-sample trace).
+        Evaluate it with RTAMT's discrete-time offline monitor
+        (``rtamt.StlDiscreteTimeOfflineSpecification``): declare every name of
+        :meth:`signals` as a ``"float"`` variable, set the sampling period to ``dt`` seconds,
+        assign this text to ``spec.spec``, ``parse()``, then ``evaluate`` a dict of the
+        ``"time"`` column and one list per signal, which returns ``[[t_k, robustness_k], ...]``
+        for a single trace (``tests/rtamt_oracle.py``, this engine's oracle, does exactly that).
+        RTAMT requires the interval bounds to be multiples of ``dt`` and at least two samples
+        (rtamt 0.4.10 raises ``UnboundLocalError`` on a one-sample trace).
 
         Returns
         -------

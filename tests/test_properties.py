@@ -8,14 +8,13 @@ counterparts.
 
 from __future__ import annotations
 
-import logging
 import math
 
 import numpy as np
 import pytest
-import rtamt
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from rtamt_oracle import rtamt_robustness
 
 from avo_verify.registry import load_controller
 from avo_verify.runner import basic_properties
@@ -41,8 +40,6 @@ from properties.properties import (
 )
 from properties.stl import Signal, always, eventually
 
-logging.getLogger("rtamt").setLevel(logging.ERROR)
-
 SEP, GOAL, TURN = Signal("separation_margin"), Signal("goal_margin"), Signal("turn_rate")
 FORMULAS = {
     "safe_reach": always(SEP >= 0.0) & eventually(GOAL >= 0.0),
@@ -53,19 +50,6 @@ FORMULAS = {
         (Signal("heading_error") <= 0.05) & (Signal("speed") >= 0.4), (0.0, 20.0)
     ),
 }
-
-
-def rtamt_first_sample(formula, signals: dict[str, np.ndarray], t: np.ndarray) -> float:
-    """Robustness at the first sample of one trace, by RTAMT's discrete-time offline monitor."""
-    spec = rtamt.StlDiscreteTimeOfflineSpecification()
-    for name in sorted(formula.signals()):
-        spec.declare_var(name, "float")
-    spec.set_sampling_period(float(t[1] - t[0]), "s", 0.1)
-    spec.spec = formula.to_rtamt()
-    spec.parse()
-    data = {"time": [float(v) for v in t]}
-    data.update({n: [float(v) for v in signals[n]] for n in formula.signals()})
-    return float(spec.evaluate(data)[0][1])
 
 
 def _batch(family: str, xs: list[list[float]]):
@@ -100,7 +84,7 @@ def test_stl_property_equals_rtamt_on_simulated_episodes(points, method) -> None
             n = int(valid[b].sum())
             assert valid[b, :n].all() and not valid[b, n:].any()  # a prefix
             cut = {k: v[b, :n] for k, v in signals.items()}
-            theirs = rtamt_first_sample(formula, cut, t[:n])
+            theirs = float(rtamt_robustness(formula, cut, t[:n])[0])
             assert math.isclose(ours[b], theirs, rel_tol=0, abs_tol=1e-9), (name, b)
 
 

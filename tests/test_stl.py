@@ -16,15 +16,14 @@ Apart from that, RTAMT and this engine agree exactly (bit for bit) on every draw
 from __future__ import annotations
 
 import doctest
-import logging
 import math
 
 import numpy as np
 import pytest
-import rtamt
 from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
+from rtamt_oracle import rtamt_robustness
 
 import properties
 from properties import stl
@@ -44,8 +43,6 @@ from properties.stl import (
     until,
 )
 
-logging.getLogger("rtamt").setLevel(logging.ERROR)
-
 INF = math.inf
 DTS = (1.0, 0.5, 0.25, 0.2, 0.1)  # s
 NAME_SETS = (("x", "y"), ("x", "y", "z"))
@@ -61,24 +58,6 @@ VALUES = st.one_of(
 # --------------------------------------------------------------------------------------
 # Helpers
 # --------------------------------------------------------------------------------------
-
-
-def rtamt_robustness(
-    formula: Formula, sig: dict[str, np.ndarray], t: np.ndarray, dt: float | None = None
-) -> np.ndarray:
-    """Robustness signal of one trace by RTAMT's discrete-time offline monitor."""
-    dt = float(t[1] - t[0]) if dt is None else dt
-    spec = rtamt.StlDiscreteTimeOfflineSpecification()
-    for name in sorted(formula.signals()):
-        spec.declare_var(name, "float")
-    spec.set_sampling_period(dt, "s", 0.1)
-    spec.spec = formula.to_rtamt()
-    spec.parse()
-    data = {"time": [float(v) for v in t]}
-    data.update({n: [float(v) for v in sig[n]] for n in formula.signals()})
-    out = spec.evaluate(data)
-    assert [row[0] for row in out] == data["time"]
-    return np.array([row[1] for row in out], dtype=float)
 
 
 def in_window(delta: float, interval: tuple[float, float] | None) -> bool:
