@@ -3,28 +3,28 @@
 :mod:`properties.stl` is the native numpy robustness engine the named properties build on.
 """
 
+#: The public names of :mod:`properties.stl` that ``properties`` re-exports; the engine's own
+#: ``__all__`` is built from this tuple, so the two lists are one.
+_STL_NAMES = (
+    "Always",
+    "And",
+    "Eventually",
+    "Formula",
+    "Implies",
+    "Not",
+    "Or",
+    "Predicate",
+    "Signal",
+    "Until",
+    "always",
+    "eventually",
+    "until",
+)
 # Everything is imported on first use (PEP 562), so that importing ``properties`` (for
 # instance ``properties.cli`` from ``avo-verify --help``) imports neither scipy, the
 # simulator, Hypothesis nor the comparators.
 _LAZY = {
-    **dict.fromkeys(
-        (
-            "Always",
-            "And",
-            "Eventually",
-            "Formula",
-            "Implies",
-            "Not",
-            "Or",
-            "Predicate",
-            "Signal",
-            "Until",
-            "always",
-            "eventually",
-            "until",
-        ),
-        "properties.stl",
-    ),
+    **dict.fromkeys(_STL_NAMES, "properties.stl"),
     "Property": "properties.properties",
     "STLProperty": "properties.properties",
     "FunctionProperty": "properties.properties",
