@@ -400,21 +400,28 @@ def _estimates(directory: Path, rows: Sequence[Mapping[str, Any]]) -> list[dict[
         return []
     doc = json.loads(path.read_text(encoding="utf-8"))
     crude = {r["method"]: r["violation_text"] for r in rows}
-    out = []
-    for method, e in doc.items():
-        p = e.get("probability")
-        out.append(
-            {
-                "method": method,
-                "crude_text": crude.get(method, ""),
-                "probability_text": "not reached" if p is None else f"{p:.3g}",
-                "interval_text": f"[{fmt(e.get('ci_low'), 3)}, {fmt(e.get('ci_high'), 3)}]",
-                "relative_error_text": fmt(e.get("relative_error"), 2),
-                "algorithm": e.get("algorithm", ""),
-                "simulations": e.get("simulations", ""),
-            }
-        )
-    return out
+    return [
+        {"method": method, "crude": crude.get(method, ""), **estimate_cells(e, 3, 2)}
+        for method, e in doc.items()
+    ]
+
+
+def estimate_cells(
+    e: Mapping[str, Any], interval_digits: int = 4, error_digits: int = 4
+) -> dict[str, Any]:
+    """The columns of one rare-event estimate (an entry of an ``estimates.json``) as the
+    campaign and study reports print them: ``probability`` (``not reached`` for null),
+    ``interval`` (``[low, high]``, ``interval_digits``), ``relative_error`` (``error_digits``),
+    ``algorithm`` and ``simulations``."""
+    p = e.get("probability")
+    low, high = fmt(e.get("ci_low"), interval_digits), fmt(e.get("ci_high"), interval_digits)
+    return {
+        "probability": "not reached" if p is None else f"{p:.3g}",
+        "interval": f"[{low}, {high}]",
+        "relative_error": fmt(e.get("relative_error"), error_digits),
+        "algorithm": e.get("algorithm", ""),
+        "simulations": e.get("simulations", ""),
+    }
 
 
 def build_context(

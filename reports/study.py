@@ -23,7 +23,7 @@ from avo_verify import __version__
 from avo_verify.study import STUDY_CSV_NAME, STUDY_DB_NAME, StudyStore, read_study_csv
 from avo_verify.study.statements import lines_along
 
-from .report import _git_commit, _pct, fmt, read_finished, write_report_files
+from .report import _git_commit, _pct, estimate_cells, fmt, read_finished, write_report_files
 from .study_figures import heatmap_figure, rate_figure, separation_figure
 
 __all__ = ["build_study_context", "render_study_report"]
@@ -192,18 +192,13 @@ def _estimates(d: Path, rows: list[dict[str, Any]], axes: Sequence[str]) -> list
                         "algorithm": point["note"]})  # fmt: skip
         for method, e in point["estimates"].items():
             r = crude.get((*grid, method), {})
-            p = e.get("probability")
             out.append(
                 {
                     "grid": label,
                     "method": method,
                     "crude": f"{r.get('violations', '')}/{r.get('episodes', '')} "
                     f"[{fmt(r.get('violation_ci_low'))}, {fmt(r.get('violation_ci_high'))}]",
-                    "probability": "not reached" if p is None else f"{p:.3g}",
-                    "interval": f"[{fmt(e.get('ci_low'))}, {fmt(e.get('ci_high'))}]",
-                    "relative_error": fmt(e.get("relative_error")),
-                    "simulations": e.get("simulations", ""),
-                    "algorithm": e.get("algorithm", ""),
+                    **estimate_cells(e),
                 }
             )
     return out
