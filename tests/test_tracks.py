@@ -16,18 +16,15 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scenarios import origin_scenario
 
 from avo_verify.campaign import PerturbConfig, perturb_scenario
 from avo_verify.controller import ControlOutput
 from avo_verify.registry import available, load_controller
 from avo_verify.scenario import (
-    Goal,
     Obstacle,
-    Rover,
-    Safety,
     Scenario,
     ScenarioError,
-    SimSettings,
     dumps_scenario,
     load_scenario,
     resolve_scenario,
@@ -43,13 +40,16 @@ from properties.strategies import Case
 
 
 def _scenario(obstacles=(), tracks=(), t_max=20.0, dt=0.4, speed=0.8) -> Scenario:
-    return Scenario(
-        rover=Rover(position=(0.0, 0.0), heading_deg=0.0, speed=speed, c=1.0, radius=0.3),
-        goal=Goal(position=(12.0, 0.0), radius=0.5),
-        safety=Safety(min_separation=1.0),
-        sim=SimSettings(dt=dt, t_max=t_max),
-        obstacles=tuple(obstacles),
-        tracks=tuple(tracks),
+    return origin_scenario(
+        (12.0, 0.0),
+        speed,
+        0.3,
+        min_separation=1.0,
+        t_max=t_max,
+        c=1.0,
+        dt=dt,
+        obstacles=obstacles,
+        tracks=tracks,
     )
 
 
@@ -153,11 +153,14 @@ def _turning_case() -> tuple[Scenario, dict[str, float]]:
     )
     tr2 = Track(id=2, t=(2.5, 10.0), xy=((2.5, 2.0), (10.0, 9.5)), radius=0.5)
     tr3 = Track(id=3, t=(0.0, 5.5), xy=((12.0, 0.5), (12.0, 0.5)), radius=0.5)
-    sc = Scenario(
-        rover=Rover(position=(0.0, 0.0), heading_deg=0.0, speed=1.0, c=1.0, radius=0.5),
-        goal=Goal(position=(100.0, 0.0), radius=1.0),
-        safety=Safety(min_separation=2.5),
-        sim=SimSettings(dt=1.0, t_max=20.0),
+    sc = origin_scenario(
+        (100.0, 0.0),
+        1.0,
+        0.5,
+        min_separation=2.5,
+        t_max=20.0,
+        goal_radius=1.0,
+        c=1.0,
         tracks=(tr1, tr2, tr3),
     )
     return sc, {"d1": 3.0, "t1": 7.25, "d2": 2.0, "t2": 2.5, "d3": math.hypot(6.5, 0.5)}
@@ -242,11 +245,15 @@ def test_the_continuous_minimum_is_never_above_a_dense_sampling(coords, gaps, t0
     )
     if tr.position_at(0.0) is not None and math.dist(tr.position_at(0.0), (0, 0)) < 0.4:
         return
-    sc = Scenario(
-        rover=Rover(position=(0.0, 0.0), heading_deg=0.0, speed=1.0, c=1.0, radius=0.3),
-        goal=Goal(position=(1000.0, 0.0), radius=1.0),
-        safety=Safety(min_separation=1.0),
-        sim=SimSettings(dt=0.7, t_max=14.0),
+    sc = origin_scenario(
+        (1000.0, 0.0),
+        1.0,
+        0.3,
+        min_separation=1.0,
+        t_max=14.0,
+        goal_radius=1.0,
+        c=1.0,
+        dt=0.7,
         tracks=(tr,),
     )
     r = simulate(sc, load_controller("straight"))
