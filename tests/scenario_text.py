@@ -4,6 +4,7 @@ expect (one key a line, in the schema's order)."""
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 
@@ -50,3 +51,27 @@ def write_spec_dir(d: Path, scenario_name: str, scenario: str, spec_name: str, s
     p = d / spec_name
     p.write_text(spec)
     return p
+
+
+@dataclass(frozen=True)
+class Edit:
+    """A change to a spec or scenario text, for the tables of bad-input cases: each ``(old,
+    new)`` pair replaced in turn (every occurrence). Applying it fails if an ``old`` is not
+    in the text, so that a case cannot silently test the unedited file."""
+
+    pairs: tuple[tuple[str, str], ...]
+
+    def then(self, old: str, new: str) -> Edit:
+        """This edit followed by replacing ``old`` with ``new``."""
+        return Edit((*self.pairs, (old, new)))
+
+    def __call__(self, text: str) -> str:
+        for old, new in self.pairs:
+            assert old in text, f"the edit's {old!r} is not in the text"
+            text = text.replace(old, new)
+        return text
+
+
+def edit(old: str, new: str) -> Edit:
+    """The :class:`Edit` replacing ``old`` with ``new``."""
+    return Edit(((old, new),))

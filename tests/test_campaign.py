@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from cli_help import FakeTTY, help_and_imports
 from kill_run import held_env, run_and_kill
-from scenario_text import scenario_toml, write_spec_dir
+from scenario_text import edit, scenario_toml, write_spec_dir
 
 from avo_verify.campaign import (
     DB_NAME,
@@ -122,44 +122,32 @@ GOOD = SPEC.format(episodes=4, methods=json.dumps(["avo"]))
 @pytest.mark.parametrize(
     ("edit", "key"),
     [
-        (lambda s: s.replace("[campaign]", "[campaign]\nfoo = 1"), "campaign.foo"),
+        (edit("[campaign]", "[campaign]\nfoo = 1"), "campaign.foo"),
         (lambda s: s + "\n[extra]\nx = 1\n", "extra"),
-        (lambda s: s.replace("episodes = 4", 'episodes = "four"'), "campaign.episodes"),
-        (lambda s: s.replace("episodes = 4", "episodes = 0"), "campaign.episodes"),
-        (lambda s: s.replace("seed = 11", "seed = true"), "campaign.seed"),
-        (lambda s: s.replace("seed = 11", "seed = -1"), "campaign.seed"),
-        (lambda s: s.replace("seed = 11\n", ""), "campaign.seed"),
-        (lambda s: s.replace("confidence = 0.9", "confidence = 1.0"), "campaign.confidence"),
-        (lambda s: s.replace('["avo"]', '["avo", "no-such-method"]'), "campaign.methods[1]"),
-        (lambda s: s.replace('["avo"]', '["avo", "avo"]'), "campaign.methods[1]"),
-        (lambda s: s.replace('["avo"]', "[]"), "campaign.methods"),
-        (lambda s: s.replace('"tiny.toml"', '"missing.toml"'), "campaign.scenario"),
-        (
-            lambda s: s.replace("position_sigma = 0.6", "position_sigma = -0.6"),
-            "noise.position_sigma",
-        ),
-        (
-            lambda s: s.replace("bearing_sigma_deg = 1.0", 'bearing_sigma_deg = "1"'),
-            "noise.bearing_sigma_deg",
-        ),
-        (
-            lambda s: s.replace("detection_probability = 0.8", "detection_probability = 1.5"),
-            "noise.detection_probability",
-        ),
-        (
-            lambda s: s.replace("detection_probability = 0.8", "detection_probability = -0.2"),
-            "noise.detection_probability",
-        ),
-        (lambda s: s.replace("accel_sigma = 0.01", "accel_sigma = nan"), "noise.accel_sigma"),
-        (lambda s: s.replace("[noise]", "[noise]\ngain = 2"), "noise.gain"),
+        (edit("episodes = 4", 'episodes = "four"'), "campaign.episodes"),
+        (edit("episodes = 4", "episodes = 0"), "campaign.episodes"),
+        (edit("seed = 11", "seed = true"), "campaign.seed"),
+        (edit("seed = 11", "seed = -1"), "campaign.seed"),
+        (edit("seed = 11\n", ""), "campaign.seed"),
+        (edit("confidence = 0.9", "confidence = 1.0"), "campaign.confidence"),
+        (edit('["avo"]', '["avo", "no-such-method"]'), "campaign.methods[1]"),
+        (edit('["avo"]', '["avo", "avo"]'), "campaign.methods[1]"),
+        (edit('["avo"]', "[]"), "campaign.methods"),
+        (edit('"tiny.toml"', '"missing.toml"'), "campaign.scenario"),
+        (edit("position_sigma = 0.6", "position_sigma = -0.6"), "noise.position_sigma"),
+        (edit("bearing_sigma_deg = 1.0", 'bearing_sigma_deg = "1"'), "noise.bearing_sigma_deg"),
+        (edit("probability = 0.8", "probability = 1.5"), "noise.detection_probability"),
+        (edit("probability = 0.8", "probability = -0.2"), "noise.detection_probability"),
+        (edit("accel_sigma = 0.01", "accel_sigma = nan"), "noise.accel_sigma"),
+        (edit("[noise]", "[noise]\ngain = 2"), "noise.gain"),
         (lambda s: s[: s.index("[noise]")], "[noise]"),
         (lambda s: s[s.index("[noise]") :], "[campaign]"),
-        (lambda s: s.replace("[campaign]", "[campaigns]"), "campaigns"),
+        (edit("[campaign]", "[campaigns]"), "campaigns"),
         (
-            lambda s: s.replace("obstacle_position_sigma = 1.5", "obstacle_position_sigma = -1"),
+            edit("obstacle_position_sigma = 1.5", "obstacle_position_sigma = -1"),
             "perturb.obstacle_position_sigma",
         ),
-        (lambda s: s.replace("[perturb]", "[perturb]\nwind = 1.0"), "perturb.wind"),
+        (edit("[perturb]", "[perturb]\nwind = 1.0"), "perturb.wind"),
         (lambda s: "perturb = 3\n" + s[: s.index("[perturb]")], "[perturb]"),
     ],
 )

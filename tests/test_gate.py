@@ -19,6 +19,7 @@ import pytest
 from cli_help import help_and_imports
 from hypothesis import given
 from hypothesis import strategies as st
+from scenario_text import edit
 
 from avo_verify.campaign import CampaignPlan, PerturbConfig, episode_scenario, run_chunk
 from avo_verify.cli import main
@@ -635,8 +636,7 @@ max_violation_rate = 0.1
 
 
 def _rep(old: str, new: str) -> str:
-    assert old in GOOD
-    return GOOD.replace(old, new)
+    return edit(old, new)(GOOD)
 
 
 def _gate(line: str) -> str:

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from scenario_text import scenario_toml
+from scenario_text import edit, scenario_toml
 
 from avo_verify.scenario import (
     BUILTIN_SCENARIOS,
@@ -48,42 +48,22 @@ def test_good_file_parses(tmp_path):
 @pytest.mark.parametrize(
     ("mutation", "key", "reason"),
     [
-        (lambda t: t.replace("c = 0.5", "c = 0.5\ncolour = 1"), "rover.colour", "unknown key"),
+        (edit("c = 0.5", "c = 0.5\ncolour = 1"), "rover.colour", "unknown key"),
         (lambda t: "extra = 3\n" + t, "extra", "unknown key"),
-        (lambda t: t.replace("speed = 0.05", 'speed = "fast"'), "rover.speed", "expected a number"),
-        (lambda t: t.replace("speed = 0.05", "speed = true"), "rover.speed", "expected a number"),
-        (lambda t: t.replace("speed = 0.02", "speed = -0.02"), "obstacles[0].speed", ">= 0"),
-        (lambda t: t.replace("radius = 0.5", "radius = -0.5"), "goal.radius", "> 0"),
-        (
-            lambda t: t.replace("radius = 1.0\n[goal]", "radius = -1.0\n[goal]"),
-            "rover.radius",
-            ">= 0",
-        ),
-        (
-            lambda t: t.replace("[sim]\ndt = 1.0\nt_max = 100.0\n", ""),
-            "[sim]",
-            "missing required table",
-        ),
-        (
-            lambda t: t.replace("min_separation = 5.0", "min_separation = nan"),
-            "safety.min_separation",
-            "finite",
-        ),
-        (lambda t: t.replace("dt = 1.0", "dt = 0.0"), "sim.dt", "> 0"),
-        (lambda t: t.replace("dt = 1.0", "dt = -1.0"), "sim.dt", "> 0"),
-        (
-            lambda t: t.replace("[20.0, 5.0]", "[1.0, 0.5]"),
-            "obstacles[0].position",
-            "overlaps the rover",
-        ),
-        (lambda t: t.replace("[20.0, 5.0]", "[20.0]"), "obstacles[0].position", "expected [x, y]"),
-        (
-            lambda t: t.replace("heading_deg = 0.0\n", ""),
-            "rover.heading_deg",
-            "missing required key",
-        ),
-        (lambda t: t.replace("c = 0.5", "c = 0.0"), "rover.c", "> 0"),
-        (lambda t: t.replace("t_max = 100.0", "t_max = inf"), "sim.t_max", "finite"),
+        (edit("speed = 0.05", 'speed = "fast"'), "rover.speed", "expected a number"),
+        (edit("speed = 0.05", "speed = true"), "rover.speed", "expected a number"),
+        (edit("speed = 0.02", "speed = -0.02"), "obstacles[0].speed", ">= 0"),
+        (edit("radius = 0.5", "radius = -0.5"), "goal.radius", "> 0"),
+        (edit("radius = 1.0\n[goal]", "radius = -1.0\n[goal]"), "rover.radius", ">= 0"),
+        (edit("[sim]\ndt = 1.0\nt_max = 100.0\n", ""), "[sim]", "missing required table"),
+        (edit("min_separation = 5.0", "min_separation = nan"), "safety.min_separation", "finite"),
+        (edit("dt = 1.0", "dt = 0.0"), "sim.dt", "> 0"),
+        (edit("dt = 1.0", "dt = -1.0"), "sim.dt", "> 0"),
+        (edit("[20.0, 5.0]", "[1.0, 0.5]"), "obstacles[0].position", "overlaps the rover"),
+        (edit("[20.0, 5.0]", "[20.0]"), "obstacles[0].position", "expected [x, y]"),
+        (edit("heading_deg = 0.0\n", ""), "rover.heading_deg", "missing required key"),
+        (edit("c = 0.5", "c = 0.0"), "rover.c", "> 0"),
+        (edit("t_max = 100.0", "t_max = inf"), "sim.t_max", "finite"),
     ],
 )
 def test_bad_values_name_file_key_and_reason(tmp_path, mutation, key, reason):

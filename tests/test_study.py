@@ -18,7 +18,7 @@ from cli_help import FakeTTY, help_and_imports
 from hypothesis import given
 from hypothesis import strategies as st
 from kill_run import held_env, run_and_kill
-from scenario_text import scenario_toml, write_spec_dir
+from scenario_text import Edit, edit, scenario_toml, write_spec_dir
 from scipy.stats import binomtest
 
 from avo_verify.campaign import deterministic_columns, load_spec, read_episodes_csv, run_campaign
@@ -264,74 +264,43 @@ def test_one_progress_bar_for_the_whole_study_with_its_rate(spec_path, tmp_path,
 # --------------------------------------------------------------------------- bad input
 
 GOOD = STUDY.format(episodes=2, methods='["avo"]')
+SWEEPS = (("noise.position_sigma", "[0.0, 0.8]"), ("scale.obstacle_speed", "[1.0, 1.5]"))
+"""Key and values of each ``[[sweep]]`` of :data:`STUDY`."""
+
+
+def _sweep(index: int, key: str | None = None, values: str | None = None) -> Edit:
+    """The edit of :data:`STUDY` giving sweep ``index`` the ``key`` and/or the ``values``."""
+    old_key, old_values = SWEEPS[index]
+    pairs = [] if key is None else [(f'"{old_key}"', f'"{key}"')]
+    return Edit((*pairs, *([] if values is None else [(old_values, values)])))
 
 
 @pytest.mark.parametrize(
     ("edit", "key", "value"),
     [
+        (_sweep(1, key="rover.colour"), "sweep[1].key", "rover.colour"),
+        (_sweep(1, key="noise.gain"), "sweep[1].key", "noise.gain"),
+        (_sweep(0, values="[0.0, -0.8]"), "sweep[0].values[1]", "-0.8"),
+        (_sweep(0, "noise.detection_probability", "[1.0, 1.5]"), "sweep[0].values[1]", "1.5"),
+        (_sweep(1, "sim.dt", "[1.0, 0.0]"), "sweep[1].values[1]", "sim.dt = 0.0"),
+        (_sweep(1, "safety.min_separation", "[4.0, -1.0]"), "sweep[1].values[1]", "-1.0"),
+        (_sweep(1, "rover.radius", "[1.0, 20.0]"), "sweep[1].values[1]", "rover.radius = 20.0"),
+        (_sweep(1, "obstacles[5].speed"), "sweep[1].values[0]", "no obstacle 5"),
+        (_sweep(1, values='[1.0, "fast"]'), "sweep[1].values[1]", "'fast'"),
+        (_sweep(1, values="[1.0, 1.0]"), "sweep[1].values[1]", "listed twice"),
+        (_sweep(1, values="[]"), "sweep[1].values", "non-empty"),
+        (_sweep(1, key="noise.position_sigma"), "sweep[1].key", "swept twice"),
+        (_sweep(1, values="[1.0, -2.0]"), "sweep[1].values[1]", "-2.0"),
+        (edit("[study]", "[study]\nsweeps = 1"), "study.sweeps", "unknown key"),
+        (edit('["avo"]', '["avo", "nope"]'), "study.methods[1]", "nope"),
+        (edit('"pair.toml"', '"missing.toml"'), "study.scenario", "missing.toml"),
         (
-            lambda s: s.replace('"scale.obstacle_speed"', '"rover.colour"'),
-            "sweep[1].key",
-            "rover.colour",
-        ),
-        (
-            lambda s: s.replace('"scale.obstacle_speed"', '"noise.gain"'),
-            "sweep[1].key",
-            "noise.gain",
-        ),
-        (lambda s: s.replace("[0.0, 0.8]", "[0.0, -0.8]"), "sweep[0].values[1]", "-0.8"),
-        (
-            lambda s: s.replace('"noise.position_sigma"', '"noise.detection_probability"').replace(
-                "[0.0, 0.8]", "[1.0, 1.5]"
-            ),
-            "sweep[0].values[1]",
-            "1.5",
-        ),
-        (
-            lambda s: s.replace('"scale.obstacle_speed"', '"sim.dt"').replace(
-                "[1.0, 1.5]", "[1.0, 0.0]"
-            ),
-            "sweep[1].values[1]",
-            "sim.dt = 0.0",
-        ),
-        (
-            lambda s: s.replace('"scale.obstacle_speed"', '"safety.min_separation"').replace(
-                "[1.0, 1.5]", "[4.0, -1.0]"
-            ),
-            "sweep[1].values[1]",
-            "-1.0",
-        ),
-        (
-            lambda s: s.replace('"scale.obstacle_speed"', '"rover.radius"').replace(
-                "[1.0, 1.5]", "[1.0, 20.0]"
-            ),
-            "sweep[1].values[1]",
-            "rover.radius = 20.0",
-        ),
-        (
-            lambda s: s.replace('"scale.obstacle_speed"', '"obstacles[5].speed"'),
-            "sweep[1].values[0]",
-            "no obstacle 5",
-        ),
-        (lambda s: s.replace("[1.0, 1.5]", '[1.0, "fast"]'), "sweep[1].values[1]", "'fast'"),
-        (lambda s: s.replace("[1.0, 1.5]", "[1.0, 1.0]"), "sweep[1].values[1]", "listed twice"),
-        (lambda s: s.replace("[1.0, 1.5]", "[]"), "sweep[1].values", "non-empty"),
-        (
-            lambda s: s.replace('"scale.obstacle_speed"', '"noise.position_sigma"'),
-            "sweep[1].key",
-            "swept twice",
-        ),
-        (lambda s: s.replace("[1.0, 1.5]", "[1.0, -2.0]"), "sweep[1].values[1]", "-2.0"),
-        (lambda s: s.replace("[study]", "[study]\nsweeps = 1"), "study.sweeps", "unknown key"),
-        (lambda s: s.replace('["avo"]', '["avo", "nope"]'), "study.methods[1]", "nope"),
-        (lambda s: s.replace('"pair.toml"', '"missing.toml"'), "study.scenario", "missing.toml"),
-        (
-            lambda s: s.replace('scenario = "pair.toml"', 'family = "no-such-family"'),
+            edit('scenario = "pair.toml"', 'family = "no-such-family"'),
             "study.family",
             "no-such-family",
         ),
         (
-            lambda s: s.replace('scenario = "pair.toml"', 'family = "head-on"'),
+            edit('scenario = "pair.toml"', 'family = "head-on"'),
             "study.family",
             "scale.obstacle_speed",
         ),
