@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import tomllib
 from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final, NoReturn, TypeVar
 
@@ -81,18 +82,37 @@ def _type(v: Any) -> str:
     return type(v).__name__
 
 
-def _bound(v: float, lo: float | None, hi: float | None, lo_open: bool, hi_open: bool) -> bool:
-    if lo is not None and (v <= lo if lo_open else v < lo):
-        return False
-    return not (hi is not None and (v >= hi if hi_open else v > hi))
+@dataclass(frozen=True)
+class _Range:
+    """The values :meth:`Table.number` accepts: ``lo`` / ``hi`` (None: unbounded),
+    ``lo_open`` / ``hi_open`` excluding them, ``allow_inf``; ``unit`` and ``what`` word the
+    message of a value outside."""
+
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    allow_inf: bool = False
+    unit: str = ""
+    what: str = ""
+
+    def contains(self, v: float) -> bool:
+        lo, hi = self.lo, self.hi
+        if lo is not None and (v <= lo if self.lo_open else v < lo):
+            return False
+        return not (hi is not None and (v >= hi if self.hi_open else v > hi))
+
+    def text(self) -> str:
+        lo, hi, unit = self.lo, self.hi, self.unit
+        if lo is not None and hi is not None:
+            left, right = "(" if self.lo_open else "[", ")" if self.hi_open else "]"
+            return f"must be in {left}{lo:g}, {hi:g}{right}{unit}"
+        if lo is not None:
+            return f"must be {'>' if self.lo_open else '>='} {lo:g}{unit}"
+        return f"must be {'<' if self.hi_open else '<='} {hi:g}{unit}"
 
 
-def _range_text(lo: float | None, hi: float | None, lo_open: bool, hi_open: bool, unit: str) -> str:
-    if lo is not None and hi is not None:
-        return f"must be in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}{unit}"
-    if lo is not None:
-        return f"must be {'>' if lo_open else '>='} {lo:g}{unit}"
-    return f"must be {'<' if hi_open else '<='} {hi:g}{unit}"
+_ANY_NUMBER: Final = _Range()
 
 
 class Table(Mapping[str, Any]):
@@ -217,40 +237,20 @@ class Table(Mapping[str, Any]):
         found, v = self._lookup(name, default)
         if not found:
             return v
-        return self._number(
-            v,
-            self.key(name),
-            lo,
-            hi,
-            lo_open,
-            hi_open,
-            allow_inf,
-            unit,
-            what,
-        )
+        accepted = _Range(lo, hi, lo_open, hi_open, allow_inf, unit, what)
+        return self._number(v, self.key(name), accepted)
 
-    def _number(
-        self,
-        v: Any,
-        key: str,
-        lo: float | None = None,
-        hi: float | None = None,
-        lo_open: bool = False,
-        hi_open: bool = False,
-        allow_inf: bool = False,
-        unit: str = "",
-        what: str = "",
-    ) -> float:
-        if allow_inf and isinstance(v, str) and v in ("inf", "+inf"):
+    def _number(self, v: Any, key: str, accepted: _Range = _ANY_NUMBER) -> float:
+        if accepted.allow_inf and isinstance(v, str) and v in ("inf", "+inf"):
             v = math.inf
         if isinstance(v, bool) or not isinstance(v, int | float):
             raise self.error(self.source, key, f"expected a number, got {_type(v)} {v!r}")
         f = float(v)
-        if math.isnan(f) or (math.isinf(f) and not allow_inf):
+        if math.isnan(f) or (math.isinf(f) and not accepted.allow_inf):
             raise self.error(self.source, key, f"must be finite, got {v!r}")
-        if not _bound(f, lo, hi, lo_open, hi_open):
-            text = _range_text(lo, hi, lo_open, hi_open, unit)
-            raise self.error(self.source, key, f"{what} {text}, got {v!r}".lstrip())
+        if not accepted.contains(f):
+            reason = f"{accepted.what} {accepted.text()}, got {v!r}".lstrip()
+            raise self.error(self.source, key, reason)
         return f
 
     def string(
