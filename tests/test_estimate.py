@@ -18,6 +18,7 @@ from avo_verify.campaign import CampaignPlan, PerturbConfig, perturbed_by, run_c
 from avo_verify.cli import main
 from avo_verify.estimate import (
     InputModel,
+    Problem,
     ce_is,
     chain_gamma,
     crude,
@@ -97,7 +98,7 @@ def test_ce_is_on_the_lateral_case(p: float) -> None:
     case = lateral_case(p)
     assert math.isclose(case.probability, p, rel_tol=1e-9)
     model = InputModel(case.scenario, "straight", perturb=case.perturb)
-    r = ce_is(model, model.dim, np.random.default_rng(1), 20_000)
+    r = ce_is(Problem(model, model.dim, np.random.default_rng(1), 20_000))
     assert r.relative_error <= 0.1 and r.simulations <= 20_000
     assert _within(r.probability, r.relative_error, p)
     # the most likely failure is the slab's edge nearest the origin: |u_y| about -Phi^-1(p)
@@ -118,7 +119,9 @@ def test_lateral_min_separation_is_the_offset() -> None:
 def test_subset_on_the_lateral_case() -> None:
     case = lateral_case(1e-5)
     model = InputModel(case.scenario, "straight", perturb=case.perturb)
-    r = subset(model, model.dim, np.random.default_rng(2), 6_000, target_relative_error=0.5)
+    r = subset(
+        Problem(model, model.dim, np.random.default_rng(2), 6_000, target_relative_error=0.5)
+    )
     assert r.extra["reached_failure_level"]
     assert _within(r.probability, r.relative_error, 1e-5)
     assert len({lv["run"] for lv in r.steps}) == r.extra["runs"]
@@ -139,7 +142,7 @@ def test_ce_is_interval_covers_at_about_its_rate() -> None:
     g = _slab(case.sigma)
     est, cov, hit = [], [], 0
     for s in range(200):
-        r = ce_is(g, 3, np.random.default_rng(s), 20_000)
+        r = ce_is(Problem(g, 3, np.random.default_rng(s), 20_000))
         est.append(r.probability)
         cov.append(r.relative_error)
         hit += r.ci_low <= case.probability <= r.ci_high
@@ -158,7 +161,9 @@ def test_subset_relative_error_matches_spread() -> None:
     g = lambda u: beta - u.sum(axis=1) / math.sqrt(u.shape[1])  # noqa: E731
     est, cov, upper, hit = [], [], [], 0
     for s in range(100):
-        r = subset(g, 10, np.random.default_rng(s), 5_000, samples=1000, target_relative_error=1.0)
+        r = subset(
+            Problem(g, 10, np.random.default_rng(s), 5_000, target_relative_error=1.0), samples=1000
+        )
         est.append(r.probability)
         cov.append(r.relative_error)
         upper.append(r.extra["relative_error_upper"])
@@ -188,9 +193,13 @@ def test_subset_agrees_with_crude_on_a_sensor_noise_case() -> None:
     sc = lateral_scenario(offset=1.0)  # the obstacle 1 m off the path: AVO must avoid
     model = InputModel(sc, "avo", NoiseConfig(position_sigma=1.5, detection_probability=0.9))
     assert model.dim == 40 * 5
-    c = crude(model, model.dim, np.random.default_rng(0), 30_000, target_relative_error=0.0)
+    c = crude(
+        Problem(model, model.dim, np.random.default_rng(0), 30_000, target_relative_error=0.0)
+    )
     assert 2e-3 < c.probability < 5e-2
-    s = subset(model, model.dim, np.random.default_rng(1), 8_000, target_relative_error=0.1)
+    s = subset(
+        Problem(model, model.dim, np.random.default_rng(1), 8_000, target_relative_error=0.1)
+    )
     assert s.extra["reached_failure_level"]
     lc, ls = math.log1p(c.relative_error**2), math.log1p(s.relative_error**2)
     assert abs(math.log(s.probability / c.probability)) <= 4 * math.sqrt(lc + ls)
@@ -222,7 +231,7 @@ def test_openturns_subset_sampling_oracle() -> None:
     p_ot, cov_ot = res.getProbabilityEstimate(), res.getCoefficientOfVariation()
     assert _within(p_ot, cov_ot, truth)
     for fn in (subset, ce_is):
-        r = fn(gfun, 2, np.random.default_rng(3), 20_000)
+        r = fn(Problem(gfun, 2, np.random.default_rng(3), 20_000))
         both = math.sqrt(math.log1p(r.relative_error**2) + math.log1p(cov_ot**2))
         assert abs(math.log(r.probability / p_ot)) <= 4 * both, fn.__name__
         assert _within(r.probability, r.relative_error, truth)

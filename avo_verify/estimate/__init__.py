@@ -12,7 +12,7 @@ comparison or a study adds for methods with too few failures.
 from .ce_is import ce_is
 from .crude import crude
 from .inputs import InputModel, acceptance_probability, basic_robustness
-from .result import EstimateResult, FailureSet, crude_equivalent, lognormal_interval
+from .result import EstimateResult, FailureSet, Problem, crude_equivalent, lognormal_interval
 from .run import ESTIMATE_JSON, EstimateOutcome, estimate, run_estimate, write_outputs
 from .spec import ALGORITHMS, EstimateSpec, load_estimate_spec, parse_estimate_spec
 from .subset import chain_gamma, subset
@@ -25,6 +25,7 @@ __all__ = [
     "EstimateSpec",
     "FailureSet",
     "InputModel",
+    "Problem",
     "acceptance_probability",
     "basic_robustness",
     "ce_is",

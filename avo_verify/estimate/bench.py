@@ -26,6 +26,7 @@ from ..sensing import NoiseConfig
 from .analytic import lateral_case
 from .ce_is import ce_is
 from .inputs import InputModel
+from .result import Problem
 from .subset import subset
 
 __all__ = ["PAPER_NOISE", "run_rare_bench"]
@@ -43,7 +44,8 @@ def _analytic(p: float, seeds: int) -> dict[str, Any]:
     t0 = time.perf_counter()
     for s in range(seeds):
         before = model.simulations
-        r = ce_is(model, model.dim, np.random.default_rng(np.random.SeedSequence([s, 13])), BUDGET)
+        rng = np.random.default_rng(np.random.SeedSequence([s, 13]))
+        r = ce_is(Problem(model, model.dim, rng, BUDGET))
         est.append(r.probability)
         cov.append(r.relative_error)
         sims.append(model.simulations - before)
@@ -74,7 +76,8 @@ def _paper(budget: int) -> dict[str, Any]:
     sc = resolve_scenario("paper")
     model = InputModel(sc, "avo", PAPER_NOISE, PerturbConfig())
     t0 = time.perf_counter()
-    r = subset(model, model.dim, np.random.default_rng(5), budget, target_relative_error=TARGET)
+    rng = np.random.default_rng(5)
+    r = subset(Problem(model, model.dim, rng, budget, target_relative_error=TARGET))
     p = r.probability
     crude_n = (1 - p) / (p * r.relative_error**2) if p > 0 and math.isfinite(p) else math.nan
     return {

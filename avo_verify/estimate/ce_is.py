@@ -30,7 +30,7 @@ import math
 
 import numpy as np
 
-from .result import EstimateResult, FailureSet, LimitState, lognormal_result
+from .result import EstimateResult, FailureSet, Problem, lognormal_result
 
 __all__ = ["MAX_ITERATIONS", "ce_is"]
 
@@ -45,32 +45,22 @@ def _log_weights(u: np.ndarray, mu: np.ndarray) -> np.ndarray:
     return -(u @ mu) + 0.5 * float(mu @ mu)
 
 
-def ce_is(
-    g: LimitState,
-    dim: int,
-    rng: np.random.Generator,
-    budget: int,
-    confidence: float = 0.95,
-    target_relative_error: float = 0.1,
-    samples: int = 1000,
-    rho: float = 0.1,
-    keep: int = 10,
-) -> EstimateResult:
+def ce_is(problem: Problem, samples: int = 1000, rho: float = 0.1) -> EstimateResult:
     """Estimate ``P(g(u) < 0)`` by cross-entropy importance sampling (module docstring).
 
     Parameters
     ----------
-    g, dim, rng, budget, confidence, target_relative_error, keep
-        As for every estimator (:data:`~avo_verify.estimate.result.LimitState`); the budget
-        includes the adaptive iterations.
+    problem : Problem
+        What every estimator is given; its budget includes the adaptive iterations.
     samples : int
         Samples per iteration and per final batch.
     rho : float
         Elite fraction of the adaptive iterations.
     """
+    g, dim, rng, budget = problem.g, problem.dim, problem.rng, problem.budget
     samples = max(2, min(int(samples), int(budget)))
     mu = np.zeros(dim)
-    failures = FailureSet(keep)
+    failures = FailureSet(problem.keep)
     iterations: list[dict] = []
     n_eval = 0
     reached = False
@@ -127,7 +117,7 @@ def ce_is(
             var = max(total_sq / n_final - p * p, 0.0) * n_final / (n_final - 1)
             cov = math.sqrt(var / n_final) / p
         if n_final == samples:  # the pilot
-            ratio = (cov / target_relative_error) ** 2 if math.isfinite(cov) else math.inf
+            ratio = (cov / problem.target_relative_error) ** 2 if math.isfinite(cov) else math.inf
             needed = int(
                 min(budget, max(MIN_ESTIMATION_BATCHES * samples, math.ceil(1.1 * n_final * ratio)))
             )
@@ -147,7 +137,7 @@ def ce_is(
         p if n_final else math.nan,
         cov,
         bool(reached and n_final),
-        confidence,
+        problem.confidence,
         n_eval,
         iterations,
         failures,

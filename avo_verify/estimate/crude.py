@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from ..stats import clopper_pearson
-from .result import EstimateResult, FailureSet, LimitState
+from .result import EstimateResult, FailureSet, Problem
 
 __all__ = ["BATCH", "crude"]
 
@@ -22,27 +22,19 @@ BATCH = 10_000
 """Samples per batched evaluation."""
 
 
-def crude(
-    g: LimitState,
-    dim: int,
-    rng: np.random.Generator,
-    budget: int,
-    confidence: float = 0.95,
-    target_relative_error: float = 0.1,
-    batch: int = BATCH,
-    keep: int = 10,
-) -> EstimateResult:
+def crude(problem: Problem, batch: int = BATCH) -> EstimateResult:
     """Estimate ``P(g(u) < 0)`` by crude Monte Carlo.
 
     Parameters
     ----------
-    g, dim, rng, budget, confidence, target_relative_error, keep
-        As for every estimator (:data:`~avo_verify.estimate.result.LimitState`).
+    problem : Problem
+        What every estimator is given.
     batch : int
         Samples per call of ``g``.
     """
+    g, dim, rng, budget = problem.g, problem.dim, problem.rng, problem.budget
     n = k = 0
-    failures = FailureSet(keep)
+    failures = FailureSet(problem.keep)
     steps = []
     cov = math.inf
     while n < budget:
@@ -55,16 +47,16 @@ def crude(
         p = k / n
         cov = math.sqrt((1.0 - p) / (n * p)) if k else math.inf
         steps.append({"samples": n, "failures": k, "probability": p, "relative_error": cov})
-        if cov <= target_relative_error:
+        if cov <= problem.target_relative_error:
             break
-    lo, hi = clopper_pearson(k, n, confidence)
+    lo, hi = clopper_pearson(k, n, problem.confidence)
     return EstimateResult(
         algorithm="crude",
         probability=k / n if n else math.nan,
         relative_error=cov,
         ci_low=float(lo),
         ci_high=float(hi),
-        confidence=confidence,
+        confidence=problem.confidence,
         simulations=n,
         steps=steps,
         failures=failures,

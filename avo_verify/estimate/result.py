@@ -26,16 +26,46 @@ __all__ = [
     "EstimateResult",
     "FailureSet",
     "LimitState",
+    "Problem",
     "crude_equivalent",
     "lognormal_interval",
     "lognormal_result",
 ]
 
 LimitState = Callable[[np.ndarray], np.ndarray]
-"""A batched limit state: ``(n, dim)`` standard normals to ``(n,)`` robustness (< 0 fails).
-Every estimator takes ``(g, dim, rng, budget, confidence, target_relative_error, ...,
-keep)``: ``budget`` evaluations at most, stop once the stated relative error is at most
-``target_relative_error``, keep the ``keep`` most likely failing inputs."""
+"""A batched limit state: ``(n, dim)`` standard normals to ``(n,)`` robustness (< 0 fails)."""
+
+
+@dataclass(frozen=True)
+class Problem:
+    """What every estimator (``ce_is``, ``subset``, ``crude``) is given: estimate
+    ``P(g(u) < 0)`` for ``u ~ N(0, I_dim)``.
+
+    Attributes
+    ----------
+    g : LimitState
+        The batched limit state.
+    dim : int
+        Dimension of ``u``.
+    rng : numpy.random.Generator
+        The only source of the estimator's draws.
+    budget : int
+        Evaluations of ``g`` (rows of ``u``) at most.
+    confidence : float
+        Level of the interval.
+    target_relative_error : float
+        Stop once the stated relative error is at most this.
+    keep : int
+        How many of the most likely failing inputs to keep.
+    """
+
+    g: LimitState
+    dim: int
+    rng: np.random.Generator
+    budget: int
+    confidence: float = 0.95
+    target_relative_error: float = 0.1
+    keep: int = 10
 
 
 def lognormal_interval(p: float, cov: float, confidence: float) -> tuple[float, float]:

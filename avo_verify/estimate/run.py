@@ -36,7 +36,7 @@ from ..scenario import dumps_scenario
 from .ce_is import ce_is
 from .crude import crude
 from .inputs import InputModel, acceptance_probability
-from .result import EstimateResult, lognormal_interval
+from .result import EstimateResult, Problem, lognormal_interval
 from .spec import EstimateSpec, FamilyResolver, PropertyResolver, load_estimate_spec
 from .subset import subset
 
@@ -141,13 +141,16 @@ def estimate(
     model = _model(spec, executor)
     rng = np.random.default_rng(np.random.SeedSequence([spec.seed, _STREAM]))
     algo = spec.resolved_algorithm
-    kw = dict(
+    problem = Problem(
+        model,
+        model.dim,
+        rng,
+        spec.budget,
         confidence=spec.confidence,
         target_relative_error=spec.target_relative_error,
         keep=4 * COUNTEREXAMPLES,
     )
-    fn = {"ce-is": ce_is, "subset": subset, "crude": crude}[algo]
-    result = fn(model, model.dim, rng, spec.budget, **kw)
+    result = {"ce-is": ce_is, "subset": subset, "crude": crude}[algo](problem)
     acc = acceptance_probability(model, spec.seed)
     if acc[0] < 1.0 and math.isfinite(result.probability):
         p = result.probability / acc[0]

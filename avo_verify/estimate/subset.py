@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from .result import EstimateResult, FailureSet, LimitState, lognormal_result
+from .result import EstimateResult, FailureSet, LimitState, Problem, lognormal_result
 
 __all__ = ["ACCEPTANCE_TARGET", "MAX_LEVELS", "chain_gamma", "subset", "subset_run"]
 
@@ -196,30 +196,21 @@ def subset_run(
     }
 
 
-def subset(
-    g: LimitState,
-    dim: int,
-    rng: np.random.Generator,
-    budget: int,
-    confidence: float = 0.95,
-    target_relative_error: float = 0.1,
-    samples: int = 1000,
-    p0: float = 0.1,
-    keep: int = 10,
-) -> EstimateResult:
-    """Estimate ``P(g(u) < 0)`` by subset simulation, repeated runs averaged up to ``budget``.
+def subset(problem: Problem, samples: int = 1000, p0: float = 0.1) -> EstimateResult:
+    """Estimate ``P(g(u) < 0)`` by subset simulation, repeated runs averaged up to the budget.
 
     Parameters
     ----------
-    g, dim, rng, budget, confidence, target_relative_error, keep
-        As for every estimator (:data:`~avo_verify.estimate.result.LimitState`); a run that
-        would not fit the budget (by the dearest run so far plus a level) is not started.
+    problem : Problem
+        What every estimator is given; a run that would not fit its budget (by the dearest
+        run so far plus a level) is not started.
     samples : int
         Samples per level ``N`` (``N p0`` and ``1 / p0`` integers).
     p0 : float
         Level probability.
     """
-    failures = FailureSet(keep)
+    g, dim, rng, budget = problem.g, problem.dim, problem.rng, problem.budget
+    failures = FailureSet(problem.keep)
     runs: list[dict[str, Any]] = []
     cut = 0
     n_eval = 0
@@ -244,7 +235,7 @@ def subset(
         sd = np.array([x["probability"] * x["relative_error"] for x in runs])
         p = float(ps.mean())
         cov = float(math.sqrt(float((sd**2).sum())) / len(runs) / p) if p > 0 else math.inf
-        if cov <= target_relative_error:
+        if cov <= problem.target_relative_error:
             break
     upper = math.inf
     if runs and p > 0 and math.isfinite(p):
@@ -259,7 +250,7 @@ def subset(
         p,
         cov,
         ok,
-        confidence,
+        problem.confidence,
         n_eval,
         levels,
         failures,
