@@ -23,7 +23,7 @@ from typing import Any, Final, NoReturn, TypeVar
 
 from .errors import InputError
 
-__all__ = ["MISSING", "Table", "load_spec_file", "read_toml"]
+__all__ = ["MISSING", "SpecDocument", "Table", "load_spec_file", "read_toml"]
 
 _Spec = TypeVar("_Spec")
 
@@ -57,15 +57,38 @@ def read_toml(path: str | Path, error: type[InputError] = InputError) -> tuple[d
         raise error(source, "", f"not valid TOML ({exc})") from None
 
 
+@dataclass(frozen=True)
+class SpecDocument:
+    """A decoded spec, as the parser of every spec format takes it (``parse_spec``,
+    ``parse_study``, ``parse_gate_spec``, ``parse_estimate_spec``).
+
+    Attributes
+    ----------
+    data : mapping
+        The decoded TOML.
+    source : str
+        Named in every message (the file as given).
+    base_dir : str or Path
+        The folder relative paths in the spec are resolved against.
+    text : str
+        The file's text (stored with the results).
+    """
+
+    data: Mapping[str, Any]
+    source: str = "<memory>"
+    base_dir: str | Path = "."
+    text: str = ""
+
+
 def load_spec_file(
     path: str | Path,
     error: type[InputError],
     parse: Callable[..., _Spec],
     *args: Any,
 ) -> _Spec:
-    """Read a spec file with :func:`read_toml` and validate it: ``parse(data, source,
-    base_dir, text, *args)`` with ``source`` the path as given and ``base_dir`` its folder
-    (relative paths in the spec are resolved against it).
+    """Read a spec file with :func:`read_toml` and validate it: ``parse(document, *args)``
+    with the :class:`SpecDocument` of the file (``source`` the path as given, ``base_dir``
+    its folder).
 
     Raises
     ------
@@ -75,7 +98,7 @@ def load_spec_file(
     """
     path = Path(path)
     data, text = read_toml(path, error)
-    return parse(data, str(path), path.parent, text, *args)
+    return parse(SpecDocument(data, str(path), path.parent, text), *args)
 
 
 def _type(v: Any) -> str:

@@ -19,6 +19,7 @@ import tomli_w
 
 from avo_verify.campaign import parse_spec, run_campaign
 from avo_verify.scenario import BUILTIN_SCENARIOS, ScenarioError
+from avo_verify.tomlspec import SpecDocument
 
 from .report import render_report
 
@@ -181,7 +182,7 @@ def run_compare(
         target, methods=methods, episodes=episodes, noise_sigma=noise_sigma, seed=seed
     )
     text = tomli_w.dumps(doc)
-    spec = parse_spec(doc, f"{target} (compare)", base, text)
+    spec = parse_spec(SpecDocument(doc, f"{target} (compare)", base, text))
     out = Path(out)
     chunk = compare_chunk_size(spec.episodes, workers or os.cpu_count() or 1)
     outcome = run_campaign(

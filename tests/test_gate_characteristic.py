@@ -20,6 +20,7 @@ from scipy import stats
 
 from avo_verify.cli import main
 from avo_verify.stats import required_episodes
+from avo_verify.tomlspec import SpecDocument
 from properties.gate import (
     GateSpec,
     ScenarioEntry,
@@ -64,7 +65,7 @@ def _gate(
         },
         "requirement": [req],
     }
-    return parse_gate_spec(doc, "test.toml")
+    return parse_gate_spec(SpecDocument(doc, "test.toml"))
 
 
 def _one_sided_upper(k: int, n: int, confidence: float) -> float:

@@ -8,7 +8,6 @@ reason (:class:`~avo_verify.campaign.errors.SpecError`, an
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -17,7 +16,7 @@ from ..errors import InputError
 from ..registry import UnknownController, load_controller
 from ..scenario import BUILTIN_SCENARIOS, Scenario, dumps_scenario, resolve_scenario
 from ..sensing import NoiseConfig
-from ..tomlspec import Table, load_spec_file
+from ..tomlspec import SpecDocument, Table, load_spec_file
 from .episodes import CampaignPlan, PerturbConfig
 from .errors import SpecError
 
@@ -124,21 +123,14 @@ def resolve_scenario_ref(
     )
 
 
-def parse_spec(
-    data: Mapping[str, Any], source: str = "<memory>", base_dir: str | Path = ".", text: str = ""
-) -> CampaignSpec:
+def parse_spec(document: SpecDocument) -> CampaignSpec:
     """Validate a decoded campaign TOML document.
 
     Parameters
     ----------
-    data : mapping
-        The decoded TOML.
-    source : str
-        Name of the file, for messages.
-    base_dir : path
-        Directory a relative ``campaign.scenario`` path is resolved against.
-    text : str
-        The file's text (kept in :attr:`CampaignSpec.text`).
+    document : SpecDocument
+        The decoded TOML; its ``base_dir`` resolves a relative ``campaign.scenario`` path,
+        its ``text`` is kept in :attr:`CampaignSpec.text`.
 
     Raises
     ------
@@ -146,8 +138,9 @@ def parse_spec(
         Naming ``source``, the key and the reason. A scenario file's own errors are raised
         as the :class:`ScenarioError` of that file.
     """
+    source, text = document.source, document.text
     doc = Table(
-        data,
+        document.data,
         source,
         allowed=_TABLES,
         required=(),
@@ -163,7 +156,7 @@ def parse_spec(
     noise = NoiseConfig.from_table(noise_table)
     perturb = PerturbConfig.from_table(doc.table("perturb", optional=True))
     methods = _parse_methods(c)
-    scenario = resolve_scenario_ref(ref, Path(base_dir), source)
+    scenario = resolve_scenario_ref(ref, Path(document.base_dir), source)
     return CampaignSpec(
         source=source,
         text=text,

@@ -22,16 +22,15 @@ the file, the key and the reason (:class:`EstimateSpecError`, an
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from ..campaign import PerturbConfig, resolve_scenario_ref
 from ..errors import InputError
 from ..scenario import Scenario
 from ..sensing import NoiseConfig
-from ..tomlspec import Table, load_spec_file
+from ..tomlspec import SpecDocument, Table, load_spec_file
 from .inputs import BASIC_PROPERTIES, Robustness, basic_robustness
 
 __all__ = [
@@ -112,20 +111,18 @@ class EstimateSpec:
 
 
 def parse_estimate_spec(
-    data: Mapping[str, Any],
-    source: str = "<memory>",
-    base_dir: str | Path = ".",
-    text: str = "",
+    document: SpecDocument,
     property_resolver: PropertyResolver | None = None,
     family_resolver: FamilyResolver | None = None,
 ) -> EstimateSpec:
-    """Validate a decoded estimate spec.
+    """Validate a decoded estimate spec (a :class:`~avo_verify.tomlspec.SpecDocument`).
 
     Raises
     ------
     EstimateSpecError
         Naming ``source``, the key and the reason.
     """
+    data, source, base_dir, text = document.data, document.source, document.base_dir, document.text
     doc = Table(
         data,
         source,

@@ -42,7 +42,7 @@ from typing import Any, Protocol
 from ..campaign import CampaignSpec, SpecError, parse_spec
 from ..campaign.spec import canonical_head
 from ..scenario import ScenarioError, dumps_scenario
-from ..tomlspec import Table, load_spec_file
+from ..tomlspec import SpecDocument, Table, load_spec_file
 from .sweep import SweepValueError, apply_sweep, is_scenario_key, unknown_key_reason
 
 __all__ = [
@@ -240,20 +240,14 @@ def _sweeps(tables: Sequence[Table], source: str) -> tuple[Sweep, ...]:
     return tuple(out)
 
 
-def parse_study(
-    data: Mapping[str, Any],
-    source: str = "<memory>",
-    base_dir: str | Path = ".",
-    text: str = "",
-    families: FamilySupport | None = None,
-) -> StudySpec:
+def parse_study(document: SpecDocument, families: FamilySupport | None = None) -> StudySpec:
     """Validate a decoded study TOML document and build its grid.
 
     Parameters
     ----------
-    data, source, base_dir, text
-        As for :func:`avo_verify.campaign.parse_spec` (relative scenario files of every entry
-        are resolved against ``base_dir``; ``text`` is stored with the results).
+    document : SpecDocument
+        The decoded TOML (relative scenario files of every entry are resolved against its
+        ``base_dir``; its ``text`` is stored with the results).
     families : FamilySupport, optional
         Needed for ``family`` entries (without it they are refused with a reason).
 
@@ -263,6 +257,7 @@ def parse_study(
         Naming ``source``, the key (``sweep[0].values[3]`` for a bad value, with the sweep key
         and the value in the reason) and the reason.
     """
+    data, source, text = document.data, document.source, document.text
     doc = Table(data, source, allowed=_TABLES, error=StudyError, allowed_label="allowed tables")
     study = doc.table("study", allowed=_STUDY_KEYS)
     threshold = study.number("threshold", lo=0.0, hi=1.0, lo_open=True, hi_open=True, default=0.05)
@@ -276,7 +271,7 @@ def parse_study(
         if "perturb" in data:
             doc["perturb"] = data["perturb"]
         try:
-            base = parse_spec(doc, source, base_dir, text)
+            base = parse_spec(replace(document, data=doc))
         except ScenarioError as exc:
             raise _rekey(exc, source, key) from None
         family = None

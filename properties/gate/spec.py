@@ -12,7 +12,7 @@ for scenarios and campaign specs.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -29,7 +29,7 @@ from avo_verify.registry import UnknownController, load_controller
 from avo_verify.scenario import BUILTIN_SCENARIOS, Scenario
 from avo_verify.sensing import NoiseConfig
 from avo_verify.stats import required_episodes
-from avo_verify.tomlspec import Table, load_spec_file
+from avo_verify.tomlspec import SpecDocument, Table, load_spec_file
 from properties.families import FamilyError, get_family
 from properties.properties import PropertyError, get_property
 
@@ -421,19 +421,13 @@ def _check_feasible(
                 )
 
 
-def parse_gate_spec(
-    data: Mapping[str, Any],
-    source: str = "<memory>",
-    base_dir: str | Path = ".",
-    text: str = "",
-    controller: str | None = None,
-) -> GateSpec:
+def parse_gate_spec(document: SpecDocument, controller: str | None = None) -> GateSpec:
     """Validate a decoded gate TOML document (see the module docstring).
 
     Parameters
     ----------
-    data, source, base_dir, text
-        As for :func:`avo_verify.campaign.parse_spec` (``base_dir`` also resolves the fuzz
+    document : SpecDocument
+        The decoded TOML (its ``base_dir`` resolves relative scenario files and the fuzz
         corpus).
     controller : str, optional
         Overrides ``[gate].controller`` (the ``--controller`` option).
@@ -444,7 +438,8 @@ def parse_gate_spec(
         Naming ``source``, the key and the reason. A scenario file's own errors are raised
         as the :class:`~avo_verify.scenario.ScenarioError` of that file.
     """
-    base = Path(base_dir)
+    data, source, text = document.data, document.source, document.text
+    base = Path(document.base_dir)
     doc = Table(data, source, allowed=_TOP_KEYS, error=SpecError, allowed_label="allowed tables")
     g = doc.table("gate", allowed=_GATE_KEYS, required=("seed",))
     seed = g.integer("seed", 0, 2**63 - 1)
