@@ -17,12 +17,13 @@ from __future__ import annotations
 import math
 import tomllib
 from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final, NoReturn, TypeVar
 
 from .errors import InputError
 
-__all__ = ["MISSING", "Table", "load_spec_file", "read_toml"]
+__all__ = ["MISSING", "SpecDocument", "Table", "load_spec_file", "read_toml"]
 
 _Spec = TypeVar("_Spec")
 
@@ -56,15 +57,38 @@ def read_toml(path: str | Path, error: type[InputError] = InputError) -> tuple[d
         raise error(source, "", f"not valid TOML ({exc})") from None
 
 
+@dataclass(frozen=True)
+class SpecDocument:
+    """A decoded spec, as the parser of every spec format takes it (``parse_spec``,
+    ``parse_study``, ``parse_gate_spec``, ``parse_estimate_spec``).
+
+    Attributes
+    ----------
+    data : mapping
+        The decoded TOML.
+    source : str
+        Named in every message (the file as given).
+    base_dir : str or Path
+        The folder relative paths in the spec are resolved against.
+    text : str
+        The file's text (stored with the results).
+    """
+
+    data: Mapping[str, Any]
+    source: str = "<memory>"
+    base_dir: str | Path = "."
+    text: str = ""
+
+
 def load_spec_file(
     path: str | Path,
     error: type[InputError],
     parse: Callable[..., _Spec],
     *args: Any,
 ) -> _Spec:
-    """Read a spec file with :func:`read_toml` and validate it: ``parse(data, source,
-    base_dir, text, *args)`` with ``source`` the path as given and ``base_dir`` its folder
-    (relative paths in the spec are resolved against it).
+    """Read a spec file with :func:`read_toml` and validate it: ``parse(document, *args)``
+    with the :class:`SpecDocument` of the file (``source`` the path as given, ``base_dir``
+    its folder).
 
     Raises
     ------
@@ -74,25 +98,44 @@ def load_spec_file(
     """
     path = Path(path)
     data, text = read_toml(path, error)
-    return parse(data, str(path), path.parent, text, *args)
+    return parse(SpecDocument(data, str(path), path.parent, text), *args)
 
 
 def _type(v: Any) -> str:
     return type(v).__name__
 
 
-def _bound(v: float, lo: float | None, hi: float | None, lo_open: bool, hi_open: bool) -> bool:
-    if lo is not None and (v <= lo if lo_open else v < lo):
-        return False
-    return not (hi is not None and (v >= hi if hi_open else v > hi))
+@dataclass(frozen=True)
+class _Range:
+    """The values :meth:`Table.number` accepts: ``lo`` / ``hi`` (None: unbounded),
+    ``lo_open`` / ``hi_open`` excluding them, ``allow_inf``; ``unit`` and ``what`` word the
+    message of a value outside."""
+
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    allow_inf: bool = False
+    unit: str = ""
+    what: str = ""
+
+    def contains(self, v: float) -> bool:
+        lo, hi = self.lo, self.hi
+        if lo is not None and (v <= lo if self.lo_open else v < lo):
+            return False
+        return not (hi is not None and (v >= hi if self.hi_open else v > hi))
+
+    def text(self) -> str:
+        lo, hi, unit = self.lo, self.hi, self.unit
+        if lo is not None and hi is not None:
+            left, right = "(" if self.lo_open else "[", ")" if self.hi_open else "]"
+            return f"must be in {left}{lo:g}, {hi:g}{right}{unit}"
+        if lo is not None:
+            return f"must be {'>' if self.lo_open else '>='} {lo:g}{unit}"
+        return f"must be {'<' if self.hi_open else '<='} {hi:g}{unit}"
 
 
-def _range_text(lo: float | None, hi: float | None, lo_open: bool, hi_open: bool, unit: str) -> str:
-    if lo is not None and hi is not None:
-        return f"must be in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}{unit}"
-    if lo is not None:
-        return f"must be {'>' if lo_open else '>='} {lo:g}{unit}"
-    return f"must be {'<' if hi_open else '<='} {hi:g}{unit}"
+_ANY_NUMBER: Final = _Range()
 
 
 class Table(Mapping[str, Any]):
@@ -217,40 +260,20 @@ class Table(Mapping[str, Any]):
         found, v = self._lookup(name, default)
         if not found:
             return v
-        return self._number(
-            v,
-            self.key(name),
-            lo,
-            hi,
-            lo_open,
-            hi_open,
-            allow_inf,
-            unit,
-            what,
-        )
+        accepted = _Range(lo, hi, lo_open, hi_open, allow_inf, unit, what)
+        return self._number(v, self.key(name), accepted)
 
-    def _number(
-        self,
-        v: Any,
-        key: str,
-        lo: float | None = None,
-        hi: float | None = None,
-        lo_open: bool = False,
-        hi_open: bool = False,
-        allow_inf: bool = False,
-        unit: str = "",
-        what: str = "",
-    ) -> float:
-        if allow_inf and isinstance(v, str) and v in ("inf", "+inf"):
+    def _number(self, v: Any, key: str, accepted: _Range = _ANY_NUMBER) -> float:
+        if accepted.allow_inf and isinstance(v, str) and v in ("inf", "+inf"):
             v = math.inf
         if isinstance(v, bool) or not isinstance(v, int | float):
             raise self.error(self.source, key, f"expected a number, got {_type(v)} {v!r}")
         f = float(v)
-        if math.isnan(f) or (math.isinf(f) and not allow_inf):
+        if math.isnan(f) or (math.isinf(f) and not accepted.allow_inf):
             raise self.error(self.source, key, f"must be finite, got {v!r}")
-        if not _bound(f, lo, hi, lo_open, hi_open):
-            text = _range_text(lo, hi, lo_open, hi_open, unit)
-            raise self.error(self.source, key, f"{what} {text}, got {v!r}".lstrip())
+        if not accepted.contains(f):
+            reason = f"{accepted.what} {accepted.text()}, got {v!r}".lstrip()
+            raise self.error(self.source, key, reason)
         return f
 
     def string(
