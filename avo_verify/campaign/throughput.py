@@ -17,6 +17,7 @@ import numpy as np
 from ..registry import load_controller
 from ..sensing import NoisySensor
 from ..simulator import Batch, simulate
+from ..tomlspec import SpecDocument
 from .episodes import CampaignPlan, episode_scenario
 from .executors import default_workers
 from .run import run_campaign
@@ -181,7 +182,7 @@ def measure_fused_loop(episodes: int = 250, repeats: int = 3, seed: int = 1) -> 
         ``fused_ms_per_episode``, ``stepwise_ms_per_episode`` (ms of CPU) and ``speedup``.
     """
     text = BENCH_SPEC.format(seed=seed, episodes=episodes)
-    spec = parse_spec(tomllib.loads(text), "<bench>", text=text)
+    spec = parse_spec(SpecDocument(tomllib.loads(text), "<bench>", text=text))
     plan = CampaignPlan("<bench>", spec.seed, spec.scenario, spec.noise, spec.perturb)
     eps = np.arange(episodes, dtype=np.int64)
     batch = Batch.from_scenarios([episode_scenario(plan, int(e)) for e in eps])
