@@ -11,10 +11,27 @@ from __future__ import annotations
 
 from numba import njit
 
-__all__ = ["inlined_kernel", "kernel"]
+__all__ = ["inlined_kernel", "inlined_refcount_free_kernel", "kernel", "refcount_free_kernel"]
 
 kernel = njit(cache=True, nogil=True, error_model="numpy")
 
 inlined_kernel = njit(cache=True, nogil=True, error_model="numpy", inline="always")
 """For a large function called once per episode from a batch loop: numba inlines it into
 the caller at the IR level, where LLVM would not (halves the per-episode cost of AVO)."""
+
+refcount_free_kernel = njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+"""For a per-episode function called from a batch loop that takes arrays and allocates none:
+compiled without numba's reference counting (its ``_nrt=False`` option; allocating inside is
+then a compile error). Numba increfs every array a function binds and decrefs it where it
+dies; in a large, branchy body (AVO's decision) its pruning pass leaves about ten atomic
+refcount updates per episode, 160 of the 255 ns an AVO decision cost
+(``avo-verify bench``, ``avo_decision_us_per_episode``), and it does not prune across a call
+either. Without refcounts the arrays are borrowed from the caller, which owns them for the
+whole call."""
+
+inlined_refcount_free_kernel = njit(
+    cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always"
+)
+""":data:`inlined_kernel` for the loop of a :data:`refcount_free_kernel`: inlined into a
+caller that has no refcounts either, the per-episode call costs nothing (93 against 125 ns
+per AVO decision called); inlined into an ordinary kernel it gets the refcounts back."""

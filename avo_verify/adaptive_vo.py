@@ -43,7 +43,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ._jit import inlined_kernel, kernel
+from ._jit import inlined_kernel, inlined_refcount_free_kernel, kernel, refcount_free_kernel
 from .controller import MODE_TARGET, ControlOutput, Observation
 from .geometry import cpa_xy
 from .guidance import HeadingLaw, los_angle
@@ -502,7 +502,7 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@kernel
+@refcount_free_kernel
 def _worst_dcpa(b, px, py, speed, heading, obs, vis, margin):  # pragma: no cover - compiled
     """Smallest ``DCPA - margin`` over episode ``b``'s visible obstacles if the rover held
     ``heading`` (m)."""
@@ -517,7 +517,6 @@ def _worst_dcpa(b, px, py, speed, heading, obs, vis, margin):  # pragma: no cove
     return worst
 
 
-@inlined_kernel
 def _decide_one(
     b,
     rover,
@@ -548,6 +547,11 @@ def _decide_one(
 
     The batch arrays are those of :func:`_decide_batch`; ``scratch`` is a (4, M) work buffer.
     The fused episode kernel (:mod:`avo_verify.fused`) calls it for its active rows only.
+
+    Two builds of this one function: ``_decide_one``, compiled without reference counting and
+    called (from any kernel: no refcounts either side of the call), and
+    ``_decide_one_inlined``, the same inlined, for loops that are themselves compiled without
+    refcounts (:func:`_decide_rows`), where the per-episode call costs nothing.
     """
     cone_angle, side_rule, assess = codes[4], codes[5], codes[6]
     px, py, psi = rover[b, 0], rover[b, 1], rover[b, 2]
@@ -614,6 +618,10 @@ def _decide_one(
     side[b], mode[b], psi_des[b] = s, 1, psi_los + s * alpha
 
 
+_decide_one_inlined = inlined_refcount_free_kernel(_decide_one)
+_decide_one = refcount_free_kernel(_decide_one)
+
+
 @kernel
 def _decide_batch(
     rover,
@@ -640,9 +648,62 @@ def _decide_batch(
     dist,
 ):  # pragma: no cover - compiled
     """:func:`_decide_one` for every episode of the batch."""
-    scratch = np.empty((4, obstacles.shape[1]))
+    _decide_rows(
+        rover,
+        speed,
+        goal,
+        obstacles,
+        visible,
+        d_safe,
+        margin,
+        risk_p,
+        threshold,
+        codes,
+        hold_side,
+        prev_side,
+        prev_mode,
+        psi_des,
+        mode,
+        side,
+        out_i,
+        out_f,
+        inside,
+        tcpa,
+        dcpa,
+        dist,
+        np.empty((4, obstacles.shape[1])),
+    )
+
+
+@refcount_free_kernel
+def _decide_rows(
+    rover,
+    speed,
+    goal,
+    obstacles,
+    visible,
+    d_safe,
+    margin,
+    risk_p,
+    threshold,
+    codes,
+    hold_side,
+    prev_side,
+    prev_mode,
+    psi_des,
+    mode,
+    side,
+    out_i,
+    out_f,
+    inside,
+    tcpa,
+    dcpa,
+    dist,
+    scratch,
+):  # pragma: no cover - compiled
+    """The loop of :func:`_decide_batch`, without refcounts (the caller allocates)."""
     for b in range(rover.shape[0]):
-        _decide_one(
+        _decide_one_inlined(
             b,
             rover,
             speed,
