@@ -249,6 +249,17 @@ _BIG = 1e12
 
 
 @inlined_kernel
+def _cpa_point(b, i, px, py, obs, t, scratch):  # pragma: no cover - compiled
+    """Obstacle ``i``'s position at its closest approach ``max(t, 0)`` into ``scratch[0:2, i]``
+    and its distance from the rover ``(px, py)`` into ``scratch[2, i]`` (m)."""
+    s = max(t, 0.0)
+    scratch[0, i] = obs[b, i, 0] + obs[b, i, 2] * s
+    scratch[1, i] = obs[b, i, 1] + obs[b, i, 3] * s
+    qx, qy = scratch[0, i] - px, scratch[1, i] - py
+    scratch[2, i] = math.sqrt(qx * qx + qy * qy)
+
+
+@inlined_kernel
 def _circle_one(
     b,
     px,
@@ -286,6 +297,8 @@ def _circle_one(
     """
     M = obs.shape[1]
     risk = 0.0
+    # the CPA points of all obstacles are needed by the literal rule 3 and danger order only
+    every_point = rule3 == 1 or danger == 2
     for i in range(M):
         inside[b, i] = False
         if not vis[b, i]:
@@ -293,11 +306,8 @@ def _circle_one(
         dx, dy = obs[b, i, 0] - px, obs[b, i, 1] - py
         t, dc = cpa_xy(dx, dy, obs[b, i, 2] - vx, obs[b, i, 3] - vy)
         tcpa[b, i], dcpa[b, i], dist[b, i] = t, dc, math.sqrt(dx * dx + dy * dy)
-        s = max(t, 0.0)
-        scratch[0, i] = obs[b, i, 0] + obs[b, i, 2] * s
-        scratch[1, i] = obs[b, i, 1] + obs[b, i, 3] * s
-        qx, qy = scratch[0, i] - px, scratch[1, i] - py
-        scratch[2, i] = math.sqrt(qx * qx + qy * qy)
+        if every_point:
+            _cpa_point(b, i, px, py, obs, t, scratch)
         mi = margin[b, i]
         risk = max(risk, index_scalar(dc - mi, t, dist[b, i] - mi, risk_p))
 
@@ -323,6 +333,8 @@ def _circle_one(
             best, d = key, i
     if d < 0:
         return 0, -1, 0.0, 0.0, 0.0, 0.0, risk
+    if not every_point:
+        _cpa_point(b, d, px, py, obs, tcpa[b, d], scratch)
     t_d = max(tcpa[b, d], 0.0)
 
     # rules (1), (3), (4)
@@ -332,12 +344,12 @@ def _circle_one(
         if not vis[b, i]:
             continue
         ds = d_safe + margin[b, i]
-        r1 = dist[b, i] < ds
-        r3 = (dcpa[b, i] if rule3 == 0 else scratch[2, i]) < ds
+        if dist[b, i] < ds or (dcpa[b, i] if rule3 == 0 else scratch[2, i]) < ds:
+            inside[b, i] = True  # rule (1) or (3)
+            continue
         ax = obs[b, i, 0] + obs[b, i, 2] * t_d
         ay = obs[b, i, 1] + obs[b, i, 3] * t_d
-        r4 = (ax - rx) ** 2 + (ay - ry) ** 2 < ds * ds
-        inside[b, i] = r1 or r3 or r4
+        inside[b, i] = (ax - rx) ** 2 + (ay - ry) ** 2 < ds * ds  # rule (4)
     # rule (2): neighbours within 2 d_safe of an inside obstacle; to a fixed point or once
     passes = M if rule2 == 0 else 1
     for i in range(M):
@@ -604,17 +616,19 @@ def _decide_one(
         alpha = math.asin(min(1.0, radius / c_d)) if c_d > 0.0 else 0.5 * math.pi
     else:
         alpha = math.atan2(radius, d_s)
-    least_turn = -1.0 if _wrap(psi - psi_los) < 0.0 else 1.0
+    # s = 0: a tie, broken by the least turn (computed only then)
     if hold_side and prev_mode[b] == 1 and prev_side[b] != 0.0:
         s = prev_side[b]
     elif side_rule == 1:
-        s = least_turn
+        s = 0.0
     elif side_rule == 2:
-        s = -1.0 if y_mc > 0.0 else (1.0 if y_mc < 0.0 else least_turn)
+        s = -1.0 if y_mc > 0.0 else (1.0 if y_mc < 0.0 else 0.0)
     else:
         left = _worst_dcpa(b, px, py, speed[b], psi_los + alpha, obstacles, visible, margin)
         right = _worst_dcpa(b, px, py, speed[b], psi_los - alpha, obstacles, visible, margin)
-        s = 1.0 if left > right else (-1.0 if right > left else least_turn)
+        s = 1.0 if left > right else (-1.0 if right > left else 0.0)
+    if s == 0.0:
+        s = -1.0 if _wrap(psi - psi_los) < 0.0 else 1.0
     side[b], mode[b], psi_des[b] = s, 1, psi_los + s * alpha
 
 

@@ -106,6 +106,78 @@ def time_avo_batched(
     return _best(once, repeats)
 
 
+class _RecordingAVO:
+    """An :class:`AdaptiveVO` that keeps every step's inputs of its compiled decision."""
+
+    def __init__(self) -> None:
+        self.inner = AdaptiveVO()
+        self.name = self.inner.name
+        self.steps: list[tuple[np.ndarray, ...]] = []
+
+    def reset(self, n_episodes: int, seed: Any = None) -> None:
+        self.inner.reset(n_episodes, seed)
+
+    def act(self, obs: Any) -> Any:
+        self.steps.append(
+            tuple(
+                np.array(a)
+                for a in (
+                    obs.rover,
+                    obs.speed,
+                    obs.goal,
+                    obs.obstacles,
+                    obs.visible,
+                    obs.safety_distance,
+                    self.inner._side,
+                    self.inner._mode,
+                )
+            )
+        )
+        return self.inner.act(obs)
+
+
+def time_avo_decision(scenario: Scenario, n_episodes: int, repeats: int = 5) -> float:
+    """Microseconds per episode of AVO's compiled decision alone (``_decide_batch``: the
+    circle, the risk index, the switch and the side) at batch size ``n_episodes``.
+
+    The batch is the scenario's own closed-loop states: one episode is simulated with the
+    perfect sensor, every step's observation (and the controller's previous mode and side) is
+    kept, and row ``b`` of the batch is step ``b mod T`` of that episode. Best of ``repeats``.
+    """
+    from .adaptive_vo import _decide_batch  # the compiled kernel itself
+
+    rec = _RecordingAVO()
+    simulate(scenario, rec)
+    rows = np.arange(n_episodes) % len(rec.steps)
+    rover, speed, goal, obstacles, visible, d_safe, prev_side, prev_mode = (
+        np.ascontiguousarray(np.concatenate(col)[rows]) for col in zip(*rec.steps, strict=True)
+    )
+    ctrl = rec.inner
+    b, m = visible.shape
+    outs = (
+        np.empty(b),
+        np.empty(b, dtype=np.int8),
+        np.empty(b),
+        np.empty((b, 2), dtype=np.int64),
+        np.empty((b, 5)),
+        np.zeros((b, m), dtype=np.bool_),
+        np.full((b, m), np.nan),
+        np.full((b, m), np.nan),
+        np.full((b, m), np.nan),
+    )
+    args = (rover, speed, goal, obstacles, visible, d_safe, np.zeros((b, m)), ctrl._risk)
+    args += (float(ctrl.params.risk.threshold), ctrl._codes, ctrl.params.hold_side)
+    args += (prev_side, prev_mode, *outs)
+    _decide_batch(*args)  # compile or load before timing
+
+    def once() -> float:
+        t0 = time.perf_counter()
+        _decide_batch(*args)
+        return (time.perf_counter() - t0) / b * 1e6
+
+    return _best(once, repeats)
+
+
 def time_orca_pyrvo(scenario: Scenario, n_steps: int, repeats: int = 3) -> tuple[float, float]:
     """``(us per adapter step, us per do_step)`` of RVO2 through pyrvo for the scenario's bodies."""
     import pyrvo  # slow import: the ORCA library
