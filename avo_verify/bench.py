@@ -14,6 +14,9 @@ Measured:
   ``orca_pyrvo_do_step_us`` is ``do_step`` alone;
 - the ratio of the two (``avo_vs_rvo2_do_step_speedup`` against ``do_step`` alone), and how
   the AVO cost per episode-step grows with ``B`` and with ``M``;
+- ``avo_decision_us_per_episode``: AVO's compiled decision alone (``_decide_batch``: risk
+  index, circle, switch, side) per episode at ``B = 4096`` on the paper scenario's own
+  closed-loop states, beside the same ``do_step`` (``avo_decision_vs_rvo2_do_step_speedup``);
 - ``campaign_avo_episodes_per_s``: noisy, tracked AVO episodes of the paper scenario through
   :func:`~avo_verify.campaign.run_campaign` (10,000 episodes; 2,000 with ``--quick``), and
   the same for 500 episodes (start-up included);
@@ -44,7 +47,14 @@ from .scenario import Obstacle, Scenario, resolve_scenario
 from .simulator import Batch, simulate
 from .tracks import Track
 
-__all__ = ["ring_scenario", "run_bench", "time_avo_batched", "time_orca_pyrvo", "tracks_scenario"]
+__all__ = [
+    "ring_scenario",
+    "run_bench",
+    "time_avo_batched",
+    "time_avo_decision",
+    "time_orca_pyrvo",
+    "tracks_scenario",
+]
 
 
 def _best(fn: Callable[[], float], repeats: int) -> float:
@@ -273,6 +283,10 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
     out["avo_vs_orca_speedup"] = orca / avo
     out["avo_vs_orca_do_step_speedup"] = orca_step / avo
     out["avo_vs_rvo2_do_step_speedup"] = orca_step / avo  # against do_step alone
+    # the compiled decision alone, on the paper scenario's closed-loop states, same run
+    decision = time_avo_decision(paper, 4096, 20 * repeats)
+    out["avo_decision_us_per_episode"] = decision
+    out["avo_decision_vs_rvo2_do_step_speedup"] = orca_step / decision
 
     out["avo_us_per_episode_step_by_B"] = {str(b): v for b, v in by_b.items()}
     ms = [1, 3, 8, 16, 32, 64] if not quick else [1, 3, 16, 64]
@@ -290,6 +304,7 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
     t.add_row(f"AVO-UA batched, same (target <= 1.2x avo: {avo_ua / avo:.2f}x)", f"{avo_ua:.3f}")
     t.add_row("ORCA pyrvo, per step incl. adapter (4 bodies)", f"{orca:.3f}")
     t.add_row("ORCA pyrvo, do_step alone", f"{orca_step:.3f}")
+    t.add_row("AVO decision alone (_decide_batch), per episode (B=4096, M=3)", f"{decision:.3f}")
     console.print(t)
     console.print(
         f"recorded tracks cost [bold]{trk / avo:.2f}x[/bold] the constant-velocity step "
@@ -299,6 +314,11 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
         f"AVO per rover-step is [bold]{orca / avo:.1f}x[/bold] cheaper than ORCA with its adapter "
         f"and [bold]{orca_step / avo:.1f}x[/bold] cheaper than do_step alone "
         "(avo_vs_rvo2_do_step_speedup; target >= 10x)."
+    )
+    console.print(
+        f"AVO's compiled decision alone costs [bold]{decision:.3f} us[/bold] per episode, "
+        f"[bold]{orca_step / decision:.1f}x[/bold] below RVO2's do_step "
+        "(avo_decision_vs_rvo2_do_step_speedup)."
     )
     per_b = {b: (v, v * b / 1000) for b, v in by_b.items()}
     console.print(_cost_table("AVO cost vs batch size B (M = 3)", "B", "ms / batched step", per_b))
