@@ -638,60 +638,20 @@ _decide_one = refcount_free_kernel(_decide_one)
 
 
 @kernel
-def _decide_batch(
-    rover,
-    speed,
-    goal,
-    obstacles,
-    visible,
-    d_safe,
-    margin,
-    risk_p,
-    threshold,
-    codes,
-    hold_side,
-    prev_side,
-    prev_mode,
-    psi_des,
-    mode,
-    side,
-    out_i,
-    out_f,
-    inside,
-    tcpa,
-    dcpa,
-    dist,
-):  # pragma: no cover - compiled
-    """:func:`_decide_one` for every episode of the batch."""
-    _decide_rows(
-        rover,
-        speed,
-        goal,
-        obstacles,
-        visible,
-        d_safe,
-        margin,
-        risk_p,
-        threshold,
-        codes,
-        hold_side,
-        prev_side,
-        prev_mode,
-        psi_des,
-        mode,
-        side,
-        out_i,
-        out_f,
-        inside,
-        tcpa,
-        dcpa,
-        dist,
-        np.empty((4, obstacles.shape[1])),
-    )
+def _decide_batch(*args):  # pragma: no cover - compiled
+    """:func:`_decide_one` for every episode of the batch.
+
+    ``args`` are :func:`_decide_one`'s without ``b`` and ``scratch``: ``(rover, speed, goal,
+    obstacles, visible, d_safe, margin, risk_p, threshold, codes, hold_side, prev_side,
+    prev_mode, psi_des, mode, side, out_i, out_f, inside, tcpa, dcpa, dist)``. It allocates the
+    scratch and runs the refcount-free loop :func:`_decide_rows`.
+    """
+    _decide_rows(np.empty((4, args[3].shape[1])), *args)
 
 
 @refcount_free_kernel
 def _decide_rows(
+    scratch,
     rover,
     speed,
     goal,
@@ -714,7 +674,6 @@ def _decide_rows(
     tcpa,
     dcpa,
     dist,
-    scratch,
 ):  # pragma: no cover - compiled
     """The loop of :func:`_decide_batch`, without refcounts (the caller allocates)."""
     for b in range(rover.shape[0]):

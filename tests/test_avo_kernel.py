@@ -28,7 +28,6 @@ from hypothesis import strategies as st
 from numba import njit
 
 from avo_verify import adaptive_vo
-from avo_verify._jit import kernel
 from avo_verify.scenario import BUILTIN_SCENARIOS, resolve_scenario
 from avo_verify.simulator import Batch
 
@@ -36,60 +35,20 @@ VARIANTS = variants()
 NOISY = ("avo", "avo-ua", "avo-paper")
 
 
-@kernel
-def _called_from_a_refcounting_kernel(
-    rover,
-    speed,
-    goal,
-    obstacles,
-    visible,
-    d_safe,
-    margin,
-    risk_p,
-    threshold,
-    codes,
-    hold_side,
-    prev_side,
-    prev_mode,
-    psi_des,
-    mode,
-    side,
-    out_i,
-    out_f,
-    inside,
-    tcpa,
-    dcpa,
-    dist,
-):  # pragma: no cover - compiled
-    # the way the fused episode kernel calls it: one row at a time, from an ordinary kernel
-    scratch = np.empty((4, obstacles.shape[1]))
-    for b in range(rover.shape[0]):
-        adaptive_vo._decide_one(
-            b,
-            rover,
-            speed,
-            goal,
-            obstacles,
-            visible,
-            d_safe,
-            margin,
-            risk_p,
-            threshold,
-            codes,
-            hold_side,
-            prev_side,
-            prev_mode,
-            psi_des,
-            mode,
-            side,
-            out_i,
-            out_f,
-            inside,
-            tcpa,
-            dcpa,
-            dist,
-            scratch,
-        )
+def _row_loop(one):
+    """An ordinary (refcounting) kernel that calls ``one`` (a build of ``_decide_one``) row by
+    row with ``_decide_batch``'s arguments: the way the fused episode kernel calls it."""
+
+    @njit(nogil=True, error_model="numpy")
+    def loop(*args):  # pragma: no cover - compiled
+        scratch = np.empty((4, args[3].shape[1]))
+        for b in range(args[0].shape[0]):
+            one(b, *args, scratch)
+
+    return loop
+
+
+_called_from_a_refcounting_kernel = _row_loop(adaptive_vo._decide_one)
 
 
 def _switches(call) -> bool:
@@ -125,65 +84,9 @@ def _previous_build():
     assert src.count(NEW_LINE) == 1
     names = dict(vars(adaptive_vo))
     exec(compile(src.replace(NEW_LINE, OLD_LINE), "<previous _decide_one>", "exec"), names)
-    # the flags of avo_verify._jit.refcount_free_kernel and kernel, without the disk cache
-    # (a function made by exec has no file to cache for)
-    one = njit(nogil=True, error_model="numpy", _nrt=False)(names["_decide_one"])
-
-    @njit(nogil=True, error_model="numpy")
-    def batch(
-        rover,
-        speed,
-        goal,
-        obstacles,
-        visible,
-        d_safe,
-        margin,
-        risk_p,
-        threshold,
-        codes,
-        hold_side,
-        prev_side,
-        prev_mode,
-        psi_des,
-        mode,
-        side,
-        out_i,
-        out_f,
-        inside,
-        tcpa,
-        dcpa,
-        dist,
-    ):  # pragma: no cover - compiled
-        scratch = np.empty((4, obstacles.shape[1]))
-        for b in range(rover.shape[0]):
-            one(
-                b,
-                rover,
-                speed,
-                goal,
-                obstacles,
-                visible,
-                d_safe,
-                margin,
-                risk_p,
-                threshold,
-                codes,
-                hold_side,
-                prev_side,
-                prev_mode,
-                psi_des,
-                mode,
-                side,
-                out_i,
-                out_f,
-                inside,
-                tcpa,
-                dcpa,
-                dist,
-                scratch,
-            )
-
-    return batch
+    # the flags of avo_verify._jit.refcount_free_kernel, without the disk cache (a function
+    # made by exec has no file to cache for)
+    return _row_loop(njit(nogil=True, error_model="numpy", _nrt=False)(names["_decide_one"]))
 
 
 PREVIOUS = _previous_build()
