@@ -284,7 +284,7 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
     out["avo_vs_orca_do_step_speedup"] = orca_step / avo
     out["avo_vs_rvo2_do_step_speedup"] = orca_step / avo  # against do_step alone
     # the compiled decision alone, on the paper scenario's closed-loop states, same run
-    decision = time_avo_decision(paper, 4096, 20 * repeats)
+    decision = time_avo_decision(paper, 4096, 200)  # 0.3 ms each: many repeats are cheap
     out["avo_decision_us_per_episode"] = decision
     out["avo_decision_vs_rvo2_do_step_speedup"] = orca_step / decision
 
