@@ -43,7 +43,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ._jit import inlined_kernel, kernel
+from ._jit import inlined_kernel, inlined_refcount_free_kernel, kernel, refcount_free_kernel
 from .controller import MODE_TARGET, ControlOutput, Observation
 from .geometry import cpa_xy
 from .guidance import HeadingLaw, los_angle
@@ -249,6 +249,17 @@ _BIG = 1e12
 
 
 @inlined_kernel
+def _cpa_point(b, i, px, py, obs, t, scratch):  # pragma: no cover - compiled
+    """Obstacle ``i``'s position at its closest approach ``max(t, 0)`` into ``scratch[0:2, i]``
+    and its distance from the rover ``(px, py)`` into ``scratch[2, i]`` (m)."""
+    s = max(t, 0.0)
+    scratch[0, i] = obs[b, i, 0] + obs[b, i, 2] * s
+    scratch[1, i] = obs[b, i, 1] + obs[b, i, 3] * s
+    qx, qy = scratch[0, i] - px, scratch[1, i] - py
+    scratch[2, i] = math.sqrt(qx * qx + qy * qy)
+
+
+@inlined_kernel
 def _circle_one(
     b,
     px,
@@ -286,43 +297,41 @@ def _circle_one(
     """
     M = obs.shape[1]
     risk = 0.0
+    # the CPA points of all obstacles are needed by the literal rule 3 and danger order only
+    every_point = rule3 == 1 or danger == 2
+    # one pass: CPA, distance, risk index, and the most dangerous obstacle d so far
+    d = -1
+    best = np.inf
     for i in range(M):
         inside[b, i] = False
         if not vis[b, i]:
             continue
         dx, dy = obs[b, i, 0] - px, obs[b, i, 1] - py
         t, dc = cpa_xy(dx, dy, obs[b, i, 2] - vx, obs[b, i, 3] - vy)
-        tcpa[b, i], dcpa[b, i], dist[b, i] = t, dc, math.sqrt(dx * dx + dy * dy)
-        s = max(t, 0.0)
-        scratch[0, i] = obs[b, i, 0] + obs[b, i, 2] * s
-        scratch[1, i] = obs[b, i, 1] + obs[b, i, 3] * s
-        qx, qy = scratch[0, i] - px, scratch[1, i] - py
-        scratch[2, i] = math.sqrt(qx * qx + qy * qy)
+        r = math.sqrt(dx * dx + dy * dy)
+        tcpa[b, i], dcpa[b, i], dist[b, i] = t, dc, r
+        if every_point:
+            _cpa_point(b, i, px, py, obs, t, scratch)
         mi = margin[b, i]
-        risk = max(risk, index_scalar(dc - mi, t, dist[b, i] - mi, risk_p))
-
-    # the most dangerous obstacle d
-    d = -1
-    best = np.inf
-    for i in range(M):
-        if not vis[b, i]:
-            continue
-        approaching = tcpa[b, i] > 0.0
+        risk = max(risk, index_scalar(dc - mi, t, r - mi, risk_p))
+        approaching = t > 0.0
         if danger == 0:  # first conflict
-            if approaching and dcpa[b, i] < d_safe + margin[b, i]:
-                key = tcpa[b, i]
+            if approaching and dc < d_safe + mi:
+                key = t
             elif approaching:
-                key = _BIG + dcpa[b, i]
+                key = _BIG + dc
             else:
-                key = 2.0 * _BIG + dist[b, i]
+                key = 2.0 * _BIG + r
         elif danger == 1:  # smallest DCPA
-            key = dcpa[b, i] + (0.0 if approaching else _BIG)
+            key = dc + (0.0 if approaching else _BIG)
         else:  # paper: |p_s - CPA_k|
             key = scratch[2, i]
         if key < best:
             best, d = key, i
     if d < 0:
         return 0, -1, 0.0, 0.0, 0.0, 0.0, risk
+    if not every_point:
+        _cpa_point(b, d, px, py, obs, tcpa[b, d], scratch)
     t_d = max(tcpa[b, d], 0.0)
 
     # rules (1), (3), (4)
@@ -332,12 +341,12 @@ def _circle_one(
         if not vis[b, i]:
             continue
         ds = d_safe + margin[b, i]
-        r1 = dist[b, i] < ds
-        r3 = (dcpa[b, i] if rule3 == 0 else scratch[2, i]) < ds
+        if dist[b, i] < ds or (dcpa[b, i] if rule3 == 0 else scratch[2, i]) < ds:
+            inside[b, i] = True  # rule (1) or (3)
+            continue
         ax = obs[b, i, 0] + obs[b, i, 2] * t_d
         ay = obs[b, i, 1] + obs[b, i, 3] * t_d
-        r4 = (ax - rx) ** 2 + (ay - ry) ** 2 < ds * ds
-        inside[b, i] = r1 or r3 or r4
+        inside[b, i] = (ax - rx) ** 2 + (ay - ry) ** 2 < ds * ds  # rule (4)
     # rule (2): neighbours within 2 d_safe of an inside obstacle; to a fixed point or once
     passes = M if rule2 == 0 else 1
     for i in range(M):
@@ -502,7 +511,7 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@kernel
+@refcount_free_kernel
 def _worst_dcpa(b, px, py, speed, heading, obs, vis, margin):  # pragma: no cover - compiled
     """Smallest ``DCPA - margin`` over episode ``b``'s visible obstacles if the rover held
     ``heading`` (m)."""
@@ -517,7 +526,6 @@ def _worst_dcpa(b, px, py, speed, heading, obs, vis, margin):  # pragma: no cove
     return worst
 
 
-@inlined_kernel
 def _decide_one(
     b,
     rover,
@@ -548,6 +556,11 @@ def _decide_one(
 
     The batch arrays are those of :func:`_decide_batch`; ``scratch`` is a (4, M) work buffer.
     The fused episode kernel (:mod:`avo_verify.fused`) calls it for its active rows only.
+
+    Two builds of this one function: ``_decide_one``, compiled without reference counting and
+    called (from any kernel: no refcounts either side of the call), and
+    ``_decide_one_inlined``, the same inlined, for loops that are themselves compiled without
+    refcounts (:func:`_decide_rows`), where the per-episode call costs nothing.
     """
     cone_angle, side_rule, assess = codes[4], codes[5], codes[6]
     px, py, psi = rover[b, 0], rover[b, 1], rover[b, 2]
@@ -555,8 +568,12 @@ def _decide_one(
     d_goal = math.hypot(gx, gy)
     psi_los = los_angle(px, py, goal[b, 0], goal[b, 1])
     ex, ey = (gx / d_goal, gy / d_goal) if d_goal > 0.0 else (1.0, 0.0)
-    h = psi_los if assess == 0 else psi
-    vx, vy = speed[b] * math.cos(h), speed[b] * math.sin(h)
+    if assess == 0:
+        # along the LOS: the unit vector, not cos/sin of its angle (2 fewer calls, 12 ns of
+        # 87; the last bit differs, no decision does: tests/test_avo_kernel.py)
+        vx, vy = speed[b] * ex, speed[b] * ey
+    else:
+        vx, vy = speed[b] * math.cos(psi), speed[b] * math.sin(psi)
     count, d, x_mc, y_mc, radius, d_s, risk = _circle_one(
         b,
         px,
@@ -600,22 +617,41 @@ def _decide_one(
         alpha = math.asin(min(1.0, radius / c_d)) if c_d > 0.0 else 0.5 * math.pi
     else:
         alpha = math.atan2(radius, d_s)
-    least_turn = -1.0 if _wrap(psi - psi_los) < 0.0 else 1.0
+    # s = 0: a tie, broken by the least turn (computed only then)
     if hold_side and prev_mode[b] == 1 and prev_side[b] != 0.0:
         s = prev_side[b]
     elif side_rule == 1:
-        s = least_turn
+        s = 0.0
     elif side_rule == 2:
-        s = -1.0 if y_mc > 0.0 else (1.0 if y_mc < 0.0 else least_turn)
+        s = -1.0 if y_mc > 0.0 else (1.0 if y_mc < 0.0 else 0.0)
     else:
         left = _worst_dcpa(b, px, py, speed[b], psi_los + alpha, obstacles, visible, margin)
         right = _worst_dcpa(b, px, py, speed[b], psi_los - alpha, obstacles, visible, margin)
-        s = 1.0 if left > right else (-1.0 if right > left else least_turn)
+        s = 1.0 if left > right else (-1.0 if right > left else 0.0)
+    if s == 0.0:
+        s = -1.0 if _wrap(psi - psi_los) < 0.0 else 1.0
     side[b], mode[b], psi_des[b] = s, 1, psi_los + s * alpha
 
 
+_decide_one_inlined = inlined_refcount_free_kernel(_decide_one)
+_decide_one = refcount_free_kernel(_decide_one)
+
+
 @kernel
-def _decide_batch(
+def _decide_batch(*args):  # pragma: no cover - compiled
+    """:func:`_decide_one` for every episode of the batch.
+
+    ``args`` are :func:`_decide_one`'s without ``b`` and ``scratch``: ``(rover, speed, goal,
+    obstacles, visible, d_safe, margin, risk_p, threshold, codes, hold_side, prev_side,
+    prev_mode, psi_des, mode, side, out_i, out_f, inside, tcpa, dcpa, dist)``. It allocates the
+    scratch and runs the refcount-free loop :func:`_decide_rows`.
+    """
+    _decide_rows(np.empty((4, args[3].shape[1])), *args)
+
+
+@refcount_free_kernel
+def _decide_rows(
+    scratch,
     rover,
     speed,
     goal,
@@ -639,10 +675,9 @@ def _decide_batch(
     dcpa,
     dist,
 ):  # pragma: no cover - compiled
-    """:func:`_decide_one` for every episode of the batch."""
-    scratch = np.empty((4, obstacles.shape[1]))
+    """The loop of :func:`_decide_batch`, without refcounts (the caller allocates)."""
     for b in range(rover.shape[0]):
-        _decide_one(
+        _decide_one_inlined(
             b,
             rover,
             speed,

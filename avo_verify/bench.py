@@ -14,6 +14,9 @@ Measured:
   ``orca_pyrvo_do_step_us`` is ``do_step`` alone;
 - the ratio of the two (``avo_vs_rvo2_do_step_speedup`` against ``do_step`` alone), and how
   the AVO cost per episode-step grows with ``B`` and with ``M``;
+- ``avo_decision_us_per_episode``: AVO's compiled decision alone (``_decide_batch``: risk
+  index, circle, switch, side) per episode at ``B = 4096`` on the paper scenario's own
+  closed-loop states, beside the same ``do_step`` (``avo_decision_vs_rvo2_do_step_speedup``);
 - ``campaign_avo_episodes_per_s``: noisy, tracked AVO episodes of the paper scenario through
   :func:`~avo_verify.campaign.run_campaign` (10,000 episodes; 2,000 with ``--quick``), and
   the same for 500 episodes (start-up included);
@@ -46,7 +49,14 @@ from .scenario import Obstacle, Scenario, resolve_scenario
 from .simulator import Batch, simulate
 from .tracks import Track
 
-__all__ = ["ring_scenario", "run_bench", "time_avo_batched", "time_orca_pyrvo", "tracks_scenario"]
+__all__ = [
+    "ring_scenario",
+    "run_bench",
+    "time_avo_batched",
+    "time_avo_decision",
+    "time_orca_pyrvo",
+    "tracks_scenario",
+]
 
 
 def _best(fn: Callable[[], float], repeats: int) -> float:
@@ -104,6 +114,78 @@ def time_avo_batched(
         res = simulate(batch, factory())
         elapsed = time.perf_counter() - t0
         return elapsed / float(res.metrics["steps"].sum()) * 1e6
+
+    return _best(once, repeats)
+
+
+class _RecordingAVO:
+    """An :class:`AdaptiveVO` that keeps every step's inputs of its compiled decision."""
+
+    def __init__(self) -> None:
+        self.inner = AdaptiveVO()
+        self.name = self.inner.name
+        self.steps: list[tuple[np.ndarray, ...]] = []
+
+    def reset(self, n_episodes: int, seed: Any = None) -> None:
+        self.inner.reset(n_episodes, seed)
+
+    def act(self, obs: Any) -> Any:
+        self.steps.append(
+            tuple(
+                np.array(a)
+                for a in (
+                    obs.rover,
+                    obs.speed,
+                    obs.goal,
+                    obs.obstacles,
+                    obs.visible,
+                    obs.safety_distance,
+                    self.inner._side,
+                    self.inner._mode,
+                )
+            )
+        )
+        return self.inner.act(obs)
+
+
+def time_avo_decision(scenario: Scenario, n_episodes: int, repeats: int = 5) -> float:
+    """Microseconds per episode of AVO's compiled decision alone (``_decide_batch``: the
+    circle, the risk index, the switch and the side) at batch size ``n_episodes``.
+
+    The batch is the scenario's own closed-loop states: one episode is simulated with the
+    perfect sensor, every step's observation (and the controller's previous mode and side) is
+    kept, and row ``b`` of the batch is step ``b mod T`` of that episode. Best of ``repeats``.
+    """
+    from .adaptive_vo import _decide_batch  # the compiled kernel itself
+
+    rec = _RecordingAVO()
+    simulate(scenario, rec)
+    rows = np.arange(n_episodes) % len(rec.steps)
+    rover, speed, goal, obstacles, visible, d_safe, prev_side, prev_mode = (
+        np.ascontiguousarray(np.concatenate(col)[rows]) for col in zip(*rec.steps, strict=True)
+    )
+    ctrl = rec.inner
+    b, m = visible.shape
+    outs = (
+        np.empty(b),
+        np.empty(b, dtype=np.int8),
+        np.empty(b),
+        np.empty((b, 2), dtype=np.int64),
+        np.empty((b, 5)),
+        np.zeros((b, m), dtype=np.bool_),
+        np.full((b, m), np.nan),
+        np.full((b, m), np.nan),
+        np.full((b, m), np.nan),
+    )
+    args = (rover, speed, goal, obstacles, visible, d_safe, np.zeros((b, m)), ctrl._risk)
+    args += (float(ctrl.params.risk.threshold), ctrl._codes, ctrl.params.hold_side)
+    args += (prev_side, prev_mode, *outs)
+    _decide_batch(*args)  # compile or load before timing
+
+    def once() -> float:
+        t0 = time.perf_counter()
+        _decide_batch(*args)
+        return (time.perf_counter() - t0) / b * 1e6
 
     return _best(once, repeats)
 
@@ -203,6 +285,10 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
     out["avo_vs_orca_speedup"] = orca / avo
     out["avo_vs_orca_do_step_speedup"] = orca_step / avo
     out["avo_vs_rvo2_do_step_speedup"] = orca_step / avo  # against do_step alone
+    # the compiled decision alone, on the paper scenario's closed-loop states, same run
+    decision = time_avo_decision(paper, 4096, 200)  # 0.3 ms each: many repeats are cheap
+    out["avo_decision_us_per_episode"] = decision
+    out["avo_decision_vs_rvo2_do_step_speedup"] = orca_step / decision
 
     out["avo_us_per_episode_step_by_B"] = {str(b): v for b, v in by_b.items()}
     ms = [1, 3, 8, 16, 32, 64] if not quick else [1, 3, 16, 64]
@@ -220,6 +306,7 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
     t.add_row(f"AVO-UA batched, same (target <= 1.2x avo: {avo_ua / avo:.2f}x)", f"{avo_ua:.3f}")
     t.add_row("ORCA pyrvo, per step incl. adapter (4 bodies)", f"{orca:.3f}")
     t.add_row("ORCA pyrvo, do_step alone", f"{orca_step:.3f}")
+    t.add_row("AVO decision alone (_decide_batch), per episode (B=4096, M=3)", f"{decision:.3f}")
     console.print(t)
     console.print(
         f"recorded tracks cost [bold]{trk / avo:.2f}x[/bold] the constant-velocity step "
@@ -229,6 +316,11 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
         f"AVO per rover-step is [bold]{orca / avo:.1f}x[/bold] cheaper than ORCA with its adapter "
         f"and [bold]{orca_step / avo:.1f}x[/bold] cheaper than do_step alone "
         "(avo_vs_rvo2_do_step_speedup; target >= 10x)."
+    )
+    console.print(
+        f"AVO's compiled decision alone costs [bold]{decision:.3f} us[/bold] per episode, "
+        f"[bold]{orca_step / decision:.1f}x[/bold] below RVO2's do_step "
+        "(avo_decision_vs_rvo2_do_step_speedup)."
     )
     per_b = {b: (v, v * b / 1000) for b, v in by_b.items()}
     console.print(_cost_table("AVO cost vs batch size B (M = 3)", "B", "ms / batched step", per_b))
