@@ -568,12 +568,10 @@ def _decide_one(
     d_goal = math.hypot(gx, gy)
     psi_los = los_angle(px, py, goal[b, 0], goal[b, 1])
     ex, ey = (gx / d_goal, gy / d_goal) if d_goal > 0.0 else (1.0, 0.0)
-    if assess == 0:
-        # along the LOS: the unit vector, not cos/sin of its angle (2 fewer calls, 12 ns of
-        # 87; the last bit differs, no decision does: tests/test_avo_kernel.py)
-        vx, vy = speed[b] * ex, speed[b] * ey
-    else:
-        vx, vy = speed[b] * math.cos(psi), speed[b] * math.sin(psi)
+    # cos/sin of the assessed heading, not the unit LOS vector (ex, ey): that saves 12 ns of
+    # 87 but moves the velocity's last bit, and with it tau by up to 9e-14 rad; kept exact
+    h = psi_los if assess == 0 else psi
+    vx, vy = speed[b] * math.cos(h), speed[b] * math.sin(h)
     count, d, x_mc, y_mc, radius, d_s, risk = _circle_one(
         b,
         px,

@@ -12,8 +12,6 @@ different trajectory.
 
 from __future__ import annotations
 
-import inspect
-
 import numpy as np
 import pytest
 from avo_decisions import (
@@ -69,41 +67,8 @@ def _all_builds_agree(calls, interpreted: bool) -> None:
         assert first_difference(slow, [outs for _, outs in some]) is None, "interpreted"
 
 
-# The one rewrite that is not exact: the assessed velocity along the LOS from the unit LOS
-# vector instead of cos/sin of the LOS angle. The previous build is the same source with the
-# previous line, compiled the same way.
-NEW_LINE = "vx, vy = speed[b] * ex, speed[b] * ey"
-OLD_LINE = "vx, vy = speed[b] * math.cos(psi_los), speed[b] * math.sin(psi_los)"
-# tau and psi_des may differ by round-off: measured at most 9e-14 rad/s and 3e-14 rad over
-# every built-in and variant; mode, side and episode length must not differ at all
-ROUND_OFF = 1e-12
-
-
-def _previous_build():
-    src = inspect.getsource(adaptive_vo._decide_one.py_func)
-    assert src.count(NEW_LINE) == 1
-    names = dict(vars(adaptive_vo))
-    exec(compile(src.replace(NEW_LINE, OLD_LINE), "<previous _decide_one>", "exec"), names)
-    # the flags of avo_verify._jit.refcount_free_kernel, without the disk cache (a function
-    # made by exec has no file to cache for)
-    return _row_loop(njit(nogil=True, error_model="numpy", _nrt=False)(names["_decide_one"]))
-
-
-PREVIOUS = _previous_build()
-
-
-def _same_decisions(now, then) -> None:
-    assert np.array_equal(now["mode"], then["mode"])  # the trajectory's: same length too
-    a, b = now["calls"], then["calls"]
-    assert len(a) == len(b)
-    for (_, x), (_, y) in zip(a, b, strict=True):
-        assert np.array_equal(x["mode"], y["mode"]) and np.array_equal(x["side"], y["side"])
-        assert np.allclose(x["psi_des"], y["psi_des"], rtol=0.0, atol=ROUND_OFF)
-    assert np.allclose(now["tau"], then["tau"], rtol=0.0, atol=ROUND_OFF, equal_nan=True)
-
-
 @pytest.mark.parametrize("scenario", BUILTIN_SCENARIOS)
-def test_builds_agree_on_every_step_of_the_builtins(scenario, monkeypatch):
+def test_builds_agree_on_every_step_of_the_builtins(scenario):
     batch = Batch.from_scenarios([resolve_scenario(scenario)])
     steps = 0
     for name, factory in VARIANTS.items():
@@ -112,20 +77,8 @@ def test_builds_agree_on_every_step_of_the_builtins(scenario, monkeypatch):
             # the recording is of the compiled batch kernel; every other build replays it;
             # the interpreter replays the registered variants
             _all_builds_agree(now["calls"], interpreted=name in NOISY)
-            if name in NOISY:  # the option variants: scripts in notes/avok.md
-                with monkeypatch.context() as m:
-                    m.setattr(adaptive_vo, "_decide_batch", PREVIOUS)
-                    then = record(batch, factory, noisy)
-                _same_decisions(now, then)
             steps += len(now["calls"])
     assert steps > 1000  # the scenarios ran, and the avoidance branches with them
-
-
-def test_the_previous_build_is_a_different_build():
-    # the comparison above would prove nothing if the two builds computed the same bits
-    calls = record(Batch.from_scenarios([resolve_scenario("paper")]), VARIANTS["avo"])["calls"]
-    then = replay(calls, PREVIOUS)
-    assert first_difference(then, [outs for _, outs in calls]) is not None
 
 
 def test_the_builtins_exercise_avoidance_and_both_sides():
