@@ -526,42 +526,24 @@ def _worst_dcpa(b, px, py, speed, heading, obs, vis, margin):  # pragma: no cove
     return worst
 
 
-def _decide_one(
-    b,
-    rover,
-    speed,
-    goal,
-    obstacles,
-    visible,
-    d_safe,
-    margin,
-    risk_p,
-    threshold,
-    codes,
-    hold_side,
-    prev_side,
-    prev_mode,
-    psi_des,
-    mode,
-    side,
-    out_i,
-    out_f,
-    inside,
-    tcpa,
-    dcpa,
-    dist,
-    scratch,
-):  # pragma: no cover - compiled; tested through AdaptiveVO
+def _decide_one(b, ins, outs, scratch):  # pragma: no cover - compiled; tested through AdaptiveVO
     """Section 3.3's switch and eq. (9) for episode ``b``; fills row ``b`` of the outputs.
 
-    The batch arrays are those of :func:`_decide_batch`; ``scratch`` is a (4, M) work buffer.
-    The fused episode kernel (:mod:`avo_verify.fused`) calls it for its active rows only.
+    ``ins`` is the tuple of :data:`DECISION_INPUTS`, ``outs`` that of
+    :data:`DECISION_OUTPUTS` (the arrays whose row ``b`` is filled); ``scratch`` is a (4, M)
+    work buffer. The fused episode kernel (:mod:`avo_verify.fused`) calls it for its active
+    rows only.
 
     Two builds of this one function: ``_decide_one``, compiled without reference counting and
     called (from any kernel: no refcounts either side of the call), and
     ``_decide_one_inlined``, the same inlined, for loops that are themselves compiled without
     refcounts (:func:`_decide_rows`), where the per-episode call costs nothing.
     """
+    (
+        rover, speed, goal, obstacles, visible, d_safe, margin, risk_p, threshold, codes,
+        hold_side, prev_side, prev_mode,
+    ) = ins  # fmt: skip
+    psi_des, mode, side, out_i, out_f, inside, tcpa, dcpa, dist = outs
     cone_angle, side_rule, assess = codes[4], codes[5], codes[6]
     px, py, psi = rover[b, 0], rover[b, 1], rover[b, 2]
     gx, gy = goal[b, 0] - px, goal[b, 1] - py
@@ -635,72 +617,54 @@ _decide_one_inlined = inlined_refcount_free_kernel(_decide_one)
 _decide_one = refcount_free_kernel(_decide_one)
 
 
-@kernel
-def _decide_batch(*args):  # pragma: no cover - compiled
-    """:func:`_decide_one` for every episode of the batch.
+DECISION_INPUTS: tuple[str, ...] = (
+    "rover",
+    "speed",
+    "goal",
+    "obstacles",
+    "visible",
+    "d_safe",
+    "margin",
+    "risk_p",
+    "threshold",
+    "codes",
+    "hold_side",
+    "prev_side",
+    "prev_mode",
+)
+"""The ``ins`` tuple of :func:`_decide_one` and :func:`_decide_batch`, by position: (B, 3)
+rover states, (B,) speeds, (B, 2) goals, (B, M, 4) estimates, (B, M) visibility, (B,)
+``C_s``, (B, M) margins, the risk bounds, ``C_t``, the option codes, ``hold_side``, and the
+last step's (B,) sides and modes."""
 
-    ``args`` are :func:`_decide_one`'s without ``b`` and ``scratch``: ``(rover, speed, goal,
-    obstacles, visible, d_safe, margin, risk_p, threshold, codes, hold_side, prev_side,
-    prev_mode, psi_des, mode, side, out_i, out_f, inside, tcpa, dcpa, dist)``. It allocates the
-    scratch and runs the refcount-free loop :func:`_decide_rows`.
-    """
-    _decide_rows(np.empty((4, args[3].shape[1])), *args)
+DECISION_OUTPUTS: tuple[str, ...] = (
+    "psi_des",
+    "mode",
+    "side",
+    "out_i",
+    "out_f",
+    "inside",
+    "tcpa",
+    "dcpa",
+    "dist",
+)
+"""The ``outs`` tuple: (B,) desired headings, modes and sides, (B, 2) count and danger
+index, (B, 5) ``x_mc, y_mc, R, d_s, risk``, and the (B, M) circle arrays."""
+
+
+@kernel
+def _decide_batch(ins, outs):  # pragma: no cover - compiled
+    """:func:`_decide_one` for every episode of the batch (``ins``, ``outs``: the tuples of
+    :data:`DECISION_INPUTS` and :data:`DECISION_OUTPUTS`). It allocates the scratch and runs
+    the refcount-free loop :func:`_decide_rows`."""
+    _decide_rows(np.empty((4, ins[3].shape[1])), ins, outs)
 
 
 @refcount_free_kernel
-def _decide_rows(
-    scratch,
-    rover,
-    speed,
-    goal,
-    obstacles,
-    visible,
-    d_safe,
-    margin,
-    risk_p,
-    threshold,
-    codes,
-    hold_side,
-    prev_side,
-    prev_mode,
-    psi_des,
-    mode,
-    side,
-    out_i,
-    out_f,
-    inside,
-    tcpa,
-    dcpa,
-    dist,
-):  # pragma: no cover - compiled
+def _decide_rows(scratch, ins, outs):  # pragma: no cover - compiled
     """The loop of :func:`_decide_batch`, without refcounts (the caller allocates)."""
-    for b in range(rover.shape[0]):
-        _decide_one_inlined(
-            b,
-            rover,
-            speed,
-            goal,
-            obstacles,
-            visible,
-            d_safe,
-            margin,
-            risk_p,
-            threshold,
-            codes,
-            hold_side,
-            prev_side,
-            prev_mode,
-            psi_des,
-            mode,
-            side,
-            out_i,
-            out_f,
-            inside,
-            tcpa,
-            dcpa,
-            dist,
-            scratch,
-        )
+    for b in range(ins[0].shape[0]):
+        _decide_one_inlined(b, ins, outs, scratch)
 
 
 class AdaptiveVO:
@@ -772,7 +736,7 @@ class AdaptiveVO:
             margin = chance_margin(
                 obs.rover, obs.obstacles, obs.covariances, obs.visible, self._kappa
             )
-        _decide_batch(
+        ins = (
             np.ascontiguousarray(obs.rover),
             np.ascontiguousarray(obs.speed),
             np.ascontiguousarray(obs.goal),
@@ -786,16 +750,9 @@ class AdaptiveVO:
             self.params.hold_side,
             self._side,
             self._mode,
-            psi_des,
-            mode,
-            side,
-            out_i,
-            out_f,
-            circle.inside,
-            circle.tcpa,
-            circle.dcpa,
-            circle.distance,
         )
+        circ = (circle.inside, circle.tcpa, circle.dcpa, circle.distance)
+        _decide_batch(ins, (psi_des, mode, side, out_i, out_f, *circ))
         circle.count[:], circle.danger[:] = out_i[:, 0], out_i[:, 1]
         circle.center_x[:], circle.cpa_y[:], circle.radius[:], circle.d_s[:], circle.risk[:] = (
             out_f.T

@@ -177,14 +177,14 @@ def time_avo_decision(scenario: Scenario, n_episodes: int, repeats: int = 5) -> 
         np.full((b, m), np.nan),
         np.full((b, m), np.nan),
     )
-    args = (rover, speed, goal, obstacles, visible, d_safe, np.zeros((b, m)), ctrl._risk)
-    args += (float(ctrl.params.risk.threshold), ctrl._codes, ctrl.params.hold_side)
-    args += (prev_side, prev_mode, *outs)
-    _decide_batch(*args)  # compile or load before timing
+    ins = (rover, speed, goal, obstacles, visible, d_safe, np.zeros((b, m)), ctrl._risk)
+    ins += (float(ctrl.params.risk.threshold), ctrl._codes, ctrl.params.hold_side)
+    ins += (prev_side, prev_mode)
+    _decide_batch(ins, outs)  # compile or load before timing
 
     def once() -> float:
         t0 = time.perf_counter()
-        _decide_batch(*args)
+        _decide_batch(ins, outs)
         return (time.perf_counter() - t0) / b * 1e6
 
     return _best(once, repeats)

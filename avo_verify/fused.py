@@ -248,6 +248,9 @@ def _run_steps(
     inside, tcpa, dcpa, dist = circ
     B, M = obstacles.shape[0], obstacles.shape[1]
     scratch = np.empty((4, M))
+    ins = (state, speed, goal, est, vis, safety, margin, risk_p, threshold, codes, hold_side)
+    ins = (*ins, side, mode_prev)  # the sides are updated in place: prev_side is side
+    outs = (psi_des, mode, side, out_i, out_f, inside, tcpa, dcpa, dist)
     arrive = np.zeros(B, dtype=np.bool_)
     s_end = np.ones(B)
     for k in range(k0, k1):
@@ -269,11 +272,7 @@ def _run_steps(
                 tau[b] = state[b, 2]
                 continue
             if kind == 1:
-                _decide_one(
-                    b, state, speed, goal, est, vis, safety, margin, risk_p, threshold, codes,
-                    hold_side, side, mode_prev, psi_des, mode, side, out_i, out_f, inside, tcpa,
-                    dcpa, dist, scratch,
-                )  # fmt: skip
+                _decide_one(b, ins, outs, scratch)
             else:
                 psi_des[b] = los_angle(state[b, 0], state[b, 1], goal[b, 0], goal[b, 1])
                 mode[b] = 0

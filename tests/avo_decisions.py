@@ -42,23 +42,7 @@ def variants() -> dict[str, Callable[[], AdaptiveVO]]:
     return out
 
 
-# the inputs of _decide_batch by position; the outputs are the arrays it fills
-INPUTS = (
-    "rover",
-    "speed",
-    "goal",
-    "obstacles",
-    "visible",
-    "d_safe",
-    "margin",
-    "risk_p",
-    "threshold",
-    "codes",
-    "hold_side",
-    "prev_side",
-    "prev_mode",
-)
-OUTPUTS = ("psi_des", "mode", "side", "out_i", "out_f", "inside", "tcpa", "dcpa", "dist")
+INPUTS, OUTPUTS = adaptive_vo.DECISION_INPUTS, adaptive_vo.DECISION_OUTPUTS
 
 NOISE = NoiseConfig(position_sigma=0.5, detection_probability=0.9, accel_sigma=0.01)
 
@@ -71,10 +55,10 @@ def record(batch: Batch, factory: Callable[[], AdaptiveVO], noisy: bool = False)
     calls: list[tuple[tuple[Any, ...], dict[str, np.ndarray]]] = []
     kernel = adaptive_vo._decide_batch
 
-    def spy(*args: Any) -> None:
-        kernel(*args)
-        ins = tuple(np.copy(a) if isinstance(a, np.ndarray) else a for a in args[:13])
-        calls.append((ins, {k: np.copy(a) for k, a in zip(OUTPUTS, args[13:], strict=True)}))
+    def spy(ins: tuple[Any, ...], outs: tuple[np.ndarray, ...]) -> None:
+        kernel(ins, outs)
+        kept = tuple(np.copy(a) if isinstance(a, np.ndarray) else a for a in ins)
+        calls.append((kept, {k: np.copy(a) for k, a in zip(OUTPUTS, outs, strict=True)}))
 
     adaptive_vo._decide_batch = spy
     try:
@@ -101,7 +85,7 @@ def replay(
     out = []
     for ins, outs in calls:
         fresh = {k: _unset(a) for k, a in outs.items()}
-        decide(*ins, *(fresh[k] for k in OUTPUTS))
+        decide(ins, tuple(fresh[k] for k in OUTPUTS))
         out.append(fresh)
     return out
 
@@ -147,7 +131,7 @@ class _CMath:
         return getattr(math, name)
 
 
-def decide_interpreted(*args: Any) -> None:
+def decide_interpreted(ins: tuple[Any, ...], outs: tuple[np.ndarray, ...]) -> None:
     """``_decide_batch`` run by the Python interpreter: ``_decide_one``'s source and that of
     every compiled function it reaches (their ``py_func``), row by row; the reference build
     the compiled ones are held bit-equal to."""
@@ -156,10 +140,10 @@ def decide_interpreted(*args: Any) -> None:
         setattr(m, n, f.py_func)
     adaptive_vo.math = _CMath()
     try:
-        scratch = np.empty((4, args[3].shape[1]))
+        scratch = np.empty((4, ins[3].shape[1]))
         with np.errstate(all="ignore"):  # the kernels' error model: inf and NaN, no warning
-            for b in range(args[0].shape[0]):
-                adaptive_vo._decide_one.py_func(b, *args, scratch)
+            for b in range(ins[0].shape[0]):
+                adaptive_vo._decide_one.py_func(b, ins, outs, scratch)
     finally:
         for (m, n), f in saved.items():
             setattr(m, n, f)

@@ -38,10 +38,10 @@ def _row_loop(one):
     row with ``_decide_batch``'s arguments: the way the fused episode kernel calls it."""
 
     @njit(nogil=True, error_model="numpy")
-    def loop(*args):  # pragma: no cover - compiled
-        scratch = np.empty((4, args[3].shape[1]))
-        for b in range(args[0].shape[0]):
-            one(b, *args, scratch)
+    def loop(ins, outs):  # pragma: no cover - compiled
+        scratch = np.empty((4, ins[3].shape[1]))
+        for b in range(ins[0].shape[0]):
+            one(b, ins, outs, scratch)
 
     return loop
 
