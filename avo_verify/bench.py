@@ -24,6 +24,9 @@ Measured:
   fused episode loop (:mod:`avo_verify.fused`) against the step-by-step simulator, same run;
 - ``campaign_startup_s``: wall time of a one-episode ``avo-verify campaign`` in a fresh
   process (automatic executor), beside the same on the local pool and a bare ``python``;
+- ``tracks_vs_constant_velocity_ratio``: the paper's obstacles as recorded tracks against
+  the same constant-velocity motion, both stepped from Python (recorded tracks are not
+  fused), ``avo_stepwise_us_per_episode_step`` being the reference;
 - ``avo_ua_us_per_episode_step``: the same for ``avo-ua`` (target within 1.2x of ``avo``),
   beside ``avo`` in the same run, and their ratio ``avo_ua_vs_avo_ratio``.
 
@@ -103,15 +106,18 @@ def time_avo_batched(
     n_steps: int,
     repeats: int = 3,
     factory: Callable[[], Any] = AdaptiveVO,
+    fused: bool = True,
 ) -> float:
     """Microseconds per simulated episode-step of the batched AVO (best of ``repeats``);
-    ``factory`` builds the controller (``avo-ua``: :func:`uncertainty_aware`)."""
+    ``factory`` builds the controller (``avo-ua``: :func:`uncertainty_aware`); ``fused``
+    as for :func:`~avo_verify.simulator.simulate` (recorded tracks always step from
+    Python)."""
     batch = Batch.repeat(scenario, n_episodes)
     batch = replace(batch, n_steps=np.full(n_episodes, n_steps, dtype=np.int64))
 
     def once() -> float:
         t0 = time.perf_counter()
-        res = simulate(batch, factory())
+        res = simulate(batch, factory(), fused=fused)
         elapsed = time.perf_counter() - t0
         return elapsed / float(res.metrics["steps"].sum()) * 1e6
 
@@ -271,9 +277,12 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
     by_b = {b: time_avo_batched(paper, b, steps, repeats) for b in sizes}
     avo = by_b[4096]
     # recorded tracks: the paper's 3 obstacles as tracks sampled every 0.4 s
+    # recorded tracks step from Python: their reference is the same motion stepped so too
     trk = time_avo_batched(tracks_scenario(paper), 4096, steps, repeats)
+    avo_stepwise = time_avo_batched(paper, 4096, steps, repeats, fused=False)
     out["tracks_us_per_episode_step"] = trk
-    out["tracks_vs_constant_velocity_ratio"] = trk / avo
+    out["avo_stepwise_us_per_episode_step"] = avo_stepwise
+    out["tracks_vs_constant_velocity_ratio"] = trk / avo_stepwise
     # avo-ua beside avo, same batch and steps (its margins are computed even when zero)
     avo_ua = time_avo_batched(paper, 4096, steps, repeats, uncertainty_aware)
     out["avo_ua_us_per_episode_step"] = avo_ua
@@ -301,7 +310,8 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
     t = Table(title=f"Per-step cost (us), best of {repeats}")
     t.add_column("measurement")
     t.add_column("us", justify="right")
-    t.add_row("AVO batched, per episode-step (B=4096, M=3)", f"{avo:.3f}")
+    t.add_row("AVO batched, per episode-step (B=4096, M=3; fused loop)", f"{avo:.3f}")
+    t.add_row("AVO batched, the same stepped from Python", f"{avo_stepwise:.3f}")
     t.add_row("AVO batched, 3 recorded tracks sampled every 0.4 s (B=4096)", f"{trk:.3f}")
     t.add_row(f"AVO-UA batched, same (target <= 1.2x avo: {avo_ua / avo:.2f}x)", f"{avo_ua:.3f}")
     t.add_row("ORCA pyrvo, per step incl. adapter (4 bodies)", f"{orca:.3f}")
@@ -309,8 +319,8 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
     t.add_row("AVO decision alone (_decide_batch), per episode (B=4096, M=3)", f"{decision:.3f}")
     console.print(t)
     console.print(
-        f"recorded tracks cost [bold]{trk / avo:.2f}x[/bold] the constant-velocity step "
-        "(same motion, same run; target <= 1.5x)"
+        f"recorded tracks cost [bold]{trk / avo_stepwise:.2f}x[/bold] the constant-velocity "
+        "step, both stepped from Python (same motion, same run; target <= 1.5x)"
     )
     console.print(
         f"AVO per rover-step is [bold]{orca / avo:.1f}x[/bold] cheaper than ORCA with its adapter "

@@ -30,7 +30,13 @@ def test_bench_quick_prints_each_figure_beside_its_reference(tmp_path, capsys):
         for ln in printed.splitlines()
         if ln.count("│") == 3 and re.search(r"│\s*[0-9.]+\s*│$", ln)
     }
-    assert row["AVO batched, per episode-step (B=4096, M=3)"] == pytest.approx(avo, abs=5e-4)
+    fused_row = "AVO batched, per episode-step (B=4096, M=3; fused loop)"
+    assert row[fused_row] == pytest.approx(avo, abs=5e-4)
+    stepwise = data["avo_stepwise_us_per_episode_step"]
+    assert row["AVO batched, the same stepped from Python"] == pytest.approx(stepwise, abs=5e-4)
+    assert data["tracks_vs_constant_velocity_ratio"] == pytest.approx(
+        data["tracks_us_per_episode_step"] / stepwise
+    )
     assert row["ORCA pyrvo, per step incl. adapter (4 bodies)"] == pytest.approx(orca, abs=5e-4)
     # the decision alone is part of the simulated step: it cannot cost more than the step
     decision = data["avo_decision_us_per_episode"]
@@ -46,6 +52,10 @@ def test_bench_quick_prints_each_figure_beside_its_reference(tmp_path, capsys):
     assert set(data["avo_us_per_episode_step_by_M"]) == {"1", "3", "16", "64"}
     # the campaign path and the comparators report into the same JSON
     assert data["campaign_avo_episodes_per_s"] > 0
+    loop = data["campaign_fused_loop"]
+    assert loop["speedup"] == pytest.approx(
+        loop["stepwise_ms_per_episode"] / loop["fused_ms_per_episode"]
+    )
     so = data["study_overhead"]
     assert so["points"] == 3 and len(so["campaign_wall_s"]) == 3
     assert data["study_overhead_ratio"] > 0 and so["study_wall_s"] > 0
