@@ -261,33 +261,15 @@ def _cpa_point(b, i, px, py, obs, t, scratch):  # pragma: no cover - compiled
 
 @inlined_kernel
 def _circle_one(
-    b,
-    px,
-    py,
-    vx,
-    vy,
-    ex,
-    ey,
-    obs,
-    vis,
-    d_safe,
-    margin,
-    risk_p,
-    rule3,
-    danger,
-    rule2,
-    rule4,
-    inside,
-    tcpa,
-    dcpa,
-    dist,
-    scratch,
+    b, px, py, vx, vy, ex, ey, d_safe, env, circ, scratch
 ):  # pragma: no cover - compiled; tested through adaptive_circle and AdaptiveVO
     """Section 3.2, rules (1)-(4), for one episode.
 
     Episode ``b`` of the batch arrays: ``(px, py)`` rover position (m), ``(vx, vy)`` its
-    assessed velocity (m/s), ``(ex, ey)`` the unit LOS axis; ``obs`` (B, M, 4) estimates,
-    ``vis`` (B, M) mask; obstacle ``i``'s safety distance is ``d_safe + margin[b, i]`` (m;
+    assessed velocity (m/s), ``(ex, ey)`` the unit LOS axis; ``env`` is ``(obs, vis, margin,
+    risk_p, codes)``: ``obs`` (B, M, 4) estimates, ``vis`` (B, M) mask, the risk bounds and
+    the option codes (rules 3, danger, 2, 4 first); ``circ`` is ``(inside, tcpa, dcpa,
+    dist)``. Obstacle ``i``'s safety distance is ``d_safe + margin[b, i]`` (m;
     ``margin`` is 0 for ``avo``, the chance-constraint tightening for ``avo-ua``), and its
     DCPA and distance enter the risk index reduced by ``margin[b, i]``. Fills row ``b`` of
     ``inside``, ``tcpa``, ``dcpa``, ``dist`` and returns
@@ -295,6 +277,9 @@ def _circle_one(
     CPA y, distance to the CPA, rule-2 seed). Rows are indexed, never sliced: a numba array
     view per episode costs more than the whole rule set.
     """
+    obs, vis, margin, risk_p, codes = env
+    rule3, danger, rule2, rule4 = codes[0], codes[1], codes[2], codes[3]
+    inside, tcpa, dcpa, dist = circ
     M = obs.shape[1]
     risk = 0.0
     # the CPA points of all obstacles are needed by the literal rule 3 and danger order only
@@ -412,29 +397,9 @@ def _circle_batch(
         gx, gy = goal[b, 0] - rover_xy[b, 0], goal[b, 1] - rover_xy[b, 1]
         n = math.hypot(gx, gy)
         ex, ey = (gx / n, gy / n) if n > 0.0 else (1.0, 0.0)
-        res = _circle_one(
-            b,
-            rover_xy[b, 0],
-            rover_xy[b, 1],
-            vel[b, 0],
-            vel[b, 1],
-            ex,
-            ey,
-            obstacles,
-            visible,
-            d_safe[b],
-            margin,
-            risk_p,
-            codes[0],
-            codes[1],
-            codes[2],
-            codes[3],
-            inside,
-            tcpa,
-            dcpa,
-            dist,
-            scratch,
-        )
+        env = (obstacles, visible, margin, risk_p, codes)
+        res = _circle_one(b, rover_xy[b, 0], rover_xy[b, 1], vel[b, 0], vel[b, 1], ex, ey,
+                          d_safe[b], env, (inside, tcpa, dcpa, dist), scratch)  # fmt: skip
         out_i[b, 0], out_i[b, 1] = res[0], res[1]
         out_f[b, 0], out_f[b, 1], out_f[b, 2], out_f[b, 3], out_f[b, 4] = res[2:]
 
@@ -554,28 +519,10 @@ def _decide_one(b, ins, outs, scratch):  # pragma: no cover - compiled; tested t
     # 87 but moves the velocity's last bit, and with it tau by up to 9e-14 rad; kept exact
     h = psi_los if assess == 0 else psi
     vx, vy = speed[b] * math.cos(h), speed[b] * math.sin(h)
+    env = (obstacles, visible, margin, risk_p, codes)
+    circ = (inside, tcpa, dcpa, dist)
     count, d, x_mc, y_mc, radius, d_s, risk = _circle_one(
-        b,
-        px,
-        py,
-        vx,
-        vy,
-        ex,
-        ey,
-        obstacles,
-        visible,
-        d_safe[b],
-        margin,
-        risk_p,
-        codes[0],
-        codes[1],
-        codes[2],
-        codes[3],
-        inside,
-        tcpa,
-        dcpa,
-        dist,
-        scratch,
+        b, px, py, vx, vy, ex, ey, d_safe[b], env, circ, scratch
     )
     out_i[b, 0], out_i[b, 1] = count, d
     out_f[b, 0], out_f[b, 1], out_f[b, 2], out_f[b, 3], out_f[b, 4] = (
