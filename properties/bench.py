@@ -1,46 +1,41 @@
-"""Falsification benchmark (ARCH-COMP style): how fast does the search find known bugs?
+"""Falsification benchmark (ARCH-COMP style): how fast does a search find injected bugs?
 
 ``avo-verify bench falsification --json FILE`` runs :func:`run_falsification_bench`.
 
 Protocol
 --------
-Each *mutant* (a weakened controller, :data:`properties.falsify.MUTANTS`, or ``straight``)
-is paired with a family and a property (:data:`BENCH_CASES`) on which a violation exists but
-is rare under uniform sampling. For every mutant, ``runs`` seeded runs (seeds ``0 ..
-runs - 1``) of each strategy search for a counterexample with a budget of ``budget``
-simulations and stop at the first one:
+Each *row* pairs a mutant (a weakened controller, :data:`properties.falsify.MUTANTS`, or
+``straight``) with a family and a property (:data:`BENCH_CASES`). For every row, ``runs``
+seeded runs (seeds ``0 .. runs - 1``) of each strategy search for a counterexample with a
+budget of ``budget`` simulations and stop at the first one:
 
-* ``random``: :func:`properties.falsify.uniform_search`, uniform blocks of the box;
-* ``search``: :func:`properties.falsify.cem_search`, the cross-entropy method.
+* ``random``: uniform blocks of ``batch_size`` points of the box;
+* ``cem``: the cross-entropy method (:mod:`properties.falsify`), population ``batch_size``;
+* ``cmaes``: CMA-ES through the ``cma`` library, its default population, local restarts.
 
-Both use the same harness (:class:`properties.falsify.Evaluator`), the same family box, the
-same block size (``batch_size``: a random block and a CEM population are one batched
-simulation each) and the same accounting: the simulations spent up to and including the block
-that held the first counterexample; a run that found none counts at the budget. Run ``r`` of
-both strategies uses seed ``r``, so the CEM's uniform first generation is the random
-baseline's first block (a paired comparison). Reported per mutant: runs that found one, the
-median simulations to the first one, and in how many runs the same search broke the
-unweakened controller (``base_also_fails``). ``random_median_sims`` and
-``search_median_sims`` are medians over all mutants and runs. The negative control runs both
-strategies on ``receding-fast``, where no counterexample can exist
-(:mod:`properties.families`), with the full budget.
+The first of ``searches`` is the headline ``search`` of ``rows`` and ``clean_ratio``; every
+search's figure is reported (``clean_ratio_by_search``, the per-row table ``mutants``). All
+strategies use the same harness (:class:`properties.falsify.Evaluator`), the same family box,
+the same robustness objective and the same budget. A run's count is the number of simulations
+up to and including its first counterexample in the order the points were drawn
+(:attr:`properties.falsify.SearchResult.first_at`): the points of a block are drawn before any
+of them is simulated, so this is what a sequential run of the same points would have spent,
+and it does not depend on the block size. A run that found none counts at the budget: it is
+censored, and a median over censored runs is a lower bound (the report says how many, per row
+and pooled). Run ``r`` of every strategy uses seed ``r``, and each search's first generation is
+uniform, the random baseline's first points (a paired comparison).
 
-What the rows mean. The families are the *clear* ones (:mod:`properties.families`:
-``crossing-clear``, ``converging-clear``; rover 0.8 km/h, slow obstacles), in which the
-unweakened ``avo`` and ``vo`` survive the same search: every mutant with a base controller is
-also searched as its base (same seed, same budget), and ``base_also_fails`` counts the runs in
-which that broke the base. Only rows with ``base_also_fails == 0`` measure finding an injected
-bug; ``clean_ratio`` pools their runs (random median over search median; random runs censored
-at the budget make it a lower bound, and the report says how many). At 1.6 km/h (the former
-``crossing-wide``) the base VO and AVO were falsifiable themselves (overshoot of ``C_s`` by a
-step, and crossings at the goal), so no row there was clean. ``straight`` has no base (its
-``base_also_fails`` is null) and ``cbf-aggressive``'s base (``cbf``) fails in these families
-too: both rows are reported but not clean. Measured (10 runs, budget 1500, 2 workers, load
-about 8): ``clean_ratio`` 6.7 over 3 clean rows (``vo-short``, ``avo-delay``, ``avo-delay1``
-on ``crossing-clear``; a lower bound: 18 of the 30 random runs found nothing), in 450 s; the
-unweakened ``avo`` failed once in 10 runs on ``converging-clear``, so its two rows there are
-not clean. The MPC mutant is not in the rows: an IPOPT solve per step and episode makes a
-base-MPC search of 10 x 1500 simulations cost hours.
+Base check. Every row with a base controller is also searched as its base, by every search,
+with the same seeds and budget; ``base_also_fails`` counts the runs in which the headline
+search broke the base. Only rows with ``base_also_fails == 0`` measure finding an injected bug;
+``clean_ratio`` pools their runs: the median of all their random runs over the median of all
+their headline-search runs.
+
+Negative controls (``negative_control`` true): ``receding-fast``, where no counterexample can
+exist (:mod:`properties.families`), and rows whose "mutant" is the base controller itself
+(``avo``, ``vo``), searched with seeds :data:`CONTROL_SEED_OFFSET` + ``r`` that the base check
+did not use: a find there would be the base's, so these rows must report none. No negative
+control counts towards ``clean_ratio``.
 """
 
 from __future__ import annotations
@@ -48,6 +43,7 @@ from __future__ import annotations
 import os
 import platform
 import time
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -55,7 +51,14 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["BENCH_CASES", "NEGATIVE_CONTROLS", "ROW_KEYS", "BenchCase", "run_falsification_bench"]
+__all__ = [
+    "BENCH_CASES",
+    "CONTROL_SEED_OFFSET",
+    "NEGATIVE_CONTROLS",
+    "ROW_KEYS",
+    "BenchCase",
+    "run_falsification_bench",
+]
 
 ROW_KEYS: tuple[str, ...] = (
     "mutant",
@@ -69,6 +72,10 @@ ROW_KEYS: tuple[str, ...] = (
     "negative_control",
 )
 """The keys of every entry of the report's ``rows`` (a contract of the benchmark's JSON)."""
+
+CONTROL_SEED_OFFSET = 1000
+"""Run ``r`` of a mutant == base control row uses seed ``CONTROL_SEED_OFFSET + r``: seeds the
+base check of the other rows did not use, so the control is a fresh test of the base."""
 
 
 @dataclass(frozen=True)
@@ -96,47 +103,52 @@ class BenchCase:
     cheap: bool
 
 
+_SEP = "min_separation"
 BENCH_CASES: tuple[BenchCase, ...] = (
-    BenchCase("straight", "crossing-clear", "min_separation", None, True),
-    BenchCase("vo-short", "crossing-clear", "min_separation", "vo", True),
-    BenchCase("avo-delay", "crossing-clear", "min_separation", "avo", True),
-    BenchCase("avo-delay1", "crossing-clear", "min_separation", "avo", False),
-    BenchCase("avo-delay", "converging-clear", "min_separation", "avo", False),
-    BenchCase("avo-delay1", "converging-clear", "min_separation", "avo", False),
-    BenchCase("cbf-aggressive", "crossing-clear", "min_separation", "cbf", False),
+    BenchCase("straight", "crossing-clear", _SEP, None, True),
+    BenchCase("vo-short", "crossing-clear", _SEP, "vo", True),
+    BenchCase("avo-delay", "crossing-clear", _SEP, "avo", True),
+    BenchCase("avo-delay1", "crossing-clear", _SEP, "avo", False),
+    BenchCase("vo-short", "crossing-rare", _SEP, "vo", False),
+    BenchCase("avo-delay", "crossing-rare", _SEP, "avo", False),
+    BenchCase("avo-delay1", "crossing-rare", _SEP, "avo", False),
+    BenchCase("avo-delay", "converging-clear", _SEP, "avo", False),
+    BenchCase("avo-delay1", "converging-clear", _SEP, "avo", False),
+    BenchCase("cbf-aggressive", "crossing-clear", _SEP, "cbf", False),
 )
 """Mutant, family, property, base controller, part of ``--quick``."""
 
 NEGATIVE_CONTROLS: tuple[BenchCase, ...] = (
-    BenchCase("straight", "receding-fast", "min_separation", None, True),
-    BenchCase("avo-delay", "receding-fast", "min_separation", None, False),
+    BenchCase("straight", "receding-fast", _SEP, None, True),
+    BenchCase("avo-delay", "receding-fast", _SEP, None, False),
+    BenchCase("avo", "crossing-rare", _SEP, "avo", True),
+    BenchCase("vo", "crossing-clear", _SEP, "vo", False),
 )
-"""Runs on the negative control (no counterexample may be reported)."""
+"""Rows on which no find may be reported: the receding family (no counterexample exists) and
+rows whose "mutant" is the base controller itself (a find would be the base's, not an
+injected bug's), searched with seeds of their own (:data:`CONTROL_SEED_OFFSET`)."""
 
 
-def _task(case: BenchCase, strategy: str, seed: int, budget: int, batch: int) -> dict[str, Any]:
-    from properties.falsify import Evaluator, cem_search, uniform_search  # slow: hypothesis
+def _task(
+    method: str, family: str, prop: str, strategy: str, seed: int, budget: int, batch: int
+) -> dict[str, Any]:
+    from properties.falsify import Evaluator, run_search  # slow import: hypothesis
 
     t0 = time.perf_counter()
-    # "base": the same search, same seed and budget, on the unweakened controller
-    method = case.base if strategy == "base" else case.mutant
-    ev = Evaluator(method, case.property)
-    search = uniform_search if strategy == "random" else cem_search
-    res = search(case.family, ev, budget, seed, batch, stop_on_first=True)
+    res = run_search(
+        strategy, family, Evaluator(method, prop), budget, seed, batch, stop_on_first=True
+    )
     return {
-        "mutant": case.mutant,
-        "family": case.family,
-        "strategy": strategy,
-        "seed": seed,
         "found": res.found,
-        "sims": res.sims_to_first if res.found else budget,
+        # the counterexample's own index in draw order (module docstring), or the budget
+        "sims": res.first_at if res.found else budget,
         "simulations": res.simulations,
         "best_robustness": res.best_robustness,
         "wall_s": time.perf_counter() - t0,
     }
 
 
-def _clean_note(budget: int, censored: int, search_censored: int) -> str:
+def _clean_note(budget: int, censored: int, search_censored: int, n: int) -> str:
     """What ``clean_ratio`` is, and which way its censored runs bias it."""
     text = (
         "clean_ratio = median simulations to the first counterexample of uniform random over "
@@ -146,15 +158,16 @@ def _clean_note(budget: int, censored: int, search_censored: int) -> str:
     )
     if censored:
         text += (
-            f"{censored} random runs found none: the random median, and so the ratio, are "
-            "lower bounds."
+            f"{censored} of the {n} random runs found none: censored at the budget, the random "
+            "median, and so the ratio, are lower bounds."
         )
     else:
         text += "No random run was censored (a censored one would make the ratio a lower bound)."
     if search_censored:
         text += (
-            f" {search_censored} search runs found none either: counted at the budget, they "
-            "understate the search's median, so the ratio is then no bound either way."
+            f" {search_censored} of the {n} search runs found none either: counted at the "
+            "budget, they overstate the search's median, so the ratio is then no bound either "
+            "way."
         )
     return text
 
@@ -163,212 +176,249 @@ def _median(xs: list[int]) -> float | None:
     return float(np.median(xs)) if xs else None
 
 
+def _ratio(random_sims: list[int], search_sims: list[int]) -> float | None:
+    r, s = _median(random_sims), _median(search_sims)
+    return round(r / s, 2) if r and s else None
+
+
+def _run_tasks(tasks: list[tuple], n_workers: int) -> dict[tuple, dict[str, Any]]:
+    """Every distinct task once (rows that share a base share its runs), by key."""
+    unique = sorted(set(tasks), key=lambda t: (t[0] in ("cbf", "cbf-aggressive"), t))
+    if n_workers > 1:
+        with ProcessPoolExecutor(n_workers, mp_context=get_context("fork")) as pool:
+            out = list(pool.map(_task, *zip(*unique, strict=True)))
+    else:
+        out = [_task(*t) for t in unique]
+    return dict(zip(unique, out, strict=True))
+
+
 def run_falsification_bench(
     quick: bool = False,
     runs: int | None = None,
     budget: int = 1500,
     batch_size: int = 32,
     workers: int | None = None,
+    searches: tuple[str, ...] = ("cem", "cmaes"),
+    cases: Sequence[BenchCase] | None = None,
+    controls: Sequence[BenchCase] | None = None,
 ) -> dict[str, Any]:
-    """Run the benchmark; returns the JSON-ready report (keys in the module docstring).
+    """Run the benchmark; returns the JSON-ready report (module docstring).
 
     Parameters
     ----------
     quick : bool
-        3 runs of the cheap mutants (and one negative control) instead of 10 of all.
+        3 runs of the cheap rows (and one negative control) instead of 10 of all.
     runs : int, optional
-        Override the number of runs per mutant and strategy.
+        Override the number of runs per row and strategy.
     budget : int
         Simulation budget per run.
     batch_size : int
-        Block / population size.
+        Block size of ``random`` and population of ``cem`` (CMA-ES uses its own default
+        population, :class:`properties.falsify.CMASettings`).
     workers : int, optional
         Worker processes (default: 2, or 1 on a single CPU).
+    searches : tuple of str
+        The searches run beside ``random`` (:data:`properties.falsify.SEARCHES`); the first is
+        the headline ``search`` of ``rows`` and ``clean_ratio``, every one is reported in
+        ``clean_ratio_by_search`` and in the per-row table.
+    cases, controls : sequence of BenchCase, optional
+        Rows and negative-control rows to run instead of :data:`BENCH_CASES` and
+        :data:`NEGATIVE_CONTROLS` (then ``quick`` only sets the number of runs).
 
     Returns
     -------
     dict
         ``rows`` (one per mutant and family, and per negative control, with exactly the
         keys of :data:`ROW_KEYS`), ``clean_ratio`` (the headline), ``clean_rows``,
-        ``clean_ratio_is_lower_bound``, the per-mutant table ``mutants``,
-        ``negative_control``, ``targets`` and the settings.
+        ``clean_ratio_is_lower_bound``, ``clean_ratio_by_search``, the per-row table
+        ``mutants``, ``negative_control``, ``targets`` and the settings.
     """
-    from properties.falsify import resolve_method  # slow import: hypothesis
+    from properties.falsify import SEARCHES, resolve_method  # slow import: hypothesis
     from properties.families import get_family
 
+    if not searches or any(s not in SEARCHES or s == "random" for s in searches):
+        raise ValueError(f"searches must name some of {[s for s in SEARCHES if s != 'random']}")
+    headline = searches[0]
     n_runs = runs if runs is not None else (3 if quick else 10)
-    cases = [c for c in BENCH_CASES if c.cheap or not quick]
-    negatives = [c for c in NEGATIVE_CONTROLS if c.cheap or not quick]
+    cases = list(cases) if cases is not None else [c for c in BENCH_CASES if c.cheap or not quick]
+    negatives = (
+        list(controls)
+        if controls is not None
+        else [c for c in NEGATIVE_CONTROLS if c.cheap or not quick]
+    )
+    strategies = (*searches, "random")
+
+    def seeds(c: BenchCase) -> range:
+        offset = CONTROL_SEED_OFFSET if c.base == c.mutant else 0
+        return range(offset, offset + n_runs)
+
+    def key(method: str, c: BenchCase, strategy: str, seed: int) -> tuple:
+        return (method, c.family, c.property, strategy, seed, budget, batch_size)
+
     tasks = [
-        (c, s, r, budget, batch_size)
-        for c in cases + negatives
-        for s in ("search", "random", "base")
-        for r in range(n_runs)
-        if s != "base" or c.base is not None
+        key(c.mutant, c, s, r) for c in cases + negatives for s in strategies for r in seeds(c)
     ]
-    # the slowest first, so that two workers finish together
-    cost = {"cbf-aggressive": 0, "vo-short": 1}
-    tasks.sort(key=lambda t: (cost.get(t[0].mutant, 2), t[0].family.startswith("receding")))
+    tasks += [
+        key(c.base, c, s, r)
+        for c in cases
+        if c.base is not None
+        for s in searches
+        for r in seeds(c)
+    ]
     n_workers = workers or min(2, os.cpu_count() or 1)
     t0 = time.perf_counter()
-    if n_workers > 1:
-        with ProcessPoolExecutor(n_workers, mp_context=get_context("fork")) as pool:
-            results = list(pool.map(_task, *zip(*tasks, strict=True)))
-    else:
-        results = [_task(*t) for t in tasks]
+    done = _run_tasks(tasks, n_workers)
     wall = time.perf_counter() - t0
 
-    def rows_of(c: BenchCase, strategy: str) -> list[dict[str, Any]]:
-        out = [
-            r
-            for r in results
-            if r["mutant"] == c.mutant and r["family"] == c.family and r["strategy"] == strategy
-        ]
-        return sorted(out, key=lambda r: r["seed"])
+    def runs_of(method: str, c: BenchCase, strategy: str) -> list[dict[str, Any]]:
+        return [done[key(method, c, strategy, r)] for r in seeds(c)]
 
-    table = []
+    table: list[dict[str, Any]] = []
     rows: list[dict[str, Any]] = []
-    all_random: list[int] = []
-    all_search: list[int] = []
-    clean_random: list[int] = []
-    clean_search: list[int] = []
+    pooled: dict[str, list[int]] = {s: [] for s in strategies}
     for c in cases + negatives:
         negative = c in negatives
         entry: dict[str, Any] = {
             "mutant": c.mutant,
-            "doc": resolve_method(c.mutant).doc or "LOS law, no avoidance",
+            "doc": resolve_method(c.mutant).doc or ("LOS law, no avoidance" if c.mutant ==
+                                                    "straight" else "the unweakened controller"),
             "family": c.family,
             "property": c.property,
-        }
-        for strategy in ("search", "random"):
-            rs = rows_of(c, strategy)
-            entry[strategy] = {
+            "seeds": [seeds(c).start, seeds(c).stop - 1],
+            "negative_control": negative,
+        }  # fmt: skip
+        for s in strategies:
+            rs = runs_of(c.mutant, c, s)
+            sims = [int(r["sims"]) for r in rs]
+            entry[s] = {
                 "found": sum(r["found"] for r in rs),
                 "runs": len(rs),
-                "median_sims": _median([int(r["sims"]) for r in rs]),
-                "sims": [int(r["sims"]) for r in rs],
+                "median_sims": _median(sims),
+                "median_is_lower_bound": any(not r["found"] for r in rs),
+                "sims": sims,
+                "lowest_robustness": min(r["best_robustness"] for r in rs),
                 "wall_s": round(sum(r["wall_s"] for r in rs), 2),
             }
-        base = rows_of(c, "base")
         entry["base"] = c.base
-        entry["base_also_fails"] = sum(r["found"] for r in base) if c.base else None
-        s, rnd = entry["search"]["median_sims"], entry["random"]["median_sims"]
-        entry["ratio"] = round(rnd / s, 2) if s else None
-        entry["random_censored"] = sum(not x for x in (r["found"] for r in rows_of(c, "random")))
+        entry["base_fails_by_search"] = (
+            None
+            if c.base is None or negative
+            else {s: sum(r["found"] for r in runs_of(c.base, c, s)) for s in searches}
+        )
+        if c.base is None:
+            base_fails = None
+        elif negative:  # the mutant is the base: its own search runs are the base's
+            base_fails = entry[headline]["found"]
+        else:
+            base_fails = entry["base_fails_by_search"][headline]
+        entry["base_also_fails"] = base_fails
+        entry["ratio"] = {s: _ratio(entry["random"]["sims"], entry[s]["sims"]) for s in searches}
         rows.append(
             {
                 "mutant": c.mutant,
                 "family": c.family,
                 "runs": n_runs,
-                "search_found": entry["search"]["found"],
-                "search_median_sims": s,
+                "search_found": entry[headline]["found"],
+                "search_median_sims": entry[headline]["median_sims"],
                 "random_found": entry["random"]["found"],
-                "random_median_sims": rnd,
-                "base_also_fails": entry["base_also_fails"],
+                "random_median_sims": entry["random"]["median_sims"],
+                "base_also_fails": base_fails,
                 "negative_control": negative,
             }
         )
-        if negative:
-            continue
         table.append(entry)
-        all_search.extend(entry["search"]["sims"])
-        all_random.extend(entry["random"]["sims"])
-        if entry["base_also_fails"] == 0:
-            clean_search.extend(entry["search"]["sims"])
-            clean_random.extend(entry["random"]["sims"])
-    negative_table = []
-    for c in negatives:
-        rs = rows_of(c, "search") + rows_of(c, "random")
-        negative_table.append(
-            {
-                "method": c.mutant,
-                "family": c.family,
-                "property": c.property,
-                "search_found": sum(r["found"] for r in rows_of(c, "search")),
-                "random_found": sum(r["found"] for r in rows_of(c, "random")),
-                "runs": n_runs,
-                "simulations": sum(r["simulations"] for r in rs),
-                "lowest_robustness": min(r["best_robustness"] for r in rs),
-            }
-        )
-    rmed, smed = _median(all_random), _median(all_search)
-    speedup = rmed / smed if rmed and smed else None
-    crmed, csmed = _median(clean_random), _median(clean_search)
-    clean_ratio = round(crmed / csmed, 2) if crmed and csmed else None
-    clean = [e for e in table if e["base_also_fails"] == 0]
-    censored = sum(e["random_censored"] for e in clean)
-    search_censored = sum(e["search"]["runs"] - e["search"]["found"] for e in clean)
+        if not negative and base_fails == 0:
+            for s in strategies:
+                pooled[s].extend(entry[s]["sims"])
+    clean = [e for e in table if not e["negative_control"] and e["base_also_fails"] == 0]
+    censored = sum(e["random"]["runs"] - e["random"]["found"] for e in clean)
+    search_censored = sum(e[headline]["runs"] - e[headline]["found"] for e in clean)
+    clean_ratio = _ratio(pooled["random"], pooled[headline])
+    negative_ok = all(
+        e[s]["found"] == 0 for e in table if e["negative_control"] for s in strategies
+    )
     return {
         "quick": quick,
         "runs": n_runs,
         "budget": budget,
         "batch_size": batch_size,
+        "search": headline,
+        "searches": list(searches),
         "rows": rows,
         "clean_ratio": clean_ratio,
         "clean_rows": len(clean),
-        "clean_random_median_sims": crmed,
-        "clean_search_median_sims": csmed,
+        "clean_random_median_sims": _median(pooled["random"]),
+        "clean_search_median_sims": _median(pooled[headline]),
         "clean_random_runs_censored": censored,
         "clean_search_runs_censored": search_censored,
-        "clean_ratio_is_lower_bound": bool(censored),
-        "clean_ratio_note": _clean_note(budget, censored, search_censored),
-        "random_median_sims": rmed,
-        "search_median_sims": smed,
-        "speedup": None if speedup is None else round(speedup, 2),
+        "clean_ratio_is_lower_bound": bool(censored) and not search_censored,
+        "clean_ratio_note": _clean_note(budget, censored, search_censored, n_runs * len(clean)),
+        "clean_ratio_by_search": {s: _ratio(pooled["random"], pooled[s]) for s in searches},
+        "clean_search_runs_censored_by_search": {
+            s: sum(e[s]["runs"] - e[s]["found"] for e in clean) for s in searches
+        },
         "mutants": table,
-        "negative_control": negative_table,
         "targets": {
             "clean_ratio_at_least_12_over_4_rows": bool(
                 clean_ratio is not None and clean_ratio >= 12.0 and len(clean) >= 4
             ),
-            "search_finds_every_run_on_every_mutant": all(
-                e["search"]["found"] == e["search"]["runs"] for e in table
+            "search_finds_every_run_on_every_clean_row": all(
+                e[headline]["found"] == e[headline]["runs"] for e in clean
             ),
-            "negative_control_never_fails": all(
-                n["search_found"] == 0 and n["random_found"] == 0 for n in negative_table
-            ),
+            "negative_controls_never_fail": negative_ok,
         },
         "families": {
             name: get_family(name).describe()
             for name in sorted({c.family for c in cases + negatives})
         },
-        "search": "cross-entropy method: elite fraction 0.2, rank-weighted elites, smoothing 0.7, "
-        "min std 0.02, restart on collapse",
+        "search_settings": {
+            "cem": "cross-entropy method: population batch_size, elite fraction 0.2, "
+            "rank-weighted elites, smoothing 0.7, min std 0.02, restart on collapse",
+            "cmaes": "CMA-ES (library cma), population 4 + floor(3 ln d), sigma0 0.25 of the "
+            "unit box, started at the best of one uniform generation, local restarts",
+        },
         "wall_time_s": round(wall, 1),
         "workers": n_workers,
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
-        "total_simulations": int(sum(r["simulations"] for r in results)),
+        "total_simulations": int(sum(r["simulations"] for r in done.values())),
         "notes": [
-            "sims: simulations up to and including the block with the first counterexample "
-            "(whole blocks); runs without one count at the budget",
-            "run r of every strategy uses seed r: the CEM's first generation is the random "
+            "sims: simulations up to and including the first counterexample in the order the "
+            "points were drawn (SearchResult.first_at); runs without one count at the budget",
+            "run r of every strategy uses seed r (mutant == base controls: "
+            f"{CONTROL_SEED_OFFSET} + r): the searches' first generation is the random "
             "baseline's first block",
-            "base_also_fails: runs of the same search (same seed, budget) on the unweakened "
-            "controller that found a counterexample; null for straight (no base controller)",
+            "base_also_fails: runs of the headline search (same seed, budget) on the "
+            "unweakened controller that found a counterexample; base_fails_by_search gives "
+            "every search's count; null for straight (no base controller)",
         ],
     }
 
 
 def print_mutant_table(report: dict[str, Any]) -> None:
-    """The per-mutant rows of :func:`run_falsification_bench` as a terminal table."""
+    """The rows of :func:`run_falsification_bench` as a terminal table."""
     from rich.console import Console  # slow import: rich
     from rich.table import Table
 
-    t = Table(title=f"Per mutant ({report['runs']} seeded runs, budget {report['budget']})")
+    head = report.get("search", "cem")
+    t = Table(
+        title=f"Per row ({report['runs']} seeded runs, budget {report['budget']}, "
+        f"search {head}; >= : censored at the budget)"
+    )
     for col in ("mutant", "family", "search found", "search median", "random found",
-                "random median", "ratio", "base also fails"):  # fmt: skip
+                "random median", "ratio", "base also fails", "control"):  # fmt: skip
         t.add_column(col)
+
+    def med(m: dict[str, Any]) -> str:
+        x = m["median_sims"]
+        return "-" if x is None else (">= " if m["median_is_lower_bound"] else "") + f"{x:g}"
+
     for m in report["mutants"]:
-        s, r = m["search"], m["random"]
+        s, r = m[head], m["random"]
+        ratio = m["ratio"][head]
         t.add_row(
-            m["mutant"], m["family"], f"{s['found']}/{s['runs']}", f"{s['median_sims']:g}",
-            f"{r['found']}/{r['runs']}", f"{r['median_sims']:g}", f"{m['ratio']:.3g}",
+            m["mutant"], m["family"], f"{s['found']}/{s['runs']}", med(s),
+            f"{r['found']}/{r['runs']}", med(r), "-" if ratio is None else f"{ratio:.3g}",
             "-" if m["base_also_fails"] is None else f"{m['base_also_fails']}/{s['runs']}",
+            "yes" if m["negative_control"] else "",
         )  # fmt: skip
     Console().print(t)
-    for n in report.get("negative_control") or []:
-        Console().print(
-            f"negative control {n['method']} on {n['family']}: found {n['search_found']}/"
-            f"{n['runs']} (search), {n['random_found']}/{n['runs']} (random) in "
-            f"{n['simulations']} simulations; lowest robustness {n['lowest_robustness']:.6g} m"
-        )

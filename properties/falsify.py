@@ -48,7 +48,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -62,14 +62,20 @@ from properties.strategies import PERFECT, Case, case_sensor, corner_tags
 
 __all__ = [
     "MUTANTS",
+    "SEARCHES",
+    "CEMSettings",
+    "CMASettings",
     "ControllerSpec",
     "DelayedSensor",
     "Evaluator",
+    "Proposer",
     "SearchResult",
     "SensorInTheLoop",
     "cem_search",
+    "cmaes_search",
     "register_mutant",
     "resolve_method",
+    "run_search",
     "uniform_search",
 ]
 
@@ -394,11 +400,16 @@ class SearchResult:
     Attributes
     ----------
     strategy : str
-        ``"random"`` or ``"cem"``.
+        ``"random"``, ``"cem"`` or ``"cmaes"``.
     simulations : int
         Simulations spent.
     sims_to_first : int or None
         Simulations spent up to and including the block of the first counterexample.
+    first_at : int or None
+        Simulations up to and including the first counterexample itself, in the order the
+        points were drawn: what a sequential run of the same points would have spent (the
+        points of a block are drawn before any of them is simulated, so stopping inside the
+        block is a valid schedule). The benchmark counts this.
     best : Case or None
         The lowest-robustness case seen.
     best_robustness : float
@@ -412,6 +423,7 @@ class SearchResult:
     strategy: str
     simulations: int = 0
     sims_to_first: int | None = None
+    first_at: int | None = None
     best: Case | None = None
     best_robustness: float = math.inf
     failures: list[tuple[Case, float]] = field(default_factory=list)
@@ -443,90 +455,56 @@ def _cases(
     return out
 
 
-def _record(res: SearchResult, cases: list[Case], rob: np.ndarray, spent: int) -> None:
-    res.simulations = spent
+def _record(res: SearchResult, cases: list[Case], rob: np.ndarray, before: int) -> None:
+    """Book one block evaluated after ``before`` simulations."""
+    res.simulations = before + len(cases)
     res.history.append(float(rob.min()))
     i = int(np.argmin(rob))
     if rob[i] < res.best_robustness:
         res.best, res.best_robustness = cases[i], float(rob[i])
     bad = np.flatnonzero(rob < 0.0)
     if bad.size and res.sims_to_first is None:
-        res.sims_to_first = spent
+        res.sims_to_first = res.simulations
+        res.first_at = before + int(bad[0]) + 1
     res.failures.extend((cases[j], float(rob[j])) for j in bad)
 
 
-def _check(budget: int, batch_size: int) -> None:
-    if int(budget) != budget or budget < 1:
-        raise ValueError(f"budget must be a positive number of simulations, got {budget!r}")
-    if int(batch_size) != batch_size or batch_size < 1:
-        raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
+class Proposer(Protocol):
+    """How a search chooses its next block of unit-cube points (:func:`run_search`)."""
+
+    block: int
+    """Points per block (the population size)."""
+
+    def ask(self, n: int) -> np.ndarray:
+        """``n <= block`` points of the unit cube, shape ``(n, dim)``."""
+        ...
+
+    def tell(self, u: np.ndarray, rob: np.ndarray) -> None:
+        """Robustness ``rob`` of the points ``u`` just asked for."""
+        ...
 
 
-def uniform_search(
-    family: Family | str,
-    evaluator: Evaluator,
-    budget: int,
-    seed: int,
-    batch_size: int = 32,
-    noise: NoiseConfig = PERFECT,
-    stop_on_first: bool = False,
-) -> SearchResult:
-    """Uniform random sampling of the family's box, in blocks of ``batch_size``.
+class _Uniform:
+    """Independent uniform points."""
 
-    Parameters
+    def __init__(self, dim: int, rng: np.random.Generator, block: int) -> None:
+        self.dim, self.rng, self.block = dim, rng, block
+
+    def ask(self, n: int) -> np.ndarray:
+        return self.rng.random((n, self.dim))
+
+    def tell(self, u: np.ndarray, rob: np.ndarray) -> None:
+        pass
+
+
+@dataclass(frozen=True)
+class CEMSettings:
+    """Settings of the cross-entropy method (module docstring).
+
+    Attributes
     ----------
-    family : Family or str
-    evaluator : Evaluator
-        Method and property (its simulation counter is read and advanced).
-    budget : int
-        Most simulations to spend.
-    seed : int
-        Seed of ``numpy.random.default_rng``.
-    batch_size : int
-        Points per block (one batched simulation).
-    noise : NoiseConfig
-        Sensor model; noise seeds are drawn per point.
-    stop_on_first : bool
-        Stop after the block with the first counterexample.
-    """
-    _check(budget, batch_size)
-    fam = get_family(family)
-    rng = np.random.default_rng(seed)
-    res = SearchResult("random")
-    spent = 0
-    while spent < budget:
-        n = min(batch_size, budget - spent)
-        cases = _cases(fam, rng.random((n, fam.dim)), noise, rng)
-        rob = evaluator.robustness(cases)
-        spent += n
-        _record(res, cases, rob, spent)
-        if stop_on_first and res.found:
-            break
-    return res
-
-
-def cem_search(
-    family: Family | str,
-    evaluator: Evaluator,
-    budget: int,
-    seed: int,
-    batch_size: int = 32,
-    noise: NoiseConfig = PERFECT,
-    stop_on_first: bool = False,
-    elite_frac: float = 0.2,
-    smoothing: float = 0.7,
-    min_std: float = 0.02,
-    restart_std: float = 0.05,
-    rank_weights: bool = True,
-) -> SearchResult:
-    """Cross-entropy method over the family's unit cube (see the module docstring).
-
-    Parameters
-    ----------
-    family, evaluator, budget, seed, batch_size, noise, stop_on_first
-        As for :func:`uniform_search` (``batch_size`` is the population size).
     elite_frac : float
-        Fraction of a generation kept as elites (0-1).
+        Fraction of a generation kept as elites (0-1].
     smoothing : float
         Weight ``a`` of the new estimate in the mean and std updates (0-1].
     min_std : float
@@ -538,51 +516,230 @@ def cem_search(
         recombines) instead of equally; on the benchmark it reaches the failure region about
         a generation sooner.
     """
-    _check(budget, batch_size)
-    if not (0.0 < elite_frac <= 1.0 and 0.0 < smoothing <= 1.0):
-        raise ValueError("elite_frac and smoothing must be in (0, 1]")
-    fam = get_family(family)
-    rng = np.random.default_rng(seed)
-    d = fam.dim
-    res = SearchResult("cem")
-    mu = np.full(d, 0.5)
-    sigma = np.full(d, 1.0 / math.sqrt(12.0))  # the uniform distribution's std
-    uniform = True
-    elite_u = np.zeros((0, d))
-    elite_r = np.zeros(0)
-    spent = 0
-    while spent < budget:
-        n = min(batch_size, budget - spent)
-        if uniform:
-            u = rng.random((n, d))
-        else:
-            u = np.clip(mu + sigma * rng.standard_normal((n, d)), 0.0, 1.0)
-        cases = _cases(fam, u, noise, rng)
-        rob = evaluator.robustness(cases)
-        spent += n
-        _record(res, cases, rob, spent)
-        if stop_on_first and res.found:
-            break
-        n_elite = max(2, math.ceil(elite_frac * n))
-        pool_u = np.concatenate([elite_u, u])
-        pool_r = np.concatenate([elite_r, rob])
+
+    elite_frac: float = 0.2
+    smoothing: float = 0.7
+    min_std: float = 0.02
+    restart_std: float = 0.05
+    rank_weights: bool = True
+
+    def __post_init__(self) -> None:
+        if not (0.0 < self.elite_frac <= 1.0 and 0.0 < self.smoothing <= 1.0):
+            raise ValueError("elite_frac and smoothing must be in (0, 1]")
+
+
+class _CEM:
+    """The cross-entropy method's state (module docstring)."""
+
+    def __init__(self, dim: int, rng: np.random.Generator, block: int, s: CEMSettings) -> None:
+        self.dim, self.rng, self.block, self.s = dim, rng, block, s
+        self.found = False
+        self._restart()
+
+    def _restart(self) -> None:
+        self.uniform = True
+        self.mu = np.full(self.dim, 0.5)
+        self.sigma = np.full(self.dim, 1.0 / math.sqrt(12.0))  # the uniform distribution's std
+        self.elite_u, self.elite_r = np.zeros((0, self.dim)), np.zeros(0)
+
+    def ask(self, n: int) -> np.ndarray:
+        if self.uniform:
+            return self.rng.random((n, self.dim))
+        z = self.rng.standard_normal((n, self.dim))
+        return np.clip(self.mu + self.sigma * z, 0.0, 1.0)
+
+    def tell(self, u: np.ndarray, rob: np.ndarray) -> None:
+        s = self.s
+        self.found = self.found or bool(np.any(rob < 0.0))
+        n_elite = max(2, math.ceil(s.elite_frac * len(u)))
+        pool_u = np.concatenate([self.elite_u, u])
+        pool_r = np.concatenate([self.elite_r, rob])
         order = np.argsort(pool_r, kind="stable")[:n_elite]
-        elite_u, elite_r = pool_u[order], pool_r[order]
-        if rank_weights:
+        self.elite_u, self.elite_r = pool_u[order], pool_r[order]
+        if s.rank_weights:
             w = np.log(n_elite + 1.0) - np.log(np.arange(1, n_elite + 1))
         else:
             w = np.ones(n_elite)
         w = w / w.sum()
-        new_mu = w @ elite_u
-        new_sigma = np.sqrt(w @ (elite_u - new_mu) ** 2)
-        if uniform:
-            mu, sigma = new_mu, np.maximum(new_sigma, min_std)
-            uniform = False
-        else:
-            mu = smoothing * new_mu + (1.0 - smoothing) * mu
-            sigma = np.maximum(smoothing * new_sigma + (1.0 - smoothing) * sigma, min_std)
-        if not res.found and np.all(sigma < restart_std):
-            # collapsed on a local minimum: start afresh (the best case stays in `res`)
-            uniform = True
-            elite_u, elite_r = np.zeros((0, d)), np.zeros(0)
+        new_mu = w @ self.elite_u
+        new_sigma = np.sqrt(w @ (self.elite_u - new_mu) ** 2)
+        a = 1.0 if self.uniform else s.smoothing
+        self.mu = a * new_mu + (1.0 - a) * self.mu
+        self.sigma = np.maximum(a * new_sigma + (1.0 - a) * self.sigma, s.min_std)
+        self.uniform = False
+        if not self.found and np.all(self.sigma < s.restart_std):
+            self._restart()  # collapsed on a local minimum (the best case stays recorded)
+
+
+@dataclass(frozen=True)
+class CMASettings:
+    """Settings of the CMA-ES search (:class:`_CMAES`).
+
+    Attributes
+    ----------
+    sigma0 : float
+        Initial step size (unit-cube units; the box is 1 wide).
+    popsize : int or None
+        Population per generation; None for the library's default ``4 + floor(3 ln d)``
+        (8 in 4 dimensions, 9 in 6).
+    tolx : float
+        A run restarts when every coordinate's step is below this (unit-cube units) ...
+    tolfun : float
+        ... or the robustness of the last generations varies by less than this (m).
+    """
+
+    sigma0: float = 0.25
+    popsize: int | None = None
+    tolx: float = 1e-3
+    tolfun: float = 1e-4
+
+    def __post_init__(self) -> None:
+        if not (0.0 < self.sigma0 <= 1.0):
+            raise ValueError(f"sigma0 must be in (0, 1], got {self.sigma0!r}")
+        if self.popsize is not None and (int(self.popsize) != self.popsize or self.popsize < 2):
+            raise ValueError(f"popsize must be an integer >= 2, got {self.popsize!r}")
+
+
+class _CMAES:
+    """CMA-ES (library ``cma``, N. Hansen's reference implementation) over the unit cube,
+    with local restarts.
+
+    A run starts with one generation of uniform points (from the search's seeded generator:
+    the first points of the random baseline with the same seed) and centres CMA-ES on the
+    best of them with step ``sigma0``; the library's ``BoundTransform`` keeps the Gaussian's
+    samples in ``[0, 1]^d``. Every normal draw comes from the search's
+    ``numpy.random.Generator`` (the ``randn`` option), never from numpy's global state, so a
+    seed fixes the whole run. When the library's stop rules fire (``tolx``, ``tolfun``,
+    stagnation), the run restarts with a new uniform generation; the best case stays recorded
+    in the :class:`SearchResult`. Robustness ``+inf`` (a NaN trace) is told as 1e6 m.
+    """
+
+    def __init__(self, dim: int, rng: np.random.Generator, s: CMASettings) -> None:
+        self.dim, self.rng, self.s = dim, rng, s
+        self.block = s.popsize or 4 + int(3 * math.log(dim))
+        self.es: Any = None
+        self.restarts = 0
+
+    def _randn(self, *shape: int) -> np.ndarray:
+        return self.rng.standard_normal(shape)
+
+    def ask(self, n: int) -> np.ndarray:
+        if self.es is None:
+            return self.rng.random((n, self.dim))
+        return np.array(self.es.ask(n))
+
+    def tell(self, u: np.ndarray, rob: np.ndarray) -> None:
+        f = np.where(np.isfinite(rob), rob, 1e6)
+        if self.es is None:
+            import cma  # slow import: cma (and only a CMA-ES search needs it)
+
+            opts = {
+                "bounds": [0.0, 1.0],
+                "popsize": self.block,
+                "randn": self._randn,
+                "seed": math.nan,  # every draw is from self.rng, through randn
+                "tolx": self.s.tolx,
+                "tolfun": self.s.tolfun,
+                "verbose": -9,
+                "verb_log": 0,
+                "verb_disp": 0,
+            }
+            self.es = cma.CMAEvolutionStrategy(u[int(np.argmin(f))], self.s.sigma0, opts)
+            return
+        if len(u) < self.block:
+            return  # the budget's last, partial generation: nothing follows it
+        self.es.tell(list(u), list(f))
+        if self.es.stop():
+            self.es = None
+            self.restarts += 1
+
+
+def _check(budget: int, batch_size: int) -> None:
+    if int(budget) != budget or budget < 1:
+        raise ValueError(f"budget must be a positive number of simulations, got {budget!r}")
+    if int(batch_size) != batch_size or batch_size < 1:
+        raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
+
+
+SEARCHES: tuple[str, ...] = ("random", "cem", "cmaes")
+"""The strategies :func:`run_search` knows."""
+
+
+def run_search(
+    strategy: str,
+    family: Family | str,
+    evaluator: Evaluator,
+    budget: int,
+    seed: int,
+    batch_size: int = 32,
+    noise: NoiseConfig = PERFECT,
+    stop_on_first: bool = False,
+    settings: CEMSettings | CMASettings | None = None,
+) -> SearchResult:
+    """Search the family's box for low robustness, one batched simulation per block.
+
+    Parameters
+    ----------
+    strategy : {"random", "cem", "cmaes"}
+        Uniform blocks, the cross-entropy method, or CMA-ES (module docstring).
+    family : Family or str
+    evaluator : Evaluator
+        Method and property (its simulation counter is read and advanced).
+    budget : int
+        Most simulations to spend.
+    seed : int
+        Seed of the one ``numpy.random.default_rng`` every draw comes from.
+    batch_size : int
+        Points per block for ``random`` and ``cem`` (one batched simulation); CMA-ES uses its
+        :attr:`CMASettings.popsize`.
+    noise : NoiseConfig
+        Sensor model; noise seeds are drawn per point (not optimised).
+    stop_on_first : bool
+        Stop after the block with the first counterexample.
+    settings : CEMSettings or CMASettings, optional
+        The strategy's settings (defaults: ``CEMSettings()``, ``CMASettings()``).
+    """
+    _check(budget, batch_size)
+    fam = get_family(family)
+    rng = np.random.default_rng(seed)
+    proposer: Proposer
+    if strategy == "random":
+        proposer = _Uniform(fam.dim, rng, batch_size)
+    elif strategy == "cem":
+        proposer = _CEM(fam.dim, rng, batch_size, settings or CEMSettings())
+    elif strategy == "cmaes":
+        proposer = _CMAES(fam.dim, rng, settings or CMASettings())
+    else:
+        raise ValueError(f"unknown search {strategy!r} (choose from {', '.join(SEARCHES)})")
+    res = SearchResult(strategy)
+    while res.simulations < budget:
+        before = res.simulations
+        u = proposer.ask(min(proposer.block, budget - before))
+        cases = _cases(fam, u, noise, rng)
+        rob = evaluator.robustness(cases)
+        _record(res, cases, rob, before)
+        if stop_on_first and res.found:
+            break
+        proposer.tell(u, rob)
     return res
+
+
+def uniform_search(
+    family: Family | str, evaluator: Evaluator, budget: int, seed: int, *args: Any, **kw: Any
+) -> SearchResult:
+    """Uniform random sampling of the family's box: ``run_search("random", ...)``."""
+    return run_search("random", family, evaluator, budget, seed, *args, **kw)
+
+
+def cem_search(
+    family: Family | str, evaluator: Evaluator, budget: int, seed: int, *args: Any, **kw: Any
+) -> SearchResult:
+    """The cross-entropy method over the unit cube: ``run_search("cem", ...)``."""
+    return run_search("cem", family, evaluator, budget, seed, *args, **kw)
+
+
+def cmaes_search(
+    family: Family | str, evaluator: Evaluator, budget: int, seed: int, *args: Any, **kw: Any
+) -> SearchResult:
+    """CMA-ES with restarts over the unit cube: ``run_search("cmaes", ...)``."""
+    return run_search("cmaes", family, evaluator, budget, seed, *args, **kw)

@@ -721,6 +721,12 @@ CLEAR_ROVER_SPEED = 0.8 / 3.6
 each found no counterexample; at 1.6 km/h VO overshoots ``C_s`` by millimetres once in three
 runs). A step moves the rover 0.22 m."""
 
+RARE_TIMING = (-6000.0, 6000.0)
+"""s: the timing range of the *rare* families, four times the clear ones' +-1500 s. An
+encounter needs the obstacle within a few ``C_s`` of the rover's path while the rover passes,
+a window of 100-500 s for these obstacle speeds, so encounters fill about 2 % of the box
+instead of about 9 % (measured below)."""
+
 _BENCH_VARIANTS: tuple[tuple[str, str, float, float, dict[str, tuple[float, float]], str], ...] = (
     # (base family, name, rover speed m/s, t_max s, ranges, description)
     (
@@ -766,6 +772,24 @@ _BENCH_VARIANTS: tuple[tuple[str, str, float, float, dict[str, tuple[float, floa
         {"meet_x": (15.0, 35.0), "speed_ratio": (0.1, 0.5), "timing": (-1500.0, 1500.0)},
         "benchmark: three slow obstacles (0.1-0.5 x the rover) from both sides meeting 15-35 m "
         "ahead within +-25 min of the rover (rover 0.8 km/h, t_max 300 s)",
+    ),
+    (
+        "crossing",
+        "crossing-rare",
+        CLEAR_ROVER_SPEED,
+        300.0,
+        {"speed_ratio": (0.1, 0.5), "cross_x": (10.0, 35.0), "timing": RARE_TIMING},
+        "benchmark: crossing-clear with the obstacle's arrival anywhere within +-100 min of the "
+        "rover's (rover 0.8 km/h, t_max 300 s): an encounter in about 2 % of the box",
+    ),
+    (
+        "converging",
+        "converging-rare",
+        CLEAR_ROVER_SPEED,
+        300.0,
+        {"meet_x": (15.0, 35.0), "speed_ratio": (0.1, 0.5), "timing": RARE_TIMING},
+        "benchmark: converging-clear with the arrival anywhere within +-100 min of the "
+        "rover's (rover 0.8 km/h, t_max 300 s)",
     ),
 )
 for _base, _name, _speed, _t_max, _ranges, _text in _BENCH_VARIANTS:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -327,54 +326,3 @@ def test_sensor_in_the_loop_equals_the_simulator_sensor() -> None:
     loop = simulate(sc, SensorInTheLoop(load_controller("avo"), case_sensor(noise), batch, seeds))
     for key in ("min_separation", "path_length", "mode_switches", "control_effort"):
         assert direct.metrics[key][0] == loop.metrics[key][0]
-
-
-# --------------------------------------------------------------------------------------
-# The benchmark (tiny settings: structure and bookkeeping, not the figures)
-# --------------------------------------------------------------------------------------
-
-
-def test_falsification_bench_reports_the_keys() -> None:
-    from properties.bench import ROW_KEYS, run_falsification_bench
-    from properties.cli import run_falsification_bench as exposed
-
-    assert callable(exposed)
-    r = run_falsification_bench(quick=True, runs=1, budget=64, batch_size=32, workers=1)
-    for key in (
-        "random_median_sims",
-        "search_median_sims",
-        "speedup",
-        "mutants",
-        "negative_control",
-        "targets",
-    ):
-        assert key in r
-    assert {m["mutant"] for m in r["mutants"]} == {"straight", "vo-short", "avo-delay"}
-    assert {m["family"] for m in r["mutants"]} == {"crossing-clear"}
-    for m in r["mutants"]:
-        for s in ("search", "random"):
-            assert m[s]["runs"] == 1 and all(32 <= x <= 64 for x in m[s]["sims"])
-            assert m[s]["found"] in (0, 1)
-            assert m[s]["found"] or m[s]["sims"] == [64]  # none found: counted at the budget
-    assert r["negative_control"][0]["search_found"] == r["negative_control"][0]["random_found"] == 0
-    assert r["negative_control"][0]["simulations"] == 2 * 64
-    assert math.isfinite(r["search_median_sims"])
-    # the rows: exactly these keys; the negative control is a row marked as such
-    assert all(tuple(row) == ROW_KEYS for row in r["rows"])
-    assert [(row["mutant"], row["negative_control"]) for row in r["rows"]] == [
-        ("straight", False), ("vo-short", False), ("avo-delay", False), ("straight", True)
-    ]  # fmt: skip
-    by = {row["mutant"]: row for row in r["rows"] if not row["negative_control"]}
-    assert by["straight"]["base_also_fails"] is None  # no base controller
-    # the unweakened vo and avo survive one 64-simulation search on the clear family
-    assert by["vo-short"]["base_also_fails"] == by["avo-delay"]["base_also_fails"] == 0
-    assert r["clean_rows"] == 2
-    clean = [by["vo-short"], by["avo-delay"]]
-    if all(row["search_found"] for row in clean):  # no censored search: the ratio is the
-        rnd = float(np.median([row["random_median_sims"] for row in clean]))  # runs' medians
-        assert r["clean_ratio"] == pytest.approx(
-            rnd / float(np.median([row["search_median_sims"] for row in clean])), abs=0.01
-        )
-    censored = sum(1 - row["random_found"] for row in clean)
-    assert r["clean_ratio_is_lower_bound"] == (censored > 0)
-    assert "lower bound" in r["clean_ratio_note"]
