@@ -2,18 +2,21 @@
 
 The search minimises the property's robustness (:mod:`properties.properties`) over the unit
 cube of a family (:mod:`properties.families`); a case with negative robustness is a
-counterexample. Two searches share one harness (:class:`Evaluator`: same family box, same
-batch size, same budget accounting), so their numbers compare:
+counterexample. The searches share one driver (:func:`run_search`: same family box, same
+budget accounting, one seeded ``numpy.random.Generator`` for every draw) and differ only in
+how they propose the next block of points (:class:`Proposer`), so their numbers compare:
 
-* :func:`uniform_search`: blocks of ``batch_size`` independent uniform points of the box;
-* :func:`cem_search`: the cross-entropy method (CEM) below.
+* ``random`` (:func:`uniform_search`): blocks of ``batch_size`` independent uniform points;
+* ``cem`` (:func:`cem_search`): the cross-entropy method below;
+* ``cmaes`` (:func:`cmaes_search`): CMA-ES through the ``cma`` library, with restarts.
 
 Every block or population is **one** batched ``simulate`` call over its scenarios
 (:meth:`avo_verify.simulator.Batch.from_scenarios`; a family has a fixed ``M`` and ``dt``).
-The budget is counted in simulations (episodes); a search stops when the next block would
-exceed it, or (``stop_on_first``) after the block in which it found its first counterexample,
-and reports the simulations spent up to then (:attr:`SearchResult.sims_to_first`, whole
-blocks: every simulation of that block was paid for).
+The budget is counted in simulations (episodes); a search stops when the budget is spent, or
+(``stop_on_first``) after the block in which it found its first counterexample.
+:attr:`SearchResult.sims_to_first` counts whole blocks (every simulation of that block was
+paid for); :attr:`SearchResult.first_at` counts up to the counterexample itself, in the order
+the points were drawn (what a sequential run of the same points spends; the benchmark's count).
 
 Cross-entropy method
 --------------------
@@ -30,6 +33,18 @@ most) and ``sigma >= min_std``. When every ``sigma`` has collapsed below
 and forgets its elites (the best case stays recorded). Noise seeds (for noisy sensing) are
 drawn per point and are not optimised: the Gaussian is over the continuous scenario
 parameters only.
+
+CMA-ES
+------
+Hansen's covariance matrix adaptation evolution strategy, the ``cma`` package's
+``CMAEvolutionStrategy`` driven by ask/tell (:class:`CMASettings`): population
+``4 + floor(3 ln d)`` (8 in 4 dimensions), initial step 0.25 of the box, the library's
+``BoundTransform`` for the cube's bounds, its stop rules (``tolx`` 1e-3, ``tolfun`` 1e-4 m,
+stagnation) triggering a restart. Each (re)start spends one generation of uniform points and
+centres the strategy on the best of them. On the closed-form test objective
+(``tests/test_falsify_search.py``: a ball of radius 0.08 in the 4-D cube, 2e-4 of its volume)
+it needs a median of 88 simulations over 5 seeds (CEM: 82); uniform sampling's median is the
+budget, 1500 (3 of its 5 runs found nothing).
 
 Methods and mutants
 -------------------

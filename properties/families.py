@@ -724,8 +724,12 @@ runs). A step moves the rover 0.22 m."""
 RARE_TIMING = (-6000.0, 6000.0)
 """s: the timing range of the *rare* families, four times the clear ones' +-1500 s. An
 encounter needs the obstacle within a few ``C_s`` of the rover's path while the rover passes,
-a window of 100-500 s for these obstacle speeds, so encounters fill about 2 % of the box
-instead of about 9 % (measured below)."""
+a window of 100-500 s for these obstacle speeds. Measured over 8,192 uniform points of each
+box (seed 123, ``straight``, whose separation is the geometry's): a separation below
+``C_s + 1`` m in 2.3 % of ``crossing-rare`` against 8.9 % of ``crossing-clear``. The base
+``avo`` kept ``C_s`` at all of them (lowest margin 9 mm). The same widening of
+``converging-clear`` was tried and dropped: the base ``avo`` broke ``C_s`` there (1 point of
+8,192, by 0.42 m), so no row of it could be clean."""
 
 _BENCH_VARIANTS: tuple[tuple[str, str, float, float, dict[str, tuple[float, float]], str], ...] = (
     # (base family, name, rover speed m/s, t_max s, ranges, description)
@@ -781,15 +785,6 @@ _BENCH_VARIANTS: tuple[tuple[str, str, float, float, dict[str, tuple[float, floa
         {"speed_ratio": (0.1, 0.5), "cross_x": (10.0, 35.0), "timing": RARE_TIMING},
         "benchmark: crossing-clear with the obstacle's arrival anywhere within +-100 min of the "
         "rover's (rover 0.8 km/h, t_max 300 s): an encounter in about 2 % of the box",
-    ),
-    (
-        "converging",
-        "converging-rare",
-        CLEAR_ROVER_SPEED,
-        300.0,
-        {"meet_x": (15.0, 35.0), "speed_ratio": (0.1, 0.5), "timing": RARE_TIMING},
-        "benchmark: converging-clear with the arrival anywhere within +-100 min of the "
-        "rover's (rover 0.8 km/h, t_max 300 s)",
     ),
 )
 for _base, _name, _speed, _t_max, _ranges, _text in _BENCH_VARIANTS:
