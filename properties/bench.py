@@ -198,7 +198,7 @@ def run_falsification_bench(
     budget: int = 1500,
     batch_size: int = 32,
     workers: int | None = None,
-    searches: tuple[str, ...] = ("cem", "cmaes"),
+    searches: tuple[str, ...] = ("cmaes", "cem"),
     cases: Sequence[BenchCase] | None = None,
     controls: Sequence[BenchCase] | None = None,
 ) -> dict[str, Any]:
@@ -230,8 +230,10 @@ def run_falsification_bench(
     dict
         ``rows`` (one per mutant and family, and per negative control, with exactly the
         keys of :data:`ROW_KEYS`), ``clean_ratio`` (the headline), ``clean_rows``,
-        ``clean_ratio_is_lower_bound``, ``clean_ratio_by_search``, the per-row table
-        ``mutants``, ``negative_control``, ``targets`` and the settings.
+        ``clean_ratio_is_lower_bound``, ``clean_ratio_by_search``, the same over the rows
+        whose base survived every search (``clean_rows_every_search``,
+        ``clean_ratio_every_search``), the per-row table ``mutants``, ``targets`` and the
+        settings.
     """
     from properties.falsify import SEARCHES, resolve_method  # slow import: hypothesis
     from properties.families import get_family
@@ -334,6 +336,9 @@ def run_falsification_bench(
     censored = sum(e["random"]["runs"] - e["random"]["found"] for e in clean)
     search_censored = sum(e[headline]["runs"] - e[headline]["found"] for e in clean)
     clean_ratio = _ratio(pooled["random"], pooled[headline])
+    # stricter: the base survived every search, not only the headline one
+    strict = [e for e in clean if not any(e["base_fails_by_search"].values())]
+    strict_random = [x for e in strict for x in e["random"]["sims"]]
     negative_ok = all(
         e[s]["found"] == 0 for e in table if e["negative_control"] for s in strategies
     )
@@ -356,6 +361,10 @@ def run_falsification_bench(
         "clean_ratio_by_search": {s: _ratio(pooled["random"], pooled[s]) for s in searches},
         "clean_search_runs_censored_by_search": {
             s: sum(e[s]["runs"] - e[s]["found"] for e in clean) for s in searches
+        },
+        "clean_rows_every_search": len(strict),
+        "clean_ratio_every_search": {
+            s: _ratio(strict_random, [x for e in strict for x in e[s]["sims"]]) for s in searches
         },
         "mutants": table,
         "targets": {

@@ -117,13 +117,16 @@ def test_bench_rows_contract_censoring_and_negative_controls() -> None:
             assert e[s]["median_is_lower_bound"] == (e[s]["found"] < e[s]["runs"])
     clean = [e for e in r["mutants"] if not e["negative_control"] and e["base_also_fails"] == 0]
     assert r["clean_rows"] == len(clean)
+    strict = [e for e in clean if not any(e["base_fails_by_search"].values())]
+    assert r["clean_rows_every_search"] == len(strict) <= len(clean)
     censored = sum(e["random"]["runs"] - e["random"]["found"] for e in clean)
     assert r["clean_random_runs_censored"] == censored
     if censored:
         assert "lower bound" in r["clean_ratio_note"]
-    if clean and all(e["cem"]["found"] for e in clean):  # then the pooled medians make it
+    assert r["search"] == "cmaes"  # the headline search
+    if clean and all(e["cmaes"]["found"] for e in clean):  # then the pooled medians make it
         rnd = np.median([x for e in clean for x in e["random"]["sims"]])
-        srch = np.median([x for e in clean for x in e["cem"]["sims"]])
+        srch = np.median([x for e in clean for x in e["cmaes"]["sims"]])
         assert r["clean_ratio"] == pytest.approx(rnd / srch, abs=0.01)
         assert r["clean_ratio_is_lower_bound"] == bool(censored)
 
