@@ -36,6 +36,16 @@ exist (:mod:`properties.families`), and rows whose "mutant" is the base controll
 (``avo``, ``vo``), searched with seeds :data:`CONTROL_SEED_OFFSET` + ``r`` that the base check
 did not use: a find there would be the base's, so these rows must report none. No negative
 control counts towards ``clean_ratio``.
+
+Measured (5 runs per row and strategy, budget 1500, 2 workers at load 6-9, 961 s, 253,546
+simulations; ``notes/falsify.md`` has the table): ``clean_ratio`` 3.76 over 4 clean rows
+(``avo-delay`` and ``avo-delay1`` on ``crossing-clear`` and ``crossing-rare``), CEM 3.71 over
+the same rows; 10 of their 20 random runs and 3 of their 20 CMA-ES runs were censored, so the
+ratio is no bound either way. CMA-ES broke the base ``vo`` once in 5 runs in both crossing
+families, so ``vo-short`` is not clean under it. The injected bugs deepen the avoiders'
+0-2 cm plateau above ``C_s`` by centimetres only, with no gradient leading to them: the
+target of 12x is not met. The MPC mutant is not in the rows: an IPOPT solve per step and
+episode makes a base-MPC search of runs x 1500 simulations cost hours.
 """
 
 from __future__ import annotations

@@ -716,10 +716,11 @@ FAST_ROVER_SPEED = 1.6 / 3.6
 tenth of the steps and 1500-simulation budgets stay affordable for the QP and NLP methods."""
 
 CLEAR_ROVER_SPEED = 0.8 / 3.6
-"""m/s (0.8 km/h): the rover of the benchmark's *clear* families, in which the unmodified
-``avo`` and ``vo`` survive the benchmark's search (10 seeded CEM runs of 1500 simulations
-each found no counterexample; at 1.6 km/h VO overshoots ``C_s`` by millimetres once in three
-runs). A step moves the rover 0.22 m."""
+"""m/s (0.8 km/h): the rover of the benchmark's *clear* families. In ``crossing-clear`` the
+unmodified ``avo`` survived every search of the benchmark (5 seeded runs each of CMA-ES and
+CEM, 1500 simulations; lowest margin 0.6 micrometres), and ``vo`` survived the CEM but not
+CMA-ES (1 run in 5, by millimetres); at 1.6 km/h VO overshoots ``C_s`` by millimetres once in
+three CEM runs. A step moves the rover 0.22 m."""
 
 RARE_TIMING = (-6000.0, 6000.0)
 """s: the timing range of the *rare* families, four times the clear ones' +-1500 s. An
