@@ -718,9 +718,9 @@ tenth of the steps and 1500-simulation budgets stay affordable for the QP and NL
 CLEAR_ROVER_SPEED = 0.8 / 3.6
 """m/s (0.8 km/h): the rover of the benchmark's *clear* families. In ``crossing-clear`` the
 unmodified ``avo`` survived every search of the benchmark (5 seeded runs each of CMA-ES and
-CEM, 1500 simulations; lowest margin 0.6 micrometres), and ``vo`` survived the CEM but not
-CMA-ES (1 run in 5, by millimetres); at 1.6 km/h VO overshoots ``C_s`` by millimetres once in
-three CEM runs. A step moves the rover 0.22 m."""
+CEM, 1500 simulations; in ``crossing-rare`` CMA-ES brought it to 0.6 micrometres of ``C_s``),
+and ``vo`` survived the CEM but not CMA-ES (1 run in 5); at 1.6 km/h VO overshoots ``C_s`` by
+millimetres once in three CEM runs. A step moves the rover 0.22 m."""
 
 RARE_TIMING = (-6000.0, 6000.0)
 """s: the timing range of the *rare* families, four times the clear ones' +-1500 s. An
