@@ -716,10 +716,21 @@ FAST_ROVER_SPEED = 1.6 / 3.6
 tenth of the steps and 1500-simulation budgets stay affordable for the QP and NLP methods."""
 
 CLEAR_ROVER_SPEED = 0.8 / 3.6
-"""m/s (0.8 km/h): the rover of the benchmark's *clear* families, in which the unmodified
-``avo`` and ``vo`` survive the benchmark's search (10 seeded CEM runs of 1500 simulations
-each found no counterexample; at 1.6 km/h VO overshoots ``C_s`` by millimetres once in three
-runs). A step moves the rover 0.22 m."""
+"""m/s (0.8 km/h): the rover of the benchmark's *clear* families. In ``crossing-clear`` the
+unmodified ``avo`` survived every search of the benchmark (5 seeded runs each of CMA-ES and
+CEM, 1500 simulations; in ``crossing-rare`` CMA-ES brought it to 0.6 micrometres of ``C_s``),
+and ``vo`` survived the CEM but not CMA-ES (1 run in 5); at 1.6 km/h VO overshoots ``C_s`` by
+millimetres once in three CEM runs. A step moves the rover 0.22 m."""
+
+RARE_TIMING = (-6000.0, 6000.0)
+"""s: the timing range of the *rare* families, four times the clear ones' +-1500 s. An
+encounter needs the obstacle within a few ``C_s`` of the rover's path while the rover passes,
+a window of 100-500 s for these obstacle speeds. Measured over 8,192 uniform points of each
+box (seed 123, ``straight``, whose separation is the geometry's): a separation below
+``C_s + 1`` m in 2.3 % of ``crossing-rare`` against 8.9 % of ``crossing-clear``. The base
+``avo`` kept ``C_s`` at all of them (lowest margin 9 mm). The same widening of
+``converging-clear`` was tried and dropped: the base ``avo`` broke ``C_s`` there (1 point of
+8,192, by 0.42 m), so no row of it could be clean."""
 
 _BENCH_VARIANTS: tuple[tuple[str, str, float, float, dict[str, tuple[float, float]], str], ...] = (
     # (base family, name, rover speed m/s, t_max s, ranges, description)
@@ -766,6 +777,15 @@ _BENCH_VARIANTS: tuple[tuple[str, str, float, float, dict[str, tuple[float, floa
         {"meet_x": (15.0, 35.0), "speed_ratio": (0.1, 0.5), "timing": (-1500.0, 1500.0)},
         "benchmark: three slow obstacles (0.1-0.5 x the rover) from both sides meeting 15-35 m "
         "ahead within +-25 min of the rover (rover 0.8 km/h, t_max 300 s)",
+    ),
+    (
+        "crossing",
+        "crossing-rare",
+        CLEAR_ROVER_SPEED,
+        300.0,
+        {"speed_ratio": (0.1, 0.5), "cross_x": (10.0, 35.0), "timing": RARE_TIMING},
+        "benchmark: crossing-clear with the obstacle's arrival anywhere within +-100 min of the "
+        "rover's (rover 0.8 km/h, t_max 300 s): an encounter in about 2 % of the box",
     ),
 )
 for _base, _name, _speed, _t_max, _ranges, _text in _BENCH_VARIANTS:
