@@ -368,9 +368,7 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
     console.print(
         f"campaign, 500 episodes (start-up included): [bold]{small['episodes_per_s']:.0f} "
         f"episodes/s[/bold] ({small['wall_s']:.2f} s on {small['executor']}; target >= 400/s)"
-    )
-    console.print(
-        f"campaign: [bold]{camp['episodes_per_s']:.0f} episodes/s[/bold] end to end "
+        f"\ncampaign: [bold]{camp['episodes_per_s']:.0f} episodes/s[/bold] end to end "
         f"({camp['episodes']} noisy tracked AVO episodes of the paper scenario, "
         f"{camp['workers']} workers, {camp['wall_s']:.1f} s; workers' CPU "
         f"{camp['worker_cpu_ms_per_episode']:.2f} ms per episode; target >= 1000/s)"

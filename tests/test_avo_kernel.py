@@ -122,21 +122,8 @@ def encounters(draw):
     prev_side = np.array([draw(st.sampled_from([-1.0, 0.0, 1.0])) for _ in range(b)])
     risk_p = (10.0, 25.0, 120.0, 240.0, 10.0, 25.0)
     threshold = draw(st.sampled_from([0.0, 0.35, 0.9]))
-    ins = (
-        rover,
-        speed,
-        goal,
-        obstacles,
-        visible,
-        d_safe,
-        margin,
-        risk_p,
-        threshold,
-        codes,
-        draw(st.booleans()),
-        prev_side,
-        prev_mode,
-    )
+    ins = (rover, speed, goal, obstacles, visible, d_safe, margin, risk_p, threshold, codes)
+    ins += (draw(st.booleans()), prev_side, prev_mode)
     outs = {
         "psi_des": np.full(b, np.nan),
         "mode": np.full(b, -7, dtype=np.int8),

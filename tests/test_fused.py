@@ -74,28 +74,25 @@ def test_every_fused_controller_gives_the_stepwise_numbers(method, noise):
     assert np.all(fused.metrics["step_compute_us_median_wall"] > 0.0)
 
 
+NOISE_MODELS = st.builds(
+    NoiseConfig,
+    position_sigma=st.floats(0.0, 2.0),
+    range_sigma=st.sampled_from([0.0, 0.2]),
+    bearing_sigma_deg=st.sampled_from([0.0, 2.0]),
+    detection_probability=st.floats(0.3, 1.0),
+    detection_range=st.sampled_from([float("inf"), 15.0, 30.0]),
+    accel_sigma=st.just(0.002),
+)
+
+
 @settings(max_examples=12, deadline=None)
 @given(
     seed=st.integers(0, 2**31 - 1),
-    position_sigma=st.floats(0.0, 2.0),
-    range_sigma=st.sampled_from([0.0, 0.2]),
-    bearing_deg=st.sampled_from([0.0, 2.0]),
-    p=st.floats(0.3, 1.0),
-    detection_range=st.sampled_from([float("inf"), 15.0, 30.0]),
+    noise=NOISE_MODELS,
     risk_level=st.sampled_from([None, 0.01, 0.2]),
     jump=st.sampled_from([0.1, float("inf")]),
 )
-def test_random_noise_models_and_options_give_the_stepwise_numbers(
-    seed, position_sigma, range_sigma, bearing_deg, p, detection_range, risk_level, jump
-):
-    noise = NoiseConfig(
-        position_sigma=position_sigma,
-        range_sigma=range_sigma,
-        bearing_sigma_deg=bearing_deg,
-        detection_probability=p,
-        detection_range=detection_range,
-        accel_sigma=0.002,
-    )
+def test_random_noise_models_and_options_give_the_stepwise_numbers(seed, noise, risk_level, jump):
     params = AdaptiveVOParams(feedforward_jump=jump)
     fused, stepwise = _both(
         _batch("paper", 3, seed % 1000),
