@@ -87,8 +87,13 @@ binds, so it avoids late and slides along the ``C_s`` circle.
 
 from __future__ import annotations
 
+import ctypes
 import math
+import os
+import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -99,7 +104,15 @@ from avo_verify.geometry import unwrap_near, wrap_angle
 from avo_verify.guidance import los_heading
 from avo_verify.risk import quantile
 
-__all__ = ["MPC", "Plan", "chance_constrained", "naive", "rollout"]
+__all__ = [
+    "MPC",
+    "Plan",
+    "chance_constrained",
+    "chance_constrained_ipopt",
+    "ipopt",
+    "naive",
+    "rollout",
+]
 
 _NP = 9  # scalar parameters: x, y, psi, gx, gy, C_s, v, c, h
 
@@ -126,17 +139,19 @@ def rollout(
         Predicted headings (rad).
     """
     a, am = math.exp(-c * step), math.exp(-0.5 * c * step)
+    tau = np.asarray(tau, dtype=float)
     n = len(tau)
-    pos = np.empty((n + 1, 2))
     psi = np.empty(n + 1)
-    pos[0], psi[0] = state[:2], state[2]
-    for k in range(n):
-        pm = tau[k] + (psi[k] - tau[k]) * am
-        p1 = tau[k] + (psi[k] - tau[k]) * a
-        ex = (math.cos(psi[k]) + 4.0 * math.cos(pm) + math.cos(p1)) / 6.0
-        ey = (math.sin(psi[k]) + 4.0 * math.sin(pm) + math.sin(p1)) / 6.0
-        pos[k + 1] = pos[k] + speed * step * np.array([ex, ey])
-        psi[k + 1] = p1
+    psi[0] = state[2]
+    for k in range(n):  # the exact heading step, a scalar recursion
+        psi[k + 1] = tau[k] + (psi[k] - tau[k]) * a
+    pm = tau + (psi[:-1] - tau) * am
+    ex = (np.cos(psi[:-1]) + 4.0 * np.cos(pm) + np.cos(psi[1:])) / 6.0
+    ey = (np.sin(psi[:-1]) + 4.0 * np.sin(pm) + np.sin(psi[1:])) / 6.0
+    pos = np.empty((n + 1, 2))
+    pos[0] = state[:2]
+    pos[1:, 0] = state[0] + np.cumsum(speed * step * ex)
+    pos[1:, 1] = state[1] + np.cumsum(speed * step * ey)
     return pos, psi
 
 
@@ -234,8 +249,79 @@ def _formulate(tau: Any, slack: Any, p: Any, m: int, n: int, settings: dict[str,
     return cost, ca.vertcat(*dpsi, *sep)
 
 
+def _sqp_options(settings: dict[str, Any], max_iter: int) -> dict[str, Any]:
+    """Options of CasADi's ``sqpmethod`` with the dense qpOASES QP solver (see the module
+    docstring): exact Hessian of the Lagrangian with its eigenvalues clipped, L1-merit line
+    search, no printing."""
+    qp_opts: dict[str, Any] = {"error_on_fail": False}
+    if settings["qpsol"] == "qpoases":
+        qp_opts["printLevel"] = "none"
+    return {
+        "print_time": False,
+        "calc_lam_p": False,
+        "qpsol": settings["qpsol"],
+        "qpsol_options": qp_opts,
+        "convexify_strategy": "eigen-clip",
+        "max_iter": int(max_iter),
+        "tol_pr": float(settings["sqp_tol"]),
+        "tol_du": float(settings["sqp_tol"]),
+        "print_header": False,
+        "print_iteration": False,
+        "print_status": False,
+        "error_on_fail": False,
+    }
+
+
+def _ipopt_options(settings: dict[str, Any], warm: bool) -> dict[str, Any]:
+    """IPOPT's options: its defaults, quiet, the instance's limits; for a warm solve, the
+    primal-dual warm start with small pushes off the bounds and a small initial barrier."""
+    cold = {
+        "print_time": False,
+        # no sensitivities w.r.t. the parameters: unused, and at a parameter where the
+        # obstacle speed is 0 the sqrt in the inter-sample margin has no gradient
+        "calc_lam_p": False,
+        "ipopt.print_level": 0,
+        "ipopt.sb": "yes",
+        "ipopt.max_iter": int(settings["ipopt_max_iter"]),
+        "ipopt.tol": float(settings["tol"]),
+    }
+    if not warm:
+        return cold
+    return {
+        **cold,
+        "ipopt.warm_start_init_point": "yes",
+        "ipopt.mu_init": 1e-5,
+        "ipopt.warm_start_bound_push": 1e-6,
+        "ipopt.warm_start_mult_bound_push": 1e-6,
+        "ipopt.warm_start_slack_bound_push": 1e-6,
+        "ipopt.warm_start_slack_bound_frac": 1e-6,
+        "ipopt.warm_start_bound_frac": 1e-6,
+    }
+
+
+@contextmanager
+def _quiet_stdout() -> Iterator[None]:
+    """Silence file descriptor 1 while a qpOASES solver is built: qpOASES prints its licence
+    banner to the C ``stdout`` when it allocates a solver, whatever ``printLevel`` says, and
+    that would corrupt the CLI's output (``--json``). Hand-written: no library covers a C
+    library writing to the process's descriptor."""
+    sys.stdout.flush()
+    libc = ctypes.CDLL(None)
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 1)
+            try:
+                yield
+            finally:
+                libc.fflush(None)
+                os.dup2(saved, 1)
+    finally:
+        os.close(saved)
+
+
 class _NLP:
-    """The parametric NLP for ``M`` obstacles and its two IPOPT solver objects."""
+    """The parametric NLP for ``M`` obstacles and its two solver objects (cold and warm)."""
 
     def __init__(self, m: int, n: int, settings: dict[str, Any]) -> None:
         import casadi as ca  # slow import: casadi
@@ -246,33 +332,66 @@ class _NLP:
         p = ca.SX.sym("p", _NP + 5 * m + n * m)
         cost, g = _formulate(tau, slack, p, m, n, settings)
         nlp = {"x": ca.vertcat(tau, slack), "p": p, "f": cost, "g": g}
-        base = {
-            "print_time": False,
-            # no sensitivities w.r.t. the parameters: unused, and at a parameter where the
-            # obstacle speed is 0 the sqrt in the inter-sample margin has no gradient
-            "calc_lam_p": False,
-            "ipopt.print_level": 0,
-            "ipopt.sb": "yes",
-            "ipopt.max_iter": int(settings["max_iter"]),
-            "ipopt.tol": float(settings["tol"]),
-        }
-        warm = {
-            **base,
-            "ipopt.warm_start_init_point": "yes",
-            "ipopt.mu_init": 1e-5,
-            "ipopt.warm_start_bound_push": 1e-6,
-            "ipopt.warm_start_mult_bound_push": 1e-6,
-            "ipopt.warm_start_slack_bound_push": 1e-6,
-            "ipopt.warm_start_slack_bound_frac": 1e-6,
-            "ipopt.warm_start_bound_frac": 1e-6,
-        }
-        self.cold = ca.nlpsol(f"mpc_cold_{m}", "ipopt", nlp, base)
+        self.n_x, self.n_g = 2 * n, n + n * m
+        self.sqp = settings["solver"] == "sqp"
+        self._nlp, self._settings = nlp, settings
+        self._rescue: Any = None
+        if self.sqp:
+            with _quiet_stdout():
+                self.cold = ca.nlpsol(
+                    f"mpc_sqp_cold_{m}",
+                    "sqpmethod",
+                    nlp,
+                    _sqp_options(settings, settings["max_iter"]),
+                )
+                self.warm = (
+                    self.cold
+                    if not settings["warm_start"]
+                    else ca.nlpsol(
+                        f"mpc_sqp_warm_{m}",
+                        "sqpmethod",
+                        nlp,
+                        _sqp_options(settings, settings["warm_max_iter"]),
+                    )
+                )
+            return
+        self.cold = ca.nlpsol(f"mpc_cold_{m}", "ipopt", nlp, _ipopt_options(settings, False))
         self.warm = (
             self.cold
             if not settings["warm_start"]
-            else ca.nlpsol(f"mpc_warm_{m}", "ipopt", nlp, warm)
+            else ca.nlpsol(f"mpc_warm_{m}", "ipopt", nlp, _ipopt_options(settings, True))
         )
-        self.n_x, self.n_g = 2 * n, n + n * m
+
+    def retries(self, solver: Any) -> list[tuple[Any, bool]]:
+        """The solvers of the retry after ``solver`` failed, each with True if it starts from
+        the failed solve's (warm) guess, False for the cold LOS guess.
+
+        IPOPT: its cold object, unless the failed solve was already cold. SQP: IPOPT with
+        the ``mpc-ipopt`` settings (built on first use), warm from the same guess when the
+        failed solve was warm, then cold: an interior-point solve does not depend on an
+        active-set guess, and it is the reference the SQP is tested against.
+        """
+        if not self.sqp:
+            return [] if solver is self.cold else [(self.cold, False)]
+        if self._rescue is None:
+            import casadi as ca  # slow import: casadi
+
+            self._rescue = (
+                ca.nlpsol(
+                    f"mpc_rescue_warm_{self.m}",
+                    "ipopt",
+                    self._nlp,
+                    _ipopt_options(self._settings, True),
+                ),
+                ca.nlpsol(
+                    f"mpc_rescue_cold_{self.m}",
+                    "ipopt",
+                    self._nlp,
+                    _ipopt_options(self._settings, False),
+                ),
+            )
+        warm, cold = self._rescue
+        return [(cold, False)] if solver is self.cold else [(warm, True), (cold, False)]
 
 
 class MPC:
@@ -336,10 +455,16 @@ class MPC:
         start_offset: float = 0.5,
         cold_retry: bool = True,
         risk_level: float | None = None,
+        solver: str = "sqp",
+        qpsol: str = "qpoases",
+        sqp_tol: float = 1e-6,
+        warm_max_iter: int = 20,
         name: str = "mpc",
     ) -> None:
-        if horizon < 1 or max_iter < 1:
-            raise ValueError("horizon and max_iter must be >= 1")
+        if horizon < 1 or max_iter < 0 or warm_max_iter < 0:
+            raise ValueError("horizon must be >= 1, max_iter and warm_max_iter >= 0")
+        if solver not in ("sqp", "ipopt"):
+            raise ValueError(f"solver must be 'sqp' or 'ipopt', got {solver!r}")
         if step is not None and step <= 0:
             raise ValueError("step must be > 0 s")
         if slack_weight <= 0 or rate_weight < 0 or goal_eps <= 0 or tau_range <= 0:
@@ -354,6 +479,12 @@ class MPC:
             "tol": float(tol),
             "warm_start": bool(warm_start),
             "intersample_margin": bool(intersample_margin),
+            "solver": solver,
+            "qpsol": str(qpsol),
+            "sqp_tol": float(sqp_tol),
+            "warm_max_iter": int(warm_max_iter),
+            # the IPOPT rescue of the SQP keeps IPOPT's default limit
+            "ipopt_max_iter": int(max_iter) if solver == "ipopt" else 100,
         }
         self.tau_range = float(tau_range)
         self.slack_tol = float(slack_tol)
@@ -378,7 +509,12 @@ class MPC:
         """Every parameter that changes behaviour (reports print it)."""
         return {
             "method": "mpc",
-            "solver": "casadi nlpsol ipopt, single shooting",
+            "solver": (
+                f"casadi nlpsol sqpmethod ({self.settings['qpsol']} dense QP, eigen-clipped "
+                "exact Hessian), single shooting"
+                if self.settings["solver"] == "sqp"
+                else "casadi nlpsol ipopt, single shooting"
+            ),
             "horizon_steps": self.horizon,
             "step_s": "dt" if self.step is None else self.step,
             "heading_model": "exact exponential step",
@@ -454,6 +590,7 @@ class MPC:
         slack_used = np.zeros(B, dtype=bool)
         solve_us = np.zeros(B)
         iters = np.zeros(B, dtype=np.int64)
+        retried = np.zeros(B, dtype=bool)
         for b in np.flatnonzero(obs.active):
             b = int(b)
             vis = np.asarray(obs.visible[b], dtype=bool)
@@ -491,9 +628,14 @@ class MPC:
             bounds = {"p": p, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
             ok, sol, x, stats = self._solve(solver, bounds, kw)
             iters[b] = int(stats.get("iter_count", -1))
-            if not ok and self.cold_retry and solver is not nlp.cold:
-                ok, sol, x, stats = self._solve(nlp.cold, bounds, self._guess(los[b], 0.0))
-                iters[b] += int(stats.get("iter_count", -1))
+            if not ok and self.cold_retry:
+                for retry, warm_kw in nlp.retries(solver):
+                    guess = kw if warm_kw else self._guess(los[b], 0.0)
+                    ok, sol, x, stats = self._solve(retry, bounds, guess)
+                    iters[b] += int(stats.get("iter_count", -1))
+                    retried[b] = True
+                    if ok:
+                        break
             if ok and self.multistart and float(x[n:].max()) > self.slack_tol:
                 for side in (1.0, -1.0):
                     guess = self._guess(los[b], side * self.start_offset)
@@ -536,6 +678,7 @@ class MPC:
                 "slack_used": slack_used,
                 "solve_us": solve_us,
                 "iterations": iters,
+                "cold_retry": retried,
             },
         )
 
@@ -628,10 +771,22 @@ class MPC:
 
 
 def naive() -> MPC:
-    """``mpc-naive``: no multi-start, no cold retry (stays in the symmetric stationary point)."""
-    return MPC(multistart=False, cold_retry=False, name="mpc-naive")
+    """``mpc-naive``: IPOPT, no multi-start, no cold retry (stays in the symmetric stationary
+    point; the SQP without the remedies does not show the pitfall in the built-ins, see the
+    module docstring)."""
+    return MPC(multistart=False, cold_retry=False, solver="ipopt", name="mpc-naive")
+
+
+def ipopt() -> MPC:
+    """``mpc-ipopt``: the same NLP and remedies solved with IPOPT (the reference of ``mpc``)."""
+    return MPC(solver="ipopt", name="mpc-ipopt")
 
 
 def chance_constrained(risk_level: float = 0.01) -> MPC:
-    """``mpc-cc``: the separation tightened by the CV-propagated track covariance."""
+    """``mpc-cc``: the separation tightened by the CV-propagated track covariance (SQP)."""
     return MPC(risk_level=risk_level, name="mpc-cc")
+
+
+def chance_constrained_ipopt(risk_level: float = 0.01) -> MPC:
+    """``mpc-cc-ipopt``: ``mpc-cc`` solved with IPOPT."""
+    return MPC(risk_level=risk_level, solver="ipopt", name="mpc-cc-ipopt")
