@@ -66,6 +66,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
         out = run_rare_bench(quick=args.quick)
         print_figures("Rare-event estimation (analytic cases, paper scenario with noise)", out)
+    elif args.target == "mpc":
+        from comparators.bench import run_mpc_bench  # lazy: keeps --help fast
+
+        out = run_mpc_bench(quick=args.quick)
+        print_figures("MPC: SQP (mpc) beside IPOPT (mpc-ipopt), per step, same run", out)
     elif args.target == "falsification":
         from properties.bench import (  # lazy: keeps --help fast
             print_mutant_table,
@@ -282,9 +287,10 @@ def _parser() -> argparse.ArgumentParser:
         "target",
         nargs="?",
         default="all",
-        choices=("all", "falsification", "rare"),
+        choices=("all", "falsification", "rare", "mpc"),
         help="all (default): core, campaign and comparators; falsification: search vs random; "
-        "rare: rare-event estimation against closed forms and crude Monte Carlo",
+        "rare: rare-event estimation against closed forms and crude Monte Carlo; mpc: the "
+        "SQP MPC beside IPOPT",
     )
     b.add_argument("--quick", action="store_true", help="fewer repetitions and sizes")
     b.add_argument("--json", metavar="FILE", help="also write the figures as JSON")

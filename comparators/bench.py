@@ -12,10 +12,16 @@ References, each run on the same closed loop:
 - ``cbf_qp_naive_cvxpy_median_us``: the same QP built as a new ``cvxpy.Problem`` and solved
   with Clarabel at every step (what one writes without DPP); ``cbf_qp_cvxpy_param_median_us``:
   the parametric problem solved through ``problem.solve`` (DPP, cvxpy's own path);
+- ``mpc_ipopt_median_ms`` / ``mpc_ipopt_p99_ms``: ``mpc-ipopt``, the same NLP and remedies
+  solved by the cached IPOPT, on the same windows as ``mpc`` (SQP, ``mpc_median_ms`` /
+  ``mpc_p99_ms``), the two runs alternated (twice each outside ``--quick``) so that the
+  machine's load falls on both; ``mpc_paper_*`` and ``mpc_ipopt_paper_*`` are the ``paper``
+  window alone (N = 20, 3 obstacles) and ``mpc_ipopt_over_sqp_paper_median`` /
+  ``_p99`` their ratios (``avo-verify bench mpc`` runs these alone);
 - ``mpc_naive_opti_median_ms``: the same NLP written as a ``casadi.Opti`` and solved with IPOPT
   at every step (primal warm start from the shifted solution, IPOPT defaults), on a shorter
-  window inside the encounter; ``mpc_window_median_ms`` is the cached solver on that window,
-  and ``mpc_speedup_vs_naive`` compares the two.
+  window inside the encounter; ``mpc_window_median_ms`` is the cached default solver (SQP)
+  on that window, and ``mpc_speedup_vs_naive`` compares the two.
 
 The chance-constrained variants are timed beside their nominal methods under the same noisy
 tracked sensing (0.5 m position noise, seed 0, so the tracks carry covariances and ``cbf-cc``
@@ -29,6 +35,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
@@ -50,6 +57,7 @@ __all__ = [
     "ParamCvxpyCBF",
     "resume",
     "run_comparator_bench",
+    "run_mpc_bench",
     "window",
 ]
 
@@ -115,6 +123,7 @@ class _Timed:
         self.call_us: list[float] = []
         self.solve_us: list[float] = []
         self.iterations: list[int] = []
+        self.retries: list[int] = []
 
     def reset(self, n_episodes: int, seed: int | np.ndarray | None = None) -> None:
         self.inner.reset(n_episodes, seed)
@@ -130,6 +139,8 @@ class _Timed:
             self.solve_us.append(float(np.sum(out.info["solve_us"])))
         if "iterations" in out.info:
             self.iterations.append(int(np.sum(out.info["iterations"])))
+        if "cold_retry" in out.info:
+            self.retries.append(int(np.sum(out.info["cold_retry"])))
         return out
 
 
@@ -212,10 +223,17 @@ class _OptiSolver:
 class _OptiNLP:
     def __init__(self, m: int, n: int, settings: dict[str, Any]) -> None:
         self.cold = self.warm = _OptiSolver(m, n, settings)
+        self.sqp = False
+
+    def retries(self, solver: Any) -> list[tuple[Any, bool]]:
+        return []  # one solver object: nothing colder to retry with
 
 
 class NaiveOptiMPC(MPC):
     """:class:`MPC` with the NLP rebuilt as a ``casadi.Opti`` and solved at every step."""
+
+    def __init__(self) -> None:
+        super().__init__(solver="ipopt", name="mpc-naive-opti")
 
     def nlp(self, m: int) -> Any:
         if m not in self._nlps:
@@ -238,6 +256,94 @@ def _noisy() -> Any:
 
 def _stat(values: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(values, dtype=float), q)) if values else float("nan")
+
+
+def _mpc_pair(
+    scen: Scenario,
+    name: str,
+    add: Callable[[str, list[float]], None],
+    count: Callable[[str, int], None],
+    info: dict[str, Any],
+    repeats: int,
+) -> Any:
+    """``mpc`` (SQP) and ``mpc-ipopt`` on the same window, alternated ``repeats`` times so
+    that a change in the machine's load falls on both; returns the first SQP trajectory."""
+    traj = None
+    for r in range(repeats):
+        for key, ctrl in (("mpc", MPC()), ("mpc_ipopt", MPC(solver="ipopt", name="mpc-ipopt"))):
+            timed, m, tr = _run(scen, ctrl, record=traj is None)
+            traj = tr if traj is None else traj
+            for k in ("", f"_{name}"):
+                add(f"{key}_call{k}", [u / 1e3 for u in timed.call_us])
+                add(f"{key}_iter{k}", [float(i) for i in timed.iterations])
+            add(f"{key}_solve", [u / 1e3 for u in timed.solve_us])
+            if r == 0:  # the runs are deterministic: count each window once
+                count(f"{key}_solver_failures", m["solver_failures"])
+                count(f"{key}_fallback_steps", m["fallback_steps"])
+                count(f"{key}_slack_steps", m["slack_steps"])
+                count(f"{key}_cold_retries", sum(timed.retries))
+                info[f"{key}_min_separation_m"] = m["min_separation"]
+    return traj
+
+
+def _mpc_figures(pooled: dict[str, list[float]]) -> dict[str, float]:
+    """The MPC figures: SQP beside IPOPT, pooled and on the ``paper`` window (N = 20, M = 3)."""
+    out = {
+        "mpc_median_ms": _stat(pooled["mpc_call"], 50),
+        "mpc_p99_ms": _stat(pooled["mpc_call"], 99),
+        "mpc_solve_median_ms": _stat(pooled["mpc_solve"], 50),
+        "mpc_iterations_median": _stat(pooled["mpc_iter"], 50),
+        "mpc_ipopt_median_ms": _stat(pooled["mpc_ipopt_call"], 50),
+        "mpc_ipopt_p99_ms": _stat(pooled["mpc_ipopt_call"], 99),
+        "mpc_ipopt_iterations_median": _stat(pooled["mpc_ipopt_iter"], 50),
+    }
+    if "mpc_call_paper" in pooled:
+        for key in ("mpc", "mpc_ipopt"):
+            out[f"{key}_paper_median_ms"] = _stat(pooled[f"{key}_call_paper"], 50)
+            out[f"{key}_paper_p99_ms"] = _stat(pooled[f"{key}_call_paper"], 99)
+            out[f"{key}_paper_iterations_p99"] = _stat(pooled[f"{key}_iter_paper"], 99)
+        out["mpc_ipopt_over_sqp_paper_median"] = (
+            out["mpc_ipopt_paper_median_ms"] / out["mpc_paper_median_ms"]
+        )
+        out["mpc_ipopt_over_sqp_paper_p99"] = (
+            out["mpc_ipopt_paper_p99_ms"] / out["mpc_paper_p99_ms"]
+        )
+    out["mpc_ipopt_over_sqp_median"] = out["mpc_ipopt_median_ms"] / out["mpc_median_ms"]
+    return out
+
+
+def run_mpc_bench(quick: bool = False) -> dict[str, Any]:
+    """``mpc`` (SQP) against ``mpc-ipopt`` alone (``avo-verify bench mpc``): the windows of
+    :func:`run_comparator_bench`, the same keys as its MPC figures.
+
+    Parameters
+    ----------
+    quick : bool
+        400-step windows, one run each (else 900 steps, two alternated runs each).
+
+    Returns
+    -------
+    dict
+        ``mpc_*`` medians and 99th percentiles per controller call (ms), their ratios, the
+        failure, fallback, slack and cold-retry counts, and ``"mpc_windows"`` details.
+    """
+    steps = 400 if quick else 900
+    pooled: dict[str, list[float]] = {}
+    counts: dict[str, int] = {}
+    details: dict[str, Any] = {}
+
+    def add(key: str, values: list[float]) -> None:
+        pooled.setdefault(key, []).extend(values)
+
+    def count(key: str, value: int) -> None:
+        counts[key] = counts.get(key, 0) + int(value)
+
+    for name, t0 in (("crossing", 300.0), ("paper", 250.0)):
+        base = resolve_scenario(name)
+        info: dict[str, Any] = {"n_obstacles": base.n_obstacles, "t0_s": t0, "steps": steps}
+        _mpc_pair(window(base, t0, steps), name, add, count, info, repeats=1 if quick else 2)
+        details[name] = info
+    return {**_mpc_figures(pooled), **counts, "mpc_bench_quick": quick, "mpc_windows": details}
 
 
 def run_comparator_bench(quick: bool = False) -> dict[str, Any]:
@@ -294,14 +400,7 @@ def run_comparator_bench(quick: bool = False) -> dict[str, Any]:
         add("cbf_param", param.call_us)
         count("cbf_param_solver_failures", m["solver_failures"])
 
-        mpc, m, traj = _run(scen, MPC(), record=True)
-        add("mpc_call", [u / 1e3 for u in mpc.call_us])
-        add("mpc_solve", [u / 1e3 for u in mpc.solve_us])
-        add("mpc_iter", [float(i) for i in mpc.iterations])
-        count("mpc_solver_failures", m["solver_failures"])
-        count("mpc_fallback_steps", m["fallback_steps"])
-        count("mpc_slack_steps", m["slack_steps"])
-        info["mpc_min_separation_m"] = m["min_separation"]
+        traj = _mpc_pair(scen, name, add, count, info, repeats=1 if quick else 2)
 
         # the naive reference restarts from the MPC's own state inside the encounter
         short = resume(scen, traj, round((t_naive - t0) / base.sim.dt), naive_steps)
@@ -340,10 +439,7 @@ def run_comparator_bench(quick: bool = False) -> dict[str, Any]:
         "cbf_qp_solve_median_us": _stat(pooled["cbf_solve"], 50),
         "cbf_qp_naive_cvxpy_median_us": _stat(pooled["cbf_naive"], 50),
         "cbf_qp_cvxpy_param_median_us": _stat(pooled["cbf_param"], 50),
-        "mpc_median_ms": _stat(pooled["mpc_call"], 50),
-        "mpc_p99_ms": _stat(pooled["mpc_call"], 99),
-        "mpc_solve_median_ms": _stat(pooled["mpc_solve"], 50),
-        "mpc_iterations_median": _stat(pooled["mpc_iter"], 50),
+        **_mpc_figures(pooled),
         "mpc_window_median_ms": _stat(pooled["mpc_window"], 50),
         "mpc_window_iterations_median": _stat(pooled["mpc_window_iter"], 50),
         "mpc_naive_opti_median_ms": _stat(pooled["mpc_naive"], 50),

@@ -92,8 +92,8 @@ import math
 import os
 import sys
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager, redirect_stdout
 from dataclasses import dataclass
 from typing import Any
 
@@ -256,6 +256,7 @@ def _sqp_options(settings: dict[str, Any], max_iter: int) -> dict[str, Any]:
     qp_opts: dict[str, Any] = {"error_on_fail": False}
     if settings["qpsol"] == "qpoases":
         qp_opts["printLevel"] = "none"
+    qp_opts.update(settings["qpsol_options"])
     return {
         "print_time": False,
         "calc_lam_p": False,
@@ -299,24 +300,32 @@ def _ipopt_options(settings: dict[str, Any], warm: bool) -> dict[str, Any]:
     }
 
 
+_DEVNULL: list[Any] = []  # [libc, fd of os.devnull, text file on it], opened on first use
+
+
 @contextmanager
 def _quiet_stdout() -> Iterator[None]:
-    """Silence file descriptor 1 while a qpOASES solver is built: qpOASES prints its licence
-    banner to the C ``stdout`` when it allocates a solver, whatever ``printLevel`` says, and
-    that would corrupt the CLI's output (``--json``). Hand-written: no library covers a C
-    library writing to the process's descriptor."""
+    """Silence standard output around qpOASES: it prints its licence banner when it allocates
+    a solver, and its error messages ("Maximum number of working set recalculations
+    performed") when a QP fails, whatever ``printLevel`` says (the level is process-global in
+    qpOASES and every new solver resets it). That would corrupt the CLI's output. Both ways
+    out are shut: file descriptor 1 (C ``stdout``) and Python's ``sys.stdout``, where CasADi's
+    Python build sends its own output. Hand-written: no library covers a C library writing to
+    the process's descriptor. Costs a few system calls (measured: 6 to 8 us per use on a
+    loaded machine)."""
+    if not _DEVNULL:
+        null = os.open(os.devnull, os.O_WRONLY)
+        _DEVNULL.extend([ctypes.CDLL(None), null, open(os.devnull, "w")])
+    libc, null, text = _DEVNULL
     sys.stdout.flush()
-    libc = ctypes.CDLL(None)
     saved = os.dup(1)
+    os.dup2(null, 1)
     try:
-        with open(os.devnull, "wb") as null:
-            os.dup2(null.fileno(), 1)
-            try:
-                yield
-            finally:
-                libc.fflush(None)
-                os.dup2(saved, 1)
+        with redirect_stdout(text):
+            yield
     finally:
+        libc.fflush(None)
+        os.dup2(saved, 1)
         os.close(saved)
 
 
@@ -457,6 +466,7 @@ class MPC:
         risk_level: float | None = None,
         solver: str = "sqp",
         qpsol: str = "qpoases",
+        qpsol_options: Mapping[str, Any] | None = None,
         sqp_tol: float = 1e-6,
         warm_max_iter: int = 20,
         name: str = "mpc",
@@ -481,6 +491,7 @@ class MPC:
             "intersample_margin": bool(intersample_margin),
             "solver": solver,
             "qpsol": str(qpsol),
+            "qpsol_options": dict(qpsol_options or {}),
             "sqp_tol": float(sqp_tol),
             "warm_max_iter": int(warm_max_iter),
             # the IPOPT rescue of the SQP keeps IPOPT's default limit
@@ -509,12 +520,6 @@ class MPC:
         """Every parameter that changes behaviour (reports print it)."""
         return {
             "method": "mpc",
-            "solver": (
-                f"casadi nlpsol sqpmethod ({self.settings['qpsol']} dense QP, eigen-clipped "
-                "exact Hessian), single shooting"
-                if self.settings["solver"] == "sqp"
-                else "casadi nlpsol ipopt, single shooting"
-            ),
             "horizon_steps": self.horizon,
             "step_s": "dt" if self.step is None else self.step,
             "heading_model": "exact exponential step",
@@ -522,6 +527,12 @@ class MPC:
             "cost": "sum of goal distances + rate_weight * tau increments^2 + L1 slack",
             "slack": "one per prediction step, shared by the obstacles (m^2)",
             **self.settings,
+            "solver": (
+                f"casadi nlpsol sqpmethod ({self.settings['qpsol']} dense QP, eigen-clipped "
+                "exact Hessian), single shooting"
+                if self.settings["solver"] == "sqp"
+                else "casadi nlpsol ipopt, single shooting"
+            ),
             "tau_range_rad": self.tau_range,
             "slack_tol_m2": self.slack_tol,
             "mode_tol_rad": self.mode_tol,
@@ -595,21 +606,7 @@ class MPC:
             b = int(b)
             vis = np.asarray(obs.visible[b], dtype=bool)
             est = np.where(vis[:, None], obs.obstacles[b], 0.0)
-            p = np.concatenate(
-                [
-                    obs.rover[b],
-                    obs.goal[b],
-                    [obs.safety_distance[b], obs.speed[b], obs.c[b], h],
-                    est.ravel(),  # row-major (M, 4) = column-major (4, M)
-                    vis.astype(float),
-                    self._tightening(obs, b, est, vis, los[b], h, shift).ravel(),  # (N, M)
-                ]
-            )
-            lbx = np.concatenate([np.full(n, psi[b] - self.tau_range), np.zeros(n)])
-            ubx = np.concatenate([np.full(n, psi[b] + self.tau_range), np.full(n, np.inf)])
-            rate = obs.omega_max[b] * h if np.isfinite(obs.omega_max[b]) else np.inf
-            lbg = np.concatenate([np.full(n, -rate), np.zeros(n * M)])
-            ubg = np.concatenate([np.full(n, rate), np.full(n * M, np.inf)])
+            bounds = self.problem(obs, b, los[b], h, shift)
             best = self._best[b]
             age = self._age[b] + 1
             usable = best is not None and shift > 0 and age * shift < n
@@ -625,13 +622,12 @@ class MPC:
                 solver = nlp.cold
                 kw = {"x0": np.concatenate([np.full(n, los[b]), np.zeros(n)])}
             t0 = time.perf_counter()
-            bounds = {"p": p, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
-            ok, sol, x, stats = self._solve(solver, bounds, kw)
+            ok, sol, x, stats = self._solve(solver, bounds, kw, nlp.sqp)
             iters[b] = int(stats.get("iter_count", -1))
             if not ok and self.cold_retry:
                 for retry, warm_kw in nlp.retries(solver):
                     guess = kw if warm_kw else self._guess(los[b], 0.0)
-                    ok, sol, x, stats = self._solve(retry, bounds, guess)
+                    ok, sol, x, stats = self._solve(retry, bounds, guess, nlp.sqp)
                     iters[b] += int(stats.get("iter_count", -1))
                     retried[b] = True
                     if ok:
@@ -639,7 +635,7 @@ class MPC:
             if ok and self.multistart and float(x[n:].max()) > self.slack_tol:
                 for side in (1.0, -1.0):
                     guess = self._guess(los[b], side * self.start_offset)
-                    ok2, sol2, x2, stats2 = self._solve(nlp.cold, bounds, guess)
+                    ok2, sol2, x2, stats2 = self._solve(nlp.cold, bounds, guess, nlp.sqp)
                     iters[b] += int(stats2.get("iter_count", -1))
                     # switch only to a plan that needs no slack: under noise the slack is
                     # used on many steps, and taking whichever start is cheaper flips the
@@ -682,6 +678,46 @@ class MPC:
             },
         )
 
+    def problem(
+        self, obs: Observation, b: int, los: float, h: float, shift: int = 0
+    ) -> dict[str, np.ndarray]:
+        """The NLP's numbers for episode ``b``: parameter vector ``p`` and the bounds
+        ``lbx``, ``ubx``, ``lbg``, ``ubg`` (keyword arguments of the cached solvers).
+
+        Parameters
+        ----------
+        obs : Observation
+            The observation.
+        b : int
+            Episode.
+        los : float
+            LOS heading (rad), for the chance-constraint tightening's first prediction.
+        h : float
+            Prediction step (s).
+        shift : int
+            Prediction steps per control step (0: do not shift the last plan).
+        """
+        n, M = self.horizon, obs.n_obstacles
+        psi = float(obs.rover[b, 2])
+        vis = np.asarray(obs.visible[b], dtype=bool)
+        est = np.where(vis[:, None], obs.obstacles[b], 0.0)
+        p = np.concatenate(
+            [
+                obs.rover[b],
+                obs.goal[b],
+                [obs.safety_distance[b], obs.speed[b], obs.c[b], h],
+                est.ravel(),  # row-major (M, 4) = column-major (4, M)
+                vis.astype(float),
+                self._tightening(obs, b, est, vis, los, h, shift).ravel(),  # (N, M)
+            ]
+        )
+        lbx = np.concatenate([np.full(n, psi - self.tau_range), np.zeros(n)])
+        ubx = np.concatenate([np.full(n, psi + self.tau_range), np.full(n, np.inf)])
+        rate = obs.omega_max[b] * h if np.isfinite(obs.omega_max[b]) else np.inf
+        lbg = np.concatenate([np.full(n, -rate), np.zeros(n * M)])
+        ubg = np.concatenate([np.full(n, rate), np.full(n * M, np.inf)])
+        return {"p": p, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
+
     def _guess(self, los: float, offset: float) -> dict[str, np.ndarray]:
         """A cold initial guess: the constant plan ``los + offset`` (rad), no slack."""
         n = self.horizon
@@ -689,10 +725,19 @@ class MPC:
 
     @staticmethod
     def _solve(
-        solver: Any, bounds: dict[str, np.ndarray], kw: dict[str, np.ndarray]
+        solver: Any, bounds: dict[str, np.ndarray], kw: dict[str, np.ndarray], quiet: bool
     ) -> tuple[bool, Any, np.ndarray, dict[str, Any]]:
-        sol = solver(**bounds, **kw)
-        stats = solver.stats()
+        if quiet:
+            with _quiet_stdout():
+                sol = solver(**bounds, **kw)
+        else:
+            sol = solver(**bounds, **kw)
+        try:
+            stats = solver.stats()
+        except RuntimeError:
+            # sqpmethod after a failed QP returns without a status string, and stats() raises
+            # (CasADi 3.8: "basic_string: construction from null"); a failure like any other
+            stats = {"success": False, "return_status": "QP_failed"}
         x = np.asarray(sol["x"], dtype=float).ravel()
         ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(x)))
         return ok, sol, x, stats

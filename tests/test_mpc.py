@@ -1,4 +1,5 @@
-"""The MPC comparator: free space, one crossing obstacle, its own plan, forced failures."""
+"""The MPC comparator: free space, one crossing obstacle, its own plan, forced failures, the
+SQP solver against IPOPT."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from closed_loop import crossing_run
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from avo_verify.conformance import _observation as conformance_observation
@@ -15,10 +16,10 @@ from avo_verify.conformance import default_scenario
 from avo_verify.geometry import wrap_angle
 from avo_verify.guidance import los_heading
 from avo_verify.model import step_rover
-from avo_verify.registry import load_controller
+from avo_verify.registry import available, load_controller
 from avo_verify.scenario import Obstacle, resolve_scenario
 from avo_verify.simulator import Batch, simulate
-from comparators.mpc import MPC, rollout
+from comparators.mpc import _NLP, MPC, rollout
 
 # The MPC imposes the separation at the prediction instants, inflated by the inter-sample
 # margin l^2 / 4 (l = (v + v_o) dt = 0.072 m) that keeps the chord between two instants outside
@@ -37,6 +38,28 @@ def test_registered_and_constructible_without_arguments():
     assert isinstance(ctrl, MPC)
     desc = ctrl.describe()
     assert desc["horizon_steps"] == 20 and desc["max_iter"] == 100
+    assert "sqpmethod" in desc["solver"] and "qpoases" in desc["solver"]
+
+
+@pytest.mark.parametrize(
+    ("name", "solver", "risk"),
+    [("mpc-ipopt", "ipopt", None), ("mpc-cc", "sqp", 0.01), ("mpc-cc-ipopt", "ipopt", 0.01)],
+)
+def test_the_solver_variants_are_registered(name, solver, risk):
+    """``tests/test_conformance.py`` runs ``check_controller`` on every registered name."""
+    assert name in available()
+    ctrl = load_controller(name)
+    assert ctrl.name == name and ctrl.settings["solver"] == solver and ctrl.risk_level == risk
+    assert ("ipopt" in ctrl.describe()["solver"]) == (solver == "ipopt")
+
+
+def test_zero_covariance_mpc_cc_ipopt_equals_mpc_ipopt():
+    """The IPOPT pair, as ``tests/test_variants.py`` holds the SQP pair: bit for bit."""
+    s = resolve_scenario("crossing")
+    a = simulate(s, load_controller("mpc-cc-ipopt"), record=True)
+    b = simulate(s, load_controller("mpc-ipopt"), record=True)
+    np.testing.assert_array_equal(a.trajectory.tau, b.trajectory.tau)
+    assert a.episode_metrics(0)["min_separation"] == b.episode_metrics(0)["min_separation"]
 
 
 def test_free_space_reaches_goal_on_the_straight_line():
@@ -64,10 +87,12 @@ def test_keeps_the_safety_distance_against_a_crossing_obstacle():
     assert (res.trajectory.mode[0] == 1).any() and m["mode_switches"] >= 2
 
 
+@pytest.mark.parametrize("solver", ["sqp", "ipopt"])
 @given(st.floats(0.0, 1.0), st.floats(-0.6, 0.6), st.floats(-40.0, 40.0), st.booleans())
-@settings(max_examples=8)
-def test_successful_plans_satisfy_their_own_constraints(shift_x, shift_y, heading, bounded):
-    """Every plan IPOPT reports as solved meets the NLP's constraints, recomputed here."""
+@settings(max_examples=8, deadline=None)
+def test_successful_plans_satisfy_their_own_constraints(solver, shift_x, shift_y, heading, bounded):
+    """Every plan the solver (SQP or IPOPT) reports as solved meets the NLP's constraints,
+    recomputed here."""
     base = default_scenario()
     o0 = base.obstacles[0]
     obstacles = (
@@ -81,7 +106,7 @@ def test_successful_plans_satisfy_their_own_constraints(shift_x, shift_y, headin
     omega = 0.03 if bounded else None
     scen = _short(base.with_obstacles(obstacles), 12.0)
     scen = replace(scen, rover=replace(scen.rover, omega_max=omega))
-    mpc = MPC()
+    mpc = MPC(solver=solver)
     plans = []
 
     class Spy:
@@ -104,6 +129,8 @@ def test_successful_plans_satisfy_their_own_constraints(shift_x, shift_y, headin
     cs = scen.safety.min_separation
     for state, est, plan in plans:
         assert plan.status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+        # the SQP's slack is primal-feasible (active set); IPOPT's interior point may end
+        # 1e-8 below its bound
         n = len(plan.tau)
         # the plan starts at the observed state and follows the MPC's model ...
         np.testing.assert_allclose(plan.positions[0], state[:2])
@@ -132,9 +159,19 @@ def test_successful_plans_satisfy_their_own_constraints(shift_x, shift_y, headin
         assert np.all(d2 >= cs**2 + chord[None, :] ** 2 / 4 - plan.slack[:, None] - 1e-6)
 
 
-def test_forced_failures_are_counted_and_fall_back_to_los():
+FAILING = {
+    # every SQP stops at its iteration limit before the KKT test passes
+    "sqp-max-iter-0": {"max_iter": 0, "warm_max_iter": 0},
+    # every QP of the SQP fails: qpOASES runs out of working-set recalculations
+    "qp-fails": {"qpsol_options": {"nWSR": 1}},
+    "ipopt-max-iter-1": {"solver": "ipopt", "max_iter": 1},
+}
+
+
+@pytest.mark.parametrize("case", sorted(FAILING))
+def test_forced_failures_are_counted_and_fall_back_to_los(case, capfd):
     scen = _short(default_scenario(), 15.0)
-    mpc = MPC(max_iter=1)
+    mpc = MPC(cold_retry=False, **FAILING[case])
     res = simulate(scen, mpc, record=True)
     m = res.episode_metrics(0)
     assert m["steps"] == 15  # the episode went on
@@ -144,24 +181,48 @@ def test_forced_failures_are_counted_and_fall_back_to_los():
     tr = res.trajectory
     los = los_heading(tr.rover[0, :15], np.broadcast_to(scen.goal.position, (15, 2)))
     np.testing.assert_allclose(wrap_angle(tr.tau[0, :15] - los), 0.0, atol=1e-12)
+    # qpOASES prints its banner and its QP errors to the C stdout: silenced
+    assert "qpOASES" not in capfd.readouterr().out
 
 
-class _FailingSolver:
-    """Stands in for a cached nlpsol and always reports failure."""
+@pytest.mark.parametrize("case", ["sqp-max-iter-0", "qp-fails"])
+def test_a_failed_sqp_is_retried_with_ipopt(case):
+    """The cold retry of a failed SQP is IPOPT (warm from the same guess, then cold): the
+    step is not a failure, and the info says it was retried."""
+    scen = _short(default_scenario(), 15.0)
+    mpc = MPC(**FAILING[case])
+    flags = []
 
-    calls = 0
+    class Spy:
+        name = "spy"
 
-    def __call__(self, **kw):
-        _FailingSolver.calls += 1
-        return {"x": np.full(40, np.nan), "lam_x": np.zeros(40), "lam_g": np.zeros(40)}
+        def reset(self, n, seed=None):
+            mpc.reset(n, seed)
 
-    def stats(self):
-        return {"success": False, "return_status": "Forced_Failure", "iter_count": 0}
+        def describe(self):
+            return mpc.describe()
+
+        def act(self, obs):
+            out = mpc.act(obs)
+            flags.append(bool(out.info["cold_retry"][0]))
+            return out
+
+    m = simulate(scen, Spy()).episode_metrics(0)
+    assert m["solver_failures"] == 0 and m["fallback_steps"] == 0
+    assert len(flags) == 15 and flags[0]  # the first (cold) step always needs IPOPT
+    if case == "sqp-max-iter-0":  # no SQP can succeed: every step is IPOPT's
+        assert all(flags)
+    else:  # one working-set change suffices once the warm start carries IPOPT's active set
+        assert not all(flags)
+    assert mpc.last_plan(0).status == "Solve_Succeeded"  # IPOPT's plan
 
 
-def test_failure_after_success_follows_the_shifted_last_plan():
+@pytest.mark.parametrize("solver", ["sqp", "ipopt"])
+def test_failure_after_success_follows_the_shifted_last_plan(solver):
+    """From t = 5 s on, every solve fails for real: the cached solvers are replaced by ones
+    with an iteration limit of 0 (the warm start is never already optimal here)."""
     scen = _short(default_scenario(), 30.0)
-    mpc = MPC()
+    mpc = MPC(solver=solver, cold_retry=False)
     taus, flags = [], []
 
     class Breaker:
@@ -175,8 +236,11 @@ def test_failure_after_success_follows_the_shifted_last_plan():
 
         def act(self, obs):
             if obs.t == 5.0:  # from now on every solve fails
-                nlp = mpc.nlp(obs.n_obstacles)
-                nlp.cold = nlp.warm = _FailingSolver()
+                mpc._nlps[obs.n_obstacles] = _NLP(
+                    obs.n_obstacles,
+                    mpc.horizon,
+                    {**mpc.settings, "max_iter": 0, "warm_max_iter": 0, "ipopt_max_iter": 0},
+                )
             out = mpc.act(obs)
             taus.append(float(out.tau[0]))
             flags.append((bool(out.info["solver_failed"][0]), bool(out.info["fallback"][0])))
@@ -242,3 +306,66 @@ def test_invisible_obstacles_do_not_constrain_the_plan():
     out = mpc.act(obs)
     assert not out.info["solver_failed"][0]
     assert out.tau[0] == pytest.approx(tau_far, abs=1e-6)
+
+
+# SQP against IPOPT at a converged optimum. The SQP stops when the KKT residuals are below
+# sqp_tol = 1e-6 (IPOPT: tol = 1e-8); in the weakest direction of the cost (the rate term,
+# weight 0.01 m / rad^2) a stationarity error of 1e-6 moves a command by about 1e-4 rad, and a
+# planned position by at most 1e-4 rad * 0.9 m of travel. The bounds below are ten times
+# those: 1e-3 rad, 1e-4 m (a tenth of SEP_TOL); IPOPT's slacks end 1e-8 below their bound
+# (bound relaxation), which lowers its cost by 20 * 1e-8 * slack_weight = 2e-4 m of about 1e3
+# m: 2e-7 relative, hence 1e-6. Measured on 38 random problems (numpy seed 5): at most
+# 5.5e-5 rad, 1.5e-6 m, 2.0e-7. A solver that stopped early, or solved another NLP (other
+# weights, margin or bounds), misses these bounds by orders of magnitude.
+TAU_TOL, POS_TOL, COST_RTOL = 1e-3, 1e-4, 1e-6
+
+
+@given(
+    st.sampled_from([-1.0, 1.0]),
+    st.lists(
+        st.tuples(
+            st.floats(5.3, 6.5), st.floats(0.2, 1.4), st.floats(0.0, 0.04), st.floats(-180, 180)
+        ),
+        min_size=1,
+        max_size=3,
+    ),
+    st.lists(st.floats(-0.05, 0.05), min_size=20, max_size=20),
+    st.booleans(),
+)
+@settings(max_examples=6, deadline=None)
+def test_sqp_converges_to_the_ipopt_optimum(side, obstacles, kick, bounded):
+    """Random problems: 1 to 3 obstacles 5.3 to 6.5 m away (C_s = 5 m) on one side of the LOS,
+    moving at up to 0.04 m/s, with or without the turn-rate bound. IPOPT solves cold (the
+    reference optimum x*); the SQP starts from x* with every command kicked by up to 0.05 rad
+    (a perturbed plan, as after a shift under noise) and must return to x*."""
+    scen = default_scenario().with_obstacles(
+        tuple(
+            Obstacle(
+                position=(r * np.cos(side * a), r * np.sin(side * a)),
+                heading_deg=hd,
+                speed=v,
+                radius=1.0,
+            )
+            for r, a, v, hd in obstacles
+        )
+    )
+    if bounded:
+        scen = replace(scen, rover=replace(scen.rover, omega_max=0.03))
+    obs = _observation(scen, np.ones((1, len(obstacles)), dtype=bool))
+    los = float(los_heading(obs.rover, obs.goal)[0])
+    ref, sqp = MPC(solver="ipopt"), MPC()
+    prob = ref.problem(obs, 0, los, obs.dt)
+    ok, sol, x_star, _ = MPC._solve(ref.nlp(len(obstacles)).cold, prob, ref._guess(los, 0.0), False)
+    assume(ok)  # no reference where cold IPOPT fails (2 of 40 draws, at its iteration limit)
+    x0 = x_star.copy()
+    x0[:20] += np.asarray(kick)
+    ok, sol2, x, stats = MPC._solve(sqp.nlp(len(obstacles)).cold, prob, {"x0": x0}, True)
+    assert ok and stats["return_status"] == "Solve_Succeeded"
+    assert np.abs(x[:20] - x_star[:20]).max() < TAU_TOL
+    state, v, c = obs.rover[0], float(obs.speed[0]), float(obs.c[0])
+    p_star, _ = rollout(state, x_star[:20], v, c, obs.dt)
+    p, _ = rollout(state, x[:20], v, c, obs.dt)
+    assert np.abs(p - p_star).max() < POS_TOL
+    assert float(sol2["f"]) == pytest.approx(float(sol["f"]), rel=COST_RTOL)
+    # the SQP's slack is primal feasible; IPOPT's may end 1e-8 below its bound
+    assert x[20:].min() >= -1e-12 and x_star[20:].min() >= -1e-7
