@@ -312,12 +312,13 @@ def test_invisible_obstacles_do_not_constrain_the_plan():
 # sqp_tol = 1e-6 (IPOPT: tol = 1e-8); in the weakest direction of the cost (the rate term,
 # weight 0.01 m / rad^2) a stationarity error of 1e-6 moves a command by about 1e-4 rad, and a
 # planned position by at most 1e-4 rad * 0.9 m of travel. The bounds below are ten times
-# those: 1e-3 rad, 1e-4 m (a tenth of SEP_TOL); IPOPT's slacks end 1e-8 below their bound
-# (bound relaxation), which lowers its cost by 20 * 1e-8 * slack_weight = 2e-4 m of about 1e3
-# m: 2e-7 relative, hence 1e-6. Measured on 38 random problems (numpy seed 5): at most
-# 5.5e-5 rad, 1.5e-6 m, 2.0e-7. A solver that stopped early, or solved another NLP (other
-# weights, margin or bounds), misses these bounds by orders of magnitude.
-TAU_TOL, POS_TOL, COST_RTOL = 1e-3, 1e-4, 1e-6
+# those: 1e-3 rad, 1e-4 m (a tenth of SEP_TOL). The cost: each of the 20 slacks (weight 1e3
+# per m^2) may differ by the primal tolerance 1e-6 m^2 where the separation binds, 0.02 m in
+# all (IPOPT's slacks also end 1e-8 below their bound: 2e-4 m). Measured on 38 random problems
+# (numpy seed 5): at most 5.5e-5 rad, 1.5e-6 m, 2e-4 m; Hypothesis found a slack case at 3e-3
+# m. A solver that stopped early, or solved another NLP (other weights, margin or bounds),
+# misses these bounds by orders of magnitude.
+TAU_TOL, POS_TOL, COST_TOL = 1e-3, 1e-4, 0.02
 
 
 @given(
@@ -366,6 +367,6 @@ def test_sqp_converges_to_the_ipopt_optimum(side, obstacles, kick, bounded):
     p_star, _ = rollout(state, x_star[:20], v, c, obs.dt)
     p, _ = rollout(state, x[:20], v, c, obs.dt)
     assert np.abs(p - p_star).max() < POS_TOL
-    assert float(sol2["f"]) == pytest.approx(float(sol["f"]), rel=COST_RTOL)
+    assert float(sol2["f"]) == pytest.approx(float(sol["f"]), abs=COST_TOL)
     # the SQP's slack is primal feasible; IPOPT's may end 1e-8 below its bound
     assert x[20:].min() >= -1e-12 and x_star[20:].min() >= -1e-7
