@@ -1,4 +1,5 @@
-"""Nonlinear MPC (CasADi, IPOPT) for the constant-speed rover, batched over episodes.
+"""Nonlinear MPC (CasADi: SQP with qpOASES, or IPOPT) for the constant-speed rover, batched
+over episodes.
 
 Prediction model
 ----------------
@@ -47,29 +48,57 @@ commands (the heading recursion is exponentially stable, so a rollout over 20 st
 conditioned), and eliminating them leaves IPOPT ``2 N`` variables instead of ``5 N`` plus
 ``3 N`` equality constraints; the Jacobians stay small and dense at this horizon.
 
-Solver
-------
-One ``nlpsol`` per number of obstacles ``M`` (with ``N`` and the settings fixed by the
-instance), built once and cached on the instance, with every scenario number a parameter
-``p``: rover state, goal, obstacle estimates and visibility, ``C_s``, speed, ``c``, ``h``. The
-turn-rate bound enters as the bounds ``lbg``/``ubg`` of the heading increments (``inf`` when
-absent, which IPOPT treats as no constraint). Two solver objects share the NLP: a cold one
-(IPOPT defaults) for the first solve of an episode, and a warm one (``warm_start_init_point``,
-small ``mu_init``) started from the last solution shifted by one step, primal and multipliers.
+Solvers
+-------
+One NLP per number of obstacles ``M`` (with ``N`` and the settings fixed by the instance),
+built once and cached on the instance, with every scenario number a parameter ``p``: rover
+state, goal, obstacle estimates and visibility, ``C_s``, speed, ``c``, ``h``. The turn-rate
+bound enters as the bounds ``lbg``/``ubg`` of the heading increments (``inf`` when absent).
+Two solver objects share the NLP: a cold one for the first solve of an episode (from the LOS
+guess) and for the multi-start, and a warm one started from the last solution shifted by one
+step, primal and multipliers.
+
+``solver="sqp"`` (default; ``mpc``, ``mpc-cc``): CasADi's ``sqpmethod``, a line-search SQP
+(L1 merit), with the exact Hessian of the Lagrangian, its eigenvalues clipped to be positive
+semi-definite (``convexify_strategy="eigen-clip"``: the separation constraints make it
+indefinite), and qpOASES, a dense active-set QP solver, for its subproblems. Single shooting
+leaves a dense QP of 2 N = 40 variables and N (1 + M) constraints: the condensed form for
+which dense active-set solvers are the standard choice at this size (a banded solver such as
+HPIPM or FATROP pays for the multiple-shooting structure that single shooting does not have;
+DAQP needs a strictly convex QP, and the slacks have no curvature). It runs to convergence
+(KKT residuals below ``sqp_tol`` = 1e-6), not a fixed number of iterations: warm-started from
+the shifted plan it converges in 0 or 1 iteration on most steps (median 0, 99th percentile 3
+on the ``paper`` scenario), which is the real-time iteration's cost without its truncation
+error; a warm solve still unconverged after ``warm_max_iter`` (20) iterations is a failure.
+Measured (``avo-verify bench mpc``, N = 20, 3 obstacles, same run): see notes/mpc.md. Other
+plugins tried here: qrqp and OSQP fail or crawl on this QP; proxqp is as slow as IPOPT.
+
+``solver="ipopt"`` (``mpc-ipopt``, ``mpc-cc-ipopt``, ``mpc-naive``): IPOPT, cold with its
+defaults, warm with ``warm_start_init_point`` and a small ``mu_init``; the reference.
 
 Failures are never swallowed: a solve whose ``stats()['success']`` is False (or returns
-non-finite numbers) is counted in ``solver_failed``; by default (``cold_retry``) a failed warm
-solve is retried once cold from the LOS guess, and only if that fails too is the command the
-shifted last successful plan if it still covers this step, else the LOS heading (``fallback``
-True either way), and the episode goes on.
+non-finite numbers, or whose QP failed: ``sqpmethod`` then leaves no status) is a failure. By
+default (``cold_retry``) a failed solve is retried: IPOPT retries a failed warm solve cold from
+the LOS guess; the SQP retries with IPOPT, warm from the same guess (if the failed solve was
+warm), then cold from the LOS guess; an interior-point method does not depend on the
+active-set guess that an SQP failure most often comes from. Measured on ``converging`` (warm
+SQP solves at their iteration limit on about 10 steps): retried with the cold SQP, 5 steps
+failed and the separation dipped to 4.986 m; retried with cold IPOPT only, 11 failed; with
+warm IPOPT first, none. ``info["cold_retry"]`` marks the steps that were
+retried. Only if every retry fails too is the step counted in ``solver_failed`` and the
+command the shifted last successful plan if it still covers this step, else the LOS heading
+(``fallback`` True either way), and the episode goes on.
 
 The symmetric stationary point, and the remedy
 ----------------------------------------------
-The NLP is non-convex and IPOPT returns a local minimum. In an exactly aligned encounter
+The NLP is non-convex and both solvers return a local minimum. In an exactly aligned encounter
 (``head-on``, ``overtaking``: obstacle dead ahead on the LOS) the symmetric plan, straight on
 with slack, is a stationary point: the separation's gradient in the lateral direction is zero
 on the line, and a solver started on the line stays there. ``mpc-naive`` (``multistart=False``,
-``cold_retry=False``) runs into the obstacle in both built-ins. ``mpc`` (default) multi-starts
+``cold_retry=False``, IPOPT) runs into the obstacle in both built-ins. It stays on IPOPT: the
+SQP without the remedies did not stay on the line there (one warm solve at its iteration
+limit, then the fallback's command broke the symmetry; 5.0 m kept), so an SQP pair would not
+show the pitfall, by accident rather than by a remedy. ``mpc`` (default) multi-starts
 when the solution uses slack: two more cold solves from the constant plans
 ``psi_LOS +/- start_offset`` (default 0.5 rad, the two avoidance sides), and the first of them
 that needs no slack and costs less replaces the plan (a standard globalisation of local NMPC
@@ -421,7 +450,8 @@ class MPC:
     tau_range : float
         Commands stay within this of the current heading (rad; default pi).
     max_iter : int
-        IPOPT's iteration limit (default 100); ``max_iter=1`` forces failures, for tests.
+        Iteration limit of a cold solve (SQP or IPOPT; default 100). 0 (SQP) or 1 (IPOPT)
+        forces failures, for tests; the SQP's IPOPT retry keeps IPOPT's default 100.
     tol : float
         IPOPT's convergence tolerance (default 1e-8).
     warm_start : bool
@@ -442,6 +472,17 @@ class MPC:
         Retry a failed warm solve once cold from the LOS guess (default True).
     risk_level : float, optional
         ``delta`` of the chance-constraint tightening (``mpc-cc``); None: no tightening.
+    solver : {"sqp", "ipopt"}
+        CasADi ``sqpmethod`` with a dense QP (default) or IPOPT (see the module docstring).
+    qpsol : str
+        The SQP's QP plugin (default ``"qpoases"``).
+    qpsol_options : mapping, optional
+        Extra options of the QP plugin (e.g. ``{"nWSR": 1}`` makes qpOASES fail, for tests).
+    sqp_tol : float
+        The SQP's primal and dual KKT tolerances ``tol_pr``, ``tol_du`` (default 1e-6).
+    warm_max_iter : int
+        Iteration limit of a warm SQP solve (default 20; the 99th percentile is 3 on
+        ``paper``): past it the step goes to the retry.
     name : str
         Name for reports.
     """
