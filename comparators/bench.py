@@ -258,6 +258,20 @@ def _stat(values: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(values, dtype=float), q)) if values else float("nan")
 
 
+class _Pool:
+    """Per-call samples and counts, pooled over the windows of a benchmark."""
+
+    def __init__(self) -> None:
+        self.pooled: dict[str, list[float]] = {}
+        self.counts: dict[str, int] = {}
+
+    def add(self, key: str, values: list[float]) -> None:
+        self.pooled.setdefault(key, []).extend(values)
+
+    def count(self, key: str, value: int) -> None:
+        self.counts[key] = self.counts.get(key, 0) + int(value)
+
+
 def _mpc_pair(
     scen: Scenario,
     name: str,
@@ -328,15 +342,9 @@ def run_mpc_bench(quick: bool = False) -> dict[str, Any]:
         failure, fallback, slack and cold-retry counts, and ``"mpc_windows"`` details.
     """
     steps = 400 if quick else 900
-    pooled: dict[str, list[float]] = {}
-    counts: dict[str, int] = {}
+    pool = _Pool()
+    add, count, pooled, counts = pool.add, pool.count, pool.pooled, pool.counts
     details: dict[str, Any] = {}
-
-    def add(key: str, values: list[float]) -> None:
-        pooled.setdefault(key, []).extend(values)
-
-    def count(key: str, value: int) -> None:
-        counts[key] = counts.get(key, 0) + int(value)
 
     for name, t0 in (("crossing", 300.0), ("paper", 250.0)):
         base = resolve_scenario(name)
@@ -369,15 +377,9 @@ def run_comparator_bench(quick: bool = False) -> dict[str, Any]:
         "crossing": (300.0, 470.0),
         "paper": (250.0, 390.0),
     }
-    pooled: dict[str, list[float]] = {}
-    counts: dict[str, int] = {}
+    pool = _Pool()
+    add, count, pooled, counts = pool.add, pool.count, pool.pooled, pool.counts
     details: dict[str, Any] = {}
-
-    def add(key: str, values: list[float]) -> None:
-        pooled.setdefault(key, []).extend(values)
-
-    def count(key: str, value: int) -> None:
-        counts[key] = counts.get(key, 0) + int(value)
 
     for name, (t0, t_naive) in plan.items():
         base = resolve_scenario(name)

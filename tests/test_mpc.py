@@ -33,6 +33,26 @@ def _short(scenario, seconds):
     return replace(scenario, sim=replace(scenario.sim, t_max=seconds))
 
 
+class _Spy:
+    """Runs ``mpc`` and hands every observation and its output to ``see(obs, out)``."""
+
+    name = "spy"
+
+    def __init__(self, mpc, see):
+        self.mpc, self.see = mpc, see
+
+    def reset(self, n, seed=None):
+        self.mpc.reset(n, seed)
+
+    def describe(self):
+        return self.mpc.describe()
+
+    def act(self, obs):
+        out = self.mpc.act(obs)
+        self.see(obs, out)
+        return out
+
+
 def test_registered_and_constructible_without_arguments():
     ctrl = load_controller("mpc")
     assert isinstance(ctrl, MPC)
@@ -109,22 +129,11 @@ def test_successful_plans_satisfy_their_own_constraints(solver, shift_x, shift_y
     mpc = MPC(solver=solver)
     plans = []
 
-    class Spy:
-        name = "spy"
+    def see(obs, out):
+        if not out.info["solver_failed"][0]:
+            plans.append((obs.rover[0].copy(), obs.obstacles[0].copy(), mpc.last_plan(0)))
 
-        def reset(self, n, seed=None):
-            mpc.reset(n, seed)
-
-        def describe(self):
-            return mpc.describe()
-
-        def act(self, obs):
-            out = mpc.act(obs)
-            if not out.info["solver_failed"][0]:
-                plans.append((obs.rover[0].copy(), obs.obstacles[0].copy(), mpc.last_plan(0)))
-            return out
-
-    simulate(scen, Spy())
+    simulate(scen, _Spy(mpc, see))
     assert plans, "no successful solve at all"
     cs = scen.safety.min_separation
     for state, est, plan in plans:
@@ -192,22 +201,8 @@ def test_a_failed_sqp_is_retried_with_ipopt(case):
     scen = _short(default_scenario(), 15.0)
     mpc = MPC(**FAILING[case])
     flags = []
-
-    class Spy:
-        name = "spy"
-
-        def reset(self, n, seed=None):
-            mpc.reset(n, seed)
-
-        def describe(self):
-            return mpc.describe()
-
-        def act(self, obs):
-            out = mpc.act(obs)
-            flags.append(bool(out.info["cold_retry"][0]))
-            return out
-
-    m = simulate(scen, Spy()).episode_metrics(0)
+    spy = _Spy(mpc, lambda obs, out: flags.append(bool(out.info["cold_retry"][0])))
+    m = simulate(scen, spy).episode_metrics(0)
     assert m["solver_failures"] == 0 and m["fallback_steps"] == 0
     assert len(flags) == 15 and flags[0]  # the first (cold) step always needs IPOPT
     if case == "sqp-max-iter-0":  # no SQP can succeed: every step is IPOPT's
