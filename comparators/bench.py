@@ -17,7 +17,9 @@ References, each run on the same closed loop:
   ``mpc_p99_ms``), the two runs alternated (twice each outside ``--quick``) so that the
   machine's load falls on both; ``mpc_paper_*`` and ``mpc_ipopt_paper_*`` are the ``paper``
   window alone (N = 20, 3 obstacles) and ``mpc_ipopt_over_sqp_paper_median`` /
-  ``_p99`` their ratios (``avo-verify bench mpc`` runs these alone);
+  ``_p99`` their ratios (``avo-verify bench mpc`` runs these alone); ``*_cpu_*`` are the same
+  calls in process CPU time (``time.process_time``), which a machine shared with other jobs
+  inflates far less than wall time;
 - ``mpc_naive_opti_median_ms``: the same NLP written as a ``casadi.Opti`` and solved with IPOPT
   at every step (primal warm start from the shifted solution, IPOPT defaults), on a shorter
   window inside the encounter; ``mpc_window_median_ms`` is the cached default solver (SQP)
@@ -121,6 +123,7 @@ class _Timed:
         self.inner = inner
         self.name = inner.name
         self.call_us: list[float] = []
+        self.cpu_us: list[float] = []
         self.solve_us: list[float] = []
         self.iterations: list[int] = []
         self.retries: list[int] = []
@@ -132,9 +135,10 @@ class _Timed:
         return self.inner.describe()
 
     def act(self, obs: Observation) -> ControlOutput:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = self.inner.act(obs)
         self.call_us.append((time.perf_counter() - t0) * 1e6)
+        self.cpu_us.append((time.process_time() - c0) * 1e6)
         if "solve_us" in out.info:
             self.solve_us.append(float(np.sum(out.info["solve_us"])))
         if "iterations" in out.info:
@@ -289,6 +293,7 @@ def _mpc_pair(
             traj = tr if traj is None else traj
             for k in ("", f"_{name}"):
                 add(f"{key}_call{k}", [u / 1e3 for u in timed.call_us])
+                add(f"{key}_cpu{k}", [u / 1e3 for u in timed.cpu_us])
                 add(f"{key}_iter{k}", [float(i) for i in timed.iterations])
             add(f"{key}_solve", [u / 1e3 for u in timed.solve_us])
             if r == 0:  # the runs are deterministic: count each window once
@@ -315,12 +320,17 @@ def _mpc_figures(pooled: dict[str, list[float]]) -> dict[str, float]:
         for key in ("mpc", "mpc_ipopt"):
             out[f"{key}_paper_median_ms"] = _stat(pooled[f"{key}_call_paper"], 50)
             out[f"{key}_paper_p99_ms"] = _stat(pooled[f"{key}_call_paper"], 99)
+            out[f"{key}_paper_cpu_median_ms"] = _stat(pooled[f"{key}_cpu_paper"], 50)
+            out[f"{key}_paper_cpu_p99_ms"] = _stat(pooled[f"{key}_cpu_paper"], 99)
             out[f"{key}_paper_iterations_p99"] = _stat(pooled[f"{key}_iter_paper"], 99)
         out["mpc_ipopt_over_sqp_paper_median"] = (
             out["mpc_ipopt_paper_median_ms"] / out["mpc_paper_median_ms"]
         )
         out["mpc_ipopt_over_sqp_paper_p99"] = (
             out["mpc_ipopt_paper_p99_ms"] / out["mpc_paper_p99_ms"]
+        )
+        out["mpc_ipopt_over_sqp_paper_cpu_median"] = (
+            out["mpc_ipopt_paper_cpu_median_ms"] / out["mpc_paper_cpu_median_ms"]
         )
     out["mpc_ipopt_over_sqp_median"] = out["mpc_ipopt_median_ms"] / out["mpc_median_ms"]
     return out
