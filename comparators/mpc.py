@@ -73,6 +73,19 @@ error; a warm solve still unconverged after ``warm_max_iter`` (20) iterations is
 Measured (``avo-verify bench mpc``, N = 20, 3 obstacles, same run): see notes/mpc.md. Other
 plugins tried here: qrqp and OSQP fail or crawl on this QP; proxqp is as slow as IPOPT.
 
+Slack steps go to IPOPT (``slack_ipopt``, default on): when the SQP's plan needs slack, the
+step is solved as ``mpc-ipopt`` solves it, IPOPT from the same start, and the multi-start
+below with cold IPOPT. Without that rule the SQP was as safe as IPOPT on every built-in (no
+slack step there) but not under noise, where the slack is used on about 20 % of the steps:
+paper, 0.5 m position noise, 14 paired episodes (``avo-verify compare paper --methods
+mpc,mpc-ipopt --episodes 20 --noise-sigma 0.5 --seed 0``, stopped at 14): the SQP collided in
+10 / 14 (95 % CI [0.42, 0.92]), IPOPT in 0 / 14 ([0, 0.23]), worst separations 0.30 m
+against 4.38 m. The likely mechanism (not isolated): with the slack in use the L1-penalised
+problem is non-smooth, and the active-set SQP, from the shifted plan, stops at the nearest
+stationary point, one that drives on with slack, while IPOPT's barrier path from the interior
+finds the avoiding plan; the multi-start only switches to slack-free plans, which noisy
+estimates inside ``C_s`` do not allow.
+
 ``solver="ipopt"`` (``mpc-ipopt``, ``mpc-cc-ipopt``, ``mpc-naive``): IPOPT, cold with its
 defaults, warm with ``warm_start_init_point`` and a small ``mu_init``; the reference.
 
@@ -411,6 +424,12 @@ class _NLP:
         """
         if not self.sqp:
             return [] if solver is self.cold else [(self.cold, False)]
+        warm, cold = self.ipopt()
+        return [(cold, False)] if solver is self.cold else [(warm, True), (cold, False)]
+
+    def ipopt(self) -> tuple[Any, Any]:
+        """IPOPT's warm and cold solver objects on this NLP (the SQP's retry and its slack
+        steps; built on first use, with the ``mpc-ipopt`` settings)."""
         if self._rescue is None:
             import casadi as ca  # slow import: casadi
 
@@ -428,8 +447,7 @@ class _NLP:
                     _ipopt_options(self._settings, False),
                 ),
             )
-        warm, cold = self._rescue
-        return [(cold, False)] if solver is self.cold else [(warm, True), (cold, False)]
+        return self._rescue
 
 
 class MPC:
@@ -483,6 +501,9 @@ class MPC:
     warm_max_iter : int
         Iteration limit of a warm SQP solve (default 20; the 99th percentile is 3 on
         ``paper``): past it the step goes to the retry.
+    slack_ipopt : bool
+        SQP only: a step whose SQP plan uses slack is re-solved by IPOPT from the same start,
+        and its multi-start uses cold IPOPT (default True; see the module docstring).
     name : str
         Name for reports.
     """
@@ -510,6 +531,7 @@ class MPC:
         qpsol_options: Mapping[str, Any] | None = None,
         sqp_tol: float = 1e-6,
         warm_max_iter: int = 20,
+        slack_ipopt: bool = True,
         name: str = "mpc",
     ) -> None:
         if horizon < 1 or max_iter < 0 or warm_max_iter < 0:
@@ -544,6 +566,7 @@ class MPC:
         self.multistart = bool(multistart)
         self.start_offset = float(start_offset)
         self.cold_retry = bool(cold_retry)
+        self.slack_ipopt = bool(slack_ipopt)
         self.risk_level = risk_level
         self._kappa = None if risk_level is None else quantile(risk_level)
         self.name = name
@@ -581,6 +604,7 @@ class MPC:
             "multistart": self.multistart,
             "start_offset_rad": self.start_offset,
             "cold_retry": self.cold_retry,
+            "slack_ipopt": self.slack_ipopt,
             **(
                 {}
                 if self.risk_level is None
@@ -673,10 +697,20 @@ class MPC:
                     retried[b] = True
                     if ok:
                         break
+            cold = nlp.cold
+            if ok and nlp.sqp and self.slack_ipopt and float(x[n:].max()) > self.slack_tol:
+                # a step whose SQP plan needs slack is solved as mpc-ipopt solves it: the
+                # same start with IPOPT, and IPOPT's cold multi-start (see the docstring)
+                ip_warm, cold = nlp.ipopt()
+                ip = ip_warm if solver is nlp.warm else cold
+                ok_i, sol_i, x_i, stats_i = self._solve(ip, bounds, kw, True)
+                iters[b] += int(stats_i.get("iter_count", -1))
+                if ok_i:
+                    sol, x, stats = sol_i, x_i, stats_i
             if ok and self.multistart and float(x[n:].max()) > self.slack_tol:
                 for side in (1.0, -1.0):
                     guess = self._guess(los[b], side * self.start_offset)
-                    ok2, sol2, x2, stats2 = self._solve(nlp.cold, bounds, guess, nlp.sqp)
+                    ok2, sol2, x2, stats2 = self._solve(cold, bounds, guess, nlp.sqp)
                     iters[b] += int(stats2.get("iter_count", -1))
                     # switch only to a plan that needs no slack: under noise the slack is
                     # used on many steps, and taking whichever start is cheaper flips the
