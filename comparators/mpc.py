@@ -1,4 +1,5 @@
-"""Nonlinear MPC (CasADi, IPOPT) for the constant-speed rover, batched over episodes.
+"""Nonlinear MPC (CasADi: SQP with qpOASES, or IPOPT) for the constant-speed rover, batched
+over episodes.
 
 Prediction model
 ----------------
@@ -47,29 +48,70 @@ commands (the heading recursion is exponentially stable, so a rollout over 20 st
 conditioned), and eliminating them leaves IPOPT ``2 N`` variables instead of ``5 N`` plus
 ``3 N`` equality constraints; the Jacobians stay small and dense at this horizon.
 
-Solver
-------
-One ``nlpsol`` per number of obstacles ``M`` (with ``N`` and the settings fixed by the
-instance), built once and cached on the instance, with every scenario number a parameter
-``p``: rover state, goal, obstacle estimates and visibility, ``C_s``, speed, ``c``, ``h``. The
-turn-rate bound enters as the bounds ``lbg``/``ubg`` of the heading increments (``inf`` when
-absent, which IPOPT treats as no constraint). Two solver objects share the NLP: a cold one
-(IPOPT defaults) for the first solve of an episode, and a warm one (``warm_start_init_point``,
-small ``mu_init``) started from the last solution shifted by one step, primal and multipliers.
+Solvers
+-------
+One NLP per number of obstacles ``M`` (with ``N`` and the settings fixed by the instance),
+built once and cached on the instance, with every scenario number a parameter ``p``: rover
+state, goal, obstacle estimates and visibility, ``C_s``, speed, ``c``, ``h``. The turn-rate
+bound enters as the bounds ``lbg``/``ubg`` of the heading increments (``inf`` when absent).
+Two solver objects share the NLP: a cold one for the first solve of an episode (from the LOS
+guess) and for the multi-start, and a warm one started from the last solution shifted by one
+step, primal and multipliers.
+
+``solver="sqp"`` (default; ``mpc``, ``mpc-cc``): CasADi's ``sqpmethod``, a line-search SQP
+(L1 merit), with the exact Hessian of the Lagrangian, its eigenvalues clipped to be positive
+semi-definite (``convexify_strategy="eigen-clip"``: the separation constraints make it
+indefinite), and qpOASES, a dense active-set QP solver, for its subproblems. Single shooting
+leaves a dense QP of 2 N = 40 variables and N (1 + M) constraints: the condensed form for
+which dense active-set solvers are the standard choice at this size (a banded solver such as
+HPIPM or FATROP pays for the multiple-shooting structure that single shooting does not have;
+DAQP needs a strictly convex QP, and the slacks have no curvature). It runs to convergence
+(KKT residuals below ``sqp_tol`` = 1e-6), not a fixed number of iterations: warm-started from
+the shifted plan it converges in 0 or 1 iteration on most steps (median 0, 99th percentile 3
+on the ``paper`` scenario), which is the real-time iteration's cost without its truncation
+error; a warm solve still unconverged after ``warm_max_iter`` (20) iterations is a failure.
+Measured (``avo-verify bench mpc``, N = 20, 3 obstacles, same run): see notes/mpc.md. Other
+plugins tried here: qrqp and OSQP fail or crawl on this QP; proxqp is as slow as IPOPT.
+
+Slack steps go to IPOPT (``slack_ipopt``, default on): when the SQP's plan needs slack, the
+step is solved as ``mpc-ipopt`` solves it, IPOPT from the same start, and the multi-start
+below with cold IPOPT. Without that rule the SQP was as safe as IPOPT on every built-in (no
+slack step there) but not under noise, where the slack is used on about 20 % of the steps:
+paper, 0.5 m position noise, 14 paired episodes (``avo-verify compare paper --methods
+mpc,mpc-ipopt --episodes 20 --noise-sigma 0.5 --seed 0``, stopped at 14): the SQP collided in
+10 / 14 (95 % CI [0.42, 0.92]), IPOPT in 0 / 14 ([0, 0.23]), worst separations 0.30 m
+against 4.38 m. The likely mechanism (not isolated): with the slack in use the L1-penalised
+problem is non-smooth, and the active-set SQP, from the shifted plan, stops at the nearest
+stationary point, one that drives on with slack, while IPOPT's barrier path from the interior
+finds the avoiding plan; the multi-start only switches to slack-free plans, which noisy
+estimates inside ``C_s`` do not allow.
+
+``solver="ipopt"`` (``mpc-ipopt``, ``mpc-cc-ipopt``, ``mpc-naive``): IPOPT, cold with its
+defaults, warm with ``warm_start_init_point`` and a small ``mu_init``; the reference.
 
 Failures are never swallowed: a solve whose ``stats()['success']`` is False (or returns
-non-finite numbers) is counted in ``solver_failed``; by default (``cold_retry``) a failed warm
-solve is retried once cold from the LOS guess, and only if that fails too is the command the
-shifted last successful plan if it still covers this step, else the LOS heading (``fallback``
-True either way), and the episode goes on.
+non-finite numbers, or whose QP failed: ``sqpmethod`` then leaves no status) is a failure. By
+default (``cold_retry``) a failed solve is retried: IPOPT retries a failed warm solve cold from
+the LOS guess; the SQP retries with IPOPT, warm from the same guess (if the failed solve was
+warm), then cold from the LOS guess; an interior-point method does not depend on the
+active-set guess that an SQP failure most often comes from. Measured on ``converging`` (warm
+SQP solves at their iteration limit on about 10 steps): retried with the cold SQP, 5 steps
+failed and the separation dipped to 4.986 m; retried with cold IPOPT only, 11 failed; with
+warm IPOPT first, none. ``info["cold_retry"]`` marks the steps that were
+retried. Only if every retry fails too is the step counted in ``solver_failed`` and the
+command the shifted last successful plan if it still covers this step, else the LOS heading
+(``fallback`` True either way), and the episode goes on.
 
 The symmetric stationary point, and the remedy
 ----------------------------------------------
-The NLP is non-convex and IPOPT returns a local minimum. In an exactly aligned encounter
+The NLP is non-convex and both solvers return a local minimum. In an exactly aligned encounter
 (``head-on``, ``overtaking``: obstacle dead ahead on the LOS) the symmetric plan, straight on
 with slack, is a stationary point: the separation's gradient in the lateral direction is zero
 on the line, and a solver started on the line stays there. ``mpc-naive`` (``multistart=False``,
-``cold_retry=False``) runs into the obstacle in both built-ins. ``mpc`` (default) multi-starts
+``cold_retry=False``, IPOPT) runs into the obstacle in both built-ins. It stays on IPOPT: the
+SQP without the remedies did not stay on the line there (one warm solve at its iteration
+limit, then the fallback's command broke the symmetry; 5.0 m kept), so an SQP pair would not
+show the pitfall, by accident rather than by a remedy. ``mpc`` (default) multi-starts
 when the solution uses slack: two more cold solves from the constant plans
 ``psi_LOS +/- start_offset`` (default 0.5 rad, the two avoidance sides), and the first of them
 that needs no slack and costs less replaces the plan (a standard globalisation of local NMPC
@@ -87,8 +129,13 @@ binds, so it avoids late and slides along the ``C_s`` circle.
 
 from __future__ import annotations
 
+import ctypes
 import math
+import os
+import sys
 import time
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager, redirect_stdout
 from dataclasses import dataclass
 from typing import Any
 
@@ -99,7 +146,15 @@ from avo_verify.geometry import unwrap_near, wrap_angle
 from avo_verify.guidance import los_heading
 from avo_verify.risk import quantile
 
-__all__ = ["MPC", "Plan", "chance_constrained", "naive", "rollout"]
+__all__ = [
+    "MPC",
+    "Plan",
+    "chance_constrained",
+    "chance_constrained_ipopt",
+    "ipopt",
+    "naive",
+    "rollout",
+]
 
 _NP = 9  # scalar parameters: x, y, psi, gx, gy, C_s, v, c, h
 
@@ -126,17 +181,19 @@ def rollout(
         Predicted headings (rad).
     """
     a, am = math.exp(-c * step), math.exp(-0.5 * c * step)
+    tau = np.asarray(tau, dtype=float)
     n = len(tau)
-    pos = np.empty((n + 1, 2))
     psi = np.empty(n + 1)
-    pos[0], psi[0] = state[:2], state[2]
-    for k in range(n):
-        pm = tau[k] + (psi[k] - tau[k]) * am
-        p1 = tau[k] + (psi[k] - tau[k]) * a
-        ex = (math.cos(psi[k]) + 4.0 * math.cos(pm) + math.cos(p1)) / 6.0
-        ey = (math.sin(psi[k]) + 4.0 * math.sin(pm) + math.sin(p1)) / 6.0
-        pos[k + 1] = pos[k] + speed * step * np.array([ex, ey])
-        psi[k + 1] = p1
+    psi[0] = state[2]
+    for k in range(n):  # the exact heading step, a scalar recursion
+        psi[k + 1] = tau[k] + (psi[k] - tau[k]) * a
+    pm = tau + (psi[:-1] - tau) * am
+    ex = (np.cos(psi[:-1]) + 4.0 * np.cos(pm) + np.cos(psi[1:])) / 6.0
+    ey = (np.sin(psi[:-1]) + 4.0 * np.sin(pm) + np.sin(psi[1:])) / 6.0
+    pos = np.empty((n + 1, 2))
+    pos[0] = state[:2]
+    pos[1:, 0] = state[0] + np.cumsum(speed * step * ex)
+    pos[1:, 1] = state[1] + np.cumsum(speed * step * ey)
     return pos, psi
 
 
@@ -234,8 +291,88 @@ def _formulate(tau: Any, slack: Any, p: Any, m: int, n: int, settings: dict[str,
     return cost, ca.vertcat(*dpsi, *sep)
 
 
+def _sqp_options(settings: dict[str, Any], max_iter: int) -> dict[str, Any]:
+    """Options of CasADi's ``sqpmethod`` with the dense qpOASES QP solver (see the module
+    docstring): exact Hessian of the Lagrangian with its eigenvalues clipped, L1-merit line
+    search, no printing."""
+    qp_opts: dict[str, Any] = {"error_on_fail": False}
+    if settings["qpsol"] == "qpoases":
+        qp_opts["printLevel"] = "none"
+    qp_opts.update(settings["qpsol_options"])
+    return {
+        "print_time": False,
+        "calc_lam_p": False,
+        "qpsol": settings["qpsol"],
+        "qpsol_options": qp_opts,
+        "convexify_strategy": "eigen-clip",
+        "max_iter": int(max_iter),
+        "tol_pr": float(settings["sqp_tol"]),
+        "tol_du": float(settings["sqp_tol"]),
+        "print_header": False,
+        "print_iteration": False,
+        "print_status": False,
+        "error_on_fail": False,
+    }
+
+
+def _ipopt_options(settings: dict[str, Any], warm: bool) -> dict[str, Any]:
+    """IPOPT's options: its defaults, quiet, the instance's limits; for a warm solve, the
+    primal-dual warm start with small pushes off the bounds and a small initial barrier."""
+    cold = {
+        "print_time": False,
+        # no sensitivities w.r.t. the parameters: unused, and at a parameter where the
+        # obstacle speed is 0 the sqrt in the inter-sample margin has no gradient
+        "calc_lam_p": False,
+        "ipopt.print_level": 0,
+        "ipopt.sb": "yes",
+        "ipopt.max_iter": int(settings["ipopt_max_iter"]),
+        "ipopt.tol": float(settings["tol"]),
+    }
+    if not warm:
+        return cold
+    return {
+        **cold,
+        "ipopt.warm_start_init_point": "yes",
+        "ipopt.mu_init": 1e-5,
+        "ipopt.warm_start_bound_push": 1e-6,
+        "ipopt.warm_start_mult_bound_push": 1e-6,
+        "ipopt.warm_start_slack_bound_push": 1e-6,
+        "ipopt.warm_start_slack_bound_frac": 1e-6,
+        "ipopt.warm_start_bound_frac": 1e-6,
+    }
+
+
+_DEVNULL: list[Any] = []  # [libc, fd of os.devnull, text file on it], opened on first use
+
+
+@contextmanager
+def _quiet_stdout() -> Iterator[None]:
+    """Silence standard output around qpOASES: it prints its licence banner when it allocates
+    a solver, and its error messages ("Maximum number of working set recalculations
+    performed") when a QP fails, whatever ``printLevel`` says (the level is process-global in
+    qpOASES and every new solver resets it). That would corrupt the CLI's output. Both ways
+    out are shut: file descriptor 1 (C ``stdout``) and Python's ``sys.stdout``, where CasADi's
+    Python build sends its own output. Hand-written: no library covers a C library writing to
+    the process's descriptor. Costs a few system calls (measured: 6 to 8 us per use on a
+    loaded machine)."""
+    if not _DEVNULL:
+        null = os.open(os.devnull, os.O_WRONLY)
+        _DEVNULL.extend([ctypes.CDLL(None), null, open(os.devnull, "w")])
+    libc, null, text = _DEVNULL
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(null, 1)
+    try:
+        with redirect_stdout(text):
+            yield
+    finally:
+        libc.fflush(None)
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 class _NLP:
-    """The parametric NLP for ``M`` obstacles and its two IPOPT solver objects."""
+    """The parametric NLP for ``M`` obstacles and its two solver objects (cold and warm)."""
 
     def __init__(self, m: int, n: int, settings: dict[str, Any]) -> None:
         import casadi as ca  # slow import: casadi
@@ -246,33 +383,71 @@ class _NLP:
         p = ca.SX.sym("p", _NP + 5 * m + n * m)
         cost, g = _formulate(tau, slack, p, m, n, settings)
         nlp = {"x": ca.vertcat(tau, slack), "p": p, "f": cost, "g": g}
-        base = {
-            "print_time": False,
-            # no sensitivities w.r.t. the parameters: unused, and at a parameter where the
-            # obstacle speed is 0 the sqrt in the inter-sample margin has no gradient
-            "calc_lam_p": False,
-            "ipopt.print_level": 0,
-            "ipopt.sb": "yes",
-            "ipopt.max_iter": int(settings["max_iter"]),
-            "ipopt.tol": float(settings["tol"]),
-        }
-        warm = {
-            **base,
-            "ipopt.warm_start_init_point": "yes",
-            "ipopt.mu_init": 1e-5,
-            "ipopt.warm_start_bound_push": 1e-6,
-            "ipopt.warm_start_mult_bound_push": 1e-6,
-            "ipopt.warm_start_slack_bound_push": 1e-6,
-            "ipopt.warm_start_slack_bound_frac": 1e-6,
-            "ipopt.warm_start_bound_frac": 1e-6,
-        }
-        self.cold = ca.nlpsol(f"mpc_cold_{m}", "ipopt", nlp, base)
+        self.n_x, self.n_g = 2 * n, n + n * m
+        self.sqp = settings["solver"] == "sqp"
+        self._nlp, self._settings = nlp, settings
+        self._rescue: Any = None
+        if self.sqp:
+            with _quiet_stdout():
+                self.cold = ca.nlpsol(
+                    f"mpc_sqp_cold_{m}",
+                    "sqpmethod",
+                    nlp,
+                    _sqp_options(settings, settings["max_iter"]),
+                )
+                self.warm = (
+                    self.cold
+                    if not settings["warm_start"]
+                    else ca.nlpsol(
+                        f"mpc_sqp_warm_{m}",
+                        "sqpmethod",
+                        nlp,
+                        _sqp_options(settings, settings["warm_max_iter"]),
+                    )
+                )
+            return
+        self.cold = ca.nlpsol(f"mpc_cold_{m}", "ipopt", nlp, _ipopt_options(settings, False))
         self.warm = (
             self.cold
             if not settings["warm_start"]
-            else ca.nlpsol(f"mpc_warm_{m}", "ipopt", nlp, warm)
+            else ca.nlpsol(f"mpc_warm_{m}", "ipopt", nlp, _ipopt_options(settings, True))
         )
-        self.n_x, self.n_g = 2 * n, n + n * m
+
+    def retries(self, solver: Any) -> list[tuple[Any, bool]]:
+        """The solvers of the retry after ``solver`` failed, each with True if it starts from
+        the failed solve's (warm) guess, False for the cold LOS guess.
+
+        IPOPT: its cold object, unless the failed solve was already cold. SQP: IPOPT with
+        the ``mpc-ipopt`` settings (built on first use), warm from the same guess when the
+        failed solve was warm, then cold: an interior-point solve does not depend on an
+        active-set guess, and it is the reference the SQP is tested against.
+        """
+        if not self.sqp:
+            return [] if solver is self.cold else [(self.cold, False)]
+        warm, cold = self.ipopt()
+        return [(cold, False)] if solver is self.cold else [(warm, True), (cold, False)]
+
+    def ipopt(self) -> tuple[Any, Any]:
+        """IPOPT's warm and cold solver objects on this NLP (the SQP's retry and its slack
+        steps; built on first use, with the ``mpc-ipopt`` settings)."""
+        if self._rescue is None:
+            import casadi as ca  # slow import: casadi
+
+            self._rescue = (
+                ca.nlpsol(
+                    f"mpc_rescue_warm_{self.m}",
+                    "ipopt",
+                    self._nlp,
+                    _ipopt_options(self._settings, True),
+                ),
+                ca.nlpsol(
+                    f"mpc_rescue_cold_{self.m}",
+                    "ipopt",
+                    self._nlp,
+                    _ipopt_options(self._settings, False),
+                ),
+            )
+        return self._rescue
 
 
 class MPC:
@@ -293,7 +468,8 @@ class MPC:
     tau_range : float
         Commands stay within this of the current heading (rad; default pi).
     max_iter : int
-        IPOPT's iteration limit (default 100); ``max_iter=1`` forces failures, for tests.
+        Iteration limit of a cold solve (SQP or IPOPT; default 100). 0 (SQP) or 1 (IPOPT)
+        forces failures, for tests; the SQP's IPOPT retry keeps IPOPT's default 100.
     tol : float
         IPOPT's convergence tolerance (default 1e-8).
     warm_start : bool
@@ -314,6 +490,20 @@ class MPC:
         Retry a failed warm solve once cold from the LOS guess (default True).
     risk_level : float, optional
         ``delta`` of the chance-constraint tightening (``mpc-cc``); None: no tightening.
+    solver : {"sqp", "ipopt"}
+        CasADi ``sqpmethod`` with a dense QP (default) or IPOPT (see the module docstring).
+    qpsol : str
+        The SQP's QP plugin (default ``"qpoases"``).
+    qpsol_options : mapping, optional
+        Extra options of the QP plugin (e.g. ``{"nWSR": 1}`` makes qpOASES fail, for tests).
+    sqp_tol : float
+        The SQP's primal and dual KKT tolerances ``tol_pr``, ``tol_du`` (default 1e-6).
+    warm_max_iter : int
+        Iteration limit of a warm SQP solve (default 20; the 99th percentile is 3 on
+        ``paper``): past it the step goes to the retry.
+    slack_ipopt : bool
+        SQP only: a step whose SQP plan uses slack is re-solved by IPOPT from the same start,
+        and its multi-start uses cold IPOPT (default True; see the module docstring).
     name : str
         Name for reports.
     """
@@ -336,10 +526,18 @@ class MPC:
         start_offset: float = 0.5,
         cold_retry: bool = True,
         risk_level: float | None = None,
+        solver: str = "sqp",
+        qpsol: str = "qpoases",
+        qpsol_options: Mapping[str, Any] | None = None,
+        sqp_tol: float = 1e-6,
+        warm_max_iter: int = 20,
+        slack_ipopt: bool = True,
         name: str = "mpc",
     ) -> None:
-        if horizon < 1 or max_iter < 1:
-            raise ValueError("horizon and max_iter must be >= 1")
+        if horizon < 1 or max_iter < 0 or warm_max_iter < 0:
+            raise ValueError("horizon must be >= 1, max_iter and warm_max_iter >= 0")
+        if solver not in ("sqp", "ipopt"):
+            raise ValueError(f"solver must be 'sqp' or 'ipopt', got {solver!r}")
         if step is not None and step <= 0:
             raise ValueError("step must be > 0 s")
         if slack_weight <= 0 or rate_weight < 0 or goal_eps <= 0 or tau_range <= 0:
@@ -354,6 +552,13 @@ class MPC:
             "tol": float(tol),
             "warm_start": bool(warm_start),
             "intersample_margin": bool(intersample_margin),
+            "solver": solver,
+            "qpsol": str(qpsol),
+            "qpsol_options": dict(qpsol_options or {}),
+            "sqp_tol": float(sqp_tol),
+            "warm_max_iter": int(warm_max_iter),
+            # the IPOPT rescue of the SQP keeps IPOPT's default limit
+            "ipopt_max_iter": int(max_iter) if solver == "ipopt" else 100,
         }
         self.tau_range = float(tau_range)
         self.slack_tol = float(slack_tol)
@@ -361,6 +566,7 @@ class MPC:
         self.multistart = bool(multistart)
         self.start_offset = float(start_offset)
         self.cold_retry = bool(cold_retry)
+        self.slack_ipopt = bool(slack_ipopt)
         self.risk_level = risk_level
         self._kappa = None if risk_level is None else quantile(risk_level)
         self.name = name
@@ -378,7 +584,6 @@ class MPC:
         """Every parameter that changes behaviour (reports print it)."""
         return {
             "method": "mpc",
-            "solver": "casadi nlpsol ipopt, single shooting",
             "horizon_steps": self.horizon,
             "step_s": "dt" if self.step is None else self.step,
             "heading_model": "exact exponential step",
@@ -386,6 +591,12 @@ class MPC:
             "cost": "sum of goal distances + rate_weight * tau increments^2 + L1 slack",
             "slack": "one per prediction step, shared by the obstacles (m^2)",
             **self.settings,
+            "solver": (
+                f"casadi nlpsol sqpmethod ({self.settings['qpsol']} dense QP, eigen-clipped "
+                "exact Hessian), single shooting"
+                if self.settings["solver"] == "sqp"
+                else "casadi nlpsol ipopt, single shooting"
+            ),
             "tau_range_rad": self.tau_range,
             "slack_tol_m2": self.slack_tol,
             "mode_tol_rad": self.mode_tol,
@@ -393,6 +604,7 @@ class MPC:
             "multistart": self.multistart,
             "start_offset_rad": self.start_offset,
             "cold_retry": self.cold_retry,
+            "slack_ipopt": self.slack_ipopt,
             **(
                 {}
                 if self.risk_level is None
@@ -454,25 +666,12 @@ class MPC:
         slack_used = np.zeros(B, dtype=bool)
         solve_us = np.zeros(B)
         iters = np.zeros(B, dtype=np.int64)
+        retried = np.zeros(B, dtype=bool)
         for b in np.flatnonzero(obs.active):
             b = int(b)
             vis = np.asarray(obs.visible[b], dtype=bool)
             est = np.where(vis[:, None], obs.obstacles[b], 0.0)
-            p = np.concatenate(
-                [
-                    obs.rover[b],
-                    obs.goal[b],
-                    [obs.safety_distance[b], obs.speed[b], obs.c[b], h],
-                    est.ravel(),  # row-major (M, 4) = column-major (4, M)
-                    vis.astype(float),
-                    self._tightening(obs, b, est, vis, los[b], h, shift).ravel(),  # (N, M)
-                ]
-            )
-            lbx = np.concatenate([np.full(n, psi[b] - self.tau_range), np.zeros(n)])
-            ubx = np.concatenate([np.full(n, psi[b] + self.tau_range), np.full(n, np.inf)])
-            rate = obs.omega_max[b] * h if np.isfinite(obs.omega_max[b]) else np.inf
-            lbg = np.concatenate([np.full(n, -rate), np.zeros(n * M)])
-            ubg = np.concatenate([np.full(n, rate), np.full(n * M, np.inf)])
+            bounds = self.problem(obs, b, los[b], h, shift)
             best = self._best[b]
             age = self._age[b] + 1
             usable = best is not None and shift > 0 and age * shift < n
@@ -488,16 +687,30 @@ class MPC:
                 solver = nlp.cold
                 kw = {"x0": np.concatenate([np.full(n, los[b]), np.zeros(n)])}
             t0 = time.perf_counter()
-            bounds = {"p": p, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
-            ok, sol, x, stats = self._solve(solver, bounds, kw)
+            ok, sol, x, stats = self._solve(solver, bounds, kw, nlp.sqp)
             iters[b] = int(stats.get("iter_count", -1))
-            if not ok and self.cold_retry and solver is not nlp.cold:
-                ok, sol, x, stats = self._solve(nlp.cold, bounds, self._guess(los[b], 0.0))
-                iters[b] += int(stats.get("iter_count", -1))
+            if not ok and self.cold_retry:
+                for retry, warm_kw in nlp.retries(solver):
+                    guess = kw if warm_kw else self._guess(los[b], 0.0)
+                    ok, sol, x, stats = self._solve(retry, bounds, guess, nlp.sqp)
+                    iters[b] += int(stats.get("iter_count", -1))
+                    retried[b] = True
+                    if ok:
+                        break
+            cold = nlp.cold
+            if ok and nlp.sqp and self.slack_ipopt and float(x[n:].max()) > self.slack_tol:
+                # a step whose SQP plan needs slack is solved as mpc-ipopt solves it: the
+                # same start with IPOPT, and IPOPT's cold multi-start (see the docstring)
+                ip_warm, cold = nlp.ipopt()
+                ip = ip_warm if solver is nlp.warm else cold
+                ok_i, sol_i, x_i, stats_i = self._solve(ip, bounds, kw, True)
+                iters[b] += int(stats_i.get("iter_count", -1))
+                if ok_i:
+                    sol, x, stats = sol_i, x_i, stats_i
             if ok and self.multistart and float(x[n:].max()) > self.slack_tol:
                 for side in (1.0, -1.0):
                     guess = self._guess(los[b], side * self.start_offset)
-                    ok2, sol2, x2, stats2 = self._solve(nlp.cold, bounds, guess)
+                    ok2, sol2, x2, stats2 = self._solve(cold, bounds, guess, nlp.sqp)
                     iters[b] += int(stats2.get("iter_count", -1))
                     # switch only to a plan that needs no slack: under noise the slack is
                     # used on many steps, and taking whichever start is cheaper flips the
@@ -536,8 +749,49 @@ class MPC:
                 "slack_used": slack_used,
                 "solve_us": solve_us,
                 "iterations": iters,
+                "cold_retry": retried,
             },
         )
+
+    def problem(
+        self, obs: Observation, b: int, los: float, h: float, shift: int = 0
+    ) -> dict[str, np.ndarray]:
+        """The NLP's numbers for episode ``b``: parameter vector ``p`` and the bounds
+        ``lbx``, ``ubx``, ``lbg``, ``ubg`` (keyword arguments of the cached solvers).
+
+        Parameters
+        ----------
+        obs : Observation
+            The observation.
+        b : int
+            Episode.
+        los : float
+            LOS heading (rad), for the chance-constraint tightening's first prediction.
+        h : float
+            Prediction step (s).
+        shift : int
+            Prediction steps per control step (0: do not shift the last plan).
+        """
+        n, M = self.horizon, obs.n_obstacles
+        psi = float(obs.rover[b, 2])
+        vis = np.asarray(obs.visible[b], dtype=bool)
+        est = np.where(vis[:, None], obs.obstacles[b], 0.0)
+        p = np.concatenate(
+            [
+                obs.rover[b],
+                obs.goal[b],
+                [obs.safety_distance[b], obs.speed[b], obs.c[b], h],
+                est.ravel(),  # row-major (M, 4) = column-major (4, M)
+                vis.astype(float),
+                self._tightening(obs, b, est, vis, los, h, shift).ravel(),  # (N, M)
+            ]
+        )
+        lbx = np.concatenate([np.full(n, psi - self.tau_range), np.zeros(n)])
+        ubx = np.concatenate([np.full(n, psi + self.tau_range), np.full(n, np.inf)])
+        rate = obs.omega_max[b] * h if np.isfinite(obs.omega_max[b]) else np.inf
+        lbg = np.concatenate([np.full(n, -rate), np.zeros(n * M)])
+        ubg = np.concatenate([np.full(n, rate), np.full(n * M, np.inf)])
+        return {"p": p, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
 
     def _guess(self, los: float, offset: float) -> dict[str, np.ndarray]:
         """A cold initial guess: the constant plan ``los + offset`` (rad), no slack."""
@@ -546,10 +800,19 @@ class MPC:
 
     @staticmethod
     def _solve(
-        solver: Any, bounds: dict[str, np.ndarray], kw: dict[str, np.ndarray]
+        solver: Any, bounds: dict[str, np.ndarray], kw: dict[str, np.ndarray], quiet: bool
     ) -> tuple[bool, Any, np.ndarray, dict[str, Any]]:
-        sol = solver(**bounds, **kw)
-        stats = solver.stats()
+        if quiet:
+            with _quiet_stdout():
+                sol = solver(**bounds, **kw)
+        else:
+            sol = solver(**bounds, **kw)
+        try:
+            stats = solver.stats()
+        except RuntimeError:
+            # sqpmethod after a failed QP returns without a status string, and stats() raises
+            # (CasADi 3.8: "basic_string: construction from null"); a failure like any other
+            stats = {"success": False, "return_status": "QP_failed"}
         x = np.asarray(sol["x"], dtype=float).ravel()
         ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(x)))
         return ok, sol, x, stats
@@ -628,10 +891,22 @@ class MPC:
 
 
 def naive() -> MPC:
-    """``mpc-naive``: no multi-start, no cold retry (stays in the symmetric stationary point)."""
-    return MPC(multistart=False, cold_retry=False, name="mpc-naive")
+    """``mpc-naive``: IPOPT, no multi-start, no cold retry (stays in the symmetric stationary
+    point; the SQP without the remedies does not show the pitfall in the built-ins, see the
+    module docstring)."""
+    return MPC(multistart=False, cold_retry=False, solver="ipopt", name="mpc-naive")
+
+
+def ipopt() -> MPC:
+    """``mpc-ipopt``: the same NLP and remedies solved with IPOPT (the reference of ``mpc``)."""
+    return MPC(solver="ipopt", name="mpc-ipopt")
 
 
 def chance_constrained(risk_level: float = 0.01) -> MPC:
-    """``mpc-cc``: the separation tightened by the CV-propagated track covariance."""
+    """``mpc-cc``: the separation tightened by the CV-propagated track covariance (SQP)."""
     return MPC(risk_level=risk_level, name="mpc-cc")
+
+
+def chance_constrained_ipopt(risk_level: float = 0.01) -> MPC:
+    """``mpc-cc-ipopt``: ``mpc-cc`` solved with IPOPT."""
+    return MPC(risk_level=risk_level, solver="ipopt", name="mpc-cc-ipopt")
