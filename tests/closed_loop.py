@@ -1,8 +1,15 @@
-"""Test helper: the comparators' common closed-loop check on the ``crossing`` scenario."""
+"""Test helpers: the comparators' common closed-loop check on the ``crossing`` scenario, and
+a controller wrapper that watches every step."""
 
 from __future__ import annotations
 
-from avo_verify.controller import Controller
+from collections.abc import Callable
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from avo_verify.controller import Controller, ControlOutput, Observation
 from avo_verify.scenario import resolve_scenario
 from avo_verify.simulator import SimResult, simulate
 
@@ -19,3 +26,31 @@ def crossing_run(
     assert m["min_separation"] >= scen.safety.min_separation - tol
     assert m["reached_goal"]
     return res, m
+
+
+class Spy:
+    """Runs ``inner`` and hands every observation and its output to ``see(obs, out)``; with
+    ``see=None`` it keeps them, as copies, in :attr:`steps` (the simulator's observation
+    arrays are views of its live state)."""
+
+    def __init__(
+        self, inner: Any, see: Callable[[Observation, ControlOutput], None] | None = None
+    ) -> None:
+        self.inner, self.see = inner, see
+        self.name = getattr(inner, "name", "spy")
+        self.steps: list[tuple[Observation, ControlOutput]] = []
+
+    def reset(self, n: int, seed: Any = None) -> None:
+        self.inner.reset(n, seed)
+
+    def describe(self) -> dict[str, Any]:
+        return self.inner.describe()
+
+    def act(self, obs: Observation) -> ControlOutput:
+        out = self.inner.act(obs)
+        if self.see is not None:
+            self.see(obs, out)
+        else:
+            snap = {k: np.array(v, copy=True) for k, v in vars(obs).items() if hasattr(v, "shape")}
+            self.steps.append((replace(obs, **snap), out))
+        return out

@@ -8,7 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from closed_loop import crossing_run
+from closed_loop import Spy, crossing_run
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -25,28 +25,6 @@ from comparators.cbf import CBFQP, QPData, hocbf_terms
 # The margin that leaves is measured in micrometres; 1 mm is a loose bound that a filter which
 # does not act (the straight line hits the obstacle: 0 m) fails by metres.
 SEP_TOL = 1e-3
-
-
-class _Recorder:
-    """Passes a controller through and keeps every observation and output."""
-
-    def __init__(self, inner):
-        self.inner = inner
-        self.name = inner.name
-        self.steps = []
-
-    def reset(self, n, seed=None):
-        self.inner.reset(n, seed)
-
-    def describe(self):
-        return self.inner.describe()
-
-    def act(self, obs):
-        out = self.inner.act(obs)
-        # copies: the simulator's observation arrays are views of its live state
-        snap = {k: np.array(v, copy=True) for k, v in vars(obs).items() if hasattr(v, "shape")}
-        self.steps.append((replace(obs, **snap), out))
-        return out
 
 
 def _hocbf_residual(rover, obst, tau, v, c, cs, a1, a2):
@@ -177,7 +155,7 @@ def test_keeps_the_safety_distance_against_a_crossing_obstacle():
 @pytest.mark.parametrize("name", ["crossing", "paper", "converging"])
 def test_hocbf_condition_holds_whenever_no_slack_was_used(name):
     cbf = CBFQP()
-    rec = _Recorder(cbf)
+    rec = Spy(cbf)
     scen = resolve_scenario(name)
     simulate(scen, rec)
     v, c, cs = scen.rover.speed, scen.rover.c, scen.safety.min_separation

@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from closed_loop import crossing_run
+from closed_loop import Spy, crossing_run
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
@@ -31,26 +31,6 @@ SEP_TOL = 1e-3
 
 def _short(scenario, seconds):
     return replace(scenario, sim=replace(scenario.sim, t_max=seconds))
-
-
-class _Spy:
-    """Runs ``mpc`` and hands every observation and its output to ``see(obs, out)``."""
-
-    name = "spy"
-
-    def __init__(self, mpc, see):
-        self.mpc, self.see = mpc, see
-
-    def reset(self, n, seed=None):
-        self.mpc.reset(n, seed)
-
-    def describe(self):
-        return self.mpc.describe()
-
-    def act(self, obs):
-        out = self.mpc.act(obs)
-        self.see(obs, out)
-        return out
 
 
 def test_registered_and_constructible_without_arguments():
@@ -133,7 +113,7 @@ def test_successful_plans_satisfy_their_own_constraints(solver, shift_x, shift_y
         if not out.info["solver_failed"][0]:
             plans.append((obs.rover[0].copy(), obs.obstacles[0].copy(), mpc.last_plan(0)))
 
-    simulate(scen, _Spy(mpc, see))
+    simulate(scen, Spy(mpc, see))
     assert plans, "no successful solve at all"
     cs = scen.safety.min_separation
     for state, est, plan in plans:
@@ -201,7 +181,7 @@ def test_a_failed_sqp_is_retried_with_ipopt(case):
     scen = _short(default_scenario(), 15.0)
     mpc = MPC(**FAILING[case])
     flags = []
-    spy = _Spy(mpc, lambda obs, out: flags.append(bool(out.info["cold_retry"][0])))
+    spy = Spy(mpc, lambda obs, out: flags.append(bool(out.info["cold_retry"][0])))
     m = simulate(scen, spy).episode_metrics(0)
     assert m["solver_failures"] == 0 and m["fallback_steps"] == 0
     assert len(flags) == 15 and flags[0]  # the first (cold) step always needs IPOPT
