@@ -50,7 +50,8 @@ from avo_verify.simulator import simulate
 
 from .cbf import CBFQP, QPData
 from .cbf_cc import ChanceConstrainedCBF
-from .mpc import MPC, _formulate
+from .mpc import MPC
+from .mpc_nlp import _formulate
 from .orca import ORCA
 
 __all__ = [
