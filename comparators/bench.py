@@ -12,17 +12,17 @@ References, each run on the same closed loop:
 - ``cbf_qp_naive_cvxpy_median_us``: the same QP built as a new ``cvxpy.Problem`` and solved
   with Clarabel at every step (what one writes without DPP); ``cbf_qp_cvxpy_param_median_us``:
   the parametric problem solved through ``problem.solve`` (DPP, cvxpy's own path);
-- ``mpc_ipopt_median_ms`` / ``mpc_ipopt_p99_ms``: ``mpc-ipopt``, the same NLP and remedies
-  solved by the cached IPOPT, on the same windows as ``mpc`` (SQP, ``mpc_median_ms`` /
+- ``mpc_sqp_median_ms`` / ``mpc_sqp_p99_ms``: ``mpc-sqp``, the same NLP and remedies solved
+  by the SQP (sqpmethod + qpOASES), on the same windows as ``mpc`` (IPOPT, ``mpc_median_ms`` /
   ``mpc_p99_ms``), the two runs alternated (twice each outside ``--quick``) so that the
-  machine's load falls on both; ``mpc_paper_*`` and ``mpc_ipopt_paper_*`` are the ``paper``
-  window alone (N = 20, 3 obstacles) and ``mpc_ipopt_over_sqp_paper_median`` /
-  ``_p99`` their ratios (``avo-verify bench mpc`` runs these alone); ``*_cpu_*`` are the same
+  machine's load falls on both; ``mpc_paper_*`` and ``mpc_sqp_paper_*`` are the ``paper``
+  window alone (N = 20, 3 obstacles) and ``mpc_over_sqp_paper_median`` / ``_p99`` /
+  ``_cpu_median`` their ratios (``avo-verify bench mpc`` runs these alone); ``*_cpu_*`` are the same
   calls in process CPU time (``time.process_time``), which a machine shared with other jobs
   inflates far less than wall time;
 - ``mpc_naive_opti_median_ms``: the same NLP written as a ``casadi.Opti`` and solved with IPOPT
   at every step (primal warm start from the shifted solution, IPOPT defaults), on a shorter
-  window inside the encounter; ``mpc_window_median_ms`` is the cached default solver (SQP)
+  window inside the encounter; ``mpc_window_median_ms`` is the cached default solver (IPOPT)
   on that window, and ``mpc_speedup_vs_naive`` compares the two.
 
 The chance-constrained variants are timed beside their nominal methods under the same noisy
@@ -285,11 +285,11 @@ def _mpc_pair(
     info: dict[str, Any],
     repeats: int,
 ) -> Any:
-    """``mpc`` (SQP) and ``mpc-ipopt`` on the same window, alternated ``repeats`` times so
-    that a change in the machine's load falls on both; returns the first SQP trajectory."""
+    """``mpc`` (IPOPT) and ``mpc-sqp`` on the same window, alternated ``repeats`` times so
+    that a change in the machine's load falls on both; returns the first IPOPT trajectory."""
     traj = None
     for r in range(repeats):
-        for key, ctrl in (("mpc", MPC()), ("mpc_ipopt", MPC(solver="ipopt", name="mpc-ipopt"))):
+        for key, ctrl in (("mpc", MPC()), ("mpc_sqp", MPC(solver="sqp", name="mpc-sqp"))):
             timed, m, tr = _run(scen, ctrl, record=traj is None)
             traj = tr if traj is None else traj
             for k in ("", f"_{name}"):
@@ -307,38 +307,29 @@ def _mpc_pair(
 
 
 def _mpc_figures(pooled: dict[str, list[float]]) -> dict[str, float]:
-    """The MPC figures: SQP beside IPOPT, pooled and on the ``paper`` window (N = 20, M = 3)."""
-    out = {
-        "mpc_median_ms": _stat(pooled["mpc_call"], 50),
-        "mpc_p99_ms": _stat(pooled["mpc_call"], 99),
-        "mpc_solve_median_ms": _stat(pooled["mpc_solve"], 50),
-        "mpc_iterations_median": _stat(pooled["mpc_iter"], 50),
-        "mpc_ipopt_median_ms": _stat(pooled["mpc_ipopt_call"], 50),
-        "mpc_ipopt_p99_ms": _stat(pooled["mpc_ipopt_call"], 99),
-        "mpc_ipopt_iterations_median": _stat(pooled["mpc_ipopt_iter"], 50),
-    }
-    if "mpc_call_paper" in pooled:
-        for key in ("mpc", "mpc_ipopt"):
+    """The MPC figures: ``mpc`` (IPOPT) beside ``mpc-sqp``, pooled and on the ``paper`` window
+    (N = 20, M = 3)."""
+    out: dict[str, float] = {}
+    for key in ("mpc", "mpc_sqp"):
+        out[f"{key}_median_ms"] = _stat(pooled[f"{key}_call"], 50)
+        out[f"{key}_p99_ms"] = _stat(pooled[f"{key}_call"], 99)
+        out[f"{key}_solve_median_ms"] = _stat(pooled[f"{key}_solve"], 50)
+        out[f"{key}_iterations_median"] = _stat(pooled[f"{key}_iter"], 50)
+        if f"{key}_call_paper" in pooled:
             out[f"{key}_paper_median_ms"] = _stat(pooled[f"{key}_call_paper"], 50)
             out[f"{key}_paper_p99_ms"] = _stat(pooled[f"{key}_call_paper"], 99)
             out[f"{key}_paper_cpu_median_ms"] = _stat(pooled[f"{key}_cpu_paper"], 50)
             out[f"{key}_paper_cpu_p99_ms"] = _stat(pooled[f"{key}_cpu_paper"], 99)
             out[f"{key}_paper_iterations_p99"] = _stat(pooled[f"{key}_iter_paper"], 99)
-        out["mpc_ipopt_over_sqp_paper_median"] = (
-            out["mpc_ipopt_paper_median_ms"] / out["mpc_paper_median_ms"]
-        )
-        out["mpc_ipopt_over_sqp_paper_p99"] = (
-            out["mpc_ipopt_paper_p99_ms"] / out["mpc_paper_p99_ms"]
-        )
-        out["mpc_ipopt_over_sqp_paper_cpu_median"] = (
-            out["mpc_ipopt_paper_cpu_median_ms"] / out["mpc_paper_cpu_median_ms"]
-        )
-    out["mpc_ipopt_over_sqp_median"] = out["mpc_ipopt_median_ms"] / out["mpc_median_ms"]
+    for fig in ("paper_median_ms", "paper_p99_ms", "paper_cpu_median_ms", "median_ms"):
+        if f"mpc_{fig}" in out:
+            ratio = out[f"mpc_{fig}"] / out[f"mpc_sqp_{fig}"]
+            out[f"mpc_over_sqp_{fig.removesuffix('_ms')}"] = ratio
     return out
 
 
 def run_mpc_bench(quick: bool = False) -> dict[str, Any]:
-    """``mpc`` (SQP) against ``mpc-ipopt`` alone (``avo-verify bench mpc``): the windows of
+    """``mpc`` (IPOPT) against ``mpc-sqp`` alone (``avo-verify bench mpc``): the windows of
     :func:`run_comparator_bench`, the same keys as its MPC figures.
 
     Parameters

@@ -58,7 +58,7 @@ Two solver objects share the NLP: a cold one for the first solve of an episode (
 guess) and for the multi-start, and a warm one started from the last solution shifted by one
 step, primal and multipliers.
 
-``solver="sqp"`` (default; ``mpc``, ``mpc-cc``): CasADi's ``sqpmethod``, a line-search SQP
+``solver="sqp"`` (``mpc-sqp``, ``mpc-cc-sqp``): CasADi's ``sqpmethod``, a line-search SQP
 (L1 merit), with the exact Hessian of the Lagrangian, its eigenvalues clipped to be positive
 semi-definite (``convexify_strategy="eigen-clip"``: the separation constraints make it
 indefinite), and qpOASES, a dense active-set QP solver, for its subproblems. Single shooting
@@ -74,11 +74,11 @@ Measured (``avo-verify bench mpc``, N = 20, 3 obstacles, same run): see notes/mp
 plugins tried here: qrqp and OSQP fail or crawl on this QP; proxqp is as slow as IPOPT.
 
 Slack steps go to IPOPT (``slack_ipopt``, default on): when the SQP's plan needs slack, the
-step is solved as ``mpc-ipopt`` solves it, IPOPT from the same start, and the multi-start
+step is solved as ``mpc`` (IPOPT) solves it, IPOPT from the same start, and the multi-start
 below with cold IPOPT. Without that rule the SQP was as safe as IPOPT on every built-in (no
 slack step there) but not under noise, where the slack is used on about 20 % of the steps:
 paper, 0.5 m position noise, 14 paired episodes (``avo-verify compare paper --methods
-mpc,mpc-ipopt --episodes 20 --noise-sigma 0.5 --seed 0``, stopped at 14): the SQP collided in
+mpc-sqp,mpc --episodes 20 --noise-sigma 0.5 --seed 0``, stopped at 14): the SQP collided in
 10 / 14 (95 % CI [0.42, 0.92]), IPOPT in 0 / 14 ([0, 0.23]), worst separations 0.30 m
 against 4.38 m. The likely mechanism (not isolated): with the slack in use the L1-penalised
 problem is non-smooth, and the active-set SQP, from the shifted plan, stops at the nearest
@@ -86,8 +86,17 @@ stationary point, one that drives on with slack, while IPOPT's barrier path from
 finds the avoiding plan; the multi-start only switches to slack-free plans, which noisy
 estimates inside ``C_s`` do not allow.
 
-``solver="ipopt"`` (``mpc-ipopt``, ``mpc-cc-ipopt``, ``mpc-naive``): IPOPT, cold with its
-defaults, warm with ``warm_start_init_point`` and a small ``mu_init``; the reference.
+``solver="ipopt"`` (default: ``mpc``, ``mpc-cc``, ``mpc-naive``): IPOPT, cold with its
+defaults, warm with ``warm_start_init_point`` and a small ``mu_init``. Why IPOPT stays the
+default although the SQP takes five times less CPU per step: on the paired noisy campaign
+(paper, 0.5 m position noise, 20 episodes, ``avo-verify compare paper --methods
+mpc-sqp,mpc --episodes 20 --noise-sigma 0.5 --seed 0``) the SQP, with the slack-step rule
+below, kept the separation as IPOPT does (no collision in either; worst separation 4.23 m
+against 4.33 m, paired Wilcoxon p = 0.81) but reached the goal in 15 of 20 episodes (95 %
+CI [0.51, 0.91]) where IPOPT reached it in 20 of 20 ([0.83, 1]): 5 discordant pairs, all one
+way, exact McNemar p = 0.0625 (run when the two were registered as ``mpc`` and
+``mpc-ipopt``). A comparator that stalls where the reference solver arrives would make every
+other method look better than MPC is.
 
 Failures are never swallowed: a solve whose ``stats()['success']`` is False (or returns
 non-finite numbers, or whose QP failed: ``sqpmethod`` then leaves no status) is a failure. By
@@ -147,10 +156,10 @@ __all__ = [
     "MPC",
     "Plan",
     "chance_constrained",
-    "chance_constrained_ipopt",
-    "ipopt",
+    "chance_constrained_sqp",
     "naive",
     "rollout",
+    "sqp",
 ]
 
 
@@ -230,7 +239,7 @@ class MPC:
         start_offset: float = 0.5,
         cold_retry: bool = True,
         risk_level: float | None = None,
-        solver: str = "sqp",
+        solver: str = "ipopt",
         qpsol: str = "qpoases",
         qpsol_options: Mapping[str, Any] | None = None,
         sqp_tol: float = 1e-6,
@@ -403,7 +412,7 @@ class MPC:
                         break
             cold = nlp.cold
             if ok and nlp.sqp and self.slack_ipopt and float(x[n:].max()) > self.slack_tol:
-                # a step whose SQP plan needs slack is solved as mpc-ipopt solves it: the
+                # a step whose SQP plan needs slack is solved as mpc (IPOPT) solves it: the
                 # same start with IPOPT, and IPOPT's cold multi-start (see the docstring)
                 ip_warm, cold = nlp.ipopt()
                 ip = ip_warm if solver is nlp.warm else cold
@@ -601,16 +610,18 @@ def naive() -> MPC:
     return MPC(multistart=False, cold_retry=False, solver="ipopt", name="mpc-naive")
 
 
-def ipopt() -> MPC:
-    """``mpc-ipopt``: the same NLP and remedies solved with IPOPT (the reference of ``mpc``)."""
-    return MPC(solver="ipopt", name="mpc-ipopt")
+def sqp() -> MPC:
+    """``mpc-sqp``: the same NLP and remedies solved by the SQP (sqpmethod + qpOASES): five
+    times less CPU per step than ``mpc`` (IPOPT), but under noise it missed the goal where
+    IPOPT reached it (module docstring), so it is not the default."""
+    return MPC(solver="sqp", name="mpc-sqp")
 
 
 def chance_constrained(risk_level: float = 0.01) -> MPC:
-    """``mpc-cc``: the separation tightened by the CV-propagated track covariance (SQP)."""
+    """``mpc-cc``: the separation tightened by the CV-propagated track covariance (IPOPT)."""
     return MPC(risk_level=risk_level, name="mpc-cc")
 
 
-def chance_constrained_ipopt(risk_level: float = 0.01) -> MPC:
-    """``mpc-cc-ipopt``: ``mpc-cc`` solved with IPOPT."""
-    return MPC(risk_level=risk_level, solver="ipopt", name="mpc-cc-ipopt")
+def chance_constrained_sqp(risk_level: float = 0.01) -> MPC:
+    """``mpc-cc-sqp``: ``mpc-cc`` solved by the SQP."""
+    return MPC(risk_level=risk_level, solver="sqp", name="mpc-cc-sqp")

@@ -283,7 +283,7 @@ class _NLP:
         the failed solve's (warm) guess, False for the cold LOS guess.
 
         IPOPT: its cold object, unless the failed solve was already cold. SQP: IPOPT with
-        the ``mpc-ipopt`` settings (built on first use), warm from the same guess when the
+        the ``mpc`` (IPOPT) settings (built on first use), warm from the same guess when the
         failed solve was warm, then cold: an interior-point solve does not depend on an
         active-set guess, and it is the reference the SQP is tested against.
         """
@@ -294,7 +294,7 @@ class _NLP:
 
     def ipopt(self) -> tuple[Any, Any]:
         """IPOPT's warm and cold solver objects on this NLP (the SQP's retry and its slack
-        steps; built on first use, with the ``mpc-ipopt`` settings)."""
+        steps; built on first use, with the ``mpc`` (IPOPT) settings)."""
         if self._rescue is None:
             import casadi as ca  # slow import: casadi
 

@@ -38,12 +38,13 @@ def test_registered_and_constructible_without_arguments():
     assert isinstance(ctrl, MPC)
     desc = ctrl.describe()
     assert desc["horizon_steps"] == 20 and desc["max_iter"] == 100
-    assert "sqpmethod" in desc["solver"] and "qpoases" in desc["solver"]
+    assert "ipopt" in desc["solver"]
+    assert "sqpmethod" in MPC(solver="sqp").describe()["solver"]
 
 
 @pytest.mark.parametrize(
     ("name", "solver", "risk"),
-    [("mpc-ipopt", "ipopt", None), ("mpc-cc", "sqp", 0.01), ("mpc-cc-ipopt", "ipopt", 0.01)],
+    [("mpc-sqp", "sqp", None), ("mpc-cc", "ipopt", 0.01), ("mpc-cc-sqp", "sqp", 0.01)],
 )
 def test_the_solver_variants_are_registered(name, solver, risk):
     """``tests/test_conformance.py`` runs ``check_controller`` on every registered name."""
@@ -53,11 +54,11 @@ def test_the_solver_variants_are_registered(name, solver, risk):
     assert ("ipopt" in ctrl.describe()["solver"]) == (solver == "ipopt")
 
 
-def test_zero_covariance_mpc_cc_ipopt_equals_mpc_ipopt():
-    """The IPOPT pair, as ``tests/test_variants.py`` holds the SQP pair: bit for bit."""
+def test_zero_covariance_mpc_cc_sqp_equals_mpc_sqp():
+    """The SQP pair, as ``tests/test_variants.py`` holds the IPOPT pair: bit for bit."""
     s = resolve_scenario("crossing")
-    a = simulate(s, load_controller("mpc-cc-ipopt"), record=True)
-    b = simulate(s, load_controller("mpc-ipopt"), record=True)
+    a = simulate(s, load_controller("mpc-cc-sqp"), record=True)
+    b = simulate(s, load_controller("mpc-sqp"), record=True)
     np.testing.assert_array_equal(a.trajectory.tau, b.trajectory.tau)
     assert a.episode_metrics(0)["min_separation"] == b.episode_metrics(0)["min_separation"]
 
@@ -150,9 +151,9 @@ def test_successful_plans_satisfy_their_own_constraints(solver, shift_x, shift_y
 
 FAILING = {
     # every SQP stops at its iteration limit before the KKT test passes
-    "sqp-max-iter-0": {"max_iter": 0, "warm_max_iter": 0},
+    "sqp-max-iter-0": {"solver": "sqp", "max_iter": 0, "warm_max_iter": 0},
     # every QP of the SQP fails: qpOASES runs out of working-set recalculations
-    "qp-fails": {"qpsol_options": {"nWSR": 1}},
+    "qp-fails": {"solver": "sqp", "qpsol_options": {"nWSR": 1}},
     "ipopt-max-iter-1": {"solver": "ipopt", "max_iter": 1},
 }
 
@@ -329,7 +330,7 @@ def test_sqp_converges_to_the_ipopt_optimum(side, obstacles, kick, bounded):
         scen = replace(scen, rover=replace(scen.rover, omega_max=0.03))
     obs = _observation(scen, np.ones((1, len(obstacles)), dtype=bool))
     los = float(los_heading(obs.rover, obs.goal)[0])
-    ref, sqp = MPC(solver="ipopt"), MPC()
+    ref, sqp = MPC(solver="ipopt"), MPC(solver="sqp")
     prob = ref.problem(obs, 0, los, obs.dt)
     ok, sol, x_star, _ = MPC._solve(ref.nlp(len(obstacles)).cold, prob, ref._guess(los, 0.0), False)
     assume(ok)  # no reference where cold IPOPT fails (2 of 40 draws, at its iteration limit)
