@@ -70,7 +70,7 @@ DAQP needs a strictly convex QP, and the slacks have no curvature). It runs to c
 the shifted plan it converges in 0 or 1 iteration on most steps (median 0, 99th percentile 3
 on the ``paper`` scenario), which is the real-time iteration's cost without its truncation
 error; a warm solve still unconverged after ``warm_max_iter`` (20) iterations is a failure.
-Measured (``avo-verify bench mpc``, N = 20, 3 obstacles, same run): see notes/mpc.md. Other
+Measured (``avo-verify bench mpc``, N = 20, 3 obstacles, same run): see the README. Other
 plugins tried here: qrqp and OSQP fail or crawl on this QP; proxqp is as slow as IPOPT.
 
 Slack steps go to IPOPT (``slack_ipopt``, default on): when the SQP's plan needs slack, the
@@ -128,7 +128,7 @@ solvers; the warm start then keeps the chosen side). Requiring a slack-free alte
 hysteresis: taking whichever start was cheapest flipped the side from step to step under
 sensing noise, where the slack is used on many steps, and drove the rover into the obstacle
 (perturbed ``head-on``, 0.5 m noise: 2 / 2 collisions, against none for ``mpc-naive``). It
-keeps ``C_s`` in both aligned built-ins (notes/ua.md). It costs two
+keeps ``C_s`` in both aligned built-ins (docs/uncertainty-study.md). It costs two
 extra solves on slack steps only.
 
 Another weakness (not tuned away): at the default horizon (20 steps of 1 s, i.e. 0.9 m of

@@ -38,7 +38,7 @@ did not use: a find there would be the base's, so these rows must report none. N
 control counts towards ``clean_ratio``.
 
 Measured (5 runs per row and strategy, budget 1500, 2 workers at load 6-9, 961 s, 253,546
-simulations; ``notes/falsify.md`` has the table): ``clean_ratio`` 3.76 over 4 clean rows
+simulations; the README has the table): ``clean_ratio`` 3.76 over 4 clean rows
 (``avo-delay`` and ``avo-delay1`` on ``crossing-clear`` and ``crossing-rare``), CEM 3.71 over
 the same rows; 10 of their 20 random runs and 3 of their 20 CMA-ES runs were censored, so the
 ratio is no bound either way. CMA-ES broke the base ``vo`` once in 5 runs in both crossing

@@ -57,7 +57,7 @@ SERIAL_MAX_RUNS = 1000
 """The automatic executor (``"auto"``, the default) runs a campaign in this process when at
 most this many (method, episode) pairs are missing and every method is compiled
 (:data:`COMPILED_METHODS`). Measured on the shared 2-core machine at load average 4.5-5.8
-(notes/speed.md; noisy AVO campaigns of the paper scenario, ``avo-verify campaign`` wall
+(before the fused loop; noisy AVO campaigns of the paper scenario, ``avo-verify campaign`` wall
 time, serial vs the 2-worker local pool): 100 episodes 2.7 vs 7.6 s, 200: 3.8 vs 7.7 s,
 400: 4.4 vs 9.7 s, 800: 7.6 vs 12.1 s, 1600: 9.1 vs 14.9 s. Each spawned worker costs
 about 0.1 s to start, 0.8-0.9 s to import the simulator and 0.3-0.7 s to load the numba

@@ -1,4 +1,4 @@
-"""Tables of the uncertainty study (notes/ua.md) from the campaign output directories.
+"""Tables of the uncertainty study (docs/uncertainty-study.md) from the campaign output directories.
 
     python examples/ua/tables.py OUT_ROOT
 
