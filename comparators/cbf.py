@@ -61,8 +61,8 @@ rotated by ``deadlock_bias`` (default 0.3 rad) away from the obstacle's side, to
 exact tie (starboard, COLREG rule 14). Once the heading is off the line, ``A_i`` is no longer
 zero and the filter steers. Off the line nothing changes, so the filter is the same QP
 whenever no obstacle is nearly aligned. Measured: it keeps ``C_s`` in ``head-on`` and
-``overtaking`` (docs/uncertainty-study.md). Near the line ``|A_i|`` is small and the filter needs large
-heading changes, which the box ``d_max`` and the slack weight cap.
+``overtaking`` (docs/uncertainty-study.md). Near the line ``|A_i|`` is small and the filter
+needs large heading changes, which the box ``d_max`` and the slack weight cap.
 
 Solver
 ------

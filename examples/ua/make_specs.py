@@ -1,4 +1,4 @@
-"""Write the campaign specs of the uncertainty study (docs/uncertainty-study.md) into this directory.
+"""Write the campaign specs of the uncertainty study (docs/uncertainty-study.md) here.
 
     python examples/ua/make_specs.py
 
