@@ -54,7 +54,7 @@ controllers (exactly :class:`~avo_verify.adaptive_vo.AdaptiveVO` and
 :class:`~avo_verify.guidance.StraightLine`) under :class:`PerfectSensor` or
 :class:`~avo_verify.sensing.NoisySensor`, without recorded tracks or a recorded trajectory,
 run instead in the fused episode loop of :mod:`avo_verify.fused` (one compiled call per block
-of steps; 2-3x less CPU per noisy campaign episode, ``avo-verify bench``). Both call the same
+of steps; 3.4x less CPU per noisy campaign episode, ``avo-verify bench``). Both call the same
 compiled step (:func:`avo_verify.advance.advance`) and give the same deterministic metrics
 bit for bit (``tests/test_fused.py``); ``simulate(..., fused=False)`` forces the Python loop.
 
