@@ -45,7 +45,7 @@ import numpy as np
 
 from ._jit import inlined_kernel, inlined_refcount_free_kernel, kernel, refcount_free_kernel
 from .controller import MODE_TARGET, ControlOutput, Observation
-from .geometry import cpa_xy
+from .geometry import cpa_xy, wrap_angle_xy
 from .guidance import HeadingLaw, los_angle
 from .risk import RiskParams, chance_margin, index_scalar, quantile
 
@@ -471,11 +471,6 @@ def adaptive_circle(
     return c
 
 
-@kernel
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
 @refcount_free_kernel
 def _worst_dcpa(b, px, py, speed, heading, obs, vis, margin):  # pragma: no cover - compiled
     """Smallest ``DCPA - margin`` over episode ``b``'s visible obstacles if the rover held
@@ -556,7 +551,7 @@ def _decide_one(b, ins, outs, scratch):  # pragma: no cover - compiled; tested t
         right = _worst_dcpa(b, px, py, speed[b], psi_los - alpha, obstacles, visible, margin)
         s = 1.0 if left > right else (-1.0 if right > left else 0.0)
     if s == 0.0:
-        s = -1.0 if _wrap(psi - psi_los) < 0.0 else 1.0
+        s = -1.0 if wrap_angle_xy(psi - psi_los) < 0.0 else 1.0
     side[b], mode[b], psi_des[b] = s, 1, psi_los + s * alpha
 
 

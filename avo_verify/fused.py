@@ -56,7 +56,7 @@ from numba import types
 from ._jit import kernel, refcount_free_kernel
 from .adaptive_vo import AdaptiveVO, _decide_one
 from .advance import LoopArrays, advance
-from .geometry import TWO_PI
+from .geometry import wrap_angle_xy
 from .guidance import StraightLine, los_angle
 from .measurement import measure_xy
 from .risk import _margin_batch
@@ -201,13 +201,6 @@ def _now_ns(buf):  # pragma: no cover - compiled
     return buf[0] * 1_000_000_000 + buf[1]
 
 
-@kernel
-def _wrap(a):  # pragma: no cover - compiled
-    """``np.mod(a + pi, 2 pi) - pi``, as :func:`avo_verify.geometry.wrap_angle` (Python's
-    float ``%`` and numpy's ``mod`` are the same floored remainder)."""
-    return (a + np.pi) % TWO_PI - np.pi
-
-
 @refcount_free_kernel
 def _observe_row(b, k0, k, draws, noise, track, obstacles, state):  # pragma: no cover
     """Measure episode ``b``'s obstacles at step ``k`` and advance its tracks
@@ -277,9 +270,9 @@ def _run_steps(
                 psi_des[b] = los_angle(state[b, 0], state[b, 1], goal[b, 0], goal[b, 1])
                 mode[b] = 0
             psi = state[b, 2]
-            target = psi + _wrap(psi_des[b] - psi)
+            target = psi + wrap_angle_xy(psi_des[b] - psi)
             if feedforward:
-                change = _wrap(psi_des[b] - prev[b])
+                change = wrap_angle_xy(psi_des[b] - prev[b])
                 rate = change / dt
                 if math.isnan(prev[b]) or abs(change) > jump_limit:
                     rate = 0.0

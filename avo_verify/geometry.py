@@ -39,6 +39,7 @@ __all__ = [
     "segment_closest_xy",
     "unwrap_near",
     "wrap_angle",
+    "wrap_angle_xy",
 ]
 
 TWO_PI = 2.0 * np.pi
@@ -144,6 +145,13 @@ def segment_closest(D0: np.ndarray, D1: np.ndarray) -> tuple[np.ndarray, np.ndar
 def wrap_angle(a: np.ndarray | float) -> np.ndarray:
     """Wrap angles to ``[-pi, pi)`` (rad)."""
     return np.mod(np.asarray(a, dtype=float) + np.pi, TWO_PI) - np.pi
+
+
+@kernel
+def wrap_angle_xy(a: float) -> float:
+    """Scalar :func:`wrap_angle` for the kernels (rad): the same numbers, bit for bit (Python's
+    float ``%`` and numpy's ``mod`` are the same floored remainder)."""
+    return (a + np.pi) % TWO_PI - np.pi
 
 
 def unwrap_near(a: np.ndarray | float, ref: np.ndarray | float) -> np.ndarray:

@@ -32,10 +32,13 @@ def measure_xy(
     det_thr, range_sigma, bearing_sigma, pos_sigma, det_range = noise
     detected = d[0] < det_thr
     dx, dy = px - rx, py - ry
-    if math.isfinite(det_range):
-        detected = detected and math.hypot(dx, dy) <= det_range
-    if range_sigma > 0.0 or bearing_sigma > 0.0:
-        r = math.hypot(dx, dy) + range_sigma * d[1]
+    limited = math.isfinite(det_range)
+    polar = range_sigma > 0.0 or bearing_sigma > 0.0
+    dist = math.hypot(dx, dy) if limited or polar else 0.0
+    if limited:
+        detected = detected and dist <= det_range
+    if polar:
+        r = dist + range_sigma * d[1]
         a = math.atan2(dy, dx) + bearing_sigma * d[2]
         zx, zy = rx + r * math.cos(a), ry + r * math.sin(a)
     else:

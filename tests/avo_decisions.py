@@ -107,7 +107,7 @@ _COMPILED = {
         "_circle_one",
         "_cpa_point",
         "_worst_dcpa",
-        "_wrap",
+        "wrap_angle_xy",
         "cpa_xy",
         "index_scalar",
         "los_angle",
