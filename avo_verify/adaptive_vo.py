@@ -395,7 +395,7 @@ def _circle_batch(
     scratch = np.empty((4, obstacles.shape[1]))
     for b in range(rover_xy.shape[0]):
         gx, gy = goal[b, 0] - rover_xy[b, 0], goal[b, 1] - rover_xy[b, 1]
-        n = math.hypot(gx, gy)
+        n = math.sqrt(gx * gx + gy * gy)  # as _decide_one
         ex, ey = (gx / n, gy / n) if n > 0.0 else (1.0, 0.0)
         env = (obstacles, visible, margin, risk_p, codes)
         res = _circle_one(b, rover_xy[b, 0], rover_xy[b, 1], vel[b, 0], vel[b, 1], ex, ey,
@@ -494,10 +494,10 @@ def _decide_one(b, ins, outs, scratch):  # pragma: no cover - compiled; tested t
     work buffer. The fused episode kernel (:mod:`avo_verify.fused`) calls it for its active
     rows only.
 
-    Two builds of this one function: ``_decide_one``, compiled without reference counting and
-    called (from any kernel: no refcounts either side of the call), and
-    ``_decide_one_inlined``, the same inlined, for loops that are themselves compiled without
-    refcounts (:func:`_decide_rows`), where the per-episode call costs nothing.
+    Compiled without reference counting and inlined into its callers, the row loops
+    :func:`_decide_rows` and :func:`avo_verify.fused._steer_rows`, which have no refcounts
+    either: there the per-episode call costs nothing (a call from a refcounting loop cost
+    32 ns of about 125 per decision).
     """
     (
         rover, speed, goal, obstacles, visible, d_safe, margin, risk_p, threshold, codes,
@@ -507,7 +507,7 @@ def _decide_one(b, ins, outs, scratch):  # pragma: no cover - compiled; tested t
     cone_angle, side_rule, assess = codes[4], codes[5], codes[6]
     px, py, psi = rover[b, 0], rover[b, 1], rover[b, 2]
     gx, gy = goal[b, 0] - px, goal[b, 1] - py
-    d_goal = math.hypot(gx, gy)
+    d_goal = math.sqrt(gx * gx + gy * gy)  # not hypot: 15 ns of the step, no overflow at m scale
     psi_los = los_angle(px, py, goal[b, 0], goal[b, 1])
     ex, ey = (gx / d_goal, gy / d_goal) if d_goal > 0.0 else (1.0, 0.0)
     # cos/sin of the assessed heading, not the unit LOS vector (ex, ey): that saves 12 ns of
@@ -555,8 +555,7 @@ def _decide_one(b, ins, outs, scratch):  # pragma: no cover - compiled; tested t
     side[b], mode[b], psi_des[b] = s, 1, psi_los + s * alpha
 
 
-_decide_one_inlined = inlined_refcount_free_kernel(_decide_one)
-_decide_one = refcount_free_kernel(_decide_one)
+_decide_one = inlined_refcount_free_kernel(_decide_one)
 
 
 DECISION_INPUTS: tuple[str, ...] = (
@@ -606,7 +605,7 @@ def _decide_batch(ins, outs):  # pragma: no cover - compiled
 def _decide_rows(scratch, ins, outs):  # pragma: no cover - compiled
     """The loop of :func:`_decide_batch`, without refcounts (the caller allocates)."""
     for b in range(ins[0].shape[0]):
-        _decide_one_inlined(b, ins, outs, scratch)
+        _decide_one(b, ins, outs, scratch)
 
 
 class AdaptiveVO:

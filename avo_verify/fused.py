@@ -227,6 +227,46 @@ def _observe_row(b, k0, k, draws, noise, track, obstacles, state):  # pragma: no
                     P[n, p, q] = P_init[n, p, q]
 
 
+@refcount_free_kernel
+def _steer_rows(steer, ins, outs, scratch, active, dt):  # pragma: no cover - compiled
+    """The decision and the heading law of every active row of one step (``tau``, the
+    command, is set for every row: the heading itself for a finished one). Returns -1, or the
+    first row whose command is not finite (the rows after it are not steered).
+
+    Compiled without refcounts, so AVO's decision is inlined at no per-row cost
+    (:data:`avo_verify._jit.inlined_refcount_free_kernel`): called from the refcounting
+    loop, it cost 32 ns per row more."""
+    kind, feedforward, jump_limit, restart, prev, tau, c = steer
+    state, goal = ins[0], ins[2]
+    mode_prev = ins[12]
+    psi_des, mode = outs[0], outs[1]
+    for b in range(state.shape[0]):
+        if not active[b]:
+            tau[b] = state[b, 2]
+            continue
+        if kind == 1:
+            _decide_one(b, ins, outs, scratch)
+        else:
+            psi_des[b] = los_angle(state[b, 0], state[b, 1], goal[b, 0], goal[b, 1])
+            mode[b] = 0
+        psi = state[b, 2]
+        target = psi + wrap_angle_xy(psi_des[b] - psi)
+        if feedforward:
+            change = wrap_angle_xy(psi_des[b] - prev[b])
+            rate = change / dt
+            if math.isnan(prev[b]) or abs(change) > jump_limit:
+                rate = 0.0
+            elif restart and mode[b] != mode_prev[b]:
+                rate = 0.0
+            tau[b] = target + rate / c[b]
+        else:
+            tau[b] = target
+        prev[b] = psi_des[b]
+        if not math.isfinite(tau[b]):
+            return b
+    return -1
+
+
 @kernel
 def _run_steps(
     k0, k1, draws, perfect, noise, track, law, sim, ctrl, metrics, step_us, clock
@@ -241,6 +281,7 @@ def _run_steps(
     inside, tcpa, dcpa, dist = circ
     B, M = obstacles.shape[0], obstacles.shape[1]
     scratch = np.empty((4, M))
+    steer = (kind, feedforward, jump_limit, restart, prev, tau, c)
     ins = (state, speed, goal, est, vis, safety, margin, risk_p, threshold, codes, hold_side)
     ins = (*ins, side, mode_prev)  # the sides are updated in place: prev_side is side
     outs = (psi_des, mode, side, out_i, out_f, inside, tcpa, dcpa, dist)
@@ -260,31 +301,10 @@ def _run_steps(
         t0 = _now_ns(clock)
         if kind == 1 and not math.isnan(kappa):
             _margin_batch(state, est, cov, vis, kappa, margin)
-        for b in range(B):
-            if not active[b]:
-                tau[b] = state[b, 2]
-                continue
-            if kind == 1:
-                _decide_one(b, ins, outs, scratch)
-            else:
-                psi_des[b] = los_angle(state[b, 0], state[b, 1], goal[b, 0], goal[b, 1])
-                mode[b] = 0
-            psi = state[b, 2]
-            target = psi + wrap_angle_xy(psi_des[b] - psi)
-            if feedforward:
-                change = wrap_angle_xy(psi_des[b] - prev[b])
-                rate = change / dt
-                if math.isnan(prev[b]) or abs(change) > jump_limit:
-                    rate = 0.0
-                elif restart and mode[b] != mode_prev[b]:
-                    rate = 0.0
-                tau[b] = target + rate / c[b]
-            else:
-                tau[b] = target
-            prev[b] = psi_des[b]
-            if not math.isfinite(tau[b]):
-                bad[0] = b
-                return k, 2
+        b_bad = _steer_rows(steer, ins, outs, scratch, active, dt)
+        if b_bad >= 0:
+            bad[0] = b_bad
+            return k, 2
         step_us[k] = (_now_ns(clock) - t0) * 1e-3 / n_active
         advance(state, obstacles, tau, mode, mode_prev, k == 0, active, rover, dt, t, metrics,
                 arrive, s_end)  # fmt: skip

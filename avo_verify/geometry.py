@@ -150,8 +150,13 @@ def wrap_angle(a: np.ndarray | float) -> np.ndarray:
 @kernel
 def wrap_angle_xy(a: float) -> float:
     """Scalar :func:`wrap_angle` for the kernels (rad): the same numbers, bit for bit (Python's
-    float ``%`` and numpy's ``mod`` are the same floored remainder)."""
-    return (a + np.pi) % TWO_PI - np.pi
+    float ``%`` and numpy's ``mod`` are the same floored remainder). The remainder of
+    ``a + pi`` in ``[0, 2 pi)`` is that number itself, so the common case skips ``fmod``
+    (a quarter of the fused heading law's time)."""
+    s = a + np.pi
+    if 0.0 <= s < TWO_PI:
+        return s - np.pi
+    return s % TWO_PI - np.pi
 
 
 def unwrap_near(a: np.ndarray | float, ref: np.ndarray | float) -> np.ndarray:

@@ -53,6 +53,7 @@ KMH = 1.0 / 3.6
 GAUSS_NODES = 6
 SERIES_MAX_ERROR = 0.05
 """Below this heading error (rad) a step is integrated by a closed-form series instead."""
+_QUARTER_ULP = 2.0**-55  # |x| < |y| 2^-55 is below a quarter ulp of y: y + x rounds to y
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(GAUSS_NODES)
 _GL_X01 = 0.5 * (_GL_X + 1.0)  # nodes on [0, 1]
 _GL_W01 = 0.5 * _GL_W  # weights on [0, 1]
@@ -132,7 +133,9 @@ def rover_step_xy(
     if rest > 0.0 and abs(e1) <= SERIES_MAX_ERROR:
         # psi(s) = tau + d(s), d = e1 exp(-c s): cos(tau + d) = sum_n d^n/n! cos^(n)(tau), and
         # each int_0^rest d(s)^n ds = e1^n (1 - q^n) / (n c) in closed form (q = exp(-c rest));
-        # ten terms reach round-off for |e1| <= 0.05 rad (the next is < 1e-17 rest)
+        # ten terms reach round-off for |e1| <= 0.05 rad (the next is < 1e-17 rest); the sum
+        # stops at the first term below a quarter ulp of both partial sums: each later term
+        # is smaller still (by |e1| / n at least), so none of them could move a bit
         ct, st = math.cos(tau), math.sin(tau)
         em = -math.expm1(-c * rest)  # 1 - q, without cancellation
         q = 1.0 - em
@@ -146,6 +149,8 @@ def rover_step_xy(
             qn *= q
             coef *= e1 / n
             integral = coef * em * geo / (n * c)
+            if abs(integral) < min(abs(jx), abs(jy)) * _QUARTER_ULP:
+                break
             k = n % 4  # derivatives of cos: cos, -sin, -cos, sin; of sin: sin, cos, -sin, -cos
             dc = -st if k == 1 else (-ct if k == 2 else (st if k == 3 else ct))
             ds = ct if k == 1 else (-st if k == 2 else (-ct if k == 3 else st))

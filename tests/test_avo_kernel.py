@@ -1,7 +1,8 @@
 """AVO's compiled decision: every build of it decides bit for bit what its Python source does.
 
-The decision is compiled twice (``_decide_one``, called, and ``_decide_one_inlined``, inlined
-into the refcount-free loop of ``_decide_batch``) and without reference counting; the
+The decision (``_decide_one``, compiled without reference counting) is inlined into the
+refcount-free loops of ``_decide_batch`` and of the fused episode kernel, and here, as a
+second build, into an ordinary refcounting kernel (which gets the refcounts back); the
 reference is the same Python functions run by the interpreter
 (:func:`avo_decisions.decide_interpreted`). They are compared on every step of every built-in
 scenario, closed loop, for every AVO variant (perfect and noisy sensing), and on
@@ -34,8 +35,8 @@ NOISY = ("avo", "avo-ua", "avo-paper")
 
 
 def _row_loop(one):
-    """An ordinary (refcounting) kernel that calls ``one`` (a build of ``_decide_one``) row by
-    row with ``_decide_batch``'s arguments: the way the fused episode kernel calls it."""
+    """An ordinary (refcounting) kernel that calls ``one`` (``_decide_one``) row by row with
+    ``_decide_batch``'s arguments: a second build of the decision, with refcounts."""
 
     @njit(nogil=True, error_model="numpy")
     def loop(ins, outs):  # pragma: no cover - compiled
@@ -59,7 +60,7 @@ def _all_builds_agree(calls, interpreted: bool) -> None:
     compiled = replay(calls, adaptive_vo._decide_batch)
     assert first_difference(compiled, recorded) is None, "_decide_batch"
     called = replay(calls, _called_from_a_refcounting_kernel)
-    assert first_difference(called, recorded) is None, "_decide_one from a kernel"
+    assert first_difference(called, recorded) is None, "_decide_one in a refcounting kernel"
     if interpreted:  # the interpreter is slow: every switch (the side is chosen there) and
         # every 10th other step
         some = [c for k, c in enumerate(calls) if k % 10 == 0 or _switches(c)]

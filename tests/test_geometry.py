@@ -16,6 +16,7 @@ from avo_verify.geometry import (
     segment_closest,
     unwrap_near,
     wrap_angle,
+    wrap_angle_xy,
 )
 
 coord = st.floats(-1e3, 1e3, allow_nan=False)
@@ -130,6 +131,17 @@ def test_wrap_angle_range_and_equivalence(a):
     assert -math.pi <= w < math.pi
     assert math.cos(w) == pytest.approx(math.cos(a), abs=1e-9)
     assert math.sin(w) == pytest.approx(math.sin(a), abs=1e-9)
+
+
+_EDGES = [math.pi * k + d for k in (-3, -1, 1, 3) for d in (-1e-15, 0.0, 1e-15)]
+
+
+@given(st.floats(-1e4, 1e4) | st.sampled_from([*_EDGES, -0.0, 0.0, math.nan]))
+def test_wrap_angle_xy_gives_numpys_bits(a):
+    # the kernel skips fmod inside [-pi, pi): it must still be numpy's floored remainder
+    want = float(wrap_angle(a))
+    got = float(wrap_angle_xy(a))
+    assert (math.isnan(want) and math.isnan(got)) or got.hex() == want.hex()
 
 
 @given(st.floats(-100, 100), st.floats(-100, 100))

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from avo_verify.model import KMH, heading_profile, step_obstacles, step_rover
@@ -131,3 +131,26 @@ def test_position_equals_adaptive_quadrature_of_the_exact_heading(psi0, err, c, 
     iy = quad(lambda s: math.sin(psi(s)), 0, dt, epsabs=1e-14, epsrel=1e-13)[0]
     assert r.state[0] == pytest.approx(ix, abs=1e-12)
     assert r.state[1] == pytest.approx(iy, abs=1e-12)
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    st.floats(-4.0, 4.0),
+    st.floats(1e-12, 0.05) | st.floats(-0.05, -1e-12) | st.just(0.0),
+    st.floats(0.05, 2.0),
+    st.floats(0.1, 2.0),
+)
+def test_series_stop_changes_no_bit(psi0, e0, c, dt):
+    # the series stops at the first term under a quarter ulp of both partial sums; summing
+    # all ten terms (threshold 0: never stop) must give the same bits
+    from avo_verify import model
+
+    args = (1.5, -2.0, psi0, psi0 - e0, 0.0444, c, math.inf, dt)
+    stopped = model.rover_step_xy(*args)
+    saved = model._QUARTER_ULP
+    model._QUARTER_ULP = 0.0
+    try:
+        full = model.rover_step_xy.py_func(*args)
+    finally:
+        model._QUARTER_ULP = saved
+    assert [float(v).hex() for v in stopped] == [float(v).hex() for v in full]
