@@ -510,10 +510,12 @@ def _decide_one(b, ins, outs, scratch):  # pragma: no cover - compiled; tested t
     d_goal = math.sqrt(gx * gx + gy * gy)  # not hypot: 15 ns of the step, no overflow at m scale
     psi_los = los_angle(px, py, goal[b, 0], goal[b, 1])
     ex, ey = (gx / d_goal, gy / d_goal) if d_goal > 0.0 else (1.0, 0.0)
-    # cos/sin of the assessed heading, not the unit LOS vector (ex, ey): that saves 12 ns of
-    # 87 but moves the velocity's last bit, and with it tau by up to 9e-14 rad; kept exact
-    h = psi_los if assess == 0 else psi
-    vx, vy = speed[b] * math.cos(h), speed[b] * math.sin(h)
+    # along the LOS the velocity is the unit LOS vector's (the same to an ulp as cos and sin
+    # of psi_los, and 12 ns of the 85 cheaper)
+    if assess == 0:
+        vx, vy = speed[b] * ex, speed[b] * ey
+    else:
+        vx, vy = speed[b] * math.cos(psi), speed[b] * math.sin(psi)
     env = (obstacles, visible, margin, risk_p, codes)
     circ = (inside, tcpa, dcpa, dist)
     count, d, x_mc, y_mc, radius, d_s, risk = _circle_one(

@@ -130,6 +130,7 @@ def rover_step_xy(
     else:
         e1 = e0
     rest = dt - t1
+    em = -math.expm1(-c * rest) if rest > 0.0 else 0.0  # 1 - q, without cancellation
     if rest > 0.0 and abs(e1) <= SERIES_MAX_ERROR:
         # psi(s) = tau + d(s), d = e1 exp(-c s): cos(tau + d) = sum_n d^n/n! cos^(n)(tau), and
         # each int_0^rest d(s)^n ds = e1^n (1 - q^n) / (n c) in closed form (q = exp(-c rest));
@@ -137,7 +138,6 @@ def rover_step_xy(
         # stops at the first term below a quarter ulp of both partial sums: each later term
         # is smaller still (by |e1| / n at least), so none of them could move a bit
         ct, st = math.cos(tau), math.sin(tau)
-        em = -math.expm1(-c * rest)  # 1 - q, without cancellation
         q = 1.0 - em
         geo = 0.0  # 1 + q + ... + q^(n-1), so 1 - q^n = em * geo
         qn = 1.0
@@ -160,7 +160,7 @@ def rover_step_xy(
         iy += jy
     elif rest > 0.0:
         # a panel spans at most one time constant and half a radian of turn
-        turn = abs(e1) * (-math.expm1(-c * rest))
+        turn = abs(e1) * em
         panels = 1 + int(max(c * rest, 2.0 * turn))
         h = rest / panels
         for j in range(panels):
@@ -171,7 +171,7 @@ def rover_step_xy(
     psi1, _ = heading_at(psi0, tau, c, omega_max, dt)
     rate0 = min(c * abs(e0), omega_max)
     effort = omega_max * omega_max * t1 if t1 > 0.0 else 0.0
-    effort += 0.5 * c * e1 * e1 * (-math.expm1(-2.0 * c * rest))
+    effort += 0.5 * c * e1 * e1 * (em * (2.0 - em))  # 1 - q^2 = (1 - q)(1 + q): one expm1
     return x + v * ix, y + v * iy, psi1, rate0, effort
 
 
