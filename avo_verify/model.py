@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._jit import kernel
+from ._jit import inlined_kernel, kernel
 
 __all__ = [
     "GAUSS_NODES",
@@ -51,8 +51,11 @@ KMH = 1.0 / 3.6
 """One km/h in m/s (the paper's speeds: 0.16 km/h = 0.0444 m/s, 0.1 km/h = 0.0278 m/s)."""
 
 GAUSS_NODES = 6
-SERIES_MAX_ERROR = 0.05
-"""Below this heading error (rad) a step is integrated by a closed-form series instead."""
+SERIES_MAX_ERROR = 0.5
+"""Up to this heading error (rad) a step is integrated by a closed-form series (at most
+:data:`SERIES_TERMS` terms), above it by quadrature."""
+SERIES_TERMS = 20
+"""Terms of the series after the first (a multiple of 4): 0.5^21 / 21! < 1e-26."""
 _QUARTER_ULP = 2.0**-55  # |x| < |y| 2^-55 is below a quarter ulp of y: y + x rounds to y
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(GAUSS_NODES)
 _GL_X01 = 0.5 * (_GL_X + 1.0)  # nodes on [0, 1]
@@ -84,6 +87,17 @@ def _saturation_time(e0: float, c: float, omega_max: float) -> float:
     if not math.isfinite(omega_max) or c * abs(e0) <= omega_max:
         return 0.0
     return (abs(e0) - omega_max / c) / omega_max
+
+
+@inlined_kernel
+def _series_term(n, e1, q, em, c, geo, qn, coef):  # pragma: no cover - compiled
+    """Term ``n + 1`` of :func:`rover_step_xy`'s series: ``(n + 1, geo, qn, coef, integral)``
+    with ``integral = e1^(n+1) / (n+1)! (1 - q^(n+1)) / ((n+1) c)``."""
+    n += 1
+    geo += qn
+    qn *= q
+    coef *= e1 / n
+    return n, geo, qn, coef, coef * em * geo / (n * c)
 
 
 @kernel
@@ -134,9 +148,12 @@ def rover_step_xy(
     if rest > 0.0 and abs(e1) <= SERIES_MAX_ERROR:
         # psi(s) = tau + d(s), d = e1 exp(-c s): cos(tau + d) = sum_n d^n/n! cos^(n)(tau), and
         # each int_0^rest d(s)^n ds = e1^n (1 - q^n) / (n c) in closed form (q = exp(-c rest));
-        # ten terms reach round-off for |e1| <= 0.05 rad (the next is < 1e-17 rest); the sum
-        # stops at the first term below a quarter ulp of both partial sums: each later term
-        # is smaller still (by |e1| / n at least), so none of them could move a bit
+        # 1 + SERIES_TERMS terms reach round-off for |e1| <= 0.5 rad (the next is < 1e-26
+        # rest); the sum stops at the first term below a quarter ulp of both partial sums:
+        # each later term is smaller still (by 2 |e1| / n at least), so none of them could
+        # move a bit. One step costs 35-57 ns for any |e1| <= 0.5 (the 6-node quadrature,
+        # 6 exp and 6 sincos, 165 ns: the series' bound was 0.05 rad, 9 % of the paper's
+        # AVO steps were above it)
         ct, st = math.cos(tau), math.sin(tau)
         q = 1.0 - em
         geo = 0.0  # 1 + q + ... + q^(n-1), so 1 - q^n = em * geo
@@ -144,18 +161,31 @@ def rover_step_xy(
         coef = 1.0  # e1^n / n!
         jx = rest * ct
         jy = rest * st
-        for n in range(1, 10):
-            geo += qn
-            qn *= q
-            coef *= e1 / n
-            integral = coef * em * geo / (n * c)
+        # the derivatives of cos repeat every 4 terms (cos, -sin, -cos, sin; of sin: sin, cos,
+        # -sin, -cos): the loop runs over groups of 4 with the signs written out, which LLVM
+        # compiles without a branch per term (the loop over n with n % 4 was not unrolled)
+        n = 0
+        for _ in range(SERIES_TERMS // 4):
+            n, geo, qn, coef, integral = _series_term(n, e1, q, em, c, geo, qn, coef)
             if abs(integral) < min(abs(jx), abs(jy)) * _QUARTER_ULP:
                 break
-            k = n % 4  # derivatives of cos: cos, -sin, -cos, sin; of sin: sin, cos, -sin, -cos
-            dc = -st if k == 1 else (-ct if k == 2 else (st if k == 3 else ct))
-            ds = ct if k == 1 else (-st if k == 2 else (-ct if k == 3 else st))
-            jx += integral * dc
-            jy += integral * ds
+            jx -= integral * st
+            jy += integral * ct
+            n, geo, qn, coef, integral = _series_term(n, e1, q, em, c, geo, qn, coef)
+            if abs(integral) < min(abs(jx), abs(jy)) * _QUARTER_ULP:
+                break
+            jx -= integral * ct
+            jy -= integral * st
+            n, geo, qn, coef, integral = _series_term(n, e1, q, em, c, geo, qn, coef)
+            if abs(integral) < min(abs(jx), abs(jy)) * _QUARTER_ULP:
+                break
+            jx += integral * st
+            jy -= integral * ct
+            n, geo, qn, coef, integral = _series_term(n, e1, q, em, c, geo, qn, coef)
+            if abs(integral) < min(abs(jx), abs(jy)) * _QUARTER_ULP:
+                break
+            jx += integral * ct
+            jy += integral * st
         ix += jx
         iy += jy
     elif rest > 0.0:

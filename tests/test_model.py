@@ -112,12 +112,12 @@ def test_obstacles_move_at_constant_velocity():
 
 @given(
     st.floats(-4, 4),
-    st.one_of(st.floats(-0.05, 0.05), st.floats(-3, 3)),
+    st.one_of(st.floats(-0.5, 0.5), st.floats(-3, 3)),
     st.floats(0.01, 3.0),
     st.floats(0.05, 2.0),
 )
 def test_position_equals_adaptive_quadrature_of_the_exact_heading(psi0, err, c, dt):
-    # both integration branches (series for |e0| <= 0.05 rad, Gauss-Legendre above) against
+    # both integration branches (series for |e0| <= 0.5 rad, Gauss-Legendre above) against
     # scipy's adaptive quadrature of the closed-form heading psi(s) = tau + e0 exp(-c s)
     from scipy.integrate import quad
 
@@ -136,13 +136,13 @@ def test_position_equals_adaptive_quadrature_of_the_exact_heading(psi0, err, c, 
 @settings(max_examples=400, deadline=None)
 @given(
     st.floats(-4.0, 4.0),
-    st.floats(1e-12, 0.05) | st.floats(-0.05, -1e-12) | st.just(0.0),
+    st.floats(1e-12, 0.5) | st.floats(-0.5, -1e-12) | st.just(0.0) | st.floats(-1e-3, 1e-3),
     st.floats(0.05, 2.0),
     st.floats(0.1, 2.0),
 )
 def test_series_stop_changes_no_bit(psi0, e0, c, dt):
     # the series stops at the first term under a quarter ulp of both partial sums; summing
-    # all ten terms (threshold 0: never stop) must give the same bits
+    # every term (threshold 0: never stop) must give the same bits
     from avo_verify import model
 
     args = (1.5, -2.0, psi0, psi0 - e0, 0.0444, c, math.inf, dt)
