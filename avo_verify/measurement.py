@@ -34,7 +34,8 @@ def measure_xy(
     dx, dy = px - rx, py - ry
     limited = math.isfinite(det_range)
     polar = range_sigma > 0.0 or bearing_sigma > 0.0
-    dist = math.hypot(dx, dy) if limited or polar else 0.0
+    # sqrt, not hypot (glibc's hypot was 7 % of a noisy campaign episode; no overflow at m)
+    dist = math.sqrt(dx * dx + dy * dy) if limited or polar else 0.0
     if limited:
         detected = detected and dist <= det_range
     if polar:

@@ -110,10 +110,12 @@ _N_STREAMS = 2
 
 DRAWS_PER_OBSTACLE = 5
 """Standard normals per step and obstacle: detection, range, bearing, x, y."""
-BLOCK_STEPS = 256
+BLOCK_STEPS = 2048
 """Most steps of noise drawn per episode per generator call (fewer when the batch is large, so
 that the buffer stays under :data:`BLOCK_BUFFER_DOUBLES`). A speed knob only: a Generator's
-sequence of normals is the same however it is cut into calls."""
+sequence of normals is the same however it is cut into calls. A call costs 12 us besides its
+normals (numba unboxes the Generator through ctypes): at 256 steps that was 7 calls, 9 % of
+a campaign episode's CPU; a chunk of 250 episodes now draws 559 steps per call."""
 BLOCK_BUFFER_DOUBLES = 2**21
 """Largest noise buffer of one sensor (doubles; 16 MiB)."""
 
