@@ -47,7 +47,7 @@ import math
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -61,11 +61,13 @@ from .guidance import StraightLine, los_angle
 from .measurement import measure_xy
 from .risk import _margin_batch
 from .tracking import kf_track, kf_workspace
+from .velocity_obstacle import vo_heading
 
-__all__ = ["FusedLaw", "SensorFeed", "fused_law", "run_fused"]
+__all__ = ["KIND_VO", "FusedLaw", "SensorFeed", "fused_law", "register_fused_law", "run_fused"]
 
 KIND_STRAIGHT = 0
 KIND_AVO = 1
+KIND_VO = 2
 
 _clock_gettime = types.ExternalFunction("clock_gettime", types.int32(types.int32, types.voidptr))
 _CLOCK = getattr(time, "CLOCK_MONOTONIC", -1)
@@ -97,6 +99,12 @@ class FusedLaw:
         The heading law's discontinuity limit (rad).
     restart_on_switch : bool
         No derivative term on a step whose mode differs from the last.
+    offsets : ndarray
+        ``KIND_VO``: the heading grid (:func:`avo_verify.velocity_obstacle.heading_offsets`).
+    horizon : float
+        ``KIND_VO``: the cones' truncation (s).
+    single : bool
+        ``KIND_VO``: the first-colliding obstacle's cone only.
     """
 
     kind: int
@@ -108,6 +116,9 @@ class FusedLaw:
     feedforward: bool
     jump_limit: float
     restart_on_switch: bool
+    offsets: np.ndarray = field(default_factory=lambda: np.zeros(1))
+    horizon: float = math.inf
+    single: bool = False
 
     def numbers(self) -> tuple[Any, ...]:
         """The tuple :func:`_run_steps` takes."""
@@ -121,6 +132,9 @@ class FusedLaw:
             bool(self.feedforward),
             float(self.jump_limit),
             bool(self.restart_on_switch),
+            np.ascontiguousarray(self.offsets, dtype=float),
+            float(self.horizon),
+            bool(self.single),
         )
 
 
@@ -155,6 +169,15 @@ def _straight_law(c: StraightLine) -> FusedLaw:
 
 _LAWS: dict[type, Callable[[Any], FusedLaw]] = {AdaptiveVO: _avo_law, StraightLine: _straight_law}
 """Controller classes the loop can run, by exact type."""
+
+
+def register_fused_law(cls: type, make: Callable[[Any], FusedLaw]) -> None:
+    """Let the loop run controllers of exactly ``cls``: ``make(controller)`` gives their law.
+
+    For a comparator whose decision is one of the loop's kinds (``comparators.vo`` registers
+    :class:`~comparators.vo.VelocityObstacle` as ``KIND_VO``); the core cannot import it.
+    """
+    _LAWS[cls] = make
 
 
 def fused_law(controller: Any) -> FusedLaw | None:
@@ -236,8 +259,8 @@ def _steer_rows(steer, ins, outs, scratch, active, dt):  # pragma: no cover - co
     Compiled without refcounts, so AVO's decision is inlined at no per-row cost
     (:data:`avo_verify._jit.inlined_refcount_free_kernel`): called from the refcounting
     loop, it cost 32 ns per row more."""
-    kind, feedforward, jump_limit, restart, prev, tau, c = steer
-    state, goal = ins[0], ins[2]
+    kind, feedforward, jump_limit, restart, prev, tau, c, offsets, horizon, single = steer
+    state, speed, goal, est, vis, safety, margin = ins[:7]
     mode_prev = ins[12]
     psi_des, mode = outs[0], outs[1]
     for b in range(state.shape[0]):
@@ -246,6 +269,12 @@ def _steer_rows(steer, ins, outs, scratch, active, dt):  # pragma: no cover - co
             continue
         if kind == 1:
             _decide_one(b, ins, outs, scratch)
+        elif kind == 2:
+            h, choice, _ = vo_heading(
+                b, state, speed, goal, est, vis, safety, margin, offsets, horizon, single
+            )
+            psi_des[b] = h
+            mode[b] = 0 if choice == 0 else 1
         else:
             psi_des[b] = los_angle(state[b, 0], state[b, 1], goal[b, 0], goal[b, 1])
             mode[b] = 0
@@ -274,14 +303,15 @@ def _run_steps(
     """Steps ``k0 .. k1 - 1`` of every active episode. Returns ``(k, status)``: status 0 ran
     them all (``k = k1 - 1``), 1 stopped at ``k`` with no episode left, 2 stopped at ``k``
     on a non-finite command (episode in ``ctrl``'s last slot)."""
-    kind, codes, risk_p, threshold, hold_side, kappa, feedforward, jump_limit, restart = law
+    kind, codes, risk_p, threshold, hold_side, kappa, feedforward, jump_limit, restart = law[:9]
+    offsets, horizon, single = law[9:]
     (state, obstacles, active, reached, n_steps, dt, rover, safety, est, cov, vis) = sim
     speed, c, _, goal, _ = rover
     (prev, side, mode_prev, mode, psi_des, tau, margin, out_i, out_f, circ, bad) = ctrl
     inside, tcpa, dcpa, dist = circ
     B, M = obstacles.shape[0], obstacles.shape[1]
     scratch = np.empty((4, M))
-    steer = (kind, feedforward, jump_limit, restart, prev, tau, c)
+    steer = (kind, feedforward, jump_limit, restart, prev, tau, c, offsets, horizon, single)
     ins = (state, speed, goal, est, vis, safety, margin, risk_p, threshold, codes, hold_side)
     ins = (*ins, side, mode_prev)  # the sides are updated in place: prev_side is side
     outs = (psi_des, mode, side, out_i, out_f, inside, tcpa, dcpa, dist)
@@ -299,7 +329,7 @@ def _run_steps(
                 if active[b]:
                     _observe_row(b, k0, k, draws, noise, track, obstacles, state)
         t0 = _now_ns(clock)
-        if kind == 1 and not math.isnan(kappa):
+        if kind != 0 and not math.isnan(kappa):
             _margin_batch(state, est, cov, vis, kappa, margin)
         b_bad = _steer_rows(steer, ins, outs, scratch, active, dt)
         if b_bad >= 0:

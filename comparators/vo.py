@@ -27,14 +27,16 @@ The command is the chosen heading itself, unwrapped to the branch nearest the cu
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
 from avo_verify.controller import MODE_AVOID, MODE_TARGET, ControlOutput, Observation
+from avo_verify.fused import KIND_VO, FusedLaw, register_fused_law
 from avo_verify.geometry import unwrap_near
-from avo_verify.guidance import los_heading
 from avo_verify.risk import chance_margin, quantile
+from avo_verify.velocity_obstacle import heading_offsets, vo_batch
 
 __all__ = ["VelocityObstacle", "single_cone", "time_to_collision", "uncertainty_aware"]
 
@@ -65,16 +67,6 @@ def time_to_collision(D: np.ndarray, u: np.ndarray, radius: np.ndarray) -> np.nd
     hit = (a > 0.0) & (disc >= 0.0) & (du > 0.0)
     ttc = np.where(hit, np.maximum(t1, 0.0), np.inf)
     return np.where(c0 <= 0.0, np.where(du > 0.0, 0.0, np.inf), ttc)
-
-
-def _offsets(n: int) -> np.ndarray:
-    step = 2.0 * np.pi / n
-    k = np.arange(1, n // 2 + 1)
-    out = np.empty(1 + 2 * k.size)
-    out[0] = 0.0
-    out[1::2] = k * step
-    out[2::2] = -k * step
-    return out[:n]
 
 
 class VelocityObstacle:
@@ -109,7 +101,7 @@ class VelocityObstacle:
         self.n_headings = int(n_headings)
         self.single = single
         self.name = name or ("vo-single" if single else "vo")
-        self._offsets = _offsets(self.n_headings)
+        self._offsets = heading_offsets(self.n_headings)
         self.risk_level = risk_level
         self._kappa = None if risk_level is None else quantile(risk_level)
 
@@ -129,31 +121,33 @@ class VelocityObstacle:
             d["inflated_radius"] = "C_s + Phi^-1(1 - risk_level) sqrt(n^T Sigma_pos n)"
         return d
 
+    def margin(self, obs: Observation) -> np.ndarray:
+        """The cones' inflation beyond ``C_s`` (m), shape (B, M): the chance-constraint
+        margin for ``vo-ua``, 0 for ``vo``."""
+        if self._kappa is None:
+            return np.zeros(obs.visible.shape)
+        return chance_margin(obs.rover, obs.obstacles, obs.covariances, obs.visible, self._kappa)
+
     def act(self, obs: Observation) -> ControlOutput:
-        psi = obs.rover[:, 2]
-        psi_los = los_heading(obs.rover, obs.goal)
-        heads = psi_los[:, None] + self._offsets[None, :]  # (B, K)
-        v = obs.speed[:, None, None] * np.stack([np.cos(heads), np.sin(heads)], axis=-1)
-        D = obs.obstacles[:, None, :, :2] - obs.rover[:, None, None, :2]  # (B, 1, M, 2)
-        u = v[:, :, None, :] - obs.obstacles[:, None, :, 2:4]  # (B, K, M, 2)
-        radius = np.broadcast_to(obs.safety_distance[:, None], obs.visible.shape)
-        if self._kappa is not None:
-            radius = radius + chance_margin(
-                obs.rover, obs.obstacles, obs.covariances, obs.visible, self._kappa
-            )
-        ttc = time_to_collision(D, u, radius[:, None, :])
-        ttc = np.where(obs.visible[:, None, :], ttc, np.inf)
-        if self.single and obs.n_obstacles:
-            worst = np.argmin(ttc[:, 0, :], axis=1)
-            keep = np.arange(obs.n_obstacles)[None, :] == worst[:, None]
-            ttc = np.where(keep[:, None, :], ttc, np.inf)
-        first = ttc.min(axis=2, initial=np.inf)  # (B, K)
-        ok = first > self.time_horizon
-        choice = np.where(ok.any(axis=1), np.argmax(ok, axis=1), np.argmax(first, axis=1))
-        rows = np.arange(obs.n_episodes)
-        tau = unwrap_near(heads[rows, choice], psi)
+        B = obs.n_episodes
+        out = (np.empty(B), np.empty(B, dtype=np.int64), np.empty(B, dtype=np.bool_))
+        vo_batch(
+            np.ascontiguousarray(obs.rover, dtype=float),
+            np.ascontiguousarray(obs.speed, dtype=float),
+            np.ascontiguousarray(obs.goal, dtype=float),
+            np.ascontiguousarray(obs.obstacles, dtype=float),
+            np.ascontiguousarray(obs.visible, dtype=np.bool_),
+            np.ascontiguousarray(obs.safety_distance, dtype=float),
+            np.ascontiguousarray(self.margin(obs), dtype=float),
+            self._offsets,
+            self.time_horizon,
+            self.single,
+            out,
+        )
+        heading, choice, admissible = out
+        tau = unwrap_near(heading, obs.rover[:, 2])
         mode = np.where(choice == 0, MODE_TARGET, MODE_AVOID).astype(np.int8)
-        return ControlOutput(tau=tau, mode=mode, info={"no_admissible": ~ok.any(axis=1)})
+        return ControlOutput(tau=tau, mode=mode, info={"no_admissible": ~admissible})
 
 
 def single_cone() -> VelocityObstacle:
@@ -164,3 +158,26 @@ def single_cone() -> VelocityObstacle:
 def uncertainty_aware(risk_level: float = 0.01) -> VelocityObstacle:
     """``vo-ua``: every cone inflated by its track's chance-constraint margin at ``risk_level``."""
     return VelocityObstacle(name="vo-ua", risk_level=risk_level)
+
+
+def _fused_law(c: VelocityObstacle) -> FusedLaw:
+    """``vo``, ``vo-single`` and ``vo-ua`` in the fused episode loop: the same kernel
+    (:func:`avo_verify.velocity_obstacle.vo_heading`), the margin of ``vo-ua`` from the same
+    :func:`avo_verify.risk.chance_margin` loop, no feed-forward."""
+    return FusedLaw(
+        kind=KIND_VO,
+        codes=np.zeros(7, dtype=np.int64),
+        risk_p=(0.0,) * 6,
+        threshold=0.0,
+        hold_side=False,
+        kappa=math.nan if c._kappa is None else float(c._kappa),
+        feedforward=False,
+        jump_limit=math.inf,
+        restart_on_switch=False,
+        offsets=c._offsets,
+        horizon=c.time_horizon,
+        single=c.single,
+    )
+
+
+register_fused_law(VelocityObstacle, _fused_law)

@@ -57,7 +57,8 @@ def test_every_builtin_with_sensor_noise_gives_the_stepwise_numbers(name, noise)
 
 
 @pytest.mark.parametrize(
-    "method", ["avo", "avo-paper", "avo-ua", "straight", "avo-least-turn", "avo-no-ff"]
+    "method",
+    ["avo", "avo-paper", "avo-ua", "straight", "avo-least-turn", "avo-no-ff", "vo", "vo-ua"],
 )
 @pytest.mark.parametrize("noise", sorted(NOISES))
 def test_every_fused_controller_gives_the_stepwise_numbers(method, noise):
@@ -124,6 +125,14 @@ def test_too_short_an_input_vector_fails_the_same_way_on_both_paths():
             )
 
 
+@pytest.mark.parametrize("name", BUILTIN_SCENARIOS)
+def test_velocity_obstacles_give_the_stepwise_numbers_on_every_builtin(name):
+    # several obstacles: vo-single's one cone differs from vo's all cones here
+    for method in ("vo", "vo-single", "vo-ua"):
+        fused, stepwise = _both(_batch(name, 4), lambda m=method: load_controller(m), CARTESIAN)
+        _assert_same(fused, stepwise)
+
+
 def test_subclasses_and_other_controllers_step_from_python():
     class Tweaked(AdaptiveVO):
         pass
@@ -134,7 +143,13 @@ def test_subclasses_and_other_controllers_step_from_python():
 
     assert fused_law(AdaptiveVO()) is not None and fused_law(StraightLine()) is not None
     assert fused_law(Tweaked()) is None
-    assert fused_law(load_controller("vo")) is None
+    assert fused_law(load_controller("vo")) is not None
+
+    class TweakedVO(type(load_controller("vo"))):
+        pass
+
+    assert fused_law(TweakedVO()) is None
+    assert fused_law(load_controller("orca")) is None
     sensor = LoudSensor(CARTESIAN, 1)
     sensor.reset(_batch("paper", 1), None)
     assert sensor.fused_feed() is None
