@@ -60,7 +60,7 @@ from .geometry import wrap_angle_xy
 from .guidance import StraightLine, los_angle
 from .measurement import measure_xy
 from .risk import _margin_batch
-from .tracking import kf_track, kf_workspace
+from .tracking import kf_track
 from .velocity_obstacle import vo_heading
 
 __all__ = ["KIND_VO", "FusedLaw", "SensorFeed", "fused_law", "register_fused_law", "run_fused"]
@@ -231,7 +231,7 @@ def _observe_row(b, k0, k, draws, noise, track, obstacles, state):  # pragma: no
     :meth:`avo_verify.tracking.TrackBank.step` does for one row). The track means and
     covariances are the controller's estimates (the arrays share memory); a track that has
     not started holds NaN, as ``TrackBank.step`` returns it."""
-    F, Q, R, P_init, x, P, init, z, w = track
+    F, Q, R, P_init, x, P, init, z = track
     M = obstacles.shape[1]
     j = k - k0
     for i in range(M):
@@ -241,7 +241,7 @@ def _observe_row(b, k0, k, draws, noise, track, obstacles, state):  # pragma: no
         )
         if init[n]:
             z[n, 0], z[n, 1] = zx, zy
-            kf_track(n, x, P, z, F, Q, R, detected, w)
+            kf_track(n, x, P, z, F, Q, R, detected)
         elif detected:
             init[n] = True
             x[n, 0], x[n, 1], x[n, 2], x[n, 3] = zx, zy, 0.0, 0.0
@@ -386,7 +386,6 @@ def run_fused(
         init = np.zeros(B * M, dtype=np.bool_)
         est, cov, vis = x.reshape(B, M, 4), P.reshape(B, M, 4, 4), init.reshape(B, M)
         track = (feed.F, feed.Q, feed.R, feed.P_init, x, P, init, np.zeros((B * M, 2)))
-        track = (*track, kf_workspace())
     circ = tuple(np.full((B, M), np.nan) for _ in range(3))
     ctrl = (
         np.full(B, np.nan),
@@ -444,5 +443,4 @@ def _empty_track() -> tuple[Any, ...]:
         np.zeros((0, 4, 4)),
         np.zeros(0, dtype=np.bool_),
         np.zeros((0, 2)),
-        kf_workspace(),
     )

@@ -21,8 +21,9 @@ calls.  The simulator runs a bank of ``B x M`` trackers (episodes x obstacles, e
 4096 x 3) once per control step, which through filterpy would be ~12 000 Python-level
 predict/update calls per step.  Here the same equations are written once, as a loop over
 the tracks compiled with numba (:func:`_kf_step_kernel`: explicit 4x4 products and the
-closed-form inverse of the 2x2 innovation covariance; about 0.2 us per track and step,
-ten times less than the equivalent stacked numpy ``matmul`` calls it replaced).  filterpy
+closed-form inverse of the 2x2 innovation covariance; its first compiled form, at about
+0.2 us per track and step, was ten times cheaper than the stacked numpy ``matmul`` calls it
+replaced, and it is now 53 ns).  filterpy
 remains the reference: the test-suite checks that :func:`filter_tracks` equals a loop
 over ``filterpy`` filters to round-off, including the Joseph-form covariance update that
 ``KalmanFilter.update`` uses.
@@ -36,7 +37,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._jit import inlined_kernel, kernel
+from ._jit import inlined_kernel, refcount_free_kernel
 
 __all__ = [
     "TrackBank",
@@ -143,101 +144,146 @@ def measurement_noise(meas_sigma: ArrayLike) -> np.ndarray:
 
 
 @inlined_kernel
-def kf_track(n, x, P, z, F, Q, R, update, w):  # pragma: no cover - compiled
+def kf_track(n, x, P, z, F, Q, R, update):  # pragma: no cover - compiled
     """Predict track ``n``, then update it with ``z[n]`` if ``update`` (Joseph form), in place.
 
     ``x`` (N, 4), ``P`` (N, 4, 4), ``z`` (N, 2); ``F`` (4, 4) must be
-    :func:`transition_matrix` ``(dt)``; ``Q`` (N or 1, 4, 4) and ``R`` (N or 1, 2, 2); ``w``
-    is :func:`kf_workspace`'s tuple of buffers. Every read of ``x[n]`` and ``P[n]`` comes
-    before the first write, so the result can overwrite them.
+    :func:`transition_matrix` ``(dt)``; ``Q`` (N or 1, 4, 4) and ``R`` (N or 1, 2, 2). Every
+    read of ``x[n]`` and ``P[n]`` comes before the first write.
 
     The equations and the order of operations are those of ``filterpy.kalman.KalmanFilter``:
     ``P = (F P) F^T + Q``, ``S = H P H^T + R``, ``K = P H^T S^-1`` (closed-form 2x2 inverse),
     ``x += K y``, ``P = (I - K H) P (I - K H)^T + K R K^T``, each product summed over its
     inner index in order. The products skip the terms in which ``F``, ``H`` or ``I - K H``
     has an exact 0 (and the multiplications by an exact 1): with finite numbers those terms
-    add exactly zero, so the result is bit for bit that of the dense 4x4 products, at about
-    half their cost (a test compares with filterpy to 1e-9).
+    add exactly zero, so the result is bit for bit that of the dense 4x4 products (a test
+    compares with filterpy to 1e-9). Every entry is a local scalar, written out, so that the
+    compiler keeps them in registers: 53 ns per updated track, against 87 ns with the same
+    products looped over work arrays (13 against 26 ns for a prediction alone).
     """
-    xp, FP, Pp, K, A, AP, KR = w
     iq = 0 if Q.shape[0] == 1 else n
     ir = 0 if R.shape[0] == 1 else n
     dt = F[0, 2]
-    xp[0] = x[n, 0] + dt * x[n, 2]
-    xp[1] = x[n, 1] + dt * x[n, 3]
-    xp[2] = x[n, 2]
-    xp[3] = x[n, 3]
-    for j in range(4):  # F P
-        FP[0, j] = P[n, 0, j] + dt * P[n, 2, j]
-        FP[1, j] = P[n, 1, j] + dt * P[n, 3, j]
-        FP[2, j] = P[n, 2, j]
-        FP[3, j] = P[n, 3, j]
-    for i in range(4):  # (F P) F^T + Q
-        Pp[i, 0] = (FP[i, 0] + FP[i, 2] * dt) + Q[iq, i, 0]
-        Pp[i, 1] = (FP[i, 1] + FP[i, 3] * dt) + Q[iq, i, 1]
-        Pp[i, 2] = FP[i, 2] + Q[iq, i, 2]
-        Pp[i, 3] = FP[i, 3] + Q[iq, i, 3]
+    xp0 = x[n, 0] + dt * x[n, 2]
+    xp1 = x[n, 1] + dt * x[n, 3]
+    xp2 = x[n, 2]
+    xp3 = x[n, 3]
+    # F P (rows 0, 1 mix in rows 2, 3)
+    f00 = P[n, 0, 0] + dt * P[n, 2, 0]
+    f01 = P[n, 0, 1] + dt * P[n, 2, 1]
+    f02 = P[n, 0, 2] + dt * P[n, 2, 2]
+    f03 = P[n, 0, 3] + dt * P[n, 2, 3]
+    f10 = P[n, 1, 0] + dt * P[n, 3, 0]
+    f11 = P[n, 1, 1] + dt * P[n, 3, 1]
+    f12 = P[n, 1, 2] + dt * P[n, 3, 2]
+    f13 = P[n, 1, 3] + dt * P[n, 3, 3]
+    f20, f21, f22, f23 = P[n, 2, 0], P[n, 2, 1], P[n, 2, 2], P[n, 2, 3]
+    f30, f31, f32, f33 = P[n, 3, 0], P[n, 3, 1], P[n, 3, 2], P[n, 3, 3]
+    # (F P) F^T + Q
+    p00 = (f00 + f02 * dt) + Q[iq, 0, 0]
+    p01 = (f01 + f03 * dt) + Q[iq, 0, 1]
+    p02 = f02 + Q[iq, 0, 2]
+    p03 = f03 + Q[iq, 0, 3]
+    p10 = (f10 + f12 * dt) + Q[iq, 1, 0]
+    p11 = (f11 + f13 * dt) + Q[iq, 1, 1]
+    p12 = f12 + Q[iq, 1, 2]
+    p13 = f13 + Q[iq, 1, 3]
+    p20 = (f20 + f22 * dt) + Q[iq, 2, 0]
+    p21 = (f21 + f23 * dt) + Q[iq, 2, 1]
+    p22 = f22 + Q[iq, 2, 2]
+    p23 = f23 + Q[iq, 2, 3]
+    p30 = (f30 + f32 * dt) + Q[iq, 3, 0]
+    p31 = (f31 + f33 * dt) + Q[iq, 3, 1]
+    p32 = f32 + Q[iq, 3, 2]
+    p33 = f33 + Q[iq, 3, 3]
     if not update:
-        for i in range(4):
-            x[n, i] = xp[i]
-            for j in range(4):
-                P[n, i, j] = Pp[i, j]
+        x[n, 0], x[n, 1], x[n, 2], x[n, 3] = xp0, xp1, xp2, xp3
+        P[n, 0, 0], P[n, 0, 1], P[n, 0, 2], P[n, 0, 3] = p00, p01, p02, p03
+        P[n, 1, 0], P[n, 1, 1], P[n, 1, 2], P[n, 1, 3] = p10, p11, p12, p13
+        P[n, 2, 0], P[n, 2, 1], P[n, 2, 2], P[n, 2, 3] = p20, p21, p22, p23
+        P[n, 3, 0], P[n, 3, 1], P[n, 3, 2], P[n, 3, 3] = p30, p31, p32, p33
         return
-    y0 = z[n, 0] - xp[0]
-    y1 = z[n, 1] - xp[1]
-    a = Pp[0, 0] + R[ir, 0, 0]
-    b = Pp[0, 1] + R[ir, 0, 1]
-    c = Pp[1, 0] + R[ir, 1, 0]
-    d = Pp[1, 1] + R[ir, 1, 1]
+    y0 = z[n, 0] - xp0
+    y1 = z[n, 1] - xp1
+    r00, r01, r10, r11 = R[ir, 0, 0], R[ir, 0, 1], R[ir, 1, 0], R[ir, 1, 1]
+    a = p00 + r00
+    b = p01 + r01
+    c = p10 + r10
+    d = p11 + r11
     det = a * d - b * c
     s00, s01, s10, s11 = d / det, -b / det, -c / det, a / det
-    for i in range(4):
-        K[i, 0] = Pp[i, 0] * s00 + Pp[i, 1] * s10
-        K[i, 1] = Pp[i, 0] * s01 + Pp[i, 1] * s11
-        x[n, i] = xp[i] + (K[i, 0] * y0 + K[i, 1] * y1)
-        # A = I - K H: columns 0 and 1 carry -K, columns 2 and 3 are the identity's
-        A[i, 0] = (1.0 if i == 0 else 0.0) - K[i, 0]
-        A[i, 1] = (1.0 if i == 1 else 0.0) - K[i, 1]
-        KR[i, 0] = K[i, 0] * R[ir, 0, 0] + K[i, 1] * R[ir, 1, 0]
-        KR[i, 1] = K[i, 0] * R[ir, 0, 1] + K[i, 1] * R[ir, 1, 1]
-    for i in range(4):  # A Pp
-        for j in range(4):
-            acc = A[i, 0] * Pp[0, j] + A[i, 1] * Pp[1, j]
-            if i >= 2:
-                acc += Pp[i, j]
-            AP[i, j] = acc
-    for i in range(4):  # (A Pp) A^T + K R K^T
-        for j in range(4):
-            acc = AP[i, 0] * A[j, 0] + AP[i, 1] * A[j, 1]
-            if j >= 2:
-                acc += AP[i, j]
-            P[n, i, j] = acc + (KR[i, 0] * K[j, 0] + KR[i, 1] * K[j, 1])
+    k00 = p00 * s00 + p01 * s10
+    k01 = p00 * s01 + p01 * s11
+    k10 = p10 * s00 + p11 * s10
+    k11 = p10 * s01 + p11 * s11
+    k20 = p20 * s00 + p21 * s10
+    k21 = p20 * s01 + p21 * s11
+    k30 = p30 * s00 + p31 * s10
+    k31 = p30 * s01 + p31 * s11
+    x[n, 0] = xp0 + (k00 * y0 + k01 * y1)
+    x[n, 1] = xp1 + (k10 * y0 + k11 * y1)
+    x[n, 2] = xp2 + (k20 * y0 + k21 * y1)
+    x[n, 3] = xp3 + (k30 * y0 + k31 * y1)
+    # A = I - K H: columns 0 and 1
+    a00, a01 = 1.0 - k00, 0.0 - k01
+    a10, a11 = 0.0 - k10, 1.0 - k11
+    a20, a21 = 0.0 - k20, 0.0 - k21
+    a30, a31 = 0.0 - k30, 0.0 - k31
+    kr00 = k00 * r00 + k01 * r10
+    kr01 = k00 * r01 + k01 * r11
+    kr10 = k10 * r00 + k11 * r10
+    kr11 = k10 * r01 + k11 * r11
+    kr20 = k20 * r00 + k21 * r10
+    kr21 = k20 * r01 + k21 * r11
+    kr30 = k30 * r00 + k31 * r10
+    kr31 = k30 * r01 + k31 * r11
+    # A Pp: AP[i, j] = A[i,0] Pp[0,j] + A[i,1] Pp[1,j] (+ Pp[i,j] for i >= 2); only the
+    # columns 0, 1 of AP and its columns j >= 2 enter the last product
+    q00 = a00 * p00 + a01 * p10
+    q01 = a00 * p01 + a01 * p11
+    q02 = a00 * p02 + a01 * p12
+    q03 = a00 * p03 + a01 * p13
+    q10 = a10 * p00 + a11 * p10
+    q11 = a10 * p01 + a11 * p11
+    q12 = a10 * p02 + a11 * p12
+    q13 = a10 * p03 + a11 * p13
+    q20 = (a20 * p00 + a21 * p10) + p20
+    q21 = (a20 * p01 + a21 * p11) + p21
+    q22 = (a20 * p02 + a21 * p12) + p22
+    q23 = (a20 * p03 + a21 * p13) + p23
+    q30 = (a30 * p00 + a31 * p10) + p30
+    q31 = (a30 * p01 + a31 * p11) + p31
+    q32 = (a30 * p02 + a31 * p12) + p32
+    q33 = (a30 * p03 + a31 * p13) + p33
+    # (A Pp) A^T + K R K^T
+    P[n, 0, 0] = (q00 * a00 + q01 * a01) + (kr00 * k00 + kr01 * k01)
+    P[n, 0, 1] = (q00 * a10 + q01 * a11) + (kr00 * k10 + kr01 * k11)
+    P[n, 0, 2] = ((q00 * a20 + q01 * a21) + q02) + (kr00 * k20 + kr01 * k21)
+    P[n, 0, 3] = ((q00 * a30 + q01 * a31) + q03) + (kr00 * k30 + kr01 * k31)
+    P[n, 1, 0] = (q10 * a00 + q11 * a01) + (kr10 * k00 + kr11 * k01)
+    P[n, 1, 1] = (q10 * a10 + q11 * a11) + (kr10 * k10 + kr11 * k11)
+    P[n, 1, 2] = ((q10 * a20 + q11 * a21) + q12) + (kr10 * k20 + kr11 * k21)
+    P[n, 1, 3] = ((q10 * a30 + q11 * a31) + q13) + (kr10 * k30 + kr11 * k31)
+    P[n, 2, 0] = (q20 * a00 + q21 * a01) + (kr20 * k00 + kr21 * k01)
+    P[n, 2, 1] = (q20 * a10 + q21 * a11) + (kr20 * k10 + kr21 * k11)
+    P[n, 2, 2] = ((q20 * a20 + q21 * a21) + q22) + (kr20 * k20 + kr21 * k21)
+    P[n, 2, 3] = ((q20 * a30 + q21 * a31) + q23) + (kr20 * k30 + kr21 * k31)
+    P[n, 3, 0] = (q30 * a00 + q31 * a01) + (kr30 * k00 + kr31 * k01)
+    P[n, 3, 1] = (q30 * a10 + q31 * a11) + (kr30 * k10 + kr31 * k11)
+    P[n, 3, 2] = ((q30 * a20 + q31 * a21) + q32) + (kr30 * k20 + kr31 * k21)
+    P[n, 3, 3] = ((q30 * a30 + q31 * a31) + q33) + (kr30 * k30 + kr31 * k31)
 
 
-@kernel
-def kf_workspace():  # pragma: no cover - compiled
-    """The work buffers of :func:`kf_track`: ``(xp, FP, Pp, K, A, AP, KR)``."""
-    return (
-        np.empty(4),
-        np.empty((4, 4)),
-        np.empty((4, 4)),
-        np.empty((4, 2)),
-        np.empty((4, 4)),
-        np.empty((4, 4)),
-        np.empty((4, 2)),
-    )
-
-
-@kernel
+@refcount_free_kernel
 def _kf_step_kernel(x, P, z, F, Q, R, update, active):  # pragma: no cover - compiled
     """:func:`kf_track` for every active track (in place); inactive tracks are left alone.
 
-    ``update`` and ``active`` are (N,) bools.
+    ``update`` and ``active`` are (N,) bools. Compiled without refcounts (with them, the
+    inlined step cost 194 instead of 79 ns per track).
     """
-    w = kf_workspace()
     for n in range(x.shape[0]):
         if active[n]:
-            kf_track(n, x, P, z, F, Q, R, update[n], w)
+            kf_track(n, x, P, z, F, Q, R, update[n])
 
 
 def _flat_noise(M: np.ndarray, batch: tuple[int, ...], n: int) -> np.ndarray:

@@ -464,3 +464,76 @@ def test_trackbank_rejects_bad_input():
         TrackBank((4, 3), 0.1, meas_sigma=np.ones(4), accel_sigma=1.0, init_vel_sigma=1.0)
     with pytest.raises(ValueError):
         TrackBank((4, 3), -0.1, meas_sigma=0.5, accel_sigma=1.0, init_vel_sigma=1.0)
+
+
+def _dense_step(x, P, z, F, Q, R, update):
+    """One filter step with every 4x4 product dense (zeros and ones of F, H and I - K H
+    included), each sum over its inner index in order, in Python floats: what the compiled
+    step's skipped terms must not change."""
+
+    def mm(A, B):
+        return [[sum_in_order(A[i][k] * B[k][j] for k in range(len(B))) for j in range(len(B[0]))]
+                for i in range(len(A))]  # fmt: skip
+
+    def sum_in_order(terms):
+        acc = None
+        for t in terms:
+            acc = t if acc is None else acc + t
+        return acc
+
+    def T(A):
+        return [list(r) for r in zip(*A, strict=True)]
+
+    H = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]]
+    xp = [sum_in_order(F[i][k] * x[k] for k in range(4)) for i in range(4)]
+    FP = mm(F, P)
+    Pp = [
+        [a + q for a, q in zip(r, rq, strict=True)] for r, rq in zip(mm(FP, T(F)), Q, strict=True)
+    ]
+    if not update:
+        return xp, Pp
+    y = [z[i] - sum_in_order(H[i][k] * xp[k] for k in range(4)) for i in range(2)]
+    S = [
+        [a + r for a, r in zip(ra, rr, strict=True)]
+        for ra, rr in zip(mm(mm(H, Pp), T(H)), R, strict=True)
+    ]
+    a, b, c, d = S[0][0], S[0][1], S[1][0], S[1][1]
+    det = a * d - b * c
+    Si = [[d / det, -b / det], [-c / det, a / det]]
+    K = mm(mm(Pp, T(H)), Si)
+    xn = [xp[i] + sum_in_order(K[i][k] * y[k] for k in range(2)) for i in range(4)]
+    KH = mm(K, H)
+    A = [[(1.0 if i == j else 0.0) - KH[i][j] for j in range(4)] for i in range(4)]
+    KRK = mm(mm(K, R), T(K))
+    APA = mm(mm(A, Pp), T(A))
+    return xn, [[APA[i][j] + KRK[i][j] for j in range(4)] for i in range(4)]
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.floats(-100, 100), min_size=4, max_size=4),
+    st.lists(st.floats(-3, 3), min_size=16, max_size=16),
+    st.lists(st.floats(-50, 50), min_size=2, max_size=2),
+    st.floats(0.1, 2.0),
+    st.floats(0.0, 1e-2),
+    st.floats(1e-3, 4.0),
+    st.booleans(),
+)
+def test_the_compiled_step_gives_the_dense_products_bits(x, a, z, dt, q, r, update):
+    # the compiled step skips the exact zeros and ones of F, H and I - K H; it must give
+    # the bits of the dense products in filterpy's order
+    from avo_verify.tracking import _kf_step_kernel
+
+    A = np.array(a).reshape(4, 4)
+    P = A @ A.T + np.eye(4) * 0.1
+    F = transition_matrix(dt)
+    Q = process_noise(dt, q) if q > 0 else np.zeros((4, 4))
+    R = np.eye(2) * r
+    want_x, want_P = _dense_step(x, P.tolist(), z, F.tolist(), Q.tolist(), R.tolist(), update)
+    xs, Ps = np.array([x], dtype=float), P[None].copy()
+    _kf_step_kernel(xs, Ps, np.array([z], dtype=float), F, Q[None], R[None],
+                    np.array([update]), np.array([True]))  # fmt: skip
+    assert [v.hex() for v in xs[0].tolist()] == [float(v).hex() for v in want_x]
+    assert [v.hex() for v in Ps[0].ravel().tolist()] == [
+        float(v).hex() for r_ in want_P for v in r_
+    ]
