@@ -84,19 +84,35 @@ against 4.38 m. The likely mechanism (not isolated): with the slack in use the L
 problem is non-smooth, and the active-set SQP, from the shifted plan, stops at the nearest
 stationary point, one that drives on with slack, while IPOPT's barrier path from the interior
 finds the avoiding plan; the multi-start only switches to slack-free plans, which noisy
-estimates inside ``C_s`` do not allow.
+estimates inside ``C_s`` do not allow. That was measured before the branch fix below (a flipped turn
+near an obstacle may have been part of it); not re-measured without the rule since.
 
 ``solver="ipopt"`` (default: ``mpc``, ``mpc-cc``, ``mpc-naive``): IPOPT, cold with its
-defaults, warm with ``warm_start_init_point`` and a small ``mu_init``. Why IPOPT stays the
-default although the SQP takes five times less CPU per step: on the paired noisy campaign
-(paper, 0.5 m position noise, 20 episodes, ``avo-verify compare paper --methods
-mpc-sqp,mpc --episodes 20 --noise-sigma 0.5 --seed 0``) the SQP, with the slack-step rule
-below, kept the separation as IPOPT does (no collision in either; worst separation 4.23 m
-against 4.33 m, paired Wilcoxon p = 0.81) but reached the goal in 15 of 20 episodes (95 %
-CI [0.51, 0.91]) where IPOPT reached it in 20 of 20 ([0.83, 1]): 5 discordant pairs, all one
-way, exact McNemar p = 0.0625 (run when the two were registered as ``mpc`` and
-``mpc-ipopt``). A comparator that stalls where the reference solver arrives would make every
-other method look better than MPC is.
+defaults, warm with ``warm_start_init_point`` and a small ``mu_init``. Before the branch fix
+below, the SQP reached the goal in 15 of 20 episodes of the paired noisy campaign where IPOPT
+reached it in 20 (``avo-verify compare paper --methods mpc-sqp,mpc --episodes 20
+--noise-sigma 0.5 --seed 0``; 4 of 20 in one batch of 20), and IPOPT stayed the default.
+
+The stall, and the branch of the applied command
+------------------------------------------------
+The commands are bounded to ``psi_0 +/- tau_range`` (pi), and a plan that turns the rover
+around puts its first command on a bound (the exponential heading law turns fastest with the
+largest ``|tau - psi|``). The command used to be passed through ``unwrap_near(tau, psi)``,
+which wraps ``tau - psi`` into ``[-pi, pi)``: a command on the lower bound, ``psi - pi``
+rounded 1 ulp below (``psi`` of tens of rad after the encounters' turns), became ``psi + pi``,
+the opposite turn. The rover turned 1.24 rad left where its plan turned right; the next plan,
+from the new heading, turned right by pi on the other bound; and so on, every other step:
+the heading swung between two values 70.8 deg apart and the rover drove on at their mean, away
+from the goal, for the rest of the episode (measured in the four stalled episodes of the batch
+of 20: ``tau - psi`` alternating +pi / -pi for 3,000 s, heading winding to -36 rad). The
+active-set SQP lands exactly on the bound; IPOPT's interior point ends 1e-8 to 3e-7 inside or
+outside it, so it flipped too but more rarely. Replayed on the recorded observations, the two
+solvers returned the same plan (first command -pi, costs within 2e-4) from the same start: the
+NLP and its local minima were not the difference, the applied command was. Now a plan's
+command is applied on its own branch (``unwrap_near`` still rounds, and still places the LOS
+heading; it is not allowed to move a planned command by 2 pi). In free space with a wound
+heading and the goal behind (16 cases), the old code stalled with IPOPT in 9 and with the SQP
+in 3; the new one reaches the goal in all, in 215-217 s (``tests/test_mpc.py``).
 
 Failures are never swallowed: a solve whose ``stats()['success']`` is False (or returns
 non-finite numbers, or whose QP failed: ``sqpmethod`` then leaves no status) is a failure. By
@@ -380,6 +396,7 @@ class MPC:
         solve_us = np.zeros(B)
         iters = np.zeros(B, dtype=np.int64)
         retried = np.zeros(B, dtype=bool)
+        planned = np.zeros(B, dtype=bool)  # tau[b] is a plan's command (not the LOS heading)
         for b in np.flatnonzero(obs.active):
             b = int(b)
             vis = np.asarray(obs.visible[b], dtype=bool)
@@ -442,6 +459,7 @@ class MPC:
                 self._age[b] = 0
                 self._plans[b] = self._make_plan(obs, b, x, h, est, vis, stats)
                 tau[b] = x[0]
+                planned[b] = True
                 slack_used[b] = float(x[n:].max()) > self.slack_tol
                 continue
             failed[b] = fallback[b] = True
@@ -450,8 +468,14 @@ class MPC:
             k = age * shift
             if plan is not None and shift > 0 and k < n:
                 tau[b] = plan.tau[k]  # the shifted last successful plan
+                planned[b] = True
             # else: the LOS heading (already in tau)
-        tau = unwrap_near(tau, psi)
+        # a plan's command is applied on the branch its plan turned towards: the commands lie
+        # in psi +/- tau_range (pi), and a full turn sits on a bound, where unwrap_near (which
+        # maps a difference of -pi - 1 ulp to +pi) would reverse it; that flip, every other
+        # step, is the stall of the module docstring. Elsewhere unwrap_near only rounds.
+        near = unwrap_near(tau, psi)
+        tau = np.where(planned & (np.abs(near - tau) > math.pi), tau, near)
         mode = np.where(np.abs(wrap_angle(tau - los)) > self.mode_tol, MODE_AVOID, MODE_TARGET)
         return ControlOutput(
             tau=tau,
@@ -612,8 +636,8 @@ def naive() -> MPC:
 
 def sqp() -> MPC:
     """``mpc-sqp``: the same NLP and remedies solved by the SQP (sqpmethod + qpOASES): five
-    times less CPU per step than ``mpc`` (IPOPT), but under noise it missed the goal where
-    IPOPT reached it (module docstring), so it is not the default."""
+    times less CPU per step than ``mpc`` (IPOPT); its stall under noise was the branch flip of
+    the applied command (module docstring), now fixed for both solvers."""
     return MPC(solver="sqp", name="mpc-sqp")
 
 

@@ -346,3 +346,51 @@ def test_sqp_converges_to_the_ipopt_optimum(side, obstacles, kick, bounded):
     assert float(sol2["f"]) == pytest.approx(float(sol["f"]), abs=COST_TOL)
     # the SQP's slack is primal feasible; IPOPT's may end 1e-8 below its bound
     assert x[20:].min() >= -1e-12 and x_star[20:].min() >= -1e-7
+
+
+# The stall (module docstring): a full turn sits on the bound psi -/+ pi of the commands, and
+# the branch choice of unwrap_near turned a planned right turn of pi into a left turn of pi
+# (and back on the next step), so the heading swung +/-1.24 rad and the rover drove away from
+# the goal. It needs a wound heading (|psi| of tens of rad: psi - pi rounds), as after the
+# noisy encounters of the paper campaign; before the fix both solvers stalled in these cases
+# (measured: each drove 400 s without reaching a goal 10 m away that 217 s reach).
+@pytest.mark.parametrize("solver", ["sqp", "ipopt"])
+@pytest.mark.parametrize(("psi", "rel_deg"), [(-35.9706, -170.0), (-36.5, 110.0), (-35.0, 170.0)])
+def test_a_wound_heading_with_the_goal_behind_reaches_the_goal(solver, psi, rel_deg):
+    base = resolve_scenario("crossing").with_obstacles(())
+    bearing = psi + np.radians(rel_deg)
+    scen = replace(
+        base,
+        goal=replace(base.goal, position=(10.0 * np.cos(bearing), 10.0 * np.sin(bearing))),
+        rover=replace(base.rover, heading_deg=float(np.degrees(psi))),
+        sim=replace(base.sim, t_max=400.0),
+    )
+    m = simulate(scen, MPC(solver=solver)).episode_metrics(0)
+    assert m["reached_goal"] and m["solver_failures"] == 0
+    # 10 m at 0.044 m/s is 225 s, less the goal radius: a turn of at most a few tens of s
+    assert m["steps"] < 240
+
+
+@given(st.floats(-60.0, 60.0), st.floats(120.0, 240.0), st.sampled_from(["sqp", "ipopt"]))
+@settings(max_examples=20, deadline=None)
+def test_the_applied_command_turns_the_way_its_plan_turns(psi, rel_deg, solver):
+    """Free space, any heading branch, the goal behind: the command applied is the plan's first
+    command on the plan's branch, up to the rounding of unwrap_near (a command on the bound
+    psi -/+ pi must not be moved to psi +/- pi, 2 pi away)."""
+    scen = resolve_scenario("crossing").with_obstacles(())
+    b = Batch.from_scenarios([scen])
+    bearing = psi + np.radians(rel_deg)
+    state = np.array([[0.0, 0.0, psi]])
+    b.goal[0] = (10.0 * np.cos(bearing), 10.0 * np.sin(bearing))
+    obs = conformance_observation(
+        b, 0.0, state, np.zeros((1, 0, 4)), np.zeros((1, 0), dtype=bool), np.ones(1, bool)
+    )
+    mpc = MPC(solver=solver)
+    mpc.reset(1)
+    out = mpc.act(obs)
+    plan = mpc.last_plan(0)
+    assert out.tau[0] == pytest.approx(plan.tau[0], abs=1e-12)
+    assert abs(out.tau[0] - psi) <= np.pi + 1e-6  # the tau range (IPOPT may relax it 1e-6)
+    # and the plan does turn towards the goal: its heading after the horizon points there
+    err = wrap_angle(plan.headings[-1] - los_heading(plan.positions[-1:], b.goal)[0])
+    assert abs(err) < 0.1
