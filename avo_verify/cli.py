@@ -70,7 +70,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         from comparators.bench import run_mpc_bench  # lazy: keeps --help fast
 
         out = run_mpc_bench(quick=args.quick)
-        print_figures("MPC: IPOPT (mpc) beside the SQP (mpc-sqp), per step, same run", out)
+        print_figures(
+            "MPC: the SQP (mpc, default) beside IPOPT (mpc-ipopt), per step, same run", out
+        )
     elif args.target == "falsification":
         from properties.bench import (  # lazy: keeps --help fast
             print_mutant_table,

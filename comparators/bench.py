@@ -12,18 +12,20 @@ References, each run on the same closed loop:
 - ``cbf_qp_naive_cvxpy_median_us``: the same QP built as a new ``cvxpy.Problem`` and solved
   with Clarabel at every step (what one writes without DPP); ``cbf_qp_cvxpy_param_median_us``:
   the parametric problem solved through ``problem.solve`` (DPP, cvxpy's own path);
-- ``mpc_sqp_median_ms`` / ``mpc_sqp_p99_ms``: ``mpc-sqp``, the same NLP and remedies solved
-  by the SQP (sqpmethod + qpOASES), on the same windows as ``mpc`` (IPOPT, ``mpc_median_ms`` /
-  ``mpc_p99_ms``), the two runs alternated (twice each outside ``--quick``) so that the
-  machine's load falls on both; ``mpc_paper_*`` and ``mpc_sqp_paper_*`` are the ``paper``
-  window alone (N = 20, 3 obstacles) and ``mpc_over_sqp_paper_median`` / ``_p99`` /
-  ``_cpu_median`` their ratios (``avo-verify bench mpc`` runs these alone); ``*_cpu_*`` are the same
-  calls in process CPU time (``time.process_time``), which a machine shared with other jobs
-  inflates far less than wall time;
+- ``mpc_ipopt_median_ms`` / ``mpc_ipopt_p99_ms``: ``mpc-ipopt``, the same NLP and remedies
+  solved by IPOPT, on the same windows as ``mpc`` (the default: the SQP, sqpmethod + qpOASES,
+  ``mpc_median_ms`` / ``mpc_p99_ms``), the two runs alternated (twice each outside
+  ``--quick``) so that the machine's load falls on both; ``mpc_paper_*`` and
+  ``mpc_ipopt_paper_*`` are the ``paper`` window alone (N = 20, 3 obstacles) and
+  ``mpc_ipopt_over_mpc_paper_median`` / ``_p99`` / ``_cpu_median`` their ratios
+  (``avo-verify bench mpc`` runs these alone); ``*_cpu_*`` are the same calls in process CPU
+  time (``time.process_time``), which a machine shared with other jobs inflates far less than
+  wall time;
 - ``mpc_naive_opti_median_ms``: the same NLP written as a ``casadi.Opti`` and solved with IPOPT
   at every step (primal warm start from the shifted solution, IPOPT defaults), on a shorter
-  window inside the encounter; ``mpc_window_median_ms`` is the cached default solver (IPOPT)
-  on that window, and ``mpc_speedup_vs_naive`` compares the two.
+  window inside the encounter; ``mpc_window_median_ms`` is the cached IPOPT solver
+  (``mpc-ipopt``: the same solver, so the ratio is the caching's) on that window, and
+  ``mpc_speedup_vs_naive`` compares the two.
 
 The chance-constrained variants are timed beside their nominal methods under the same noisy
 tracked sensing (0.5 m position noise, seed 0, so the tracks carry covariances and ``cbf-cc``
@@ -285,11 +287,11 @@ def _mpc_pair(
     info: dict[str, Any],
     repeats: int,
 ) -> Any:
-    """``mpc`` (IPOPT) and ``mpc-sqp`` on the same window, alternated ``repeats`` times so
-    that a change in the machine's load falls on both; returns the first IPOPT trajectory."""
+    """``mpc`` (the SQP) and ``mpc-ipopt`` on the same window, alternated ``repeats`` times so
+    that a change in the machine's load falls on both; returns the first ``mpc`` trajectory."""
     traj = None
     for r in range(repeats):
-        for key, ctrl in (("mpc", MPC()), ("mpc_sqp", MPC(solver="sqp", name="mpc-sqp"))):
+        for key, ctrl in (("mpc", MPC()), ("mpc_ipopt", MPC(solver="ipopt", name="mpc-ipopt"))):
             timed, m, tr = _run(scen, ctrl, record=traj is None)
             traj = tr if traj is None else traj
             for k in ("", f"_{name}"):
@@ -307,10 +309,10 @@ def _mpc_pair(
 
 
 def _mpc_figures(pooled: dict[str, list[float]]) -> dict[str, float]:
-    """The MPC figures: ``mpc`` (IPOPT) beside ``mpc-sqp``, pooled and on the ``paper`` window
+    """The MPC figures: ``mpc`` (the SQP) beside ``mpc-ipopt``, pooled and on the ``paper`` window
     (N = 20, M = 3)."""
     out: dict[str, float] = {}
-    for key in ("mpc", "mpc_sqp"):
+    for key in ("mpc", "mpc_ipopt"):
         out[f"{key}_median_ms"] = _stat(pooled[f"{key}_call"], 50)
         out[f"{key}_p99_ms"] = _stat(pooled[f"{key}_call"], 99)
         out[f"{key}_solve_median_ms"] = _stat(pooled[f"{key}_solve"], 50)
@@ -323,13 +325,13 @@ def _mpc_figures(pooled: dict[str, list[float]]) -> dict[str, float]:
             out[f"{key}_paper_iterations_p99"] = _stat(pooled[f"{key}_iter_paper"], 99)
     for fig in ("paper_median_ms", "paper_p99_ms", "paper_cpu_median_ms", "median_ms"):
         if f"mpc_{fig}" in out:
-            ratio = out[f"mpc_{fig}"] / out[f"mpc_sqp_{fig}"]
-            out[f"mpc_over_sqp_{fig.removesuffix('_ms')}"] = ratio
+            ratio = out[f"mpc_ipopt_{fig}"] / out[f"mpc_{fig}"]
+            out[f"mpc_ipopt_over_mpc_{fig.removesuffix('_ms')}"] = ratio
     return out
 
 
 def run_mpc_bench(quick: bool = False) -> dict[str, Any]:
-    """``mpc`` (IPOPT) against ``mpc-sqp`` alone (``avo-verify bench mpc``): the windows of
+    """``mpc`` (the SQP) against ``mpc-ipopt`` alone (``avo-verify bench mpc``): the windows of
     :func:`run_comparator_bench`, the same keys as its MPC figures.
 
     Parameters
@@ -408,7 +410,7 @@ def run_comparator_bench(quick: bool = False) -> dict[str, Any]:
 
         # the naive reference restarts from the MPC's own state inside the encounter
         short = resume(scen, traj, round((t_naive - t0) / base.sim.dt), naive_steps)
-        fast_w, m, _ = _run(short, MPC())
+        fast_w, m, _ = _run(short, MPC(solver="ipopt", name="mpc-ipopt"))
         add("mpc_window", [u / 1e3 for u in fast_w.call_us])
         add("mpc_window_iter", [float(i) for i in fast_w.iterations])
         count("mpc_window_solver_failures", m["solver_failures"])

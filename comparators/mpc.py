@@ -1,5 +1,5 @@
-"""Nonlinear MPC (CasADi: SQP with qpOASES, or IPOPT) for the constant-speed rover, batched
-over episodes.
+"""Nonlinear MPC (CasADi: SQP with qpOASES by default, or IPOPT) for the constant-speed
+rover, batched over episodes.
 
 Prediction model
 ----------------
@@ -58,7 +58,7 @@ Two solver objects share the NLP: a cold one for the first solve of an episode (
 guess) and for the multi-start, and a warm one started from the last solution shifted by one
 step, primal and multipliers.
 
-``solver="sqp"`` (``mpc-sqp``, ``mpc-cc-sqp``): CasADi's ``sqpmethod``, a line-search SQP
+``solver="sqp"`` (default: ``mpc``, ``mpc-cc``): CasADi's ``sqpmethod``, a line-search SQP
 (L1 merit), with the exact Hessian of the Lagrangian, its eigenvalues clipped to be positive
 semi-definite (``convexify_strategy="eigen-clip"``: the separation constraints make it
 indefinite), and qpOASES, a dense active-set QP solver, for its subproblems. Single shooting
@@ -78,7 +78,8 @@ step is solved as ``mpc`` (IPOPT) solves it, IPOPT from the same start, and the 
 below with cold IPOPT. Without that rule the SQP was as safe as IPOPT on every built-in (no
 slack step there) but not under noise, where the slack is used on about 20 % of the steps:
 paper, 0.5 m position noise, 14 paired episodes (``avo-verify compare paper --methods
-mpc-sqp,mpc --episodes 20 --noise-sigma 0.5 --seed 0``, stopped at 14): the SQP collided in
+mpc-sqp,mpc --episodes 20 --noise-sigma 0.5 --seed 0``, stopped at 14, when the SQP was
+``mpc-sqp`` and ``mpc`` IPOPT): the SQP collided in
 10 / 14 (95 % CI [0.42, 0.92]), IPOPT in 0 / 14 ([0, 0.23]), worst separations 0.30 m
 against 4.38 m. The likely mechanism (not isolated): with the slack in use the L1-penalised
 problem is non-smooth, and the active-set SQP, from the shifted plan, stops at the nearest
@@ -87,11 +88,14 @@ finds the avoiding plan; the multi-start only switches to slack-free plans, whic
 estimates inside ``C_s`` do not allow. That was measured before the branch fix below (a flipped turn
 near an obstacle may have been part of it); not re-measured without the rule since.
 
-``solver="ipopt"`` (default: ``mpc``, ``mpc-cc``, ``mpc-naive``): IPOPT, cold with its
-defaults, warm with ``warm_start_init_point`` and a small ``mu_init``. Before the branch fix
-below, the SQP reached the goal in 15 of 20 episodes of the paired noisy campaign where IPOPT
-reached it in 20 (``avo-verify compare paper --methods mpc-sqp,mpc --episodes 20
---noise-sigma 0.5 --seed 0``; 4 of 20 in one batch of 20), and IPOPT stayed the default.
+``solver="ipopt"`` (``mpc-ipopt``, ``mpc-cc-ipopt``, ``mpc-naive``): IPOPT, cold with its
+defaults, warm with ``warm_start_init_point`` and a small ``mu_init``: the reference the SQP
+is measured against (``avo-verify bench mpc``). Before the branch fix below, the SQP reached
+the goal in 15 of 20 episodes of the paired noisy campaign where IPOPT reached it in 20
+(``avo-verify compare paper --methods mpc-sqp,mpc --episodes 20 --noise-sigma 0.5 --seed
+0``), and IPOPT was the default; after it, both reach it in 20 of 20 on the same episodes
+with the same minimum separations (median paired difference 1.7e-8 m, Wilcoxon p = 0.65),
+and the SQP became the default.
 
 The stall, and the branch of the applied command
 ------------------------------------------------
@@ -136,7 +140,7 @@ on the line, and a solver started on the line stays there. ``mpc-naive`` (``mult
 ``cold_retry=False``, IPOPT) runs into the obstacle in both built-ins. It stays on IPOPT: the
 SQP without the remedies did not stay on the line there (one warm solve at its iteration
 limit, then the fallback's command broke the symmetry; 5.0 m kept), so an SQP pair would not
-show the pitfall, by accident rather than by a remedy. ``mpc`` (default) multi-starts
+show the pitfall, by accident rather than by a remedy. ``mpc`` (and ``mpc-ipopt``) multi-start
 when the solution uses slack: two more cold solves from the constant plans
 ``psi_LOS +/- start_offset`` (default 0.5 rad, the two avoidance sides), and the first of them
 that needs no slack and costs less replaces the plan (a standard globalisation of local NMPC
@@ -172,10 +176,10 @@ __all__ = [
     "MPC",
     "Plan",
     "chance_constrained",
-    "chance_constrained_sqp",
+    "chance_constrained_ipopt",
+    "ipopt",
     "naive",
     "rollout",
-    "sqp",
 ]
 
 
@@ -255,7 +259,7 @@ class MPC:
         start_offset: float = 0.5,
         cold_retry: bool = True,
         risk_level: float | None = None,
-        solver: str = "ipopt",
+        solver: str = "sqp",
         qpsol: str = "qpoases",
         qpsol_options: Mapping[str, Any] | None = None,
         sqp_tol: float = 1e-6,
@@ -634,18 +638,16 @@ def naive() -> MPC:
     return MPC(multistart=False, cold_retry=False, solver="ipopt", name="mpc-naive")
 
 
-def sqp() -> MPC:
-    """``mpc-sqp``: the same NLP and remedies solved by the SQP (sqpmethod + qpOASES): five
-    times less CPU per step than ``mpc`` (IPOPT); its stall under noise was the branch flip of
-    the applied command (module docstring), now fixed for both solvers."""
-    return MPC(solver="sqp", name="mpc-sqp")
+def ipopt() -> MPC:
+    """``mpc-ipopt``: the same NLP and remedies solved by IPOPT (the reference of ``mpc``)."""
+    return MPC(solver="ipopt", name="mpc-ipopt")
 
 
 def chance_constrained(risk_level: float = 0.01) -> MPC:
-    """``mpc-cc``: the separation tightened by the CV-propagated track covariance (IPOPT)."""
+    """``mpc-cc``: the separation tightened by the CV-propagated track covariance (SQP)."""
     return MPC(risk_level=risk_level, name="mpc-cc")
 
 
-def chance_constrained_sqp(risk_level: float = 0.01) -> MPC:
-    """``mpc-cc-sqp``: ``mpc-cc`` solved by the SQP."""
-    return MPC(risk_level=risk_level, solver="sqp", name="mpc-cc-sqp")
+def chance_constrained_ipopt(risk_level: float = 0.01) -> MPC:
+    """``mpc-cc-ipopt``: ``mpc-cc`` solved by IPOPT."""
+    return MPC(risk_level=risk_level, solver="ipopt", name="mpc-cc-ipopt")

@@ -68,6 +68,8 @@ def test_bench_quick_prints_each_figure_beside_its_reference(tmp_path, capsys):
         "cbf_qp_median_us",
         "cbf_qp_naive_cvxpy_median_us",
         "mpc_median_ms",
+        "mpc_ipopt_median_ms",
+        "mpc_ipopt_over_mpc_paper_median",
         "mpc_naive_opti_median_ms",
         "orca_median_us",
     ):

@@ -1,5 +1,5 @@
 """The MPC comparator: free space, one crossing obstacle, its own plan, forced failures, the
-SQP solver against IPOPT."""
+SQP solver (the default) against IPOPT, and the branch of the applied command (the stall)."""
 
 from __future__ import annotations
 
@@ -38,13 +38,13 @@ def test_registered_and_constructible_without_arguments():
     assert isinstance(ctrl, MPC)
     desc = ctrl.describe()
     assert desc["horizon_steps"] == 20 and desc["max_iter"] == 100
-    assert "ipopt" in desc["solver"]
-    assert "sqpmethod" in MPC(solver="sqp").describe()["solver"]
+    assert "sqpmethod" in desc["solver"]  # the SQP is the default (module docstring)
+    assert "ipopt" in MPC(solver="ipopt").describe()["solver"]
 
 
 @pytest.mark.parametrize(
     ("name", "solver", "risk"),
-    [("mpc-sqp", "sqp", None), ("mpc-cc", "ipopt", 0.01), ("mpc-cc-sqp", "sqp", 0.01)],
+    [("mpc-ipopt", "ipopt", None), ("mpc-cc", "sqp", 0.01), ("mpc-cc-ipopt", "ipopt", 0.01)],
 )
 def test_the_solver_variants_are_registered(name, solver, risk):
     """``tests/test_conformance.py`` runs ``check_controller`` on every registered name."""
@@ -54,11 +54,12 @@ def test_the_solver_variants_are_registered(name, solver, risk):
     assert ("ipopt" in ctrl.describe()["solver"]) == (solver == "ipopt")
 
 
-def test_zero_covariance_mpc_cc_sqp_equals_mpc_sqp():
-    """The SQP pair, as ``tests/test_variants.py`` holds the IPOPT pair: bit for bit."""
+def test_zero_covariance_mpc_cc_ipopt_equals_mpc_ipopt():
+    """The IPOPT pair, as ``tests/test_variants.py`` holds the default (SQP) pair: bit for
+    bit."""
     s = resolve_scenario("crossing")
-    a = simulate(s, load_controller("mpc-cc-sqp"), record=True)
-    b = simulate(s, load_controller("mpc-sqp"), record=True)
+    a = simulate(s, load_controller("mpc-cc-ipopt"), record=True)
+    b = simulate(s, load_controller("mpc-ipopt"), record=True)
     np.testing.assert_array_equal(a.trajectory.tau, b.trajectory.tau)
     assert a.episode_metrics(0)["min_separation"] == b.episode_metrics(0)["min_separation"]
 
