@@ -74,7 +74,7 @@ Measured (``avo-verify bench mpc``, N = 20, 3 obstacles, same run): see the READ
 plugins tried here: qrqp and OSQP fail or crawl on this QP; proxqp is as slow as IPOPT.
 
 Slack steps go to IPOPT (``slack_ipopt``, default on): when the SQP's plan needs slack, the
-step is solved as ``mpc`` (IPOPT) solves it, IPOPT from the same start, and the multi-start
+step is solved as ``mpc-ipopt`` solves it, IPOPT from the same start, and the multi-start
 below with cold IPOPT. Without that rule the SQP was as safe as IPOPT on every built-in (no
 slack step there) but not under noise, where the slack is used on about 20 % of the steps:
 paper, 0.5 m position noise, 14 paired episodes (``avo-verify compare paper --methods
@@ -85,8 +85,9 @@ against 4.38 m. The likely mechanism (not isolated): with the slack in use the L
 problem is non-smooth, and the active-set SQP, from the shifted plan, stops at the nearest
 stationary point, one that drives on with slack, while IPOPT's barrier path from the interior
 finds the avoiding plan; the multi-start only switches to slack-free plans, which noisy
-estimates inside ``C_s`` do not allow. That was measured before the branch fix below (a flipped turn
-near an obstacle may have been part of it); not re-measured without the rule since.
+estimates inside ``C_s`` do not allow. That was measured before the branch fix below (a
+flipped turn near an obstacle may have been part of it); not re-measured without the rule
+since.
 
 ``solver="ipopt"`` (``mpc-ipopt``, ``mpc-cc-ipopt``, ``mpc-naive``): IPOPT, cold with its
 defaults, warm with ``warm_start_init_point`` and a small ``mu_init``: the reference the SQP
@@ -116,7 +117,11 @@ NLP and its local minima were not the difference, the applied command was. Now a
 command is applied on its own branch (``unwrap_near`` still rounds, and still places the LOS
 heading; it is not allowed to move a planned command by 2 pi). In free space with a wound
 heading and the goal behind (16 cases), the old code stalled with IPOPT in 9 and with the SQP
-in 3; the new one reaches the goal in all, in 215-217 s (``tests/test_mpc.py``).
+in 3; the new one reaches the goal in all, in 215-217 s (``tests/test_mpc.py``). Of the
+built-ins only ``converging`` changed, for both solvers: its turn at t = 405 s is no longer
+reversed, the goal is reached 32 to 81 s sooner, and the hard turn's arc dips 0.9 um (IPOPT)
+and 9 um (SQP) inside ``C_s`` between samples, where the flip had left 2 to 7 um outside (the
+chord margin does not cover a turn's sagitta, up to 6.9 mm for a full step's turn).
 
 Failures are never swallowed: a solve whose ``stats()['success']`` is False (or returns
 non-finite numbers, or whose QP failed: ``sqpmethod`` then leaves no status) is a failure. By
