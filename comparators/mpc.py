@@ -109,7 +109,7 @@ the opposite turn. The rover turned 1.24 rad left where its plan turned right; t
 from the new heading, turned right by pi on the other bound; and so on, every other step:
 the heading swung between two values 70.8 deg apart and the rover drove on at their mean, away
 from the goal, for the rest of the episode (measured in the four stalled episodes of the batch
-of 20: ``tau - psi`` alternating +pi / -pi for 3,000 s, heading winding to -36 rad). The
+of 20: ``tau - psi`` alternating +pi / -pi for 3,000 s, ``|psi|`` wound to about 35 rad). The
 active-set SQP lands exactly on the bound; IPOPT's interior point ends 1e-8 to 3e-7 inside or
 outside it, so it flipped too but more rarely. Replayed on the recorded observations, the two
 solvers returned the same plan (first command -pi, costs within 2e-4) from the same start: the
