@@ -1,5 +1,5 @@
-"""Nonlinear MPC (CasADi: SQP with qpOASES, or IPOPT) for the constant-speed rover, batched
-over episodes.
+"""Nonlinear MPC (CasADi: SQP with qpOASES by default, or IPOPT) for the constant-speed
+rover, batched over episodes.
 
 Prediction model
 ----------------
@@ -58,7 +58,7 @@ Two solver objects share the NLP: a cold one for the first solve of an episode (
 guess) and for the multi-start, and a warm one started from the last solution shifted by one
 step, primal and multipliers.
 
-``solver="sqp"`` (``mpc-sqp``, ``mpc-cc-sqp``): CasADi's ``sqpmethod``, a line-search SQP
+``solver="sqp"`` (default: ``mpc``, ``mpc-cc``): CasADi's ``sqpmethod``, a line-search SQP
 (L1 merit), with the exact Hessian of the Lagrangian, its eigenvalues clipped to be positive
 semi-definite (``convexify_strategy="eigen-clip"``: the separation constraints make it
 indefinite), and qpOASES, a dense active-set QP solver, for its subproblems. Single shooting
@@ -74,29 +74,54 @@ Measured (``avo-verify bench mpc``, N = 20, 3 obstacles, same run): see the READ
 plugins tried here: qrqp and OSQP fail or crawl on this QP; proxqp is as slow as IPOPT.
 
 Slack steps go to IPOPT (``slack_ipopt``, default on): when the SQP's plan needs slack, the
-step is solved as ``mpc`` (IPOPT) solves it, IPOPT from the same start, and the multi-start
+step is solved as ``mpc-ipopt`` solves it, IPOPT from the same start, and the multi-start
 below with cold IPOPT. Without that rule the SQP was as safe as IPOPT on every built-in (no
 slack step there) but not under noise, where the slack is used on about 20 % of the steps:
 paper, 0.5 m position noise, 14 paired episodes (``avo-verify compare paper --methods
-mpc-sqp,mpc --episodes 20 --noise-sigma 0.5 --seed 0``, stopped at 14): the SQP collided in
+mpc-sqp,mpc --episodes 20 --noise-sigma 0.5 --seed 0``, stopped at 14, when the SQP was
+``mpc-sqp`` and ``mpc`` IPOPT): the SQP collided in
 10 / 14 (95 % CI [0.42, 0.92]), IPOPT in 0 / 14 ([0, 0.23]), worst separations 0.30 m
 against 4.38 m. The likely mechanism (not isolated): with the slack in use the L1-penalised
 problem is non-smooth, and the active-set SQP, from the shifted plan, stops at the nearest
 stationary point, one that drives on with slack, while IPOPT's barrier path from the interior
 finds the avoiding plan; the multi-start only switches to slack-free plans, which noisy
-estimates inside ``C_s`` do not allow.
+estimates inside ``C_s`` do not allow. That was measured before the branch fix below (a
+flipped turn near an obstacle may have been part of it); not re-measured without the rule
+since.
 
-``solver="ipopt"`` (default: ``mpc``, ``mpc-cc``, ``mpc-naive``): IPOPT, cold with its
-defaults, warm with ``warm_start_init_point`` and a small ``mu_init``. Why IPOPT stays the
-default although the SQP takes five times less CPU per step: on the paired noisy campaign
-(paper, 0.5 m position noise, 20 episodes, ``avo-verify compare paper --methods
-mpc-sqp,mpc --episodes 20 --noise-sigma 0.5 --seed 0``) the SQP, with the slack-step rule
-below, kept the separation as IPOPT does (no collision in either; worst separation 4.23 m
-against 4.33 m, paired Wilcoxon p = 0.81) but reached the goal in 15 of 20 episodes (95 %
-CI [0.51, 0.91]) where IPOPT reached it in 20 of 20 ([0.83, 1]): 5 discordant pairs, all one
-way, exact McNemar p = 0.0625 (run when the two were registered as ``mpc`` and
-``mpc-ipopt``). A comparator that stalls where the reference solver arrives would make every
-other method look better than MPC is.
+``solver="ipopt"`` (``mpc-ipopt``, ``mpc-cc-ipopt``, ``mpc-naive``): IPOPT, cold with its
+defaults, warm with ``warm_start_init_point`` and a small ``mu_init``: the reference the SQP
+is measured against (``avo-verify bench mpc``). Before the branch fix below, the SQP reached
+the goal in 15 of 20 episodes of the paired noisy campaign where IPOPT reached it in 20
+(``avo-verify compare paper --methods mpc-sqp,mpc --episodes 20 --noise-sigma 0.5 --seed
+0``), and IPOPT was the default; after it, both reach it in 20 of 20 on the same episodes
+with the same minimum separations (median paired difference 1.7e-8 m, Wilcoxon p = 0.65),
+and the SQP became the default.
+
+The stall, and the branch of the applied command
+------------------------------------------------
+The commands are bounded to ``psi_0 +/- tau_range`` (pi), and a plan that turns the rover
+around puts its first command on a bound (the exponential heading law turns fastest with the
+largest ``|tau - psi|``). The command used to be passed through ``unwrap_near(tau, psi)``,
+which wraps ``tau - psi`` into ``[-pi, pi)``: a command on the lower bound, ``psi - pi``
+rounded 1 ulp below (``psi`` of tens of rad after the encounters' turns), became ``psi + pi``,
+the opposite turn. The rover turned 1.24 rad left where its plan turned right; the next plan,
+from the new heading, turned right by pi on the other bound; and so on, every other step:
+the heading swung between two values 70.8 deg apart and the rover drove on at their mean, away
+from the goal, for the rest of the episode (measured in the four stalled episodes of the batch
+of 20: ``tau - psi`` alternating +pi / -pi for 3,000 s, ``|psi|`` wound to about 35 rad). The
+active-set SQP lands exactly on the bound; IPOPT's interior point ends 1e-8 to 3e-7 inside or
+outside it, so it flipped too but more rarely. Replayed on the recorded observations, the two
+solvers returned the same plan (first command -pi, costs within 2e-4) from the same start: the
+NLP and its local minima were not the difference, the applied command was. Now a plan's
+command is applied on its own branch (``unwrap_near`` still rounds, and still places the LOS
+heading; it is not allowed to move a planned command by 2 pi). In free space with a wound
+heading and the goal behind (16 cases), the old code stalled with IPOPT in 9 and with the SQP
+in 3; the new one reaches the goal in all, in 215-217 s (``tests/test_mpc.py``). Of the
+built-ins only ``converging`` changed, for both solvers: its turn at t = 405 s is no longer
+reversed, the goal is reached 32 to 81 s sooner, and the hard turn's arc dips 0.9 um (IPOPT)
+and 9 um (SQP) inside ``C_s`` between samples, where the flip had left 2 to 7 um outside (the
+chord margin does not cover a turn's sagitta, up to 6.9 mm for a full step's turn).
 
 Failures are never swallowed: a solve whose ``stats()['success']`` is False (or returns
 non-finite numbers, or whose QP failed: ``sqpmethod`` then leaves no status) is a failure. By
@@ -120,7 +145,7 @@ on the line, and a solver started on the line stays there. ``mpc-naive`` (``mult
 ``cold_retry=False``, IPOPT) runs into the obstacle in both built-ins. It stays on IPOPT: the
 SQP without the remedies did not stay on the line there (one warm solve at its iteration
 limit, then the fallback's command broke the symmetry; 5.0 m kept), so an SQP pair would not
-show the pitfall, by accident rather than by a remedy. ``mpc`` (default) multi-starts
+show the pitfall, by accident rather than by a remedy. ``mpc`` (and ``mpc-ipopt``) multi-start
 when the solution uses slack: two more cold solves from the constant plans
 ``psi_LOS +/- start_offset`` (default 0.5 rad, the two avoidance sides), and the first of them
 that needs no slack and costs less replaces the plan (a standard globalisation of local NMPC
@@ -156,10 +181,10 @@ __all__ = [
     "MPC",
     "Plan",
     "chance_constrained",
-    "chance_constrained_sqp",
+    "chance_constrained_ipopt",
+    "ipopt",
     "naive",
     "rollout",
-    "sqp",
 ]
 
 
@@ -239,7 +264,7 @@ class MPC:
         start_offset: float = 0.5,
         cold_retry: bool = True,
         risk_level: float | None = None,
-        solver: str = "ipopt",
+        solver: str = "sqp",
         qpsol: str = "qpoases",
         qpsol_options: Mapping[str, Any] | None = None,
         sqp_tol: float = 1e-6,
@@ -380,6 +405,7 @@ class MPC:
         solve_us = np.zeros(B)
         iters = np.zeros(B, dtype=np.int64)
         retried = np.zeros(B, dtype=bool)
+        planned = np.zeros(B, dtype=bool)  # tau[b] is a plan's command (not the LOS heading)
         for b in np.flatnonzero(obs.active):
             b = int(b)
             vis = np.asarray(obs.visible[b], dtype=bool)
@@ -442,6 +468,7 @@ class MPC:
                 self._age[b] = 0
                 self._plans[b] = self._make_plan(obs, b, x, h, est, vis, stats)
                 tau[b] = x[0]
+                planned[b] = True
                 slack_used[b] = float(x[n:].max()) > self.slack_tol
                 continue
             failed[b] = fallback[b] = True
@@ -450,8 +477,14 @@ class MPC:
             k = age * shift
             if plan is not None and shift > 0 and k < n:
                 tau[b] = plan.tau[k]  # the shifted last successful plan
+                planned[b] = True
             # else: the LOS heading (already in tau)
-        tau = unwrap_near(tau, psi)
+        # a plan's command is applied on the branch its plan turned towards: the commands lie
+        # in psi +/- tau_range (pi), and a full turn sits on a bound, where unwrap_near (which
+        # maps a difference of -pi - 1 ulp to +pi) would reverse it; that flip, every other
+        # step, is the stall of the module docstring. Elsewhere unwrap_near only rounds.
+        near = unwrap_near(tau, psi)
+        tau = np.where(planned & (np.abs(near - tau) > math.pi), tau, near)
         mode = np.where(np.abs(wrap_angle(tau - los)) > self.mode_tol, MODE_AVOID, MODE_TARGET)
         return ControlOutput(
             tau=tau,
@@ -610,18 +643,16 @@ def naive() -> MPC:
     return MPC(multistart=False, cold_retry=False, solver="ipopt", name="mpc-naive")
 
 
-def sqp() -> MPC:
-    """``mpc-sqp``: the same NLP and remedies solved by the SQP (sqpmethod + qpOASES): five
-    times less CPU per step than ``mpc`` (IPOPT), but under noise it missed the goal where
-    IPOPT reached it (module docstring), so it is not the default."""
-    return MPC(solver="sqp", name="mpc-sqp")
+def ipopt() -> MPC:
+    """``mpc-ipopt``: the same NLP and remedies solved by IPOPT (the reference of ``mpc``)."""
+    return MPC(solver="ipopt", name="mpc-ipopt")
 
 
 def chance_constrained(risk_level: float = 0.01) -> MPC:
-    """``mpc-cc``: the separation tightened by the CV-propagated track covariance (IPOPT)."""
+    """``mpc-cc``: the separation tightened by the CV-propagated track covariance (SQP)."""
     return MPC(risk_level=risk_level, name="mpc-cc")
 
 
-def chance_constrained_sqp(risk_level: float = 0.01) -> MPC:
-    """``mpc-cc-sqp``: ``mpc-cc`` solved by the SQP."""
-    return MPC(risk_level=risk_level, solver="sqp", name="mpc-cc-sqp")
+def chance_constrained_ipopt(risk_level: float = 0.01) -> MPC:
+    """``mpc-cc-ipopt``: ``mpc-cc`` solved by IPOPT."""
+    return MPC(risk_level=risk_level, solver="ipopt", name="mpc-cc-ipopt")
