@@ -242,7 +242,8 @@ class NaiveOptiMPC(MPC):
     def __init__(self) -> None:
         super().__init__(solver="ipopt", name="mpc-naive-opti")
 
-    def nlp(self, m: int) -> Any:
+    def nlp(self, m: int, episode: int | None = None) -> Any:
+        """The Opti NLP for ``m`` obstacles (IPOPT: shared by the episodes)."""
         if m not in self._nlps:
             self._nlps[m] = _OptiNLP(m, self.horizon, self.settings)  # type: ignore[assignment]
         return self._nlps[m]

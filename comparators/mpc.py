@@ -309,6 +309,7 @@ class MPC:
         self._kappa = None if risk_level is None else quantile(risk_level)
         self.name = name
         self._nlps: dict[int, _NLP] = {}
+        self._episode_nlps: list[dict[int, _NLP]] = []
         self._best: list[_Warm | None] = []
         self._age: list[int] = []
         self._plans: list[Plan | None] = []
@@ -358,12 +359,20 @@ class MPC:
         self._best = [None] * n_episodes
         self._age = [0] * n_episodes
         self._plans = [None] * n_episodes
+        self._episode_nlps = [{} for _ in range(n_episodes)]
 
-    def nlp(self, m: int) -> _NLP:
-        """The cached NLP and solvers for ``m`` obstacles."""
+    def nlp(self, m: int, episode: int | None = None) -> _NLP:
+        """The cached NLP and solvers for ``m`` obstacles; with ``episode``, that episode's
+        own SQP solver objects (:meth:`_NLP.for_episode`), made on its first solve after a
+        ``reset``."""
         if m not in self._nlps:
             self._nlps[m] = _NLP(m, self.horizon, self.settings)
-        return self._nlps[m]
+        if episode is None:
+            return self._nlps[m]
+        own = self._episode_nlps[episode]
+        if m not in own:
+            own[m] = self._nlps[m].for_episode()
+        return own[m]
 
     def last_plan(self, b: int) -> Plan | None:
         """The plan of episode ``b``'s last successful solve (None before the first)."""
@@ -395,7 +404,6 @@ class MPC:
         shift = round(obs.dt / h)
         if shift < 1 or abs(shift * h - obs.dt) > 1e-9 * obs.dt:
             shift = 0  # the step does not tile dt: warm start without shifting
-        nlp = self.nlp(M)
         psi = obs.rover[:, 2]
         los = unwrap_near(los_heading(obs.rover, obs.goal), psi)
         tau = los.copy()
@@ -408,6 +416,7 @@ class MPC:
         planned = np.zeros(B, dtype=bool)  # tau[b] is a plan's command (not the LOS heading)
         for b in np.flatnonzero(obs.active):
             b = int(b)
+            nlp = self.nlp(M, b)
             vis = np.asarray(obs.visible[b], dtype=bool)
             est = np.where(vis[:, None], obs.obstacles[b], 0.0)
             bounds = self.problem(obs, b, los[b], h, shift)

@@ -252,6 +252,8 @@ class _NLP:
         self.sqp = settings["solver"] == "sqp"
         self._nlp, self._settings = nlp, settings
         self._rescue: Any = None
+        self._master: _NLP | None = None
+        self._blobs: tuple[str, str] | None = None
         if self.sqp:
             with _quiet_stdout():
                 self.cold = ca.nlpsol(
@@ -292,9 +294,39 @@ class _NLP:
         warm, cold = self.ipopt()
         return [(cold, False)] if solver is self.cold else [(warm, True), (cold, False)]
 
+    def for_episode(self) -> _NLP:
+        """This NLP with SQP solver objects of its own, for one episode.
+
+        qpOASES hot-starts every QP from the last one its solver object solved, and CasADi
+        offers no way to switch that off; with the objects shared by a batch, an episode's
+        QPs started from another episode's (its numbers then depended on the batch, by up to
+        4.4e-13 rad over 700 s, measured). Each episode gets copies (``Function.serialize``,
+        then ``deserialize``: about 40 ms per object against 90 ms to build one), so that
+        its numbers are the same in any batch. IPOPT keeps no state between solves (its
+        numbers do not depend on the batch): its objects are shared.
+        """
+        if not self.sqp:
+            return self
+        import copy
+
+        import casadi as ca  # slow import: casadi
+
+        if self._blobs is None:
+            self._blobs = (self.cold.serialize(), self.warm.serialize())
+        twin = copy.copy(self)
+        twin._master = self
+        with _quiet_stdout():
+            twin.cold = ca.Function.deserialize(self._blobs[0])
+            twin.warm = (
+                twin.cold if self.warm is self.cold else ca.Function.deserialize(self._blobs[1])
+            )
+        return twin
+
     def ipopt(self) -> tuple[Any, Any]:
         """IPOPT's warm and cold solver objects on this NLP (the SQP's retry and its slack
         steps; built on first use, with the ``mpc`` (IPOPT) settings)."""
+        if self._master is not None:
+            return self._master.ipopt()
         if self._rescue is None:
             import casadi as ca  # slow import: casadi
 

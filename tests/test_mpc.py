@@ -196,8 +196,9 @@ def test_a_failed_sqp_is_retried_with_ipopt(case):
 
 @pytest.mark.parametrize("solver", ["sqp", "ipopt"])
 def test_failure_after_success_follows_the_shifted_last_plan(solver):
-    """From t = 5 s on, every solve fails for real: the cached solvers are replaced by ones
-    with an iteration limit of 0 (the warm start is never already optimal here)."""
+    """From t = 5 s on, every solve fails for real: the cached solvers (and the episode's
+    copies) are replaced by ones with an iteration limit of 0 (the warm start is never already
+    optimal here)."""
     scen = _short(default_scenario(), 30.0)
     mpc = MPC(solver=solver, cold_retry=False)
     taus, flags = [], []
@@ -218,6 +219,8 @@ def test_failure_after_success_follows_the_shifted_last_plan(solver):
                     mpc.horizon,
                     {**mpc.settings, "max_iter": 0, "warm_max_iter": 0, "ipopt_max_iter": 0},
                 )
+                for own in mpc._episode_nlps:  # the episodes' copies are made from it anew
+                    own.clear()
             out = mpc.act(obs)
             taus.append(float(out.tau[0]))
             flags.append((bool(out.info["solver_failed"][0]), bool(out.info["fallback"][0])))
@@ -395,3 +398,22 @@ def test_the_applied_command_turns_the_way_its_plan_turns(psi, rel_deg, solver):
     # and the plan does turn towards the goal: its heading after the horizon points there
     err = wrap_angle(plan.headings[-1] - los_heading(plan.positions[-1:], b.goal)[0])
     assert abs(err) < 0.1
+
+
+def test_an_episode_gives_the_same_numbers_alone_and_in_a_batch():
+    # qpOASES hot-starts each QP from its solver object's last one: with the objects shared
+    # by a batch, episodes 1 and 2 here moved by 1e-15 rad in 120 steps
+    from avo_verify.sensing import NoiseConfig, NoisySensor
+
+    s = resolve_scenario("paper")
+
+    def taus(idx):
+        batch = Batch.from_scenarios([s] * len(idx))
+        batch = replace(batch, n_steps=np.full(len(idx), 120, dtype=np.int64))
+        sensor = NoisySensor(NoiseConfig(position_sigma=0.5), 4)
+        r = simulate(batch, load_controller("mpc"), sensor=sensor, seeds=np.array(idx), record=True)
+        return r.trajectory.tau
+
+    together = taus([0, 1, 2])
+    for i in range(3):
+        np.testing.assert_array_equal(together[i], taus([i])[0], err_msg=f"episode {i}")
