@@ -125,6 +125,14 @@ BENCH_CASES: tuple[BenchCase, ...] = (
     BenchCase("avo-delay", "converging-clear", _SEP, "avo", False),
     BenchCase("avo-delay1", "converging-clear", _SEP, "avo", False),
     BenchCase("cbf-aggressive", "crossing-clear", _SEP, "cbf", False),
+    # perception bugs of the unmodified avo (properties.perception), in the three families
+    # where the base avo survived the previous pass
+    BenchCase("avo-blind", "crossing-clear", _SEP, "avo", False),
+    BenchCase("avo-blind", "crossing-rare", _SEP, "avo", False),
+    BenchCase("avo-blind", "crossing-sparse", _SEP, "avo", False),
+    BenchCase("avo-kmh", "crossing-clear", _SEP, "avo", False),
+    BenchCase("avo-kmh", "crossing-rare", _SEP, "avo", False),
+    BenchCase("avo-kmh", "crossing-sparse", _SEP, "avo", False),
 )
 """Mutant, family, property, base controller, part of ``--quick``."""
 
@@ -133,6 +141,7 @@ NEGATIVE_CONTROLS: tuple[BenchCase, ...] = (
     BenchCase("avo-delay", "receding-fast", _SEP, None, False),
     BenchCase("avo", "crossing-rare", _SEP, "avo", True),
     BenchCase("vo", "crossing-clear", _SEP, "vo", False),
+    BenchCase("avo", "crossing-sparse", _SEP, "avo", False),
 )
 """Rows on which no find may be reported: the receding family (no counterexample exists) and
 rows whose "mutant" is the base controller itself (a find would be the base's, not an

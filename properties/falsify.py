@@ -52,16 +52,18 @@ Methods and mutants
 found by name in the registry, its parameters and a sensing delay. Every controller is built
 by :func:`avo_verify.registry.load_controller` (this package never imports ``comparators``);
 :data:`MUTANTS` adds the weakened variants of the falsification benchmark (``vo-short``,
-``cbf-aggressive``, ``avo-delay``, ``avo-delay1``, ``mpc-short``), each a registered
-controller with other parameters. A new mutant is one :func:`register_mutant` call (any
-registered controller, any parameters, any sensing delay), and a new sensor model is a
+``cbf-aggressive``, ``avo-delay``, ``avo-delay1``, ``mpc-short``: a registered controller with
+other parameters or a sensing delay; ``avo-blind``, ``avo-kmh``: the unmodified ``avo`` behind
+a perception bug of :mod:`properties.perception`). A new mutant is one :func:`register_mutant`
+call (any registered controller, any parameters, any sensing delay, any sensor wrapper as
+``perception``), and a new sensor model is a
 :class:`~avo_verify.sensing.NoiseConfig`: neither needs a change here.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
@@ -72,6 +74,7 @@ from avo_verify.registry import load_controller
 from avo_verify.sensing import NoiseConfig
 from avo_verify.simulator import Batch, PerfectSensor, SimResult, simulate
 from properties.families import Family, get_family
+from properties.perception import BlindSectorSensor, VelocityScaleSensor
 from properties.properties import Property, get_property
 from properties.strategies import PERFECT, Case, case_sensor, corner_tags
 
@@ -204,6 +207,9 @@ class ControllerSpec:
     delay_steps : int
         Sensing delay (steps) put between the sensor and the controller
         (:class:`DelayedSensor`); 0 for none.
+    perception : callable, optional
+        A perception bug: ``perception(sensor)`` returns a sensor wrapping it
+        (:mod:`properties.perception`), applied before the delay; None for none.
     doc : str
         What the method (or mutant) is.
     """
@@ -213,6 +219,7 @@ class ControllerSpec:
     params: Mapping[str, Any] = field(default_factory=dict, compare=False)
     delay_steps: int = 0
     doc: str = ""
+    perception: Callable[[Any], Any] | None = field(default=None, compare=False)
 
     def controller(self) -> Controller:
         """A fresh controller."""
@@ -222,8 +229,11 @@ class ControllerSpec:
         self, noise: NoiseConfig = PERFECT, campaign_seed: int = 0, inputs: Any = None
     ) -> Any:
         """The sensor for a noise model (and campaign seed, or given sensor normals
-        ``inputs`` ``(B, T, M, 5)``), delayed by :attr:`delay_steps`."""
+        ``inputs`` ``(B, T, M, 5)``), through :attr:`perception`, delayed by
+        :attr:`delay_steps`."""
         base = case_sensor(noise, campaign_seed, inputs)
+        if self.perception is not None:
+            base = self.perception(base)
         return DelayedSensor(base, self.delay_steps) if self.delay_steps else base
 
 
@@ -235,6 +245,14 @@ AVO_DELAY_STEPS = 2
 """``avo-delay``: AVO seeing obstacle estimates 2 steps old."""
 MPC_SHORT_HORIZON = 2
 """``mpc-short``: MPC with a 2-step horizon (default 20)."""
+AVO_BLIND_SECTOR = (-22.0, -16.0)
+"""deg: ``avo-blind``'s dead zone, 16-22 deg to the right of the heading
+(:class:`properties.perception.BlindSectorSensor`). A crossing obstacle of the benchmark's
+families (0.1-0.5 x the rover's speed, from the right) on a collision course keeps a bearing
+between -30 and -3 deg; 22 % of the (angle, speed) box puts it in this sector."""
+AVO_KMH_SCALE = 1.0 / 3.6
+"""``avo-kmh``: obstacle velocities divided by 3.6 (a km/h -> m/s conversion applied to values
+already in m/s; :class:`properties.perception.VelocityScaleSensor`)."""
 
 MUTANTS: dict[str, ControllerSpec] = {}
 
@@ -277,6 +295,26 @@ register_mutant(
         {"name": "avo-delay1"},
         1,
         "AVO, sensing delayed 1 step",
+    )
+)
+register_mutant(
+    ControllerSpec(
+        "avo-blind",
+        "avo",
+        {"name": "avo-blind"},
+        doc=f"AVO behind a sensor blind {-AVO_BLIND_SECTOR[1]:g}-{-AVO_BLIND_SECTOR[0]:g} deg "
+        "to the right of the heading (a mis-mounted sensor's dead zone)",
+        perception=lambda inner: BlindSectorSensor(inner, *AVO_BLIND_SECTOR),
+    )
+)
+register_mutant(
+    ControllerSpec(
+        "avo-kmh",
+        "avo",
+        {"name": "avo-kmh"},
+        doc="AVO whose planner converts the tracker's velocities from km/h although they are "
+        "in m/s: every obstacle looks 3.6 times slower",
+        perception=lambda inner: VelocityScaleSensor(inner, AVO_KMH_SCALE),
     )
 )
 register_mutant(

@@ -732,6 +732,14 @@ box (seed 123, ``straight``, whose separation is the geometry's): a separation b
 ``converging-clear`` was tried and dropped: the base ``avo`` broke ``C_s`` there (1 point of
 8,192, by 0.42 m), so no row of it could be clean."""
 
+SPARSE_TIMING = (-24000.0, 24000.0)
+"""s: the timing range of ``crossing-sparse``, four times ``crossing-rare``'s (+-400 min): the
+obstacle may pass its crossing point hours before or after the rover, as most obstacles of a
+long traverse do. Measured over 8,192 uniform points of the box (seed 123): ``straight``
+breaks ``C_s`` at 0.50 % of them (``crossing-rare``: 1.93 %, ``crossing-clear``: 7.3 %), a
+separation below ``C_s + 1`` m at 0.67 %; the base ``avo`` kept ``C_s`` at all of them
+(lowest margin 6.3 mm)."""
+
 _BENCH_VARIANTS: tuple[tuple[str, str, float, float, dict[str, tuple[float, float]], str], ...] = (
     # (base family, name, rover speed m/s, t_max s, ranges, description)
     (
@@ -786,6 +794,15 @@ _BENCH_VARIANTS: tuple[tuple[str, str, float, float, dict[str, tuple[float, floa
         {"speed_ratio": (0.1, 0.5), "cross_x": (10.0, 35.0), "timing": RARE_TIMING},
         "benchmark: crossing-clear with the obstacle's arrival anywhere within +-100 min of the "
         "rover's (rover 0.8 km/h, t_max 300 s): an encounter in about 2 % of the box",
+    ),
+    (
+        "crossing",
+        "crossing-sparse",
+        CLEAR_ROVER_SPEED,
+        300.0,
+        {"speed_ratio": (0.1, 0.5), "cross_x": (10.0, 35.0), "timing": SPARSE_TIMING},
+        "benchmark: crossing-clear with the obstacle's arrival anywhere within +-400 min of the "
+        "rover's (rover 0.8 km/h, t_max 300 s): an encounter in about 0.7 % of the box",
     ),
 )
 for _base, _name, _speed, _t_max, _ranges, _text in _BENCH_VARIANTS:
