@@ -24,7 +24,8 @@ the sensor and the planner.
     outruns that correction.
 
 Every wrapper calls its inner sensor at every step, in order, and changes only what its bug
-says; with an empty sector (or ``scale = 1``) it is the inner sensor exactly (``tests/test_perception_bugs.py``).
+says: where no obstacle is in the sector (or with ``scale = 1``) it hands over the inner
+sensor's output exactly (``tests/test_perception_bugs.py``).
 """
 
 from __future__ import annotations
