@@ -37,15 +37,21 @@ exist (:mod:`properties.families`), and rows whose "mutant" is the base controll
 did not use: a find there would be the base's, so these rows must report none. No negative
 control counts towards ``clean_ratio``.
 
-Measured (5 runs per row and strategy, budget 1500, 2 workers at load 6-9, 961 s, 253,546
-simulations; the README has the table): ``clean_ratio`` 3.76 over 4 clean rows
-(``avo-delay`` and ``avo-delay1`` on ``crossing-clear`` and ``crossing-rare``), CEM 3.71 over
-the same rows; 10 of their 20 random runs and 3 of their 20 CMA-ES runs were censored, so the
-ratio is no bound either way. CMA-ES broke the base ``vo`` once in 5 runs in both crossing
-families, so ``vo-short`` is not clean under it. The injected bugs deepen the avoiders'
-0-2 cm plateau above ``C_s`` by centimetres only, with no gradient leading to them: the
-target of 12x is not met. The MPC mutant is not in the rows: an IPOPT solve per step and
-episode makes a base-MPC search of runs x 1500 simulations cost hours.
+Measured (10 runs per row and strategy, budget 1500, 1 worker at load 2.2-4.2, 1,463 s,
+699,804 simulations; ``notes/falsify_bench_10runs.json``, the README has the table):
+``clean_ratio`` 3.27 over 10 clean rows (``avo-delay``, ``avo-delay1`` on ``crossing-clear``
+and ``crossing-rare``; the perception bugs ``avo-blind``, ``avo-kmh`` on those and on
+``crossing-sparse``), CEM 6.13 over the same rows; 38 of their 100 random runs and 27 of their
+100 CMA-ES runs were censored, so the ratio is no bound either way. The target of 12x is not
+met: the delays are centimetre needles in the avoiders' plateau, the dead zone of
+``avo-blind`` is a slab thinner than 10 s in timing (near-exact collision courses only) with no
+slope leading to it, and ``avo-kmh`` fails by centimetres over a quarter of every box's
+encounters, so its ratio is that of reaching an encounter (1.3x to 4.6x). Two negative controls
+found base failures with their own seeds (CMA-ES broke ``avo`` on ``crossing-sparse`` once in
+10 runs, by 1.4 cm; CMA-ES and CEM each broke ``vo`` on ``crossing-clear`` once), all at the
+box corner angle 150 deg, crossing 10 m ahead: "clean" holds for seeds 0-9 of this budget
+only. The MPC mutant is not in the rows: an IPOPT solve per step and episode makes a base-MPC
+search of runs x 1500 simulations cost hours.
 """
 
 from __future__ import annotations

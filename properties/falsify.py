@@ -249,10 +249,15 @@ AVO_BLIND_SECTOR = (-22.0, -16.0)
 """deg: ``avo-blind``'s dead zone, 16-22 deg to the right of the heading
 (:class:`properties.perception.BlindSectorSensor`). A crossing obstacle of the benchmark's
 families (0.1-0.5 x the rover's speed, from the right) on a collision course keeps a bearing
-between -30 and -3 deg; 22 % of the (angle, speed) box puts it in this sector."""
+between -30 and -3 deg; 22 % of the (angle, speed) box puts it in this sector. The mutant
+fails at 0.061 %, 0.037 % and 0.024 % of ``crossing-clear``, ``-rare`` and ``-sparse``
+(8,192 uniform points, ``benchmarks/falsify_regions.py``): near-exact collision courses only,
+since ``avo`` turns as soon as it sees the obstacle."""
 AVO_KMH_SCALE = 1.0 / 3.6
 """``avo-kmh``: obstacle velocities divided by 3.6 (a km/h -> m/s conversion applied to values
-already in m/s; :class:`properties.perception.VelocityScaleSensor`)."""
+already in m/s; :class:`properties.perception.VelocityScaleSensor`). It fails by centimetres
+at 2.2 %, 0.64 % and 0.20 % of ``crossing-clear``, ``-rare`` and ``-sparse``, a quarter of
+their encounters (8,192 uniform points)."""
 
 MUTANTS: dict[str, ControllerSpec] = {}
 

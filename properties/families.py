@@ -738,7 +738,8 @@ obstacle may pass its crossing point hours before or after the rover, as most ob
 long traverse do. Measured over 8,192 uniform points of the box (seed 123): ``straight``
 breaks ``C_s`` at 0.50 % of them (``crossing-rare``: 1.93 %, ``crossing-clear``: 7.3 %), a
 separation below ``C_s + 1`` m at 0.67 %; the base ``avo`` kept ``C_s`` at all of them
-(lowest margin 6.3 mm)."""
+(lowest margin 6.3 mm), but CMA-ES broke it once in 10 runs of the benchmark's control (seed
+1005: by 1.4 cm, at angle 150 deg, speed ratio 0.13, crossing 10.0 m ahead, timing -342 s)."""
 
 _BENCH_VARIANTS: tuple[tuple[str, str, float, float, dict[str, tuple[float, float]], str], ...] = (
     # (base family, name, rover speed m/s, t_max s, ranges, description)

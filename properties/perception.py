@@ -11,17 +11,18 @@ the sensor and the planner.
     are dropped (``visible`` False). It models a mis-mounted sensor, or the gap between two
     sensors' fields of view left by a wrong yaw offset in the extrinsic calibration. An
     obstacle on a collision course keeps a constant bearing, so one whose collision bearing
-    falls in the sector is never seen; one whose bearing drifts through the sector is seen
-    late. The failure set is open (the sector is an open interval of bearings, and the
-    separation is continuous in the geometry) and the mutant's robustness there is the
-    straight-line miss distance minus ``C_s``, which falls continuously towards it.
+    falls in the sector is never seen; one whose bearing drifts out of the sector is seen
+    late. Measured (``benchmarks/falsify_regions.py``) behind ``avo``: since ``avo`` turns as
+    soon as it sees the obstacle, only near-exact collision courses fail, a slab thinner than
+    10 s in timing (robustness +0.55 m at -5 s, -5.00 m at 0 s, +0.51 m at +5 s through one
+    collision course of ``crossing-clear``), wide in angle and speed; no slope leads to it.
 
 :class:`VelocityScaleSensor`
     Every estimated obstacle velocity multiplied by a constant: with ``1 / 3.6``, a planner
     that converts the tracker's velocities from km/h to m/s when they are already in m/s.
     Every obstacle looks 3.6 times slower; positions are right, so the planner corrects
-    itself step by step and fails only where the error in the predicted closest approach
-    outruns that correction.
+    itself step by step. Measured behind ``avo``: it ends 0-5 cm inside ``C_s`` (or a few cm
+    outside) over most encounters, failing at about a quarter of them.
 
 Every wrapper calls its inner sensor at every step, in order, and changes only what its bug
 says: where no obstacle is in the sector (or with ``scale = 1``) it hands over the inner
