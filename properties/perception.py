@@ -63,7 +63,32 @@ def relative_bearing_deg(rover: np.ndarray, obstacles: np.ndarray) -> np.ndarray
     return np.degrees(rel)
 
 
-class BlindSectorSensor:
+class _SensorBug:
+    """What every wrapper shares: the inner sensor runs at every step, in order; the bug
+    (:meth:`change`) edits its output."""
+
+    def __init__(self, inner: Any = None) -> None:
+        self.inner = inner if inner is not None else PerfectSensor()
+
+    def reset(self, batch: Batch, seeds: np.ndarray | None) -> None:
+        self.inner.reset(batch, seeds)
+
+    def observe(
+        self, t: float, rover: np.ndarray, obstacles: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        est, cov, vis = self.inner.observe(t, rover, obstacles)
+        return self.change(est, cov, vis, rover, obstacles)
+
+    def change(
+        self, est: np.ndarray, cov: np.ndarray, vis: np.ndarray, rover: np.ndarray,
+        obstacles: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+        """The inner sensor's ``(est, cov, vis)`` as the bug hands it on (true ``rover`` and
+        ``obstacles`` states for bugs that depend on the geometry)."""
+        raise NotImplementedError
+
+
+class BlindSectorSensor(_SensorBug):
     """A Sensor wrapper that drops detections in a bearing sector relative to the heading.
 
     The bearing is measured from the rover's true pose to the obstacle's true position (the
@@ -85,16 +110,13 @@ class BlindSectorSensor:
             raise ValueError(
                 f"blind sector needs -180 <= low <= high <= 180 deg, got [{low_deg}, {high_deg}]"
             )
-        self.inner = inner if inner is not None else PerfectSensor()
+        super().__init__(inner)
         self.low_deg, self.high_deg = float(low_deg), float(high_deg)
 
-    def reset(self, batch: Batch, seeds: np.ndarray | None) -> None:
-        self.inner.reset(batch, seeds)
-
-    def observe(
-        self, t: float, rover: np.ndarray, obstacles: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        est, cov, vis = self.inner.observe(t, rover, obstacles)
+    def change(
+        self, est: np.ndarray, cov: np.ndarray, vis: np.ndarray, rover: np.ndarray,
+        obstacles: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
         bearing = relative_bearing_deg(rover, obstacles)
         blind = (bearing >= self.low_deg) & (bearing <= self.high_deg)
         if not blind.any():
@@ -104,7 +126,7 @@ class BlindSectorSensor:
         return est, cov, np.asarray(vis, dtype=bool) & ~blind
 
 
-class VelocityScaleSensor:
+class VelocityScaleSensor(_SensorBug):
     """A Sensor wrapper that multiplies every estimated obstacle velocity by ``scale``.
 
     It models a units bug between tracker and planner: ``scale = 1 / 3.6`` is a planner that
@@ -123,16 +145,13 @@ class VelocityScaleSensor:
     def __init__(self, inner: Any = None, scale: float = 1.0 / 3.6) -> None:
         if not math.isfinite(scale):
             raise ValueError(f"scale must be finite, got {scale!r}")
-        self.inner = inner if inner is not None else PerfectSensor()
+        super().__init__(inner)
         self.scale = float(scale)
 
-    def reset(self, batch: Batch, seeds: np.ndarray | None) -> None:
-        self.inner.reset(batch, seeds)
-
-    def observe(
-        self, t: float, rover: np.ndarray, obstacles: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        est, cov, vis = self.inner.observe(t, rover, obstacles)
+    def change(
+        self, est: np.ndarray, cov: np.ndarray, vis: np.ndarray, rover: np.ndarray,
+        obstacles: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
         est = np.array(est, dtype=float, copy=True)
         est[..., 2:4] *= self.scale
         return est, cov, vis
