@@ -8,6 +8,7 @@ per-step logic only.
 
 from __future__ import annotations
 
+import copy
 import ctypes
 import math
 import os
@@ -307,8 +308,6 @@ class _NLP:
         """
         if not self.sqp:
             return self
-        import copy
-
         import casadi as ca  # slow import: casadi
 
         if self._blobs is None:
