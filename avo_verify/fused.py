@@ -9,8 +9,9 @@ calls). This module runs the same steps in one compiled loop per block of steps
 (:func:`_run_steps`): the measurement model of :func:`avo_verify.sensing.measure`, the track
 bank of :class:`avo_verify.tracking.TrackBank` (its per-track Kalman step,
 :func:`avo_verify.tracking.kf_track`), the controller's decision
-(:func:`avo_verify.adaptive_vo._decide_one`, or the LOS law for ``straight``), the heading law
-of :class:`avo_verify.guidance.HeadingLaw`, and :func:`avo_verify.advance.advance`. Finished
+(:func:`avo_verify.adaptive_vo._decide_one`, :func:`avo_verify.velocity_obstacle.vo_heading`,
+or the LOS law for ``straight``), the heading law of :class:`avo_verify.guidance.HeadingLaw`,
+and :func:`avo_verify.advance.advance`. Finished
 episodes are skipped, their noise is not even drawn.
 
 Same numbers
@@ -27,11 +28,13 @@ Which runs are fused
 --------------------
 :func:`fused_law` decides: the controller must be exactly an
 :class:`~avo_verify.adaptive_vo.AdaptiveVO` (``avo``, ``avo-paper``, ``avo-ua`` and every
-parameter option) or a :class:`~avo_verify.guidance.StraightLine` (not a subclass: a subclass
-may change ``act``), the sensor must offer a feed (:class:`SensorFeed`: ``PerfectSensor`` and
-``NoisySensor``, not subclasses that override ``observe``), the run must not record a
-trajectory, and the batch must have no recorded tracks. Everything else (VO, the solver-based
-comparators, user controllers) runs step by step as before.
+parameter option), a :class:`~avo_verify.guidance.StraightLine`, or a class a comparator
+registered with :func:`register_fused_law` (``comparators.vo`` registers ``vo``, ``vo-single``
+and ``vo-ua``, whose decision is :func:`avo_verify.velocity_obstacle.vo_heading`); not a
+subclass (a subclass may change ``act``). The sensor must offer a feed (:class:`SensorFeed`:
+``PerfectSensor`` and ``NoisySensor``, not subclasses that override ``observe``), the run must
+not record a trajectory, and the batch must have no recorded tracks. Everything else (the
+solver-based comparators, user controllers) runs step by step as before.
 
 Wall-clock metrics
 ------------------

@@ -38,7 +38,7 @@ did not use: a find there would be the base's, so these rows must report none. N
 control counts towards ``clean_ratio``.
 
 Measured (10 runs per row and strategy, budget 1500, 1 worker at load 2.2-4.2, 1,463 s,
-699,804 simulations; ``notes/falsify_bench_10runs.json``, the README has the table):
+699,804 simulations; ``benchmarks/results/falsification-10runs.json``, the README has the table):
 ``clean_ratio`` 3.27 over 10 clean rows (``avo-delay``, ``avo-delay1`` on ``crossing-clear``
 and ``crossing-rare``; the perception bugs ``avo-blind``, ``avo-kmh`` on those and on
 ``crossing-sparse``), CEM 6.13 over the same rows; 38 of their 100 random runs and 27 of their
