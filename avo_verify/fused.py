@@ -86,7 +86,11 @@ class FusedLaw:
     Attributes
     ----------
     kind : int
-        ``KIND_AVO`` or ``KIND_STRAIGHT``.
+        ``KIND_AVO``, ``KIND_VO`` or ``KIND_STRAIGHT``.
+    feedforward : bool
+        The heading law's ``psi_d' / c`` term.
+    jump_limit : float
+        The heading law's discontinuity limit (rad).
     codes : ndarray of int64
         AVO's option codes (:func:`avo_verify.adaptive_vo._kernel_codes`).
     risk_p : tuple of float
@@ -96,10 +100,6 @@ class FusedLaw:
     hold_side : bool
     kappa : float
         Chance-constraint quantile; NaN for no tightening.
-    feedforward : bool
-        The heading law's ``psi_d' / c`` term.
-    jump_limit : float
-        The heading law's discontinuity limit (rad).
     restart_on_switch : bool
         No derivative term on a step whose mode differs from the last.
     offsets : ndarray
@@ -111,14 +111,14 @@ class FusedLaw:
     """
 
     kind: int
-    codes: np.ndarray
-    risk_p: tuple[float, ...]
-    threshold: float
-    hold_side: bool
-    kappa: float
     feedforward: bool
     jump_limit: float
-    restart_on_switch: bool
+    codes: np.ndarray = field(default_factory=lambda: np.zeros(7, dtype=np.int64))
+    risk_p: tuple[float, ...] = (0.0,) * 6
+    threshold: float = 0.0
+    hold_side: bool = False
+    kappa: float = math.nan
+    restart_on_switch: bool = False
     offsets: np.ndarray = field(default_factory=lambda: np.zeros(1))
     horizon: float = math.inf
     single: bool = False
@@ -157,17 +157,7 @@ def _avo_law(c: AdaptiveVO) -> FusedLaw:
 
 
 def _straight_law(c: StraightLine) -> FusedLaw:
-    return FusedLaw(
-        kind=KIND_STRAIGHT,
-        codes=np.zeros(7, dtype=np.int64),
-        risk_p=(0.0,) * 6,
-        threshold=0.0,
-        hold_side=False,
-        kappa=math.nan,
-        feedforward=c.law.feedforward,
-        jump_limit=c.law.jump_limit,
-        restart_on_switch=False,
-    )
+    return FusedLaw(kind=KIND_STRAIGHT, feedforward=c.law.feedforward, jump_limit=c.law.jump_limit)
 
 
 _LAWS: dict[type, Callable[[Any], FusedLaw]] = {AdaptiveVO: _avo_law, StraightLine: _straight_law}

@@ -166,14 +166,9 @@ def _fused_law(c: VelocityObstacle) -> FusedLaw:
     :func:`avo_verify.risk.chance_margin` loop, no feed-forward."""
     return FusedLaw(
         kind=KIND_VO,
-        codes=np.zeros(7, dtype=np.int64),
-        risk_p=(0.0,) * 6,
-        threshold=0.0,
-        hold_side=False,
-        kappa=math.nan if c._kappa is None else float(c._kappa),
         feedforward=False,
         jump_limit=math.inf,
-        restart_on_switch=False,
+        kappa=math.nan if c._kappa is None else float(c._kappa),
         offsets=c._offsets,
         horizon=c.time_horizon,
         single=c.single,
