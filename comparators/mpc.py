@@ -56,7 +56,9 @@ state, goal, obstacle estimates and visibility, ``C_s``, speed, ``c``, ``h``. Th
 bound enters as the bounds ``lbg``/``ubg`` of the heading increments (``inf`` when absent).
 Two solver objects share the NLP: a cold one for the first solve of an episode (from the LOS
 guess) and for the multi-start, and a warm one started from the last solution shifted by one
-step, primal and multipliers.
+step, primal and multipliers. With the SQP every episode has its own pair (copies made on its
+first solve, :meth:`MPC.nlp`): qpOASES hot-starts each QP from its object's last one, so shared
+objects made an episode's numbers depend on the batch it ran in.
 
 ``solver="sqp"`` (default: ``mpc``, ``mpc-cc``): CasADi's ``sqpmethod``, a line-search SQP
 (L1 merit), with the exact Hessian of the Lagrangian, its eigenvalues clipped to be positive
