@@ -28,7 +28,10 @@ Measured:
   the same constant-velocity motion, both stepped from Python (recorded tracks are not
   fused), ``avo_stepwise_us_per_episode_step`` being the reference;
 - ``avo_ua_us_per_episode_step``: the same for ``avo-ua`` (target within 1.2x of ``avo``),
-  beside ``avo`` in the same run, and their ratio ``avo_ua_vs_avo_ratio``.
+  beside ``avo`` in the same run, and their ratio ``avo_ua_vs_avo_ratio``;
+- ``vo_us_per_episode_step``: classic VO (``vo``, found through the registry) in the fused
+  loop at ``B = 1024``, beside the same stepped from Python
+  (``vo_stepwise_us_per_episode_step``).
 
 Timings are the best of several repetitions (the least-disturbed run), in microseconds.
 """
@@ -48,6 +51,7 @@ import numpy as np
 
 from . import __version__
 from .adaptive_vo import AdaptiveVO, uncertainty_aware
+from .registry import load_controller
 from .scenario import Obstacle, Scenario, resolve_scenario
 from .simulator import Batch, simulate
 from .tracks import Track
@@ -287,6 +291,14 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
     avo_ua = time_avo_batched(paper, 4096, steps, repeats, uncertainty_aware)
     out["avo_ua_us_per_episode_step"] = avo_ua
     out["avo_ua_vs_avo_ratio"] = avo_ua / avo
+    # VO (registered by comparators.vo, found through the registry) fused and stepped from
+    # Python, same batch size as the AVO row's neighbour B = 1024 (VO scans its grid: slower)
+    vo = time_avo_batched(paper, 1024, steps, repeats, lambda: load_controller("vo"))
+    vo_stepwise = time_avo_batched(
+        paper, 1024, steps, repeats, lambda: load_controller("vo"), fused=False
+    )
+    out["vo_us_per_episode_step"] = vo
+    out["vo_stepwise_us_per_episode_step"] = vo_stepwise
     orca, orca_step = time_orca_pyrvo(paper, 20 * steps, repeats)
     out["avo_batched_us_per_episode_step"] = avo
     out["orca_pyrvo_us_per_step"] = orca
@@ -314,6 +326,8 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
     t.add_row("AVO batched, the same stepped from Python", f"{avo_stepwise:.3f}")
     t.add_row("AVO batched, 3 recorded tracks sampled every 0.4 s (B=4096)", f"{trk:.3f}")
     t.add_row(f"AVO-UA batched, same (target <= 1.2x avo: {avo_ua / avo:.2f}x)", f"{avo_ua:.3f}")
+    t.add_row("VO batched, per episode-step (B=1024, M=3; fused loop)", f"{vo:.3f}")
+    t.add_row("VO batched, the same stepped from Python", f"{vo_stepwise:.3f}")
     t.add_row("ORCA pyrvo, per step incl. adapter (4 bodies)", f"{orca:.3f}")
     t.add_row("ORCA pyrvo, do_step alone", f"{orca_step:.3f}")
     t.add_row("AVO decision alone (_decide_batch), per episode (B=4096, M=3)", f"{decision:.3f}")

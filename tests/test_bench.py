@@ -35,6 +35,9 @@ def test_bench_quick_prints_each_figure_beside_its_reference(tmp_path, capsys):
     stepwise = data["avo_stepwise_us_per_episode_step"]
     assert row["AVO batched, the same stepped from Python"] == pytest.approx(stepwise, abs=5e-4)
     assert data["tracks_vs_constant_velocity_ratio"] > 0
+    vo_row = "VO batched, per episode-step (B=1024, M=3; fused loop)"
+    assert row[vo_row] == pytest.approx(data["vo_us_per_episode_step"], abs=5e-4)
+    assert data["vo_stepwise_us_per_episode_step"] > 0
     assert row["ORCA pyrvo, per step incl. adapter (4 bodies)"] == pytest.approx(orca, abs=5e-4)
     # the decision alone is part of the simulated step: it cannot cost more than the step
     decision = data["avo_decision_us_per_episode"]
