@@ -156,8 +156,9 @@ def kf_track(n, x, P, z, F, Q, R, update):  # pragma: no cover - compiled
     ``x += K y``, ``P = (I - K H) P (I - K H)^T + K R K^T``, each product summed over its
     inner index in order. The products skip the terms in which ``F``, ``H`` or ``I - K H``
     has an exact 0 (and the multiplications by an exact 1): with finite numbers those terms
-    add exactly zero, so the result is bit for bit that of the dense 4x4 products (a test
-    compares with filterpy to 1e-9). Every entry is a local scalar, written out, so that the
+    add exactly zero, so the result is bit for bit that of the dense 4x4 products, but for the
+    sign of an exact zero, where a dense sum adds +0.0 to a -0.0 (tests: against the dense
+    products, and against filterpy to 1e-9). Every entry is a local scalar, written out, so that the
     compiler keeps them in registers: 53 ns per updated track, against 87 ns with the same
     products looped over work arrays (13 against 26 ns for a prediction alone).
     """
@@ -237,8 +238,7 @@ def kf_track(n, x, P, z, F, Q, R, update):  # pragma: no cover - compiled
     kr21 = k20 * r01 + k21 * r11
     kr30 = k30 * r00 + k31 * r10
     kr31 = k30 * r01 + k31 * r11
-    # A Pp: AP[i, j] = A[i,0] Pp[0,j] + A[i,1] Pp[1,j] (+ Pp[i,j] for i >= 2); only the
-    # columns 0, 1 of AP and its columns j >= 2 enter the last product
+    # A Pp: AP[i, j] = A[i,0] Pp[0,j] + A[i,1] Pp[1,j] (+ Pp[i,j] for i >= 2)
     q00 = a00 * p00 + a01 * p10
     q01 = a00 * p01 + a01 * p11
     q02 = a00 * p02 + a01 * p12
