@@ -249,6 +249,15 @@ _BIG = 1e12
 
 
 @inlined_kernel
+def _los_axis(gx, gy):  # pragma: no cover - compiled
+    """``(distance, ex, ey)``: the distance to the waypoint ``(gx, gy)`` ahead of the rover
+    (m) and the unit LOS axis (``(1, 0)`` at the waypoint). ``sqrt``, not ``hypot``: 15 ns of
+    the step, and no overflow at metre scale."""
+    n = math.sqrt(gx * gx + gy * gy)
+    return (n, gx / n, gy / n) if n > 0.0 else (n, 1.0, 0.0)
+
+
+@inlined_kernel
 def _cpa_point(b, i, px, py, obs, t, scratch):  # pragma: no cover - compiled
     """Obstacle ``i``'s position at its closest approach ``max(t, 0)`` into ``scratch[0:2, i]``
     and its distance from the rover ``(px, py)`` into ``scratch[2, i]`` (m)."""
@@ -395,8 +404,7 @@ def _circle_batch(
     scratch = np.empty((4, obstacles.shape[1]))
     for b in range(rover_xy.shape[0]):
         gx, gy = goal[b, 0] - rover_xy[b, 0], goal[b, 1] - rover_xy[b, 1]
-        n = math.sqrt(gx * gx + gy * gy)  # as _decide_one
-        ex, ey = (gx / n, gy / n) if n > 0.0 else (1.0, 0.0)
+        _, ex, ey = _los_axis(gx, gy)
         env = (obstacles, visible, margin, risk_p, codes)
         res = _circle_one(b, rover_xy[b, 0], rover_xy[b, 1], vel[b, 0], vel[b, 1], ex, ey,
                           d_safe[b], env, (inside, tcpa, dcpa, dist), scratch)  # fmt: skip
@@ -507,9 +515,8 @@ def _decide_one(b, ins, outs, scratch):  # pragma: no cover - compiled; tested t
     cone_angle, side_rule, assess = codes[4], codes[5], codes[6]
     px, py, psi = rover[b, 0], rover[b, 1], rover[b, 2]
     gx, gy = goal[b, 0] - px, goal[b, 1] - py
-    d_goal = math.sqrt(gx * gx + gy * gy)  # not hypot: 15 ns of the step, no overflow at m scale
+    d_goal, ex, ey = _los_axis(gx, gy)
     psi_los = los_angle(px, py, goal[b, 0], goal[b, 1])
-    ex, ey = (gx / d_goal, gy / d_goal) if d_goal > 0.0 else (1.0, 0.0)
     # along the LOS the velocity is the unit LOS vector's (the same to an ulp as cos and sin
     # of psi_los, and 12 ns of the 85 cheaper)
     if assess == 0:

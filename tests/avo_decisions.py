@@ -9,9 +9,6 @@ the registered ones and every non-default option of :class:`AdaptiveVOParams`.
 
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
-import math
 from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
@@ -105,6 +102,7 @@ def first_difference(a: list[dict[str, np.ndarray]], b: list[dict[str, np.ndarra
 _COMPILED = {
     adaptive_vo: (
         "_circle_one",
+        "_los_axis",
         "_cpa_point",
         "_worst_dcpa",
         "wrap_angle_xy",
@@ -116,21 +114,6 @@ _COMPILED = {
 }
 
 
-_LIBM = ctypes.CDLL(ctypes.util.find_library("m"))
-_LIBM.hypot.restype = ctypes.c_double
-_LIBM.hypot.argtypes = (ctypes.c_double, ctypes.c_double)
-
-
-class _CMath:
-    """``math`` with the C library's ``hypot``, which numba calls: CPython's own
-    ``math.hypot`` is a different (more accurate) algorithm and differs in the last bit."""
-
-    hypot = staticmethod(_LIBM.hypot)
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(math, name)
-
-
 def decide_interpreted(ins: tuple[Any, ...], outs: tuple[np.ndarray, ...]) -> None:
     """``_decide_batch`` run by the Python interpreter: ``_decide_one``'s source and that of
     every compiled function it reaches (their ``py_func``), row by row; the reference build
@@ -138,7 +121,6 @@ def decide_interpreted(ins: tuple[Any, ...], outs: tuple[np.ndarray, ...]) -> No
     saved = {(m, n): getattr(m, n) for m, names in _COMPILED.items() for n in names}
     for (m, n), f in saved.items():
         setattr(m, n, f.py_func)
-    adaptive_vo.math = _CMath()
     try:
         scratch = np.empty((4, ins[3].shape[1]))
         with np.errstate(all="ignore"):  # the kernels' error model: inf and NaN, no warning
@@ -147,4 +129,3 @@ def decide_interpreted(ins: tuple[Any, ...], outs: tuple[np.ndarray, ...]) -> No
     finally:
         for (m, n), f in saved.items():
             setattr(m, n, f)
-        adaptive_vo.math = math
