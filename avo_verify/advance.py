@@ -69,7 +69,7 @@ def rover_params(batch) -> tuple[np.ndarray, ...]:
 
 
 def new_metrics(
-    state: np.ndarray, obstacles: np.ndarray, goal: np.ndarray, goal_radius: np.ndarray
+    state: np.ndarray, obstacles: np.ndarray, dist_goal0: np.ndarray, goal_radius: np.ndarray
 ) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
     """The metric arrays at ``t = 0`` (order :data:`METRIC_ARRAYS`) and the active mask.
 
@@ -79,11 +79,10 @@ def new_metrics(
         Rover states at ``t = 0`` (m, m, rad).
     obstacles : ndarray, shape (B, M, 4)
         Obstacle states at ``t = 0`` (NaN: a recorded track absent then).
-    goal, goal_radius : ndarray, shapes (B, 2) and (B,)
-        Waypoints and goal radii (m).
+    dist_goal0, goal_radius : ndarray, shape (B,)
+        Distances to the waypoints at ``t = 0`` and goal radii (m).
     """
     B, M = obstacles.shape[:2]
-    dist_goal0 = np.hypot(*(goal - state[:, :2]).T)
     active = dist_goal0 > goal_radius
     d0 = np.hypot(*(obstacles[..., :2] - state[:, None, :2]).transpose(2, 0, 1))
     per_obs_min = np.where(np.isnan(d0), np.inf, d0) if M else np.full((B, 0), np.inf)

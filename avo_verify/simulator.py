@@ -50,11 +50,12 @@ counts ``solver_failures``, ``fallback_steps``, ``slack_steps``. Without obstacl
 Two paths, one set of numbers
 -----------------------------
 The loop below steps from Python and serves every controller and sensor. The compiled
-controllers (exactly :class:`~avo_verify.adaptive_vo.AdaptiveVO` and
-:class:`~avo_verify.guidance.StraightLine`) under :class:`PerfectSensor` or
+controllers (those :func:`avo_verify.fused.fused_law` knows: exactly
+:class:`~avo_verify.adaptive_vo.AdaptiveVO`, :class:`~avo_verify.guidance.StraightLine`, and
+the classes a comparator registered, VO's) under :class:`PerfectSensor` or
 :class:`~avo_verify.sensing.NoisySensor`, without recorded tracks or a recorded trajectory,
 run instead in the fused episode loop of :mod:`avo_verify.fused` (one compiled call per block
-of steps; 3.4x less CPU per noisy campaign episode, ``avo-verify bench``). Both call the same
+of steps; 3.0x less CPU per noisy campaign episode, ``avo-verify bench``). Both call the same
 compiled step (:func:`avo_verify.advance.advance`) and give the same deterministic metrics
 bit for bit (``tests/test_fused.py``); ``simulate(..., fused=False)`` forces the Python loop.
 
@@ -735,11 +736,10 @@ def simulate(
 
     state = batch.rover0.astype(float).copy()
     obstacles = batch.obstacles0.astype(float).copy()
-    goal = batch.goal
     sum_radii = batch.rover_radius[:, None] + batch.obstacle_radii
-    dist_goal0 = np.hypot(*(goal - state[:, :2]).T)
+    dist_goal0 = np.hypot(*(batch.goal - state[:, :2]).T)
     rover = rover_params(batch)
-    metrics, active = new_metrics(state, obstacles, goal, batch.goal_radius)
+    metrics, active = new_metrics(state, obstacles, dist_goal0, batch.goal_radius)
     per_obs_min, min_sep, min_sep_time, min_sep_obs, goal_min, path_length = metrics[:6]
     max_turn, effort, mode_switches, steps, time_to_goal = metrics[6:]
     reached = ~active
