@@ -480,8 +480,7 @@ class NoisySensor:
             return obstacles, self._cov, self._visible
         assert self._bank is not None, "reset() first"
         if self.inputs is not None:
-            if self._k > self._block:
-                raise RuntimeError(f"NoisySensor inputs cover {self._block} steps, not more")
+            self._check_inputs_cover(self._k)
             j = self._k - 1
         else:
             j = (self._k - 1) % self._block
@@ -514,11 +513,15 @@ class NoisySensor:
             draws=self._draws,
         )
 
+    def _check_inputs_cover(self, steps: int) -> None:
+        """The error of both loops when the given input vector is shorter than ``steps``."""
+        if steps > self._block:
+            raise RuntimeError(f"NoisySensor inputs cover {self._block} steps, not more")
+
     def _draws(self, k0: int, active: np.ndarray) -> np.ndarray:
         """The normals of steps ``k0 ..`` for the fused loop (only the active rows drawn)."""
         if self.inputs is not None:
-            if k0 >= self._block:
-                raise RuntimeError(f"NoisySensor inputs cover {self._block} steps, not more")
+            self._check_inputs_cover(k0 + 1)
             return self._buf
         for b in np.flatnonzero(active):
             _fill_normals(self._gens[b], self._buf[b])
