@@ -72,9 +72,9 @@ import numpy as np
 from avo_verify.controller import Controller, ControlOutput, Observation
 from avo_verify.registry import load_controller
 from avo_verify.sensing import NoiseConfig
-from avo_verify.simulator import Batch, PerfectSensor, SimResult, simulate
+from avo_verify.simulator import Batch, SimResult, simulate
 from properties.families import Family, get_family
-from properties.perception import BlindSectorSensor, VelocityScaleSensor
+from properties.perception import BlindSectorSensor, SensorWrapper, VelocityScaleSensor
 from properties.properties import Property, get_property
 from properties.strategies import PERFECT, Case, case_sensor, corner_tags
 
@@ -103,7 +103,7 @@ __all__ = [
 # --------------------------------------------------------------------------------------
 
 
-class DelayedSensor:
+class DelayedSensor(SensorWrapper):
     """A Sensor wrapper that hands the controller what the inner sensor saw ``steps`` steps
     ago (``steps * dt`` seconds of latency).
 
@@ -114,7 +114,7 @@ class DelayedSensor:
     Parameters
     ----------
     inner : Sensor, optional
-        The sensor whose outputs are delayed (default :class:`PerfectSensor`).
+        The sensor whose outputs are delayed (default :class:`~avo_verify.simulator.PerfectSensor`).
     steps : int
         Delay in steps (>= 0; 0 passes the inner sensor through).
     """
@@ -122,18 +122,18 @@ class DelayedSensor:
     def __init__(self, inner: Any = None, steps: int = 1) -> None:
         if int(steps) != steps or steps < 0:
             raise ValueError(f"steps must be an integer >= 0, got {steps!r}")
-        self.inner = inner if inner is not None else PerfectSensor()
+        super().__init__(inner)
         self.steps = int(steps)
         self._buf: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
 
     def reset(self, batch: Batch, seeds: np.ndarray | None) -> None:
-        self.inner.reset(batch, seeds)
+        super().reset(batch, seeds)
         self._buf = []
 
-    def observe(
-        self, t: float, rover: np.ndarray, obstacles: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        est, cov, vis = self.inner.observe(t, rover, obstacles)
+    def change(
+        self, est: np.ndarray, cov: np.ndarray, vis: np.ndarray, rover: np.ndarray,
+        obstacles: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
         if self.steps == 0:
             return est, cov, vis
         self._buf.append((np.array(est, copy=True), np.array(cov, copy=True), np.array(vis)))

@@ -38,7 +38,7 @@ import numpy as np
 
 from avo_verify.simulator import Batch, PerfectSensor
 
-__all__ = ["BlindSectorSensor", "VelocityScaleSensor", "relative_bearing_deg"]
+__all__ = ["BlindSectorSensor", "SensorWrapper", "VelocityScaleSensor", "relative_bearing_deg"]
 
 
 def relative_bearing_deg(rover: np.ndarray, obstacles: np.ndarray) -> np.ndarray:
@@ -63,9 +63,10 @@ def relative_bearing_deg(rover: np.ndarray, obstacles: np.ndarray) -> np.ndarray
     return np.degrees(rel)
 
 
-class _SensorBug:
-    """What every wrapper shares: the inner sensor runs at every step, in order; the bug
-    (:meth:`change`) edits its output."""
+class SensorWrapper:
+    """What every sensor wrapper shares (these bugs, and
+    :class:`properties.falsify.DelayedSensor`): the inner sensor runs at every step, in order;
+    :meth:`change` edits its output."""
 
     def __init__(self, inner: Any = None) -> None:
         self.inner = inner if inner is not None else PerfectSensor()
@@ -88,7 +89,7 @@ class _SensorBug:
         raise NotImplementedError
 
 
-class BlindSectorSensor(_SensorBug):
+class BlindSectorSensor(SensorWrapper):
     """A Sensor wrapper that drops detections in a bearing sector relative to the heading.
 
     The bearing is measured from the rover's true pose to the obstacle's true position (the
@@ -126,7 +127,7 @@ class BlindSectorSensor(_SensorBug):
         return est, cov, np.asarray(vis, dtype=bool) & ~blind
 
 
-class VelocityScaleSensor(_SensorBug):
+class VelocityScaleSensor(SensorWrapper):
     """A Sensor wrapper that multiplies every estimated obstacle velocity by ``scale``.
 
     It models a units bug between tracker and planner: ``scale = 1 / 3.6`` is a planner that
