@@ -286,7 +286,7 @@ def _rover(heading_deg: float) -> Rover:
 
 @st.composite
 def _scratch(draw: st.DrawFn, max_obstacles: int, corner: str | None) -> Case:
-    dist = draw(st.floats(15.0, 40.0), label="goal distance (m)")
+    dist = draw(st.floats(15.0, 40.0))  # goal distance (m)
     if corner == HEADING_PI:
         # the goal on an axis and the heading exactly opposite: the difference is pi exactly
         axis = draw(
@@ -297,13 +297,13 @@ def _scratch(draw: st.DrawFn, max_obstacles: int, corner: str | None) -> Case:
         goal = (axis[0] * dist, axis[1] * dist)
         heading = axis[2]
     else:
-        bearing = draw(st.floats(-180.0, 180.0), label="goal bearing (deg)")
+        bearing = draw(st.floats(-180.0, 180.0))  # goal bearing (deg)
         b = math.radians(bearing)
         goal = (dist * math.cos(b), dist * math.sin(b))
-        heading = draw(st.one_of(st.just(bearing), st.floats(-180.0, 180.0)), label="heading (deg)")
+        heading = draw(st.one_of(st.just(bearing), st.floats(-180.0, 180.0)))  # heading (deg)
     gb = math.atan2(goal[1], goal[0])
     n_min = 2 if corner == COINCIDENT else (1 if corner else 0)
-    n = draw(st.integers(n_min, max(max_obstacles, n_min)), label="obstacles")
+    n = draw(st.integers(n_min, max(max_obstacles, n_min)))  # obstacles
     obstacles = []
     for _ in range(n):
         f = draw(st.floats(0.25, 0.9))  # along the way to the goal
@@ -322,14 +322,14 @@ def _scratch(draw: st.DrawFn, max_obstacles: int, corner: str | None) -> Case:
     if corner == ZERO_RELATIVE_VELOCITY:
         obstacles[0] = replace(obstacles[0], heading_deg=rv_heading, speed=_SPEED)
     elif corner == FASTER_OBSTACLE:
-        ratio = draw(st.floats(1.2, 3.0), label="speed ratio")
+        ratio = draw(st.floats(1.2, 3.0))  # speed ratio
         obstacles[0] = replace(obstacles[0], speed=ratio * _SPEED)
     elif corner == BETWEEN_SAMPLES:
         # a near head-on pass on the initial course whose closest approach is mid-step
         heading = math.degrees(gb)
-        k = draw(st.integers(40, 200), label="step of the closest approach")
-        ratio = draw(st.floats(1.0, 3.0), label="speed ratio")
-        miss = draw(st.floats(0.0, 3.0), label="miss distance (m)")
+        k = draw(st.integers(40, 200))  # step of the closest approach
+        ratio = draw(st.floats(1.0, 3.0))  # speed ratio
+        miss = draw(st.floats(0.0, 3.0))  # miss distance (m)
         t_star = (k + 0.5) * 1.0
         closing = (1.0 + ratio) * _SPEED
         ex, ey = math.cos(gb), math.sin(gb)
@@ -344,10 +344,10 @@ def _scratch(draw: st.DrawFn, max_obstacles: int, corner: str | None) -> Case:
     noise = PERFECT
     # sensing is drawn independently of the geometry (a dropout may meet any corner), and
     # always for the dropout corner
-    if corner == DROPOUTS or draw(st.booleans(), label="noisy sensing"):
+    if corner == DROPOUTS or draw(st.booleans()):  # noisy sensing
         noise = NoiseConfig(
             position_sigma=draw(st.floats(0.0, 0.3)),
-            detection_probability=draw(st.floats(0.3, 0.95), label="detection probability"),
+            detection_probability=draw(st.floats(0.3, 0.95)),
         )
     t_max = math.ceil(1.6 * dist / _SPEED)
     sc = Scenario(
@@ -362,7 +362,7 @@ def _scratch(draw: st.DrawFn, max_obstacles: int, corner: str | None) -> Case:
     if corner == COINCIDENT and len(obstacles) < 2:
         obstacles = [obstacles[0], obstacles[0]] if obstacles else []
     sc = sc.with_obstacles(tuple(obstacles))
-    seed = draw(st.integers(0, 2**31 - 1), label="noise seed")
+    seed = draw(st.integers(0, 2**31 - 1))  # noise seed
     return Case(sc, noise, seed, corner_tags(sc, noise))
 
 
