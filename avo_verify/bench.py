@@ -49,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
+from ._version import __version__
 from .adaptive_vo import AdaptiveVO, uncertainty_aware
 from .registry import load_controller
 from .scenario import Obstacle, Scenario, resolve_scenario

@@ -15,7 +15,7 @@ import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from . import __version__
+from ._version import __version__
 from .errors import InputError
 
 __all__ = ["main"]
@@ -41,21 +41,19 @@ def _cmd_methods(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from .runner import run_single  # lazy: keeps --help fast
+    from .api import run  # lazy: keeps --help fast
 
-    result = run_single(args.scenario, args.method, Path(args.out))
-    if not args.no_figures:
-        from reports.figures import write_run_figures  # lazy: keeps --help fast
-
-        write_run_figures(
-            result.result,
-            result.scenario,
-            result.out,
-            title=f"{result.scenario.name or result.scenario.source} - {args.method}",
-        )
-    for line in result.summary_lines():
+    result = run(
+        args.scenario,
+        args.method,
+        out=Path(args.out),
+        noise_sigma=args.noise_sigma,
+        seed=args.seed,
+        figures=not args.no_figures,
+    )
+    for line in result.raw.summary_lines():
         print(line)
-    return EXIT_OK if result.all_hold else EXIT_FAILED
+    return EXIT_OK if result.holds else EXIT_FAILED
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -97,46 +95,35 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_campaign(args: argparse.Namespace) -> int:
-    from .campaign import run_campaign  # lazy: keeps --help fast
+    from .api import campaign  # lazy: keeps --help fast
 
-    outcome = run_campaign(args.spec, Path(args.out), **_store_options(args))
-    for line in outcome.summary_lines():
+    result = campaign(args.spec, out=Path(args.out), progress=None, **_store_options(args))
+    for line in result.keep.summary_lines():
         print(line)
     return EXIT_OK  # a completed campaign succeeds whatever its results
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
-    from properties.study_families import study_families  # families live in properties
-    from reports.study import render_study_report  # slow import: matplotlib
+    from .api import study  # lazy: keeps --help fast
 
-    from .study import run_study
-
-    outcome = run_study(
-        args.spec, Path(args.out), families=study_families(), **_store_options(args)
+    result = study(
+        args.spec, out=Path(args.out), estimate=args.estimate, progress=None, **_store_options(args)
     )
-    if args.estimate is not None:
-        from .campaign import Executor  # lazy: keeps --help fast
-        from .study.estimates import estimate_study_points
-
-        with Executor(args.executor, args.workers) as ex:
-            path = estimate_study_points(
-                outcome.spec, outcome.summary, args.estimate, outcome.out, executor=ex
-            )
-        print(f"wrote {path}")
-    paths = render_study_report(outcome.out)
-    for line in outcome.summary_lines():
+    if "estimates" in result.report:
+        print(f"wrote {result.report['estimates']}")
+    for line in result.keep.summary_lines():
         print(line)
-    print(f"wrote {paths['html']} and {paths['markdown']}")
+    print(f"wrote {result.report['html']} and {result.report['markdown']}")
     return EXIT_OK  # a completed study succeeds whatever its results
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from reports.compare import run_compare  # lazy: keeps --help fast
+    from .api import compare  # lazy: keeps --help fast
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else None
-    paths, outcome = run_compare(
+    result = compare(
         args.target,
-        Path(args.out),
+        out=Path(args.out),
         methods=methods,
         episodes=args.episodes,
         noise_sigma=args.noise_sigma,
@@ -144,84 +131,64 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         executor=args.executor,
         workers=args.workers,
         counterexamples=args.counterexamples,
-        estimate_budget=args.estimate,
+        estimate=args.estimate,
+        progress=None,
     )
-    for line in outcome.summary_lines()[:-1]:  # one line per method
+    for line in result.keep.summary_lines()[:-1]:  # one line per method
         print(line)
     # the report last: the one path a first-time user needs
     for kind in ("summary", "markdown", "html"):
-        print(f"wrote {paths[kind]}")
+        print(f"wrote {result.report[kind]}")
     return EXIT_OK
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from reports.report import render_report  # lazy: keeps --help fast
+    from .api import report  # lazy: keeps --help fast
 
-    paths = render_report(args.campaign_dir, args.out, args.counterexamples)
+    paths = report(args.campaign_dir, out=args.out, counterexamples=args.counterexamples)
     for kind in ("html", "markdown"):
         print(f"wrote {paths[kind]}")
     return EXIT_OK
 
 
 def _cmd_import(args: argparse.Namespace) -> int:
-    from .track_import import import_tracks  # lazy: keeps --help fast
+    from .api import import_tracks  # lazy: keeps --help fast
 
     opts = ("frame_dt", "rover_from", "start", "goal", "speed", "heading_deg", "radius")
     more = ("rover_radius", "c", "safety", "goal_radius", "dt", "t_max")
     sc = import_tracks(
-        args.file, args.format, args.out, **{k: getattr(args, k) for k in opts + more}
+        args.file, format=args.format, out=args.out, **{k: getattr(args, k) for k in opts + more}
     )
     print(f"wrote {args.out}: {len(sc.tracks)} recorded obstacles, t_max {sc.sim.t_max:g} s")
     return EXIT_OK
 
 
 def _cmd_gate(args: argparse.Namespace) -> int:
-    from properties.gate import run_characteristic, run_gate  # lazy: keeps --help fast
+    from .api import gate, gate_characteristic  # lazy: keeps --help fast
 
     if args.characteristic:
         for opt in ("junit", "counterexamples", "work"):
             if getattr(args, opt) is not None:
                 reason = "is not used with --characteristic (no episode runs)"
                 raise InputError(f"--{opt}", "", reason)
-        run_characteristic(args.spec, controller=args.controller, json_path=args.json)
+        gate_characteristic(args.spec, controller=args.controller, json=args.json)
         return EXIT_OK
-    outcome = run_gate(
+    result = gate(
         args.spec,
         controller=args.controller,
         junit=args.junit,
-        json_path=args.json,
+        json=args.json,
         counterexamples=args.counterexamples,
         work=args.work,
     )
-    return outcome.exit_code
-
-
-def estimate_property(name: str) -> tuple[Callable[..., object], bool]:
-    """``(robustness, needs_trajectory)`` of any registered property (module level: the
-    estimate's executor workers unpickle it)."""
-    from properties.properties import get_property  # lazy: keeps --help fast
-
-    p = get_property(name)
-    return p.robustness, p.needs_trajectory
-
-
-def _family_centre(name: str) -> object:
-    from properties.families import get_family  # lazy: keeps --help fast
-
-    fam = get_family(name)
-    return fam.scenario(fam.center())
+    return result.exit_code
 
 
 def _cmd_estimate(args: argparse.Namespace) -> int:
-    from reports.estimate import write_estimate_report  # lazy: keeps --help fast
+    from .api import estimate  # lazy: keeps --help fast
 
-    from .campaign import Executor  # lazy: keeps --help fast
-    from .estimate import run_estimate
-
-    with Executor(args.executor, args.workers) as ex:
-        outcome = run_estimate(args.spec, Path(args.out), estimate_property, _family_centre, ex)
-    write_estimate_report(args.out)
-    for line in outcome.summary_lines():
+    result = estimate(args.spec, out=Path(args.out), executor=args.executor, workers=args.workers)
+    for line in result.keep.summary_lines():
         print(line)
     return EXIT_OK
 
@@ -305,6 +272,16 @@ def _parser() -> argparse.ArgumentParser:
         help="registered name (see `avo-verify methods`) or package.module:attribute",
     )
     r.add_argument("--out", required=True, help="output directory")
+    r.add_argument(
+        "--noise-sigma",
+        type=float,
+        default=0.0,
+        metavar="M",
+        help="position noise sigma (m), seen through the Kalman tracker (default 0: perfect)",
+    )
+    r.add_argument(
+        "--seed", type=int, default=0, help="noise seed: episode 0 of a campaign of this seed"
+    )
     r.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
 
     _command(sub, "scenarios", _cmd_scenarios, "list the built-in scenarios")
@@ -453,10 +430,114 @@ def _parser() -> argparse.ArgumentParser:
         "serial|local|dask|dask://HOST:PORT",
     )
 
-    from properties.cli import register as register_properties  # fuzz, replay, families
-
-    register_properties(sub)
+    _add_search_commands(sub)
     return p
+
+
+def _cmd_fuzz(args: argparse.Namespace) -> int:
+    from .api import fuzz  # lazy: keeps --help fast
+
+    result = fuzz(
+        args.method,
+        args.family,
+        property=args.property,
+        budget=args.budget,
+        seed=args.seed,
+        out=args.out,
+        strategy=args.strategy,
+        corpus=args.corpus,
+        batch=args.batch,
+        noise=args.noise,
+        stop_on_first=args.stop_on_first,
+        shrink_budget=args.shrink_budget,
+    )
+    for line in result.report.summary_lines():
+        print(line)
+    return EXIT_FAILED if result.found else EXIT_OK
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from .api import replay  # lazy: keeps --help fast
+
+    result = replay(args.file, out=args.out, method=args.method)
+    for line in result.raw.summary_lines():
+        print(line)
+    return EXIT_OK if result.holds else EXIT_FAILED
+
+
+def _cmd_families(args: argparse.Namespace) -> int:
+    import json  # lazy: only here
+
+    from .api import families  # lazy: keeps --help fast
+
+    docs = families()
+    if args.json:
+        print(json.dumps(docs, indent=2))
+        return EXIT_OK
+    for fam in docs:
+        flag = "  [negative control]" if fam.get("negative_control") else ""
+        print(f"{fam['name']}: {fam['description']} ({fam['n_obstacles']} obstacles){flag}")
+        for p in fam["params"]:
+            print(f"    {p['name']:14s} [{p['low']:g}, {p['high']:g}] {p['unit']:4s} {p['doc']}")
+    return EXIT_OK
+
+
+def _add_search_commands(sub: argparse._SubParsersAction) -> None:
+    """``fuzz``, ``replay`` and ``families``: falsification and its counterexamples.
+
+    Exit codes: ``fuzz`` 1 when a counterexample was found (new or from the corpus), 0 when
+    none; ``replay`` 1 when the property is violated on the replay (the counterexample still
+    fails), 0 when it holds; ``families`` 0.
+    """
+    f = _command(
+        sub,
+        "fuzz",
+        _cmd_fuzz,
+        "search a scenario family for counterexamples to a property; shrink and write them",
+    )
+    f.add_argument("--method", required=True, help="controller name, mutant, or module:attribute")
+    f.add_argument("--family", required=True, help="scenario family (see `avo-verify families`)")
+    f.add_argument(
+        "--property",
+        default="min_separation",
+        help="property name (min_separation, no_collision, reach_goal, bounded_turn_rate[:W], "
+        "no_chattering[:N], safe_and_reach) or module:attribute (default min_separation)",
+    )
+    f.add_argument("--budget", type=int, default=200, help="simulations for the search (200)")
+    f.add_argument("--seed", type=int, default=0, help="seed of the search (0)")
+    f.add_argument(
+        "--strategy",
+        choices=("hypothesis", "random", "cem"),
+        default="hypothesis",
+        help="Hypothesis (targeted, shrinking), uniform random blocks, or the cross-entropy "
+        "method (default hypothesis)",
+    )
+    f.add_argument("--corpus", metavar="DIR", help="replay these counterexamples first; add new")
+    f.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    f.add_argument("--batch", type=int, default=32, help="random/CEM block size (32)")
+    f.add_argument(
+        "--noise",
+        default=None,
+        metavar="K=V,...",
+        help="sensor noise, e.g. position_sigma=0.3,detection_probability=0.8 (default none)",
+    )
+    f.add_argument(
+        "--stop-on-first", action="store_true", help="random/CEM: stop at the first failure"
+    )
+    f.add_argument("--shrink-budget", type=int, default=300, help="simulations for shrinking (300)")
+
+    r = _command(
+        sub,
+        "replay",
+        _cmd_replay,
+        "rerun a counterexample file to the same numbers; write metrics.json",
+    )
+    r.add_argument("file", help="counterexample TOML (a scenario file with a [replay] table)")
+    r.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    r.add_argument("--method", default=None, help="replay with another method")
+
+    m = _command(sub, "families", _cmd_families, "list the scenario families and their ranges")
+    m.add_argument("--json", action="store_true", help="print them as JSON")
 
 
 def _handled() -> tuple[type[BaseException], ...]:

@@ -12,25 +12,29 @@ from __future__ import annotations
 import csv
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from . import __version__
+from ._version import __version__
 from .contract import min_separation_robustness, no_collision_robustness, reach_goal_robustness
 from .controller import Controller
-from .jsonio import json_ready
+from .jsonio import atomic_write_text, json_ready
 from .registry import load_controller
 from .scenario import Scenario, resolve_scenario, scenario_to_dict
+from .sensing import NoiseConfig, NoisySensor
 from .simulator import SimResult, Trajectory, simulate
 
 __all__ = [
     "NO_OBSTACLE_NOTE",
     "RunResult",
     "basic_properties",
+    "execute",
     "run_single",
+    "trajectory_table",
+    "write_run",
     "write_trajectory_csv",
 ]
 
@@ -60,19 +64,57 @@ def basic_properties(result: SimResult, b: int = 0) -> dict[str, dict[str, Any]]
 
 @dataclass
 class RunResult:
-    """What ``avo-verify run`` produced."""
+    """One simulated episode: what ``avo-verify run`` writes, held in memory.
+
+    Attributes
+    ----------
+    scenario : Scenario
+    method : str
+        The registered name, plugin spec or the controller's ``name``.
+    result : SimResult
+        The batch of one episode, with its trajectory.
+    metrics : dict
+        The episode's metrics (:meth:`SimResult.episode_metrics`).
+    properties : dict
+        :func:`basic_properties`.
+    controller : dict
+        The controller's own ``describe()`` (empty when it has none).
+    sensing : dict
+        ``{"noise": ..., "seed": ..., "episode": ...}`` when the run was noisy, else empty.
+    out : Path or None
+        Where the files were written (None until :func:`write_run`).
+    """
 
     scenario: Scenario
     method: str
     result: SimResult
     metrics: dict[str, Any]
     properties: dict[str, dict[str, Any]]
-    out: Path
+    controller: dict[str, Any] = field(default_factory=dict)
+    sensing: dict[str, Any] = field(default_factory=dict)
+    out: Path | None = None
 
     @property
     def all_hold(self) -> bool:
         """Every property holds."""
         return all(p["holds"] for p in self.properties.values())
+
+    def document(self) -> dict[str, Any]:
+        """The content of ``metrics.json`` (JSON-ready: infinities as null)."""
+        doc = {
+            **self.metrics,
+            "properties": self.properties,
+            "method": self.method,
+            "controller": self.controller,
+            "scenario": scenario_to_dict(self.scenario),
+            "scenario_source": self.scenario.source,
+            "avo_verify_version": __version__,
+        }
+        if self.sensing:
+            doc["sensing"] = self.sensing
+        if not self.scenario.obstacles:
+            doc["notes"] = [NO_OBSTACLE_NOTE]
+        return json_ready(doc)
 
     def summary_lines(self) -> list[str]:
         """A few lines for the terminal."""
@@ -92,45 +134,63 @@ class RunResult:
         for name, p in self.properties.items():
             verdict = "holds" if p["holds"] else "VIOLATED"
             lines.append(f"  {name:15s} {verdict:8s} robustness {p['robustness']:+.6g} m")
-        lines.append(f"  wrote {self.out}")
+        if self.out is not None:
+            lines.append(f"  wrote {self.out}")
         return lines
 
 
-def write_trajectory_csv(path: Path, traj: Trajectory, b: int = 0) -> None:
-    """Write episode ``b``'s samples while it ran (see module docstring for columns)."""
-    rows = np.flatnonzero(traj.active[b])
+def trajectory_table(traj: Trajectory, b: int = 0) -> tuple[list[str], list[list[float | int]]]:
+    """``(header, rows)`` of episode ``b``'s samples while it ran (see the module docstring).
+
+    Values are floats (NaN where ``trajectory.csv`` has an empty cell) except ``mode``.
+    """
+    rows_k = np.flatnonzero(traj.active[b])
     M = traj.obstacles.shape[2]
     header = ["t", "x", "y", "psi", "tau", "mode"]
     for i in range(M):
         header += [f"obs{i}_x", f"obs{i}_y", f"obs{i}_dist"]
+    rows: list[list[float | int]] = []
+    nan = math.nan
+    for k in rows_k:
+        x, y, psi = (float(v) for v in traj.rover[b, k])
+        tau = float(traj.tau[b, k])
+        row: list[float | int] = [float(traj.t[k]), x, y, psi]
+        row += [tau if math.isfinite(tau) else nan, int(traj.mode[b, k])]
+        for i in range(M):
+            ox, oy = (float(v) for v in traj.obstacles[b, k, i, :2])
+            if math.isnan(ox):  # a recorded track that is absent: empty cells
+                row += [nan, nan, nan]
+                continue
+            row += [ox, oy, math.hypot(ox - x, oy - y)]
+        rows.append(row)
+    return header, rows
+
+
+def write_trajectory_csv(path: Path, traj: Trajectory, b: int = 0) -> None:
+    """Write episode ``b``'s samples (floats with ``repr``, empty cells for NaN)."""
+    header, rows = trajectory_table(traj, b)
+    mode_col = header.index("mode")
     with path.open("w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(header)
-        for k in rows:
-            x, y, psi = traj.rover[b, k]
-            row: list[Any] = [
-                repr(float(traj.t[k])),
-                repr(float(x)),
-                repr(float(y)),
-                repr(float(psi)),
-            ]
-            tau = traj.tau[b, k]
-            row += ["" if not np.isfinite(tau) else repr(float(tau)), int(traj.mode[b, k])]
-            for i in range(M):
-                ox, oy = traj.obstacles[b, k, i, :2]
-                if np.isnan(ox):  # a recorded track that is absent: empty cells
-                    row += ["", "", ""]
-                    continue
-                row += [repr(float(ox)), repr(float(oy)), repr(float(math.hypot(ox - x, oy - y)))]
-            w.writerow(row)
+        for row in rows:
+            w.writerow(
+                [
+                    str(v) if j == mode_col else ("" if math.isnan(v) else repr(v))
+                    for j, v in enumerate(row)
+                ]
+            )
 
 
-def run_single(
+def execute(
     scenario: str | Path | Scenario,
     method: str | Controller,
-    out: Path,
+    *,
+    noise: NoiseConfig | None = None,
+    seed: int = 0,
+    episode: int = 0,
 ) -> RunResult:
-    """Simulate one episode and write ``metrics.json`` and ``trajectory.csv`` into ``out``.
+    """Simulate one episode in memory (nothing is written).
 
     Parameters
     ----------
@@ -138,8 +198,11 @@ def run_single(
     method : str or Controller
         A registered name or ``package.module:attribute`` (loaded fresh), or a controller
         object (used as is; ``metrics.json`` names it by its ``name`` attribute).
-    out : path
-        Output directory (created).
+    noise : NoiseConfig, optional
+        Noisy sensing through the Kalman tracker; None (or all-zero noise) senses perfectly.
+    seed, episode : int
+        The sensor's numbers are those of episode ``episode`` of a campaign seeded ``seed``
+        (``SeedSequence([seed, episode])``), so a noisy run here reproduces that episode.
 
     Raises
     ------
@@ -151,25 +214,45 @@ def run_single(
         name, controller = method, load_controller(method)
     else:
         name, controller = str(getattr(method, "name", type(method).__name__)), method
-    result = simulate(sc, controller, record=True)
-    metrics = result.episode_metrics(0)
-    props = basic_properties(result)
-    out.mkdir(parents=True, exist_ok=True)
+    sensing: dict[str, Any] = {}
+    if noise is not None and not noise.is_perfect:
+        sensor = NoisySensor(noise, int(seed))
+        result = simulate(
+            sc, controller, sensor=sensor, seeds=np.array([episode], dtype=np.int64), record=True
+        )
+        sensing = {"noise": noise.to_dict(), "seed": int(seed), "episode": int(episode)}
+    else:
+        result = simulate(sc, controller, record=True)
     describe = getattr(controller, "describe", None)
-    doc = {
-        **metrics,
-        "properties": props,
-        "method": name,
-        "controller": describe() if callable(describe) else {},
-        "scenario": scenario_to_dict(sc),
-        "scenario_source": sc.source,
-        "avo_verify_version": __version__,
-    }
-    if not sc.obstacles:
-        doc["notes"] = [NO_OBSTACLE_NOTE]
-    (out / "metrics.json").write_text(
-        json.dumps(json_ready(doc), indent=2) + "\n", encoding="utf-8"
+    return RunResult(
+        sc,
+        name,
+        result,
+        result.episode_metrics(0),
+        basic_properties(result),
+        controller=describe() if callable(describe) else {},
+        sensing=sensing,
     )
-    assert result.trajectory is not None
-    write_trajectory_csv(out / "trajectory.csv", result.trajectory)
-    return RunResult(sc, name, result, metrics, props, out)
+
+
+def write_run(run: RunResult, out: Path) -> RunResult:
+    """Write ``metrics.json`` and ``trajectory.csv`` of ``run`` into ``out`` (created)."""
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "metrics.json", json.dumps(run.document(), indent=2) + "\n")
+    assert run.result.trajectory is not None
+    write_trajectory_csv(out / "trajectory.csv", run.result.trajectory)
+    run.out = out
+    return run
+
+
+def run_single(
+    scenario: str | Path | Scenario,
+    method: str | Controller,
+    out: Path,
+    *,
+    noise: NoiseConfig | None = None,
+    seed: int = 0,
+) -> RunResult:
+    """Simulate one episode (:func:`execute`) and write its files into ``out``
+    (:func:`write_run`)."""
+    return write_run(execute(scenario, method, noise=noise, seed=seed), out)

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from jinja2 import Environment, PackageLoader, StrictUndefined, select_autoescape
 
-from avo_verify import __version__
+from avo_verify._version import __version__
 from avo_verify.campaign import (
     CampaignPlan,
     CampaignStore,

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from avo_verify import __version__
+from avo_verify._version import __version__
 from avo_verify.study import STUDY_CSV_NAME, STUDY_DB_NAME, StudyStore, read_study_csv
 from avo_verify.study.statements import lines_along
 

@@ -458,7 +458,8 @@ def test_spec_values_are_accepted_or_named(tmp_path_factory, key, value) -> None
 def test_family_and_registered_property_through_the_cli_resolvers(tmp_path) -> None:
     """`family = ...` takes the family's centre scenario; any registered property resolves,
     and its robustness is what the properties layer computes."""
-    from avo_verify.cli import _family_centre, estimate_property
+    from avo_verify.api import family_centre as _family_centre
+    from avo_verify.api import property_resolver as estimate_property
     from properties.families import get_family
 
     spec_path = tmp_path / "s.toml"

@@ -87,9 +87,6 @@ def test_unknown_search_is_refused() -> None:
 
 
 def test_bench_rows_contract_censoring_and_negative_controls() -> None:
-    from properties.cli import run_falsification_bench as exposed  # the CLI's entry
-
-    assert callable(exposed)
     r = run_falsification_bench(quick=True, runs=1, budget=64, batch_size=32, workers=1)
     assert all(tuple(row) == ROW_KEYS for row in r["rows"])
     assert [(row["mutant"], row["family"], row["negative_control"]) for row in r["rows"]] == [

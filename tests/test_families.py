@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 
@@ -12,9 +11,9 @@ from adversaries import Chaser
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from avo_verify import cli as core_cli
 from avo_verify.registry import load_controller
 from avo_verify.simulator import Batch, simulate
-from properties.cli import register
 from properties.families import (
     FAMILIES,
     RECEDING_MARGIN,
@@ -142,8 +141,7 @@ def test_receding_can_never_be_violated_even_by_an_adversary(family) -> None:
 
 
 def test_families_subcommand_lists_every_family_and_range(capsys) -> None:
-    parser = argparse.ArgumentParser(prog="avo-verify")
-    register(parser.add_subparsers(dest="command"))
+    parser = core_cli._parser()
     args = parser.parse_args(["families"])
     assert args.func(args) == 0
     text = capsys.readouterr().out

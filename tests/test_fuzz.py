@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
@@ -15,7 +14,6 @@ from avo_verify.registry import load_controller
 from avo_verify.scenario import load_scenario, resolve_scenario
 from avo_verify.sensing import NoiseConfig
 from avo_verify.simulator import Batch, simulate
-from properties.cli import register
 from properties.falsify import (
     MUTANTS,
     ControllerSpec,
@@ -31,22 +29,7 @@ from properties.strategies import Case, case_sensor
 
 @pytest.fixture
 def cli(monkeypatch):
-    """``avo_verify.cli.main`` with the properties subcommands (until the CLI registers them)."""
-    original_parser, original_handled = core_cli._parser, core_cli._handled
-
-    def parser() -> argparse.ArgumentParser:
-        p = original_parser()
-        for action in p._actions:
-            if isinstance(action, argparse._SubParsersAction) and "fuzz" not in action.choices:
-                register(action)
-        return p
-
-    def handled() -> tuple[type[BaseException], ...]:
-        known = original_handled()
-        return known if FuzzUsageError in known else (*known, FuzzUsageError)
-
-    monkeypatch.setattr(core_cli, "_parser", parser)
-    monkeypatch.setattr(core_cli, "_handled", handled)
+    """``avo_verify.cli.main``, with a test mutant ``chaser`` registered."""
     monkeypatch.setitem(
         MUTANTS, "chaser", ControllerSpec("chaser", CHASER, doc="heads for obstacles")
     )

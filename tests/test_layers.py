@@ -1,4 +1,9 @@
-"""The layers point one way (DESIGN section 1) and no project module imports itself back.
+"""The layers point one way and no project module imports itself back.
+
+``avo_verify`` (the core) imports none of ``comparators``, ``properties``, ``reports``;
+``comparators`` import neither ``properties`` nor ``reports``; ``properties`` import neither
+``comparators`` nor ``reports``. The face (the CLI and the public Python API) is the top: it may
+import every package, and no project module imports it.
 
 Both checks parse every module of the four packages with ``ast`` (subpackages included) and
 count every import, at module level or inside a function.
@@ -19,7 +24,10 @@ FORBIDDEN = {
     "comparators": {"properties", "reports"},
     "properties": {"comparators", "reports"},
 }
-"""Package -> the packages none of its modules may import (``avo_verify/cli.py`` excepted)."""
+"""Package -> the packages none of its modules may import (the face excepted)."""
+
+FACE = {"avo_verify.cli", "avo_verify.api", "avo_verify.results"}
+"""The top layer: the command line and the public Python API."""
 
 
 def _module_files() -> dict[str, Path]:
@@ -73,7 +81,8 @@ def test_the_walk_sees_subpackages_and_function_level_imports():
     assert "avo_verify.campaign.executors" in MODULES
     assert "avo_verify.campaign.run" in GRAPH["avo_verify.campaign"]
     # the CLI imports comparators and reports only inside its subcommands
-    assert {"comparators.bench", "reports.compare"} <= GRAPH["avo_verify.cli"]
+    assert "comparators.bench" in GRAPH["avo_verify.cli"]
+    assert {"reports.compare", "properties.fuzz"} <= GRAPH["avo_verify.api"]
 
 
 @pytest.mark.parametrize("package", sorted(FORBIDDEN))
@@ -81,9 +90,20 @@ def test_dependency_direction(package):
     offenders = sorted(
         f"{name} -> {dep}"
         for name, deps in GRAPH.items()
-        if name.split(".")[0] == package and name != "avo_verify.cli"
+        if name.split(".")[0] == package and name not in FACE
         for dep in deps
         if dep.split(".")[0] in FORBIDDEN[package]
+    )
+    assert offenders == []
+
+
+def test_nothing_imports_the_face():
+    offenders = sorted(
+        f"{name} -> {dep}"
+        for name, deps in GRAPH.items()
+        if name not in FACE and name != "avo_verify"  # __init__ loads the API lazily
+        for dep in deps
+        if dep in FACE
     )
     assert offenders == []
 

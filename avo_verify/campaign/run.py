@@ -25,7 +25,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from .. import __version__
+from .._version import __version__
 from ..scenario import dumps_scenario
 from .episodes import ChunkResult, run_chunk
 from .errors import CampaignError, ExecutorError
