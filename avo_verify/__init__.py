@@ -23,9 +23,7 @@ from ._version import __version__
 
 if TYPE_CHECKING:  # the names as the type checker sees them; loaded lazily at run time
     from .api import (
-        campaign,
         compare,
-        estimate,
         families,
         fuzz,
         gate,
@@ -36,46 +34,17 @@ if TYPE_CHECKING:  # the names as the type checker sees them; loaded lazily at r
         replay,
         report,
         run,
+        run_campaign,
+        run_estimate,
+        run_study,
         scenarios,
         simulate,
-        study,
     )
     from .conformance import check_controller
     from .controller import Controller, Observation
     from .errors import InputError
     from .scenario import Scenario
     from .sensing import NoiseConfig
-
-_LAZY: dict[str, str] = {
-    **{
-        name: ".api"
-        for name in (
-            "campaign",
-            "compare",
-            "estimate",
-            "families",
-            "fuzz",
-            "gate",
-            "gate_characteristic",
-            "import_tracks",
-            "load_scenario",
-            "methods",
-            "replay",
-            "report",
-            "run",
-            "scenarios",
-            "simulate",
-            "study",
-        )
-    },
-    "Controller": ".controller",
-    "Observation": ".controller",
-    "check_controller": ".conformance",
-    "InputError": ".errors",
-    "NoiseConfig": ".sensing",
-    "Scenario": ".scenario",
-}
-"""Public name -> the module that defines it."""
 
 __all__ = [
     "Controller",
@@ -84,10 +53,8 @@ __all__ = [
     "Observation",
     "Scenario",
     "__version__",
-    "campaign",
     "check_controller",
     "compare",
-    "estimate",
     "families",
     "fuzz",
     "gate",
@@ -98,10 +65,23 @@ __all__ = [
     "replay",
     "report",
     "run",
+    "run_campaign",
+    "run_estimate",
+    "run_study",
     "scenarios",
     "simulate",
-    "study",
 ]
+
+_ELSEWHERE: dict[str, str] = {
+    "Controller": ".controller",
+    "Observation": ".controller",
+    "check_controller": ".conformance",
+    "InputError": ".errors",
+    "NoiseConfig": ".sensing",
+    "Scenario": ".scenario",
+}
+_LAZY: dict[str, str] = {n: _ELSEWHERE.get(n, ".api") for n in __all__ if n != "__version__"}
+"""Public name -> the module that defines it (the functions: :mod:`avo_verify.api`)."""
 
 
 def __getattr__(name: str) -> Any:

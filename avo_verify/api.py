@@ -38,9 +38,7 @@ from .scenario import Scenario
 from .sensing import NoiseConfig
 
 __all__ = [
-    "campaign",
     "compare",
-    "estimate",
     "families",
     "fuzz",
     "gate",
@@ -51,9 +49,11 @@ __all__ = [
     "replay",
     "report",
     "run",
+    "run_campaign",
+    "run_estimate",
+    "run_study",
     "scenarios",
     "simulate",
-    "study",
 ]
 
 
@@ -217,10 +217,11 @@ def compare(
     )
     holder.out, holder.summary = outcome.out, outcome.summary
     holder.methods, holder.report = list(outcome.spec.methods), dict(paths)
+    holder.keep = outcome
     return holder
 
 
-def campaign(
+def run_campaign(
     spec: str | Path,
     *,
     out: str | Path | None = None,
@@ -233,11 +234,11 @@ def campaign(
 ) -> Campaign:
     """Run (or resume) a Monte Carlo campaign from a spec file (``avo-verify campaign``):
     ``campaign.sqlite``, ``episodes.csv`` and ``summary.json`` in ``out``."""
-    from .campaign import run_campaign  # lazy: the executors
+    from .campaign import run_campaign as _run_campaign  # lazy: the executors
 
     holder = Campaign(Path("."), {}, [])
     dest = Path(out) if out is not None else temporary_output(holder, "campaign") / "campaign"
-    outcome = run_campaign(
+    outcome = _run_campaign(
         spec,
         dest,
         executor=executor,
@@ -256,7 +257,7 @@ def campaign(
     return holder
 
 
-def study(
+def run_study(
     spec: str | Path,
     *,
     out: str | Path | None = None,
@@ -273,11 +274,11 @@ def study(
     from properties.study_families import study_families  # lazy: families live in properties
     from reports.study import render_study_report  # lazy: matplotlib
 
-    from .study import run_study  # lazy: the executors
+    from .study import run_study as _run_study  # lazy: the executors
 
     holder = Study(Path("."))
     dest = Path(out) if out is not None else temporary_output(holder, "study") / "study"
-    outcome = run_study(
+    outcome = _run_study(
         spec,
         dest,
         executor=executor,
@@ -319,7 +320,7 @@ def family_centre(name: str) -> object:
     return fam.scenario(fam.center())
 
 
-def estimate(
+def run_estimate(
     spec: str | Path,
     *,
     out: str | Path | None = None,
@@ -334,12 +335,12 @@ def estimate(
     from reports.estimate import write_estimate_report  # lazy: matplotlib
 
     from .campaign import Executor  # lazy: the executors
-    from .estimate import run_estimate
+    from .estimate import run_estimate as _run_estimate
 
     holder = Estimate(Path("."), {})
     dest = Path(out) if out is not None else temporary_output(holder, "estimate") / "estimate"
     with Executor(executor, workers) as ex:
-        outcome = run_estimate(spec, dest, property_resolver, family_centre, ex)
+        outcome = _run_estimate(spec, dest, property_resolver, family_centre, ex)
     write_estimate_report(dest)
     holder.out, holder.keep = dest, outcome
     holder.result = json.loads((dest / "estimate.json").read_text(encoding="utf-8"))

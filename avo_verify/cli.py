@@ -95,18 +95,18 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_campaign(args: argparse.Namespace) -> int:
-    from .api import campaign  # lazy: keeps --help fast
+    from .api import run_campaign  # lazy: keeps --help fast
 
-    result = campaign(args.spec, out=Path(args.out), progress=None, **_store_options(args))
+    result = run_campaign(args.spec, out=Path(args.out), progress=None, **_store_options(args))
     for line in result.keep.summary_lines():
         print(line)
     return EXIT_OK  # a completed campaign succeeds whatever its results
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
-    from .api import study  # lazy: keeps --help fast
+    from .api import run_study  # lazy: keeps --help fast
 
-    result = study(
+    result = run_study(
         args.spec, out=Path(args.out), estimate=args.estimate, progress=None, **_store_options(args)
     )
     if "estimates" in result.report:
@@ -185,9 +185,11 @@ def _cmd_gate(args: argparse.Namespace) -> int:
 
 
 def _cmd_estimate(args: argparse.Namespace) -> int:
-    from .api import estimate  # lazy: keeps --help fast
+    from .api import run_estimate  # lazy: keeps --help fast
 
-    result = estimate(args.spec, out=Path(args.out), executor=args.executor, workers=args.workers)
+    result = run_estimate(
+        args.spec, out=Path(args.out), executor=args.executor, workers=args.workers
+    )
     for line in result.keep.summary_lines():
         print(line)
     return EXIT_OK

@@ -160,7 +160,7 @@ class Run(_Tabular):
 
 @dataclass(repr=False)
 class Campaign(_Tabular):
-    """A finished campaign (:func:`avo_verify.campaign`): its folder and its tables.
+    """A finished campaign (:func:`avo_verify.run_campaign`): its folder and its tables.
 
     Attributes
     ----------
@@ -225,7 +225,7 @@ class Comparison(Campaign):
 
 @dataclass(repr=False)
 class Study(_Tabular):
-    """A finished study (:func:`avo_verify.study`).
+    """A finished study (:func:`avo_verify.run_study`).
 
     Attributes
     ----------
@@ -253,7 +253,7 @@ class Study(_Tabular):
 
 @dataclass(repr=False)
 class Estimate(_Tabular):
-    """A rare-event estimate (:func:`avo_verify.estimate`); an estimate, never a bound.
+    """A rare-event estimate (:func:`avo_verify.run_estimate`); an estimate, never a bound.
 
     Attributes
     ----------
