@@ -18,7 +18,7 @@ from pathlib import Path
 from ._version import __version__
 from .errors import InputError
 
-__all__ = ["main"]
+__all__ = ["build_parser", "main"]
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -251,7 +251,9 @@ def _store_options(args: argparse.Namespace) -> dict[str, object]:
     }
 
 
-def _parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
+    """The ``avo-verify`` argument parser (every verb; the docs generate the CLI reference
+    from it)."""
     p = argparse.ArgumentParser(
         prog="avo-verify",
         description="Put reactive collision-avoidance controllers under test and compare them.",
@@ -552,7 +554,7 @@ def _handled() -> tuple[type[BaseException], ...]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``avo-verify`` console script; returns the exit code."""
-    parser = _parser()
+    parser = build_parser()
     args = parser.parse_args(argv)
     func: Callable[[argparse.Namespace], int] | None = getattr(args, "func", None)
     if func is None:

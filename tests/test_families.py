@@ -141,7 +141,7 @@ def test_receding_can_never_be_violated_even_by_an_adversary(family) -> None:
 
 
 def test_families_subcommand_lists_every_family_and_range(capsys) -> None:
-    parser = core_cli._parser()
+    parser = core_cli.build_parser()
     args = parser.parse_args(["families"])
     assert args.func(args) == 0
     text = capsys.readouterr().out
