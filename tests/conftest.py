@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 
 import pytest
-from browser import BrowserUnavailable, ensure_command
+from browser import REQUIRE_ENV, browser_or_reason
 from hypothesis import HealthCheck, settings
 
 settings.register_profile(
@@ -36,9 +36,20 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 @pytest.fixture(scope="session")
 def chromium() -> str:
-    """The path of a headless Chromium, installed with apt-get on first use when missing and
-    root (see ``tests/browser.py``); a clear failure otherwise, never a skip."""
-    try:
-        return ensure_command()
-    except BrowserUnavailable as exc:
-        pytest.fail(f"the browser tests need Debian's chromium: {exc}", pytrace=False)
+    """The path of a headless Chromium. Without one the test skips with the command that
+    installs it, or fails when ``AVO_VERIFY_REQUIRE_BROWSER=1`` (``.ci/run``). Nothing is
+    installed from inside the tests (``tests/browser.py``)."""
+    found, required, reason = browser_or_reason()
+    if found:
+        return found
+    if required:
+        pytest.fail(f"{REQUIRE_ENV}=1: {reason}", pytrace=False)
+    pytest.skip(reason)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Every test that uses the ``chromium`` fixture carries the ``browser`` marker, so that
+    ``-m "not browser"`` leaves them out."""
+    for item in items:
+        if "chromium" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.browser)

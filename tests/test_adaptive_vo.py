@@ -32,6 +32,7 @@ def circle(obstacles, *, velocity=(1.0, 0.0), params=None, goal=(100.0, 0.0)):
     )
 
 
+@pytest.mark.slow
 def test_rule1_close_obstacle_is_inside():
     c = circle([[3.0, 3.0, 1.0, 0.0]])  # 4.24 m away, moving with the rover: DCPA = 4.24
     assert c.inside[0, 0] and c.count[0] == 1
@@ -115,6 +116,7 @@ def free_space(goal, heading_deg, **kw):
     )
 
 
+@pytest.mark.slow
 @given(st.floats(-math.pi, math.pi), st.floats(5.0, 60.0), st.floats(-180.0, 180.0))
 def test_avo_without_obstacles_equals_straight(bearing, dist, heading):
     s = free_space((dist * math.cos(bearing), dist * math.sin(bearing)), heading)
@@ -137,6 +139,7 @@ def test_avo_with_only_distant_obstacles_equals_straight():
     st.one_of(st.sampled_from([math.pi, -math.pi, 0.0]), st.floats(-math.pi, math.pi)),
     st.sampled_from([0.0, 1e-9, -1e-9]),
 )
+@pytest.mark.slow
 def test_goal_behind_turns_once_never_spins(heading, offset):
     # the goal is exactly (or within round-off of) straight behind the rover
     bearing = heading + math.pi + offset

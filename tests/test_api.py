@@ -95,6 +95,7 @@ def test_run_writes_what_simulate_holds(tmp_path: Path, noise_sigma: float) -> N
     assert (api_out / "trajectory.csv").read_bytes() == (out / "trajectory.csv").read_bytes()
 
 
+@pytest.mark.slow
 def test_a_noisy_run_is_that_episode_of_a_campaign(tmp_path: Path) -> None:
     spec = tmp_path / "c.toml"
     spec.write_text(
@@ -112,6 +113,7 @@ def test_a_noisy_run_is_that_episode_of_a_campaign(tmp_path: Path) -> None:
     assert av.simulate("head-on", "avo", noise_sigma=0.5, seed=12).metrics != run.metrics
 
 
+@pytest.mark.slow
 def test_compare_contract_and_the_cli_writes_the_same(tmp_path: Path) -> None:
     opts = {"methods": ["straight", "avo"], "episodes": 3, "noise_sigma": 0.5, "seed": 0}
     cmp = av.compare("head-on", **opts, out=tmp_path / "api")
@@ -142,6 +144,7 @@ def test_compare_contract_and_the_cli_writes_the_same(tmp_path: Path) -> None:
     pd.testing.assert_frame_equal(api_eps[keep], cli_eps[keep])
 
 
+@pytest.mark.slow
 def test_results_without_out_live_in_a_temporary_folder() -> None:
     cmp = av.compare("head-on", methods=["straight"], episodes=1, noise_sigma=0.0)
     folder = cmp.out
@@ -153,6 +156,7 @@ def test_results_without_out_live_in_a_temporary_folder() -> None:
     assert not folder.exists()
 
 
+@pytest.mark.slow
 def test_fuzz_and_replay_agree_with_the_cli(tmp_path: Path) -> None:
     opts = ["--method", "avo-blind", "--family", "crossing-clear", "--budget", "40"]
     code = main(["fuzz", *opts, "--seed", "1", "--out", str(tmp_path / "cli")])

@@ -68,6 +68,7 @@ def _all_builds_agree(calls, interpreted: bool) -> None:
         assert first_difference(slow, [outs for _, outs in some]) is None, "interpreted"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", BUILTIN_SCENARIOS)
 def test_builds_agree_on_every_step_of_the_builtins(scenario):
     batch = Batch.from_scenarios([resolve_scenario(scenario)])
@@ -82,6 +83,7 @@ def test_builds_agree_on_every_step_of_the_builtins(scenario):
     assert steps > 1000  # the scenarios ran, and the avoidance branches with them
 
 
+@pytest.mark.slow
 def test_the_builtins_exercise_avoidance_and_both_sides():
     # a replay that never reached avoidance or one side would prove little
     modes, sides = set(), set()
@@ -139,6 +141,7 @@ def encounters(draw):
     return ins, outs
 
 
+@pytest.mark.slow
 @settings(max_examples=150)
 @given(encounters())
 def test_builds_agree_on_drawn_encounters(call):

@@ -11,6 +11,7 @@ from avo_verify.bench import ring_scenario
 from avo_verify.cli import main
 
 
+@pytest.mark.slow
 def test_bench_quick_prints_each_figure_beside_its_reference(tmp_path, capsys):
     out = tmp_path / "bench.json"
     assert main(["bench", "--quick", "--json", str(out)]) == 0

@@ -314,6 +314,7 @@ def test_rejected_perturbations_never_overlap_the_rover(spec_path):
     ("executor", "workers", "chunk"),
     [("local", 1, 5), ("local", 2, 7), ("dask://", 2, 4)],
 )
+@pytest.mark.slow
 def test_every_executor_worker_count_and_chunk_size_gives_the_same_results(
     reference, spec_path, tmp_path, executor, workers, chunk
 ):
@@ -378,6 +379,7 @@ def test_choose_executor_applies_only_to_auto(executor, runs, methods, workers, 
     assert choose_executor(executor, runs, methods, workers) == want
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("executor", ["dask", "local"])
 def test_a_worker_that_dies_mid_chunk_has_its_chunk_run_again(
     reference, spec_path, tmp_path, monkeypatch, executor
@@ -393,6 +395,7 @@ def test_a_worker_that_dies_mid_chunk_has_its_chunk_run_again(
     assert_same_results(reference, out)
 
 
+@pytest.mark.slow
 def test_kill_9_then_resume_loses_and_duplicates_nothing(reference, spec_path, tmp_path):
     out = tmp_path / "out"
     # the worker holds on the chunk with episode 12 (until a file that never appears), so the

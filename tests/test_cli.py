@@ -27,6 +27,7 @@ def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", BUILTIN_SCENARIOS)
 @pytest.mark.parametrize("method", CORE_METHODS)
 def test_run_every_builtin_and_method(tmp_path, scenario, method):
@@ -59,6 +60,7 @@ def test_run_every_builtin_and_method(tmp_path, scenario, method):
     assert float(rows[0]["t"]) == 0.0
 
 
+@pytest.mark.slow
 def test_run_writes_the_three_figures(tmp_path):
     code = main(["run", "paper", "--method", "avo", "--out", str(tmp_path)])
     assert code == 0
@@ -158,6 +160,7 @@ def test_scenarios_and_methods_lists(capsys):
 EXAMPLES = ROOT / "examples"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("attr", ["keep_right", "KeepRight", "BatchedKeepRight"])
 def test_example_user_controller_runs_from_the_cli(tmp_path, attr, monkeypatch):
     monkeypatch.syspath_prepend(str(EXAMPLES))
@@ -196,6 +199,7 @@ def test_the_three_forms_of_the_example_agree(tmp_path, monkeypatch):
     assert seps[0] == pytest.approx(seps[1]) == pytest.approx(seps[2])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("body", "needle"),
     [

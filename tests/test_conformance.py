@@ -12,6 +12,7 @@ from avo_verify.guidance import StraightLine, los_heading
 from avo_verify.registry import available, load_controller
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", available())
 def test_every_registered_controller_conforms(name):
     check_controller(lambda: load_controller(name))

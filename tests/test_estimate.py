@@ -51,6 +51,7 @@ def _near_scenario():
 # ------------------------------------------------------------------ the u-map
 
 
+@pytest.mark.slow
 def test_campaign_episode_i_is_g_of_u_i() -> None:
     """Every metric of campaign episodes equals the u-map's at u_i (rejections included)."""
     sc = _near_scenario()
@@ -74,6 +75,7 @@ def test_campaign_episode_i_is_g_of_u_i() -> None:
     assert rejected >= 1
 
 
+@pytest.mark.slow
 def test_rejected_input_is_never_a_failure_and_acceptance_matches() -> None:
     sc = _near_scenario()
     perturb = PerturbConfig(obstacle_position_sigma=1.0)
@@ -93,6 +95,7 @@ def test_rejected_input_is_never_a_failure_and_acceptance_matches() -> None:
 # ------------------------------------------------------------------ analytic cases
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("p", [1e-3, 1e-5, 1e-6])
 def test_ce_is_on_the_lateral_case(p: float) -> None:
     case = lateral_case(p)
@@ -188,6 +191,7 @@ def test_chain_gamma() -> None:
 # ------------------------------------------------------------------ crude MC and OpenTURNS
 
 
+@pytest.mark.slow
 def test_subset_agrees_with_crude_on_a_sensor_noise_case() -> None:
     """AVO behind a noisy, dropping sensor (200 inputs) at about 1e-2."""
     sc = lateral_scenario(offset=1.0)  # the obstacle 1 m off the path: AVO must avoid
@@ -208,6 +212,7 @@ def test_subset_agrees_with_crude_on_a_sensor_noise_case() -> None:
     )
 
 
+@pytest.mark.slow
 def test_openturns_subset_sampling_oracle() -> None:
     """A curved toy limit state, g = 4 - u2 + 0.1 u1^2 (p = 2.32e-5 by quadrature): ours and
     OpenTURNS' SubsetSampling (an independent implementation of the same method, whose
@@ -296,6 +301,7 @@ def test_ce_is_refuses_sensor_dimensions(tmp_path) -> None:
         load_estimate_spec(spec)
 
 
+@pytest.mark.slow
 def test_cli_writes_estimate_report_and_replayable_counterexamples(tmp_path, capsys) -> None:
     spec = _spec(tmp_path, GOOD)
     out = tmp_path / "out"
@@ -357,6 +363,7 @@ def test_sensor_noise_counterexample_replays_with_its_inputs(tmp_path) -> None:
     assert m["replay"]["reproduced"] is True
 
 
+@pytest.mark.slow
 def test_compare_estimate_shows_the_estimate_beside_clopper_pearson(tmp_path) -> None:
     """`compare --estimate`: methods with < 10 violations get an estimate in the report."""
     from avo_verify.scenario import dumps_scenario
@@ -381,6 +388,7 @@ def test_compare_estimate_shows_the_estimate_beside_clopper_pearson(tmp_path) ->
     assert "an estimate, not a bound" in (out / "report.html").read_text()
 
 
+@pytest.mark.slow
 def test_same_estimate_on_every_executor(tmp_path) -> None:
     """serial vs a local pool of 2 workers: the same estimate, bit for bit."""
     from avo_verify.campaign import Executor
@@ -403,6 +411,7 @@ def test_same_estimate_on_every_executor(tmp_path) -> None:
         max_size=5,
     )
 )
+@pytest.mark.slow
 def test_each_row_is_its_own_episode(rows) -> None:
     """g(u) of a row does not depend on the batch it runs in (perturbation + sensor noise)."""
     model = InputModel(
@@ -424,6 +433,7 @@ def test_each_row_is_its_own_episode(rows) -> None:
         st.integers(-10, 10**6), st.floats(allow_nan=True), st.text(max_size=3), st.booleans()
     ),
 )
+@pytest.mark.slow
 def test_spec_values_are_accepted_or_named(tmp_path_factory, key, value) -> None:
     """Any value either parses or raises an InputError naming estimate.KEY."""
     import tomli_w

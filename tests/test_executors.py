@@ -22,6 +22,7 @@ TASKS = [(i, 3 * i) for i in range(12)]
 EXPECTED = [i * i + 3 * i for i in range(12)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("kind", "workers"), [("serial", None), ("local", 2), ("dask", 2)])
 def test_map_gives_the_same_results_in_task_order_on_every_kind(kind, workers):
     with Executor(kind, workers) as ex:

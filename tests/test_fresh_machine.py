@@ -1,135 +1,92 @@
-"""The README's test command on a fresh machine: the browser the report tests need.
+"""The README's test command on a fresh machine: nothing is installed from inside the tests.
 
-``tests/browser.py`` installs Debian's Chromium when it is missing (root only), once, with
-xdist workers waiting on a file lock. The install commands are a parameter, so these tests
-drive the real code path (real processes, a real ``flock``, real subprocesses) with an
-"installer" that creates a command in a temporary directory; this machine's Chromium is left
-alone. The real apt path runs whenever the suite starts on a machine without a browser
-(``.ci/run`` in a fresh container).
+The browser tests find a Chromium on ``PATH`` or skip with the command that installs one;
+``.ci/run`` installs Chromium itself and sets ``AVO_VERIFY_REQUIRE_BROWSER=1``, under which a
+missing browser fails instead (``tests/browser.py``).
 """
 
 from __future__ import annotations
 
-import os
+import re
 import subprocess
 import sys
-import time
 from pathlib import Path
 
-import pytest
-from browser import BrowserUnavailable, ensure_command
+from browser import INSTALL_HINT, REQUIRE_ENV, browser_or_reason
 
 TESTS = Path(__file__).resolve().parent
-
-# an "installer": logs its pid, waits until the test opens the gate (a FIFO) when one is
-# given, then creates an executable `fakebrowser` in BIN
-INSTALLER = """
-import os, sys
-log, gate, bindir = sys.argv[1:4]
-with open(log, "a") as fh:
-    fh.write(f"{os.getppid()}\\n")
-if gate != "-":
-    with open(gate) as g:
-        g.read()
-target = os.path.join(bindir, "fakebrowser")
-with open(target, "w") as fh:
-    fh.write("#!/bin/sh\\n")
-os.chmod(target, 0o755)
-"""
+ROOT = TESTS.parent
 
 
-def _installer(log: Path, gate: Path | str, bindir: Path) -> list[list[str]]:
-    return [[sys.executable, "-c", INSTALLER, str(log), str(gate), str(bindir)]]
+def _fake_browser(bindir: Path) -> Path:
+    bindir.mkdir(exist_ok=True)
+    exe = bindir / "fakebrowser"
+    exe.write_text("#!/bin/sh\n")
+    exe.chmod(0o755)
+    return exe
 
 
-def _ensure_in_subprocess(install, lock: Path, bindir: Path) -> subprocess.Popen:
-    code = (
-        "import sys; sys.path.insert(0, sys.argv[1]); from browser import ensure_command; "
-        "print(ensure_command(('fakebrowser',), eval(sys.argv[2]), lock_path=sys.argv[3], "
-        "path=sys.argv[4], is_root=True))"
-    )
-    return subprocess.Popen(
-        [sys.executable, "-c", code, str(TESTS), repr(install), str(lock), str(bindir)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
+def test_a_present_browser_is_found(tmp_path: Path) -> None:
+    exe = _fake_browser(tmp_path / "bin")
+    found, required, reason = browser_or_reason(("fakebrowser",), path=str(exe.parent), environ={})
+    assert (found, required, reason) == (str(exe), False, "")
+
+
+def test_a_missing_browser_gives_the_install_hint_and_is_not_required(tmp_path: Path) -> None:
+    found, required, reason = browser_or_reason(("fakebrowser",), path=str(tmp_path), environ={})
+    assert found is None and not required
+    assert "fakebrowser" in reason and INSTALL_HINT in reason
+
+
+def test_the_ci_variable_makes_a_missing_browser_required(tmp_path: Path) -> None:
+    env = {REQUIRE_ENV: "1"}
+    found, required, _ = browser_or_reason(("fakebrowser",), path=str(tmp_path), environ=env)
+    assert found is None and required
+    assert not browser_or_reason(("x",), path=str(tmp_path), environ={REQUIRE_ENV: "0"})[1]
+
+
+def _run_browser_test(tmp_path: Path, env_extra: dict[str, str]) -> subprocess.CompletedProcess:
+    """A pytest run of one tiny test using the real ``chromium`` fixture, PATH without any
+    browser."""
+    test = tmp_path / "test_uses_browser.py"
+    test.write_text("def test_it(chromium):\n    assert chromium\n")
+    (tmp_path / "conftest.py").write_text((TESTS / "conftest.py").read_text())
+    env = {"PATH": str(tmp_path / "empty"), "PYTHONPATH": str(TESTS), **env_extra}
+    return subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-rs", "-p", "no:cacheprovider", str(test)],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
         text=True,
+        check=False,
     )
 
 
-def _flock_lines(lock: Path) -> list[str]:
-    ino = os.stat(lock).st_ino
-    return [ln for ln in Path("/proc/locks").read_text().splitlines() if f":{ino} " in ln]
+def test_the_fixture_skips_without_a_browser_and_fails_when_required(tmp_path: Path) -> None:
+    skipped = _run_browser_test(tmp_path, {})
+    assert skipped.returncode == 0 and "1 skipped" in skipped.stdout, skipped.stdout
+    assert INSTALL_HINT in skipped.stdout
+    failed = _run_browser_test(tmp_path, {REQUIRE_ENV: "1"})
+    assert failed.returncode == 1 and "1 error" in failed.stdout, failed.stdout
 
 
-def _wait_for(condition, what: str, timeout: float = 60.0) -> None:
-    # waits for an observable state of other processes (it cannot make a test pass)
-    end = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > end:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.01)
+def test_the_ci_script_runs_exactly_the_readme_test_command() -> None:
+    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    command = "pip install -e '.[test]' && python -m pytest -n 2"
+    assert f"\n{command}\n" in readme
+    lines = [ln.strip() for ln in ci.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    assert command in lines
+    assert f"export {REQUIRE_ENV}=1" in lines  # CI makes a missing browser an error
 
 
-def test_a_present_browser_is_used_and_nothing_is_installed(tmp_path):
-    (tmp_path / "fakebrowser").write_text("#!/bin/sh\n")
-    (tmp_path / "fakebrowser").chmod(0o755)
-    fail = [[sys.executable, "-c", "raise SystemExit('the installer must not run')"]]
-    got = ensure_command(("fakebrowser",), fail, lock_path=tmp_path / "l", path=str(tmp_path))
-    assert got == str(tmp_path / "fakebrowser")
-
-
-def test_missing_browser_is_installed_once_while_other_processes_wait(tmp_path):
-    bindir, log, gate, lock = tmp_path / "bin", tmp_path / "log", tmp_path / "gate", tmp_path / "l"
-    bindir.mkdir()
-    lock.touch()
-    os.mkfifo(gate)
-    first = _ensure_in_subprocess(_installer(log, gate, bindir), lock, bindir)
-    # the first process holds the lock and is inside its (blocked) install ...
-    _wait_for(lambda: log.is_file() and log.read_text().strip() == str(first.pid), "install")
-    second = _ensure_in_subprocess(_installer(log, "-", bindir), lock, bindir)
-    # ... the second finds no browser and blocks on the lock (a "->" waiter in /proc/locks)
-
-    def second_waits() -> bool:
-        assert len(log.read_text().split()) == 1, "a second install started during the first"
-        return any("->" in ln and f" {second.pid} " in ln for ln in _flock_lines(lock))
-
-    _wait_for(second_waits, "the second process to wait on the lock")
-    assert second.poll() is None
-    with open(gate, "w") as g:  # let the first install finish
-        g.write("go")
-    out1, err1 = first.communicate(timeout=60)
-    out2, err2 = second.communicate(timeout=60)
-    assert first.returncode == 0, err1
-    assert second.returncode == 0, err2
-    assert out1.strip() == out2.strip() == str(bindir / "fakebrowser")
-    assert log.read_text().split() == [str(first.pid)]  # one install, by the first
-
-
-def test_a_failing_install_says_which_command_and_why(tmp_path):
-    boom = [[sys.executable, "-c", "import sys; sys.stderr.write('E: no chromium'); sys.exit(100)"]]
-    with pytest.raises(BrowserUnavailable, match=r"exited with 100: E: no chromium"):
-        ensure_command(
-            ("fakebrowser",), boom, lock_path=tmp_path / "l", path=str(tmp_path), is_root=True
-        )
-
-
-def test_an_install_that_does_not_provide_the_command_is_an_error(tmp_path):
-    noop = [[sys.executable, "-c", "pass"]]
-    with pytest.raises(BrowserUnavailable, match="succeeded but there is still no fakebrowser"):
-        ensure_command(
-            ("fakebrowser",), noop, lock_path=tmp_path / "l", path=str(tmp_path), is_root=True
-        )
-
-
-def test_without_root_the_error_names_the_apt_commands(tmp_path):
-    with pytest.raises(BrowserUnavailable, match="not root: run `apt-get update -qq && apt-get"):
-        ensure_command(
-            ("fakebrowser",), lock_path=tmp_path / "l", path=str(tmp_path), is_root=False
-        )
-
-
-def test_the_ci_script_runs_exactly_the_readme_test_command():
-    ci = (TESTS.parent / ".ci" / "run").read_text()
-    commands = [ln for ln in ci.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-    assert commands[-1] == "pip install -e '.[test]' && python -m pytest -n 2"
-    assert "apt-get" not in ci  # the tests install what they need themselves
+def test_no_test_installs_anything() -> None:
+    """No test runs a package manager: an argv like ``["apt-get", "install", ...]`` (or
+    ``"-m", "pip", "install"``) appears in no test module."""
+    installer = re.compile(r"""["'](apt""" r"""-get|apt|dpkg|pip|npm)["']\s*,\s*["']install["']""")
+    offenders = [
+        p.name
+        for p in sorted(TESTS.glob("*.py"))
+        if p.name != Path(__file__).name and installer.search(p.read_text(encoding="utf-8"))
+    ]
+    assert offenders == []

@@ -60,6 +60,7 @@ def test_every_builtin_with_sensor_noise_gives_the_stepwise_numbers(name, noise)
     "method",
     ["avo", "avo-paper", "avo-ua", "straight", "avo-least-turn", "avo-no-ff", "vo", "vo-ua"],
 )
+@pytest.mark.slow
 @pytest.mark.parametrize("noise", sorted(NOISES))
 def test_every_fused_controller_gives_the_stepwise_numbers(method, noise):
     variants = {
@@ -93,6 +94,7 @@ NOISE_MODELS = st.builds(
     risk_level=st.sampled_from([None, 0.01, 0.2]),
     jump=st.sampled_from([0.1, float("inf")]),
 )
+@pytest.mark.slow
 def test_random_noise_models_and_options_give_the_stepwise_numbers(seed, noise, risk_level, jump):
     params = AdaptiveVOParams(feedforward_jump=jump)
     fused, stepwise = _both(
@@ -125,6 +127,7 @@ def test_too_short_an_input_vector_fails_the_same_way_on_both_paths():
             )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", BUILTIN_SCENARIOS)
 def test_velocity_obstacles_give_the_stepwise_numbers_on_every_builtin(name):
     # several obstacles: vo-single's one cone differs from vo's all cones here

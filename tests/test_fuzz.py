@@ -86,6 +86,7 @@ def test_planted_failure_straight_head_on_is_found_shrunk_and_replays(cli, tmp_p
     assert (rp / "trajectory.csv").read_text().startswith("t,x,y,psi,tau")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("strategy", ["cem", "hypothesis"])
 def test_shrinking_keeps_only_the_obstacle_that_matters(tmp_path, strategy) -> None:
     report = fuzz(
@@ -106,6 +107,7 @@ def test_shrinking_keeps_only_the_obstacle_that_matters(tmp_path, strategy) -> N
     assert ev.single(cx.case)[0] == cx.robustness
 
 
+@pytest.mark.slow
 def test_replay_is_exact_for_a_noisy_delayed_mutant(cli, tmp_path) -> None:
     """Noise, noise seed and a sensing delay all go through the replay."""
     noise = NoiseConfig(position_sigma=0.3, detection_probability=0.7)
@@ -129,6 +131,7 @@ def test_replay_is_exact_for_a_noisy_delayed_mutant(cli, tmp_path) -> None:
     assert Evaluator("avo-delay", "min_separation").single(Case(fam_case.scenario))[0] != rob
 
 
+@pytest.mark.slow
 def test_the_replay_path_equals_the_batched_search_path() -> None:
     noise = NoiseConfig(position_sigma=0.2, detection_probability=0.8)
     sc = resolve_scenario("crossing")
@@ -183,6 +186,7 @@ def test_receding_never_yields_a_counterexample(cli, tmp_path, strategy) -> None
         assert not list((out / "counterexamples").glob("*.toml"))
 
 
+@pytest.mark.slow
 def test_searches_on_receding_see_only_margins_above_one_metre() -> None:
     for search in (uniform_search, cem_search):
         res = search(

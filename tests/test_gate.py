@@ -143,6 +143,7 @@ sequential = true
 # --------------------------------------------------------------------------- dogfooding
 
 
+@pytest.mark.slow
 def test_avo_passes_the_example_spec(tmp_path, capsys):
     spec = tmp_path / "avo.toml"
     shutil.copyfile(GATE_EXAMPLES / "avo.toml", spec)
@@ -287,6 +288,7 @@ def test_fixed_gate_runs_the_campaign_episodes(tmp_path):
     assert not np.array_equal(other["min_separation"], ref["min_separation"])
 
 
+@pytest.mark.slow
 def test_sequential_results_do_not_depend_on_chunks_or_executor(tmp_path):
     variants = (
         'executor = "serial"\nchunk = 3',
@@ -400,6 +402,7 @@ def test_family_episodes_are_seeded_and_batch_independent():
 # --------------------------------------------------------------------------- counterexamples
 
 
+@pytest.mark.slow
 def test_counterexamples_are_replayable_scenario_files(tmp_path, capsys):
     from properties.fuzz import load_counterexample, replay
 
@@ -468,6 +471,7 @@ def test_noisy_counterexamples_with_another_seed_replay_their_own_noise(tmp_path
 # --------------------------------------------------------------------------- fuzz and corpus
 
 
+@pytest.mark.slow
 def test_fuzz_requirement_and_corpus(tmp_path, capsys):
     body = SMALL.format(controller="straight", seed=0, episodes=8, extra="") + (
         '\n[fuzz]\nfamily = "head-on"\nbudget = 16\nstrategy = "random"\ncorpus = "corpus"\n'
@@ -500,6 +504,7 @@ def test_fuzz_requirement_and_corpus(tmp_path, capsys):
 # --------------------------------------------------------------------------- user controllers
 
 
+@pytest.mark.slow
 def test_user_controller_by_module_attribute(tmp_path, capsys, monkeypatch):
     monkeypatch.syspath_prepend(str(EXAMPLES))
     monkeypatch.syspath_prepend(str(GATE_EXAMPLES / "my_controller"))

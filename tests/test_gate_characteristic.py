@@ -129,6 +129,7 @@ def test_the_old_fallback_exceeded_beta_and_the_dynamic_programme_reproduces_it(
         assert _wald_with_clopper_pearson_fallback(0.05, cap) == pytest.approx(figure, abs=6e-4)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("limit", [0.01, 0.02, 0.05, 0.1, 0.2])
 def test_sequential_pass_probability_at_the_limit_is_at_most_one_minus_confidence(limit):
     for cap in (60, 100, 250, 650, 1215, 2000, 5000):

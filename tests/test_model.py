@@ -55,6 +55,7 @@ def test_exact_heading_update(psi0, tau, c, dt):
     st.floats(0.2, 2.0),
     st.one_of(st.just(math.inf), st.floats(0.05, 1.0)),
 )
+@pytest.mark.slow
 def test_integrator_matches_fine_rk4(psi0, tau, v, c, dt, omega):
     ref = rk4_reference(1.0, -2.0, psi0, tau, v, c, omega, dt)
     r = step_rover(np.array([1.0, -2.0, psi0]), tau, speed=v, c=c, omega_max=omega, dt=dt)
@@ -77,6 +78,7 @@ def test_turn_rate_bound_is_respected_and_reported():
     st.floats(0.1, 2.0),
     st.one_of(st.just(math.inf), st.floats(0.05, 1.0)),
 )
+@pytest.mark.slow
 def test_effort_and_rate_match_the_heading_profile(psi0, tau, c, dt, omega):
     r = step_rover(np.array([0.0, 0.0, psi0]), tau, speed=1.0, c=c, omega_max=omega, dt=dt)
     s = np.linspace(0.0, dt, 20001)

@@ -54,6 +54,7 @@ def test_the_solver_variants_are_registered(name, solver, risk):
     assert ("ipopt" in ctrl.describe()["solver"]) == (solver == "ipopt")
 
 
+@pytest.mark.slow
 def test_zero_covariance_mpc_cc_ipopt_equals_mpc_ipopt():
     """The IPOPT pair, as ``tests/test_variants.py`` holds the default (SQP) pair: bit for
     bit."""
@@ -76,6 +77,7 @@ def test_free_space_reaches_goal_on_the_straight_line():
     assert np.abs(res.trajectory.rover[0, res.trajectory.active[0], 1]).max() < 1e-3
 
 
+@pytest.mark.slow
 def test_keeps_the_safety_distance_against_a_crossing_obstacle():
     res, m = crossing_run(MPC(), SEP_TOL, record=True)
     assert m["solver_failures"] == 0
@@ -89,6 +91,7 @@ def test_keeps_the_safety_distance_against_a_crossing_obstacle():
     assert (res.trajectory.mode[0] == 1).any() and m["mode_switches"] >= 2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("solver", ["sqp", "ipopt"])
 @given(st.floats(0.0, 1.0), st.floats(-0.6, 0.6), st.floats(-40.0, 40.0), st.booleans())
 @settings(max_examples=8, deadline=None)
@@ -313,6 +316,7 @@ TAU_TOL, POS_TOL, COST_TOL = 1e-3, 1e-4, 0.02
     st.lists(st.floats(-0.05, 0.05), min_size=20, max_size=20),
     st.booleans(),
 )
+@pytest.mark.slow
 @settings(max_examples=6, deadline=None)
 def test_sqp_converges_to_the_ipopt_optimum(side, obstacles, kick, bounded):
     """Random problems: 1 to 3 obstacles 5.3 to 6.5 m away (C_s = 5 m) on one side of the LOS,
@@ -375,6 +379,7 @@ def test_a_wound_heading_with_the_goal_behind_reaches_the_goal(solver, psi, rel_
     assert m["steps"] < 240
 
 
+@pytest.mark.slow
 @given(st.floats(-60.0, 60.0), st.floats(120.0, 240.0), st.sampled_from(["sqp", "ipopt"]))
 @settings(max_examples=20, deadline=None)
 def test_the_applied_command_turns_the_way_its_plan_turns(psi, rel_deg, solver):
@@ -400,6 +405,7 @@ def test_the_applied_command_turns_the_way_its_plan_turns(psi, rel_deg, solver):
     assert abs(err) < 0.1
 
 
+@pytest.mark.slow
 def test_an_episode_gives_the_same_numbers_alone_and_in_a_batch():
     # qpOASES hot-starts each QP from its solver object's last one: with the objects shared
     # by a batch, episodes 1 and 2 here moved by 1e-15 rad in 120 steps

@@ -50,6 +50,7 @@ def campaign(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_compare_writes_the_three_files(campaign):
     for name in ("report.html", "report.md", "summary.json", "compare-spec.toml"):
         assert (campaign / name).is_file()
@@ -57,6 +58,7 @@ def test_compare_writes_the_three_files(campaign):
     assert list(summary["methods"]) == METHODS.split(",")
 
 
+@pytest.mark.slow
 def test_html_is_self_contained_and_escaped(campaign):
     html = (campaign / "report.html").read_text()
     assert "<script" not in html.lower().replace("&lt;script&gt;", "")
@@ -103,6 +105,7 @@ def test_representative_replay_matches_the_stored_episode(campaign):
     assert "did NOT reproduce" not in html
 
 
+@pytest.mark.slow
 def test_report_renders_again_from_the_stored_campaign(campaign, tmp_path):
     before = (campaign / "report.md").read_text()
     assert main(["report", str(campaign), "--out", str(tmp_path)]) == 0
@@ -161,6 +164,7 @@ def _not_blank(png: Path) -> float:
     return float(img.std())
 
 
+@pytest.mark.slow
 def test_report_in_a_real_browser(campaign, tmp_path, chromium):
     png = tmp_path / "report.png"
     log = _render(chromium, (campaign / "report.html").as_uri(), png)
@@ -169,6 +173,7 @@ def test_report_in_a_real_browser(campaign, tmp_path, chromium):
     assert _not_blank(png) > 0.05
 
 
+@pytest.mark.slow
 def test_the_browser_check_catches_errors_and_blank_pages(tmp_path, chromium):
     # negative controls: a page with a script error, and an empty page
     bad = tmp_path / "bad.html"

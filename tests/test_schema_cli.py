@@ -19,6 +19,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import pytest
 import tomli_w
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
@@ -228,6 +229,7 @@ def _run_everything(doc: dict[str, Any], d: Path, capsys, methods: tuple[str, ..
     deadline=None,
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )
+@pytest.mark.slow
 @example(doc=NO_OBSTACLE)
 @example(doc=STATIC)
 @example(doc=FASTER)
@@ -241,6 +243,7 @@ def test_every_command_on_any_accepted_scenario(doc, tmp_path_factory, capsys):
     _run_everything(doc, d, capsys, ("avo", "straight"))
 
 
+@pytest.mark.slow
 def test_the_solver_methods_on_the_edges(tmp_path, capsys):
     # one real MPC / CBF-QP / ORCA / VO run on each pinned edge (the costly methods once)
     for i, doc in enumerate((NO_OBSTACLE, STATIC, FASTER, IN_GOAL, COARSE)):
@@ -300,6 +303,7 @@ def test_more_steps_than_the_schema_limit_is_a_named_error(tmp_path, capsys):
     assert f"{sc}: sim.t_max: " in err and f"{MAX_STEPS}" in err
 
 
+@pytest.mark.slow
 def test_no_traceback_in_real_processes(tmp_path):
     # the console script itself, in fresh processes, on the edges that once raised
     for name, doc in (("none", NO_OBSTACLE), ("alone", IN_GOAL_ALONE), ("long", LONGEST)):

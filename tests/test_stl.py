@@ -397,6 +397,7 @@ def test_vectorised_over_episodes_equals_loop(case, data) -> None:
 # --------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @given(scenarios(min_T=1, max_T=30, rtamt_ok=False, multiples=False), st.data())
 def test_robustness_sign_agrees_with_boolean_semantics(case, data) -> None:
     formula, sig, t = case

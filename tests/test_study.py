@@ -116,6 +116,7 @@ def stored_triples(out: Path) -> list[tuple[int, str, int]]:
 # --------------------------------------------------------------------------- outputs
 
 
+@pytest.mark.slow
 def test_study_writes_its_files_with_the_contract_columns(reference):
     for name in ("study.sqlite", "study.csv", "episodes.csv", "summary.json", "report.html",
                  "report.md"):  # fmt: skip
@@ -138,6 +139,7 @@ def test_study_writes_its_files_with_the_contract_columns(reference):
     assert set(json.loads(meta["versions"])) >= {"python", "numpy", "scipy", "avo-verify"}
 
 
+@pytest.mark.slow
 def test_intervals_equal_scipys_exact_binomial_interval(reference):
     _, rows = read_study_csv(reference / "study.csv")
     assert any(0 < r["violations"] < r["episodes"] for r in rows)  # not only the trivial ends
@@ -208,6 +210,7 @@ def test_neighbouring_points_share_their_episodes_random_numbers(reference):
 # --------------------------------------------------------------------------- resume, executors
 
 
+@pytest.mark.slow
 def test_kill_9_then_resume_gives_the_identical_study_csv(reference, spec_path, tmp_path):
     out = tmp_path / "out"
     # the worker holds on the chunk with episode 6 (until a file that never appears): the kill
@@ -236,6 +239,7 @@ def test_resume_needs_the_same_spec_and_a_fresh_directory_otherwise(reference, s
     assert "differs" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("executor", "workers", "chunk"), [("local", 2, 4), ("dask", 2, 5)])
 def test_every_executor_gives_the_same_numbers(reference, spec_path, tmp_path, executor, workers,
                                                chunk):  # fmt: skip
@@ -431,6 +435,7 @@ def _num(text: str) -> float:
     return math.nan if text == "n/a" else float(text)
 
 
+@pytest.mark.slow
 def test_the_reports_numbers_equal_the_csvs(reference):
     _, rows = read_study_csv(reference / "study.csv")
     html = (reference / "report.html").read_text()
@@ -464,6 +469,7 @@ def test_the_reports_numbers_equal_the_csvs(reference):
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", html)
 
 
+@pytest.mark.slow
 def test_the_study_report_renders_in_a_real_browser(chromium, reference, tmp_path):
     from test_report import _not_blank, _render
 

@@ -13,6 +13,8 @@ import math
 import shutil
 from pathlib import Path
 
+import pytest
+
 from avo_verify.cli import main
 from avo_verify.estimate.analytic import lateral_probability
 
@@ -38,6 +40,7 @@ values = [4.0, 5.0]
 """
 
 
+@pytest.mark.slow
 def test_study_estimate_agrees_with_the_closed_form_at_every_grid_point(tmp_path, capsys):
     shutil.copy(ROOT / "examples" / "estimate" / "lateral-offset.toml", tmp_path / "lateral.toml")
     (tmp_path / "study.toml").write_text(SPEC, encoding="utf-8")

@@ -147,6 +147,7 @@ def test_invalid_dt_rejected(bad):
     shared_prior=st.booleans(),
     seed=seeds,
 )
+@pytest.mark.slow
 def test_filter_tracks_equals_filterpy(
     shape, T, dt, meas_sigma, accel_sigma, prior_scale, p_drop, shared_prior, seed
 ):
@@ -270,6 +271,7 @@ def _init_cov(meas_sigma: float, init_vel_sigma: float) -> np.ndarray:
     p_drop=st.sampled_from([0.0, 0.3, 0.7]),
     seed=seeds,
 )
+@pytest.mark.slow
 def test_trackbank_equals_filter_tracks_after_initiation(
     shape, T, dt, meas_sigma, accel_sigma, init_vel_sigma, p_drop, seed
 ):

@@ -92,6 +92,7 @@ def _assert_same_metrics(a, b, label: str) -> None:
 # --------------------------------------------------------------------------- equivalence
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", available())
 def test_a_constant_velocity_obstacle_written_as_a_track_gives_the_same_metrics(method) -> None:
     native = _scenario(CV_OBSTACLES)

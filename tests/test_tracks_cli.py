@@ -56,6 +56,7 @@ def test_import_eth_ucy_with_the_rover_from_a_track(tmp_path) -> None:
     assert sc.goal.position == resolve_scenario("crowd").tracks[0].xy[-1]
 
 
+@pytest.mark.slow
 def test_run_campaign_compare_on_an_imported_scenario(imported, tmp_path) -> None:
     assert main(["run", str(imported), "--method", "avo", "--out", str(tmp_path / "run")]) in (0, 1)
     m = json.loads((tmp_path / "run" / "metrics.json").read_text())
@@ -92,6 +93,7 @@ def test_run_campaign_compare_on_an_imported_scenario(imported, tmp_path) -> Non
     assert code == 0 and (cmp_ / "report.md").is_file() and (cmp_ / "figures" / "scenario.png")
 
 
+@pytest.mark.slow
 def test_gate_and_fuzz_with_tracks(imported, tmp_path) -> None:
     spec = tmp_path / "gate.toml"
     spec.write_text(

@@ -80,6 +80,7 @@ def test_zero_covariance_variant_equals_its_nominal_method(variant, scenario):
     assert _metrics(s, variant) == _metrics(s, UA[variant])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["head-on", "crossing"])
 def test_zero_covariance_mpc_cc_equals_mpc(scenario):
     s = resolve_scenario(scenario)
@@ -95,6 +96,7 @@ def test_competent_defaults_keep_cs_in_aligned_encounters(method, scenario):
     assert m["reached_goal"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["head-on", "overtaking"])
 @pytest.mark.parametrize("method", ["cbf-naive", "mpc-naive"])
 def test_naive_forms_still_collide_in_aligned_encounters(method, scenario):
@@ -127,6 +129,7 @@ def test_cbf_keeps_cs_on_aligned_family_members(family, values):
     assert m["reached_goal"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("family", "values"), [ALIGNED_MEMBERS[0], ALIGNED_MEMBERS[3]])
 def test_mpc_keeps_cs_on_aligned_family_members(family, values):
     s = _member(family, values)
@@ -194,6 +197,7 @@ def test_vo_ua_cone_is_wider_under_covariance():
     lb=st.lists(st.floats(-2, 2), min_size=8, max_size=8),
     nom=st.floats(-1, 1),
 )
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None)
 def test_cbf_cc_fast_path_solves_the_cvxpy_socp(A, B, la, lb, nom):
     cbf = ChanceConstrainedCBF()
