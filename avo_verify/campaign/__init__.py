@@ -20,7 +20,7 @@ Modules, one concept each:
   injection), :mod:`~avo_verify.campaign.throughput` (the benchmark),
   :mod:`~avo_verify.campaign.errors`.
 
-Every public name of these modules is importable from ``avo_verify.campaign``.
+The public names are in ``__all__``; the package's other modules import the rest from here.
 """
 
 from __future__ import annotations
@@ -135,54 +135,22 @@ unpickles :func:`run_chunk` imports the episodes and the simulator, not the summ
 
 
 __all__ = [
-    "BENCH_SPEC",
-    "BOOL_METRICS",
-    "COMPILED_METHODS",
-    "CSV_NAME",
-    "DB_NAME",
-    "INT_METRICS",
-    "KEY_COLUMNS",
-    "MAX_PERTURB_ATTEMPTS",
-    "MAX_POOL_RESTARTS",
-    "SCHEMA_VERSION",
-    "SERIAL_MAX_RUNS",
-    "SUMMARY_NAME",
     "CampaignError",
     "CampaignOutcome",
-    "CampaignPlan",
     "CampaignSpec",
     "CampaignStore",
-    "ChunkResult",
     "Executor",
     "ExecutorError",
     "PerturbConfig",
     "SpecError",
-    "choose_executor",
-    "default_chunk_size",
-    "default_workers",
-    "deterministic_columns",
-    "episode_scenario",
     "load_spec",
-    "measure_campaign_startup",
-    "measure_campaign_throughput",
-    "measure_fused_loop",
-    "metric_columns",
-    "numba_cache_stats",
-    "parse_executor",
     "parse_spec",
-    "perturb_scenario",
-    "perturbed_by",
     "read_episodes_csv",
-    "resolve_scenario_ref",
     "run_campaign",
-    "run_chunk",
-    "simulate_chunk",
-    "single_threaded_children",
     "summarize",
-    "summarize_method",
-    "write_episodes_csv",
-    "write_summary_json",
 ]
+"""What a user calls. The other names of :data:`_SUBMODULE` are the package's own plumbing
+(seeding, chunks, storage internals, benchmark helpers): importable, but not the public surface."""
 
 
 def __getattr__(name: str) -> object:
