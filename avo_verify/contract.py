@@ -1,4 +1,4 @@
-"""The robustness formulas of the three contract properties (DESIGN section 8), in one place.
+"""The robustness formulas of the three contract properties, in one place.
 
 Each maps a :class:`~avo_verify.simulator.SimResult` to one signed robustness per episode
 (shape ``(B,)``, m): positive means the property holds with that margin. They read the

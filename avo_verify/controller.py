@@ -1,4 +1,4 @@
-"""The batched Controller protocol (DESIGN section 6, a contract).
+"""The batched Controller protocol (a contract).
 
 One call serves ``B`` episodes at once. A controller receives an :class:`Observation` and
 returns a :class:`ControlOutput`. It sees obstacle *estimates* (with covariances and a

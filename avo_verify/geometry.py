@@ -7,7 +7,7 @@ expressions: a fused per-episode loop is 10-30x cheaper than a chain of numpy te
 the batch sizes campaigns use, see ``avo-verify bench``). Units are SI: metres, seconds,
 radians.
 
-Conventions (DESIGN section 3, a contract)
+Conventions (a contract)
 ------------------------------------------
 Relative motion is always *other minus self*: ``D = p_o - p_r`` is the obstacle's position
 seen from the rover and ``V = v_o - v_r`` its velocity seen from the rover. Then

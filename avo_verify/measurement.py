@@ -1,4 +1,4 @@
-"""The measurement model of one obstacle at one step, compiled (DESIGN section 7).
+"""The measurement model of one obstacle at one step, compiled.
 
 One scalar function, :func:`measure_xy`, serves the step-by-step sensor
 (:func:`avo_verify.sensing.measure`, through the batch loop :func:`measure_batch`) and the

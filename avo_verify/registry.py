@@ -3,7 +3,7 @@
 Built-in and third-party controllers are registered as entry points of the group
 ``avo_verify.controllers`` (see ``pyproject.toml``): each names a factory (a class or a
 function that takes no required argument and returns a Controller). Entry points keep the
-dependency direction of DESIGN section 1 (``avo_verify`` never imports ``comparators``; it is
+dependency direction of the layers (``avo_verify`` never imports ``comparators``; it is
 found by name only when asked for), keep solver imports out of ``avo-verify --help``, and let
 any installed package add a method without touching this one.
 

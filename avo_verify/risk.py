@@ -7,7 +7,7 @@
 :func:`chance_margin` is the chance-constraint tightening the uncertainty-aware variants
 (``avo-ua``, ``vo-ua``, ``mpc-cc``) add to ``C_s``.
 
-Gap resolutions (DESIGN section 4): a negative TCPA (the obstacle is receding) gives
+Gap resolutions (the paper leaves these open): a negative TCPA (the obstacle is receding) gives
 ``F(TCPA) = 0``, since eq. (13) is defined on ``[0, inf)`` only and a past closest approach is no
 threat; the risk index of an encounter is the maximum over the obstacles.
 """
@@ -161,7 +161,7 @@ def chance_margin(
     ``kappa * sqrt(n^T (Sigma_r + Sigma_o) n)`` with ``n`` the unit vector from the rover to
     the obstacle's estimated position and ``Sigma_o`` the position block (x, y) of the track
     covariance (Zhu & Alonso-Mora, RA-L 2019, for a Gaussian position error). ``Sigma_r = 0``:
-    the observation carries the rover's own state exactly (DESIGN section 6). With ``kappa =
+    the observation carries the rover's own state exactly (the Controller protocol). With ``kappa =
     Phi^-1(1 - delta)`` the true separation along ``n`` is at least the estimated one minus the
     margin with probability ``1 - delta`` (linearised at the estimate), per obstacle and step.
 

@@ -1,6 +1,6 @@
 """One scenario, one method: simulate, judge the basic properties, write the files.
 
-``DIR/metrics.json`` (DESIGN section 11): the per-episode metrics, the properties with their
+``DIR/metrics.json`` (a contract): the per-episode metrics, the properties with their
 signed robustness (positive: satisfied with that margin), the scenario and the controller's
 parameters. ``DIR/trajectory.csv``: ``t,x,y,psi,tau,mode`` and ``obs{i}_x,obs{i}_y,obs{i}_dist``
 per obstacle ``i`` (true states; ``obs{i}_dist`` is the sampled centre distance; empty while a

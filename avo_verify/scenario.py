@@ -1,4 +1,4 @@
-"""Scenarios: the TOML schema of DESIGN section 11, validated into frozen dataclasses.
+"""Scenarios: the TOML schema of ``docs/scenario-schema.md``, validated into frozen dataclasses.
 
 The schema, key by key, is ``docs/scenario-schema.md`` (recorded obstacle motion,
 ``[[tracks]]``, is ``docs/scenario-tracks.md``); ``examples/scenario.toml`` is a commented
@@ -147,7 +147,7 @@ class SimSettings:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A validated scenario (DESIGN section 11)."""
+    """A validated scenario (the schema: ``docs/scenario-schema.md``)."""
 
     rover: Rover
     goal: Goal

@@ -1,4 +1,4 @@
-"""Measurement models and the noisy, tracked sensor (DESIGN section 7).
+"""Measurement models and the noisy, tracked sensor.
 
 The physics and the metrics use the true obstacle states; a controller sees only what a
 sensor gives it. :class:`NoisySensor` implements the simulator's ``Sensor`` protocol:

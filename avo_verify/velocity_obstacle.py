@@ -3,7 +3,7 @@
 The controller (:class:`comparators.vo.VelocityObstacle`, where the method is described) and
 the fused episode loop (:mod:`avo_verify.fused`) call the same per-episode function,
 :func:`vo_heading`, so the two paths decide bit for bit alike. It lives in the core because
-the fused loop must call it and the core imports no comparator (DESIGN section 1).
+the fused loop must call it and the core imports no comparator (the layers point one way).
 
 The search tries the grid's headings in the controller's order (the LOS, then +d, -d, +2d,
 ...) and stops at the first admissible one, the one it returns; only when none is admissible

@@ -26,7 +26,7 @@ Problem (per episode and step)::
                psi_0 - tau_range <= tau_k <= psi_0 + tau_range
 
 The separation is imposed at the prediction instants, but the metrics measure the continuous
-minimum (DESIGN section 12). Between two instants the relative position moves along a chord of
+minimum, not only at the samples. Between two instants the relative position moves along a chord of
 length at most ``l_i = (v + |v_oi|) h``; if both ends lie outside the circle of radius
 ``sqrt(C_s^2 + l_i^2 / 4)``, the whole chord lies outside ``C_s``. That margin (0.13 mm of
 radius for the paper's bodies) is on by default (``intersample_margin``); without it the MPC

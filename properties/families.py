@@ -7,7 +7,7 @@ of obstacles ``M`` and the step ``dt``, so a population of parameter vectors of 
 one batch (:meth:`avo_verify.simulator.Batch.from_scenarios`). Searches work in the unit cube
 (:meth:`Family.from_unit`), so every dimension has the same scale.
 
-Common frame (all families): the paper's rover (DESIGN section 2: 0.16 km/h = 0.0444 m/s,
+Common frame (all families): the paper's rover (0.16 km/h = 0.0444 m/s,
 ``c = 0.5`` 1/s, radius 1.5 m) starts at the origin with heading 0; obstacles of radius 1 m;
 ``C_s = 5`` m; ``dt = 1`` s. ``v_r`` below is the rover speed, ``t_c = x_c / v_r`` the time
 the rover would reach the point ``(x_c, 0)`` on a straight course to the goal at

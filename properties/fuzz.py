@@ -39,7 +39,7 @@ otherwise hide how bad it was).
 
 Files
 -----
-``DIR/counterexamples/NAME.toml`` is a scenario file of DESIGN section 11 followed by a
+``DIR/counterexamples/NAME.toml`` is a scenario file (``docs/scenario-schema.md``) followed by a
 ``[replay]`` table (method, property, robustness, worst_robustness, seed, noise and the
 provenance: family, params, strategy, fuzz_seed). The scenario loader rejects unknown
 top-level keys, so :func:`load_counterexample` strips ``[replay]`` before

@@ -6,7 +6,7 @@ it to one signed robustness per episode, an array of shape ``(B,)``: positive me
 property holds with that margin, negative that it is violated by that much, in the units of
 the property. Robustness is what the fuzzer (:mod:`properties.fuzz`) minimises.
 
-The named properties (DESIGN section 8; the names are a contract)
+The named properties (the names are a contract)
 -----------------------------------------------------------------
 ``min_separation``
     ``min_t min_i |p_r - p_oi| - C_s`` (m), with the **continuous-time** minimum the
@@ -571,7 +571,7 @@ PROPERTY_NAMES: tuple[str, ...] = (
     "bounded_turn_rate",
     "no_chattering",
 )
-"""The contract names of DESIGN section 8."""
+"""The contract names of the properties."""
 
 
 def get_property(spec: str | Property) -> Property:

@@ -56,15 +56,10 @@ Task = tuple[int, tuple[int, ...], tuple[str, ...]]  # (chunk id, episodes, meth
 SERIAL_MAX_RUNS = 1000
 """The automatic executor (``"auto"``, the default) runs a campaign in this process when at
 most this many (method, episode) pairs are missing and every method is compiled
-(:data:`COMPILED_METHODS`). Measured on the shared 2-core machine at load average 4.5-5.8
-(before the fused loop; noisy AVO campaigns of the paper scenario, ``avo-verify campaign`` wall
-time, serial vs the 2-worker local pool): 100 episodes 2.7 vs 7.6 s, 200: 3.8 vs 7.7 s,
-400: 4.4 vs 9.7 s, 800: 7.6 vs 12.1 s, 1600: 9.1 vs 14.9 s. Each spawned worker costs
-about 0.1 s to start, 0.8-0.9 s to import the simulator and 0.3-0.7 s to load the numba
-kernels; a serial episode costs about 4.3 ms of wall time in one 512-episode chunk. On an
-idle machine two workers save at most half of that, so the pool pays from roughly 1 s /
-2.2 ms, about 500-1000 pairs; at the measured load it did not pay up to 1600. Above 1000
-pairs the pool is kept (10,000 episodes: see ``campaign_avo_episodes_per_s``)."""
+(:data:`COMPILED_METHODS`). Each spawned worker pays for its start, its imports and loading
+the numba kernels (about a second), while a compiled episode costs milliseconds, so a pool
+pays only from several hundred pairs; ``benchmarks/campaign_scaling.py`` measures serial
+against the pool (its JSON under ``benchmarks/results/``)."""
 
 COMPILED_METHODS = frozenset({"avo", "avo-paper", "straight", "vo", "vo-single"})
 """Built-in methods whose step is a compiled batched kernel (milliseconds per episode). Any
