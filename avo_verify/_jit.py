@@ -25,7 +25,8 @@ inlined_kernel = njit(cache=True, nogil=True, error_model="numpy", inline="alway
 """For a large function called once per episode from a batch loop: numba inlines it into
 the caller at the IR level, where LLVM would not (halves the per-episode cost of AVO)."""
 
-refcount_free_kernel = njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+# numba's stubs omit its private ``_nrt`` option
+refcount_free_kernel = njit(cache=True, nogil=True, error_model="numpy", _nrt=False)  # type: ignore[call-overload]
 """For a per-episode function called from a batch loop that takes arrays and allocates none:
 compiled without numba's reference counting (its ``_nrt=False`` option; allocating inside is
 then a compile error). Numba increfs every array a function binds and decrefs it where it
@@ -35,7 +36,7 @@ refcount updates per episode, 160 of the 255 ns an AVO decision cost
 either. Without refcounts the arrays are borrowed from the caller, which owns them for the
 whole call."""
 
-inlined_refcount_free_kernel = njit(
+inlined_refcount_free_kernel = njit(  # type: ignore[call-overload]  # _nrt: see above
     cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always"
 )
 """:data:`inlined_kernel` for the loop of a :data:`refcount_free_kernel`: inlined into a

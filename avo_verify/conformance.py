@@ -140,7 +140,7 @@ def _observation(
 def _copy(obs: Observation) -> Observation:
     """Fresh writeable copies of every array of an observation."""
     return Observation(
-        **{
+        **{  # type: ignore[arg-type]  # each field gets back a value of its own type
             k: (np.array(v, copy=True) if isinstance(v, np.ndarray) else v)
             for k, v in obs.__dict__.items()
         }
@@ -149,7 +149,7 @@ def _copy(obs: Observation) -> Observation:
 
 def _slice(obs: Observation, b: int) -> Observation:
     return Observation(
-        **{
+        **{  # type: ignore[arg-type]  # each field gets back a value of its own type
             k: (np.array(v[b : b + 1], copy=True) if isinstance(v, np.ndarray) else v)
             for k, v in obs.__dict__.items()
         }

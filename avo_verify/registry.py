@@ -61,7 +61,7 @@ def import_attribute(
     return obj
 
 
-def _factory(name: str) -> Callable[[], Any]:
+def _factory(name: str) -> Any:
     if ":" in name:
         return import_attribute(name, "plugin")
     eps = _entry_points()

@@ -84,7 +84,7 @@ class _Tabular:
     table: pd.DataFrame
 
     def _repr_html_(self) -> str:
-        html: str = self.table._repr_html_()  # type: ignore[operator]
+        html: str = self.table._repr_html_()
         return html
 
 

@@ -108,7 +108,8 @@ class RiskParams:
 
     def bounds(self) -> tuple[float, float, float, float, float, float]:
         """``(dcpa d1, d2, tcpa d1, d2, distance d1, d2)`` for the compiled kernels."""
-        return (*map(float, self.dcpa), *map(float, self.tcpa), *map(float, self.distance))
+        (d1, d2), (t1, t2), (r1, r2) = self.dcpa, self.tcpa, self.distance
+        return float(d1), float(d2), float(t1), float(t2), float(r1), float(r2)
 
 
 def risk_index(

@@ -182,6 +182,7 @@ class Batch:
     @property
     def n_tracks(self) -> int:
         """Number N of obstacles that follow recorded tracks (the last N of the M)."""
+        assert self.track_n is not None  # __post_init__ fills every track field
         return self.track_n.shape[0]
 
     @classmethod
@@ -217,7 +218,11 @@ class Batch:
                 axis=1,
             ),
             obstacle_radii=np.array(
-                [[o.radius for o in (*s.obstacles, *s.tracks)] for s in scenarios], dtype=float
+                [
+                    [*(o.radius for o in s.obstacles), *(tr.radius for tr in s.tracks)]
+                    for s in scenarios
+                ],
+                dtype=float,
             ).reshape(len(scenarios), m),
             safety_distance=np.array([s.safety.min_separation for s in scenarios]),
             n_steps=np.array([s.sim.n_steps for s in scenarios], dtype=np.int64),
@@ -229,7 +234,7 @@ class Batch:
         """``n`` identical episodes of one scenario."""
         one = cls.from_scenarios([scenario])
         return cls(
-            **{
+            **{  # type: ignore[arg-type]  # each field gets back a value of its own type
                 k: (np.repeat(v, n, axis=0) if isinstance(v, np.ndarray) else v)
                 for k, v in one.__dict__.items()
                 if k not in cls._SHARED
@@ -586,6 +591,7 @@ def _step_loop(
     if n_tr:  # constant-velocity rows and track rows advance in separate kernels
         cv, trk = obstacles[:, :mcv].copy(), obstacles[:, mcv:].copy()
         cursor = np.zeros((B, n_tr), dtype=np.int64)
+        assert batch.track_t is not None and batch.track_xy is not None  # see Batch.n_tracks
         track_v = _track_velocities(batch.track_t, batch.track_xy)
         track_vmax = np.hypot(track_v[..., 0], track_v[..., 1]).max(axis=1)
         prev_xy = np.empty((B, 2))

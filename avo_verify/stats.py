@@ -22,7 +22,7 @@ random arguments with SciPy 1.17), whose import costs 0.3 s where :mod:`scipy.st
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Literal, cast
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -73,7 +73,8 @@ def _counts(k: ArrayLike, n: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     n_arr = n_arr.astype(float)
     if np.any(n_arr < 1) or np.any(k_arr < 0) or np.any(k_arr > n_arr):
         raise ValueError("counts must satisfy 0 <= k <= n and n >= 1")
-    return np.broadcast_arrays(k_arr, n_arr)
+    k_b, n_b = np.broadcast_arrays(k_arr, n_arr)
+    return k_b, n_b
 
 
 def _out(a: np.ndarray) -> float | np.ndarray:
@@ -359,7 +360,7 @@ def sprt_decide(
     lower, upper = sprt_thresholds(alpha, beta)
     llr = np.asarray(sprt_llr(k_arr, n_arr, p0, p1))
     out = np.where(llr >= upper, "reject", np.where(llr <= lower, "accept", "continue"))
-    return str(out) if out.ndim == 0 else out
+    return cast(Decision, str(out)) if out.ndim == 0 else out  # a 0-d array of a Decision
 
 
 class SPRT:

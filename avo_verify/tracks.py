@@ -428,7 +428,8 @@ def _inline(raw: Mapping[str, Any], source: str, key: str) -> Track:
     samples = raw.get("samples")
     if not isinstance(samples, list) or not samples:
         raise TrackError(source, f"{key}.samples", "expected a non-empty array of [t, x, y]")
-    t, xy = [], []
+    t: list[float] = []
+    xy: list[tuple[float, float]] = []
     for n, row in enumerate(samples):
         k = f"{key}.samples[{n}]"
         if not isinstance(row, list) or len(row) != 3:

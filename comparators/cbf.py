@@ -259,7 +259,8 @@ class _ParametricQP:
         else:
             constraints.insert(0, cp.multiply(self.A, self.tau) + self.B + self.slack >= 0)
         self.problem = cp.Problem(cp.Minimize(objective), constraints)
-        if not self.problem.is_dcp(dpp=True):  # pragma: no cover - a formulation bug
+        # not DPP is a formulation bug; cvxpy types is_dcp (decorated) without its documented dpp
+        if not self.problem.is_dcp(dpp=True):  # type: ignore[call-arg]  # pragma: no cover
             raise RuntimeError("the CBF-QP is not DPP: it would be re-canonicalised every step")
         self.set(QPData(np.zeros(m), np.ones(m), 0.0, -1.0, 1.0))
         data, _, _ = self.problem.get_problem_data(cp.CLARABEL, enforce_dpp=True)

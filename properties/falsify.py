@@ -170,7 +170,7 @@ class SensorInTheLoop:
         self.seeds = None if seeds is None else np.asarray(seeds, dtype=np.int64)
         self.name = getattr(inner, "name", type(inner).__name__)
 
-    def reset(self, n_episodes: int, seed: int | None = None) -> None:
+    def reset(self, n_episodes: int, seed: int | np.ndarray | None = None) -> None:
         self.sensor.reset(self.batch, self.seeds)
         self.inner.reset(n_episodes, None if self.seeds is None else int(self.seeds[0]))
 
@@ -764,8 +764,12 @@ def run_search(
     if strategy == "random":
         proposer = _Uniform(fam.dim, rng, batch_size)
     elif strategy == "cem":
+        if not isinstance(settings, CEMSettings | None):
+            raise TypeError(f"search 'cem' takes CEMSettings, got {type(settings).__name__}")
         proposer = _CEM(fam.dim, rng, batch_size, settings or CEMSettings())
     elif strategy == "cmaes":
+        if not isinstance(settings, CMASettings | None):
+            raise TypeError(f"search 'cmaes' takes CMASettings, got {type(settings).__name__}")
         proposer = _CMAES(fam.dim, rng, settings or CMASettings())
     else:
         raise ValueError(f"unknown search {strategy!r} (choose from {', '.join(SEARCHES)})")

@@ -223,7 +223,7 @@ def load_counterexample(path: str | Path) -> Counterexample:
     return Counterexample(case, rp["method"], rp["property"], rob, worst, extra)
 
 
-def _inputs_file(rp: dict[str, Any], path: Path, scenario: Scenario) -> np.ndarray:
+def _inputs_file(rp: Table, path: Path, scenario: Scenario) -> np.ndarray:
     """``replay.inputs``: a ``.npy`` file (relative to the counterexample) of the episode's
     sensor normals, shape ``(steps, obstacles, 5)`` (written by ``avo-verify estimate``)."""
     ref = rp["inputs"]
@@ -618,7 +618,7 @@ def fuzz(
             target_file = corpus_dir / name
             if not target_file.exists():
                 target_file.write_text(text, encoding="utf-8")
-        entry = {
+        entry: dict[str, Any] = {
             "file": f"counterexamples/{name}",
             "robustness": cx.robustness,
             "worst_robustness": cx.worst_robustness,

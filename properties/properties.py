@@ -256,7 +256,7 @@ class _ContractProperty(Property):
     :mod:`avo_verify.contract` (``formula``, the same function the runner uses)."""
 
     units = "m"
-    formula: ClassVar[Callable[[SimResult], np.ndarray]]
+    formula: ClassVar[Callable[..., np.ndarray]]  # f(SimResult); "...": mypy binds it as a method
 
     def robustness(self, result: SimResult) -> np.ndarray:
         return type(self).formula(result)

@@ -471,16 +471,16 @@ class Signal:
 
     name: str
 
-    def __ge__(self, threshold: float) -> Predicate:  # type: ignore[override]
+    def __ge__(self, threshold: float) -> Predicate:
         return Predicate(self.name, ">=", threshold)
 
-    def __gt__(self, threshold: float) -> Predicate:  # type: ignore[override]
+    def __gt__(self, threshold: float) -> Predicate:
         return Predicate(self.name, ">", threshold)
 
-    def __le__(self, threshold: float) -> Predicate:  # type: ignore[override]
+    def __le__(self, threshold: float) -> Predicate:
         return Predicate(self.name, "<=", threshold)
 
-    def __lt__(self, threshold: float) -> Predicate:  # type: ignore[override]
+    def __lt__(self, threshold: float) -> Predicate:
         return Predicate(self.name, "<", threshold)
 
 

@@ -36,6 +36,7 @@ def _rows(result: SimResult, b: int) -> np.ndarray:
 def plot_paths(result: SimResult, scenario: Scenario, ax: plt.Axes, b: int = 0) -> None:
     """Fig. 4: paths of the rover and the obstacles (m, equal axes)."""
     tr = result.trajectory
+    assert tr is not None, "figures need a recorded trajectory"
     k = _rows(result, b)
     ax.plot(tr.rover[b, k, 0], tr.rover[b, k, 1], "k-", lw=2, label="rover")
     t_min = result.metrics["min_separation_time"][b]  # NaN without obstacles: the last sample
@@ -57,11 +58,11 @@ def plot_paths(result: SimResult, scenario: Scenario, ax: plt.Axes, b: int = 0) 
         if np.isnan(tr.obstacles[b, kk, i, 0]):
             continue  # absent at the time of the minimum
         ax.add_patch(
-            Circle(tr.obstacles[b, kk, i, :2], radii[i], color=line.get_color(), alpha=0.5)
+            Circle(tuple(tr.obstacles[b, kk, i, :2]), radii[i], color=line.get_color(), alpha=0.5)
         )
         ax.add_patch(
             Circle(
-                tr.obstacles[b, kk, i, :2],
+                tuple(tr.obstacles[b, kk, i, :2]),
                 scenario.safety.min_separation,
                 fill=False,
                 color=line.get_color(),
@@ -69,7 +70,7 @@ def plot_paths(result: SimResult, scenario: Scenario, ax: plt.Axes, b: int = 0) 
                 ls=":",
             )
         )
-    ax.add_patch(Circle(tr.rover[b, kk, :2], scenario.rover.radius, color="k", alpha=0.5))
+    ax.add_patch(Circle(tuple(tr.rover[b, kk, :2]), scenario.rover.radius, color="k", alpha=0.5))
     ax.plot(*scenario.rover.position, "ks", label="start")
     ax.add_patch(Circle(scenario.goal.position, scenario.goal.radius, color="g", alpha=0.6))
     ax.plot(*scenario.goal.position, "g*", ms=12, label="waypoint")
@@ -97,6 +98,7 @@ def _label(scenario: Scenario, i: int) -> str:
 def plot_distances(result: SimResult, scenario: Scenario, ax: plt.Axes, b: int = 0) -> None:
     """Fig. 5: centre distance to each obstacle (m) over time (s)."""
     tr = result.trajectory
+    assert tr is not None, "figures need a recorded trajectory"
     k = _rows(result, b)
     for i in range(tr.obstacles.shape[2]):
         d = np.hypot(*(tr.obstacles[b, k, i, :2] - tr.rover[b, k, :2]).T)
@@ -125,6 +127,7 @@ def plot_distances(result: SimResult, scenario: Scenario, ax: plt.Axes, b: int =
 def plot_heading(result: SimResult, scenario: Scenario, ax: plt.Axes, b: int = 0) -> None:
     """Fig. 6: heading and heading command (deg) over time (s)."""
     tr = result.trajectory
+    assert tr is not None, "figures need a recorded trajectory"
     k = _rows(result, b)
     ax.plot(tr.t[k], np.degrees(tr.rover[b, k, 2]), "k-", label=r"heading $\psi$")
     ax.step(

@@ -30,6 +30,7 @@ _RATE_LABEL = {
 def _panels(ax: plt.Axes, n: int) -> tuple[plt.Figure, list[plt.Axes]]:
     """Replace the figure's single axes with ``n`` panels (at most 4 per row)."""
     fig = ax.figure
+    assert isinstance(fig, plt.Figure)  # a SubFigure has no set_size_inches
     ax.remove()
     cols = min(n, 4)
     rows = math.ceil(n / cols)

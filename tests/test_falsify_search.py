@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from properties.bench import ROW_KEYS, BenchCase, run_falsification_bench
-from properties.falsify import CMASettings, Evaluator, run_search
+from properties.falsify import CEMSettings, CMASettings, Evaluator, run_search
 from properties.families import get_family
 
 TARGET = np.array([0.83, 0.21, 0.64, 0.37])
@@ -79,6 +79,18 @@ def test_unknown_search_is_refused() -> None:
         run_search("annealing", "crossing", Ball(), 10, 0)
     with pytest.raises(ValueError, match="sigma0"):
         CMASettings(sigma0=0.0)
+
+
+@pytest.mark.parametrize(
+    ("strategy", "settings"), [("cem", CMASettings()), ("cmaes", CEMSettings())]
+)
+def test_settings_of_another_search_are_refused_before_any_simulation(
+    strategy: str, settings: CEMSettings | CMASettings
+) -> None:
+    ball = Ball()
+    with pytest.raises(TypeError, match=f"search '{strategy}' takes"):
+        run_search(strategy, "crossing", ball, 16, 0, 8, settings=settings)
+    assert ball.simulations == 0
 
 
 # --------------------------------------------------------------------------------------

@@ -263,6 +263,7 @@ def evaluate(spec: GateSpec, r: Requirement, run: ScenarioRun) -> Check:
         if r.kind == "max_solver_failure_rate":
             order = -cols["solver_failures"].astype(float)
         else:
+            assert r.property_name is not None  # the spec gives each property kind its property
             rob = run.robustness[r.property_name]
             order = np.where(np.isnan(rob), -np.inf, rob)
         return _rate_check(r, run, spec, fail, order)

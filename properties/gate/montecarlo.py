@@ -60,6 +60,7 @@ def failure_indicators(
     violated (or NaN-robustness) property, or a solver failure."""
     if r.kind == "max_solver_failure_rate":
         return np.asarray(cols["solver_failures"]) > 0
+    assert r.property_name is not None  # the spec gives each property kind its property
     return ~(np.asarray(rob[r.property_name]) >= 0.0)
 
 

@@ -114,6 +114,7 @@ def run_gate(
                 if c.kind == "min_separation_at_least" and c.scenario == "corpus":
                     files += c.counterexamples
             if fuzz_result is not None:
+                assert fuzz_summary is not None  # unpacked from fuzz_result above
                 files += copy_fuzz_counterexamples(fuzz_summary, fuzz_out, cx_dir, fuzz_check)
         outcome = GateOutcome(
             spec=spec,

@@ -236,7 +236,7 @@ class SequentialRule:
         paths = sprt_paths(self.p0, self.p1, self.lower, self.upper, self.cap, rates)
         return paths.passed(self.terminal)
 
-    def describe(self) -> dict[str, float | int]:
+    def describe(self) -> dict[str, float | int | list[float]]:
         """JSON-ready parameters and thresholds."""
         return {
             "p0": self.p0,

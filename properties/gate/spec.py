@@ -450,7 +450,7 @@ def parse_gate_spec(document: SpecDocument, controller: str | None = None) -> Ga
         parse_executor(executor)
     except CampaignError as exc:
         g.fail("executor", str(exc).removeprefix("--executor: "))
-    workers = g.integer("workers", 1, 4096, default=None) if g.has("workers") else None
+    workers = g.integer("workers", 1, 4096) if g.has("workers") else None
     chunk = g.integer("chunk", 1, 100_000) if g.has("chunk") else None
     indifference = g.number(
         "indifference",
