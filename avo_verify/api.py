@@ -303,7 +303,7 @@ def run_study(
     return holder
 
 
-def property_resolver(name: str) -> tuple[Callable[..., object], bool]:
+def property_resolver(name: str) -> tuple[Callable[..., Any], bool]:
     """``(robustness, needs_trajectory)`` of any registered property (module level: the
     estimate's executor workers unpickle it)."""
     from properties.properties import get_property  # lazy: Hypothesis
@@ -312,7 +312,7 @@ def property_resolver(name: str) -> tuple[Callable[..., object], bool]:
     return p.robustness, p.needs_trajectory
 
 
-def family_centre(name: str) -> object:
+def family_centre(name: str) -> Scenario:
     """The scenario at the centre of the family ``name`` (an estimate spec's ``family =``)."""
     from properties.families import get_family  # lazy: Hypothesis
 

@@ -139,6 +139,9 @@ class _RecordingAVO:
     def reset(self, n_episodes: int, seed: Any = None) -> None:
         self.inner.reset(n_episodes, seed)
 
+    def describe(self) -> dict[str, Any]:
+        return self.inner.describe()
+
     def act(self, obs: Any) -> Any:
         self.steps.append(
             tuple(

@@ -14,6 +14,7 @@ import sys
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from ._version import __version__
 from .errors import InputError
@@ -241,7 +242,7 @@ def _add_store_arguments(
     p.add_argument("--resume", action="store_true", help=f"continue the {kind} stored in --out")
 
 
-def _store_options(args: argparse.Namespace) -> dict[str, object]:
+def _store_options(args: argparse.Namespace) -> dict[str, Any]:
     """The keyword arguments of ``run_campaign`` and ``run_study`` from their shared options."""
     return {
         "executor": args.executor,

@@ -100,7 +100,7 @@ def build_compare_spec(
     """
     path = Path(target)
     if _is_spec(path):
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+        doc: dict[str, Any] = tomllib.loads(path.read_text(encoding="utf-8"))
         base = path.parent
     elif path.is_file() or target in BUILTIN_SCENARIOS:
         scenario = str(path.resolve()) if path.is_file() else target

@@ -20,6 +20,7 @@ import subprocess
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -335,7 +336,7 @@ def _representative(c: Campaign, reference: str) -> tuple[int, list[dict[str, An
             f = Figure(
                 f"episode{pick}_{_slug(m)}_{key}",
                 f"{m}: {title}",
-                lambda ax, d=draw, r=res, s=scenario: d(r, s, ax),
+                partial(draw, res, scenario),
                 size=size,
             )
             figs.append(f)

@@ -243,7 +243,7 @@ def numba_cache_stats() -> tuple[int, int]:
         if mod is None or not name.startswith(("avo_verify", "comparators")):
             continue
         for obj in list(vars(mod).values()):
-            stats = getattr(obj, "stats", None)
+            stats: Any = getattr(obj, "stats", None)
             if hasattr(obj, "py_func") and hasattr(stats, "cache_misses"):
                 hits += int(sum(stats.cache_hits.values()))
                 misses += int(sum(stats.cache_misses.values()))

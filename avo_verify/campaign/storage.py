@@ -34,7 +34,7 @@ import math
 import sqlite3
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
@@ -131,9 +131,7 @@ class CampaignStore:
         return conn
 
     @classmethod
-    def create(
-        cls, directory: str | Path, n_obstacles: int, meta: Mapping[str, Any]
-    ) -> CampaignStore:
+    def create(cls, directory: str | Path, n_obstacles: int, meta: Mapping[str, Any]) -> Self:
         """Create ``DIR/campaign.sqlite`` with its tables and the metadata.
 
         Parameters
@@ -182,7 +180,7 @@ class CampaignStore:
         ]
 
     @classmethod
-    def open(cls, directory: str | Path) -> CampaignStore:
+    def open(cls, directory: str | Path) -> Self:
         """Open an existing store (raises FileNotFoundError if there is none)."""
         path = Path(directory) / cls.FILE
         if not path.is_file():
@@ -227,7 +225,7 @@ class CampaignStore:
     def write_chunk(
         self,
         seed: int,
-        results: Mapping[str, tuple[Sequence[int], Mapping[str, np.ndarray]]],
+        results: Mapping[str, tuple[Sequence[int] | np.ndarray, Mapping[str, np.ndarray]]],
         *,
         log: Mapping[str, Any] | None = None,
     ) -> int:

@@ -24,6 +24,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -150,7 +151,9 @@ def estimate(
         target_relative_error=spec.target_relative_error,
         keep=4 * COUNTEREXAMPLES,
     )
-    result = {"ce-is": ce_is, "subset": subset, "crude": crude}[algo](problem)
+    algorithms: dict[str, Callable[[Problem], EstimateResult]]
+    algorithms = {"ce-is": ce_is, "subset": subset, "crude": crude}
+    result = algorithms[algo](problem)
     acc = acceptance_probability(model, spec.seed)
     if acc[0] < 1.0 and math.isfinite(result.probability):
         p = result.probability / acc[0]

@@ -22,6 +22,7 @@ the file, the key and the reason (:class:`EstimateSpecError`, an
 
 from __future__ import annotations
 
+import builtins
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -102,7 +103,7 @@ class EstimateSpec:
     text: str = ""
     property_ref: tuple[PropertyResolver, str] | None = field(default=None, compare=False)
 
-    @property
+    @builtins.property  # a type checker reads a bare ``property`` here as the field above
     def resolved_algorithm(self) -> str:
         """``auto`` resolved: ``ce-is`` with perfect sensing, ``subset`` otherwise."""
         if self.algorithm != "auto":

@@ -59,7 +59,7 @@ class StudyStore(CampaignStore):
         self,
         point: int,
         seed: int,
-        results: Mapping[str, tuple[Sequence[int], Mapping[str, np.ndarray]]],
+        results: Mapping[str, tuple[Sequence[int] | np.ndarray, Mapping[str, np.ndarray]]],
         log: Mapping[str, Any],
     ) -> int:
         """Store the rows of one finished chunk of grid point ``point`` in one transaction.
@@ -115,7 +115,7 @@ class StudyStore(CampaignStore):
         ``episode``, ``seed`` and the metric columns, formatted as campaigns write them."""
         cols = (*KEY_COLUMNS, *self.columns)
         names = ", ".join(f'"{c}"' for c in cols)
-        out = []
+        out: list[list[str]] = []
         for m in methods:
             cur = self._conn.execute(
                 f"SELECT {names} FROM episodes WHERE point = ? AND method = ? ORDER BY episode",
