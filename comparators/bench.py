@@ -245,6 +245,7 @@ class NaiveOptiMPC(MPC):
     def nlp(self, m: int, episode: int | None = None) -> Any:
         """The Opti NLP for ``m`` obstacles (IPOPT: shared by the episodes)."""
         if m not in self._nlps:
+            # the Opti NLP stands in for MPC's _NLP (the same solve interface, another class)
             self._nlps[m] = _OptiNLP(m, self.horizon, self.settings)  # type: ignore[assignment]
         return self._nlps[m]
 

@@ -162,10 +162,10 @@ class StudySpec:
         }
 
 
-def _rekey(exc: ScenarioError, source: str, entry_key: str) -> StudyError:
+def _rekey(exc: ScenarioError, source: str, entry_key: str) -> ScenarioError:
     """A campaign-parser error under the study's key names."""
     if exc.source != source:  # a scenario file's own error: keep it as it is
-        return exc  # type: ignore[return-value]
+        return exc
     key = exc.key
     if key == "campaign.scenario":
         key = entry_key

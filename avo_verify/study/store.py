@@ -50,7 +50,7 @@ class StudyStore(CampaignStore):
             " finished_at TEXT)",
         ]
 
-    def done(self) -> set[tuple[int, str, int]]:  # type: ignore[override]
+    def done(self) -> set[tuple[int, str, int]]:  # type: ignore[override]  # keyed by point too
         """The stored ``(point, method, episode)`` triples."""
         cur = self._conn.execute("SELECT point, method, episode FROM episodes")
         return {(int(p), m, int(e)) for p, m, e in cur}
