@@ -63,10 +63,15 @@ def level_figure(doc: dict[str, Any]) -> Figure:
                 ax.set_xlabel("estimation samples")
                 ax.set_ylabel("running estimate")
             else:
-                th = [s["threshold"] for s in doc["iterations"]]
-                ax.plot(range(len(th)), th, "o-")
-                ax.set_xlabel("iteration")
-                ax.set_ylabel("level (robustness)")
+                # crude Monte Carlo has no levels: a run without a failure has nothing to plot
+                th = [s["threshold"] for s in doc["iterations"] if "threshold" in s]
+                if th:
+                    ax.plot(range(len(th)), th, "o-")
+                    ax.set_xlabel("iteration")
+                    ax.set_ylabel("level (robustness)")
+                else:
+                    msg = f"{doc['algorithm']}: no failure, no levels to plot"
+                    ax.text(0.5, 0.5, msg, ha="center", va="center", transform=ax.transAxes)
         ax.grid(alpha=0.3)
 
     return Figure("levels", "Levels", draw, size=(6, 3.5))

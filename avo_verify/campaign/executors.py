@@ -29,11 +29,14 @@ from the task's own arguments.
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import itertools
 import logging
 import multiprocessing
 import os
+import signal
 import uuid
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any
 
 from .errors import ExecutorError
@@ -44,6 +47,7 @@ __all__ = [
     "Executor",
     "ExecutorError",
     "default_workers",
+    "die_with_parent",
     "parse_executor",
     "single_threaded_children",
 ]
@@ -53,6 +57,11 @@ MAX_POOL_RESTARTS = 3
 
 KINDS: tuple[str, ...] = ("local", "dask", "serial")
 """The executor names; ``dask://HOST:PORT`` names a running scheduler."""
+
+INFLIGHT_PER_WORKER = 2
+"""Tasks submitted per worker at most (:meth:`Executor.window`)."""
+
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
@@ -97,6 +106,22 @@ def single_threaded_children() -> Iterator[None]:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+def die_with_parent(parent: int) -> None:
+    """Ask the kernel to SIGKILL this process when its parent dies (Linux ``prctl``
+    ``PR_SET_PDEATHSIG``), so a ``kill -9`` of a run leaves no worker behind; exits at once
+    if the parent (pid ``parent``) is already gone. A no-op where ``prctl`` is missing.
+
+    Hand-written with :mod:`ctypes`: the one call is not worth a dependency.
+    """
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        return
+    if os.getppid() != parent:  # the parent died before the request took effect
+        os._exit(1)
 
 
 def _indexed(fn: Callable[..., Any], index: int, *args: Any) -> tuple[int, Any]:
@@ -155,12 +180,13 @@ class Executor:
     # ------------------------------------------------------------------ running
 
     def run(
-        self, fn: Callable[..., Any], tasks: Sequence[tuple], done: Callable[[Any], None]
+        self, fn: Callable[..., Any], tasks: Iterable[tuple], done: Callable[[Any], None]
     ) -> None:
         """``fn(*task)`` for every task; ``done(result)`` in the parent, in completion order.
 
-        ``fn`` and the tasks must be picklable (module-level functions, plain data) except
-        on the serial executor.
+        ``tasks`` may be a lazy iterable: at most :meth:`window` tasks are submitted at once,
+        so the parent's memory does not grow with the number of tasks. ``fn`` and the tasks
+        must be picklable (module-level functions, plain data) except on the serial executor.
 
         Raises
         ------
@@ -169,15 +195,19 @@ class Executor:
             killed its Dask workers. An exception raised by ``fn`` (or ``done``) propagates
             and cancels the call's unfinished tasks.
         """
-        if not tasks:
-            return
         if self.kind == "serial":
             for task in tasks:
                 done(fn(*task))
         elif self.kind == "local":
-            self._run_local(fn, tasks, done)
+            self._run_local(fn, iter(tasks), done)
         else:
-            self._run_dask(fn, tasks, done)
+            self._run_dask(fn, iter(tasks), done)
+
+    def window(self) -> int:
+        """Tasks in flight at most: :data:`INFLIGHT_PER_WORKER` per worker (enough to keep
+        every worker busy while the parent stores a result, few enough that memory is
+        bounded whatever the number of tasks)."""
+        return INFLIGHT_PER_WORKER * max(self.workers, 1)
 
     def map(self, fn: Callable[..., Any], tasks: Sequence[tuple]) -> list[Any]:
         """``[fn(*task) for task in tasks]``, computed on the executor (results in task
@@ -207,47 +237,72 @@ class Executor:
             from concurrent.futures import ProcessPoolExecutor  # lazy: serial runs need none
 
             ctx = multiprocessing.get_context("spawn")
-            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx)
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.workers,
+                mp_context=ctx,
+                initializer=die_with_parent,
+                initargs=(os.getpid(),),
+            )
         return self._pool
 
     def _run_local(
-        self, fn: Callable[..., Any], tasks: Sequence[tuple], done: Callable[[Any], None]
+        self, fn: Callable[..., Any], tasks: Iterator[tuple], done: Callable[[Any], None]
     ) -> None:
-        from concurrent.futures import as_completed  # lazy: serial runs need none
+        from concurrent.futures import FIRST_COMPLETED, wait  # lazy: serial runs need none
         from concurrent.futures.process import BrokenProcessPool
 
-        pending = dict(enumerate(tasks))
+        pending: dict[int, tuple] = {}  # submitted, not yet done (resubmitted after a break)
+        futures: dict[Any, int] = {}
+        counter = itertools.count()
         breaks = 0
-        while pending:
-            pool = self._local_pool()
-            broken = False
-            with single_threaded_children():  # children spawn on submit
-                futures = {pool.submit(fn, *task): i for i, task in pending.items()}
-            try:
-                for fut in as_completed(futures):
+        exhausted = False
+        try:
+            while True:
+                pool = self._local_pool()
+                with single_threaded_children():  # children spawn on submit
+                    for i, task in pending.items():  # after a break: every unfinished one
+                        if i not in futures.values():
+                            futures[pool.submit(fn, *task)] = i
+                    while not exhausted and len(futures) < self.window():
+                        task = next(tasks, None)
+                        if task is None:
+                            exhausted = True
+                            break
+                        i = next(counter)
+                        pending[i] = task
+                        futures[pool.submit(fn, *task)] = i
+                if not futures:
+                    return
+                finished, _ = wait(futures, return_when=FIRST_COMPLETED)
+                broken = False
+                for fut in finished:
+                    i = futures.pop(fut)
                     try:
                         res = fut.result()
                     except BrokenProcessPool:
                         broken = True
                         continue
                     done(res)
-                    del pending[futures[fut]]
-            except BaseException:
-                for fut in futures:
-                    fut.cancel()
-                raise
-            if broken:
-                self._pool.shutdown(wait=True, cancel_futures=True)
-                self._pool = None
-                if pending:
-                    breaks += 1
-                    if breaks > MAX_POOL_RESTARTS:
-                        raise ExecutorError(
-                            f"worker processes died {breaks} times; {len(pending)} tasks "
-                            "unfinished",
-                            restarts=breaks,
-                            unfinished=len(pending),
-                        )
+                    del pending[i]
+                if broken:
+                    for fut in futures:
+                        fut.cancel()
+                    futures.clear()
+                    self._pool.shutdown(wait=True, cancel_futures=True)
+                    self._pool = None
+                    if pending:
+                        breaks += 1
+                        if breaks > MAX_POOL_RESTARTS:
+                            raise ExecutorError(
+                                f"worker processes died {breaks} times; {len(pending)} tasks "
+                                "unfinished",
+                                restarts=breaks,
+                                unfinished=len(pending),
+                            )
+        except BaseException:
+            for fut in futures:
+                fut.cancel()
+            raise
 
     # ------------------------------------------------------------------ Dask
 
@@ -283,25 +338,38 @@ class Executor:
         return self._client
 
     def _run_dask(
-        self, fn: Callable[..., Any], tasks: Sequence[tuple], done: Callable[[Any], None]
+        self, fn: Callable[..., Any], tasks: Iterator[tuple], done: Callable[[Any], None]
     ) -> None:
         from distributed import as_completed  # slow import: distributed
         from distributed.scheduler import KilledWorker
 
         client = self._dask()
         token = uuid.uuid4().hex[:12]  # keys unique per call: a scheduler may be shared
-        futures = [
-            client.submit(fn, *task, pure=False, key=f"avo-task-{token}-{i}")
-            for i, task in enumerate(tasks)
-        ]
+        window = INFLIGHT_PER_WORKER * max(self.parallelism, 1)
+        counter = itertools.count()
+
+        def submit(task: tuple) -> Any:
+            return client.submit(fn, *task, pure=False, key=f"avo-task-{token}-{next(counter)}")
+
+        first = [submit(t) for t in itertools.islice(tasks, window)]
+        if not first:
+            return
+        queue = as_completed(first, with_results=True)
+        live = set(first)
         try:
-            for _, res in as_completed(futures, with_results=True):
+            for fut, res in queue:
+                live.discard(fut)
                 done(res)
+                nxt = next(tasks, None)
+                if nxt is not None:
+                    new = submit(nxt)
+                    live.add(new)
+                    queue.add(new)
         except KilledWorker as exc:
             killed = str(exc.args[0]) if exc.args else "its"
             raise ExecutorError(
                 f"a task killed {killed} workers repeatedly", killed=killed
             ) from None
         finally:
-            for f in futures:
+            for f in live:
                 f.cancel()

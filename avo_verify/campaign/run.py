@@ -18,6 +18,7 @@ import platform
 import sqlite3
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -215,18 +216,30 @@ def _open_store(spec: CampaignSpec, out: Path, resume: bool) -> CampaignStore:
     )
 
 
-def _tasks(spec: CampaignSpec, stored: set[tuple[str, int]], chunk_size: int) -> list[Task]:
-    need = []
-    for e in range(spec.episodes):
-        ms = tuple(m for m in spec.methods if (m, e) not in stored)
-        if ms:
-            need.append((e, ms))
-    tasks: list[Task] = []
-    for i in range(0, len(need), chunk_size):
-        part = need[i : i + chunk_size]
-        methods = tuple(m for m in spec.methods if any(m in ms for _, ms in part))
-        tasks.append((len(tasks), tuple(e for e, _ in part), methods))
-    return tasks
+def _tasks(spec: CampaignSpec, store: CampaignStore, chunk_size: int) -> Iterator[Task]:
+    """The chunks of missing (episode, methods) pairs, generated lazily: the store is asked
+    for one window of ``chunk_size`` episodes at a time, so memory does not grow with
+    ``spec.episodes`` (a campaign of 10^9 episodes starts at once)."""
+    need: list[tuple[int, tuple[str, ...]]] = []
+    n = 0
+    for lo in range(0, spec.episodes, chunk_size):
+        hi = min(lo + chunk_size, spec.episodes)
+        stored = store.done_between(spec.methods, lo, hi)
+        for e in range(lo, hi):
+            ms = tuple(m for m in spec.methods if (m, e) not in stored)
+            if ms:
+                need.append((e, ms))
+            if len(need) == chunk_size:
+                yield _task(n, need, spec.methods)
+                n += 1
+                need = []
+    if need:
+        yield _task(n, need, spec.methods)
+
+
+def _task(n: int, part: list[tuple[int, tuple[str, ...]]], methods: tuple[str, ...]) -> Task:
+    used = tuple(m for m in methods if any(m in ms for _, ms in part))
+    return (n, tuple(e for e, _ in part), used)
 
 
 def _campaign_info(spec: CampaignSpec) -> dict[str, Any]:
@@ -303,33 +316,33 @@ def run_campaign(
     runs = 0
     n_chunks = 0
     try:
-        stored = store.done()
-        missing = spec.episodes * len(spec.methods) - len(stored)
+        n_stored = store.count()
+        missing = spec.episodes * len(spec.methods) - n_stored
         kind = choose_executor(executor, missing, spec.methods, n_workers)
         per_method = math.ceil(missing / max(len(spec.methods), 1))
         # serially a chunk is only a transaction: one chunk of up to 512 episodes costs the
         # per-step Python overhead once (about 15 % less CPU than 63-episode chunks)
         auto_size = min(512, max(1, per_method)) if kind == "serial" else None
         size = chunk_size or auto_size or default_chunk_size(per_method, n_workers)
-        tasks = _tasks(spec, stored, size)
+        tasks = _tasks(spec, store, size)
         bar = ProgressBar(
-            spec.episodes * len(spec.methods), len(stored), progress, stream or sys.stderr
+            spec.episodes * len(spec.methods), n_stored, progress, stream or sys.stderr
         )
         plan = spec.plan()
 
         def done(res: ChunkResult) -> None:
             nonlocal runs, n_chunks
+            lo, hi = int(res.episodes.min()), int(res.episodes.max()) + 1
+            stored = store.done_between(spec.methods, lo, hi)
             rows = res.new_rows(lambda m, e: (m, e) in stored)
             n = store.write_chunk(spec.seed, rows, log=res.log_row(_now()))
-            for m, (eps, _) in rows.items():
-                stored.update((m, int(e)) for e in eps)
             runs += n
             n_chunks += 1
             bar.advance(n)
 
         try:
             with Executor(kind, n_workers) as ex:
-                ex.run(run_chunk, [(plan, eps, ms) for _, eps, ms in tasks], done)
+                ex.run(run_chunk, ((plan, eps, ms) for _, eps, ms in tasks), done)
         except ExecutorError as exc:
             raise CampaignError(_executor_message(exc)) from None
         finally:

@@ -220,6 +220,12 @@ class CampaignStore:
         """The stored ``(method, episode)`` pairs."""
         return {(m, int(e)) for m, e in self._conn.execute("SELECT method, episode FROM episodes")}
 
+    def done_between(self, methods: Sequence[str], lo: int, hi: int) -> set[tuple[str, int]]:
+        """The stored ``(method, episode)`` pairs of ``methods`` with ``lo <= episode < hi``
+        (one range of the primary key per method: the cost does not grow with the store)."""
+        sql = "SELECT episode FROM episodes WHERE method = ? AND episode >= ? AND episode < ?"
+        return {(m, int(e)) for m in methods for (e,) in self._conn.execute(sql, (m, lo, hi))}
+
     def count(self) -> int:
         """Number of stored rows."""
         return int(self._conn.execute("SELECT COUNT(*) FROM episodes").fetchone()[0])
