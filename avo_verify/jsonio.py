@@ -9,7 +9,6 @@ becomes ``null`` (strict JSON has neither) and NumPy scalars and paths become pl
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -36,12 +35,9 @@ def json_ready(obj: Any) -> Any:
 
 
 def atomic_write_text(path: str | Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a ``.tmp`` file, fsync'd and renamed over it, so a
-    reader (or a crash) never sees half a file."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", encoding="utf-8", newline="") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    """Write ``text`` to ``path`` through a temporary file, fsync'd and renamed over it, so a
+    reader (or a crash) never sees half a file; the temporary file is removed on failure
+    (:func:`avo_verify.outpaths.atomic_write_text`)."""
+    from .outpaths import atomic_write_text as write
+
+    write(path, text)

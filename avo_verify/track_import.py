@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import tomli_w
 
+from .outpaths import atomic_write_text, check_new_file
 from .scenario import Scenario, ScenarioError, parse_scenario
 from .tracks import TrackError, read_track_file
 
@@ -87,6 +88,7 @@ def import_tracks(
         does not validate.
     """
     source = str(path)
+    out = check_new_file(out, "--out", inputs=[path])  # before reading: never over the input
     try:
         tracks = read_track_file(path, fmt, frame_dt=frame_dt, radius=radius)
     except TrackError as exc:
@@ -123,7 +125,6 @@ def import_tracks(
     obstacle_ids = [i for i in ids if i != rover_from]
     if not obstacle_ids:
         raise _err(source, "", "no obstacle ids left besides the rover's")
-    out = Path(out)
     rel = os.path.relpath(Path(path).resolve(), out.resolve().parent)
     table: dict[str, Any] = {"file": Path(rel).as_posix(), "format": fmt}
     if fmt == "eth-ucy":
@@ -145,10 +146,15 @@ def import_tracks(
         "sim": {"dt": float(dt), "t_max": float(t_max)},
         "tracks": [table],
     }
-    scenario = parse_scenario(doc, str(out))  # the checks a load of the written file makes
+    try:  # the checks a load of the written file makes; errors name the options, not --out
+        scenario = parse_scenario(doc, str(out))
+    except ScenarioError as exc:
+        if exc.source != str(out):
+            raise
+        raise _err("import options", exc.key, exc.reason) from None
     text = _ONE_LINE.sub(
         lambda m: "[" + ", ".join(v.strip(" ,") for v in m.group(1).splitlines()) + "]",
         tomli_w.dumps(doc),
     )
-    out.write_text(text, encoding="utf-8")
+    atomic_write_text(out, text)
     return scenario

@@ -34,6 +34,7 @@ error has to name its line, which pandas' parsers do not report for values they 
 from __future__ import annotations
 
 import csv
+import decimal
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -231,17 +232,45 @@ def _num(text: str, source: str, line: int, column: str) -> float:
     try:
         v = float(text)
     except ValueError:
-        raise TrackError(source, f"line {line}", f"{column}: not a number: {text!r}") from None
+        raise TrackError(
+            source, f"line {line}", f"{column}: not a number: {_excerpt(text)}"
+        ) from None
     if not math.isfinite(v):
-        raise TrackError(source, f"line {line}", f"{column}: must be finite, got {text!r}")
+        raise TrackError(source, f"line {line}", f"{column}: must be finite, got {_excerpt(text)}")
     return v
 
 
+_ID_MAX = 2**63 - 1
+"""Ids are exact integers of TOML's range (signed 64 bits): a scenario's ``ids`` array
+reads them back unchanged."""
+
+
 def _int_id(text: str, source: str, line: int) -> int:
-    v = _num(text, source, line, "id")
-    if v != int(v):
-        raise TrackError(source, f"line {line}", f"id: must be an integer, got {text!r}")
-    return int(v)
+    """The id written as ``text``, exactly: an integer literal (``42``, ``-7``) or a decimal
+    one with an integral value (``1.0000000e+00``, as ETH/UCY files write them), read with
+    :class:`decimal.Decimal` so that 9007199254740993 stays itself (a float would make it
+    ...992). Ids outside TOML's signed 64-bit range are refused, never rounded."""
+    bad = TrackError(source, f"line {line}", f"id: must be an integer, got {_excerpt(text)}")
+    if len(text) > 40:  # a 64-bit integer has at most 20 digits; 1.0e+00 forms stay short
+        raise bad
+    try:
+        d = decimal.Decimal(text)
+    except decimal.InvalidOperation:
+        raise bad from None
+    if not d.is_finite() or d.adjusted() > 19 or d != d.to_integral_value():
+        raise bad
+    v = int(d)
+    if not -_ID_MAX - 1 <= v <= _ID_MAX:
+        raise TrackError(
+            source, f"line {line}", f"id: outside the signed 64-bit range, got {_excerpt(text)}"
+        )
+    return v
+
+
+def _excerpt(text: str, n: int = 40) -> str:
+    """``repr`` of at most ``n`` characters of ``text`` (a value echoed in an error: short and
+    with control characters escaped)."""
+    return repr(text if len(text) <= n else text[:n] + "...")
 
 
 def _rows_csv(text: str, source: str) -> list[tuple[int, float, int, float, float, float | None]]:
@@ -253,7 +282,9 @@ def _rows_csv(text: str, source: str) -> list[tuple[int, float, int, float, floa
     missing = [c for c in ("t", "id", "x", "y") if c not in names]
     if missing:
         raise TrackError(
-            source, "line 1", f"missing columns {', '.join(missing)} (header has {names})"
+            source,
+            "line 1",
+            f"missing columns {', '.join(missing)} (the first line is {_excerpt(','.join(names))})",
         )
     col = {c: names.index(c) for c in ("t", "id", "x", "y")}
     r_col = names.index("radius") if "radius" in names else None
