@@ -10,6 +10,7 @@ Exit codes (DESIGN section 11): 0 ok, 1 a property or gate failed, 2 bad input o
 from __future__ import annotations
 
 import argparse
+import sqlite3
 import sys
 import warnings
 from collections.abc import Callable, Sequence
@@ -467,6 +468,21 @@ def _handled() -> tuple[type[BaseException], ...]:
     return (InputError, UnknownController, ControllerError)
 
 
+def _error(command: str, message: str) -> None:
+    """Print ``avo-verify COMMAND: error: MESSAGE`` on stderr, control characters escaped."""
+    from .sanitize import for_terminal  # lazy: keeps --help fast
+
+    print(f"avo-verify {for_terminal(command)}: error: {for_terminal(message)}", file=sys.stderr)
+
+
+def _os_message(exc: OSError) -> str:
+    """``PATH: REASON`` of an ``OSError`` (``REASON`` alone when it names no file)."""
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    if exc.filename is not None:
+        return f"{exc.filename}: {reason}"
+    return reason
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``avo-verify`` console script; returns the exit code."""
     parser = _parser()
@@ -490,7 +506,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             warnings.showwarning = show
             return func(args)
     except _handled() as exc:
-        print(f"avo-verify {args.command}: error: {exc}", file=sys.stderr)
+        _error(args.command, str(exc))
+        return EXIT_USAGE
+    except OSError as exc:  # a disk, a permission, a scheduler: the machine's state, exit 2
+        _error(args.command, _os_message(exc))
+        return EXIT_USAGE
+    except sqlite3.Error as exc:
+        _error(args.command, f"a store cannot be used: {exc} (damaged, or its disk is full)")
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

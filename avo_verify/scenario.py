@@ -29,7 +29,11 @@ from .tracks import Track, TrackError, parse_track_tables, track_to_table
 
 __all__ = [
     "BUILTIN_SCENARIOS",
+    "MAX_HEADING_DEG",
+    "MAX_OBSTACLES",
     "MAX_STEPS",
+    "MAX_STEP_OBSTACLES",
+    "MIN_DT",
     "CoarseStepWarning",
     "Goal",
     "Obstacle",
@@ -53,6 +57,26 @@ MAX_STEPS = 100_000
 """The most steps (``ceil(t_max / dt)``) a scenario may ask for: 100,000 (the built-ins use
 3600). It bounds every run: a recorded ``run`` keeps about ``10 + 8 M`` floats per step, and
 MPC costs milliseconds per step; beyond it the file is rejected (exit 2) naming ``sim.t_max``."""
+
+
+MIN_DT = 1e-6
+"""The smallest step ``sim.dt`` a scenario may ask for (s): a microsecond is far below any
+controller's period, and beyond it the step count and the sums of a run lose meaning."""
+
+MAX_OBSTACLES = 1000
+"""The most obstacles (constant-velocity ones plus recorded tracks) a scenario may have. The
+AVO rule (2) grows its inside set to a fixed point over obstacle pairs: O(M^2) work per pass
+and up to M passes per step (one or two in practice); at M = 1000 one pass is 10^6 pair
+tests. Beyond it the file is rejected (exit 2) naming its obstacles."""
+
+MAX_STEP_OBSTACLES = 5_000_000
+"""The most ``steps x max(obstacles, 1)`` a scenario may ask for. A recorded ``run`` keeps
+about ``10 + 8 M`` floats per step, so this bounds a run's trajectory to a few hundred MB
+(100,000 steps with 50 obstacles, or the built-ins' 3600 steps with 1000)."""
+
+MAX_HEADING_DEG = 3600.0
+"""The largest magnitude of a heading (deg): ten turns; a larger angle is a typo, and at
+1e300 degrees the cosine is noise."""
 
 
 class CoarseStepWarning(UserWarning):
@@ -263,18 +287,45 @@ def _check_semantics(s: Scenario) -> Scenario:
         "safety.min_separation",
         f"must be >= 0 m, got {s.safety.min_separation!r}",
     )
-    _require(s.sim.dt > 0.0, src, "sim.dt", f"must be > 0 s, got {s.sim.dt!r}")
+    _require(s.sim.dt >= MIN_DT, src, "sim.dt", f"must be >= {MIN_DT:g} s, got {s.sim.dt!r}")
     _require(s.sim.t_max >= s.sim.dt, src, "sim.t_max", f"must be >= sim.dt, got {s.sim.t_max!r}")
+    steps = s.sim.t_max / s.sim.dt  # a float: never a 300-digit count in a message
     _require(
-        s.sim.n_steps <= MAX_STEPS,
+        steps <= MAX_STEPS,
         src,
         "sim.t_max",
-        f"{s.sim.n_steps} steps of dt = {s.sim.dt:g} s, more than the {MAX_STEPS} allowed: "
+        f"{steps:.4g} steps of dt = {s.sim.dt:g} s, more than the {MAX_STEPS} allowed: "
         "use a larger dt or a shorter t_max",
+    )
+    m = s.n_obstacles
+    _require(
+        m <= MAX_OBSTACLES,
+        src,
+        "tracks" if s.tracks else "obstacles",
+        f"{m} obstacles, more than the {MAX_OBSTACLES} allowed (docs/limits-and-safety.md)",
+    )
+    _require(
+        s.sim.n_steps * max(m, 1) <= MAX_STEP_OBSTACLES,
+        src,
+        "sim.t_max",
+        f"{s.sim.n_steps} steps x {m} obstacles = {s.sim.n_steps * max(m, 1)}, more than the "
+        f"{MAX_STEP_OBSTACLES} allowed: use a larger dt, a shorter t_max or fewer obstacles",
+    )
+    _require(
+        abs(r.heading_deg) <= MAX_HEADING_DEG,
+        src,
+        "rover.heading_deg",
+        f"must be in [-{MAX_HEADING_DEG:g}, {MAX_HEADING_DEG:g}] deg, got {r.heading_deg!r}",
     )
     for i, o in enumerate(s.obstacles):
         key = f"obstacles[{i}]"
         _require(o.speed >= 0.0, src, f"{key}.speed", f"must be >= 0 m/s, got {o.speed!r}")
+        _require(
+            abs(o.heading_deg) <= MAX_HEADING_DEG,
+            src,
+            f"{key}.heading_deg",
+            f"must be in [-{MAX_HEADING_DEG:g}, {MAX_HEADING_DEG:g}] deg, got {o.heading_deg!r}",
+        )
         _require(o.radius >= 0.0, src, f"{key}.radius", f"must be >= 0 m, got {o.radius!r}")
         d = math.dist(o.position, r.position)
         _require(

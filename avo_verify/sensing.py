@@ -274,6 +274,8 @@ class NoiseConfig:
                 kw[k] = t.number(k, lo=0.0, lo_open=True, allow_inf=True, unit=" m (or inf)")
             elif k == "init_velocity_sigma":
                 kw[k] = t.number(k, lo=0.0, lo_open=True, unit=" m/s")
+            elif k == "bearing_sigma_deg":  # beyond half a turn a bearing noise wraps around
+                kw[k] = t.number(k, lo=0.0, hi=180.0, unit=" deg", what="a standard deviation")
             else:
                 kw[k] = t.number(k, lo=0.0, what="a standard deviation")
         return cls(**kw)

@@ -15,6 +15,7 @@ library (pydantic, jsonschema) would add a dependency and word its own messages.
 from __future__ import annotations
 
 import math
+import sys
 import tomllib
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -23,7 +24,7 @@ from typing import Any, Final, NoReturn, TypeVar
 
 from .errors import InputError
 
-__all__ = ["MISSING", "SpecDocument", "Table", "load_spec_file", "read_toml"]
+__all__ = ["MAX_MAGNITUDE", "MISSING", "SpecDocument", "Table", "load_spec_file", "read_toml"]
 
 _Spec = TypeVar("_Spec")
 
@@ -99,6 +100,19 @@ def load_spec_file(
     path = Path(path)
     data, text = read_toml(path, error)
     return parse(SpecDocument(data, str(path), path.parent, text), *args)
+
+
+MAX_MAGNITUDE: Final = 1e12
+"""The largest magnitude any number of an input file may have, whatever its key (SI units:
+1e12 m is beyond the solar system; squares of it stay far from overflow). Keys with a
+physical range check a tighter one; subnormal numbers (below ``sys.float_info.min``) are
+refused everywhere."""
+
+
+def _short(v: Any, n: int = 24) -> str:
+    """``repr(v)`` cut to ``n`` characters (a 300-digit integer is not echoed whole)."""
+    r = repr(v)
+    return r if len(r) <= n else f"{r[:n]}... ({len(r)} characters)"
 
 
 def _type(v: Any) -> str:
@@ -227,7 +241,7 @@ class Table(Mapping[str, Any]):
         if isinstance(v, bool) or not isinstance(v, int):
             self.fail(name, f"expected an integer, got {_type(v)} {v!r}")
         if not lo <= v <= hi:
-            self.fail(name, f"must be in [{lo}, {hi}], got {v!r}")
+            self.fail(name, f"must be in [{lo}, {hi}], got {_short(v)}")
         return int(v)
 
     def number(
@@ -268,9 +282,23 @@ class Table(Mapping[str, Any]):
             v = math.inf
         if isinstance(v, bool) or not isinstance(v, int | float):
             raise self.error(self.source, key, f"expected a number, got {_type(v)} {v!r}")
-        f = float(v)
+        try:
+            f = float(v)
+        except OverflowError:  # a TOML integer of hundreds of digits
+            raise self.error(self.source, key, f"must be finite, got {_short(v)}") from None
         if math.isnan(f) or (math.isinf(f) and not accepted.allow_inf):
             raise self.error(self.source, key, f"must be finite, got {v!r}")
+        if math.isfinite(f) and abs(f) > MAX_MAGNITUDE:
+            raise self.error(
+                self.source,
+                key,
+                f"magnitude above {MAX_MAGNITUDE:g}, the largest number any key takes, got "
+                f"{_short(v)}",
+            )
+        if f != 0.0 and abs(f) < sys.float_info.min:
+            raise self.error(
+                self.source, key, f"a subnormal number is no physical value, got {v!r}"
+            )
         if not accepted.contains(f):
             reason = f"{accepted.what} {accepted.text()}, got {v!r}".lstrip()
             raise self.error(self.source, key, reason)

@@ -57,8 +57,8 @@ def test_good_file_parses(tmp_path):
         (edit("radius = 1.0\n[goal]", "radius = -1.0\n[goal]"), "rover.radius", ">= 0"),
         (edit("[sim]\ndt = 1.0\nt_max = 100.0\n", ""), "[sim]", "missing required table"),
         (edit("min_separation = 5.0", "min_separation = nan"), "safety.min_separation", "finite"),
-        (edit("dt = 1.0", "dt = 0.0"), "sim.dt", "> 0"),
-        (edit("dt = 1.0", "dt = -1.0"), "sim.dt", "> 0"),
+        (edit("dt = 1.0", "dt = 0.0"), "sim.dt", ">= 1e-06 s"),
+        (edit("dt = 1.0", "dt = -1.0"), "sim.dt", ">= 1e-06 s"),
         (edit("[20.0, 5.0]", "[1.0, 0.5]"), "obstacles[0].position", "overlaps the rover"),
         (edit("[20.0, 5.0]", "[20.0]"), "obstacles[0].position", "expected [x, y]"),
         (edit("heading_deg = 0.0\n", ""), "rover.heading_deg", "missing required key"),
@@ -109,32 +109,38 @@ def test_paper_example_is_the_builtin_and_marked_reconstructed():
     assert shipped.n_obstacles == 3
 
 
-finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
+# the schema's physical ranges: no subnormal number, headings within ten turns
+finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False, allow_subnormal=False)
 positive = st.floats(1e-3, 1e3, allow_nan=False)
+heading = st.floats(-3600, 3600, allow_subnormal=False)
+
+
+def nonneg(hi: float) -> st.SearchStrategy[float]:
+    return st.floats(0, hi, allow_subnormal=False)
 
 
 @st.composite
 def scenarios(draw):
     rover = Rover(
         position=(draw(finite), draw(finite)),
-        heading_deg=draw(finite),
+        heading_deg=draw(heading),
         speed=draw(positive),
         c=draw(positive),
-        radius=draw(st.floats(0, 10)),
+        radius=draw(nonneg(10)),
         omega_max=draw(st.one_of(st.none(), positive)),
     )
     obstacles = []
     for _ in range(draw(st.integers(0, 4))):
-        r = draw(st.floats(0, 5))
+        r = draw(nonneg(5))
         ang = draw(st.floats(0, 2 * math.pi))
         dist = rover.radius + r + draw(st.floats(0.01, 100))
         pos = (rover.position[0] + dist * math.cos(ang), rover.position[1] + dist * math.sin(ang))
-        obstacles.append(Obstacle(pos, draw(finite), draw(st.floats(0, 100)), r))
+        obstacles.append(Obstacle(pos, draw(heading), draw(nonneg(100)), r))
     dt = draw(positive)
     return Scenario(
         rover=rover,
         goal=Goal((draw(finite), draw(finite)), draw(positive)),
-        safety=Safety(draw(st.floats(0, 100))),
+        safety=Safety(draw(nonneg(100))),
         sim=SimSettings(dt, dt * draw(st.integers(1, 1000))),
         obstacles=tuple(obstacles),
         name=draw(st.text(max_size=20)),

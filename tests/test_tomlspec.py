@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 
 import pytest
 from hypothesis import given
@@ -12,7 +13,7 @@ from avo_verify.campaign import PerturbConfig, SpecError
 from avo_verify.errors import InputError
 from avo_verify.scenario import ScenarioError
 from avo_verify.sensing import NoiseConfig
-from avo_verify.tomlspec import Table, read_toml
+from avo_verify.tomlspec import MAX_MAGNITUDE, Table, read_toml
 
 
 def test_input_error_names_source_key_and_reason():
@@ -65,19 +66,26 @@ def test_typed_getters_refuse_what_a_careless_parser_would_take():
 )
 def test_number_accepts_exactly_the_interval(v, lo, width, lo_open, hi_open):
     hi = lo + width
+    subnormal = v != 0.0 and abs(v) < sys.float_info.min
     inside = (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
     t = Table({"v": v}, "f")
     try:
         got = t.number("v", lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open)
     except InputError as exc:
-        assert not inside
-        assert exc.key == "v" and exc.reason.startswith("must be in ")
-        assert exc.reason[len("must be in ")] == ("(" if lo_open else "[")
+        assert not inside or subnormal
+        assert exc.key == "v"
+        if subnormal:  # refused whatever the interval: no physical value is subnormal
+            assert exc.reason.startswith("a subnormal number")
+        elif abs(v) > MAX_MAGNITUDE:
+            assert exc.reason.startswith("magnitude above")
+        else:
+            assert exc.reason.startswith("must be in ")
+            assert exc.reason[len("must be in ")] == ("(" if lo_open else "[")
     else:
-        assert inside and got == v
+        assert inside and not subnormal and got == v
 
 
-sigmas = st.floats(0.0, 10.0)
+sigmas = st.floats(0.0, 10.0, allow_subnormal=False)  # a subnormal is refused
 
 
 @given(
@@ -87,7 +95,7 @@ sigmas = st.floats(0.0, 10.0)
         range_sigma=sigmas,
         bearing_sigma_deg=sigmas,
         detection_range=st.one_of(st.just(math.inf), st.floats(0.1, 1e3)),
-        detection_probability=st.floats(0.0, 1.0),
+        detection_probability=st.floats(0.0, 1.0, allow_subnormal=False),
         accel_sigma=sigmas,
         init_velocity_sigma=st.floats(0.01, 10.0),
     )
