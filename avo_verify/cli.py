@@ -457,7 +457,80 @@ def _parser() -> argparse.ArgumentParser:
     from properties.cli import register as register_properties  # fuzz, replay, families
 
     register_properties(sub)
+    _add_force_options(sub)
     return p
+
+
+# The output rule of every writing verb (avo_verify.outpaths): command -> (option, "dir" or
+# "file", marker file of a result of that kind, the options that name the command's inputs).
+_OUTPUTS: dict[str, tuple[tuple[str, str, str, tuple[str, ...]], ...]] = {
+    "run": (("out", "dir", "metrics.json", ("scenario",)),),
+    "bench": (("json", "file", "", ()),),
+    "campaign": (("out", "dir", "campaign.sqlite", ("spec",)),),
+    "study": (("out", "dir", "study.sqlite", ("spec",)),),
+    "compare": (("out", "dir", "summary.json", ("target", "counterexamples")),),
+    "report": (("out", "dir", "report.html", ("counterexamples",)),),
+    "gate": (
+        ("junit", "file", "", ("spec",)),
+        ("json", "file", "", ("spec",)),
+        ("counterexamples", "dir", "", ("spec",)),  # "": a new or empty folder only
+        ("work", "dir", "", ("spec",)),
+    ),
+    "import": (("out", "file", "", ("file",)),),
+    "estimate": (("out", "dir", "estimate.json", ("spec",)),),
+    "fuzz": (("out", "dir", "fuzz.json", ("corpus",)),),
+    "replay": (("out", "dir", "metrics.json", ("file",)),),
+}
+
+
+def _add_force_options(sub: argparse._SubParsersAction) -> None:
+    """``--force`` on every writing verb: replace an output of the same kind."""
+    for name in _OUTPUTS:
+        sub.choices[name].add_argument(
+            "--force",
+            action="store_true",
+            help="replace an existing output of the same kind (a folder is cleared first)",
+        )
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Apply the output rule to the command's outputs before any work (exit 2 on refusal)."""
+    from .outpaths import check_new_file, check_out_dir  # lazy: keeps --help fast
+
+    force, resume = getattr(args, "force", False), getattr(args, "resume", False)
+    if force and resume:
+        raise InputError("--force", "", "cannot be combined with --resume")
+    for attr, kind, marker, input_attrs in _OUTPUTS.get(args.command, ()):
+        value = getattr(args, attr, None)
+        if value is None:
+            continue
+        option = "--" + attr.replace("_", "-")
+        inputs = [v for a in input_attrs if isinstance(v := getattr(args, a, None), str)]
+        if kind == "file":
+            check_new_file(value, option, inputs=inputs, force=force)
+            continue
+        if args.command == "report" and str(value).strip():
+            _check_report_out(Path(value), Path(args.campaign_dir))
+            if Path(value).resolve() == Path(args.campaign_dir).resolve():
+                continue  # the campaign's own folder: its report is rewritten, as by default
+        check_out_dir(
+            value,
+            option,
+            marker=marker,
+            kind=args.command,
+            inputs=inputs,
+            resume=resume,
+            force=force,
+        )
+
+
+def _check_report_out(out: Path, campaign_dir: Path) -> None:
+    """``report A --out B``: B must not hold another campaign (its report would sit beside
+    a store it does not describe)."""
+    if out.resolve() != campaign_dir.resolve() and (out / "campaign.sqlite").exists():
+        raise InputError(
+            "--out", str(out), "holds another campaign's store: its report would not describe it"
+        )
 
 
 def _handled() -> tuple[type[BaseException], ...]:
@@ -504,6 +577,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         with warnings.catch_warnings():
             warnings.simplefilter("always", CoarseStepWarning)
             warnings.showwarning = show
+            _check_outputs(args)
             return func(args)
     except _handled() as exc:
         _error(args.command, str(exc))

@@ -25,7 +25,7 @@ import os
 import shutil
 import socket
 import tempfile
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from pathlib import Path
 
 from .errors import InputError
@@ -33,12 +33,12 @@ from .errors import InputError
 __all__ = [
     "LOCK_NAME",
     "OutputLocked",
+    "WriterLock",
     "atomic_write_bytes",
     "atomic_write_text",
     "check_new_file",
     "check_out_dir",
     "check_writable",
-    "writer_lock",
 ]
 
 LOCK_NAME = ".avo-verify.lock"
@@ -164,7 +164,8 @@ def check_out_dir(
     option : str
         The option that named it, used in errors.
     marker : str
-        A file every result of this ``kind`` holds (``campaign.sqlite``, ``metrics.json``).
+        A file every result of this ``kind`` holds (``campaign.sqlite``, ``metrics.json``);
+        ``""``: the folder must be new or empty (neither ``resume`` nor ``force`` applies).
     kind : str
         What the verb writes (``"campaign"``, ``"run"``), used in errors.
     inputs : paths
@@ -189,22 +190,25 @@ def check_out_dir(
     if p.exists() and not p.is_dir():
         raise InputError(option, str(p), "is a file; a folder is expected here")
     if p.is_dir() and any(c.name != LOCK_NAME for c in p.iterdir()):
+        if not marker:
+            raise InputError(option, str(p), "is not empty: choose a new or an empty folder")
         if not (p / marker).is_file():
             raise InputError(
                 option, str(p), f"is not empty and holds no {kind} ({marker}): choose a new folder"
             )
         if force and not resume:
             check_writable(p, option)
-            _clear(p)
+            with WriterLock(p, kind):  # never clear a folder another process is writing
+                _clear(p)
         elif not resume:
             raise InputError(
                 option,
                 str(p),
-                f"already holds a {kind}: choose a new folder, or --force to replace it"
+                f"already exists and holds a {kind}: choose a new folder, or --force to replace it"
                 + (" (or --resume to continue it)" if kind in ("campaign", "study") else ""),
             )
     elif resume:
-        raise InputError(option, str(p), f"--resume, but there is no {kind} ({marker}) here")
+        raise InputError(option, str(p), f"--resume, but there is no {marker} to resume")
     check_writable(p if p.is_dir() else _existing_parent(p), option)
     return p
 
@@ -245,33 +249,48 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
     _atomic_write(path, text.encode("utf-8"))
 
 
-@contextlib.contextmanager
-def writer_lock(folder: str | os.PathLike[str], what: str) -> Iterator[Path]:
-    """Hold ``folder/.avo-verify.lock`` while writing a store there.
+class WriterLock:
+    """Hold ``folder/.avo-verify.lock`` while writing a store there (:meth:`release`, or use
+    it as a context manager).
 
     The lock is an exclusive ``fcntl.flock`` on the file (released by the kernel when the
     holder dies, so a ``kill -9`` never leaves a stale lock); the file names the holder
-    (host and pid) for the error a second writer gets.
+    (host and pid) for the error a second writer gets. The file itself stays (removing it
+    would let two writers lock two different files).
 
     Raises
     ------
     OutputLocked
         Another live process holds the lock.
     """
-    import fcntl  # POSIX only; imported here so the module imports everywhere
 
-    path = Path(folder) / LOCK_NAME
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
+    def __init__(self, folder: str | os.PathLike[str], what: str) -> None:
+        import fcntl  # POSIX only; imported here so the module imports everywhere
+
+        self.path = Path(folder) / LOCK_NAME
+        self._fd: int | None = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            holder = os.pread(fd, 200, 0).decode("utf-8", "replace").strip() or "another process"
+            raw = os.pread(self._fd, 200, 0).decode("utf-8", "replace").strip()
+            self.release()
             raise OutputLocked(
-                str(folder), "", f"{what} is being written by {holder} (wait for it, or stop it)"
+                str(folder),
+                "",
+                f"the {what} here is being written by {raw or 'another process'} "
+                "(wait for it to finish, or stop it)",
             ) from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}\n".encode(), 0)
-        yield path
-    finally:
-        os.close(fd)
+        os.ftruncate(self._fd, 0)
+        os.pwrite(self._fd, f"pid {os.getpid()} on {socket.gethostname()}\n".encode(), 0)
+
+    def release(self) -> None:
+        """Release the lock (idempotent)."""
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+    def __enter__(self) -> WriterLock:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()

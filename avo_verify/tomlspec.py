@@ -342,6 +342,16 @@ class Table(Mapping[str, Any]):
         key = self.key(name)
         return (self._number(v[0], f"{key}[0]"), self._number(v[1], f"{key}[1]"))
 
+    def number_list(self, name: str, default: Any = MISSING) -> tuple[float, ...]:
+        """An array of finite numbers (each checked as :meth:`number` checks one)."""
+        found, v = self._lookup(name, default)
+        if not found:
+            return v
+        if not isinstance(v, list | tuple):
+            self.fail(name, f"expected an array of numbers, got {_type(v)}")
+        key = self.key(name)
+        return tuple(self._number(x, f"{key}[{i}]") for i, x in enumerate(v))
+
     def string_list(
         self,
         name: str,

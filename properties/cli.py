@@ -48,7 +48,7 @@ def _fuzz(args: argparse.Namespace) -> int:
 def _replay(args: argparse.Namespace) -> int:
     from properties.fuzz import replay  # lazy: keeps --help fast
 
-    result = replay(args.file, args.out, method=args.method)
+    result = replay(args.file, args.out, method=args.method, allow_plugins=args.allow_plugins)
     for line in result.summary_lines():
         print(line)
     return EXIT_OK if result.holds else EXIT_FAILED
@@ -118,6 +118,11 @@ def register(subparsers: Any) -> None:
     r.add_argument("file", help="counterexample TOML (a scenario file with a [replay] table)")
     r.add_argument("--out", required=True, metavar="DIR", help="output directory")
     r.add_argument("--method", default=None, help="replay with another method")
+    r.add_argument(
+        "--allow-plugins",
+        action="store_true",
+        help="import a package.module:attribute method or property the file names (runs its code)",
+    )
     r.set_defaults(func=_replay)
 
     m = subparsers.add_parser("families", help="list the scenario families and their ranges")

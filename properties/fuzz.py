@@ -71,6 +71,7 @@ from hypothesis import HealthCheck, Phase, Verbosity, given, settings, target
 from hypothesis import seed as hseed
 
 from avo_verify.errors import InputError
+from avo_verify.exchange import check_plugin, inside_folder
 from avo_verify.runner import run_single
 from avo_verify.scenario import (
     Scenario,
@@ -210,6 +211,8 @@ def load_counterexample(path: str | Path) -> Counterexample:
     scenario = parse_scenario(data, source)
     inputs = _inputs_file(rp, path, scenario) if "inputs" in rp else None
     extra = {k: rp[k] for k in ("family", "params", "strategy", "fuzz_seed", "note") if k in rp}
+    if "params" in extra:  # the family's parameters: numbers, each checked like any number
+        extra["params"] = list(rp.number_list("params"))
     case = Case(
         scenario,
         noise,
@@ -230,7 +233,7 @@ def _inputs_file(rp: dict[str, Any], path: Path, scenario: Scenario) -> np.ndarr
     key = "replay.inputs"
     if not isinstance(ref, str) or not ref.endswith(".npy"):
         raise ScenarioError(str(path), key, f"expected a .npy file name, got {ref!r}")
-    file = path.parent / ref
+    file = inside_folder(path.parent, ref, str(path), key)
     try:
         arr = np.load(file, allow_pickle=False)
     except (OSError, ValueError) as exc:
@@ -745,7 +748,9 @@ class ReplayResult:
         ]
 
 
-def replay(path: str | Path, out: str | Path, method: str | None = None) -> ReplayResult:
+def replay(
+    path: str | Path, out: str | Path, method: str | None = None, *, allow_plugins: bool = False
+) -> ReplayResult:
     """Rerun a counterexample file; write ``metrics.json`` and ``trajectory.csv``.
 
     The episode runs through :func:`avo_verify.runner.run_single` with the file's method and
@@ -761,6 +766,9 @@ def replay(path: str | Path, out: str | Path, method: str | None = None) -> Repl
         Output directory.
     method : str, optional
         Replay with another method than the recorded one.
+    allow_plugins : bool
+        Import a ``module:attr`` method or property the file names (``--allow-plugins``);
+        without it such a file is refused (:mod:`avo_verify.exchange`).
 
     Raises
     ------
@@ -772,6 +780,9 @@ def replay(path: str | Path, out: str | Path, method: str | None = None) -> Repl
         Unknown property.
     """
     cx = load_counterexample(path)
+    if method is None:  # the file's method: data from someone else, never imported unasked
+        check_plugin(cx.method, str(path), "replay.method", allow_plugins)
+    check_plugin(cx.property, str(path), "replay.property", allow_plugins)
     meth = resolve_method(method or cx.method)
     try:
         prop = get_property(cx.property)

@@ -35,6 +35,7 @@ from avo_verify.campaign import (
     read_episodes_csv,
 )
 from avo_verify.errors import InputError
+from avo_verify.exchange import inside_folder, read_json
 from avo_verify.registry import load_controller
 from avo_verify.scenario import Scenario, parse_scenario
 from avo_verify.sensing import NoiseConfig, NoisySensor
@@ -367,24 +368,41 @@ def _slug(s: str) -> str:
 
 
 def _counterexamples(directory: Path | None) -> list[dict[str, Any]]:
+    """The rows of an ``avo-verify fuzz --out`` folder's ``fuzz.json``: its files are read
+    as data only (:mod:`avo_verify.exchange`: a file named there stays inside the folder, a
+    malformed entry is an error naming its key, nothing is imported)."""
     if directory is None:
         return []
     fuzz = directory / "fuzz.json"
     if not fuzz.is_file():
         raise ReportError(f"{directory}: no fuzz.json (not an `avo-verify fuzz` output)")
-    doc = json.loads(fuzz.read_text(encoding="utf-8"))
+    doc = read_json(fuzz, "fuzz.json")
+    listed = doc.get("counterexamples", []) if isinstance(doc, dict) else None
+    if not isinstance(listed, list):
+        raise InputError(str(fuzz), "counterexamples", "expected a list of counterexamples")
     rows = []
-    for ce in doc.get("counterexamples", []):
-        path = directory / ce["file"]
-        replay = {}
+    for i, ce in enumerate(listed):
+        key = f"counterexamples[{i}]"
+        if not isinstance(ce, dict):
+            raise InputError(str(fuzz), key, f"expected an object, got {type(ce).__name__}")
+        path = inside_folder(directory, ce.get("file"), str(fuzz), f"{key}.file")
+        replay: dict[str, Any] = {}
         if path.is_file():
-            replay = tomllib.loads(path.read_text(encoding="utf-8")).get("replay", {})
+            try:
+                replay = tomllib.loads(path.read_text(encoding="utf-8")).get("replay", {})
+            except (UnicodeDecodeError, tomllib.TOMLDecodeError):
+                raise InputError(str(path), "", "not a counterexample file (not TOML)") from None
+        rob = ce.get("robustness")
+        if not (rob is None or (isinstance(rob, int | float) and not isinstance(rob, bool))):
+            raise InputError(str(fuzz), f"{key}.robustness", "expected a number or null")
+        if not isinstance(replay, dict):
+            raise InputError(str(path), "replay", "expected a table")
         rows.append(
             {
-                "file": ce["file"],
-                "method": replay.get("method", "?"),
-                "property": replay.get("property", "?"),
-                "robustness": fmt(ce.get("robustness")),
+                "file": str(ce["file"]),
+                "method": str(replay.get("method", "?")),
+                "property": str(replay.get("property", "?")),
+                "robustness": fmt(rob),
                 "replay": f"avo-verify replay {path} --out replay-{_slug(path.stem)}",
             }
         )

@@ -27,6 +27,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from .. import __version__
+from ..outpaths import LOCK_NAME, WriterLock
 from ..scenario import dumps_scenario
 from .episodes import ChunkResult, run_chunk
 from .errors import CampaignError, ExecutorError
@@ -187,11 +188,25 @@ def reopen_store(
 
 def require_new_directory(out: Path, what: str) -> None:
     """Refuse an ``out`` that exists and is not empty (a run of ``what`` without --resume)."""
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+    if out.exists() and (not out.is_dir() or any(c.name != LOCK_NAME for c in out.iterdir())):
         raise CampaignError(
             f"{out} already exists and is not empty: use --resume to continue the {what} "
             "stored there, or choose another directory"
         )
+
+
+def lock_output(out: Path, what: str, resume: bool) -> WriterLock:
+    """The writer lock of ``out`` (created for a new run): a second writer of the same
+    folder, a concurrent ``--resume`` for instance, is refused naming the holder."""
+    if not resume:
+        require_new_directory(out, what)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise CampaignError(f"{out}: cannot create the folder ({exc.strerror})") from None
+    elif not out.is_dir():
+        raise CampaignError(f"{out}: --resume, but there is no {what} to resume")
+    return WriterLock(out, what)
 
 
 def _open_store(spec: CampaignSpec, out: Path, resume: bool) -> CampaignStore:
@@ -312,7 +327,12 @@ def run_campaign(
     _check_chunk_size(chunk_size)
     n_workers = workers or default_workers()
     out = Path(out)
-    store = _open_store(spec, out, resume)
+    lock = lock_output(out, "campaign", resume)
+    try:
+        store = _open_store(spec, out, resume)
+    except BaseException:
+        lock.release()
+        raise
     runs = 0
     n_chunks = 0
     try:
@@ -359,6 +379,7 @@ def run_campaign(
         store.set_meta("finished_at", _now())
     finally:
         store.close()
+        lock.release()
     return CampaignOutcome(
         out=out,
         spec=spec,

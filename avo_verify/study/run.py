@@ -60,6 +60,7 @@ from ..campaign.run import (
     _executor_message,
     _now,
     _versions,
+    lock_output,
     reopen_store,
     require_new_directory,
 )
@@ -290,7 +291,12 @@ def run_study(
     _check_chunk_size(chunk_size)
     n_workers = workers or default_workers()
     out = Path(out)
-    store = _open_store(spec, out, resume)
+    lock = lock_output(out, "study", resume)
+    try:
+        store = _open_store(spec, out, resume)
+    except BaseException:
+        lock.release()
+        raise
     runs = n_chunks = 0
     try:
         stored = store.done()
@@ -328,4 +334,5 @@ def run_study(
         store.set_meta("finished_at", _now())
     finally:
         store.close()
+        lock.release()
     return StudyOutcome(out, spec, summary, runs, time.perf_counter() - t0, n_chunks)
