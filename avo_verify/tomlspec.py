@@ -15,7 +15,6 @@ library (pydantic, jsonschema) would add a dependency and word its own messages.
 from __future__ import annotations
 
 import math
-import sys
 import tomllib
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -105,8 +104,9 @@ def load_spec_file(
 MAX_MAGNITUDE: Final = 1e12
 """The largest magnitude any number of an input file may have, whatever its key (SI units:
 1e12 m is beyond the solar system; squares of it stay far from overflow). Keys with a
-physical range check a tighter one; subnormal numbers (below ``sys.float_info.min``) are
-refused everywhere."""
+physical range check a tighter one (``sim.dt >= 1e-6`` s, headings, bearing noise). Tiny
+numbers, subnormal ones included, are accepted where the key's range allows them: values
+computed from a family's parameters are subnormal at times, and harmless."""
 
 
 def _short(v: Any, n: int = 24) -> str:
@@ -294,10 +294,6 @@ class Table(Mapping[str, Any]):
                 key,
                 f"magnitude above {MAX_MAGNITUDE:g}, the largest number any key takes, got "
                 f"{_short(v)}",
-            )
-        if f != 0.0 and abs(f) < sys.float_info.min:
-            raise self.error(
-                self.source, key, f"a subnormal number is no physical value, got {v!r}"
             )
         if not accepted.contains(f):
             reason = f"{accepted.what} {accepted.text()}, got {v!r}".lstrip()

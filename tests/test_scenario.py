@@ -109,14 +109,9 @@ def test_paper_example_is_the_builtin_and_marked_reconstructed():
     assert shipped.n_obstacles == 3
 
 
-# the schema's physical ranges: no subnormal number, headings within ten turns
-finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False, allow_subnormal=False)
+finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
 positive = st.floats(1e-3, 1e3, allow_nan=False)
-heading = st.floats(-3600, 3600, allow_subnormal=False)
-
-
-def nonneg(hi: float) -> st.SearchStrategy[float]:
-    return st.floats(0, hi, allow_subnormal=False)
+heading = st.floats(-3600, 3600)  # the schema's range: ten turns
 
 
 @st.composite
@@ -126,21 +121,21 @@ def scenarios(draw):
         heading_deg=draw(heading),
         speed=draw(positive),
         c=draw(positive),
-        radius=draw(nonneg(10)),
+        radius=draw(st.floats(0, 10)),
         omega_max=draw(st.one_of(st.none(), positive)),
     )
     obstacles = []
     for _ in range(draw(st.integers(0, 4))):
-        r = draw(nonneg(5))
+        r = draw(st.floats(0, 5))
         ang = draw(st.floats(0, 2 * math.pi))
         dist = rover.radius + r + draw(st.floats(0.01, 100))
         pos = (rover.position[0] + dist * math.cos(ang), rover.position[1] + dist * math.sin(ang))
-        obstacles.append(Obstacle(pos, draw(heading), draw(nonneg(100)), r))
+        obstacles.append(Obstacle(pos, draw(heading), draw(st.floats(0, 100)), r))
     dt = draw(positive)
     return Scenario(
         rover=rover,
         goal=Goal((draw(finite), draw(finite)), draw(positive)),
-        safety=Safety(draw(nonneg(100))),
+        safety=Safety(draw(st.floats(0, 100))),
         sim=SimSettings(dt, dt * draw(st.integers(1, 1000))),
         obstacles=tuple(obstacles),
         name=draw(st.text(max_size=20)),

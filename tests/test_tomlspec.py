@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import sys
 
 import pytest
 from hypothesis import given
@@ -66,26 +65,23 @@ def test_typed_getters_refuse_what_a_careless_parser_would_take():
 )
 def test_number_accepts_exactly_the_interval(v, lo, width, lo_open, hi_open):
     hi = lo + width
-    subnormal = v != 0.0 and abs(v) < sys.float_info.min
     inside = (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
     t = Table({"v": v}, "f")
     try:
         got = t.number("v", lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open)
     except InputError as exc:
-        assert not inside or subnormal
+        assert not inside
         assert exc.key == "v"
-        if subnormal:  # refused whatever the interval: no physical value is subnormal
-            assert exc.reason.startswith("a subnormal number")
-        elif abs(v) > MAX_MAGNITUDE:
+        if abs(v) > MAX_MAGNITUDE:  # refused whatever the interval
             assert exc.reason.startswith("magnitude above")
         else:
             assert exc.reason.startswith("must be in ")
             assert exc.reason[len("must be in ")] == ("(" if lo_open else "[")
     else:
-        assert inside and not subnormal and got == v
+        assert inside and got == v
 
 
-sigmas = st.floats(0.0, 10.0, allow_subnormal=False)  # a subnormal is refused
+sigmas = st.floats(0.0, 10.0)
 
 
 @given(
@@ -95,7 +91,7 @@ sigmas = st.floats(0.0, 10.0, allow_subnormal=False)  # a subnormal is refused
         range_sigma=sigmas,
         bearing_sigma_deg=sigmas,
         detection_range=st.one_of(st.just(math.inf), st.floats(0.1, 1e3)),
-        detection_probability=st.floats(0.0, 1.0, allow_subnormal=False),
+        detection_probability=st.floats(0.0, 1.0),
         accel_sigma=sigmas,
         init_velocity_sigma=st.floats(0.01, 10.0),
     )

@@ -38,6 +38,7 @@ import json
 import math
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
@@ -156,8 +157,9 @@ def _open_store(spec: StudySpec, out: Path, resume: bool) -> StudyStore:
 
 def _tasks(
     spec: StudySpec, stored: set[tuple[int, str, int]], size: int, families: FamilySupport | None
-) -> list[tuple[Any, ...]]:
-    tasks: list[tuple[Any, ...]] = []
+) -> Iterator[tuple[Any, ...]]:
+    """The chunks of missing runs, point by point, generated lazily (the executor keeps only
+    a few in flight)."""
     for p in spec.points:
         fn, plan = _chunk_fn(p, families)
         need = []
@@ -168,8 +170,7 @@ def _tasks(
         for i in range(0, len(need), size):
             part = need[i : i + size]
             methods = tuple(m for m in spec.methods if any(m in ms for _, ms in part))
-            tasks.append((fn, plan, p.index, tuple(e for e, _ in part), methods))
-    return tasks
+            yield (fn, plan, p.index, tuple(e for e, _ in part), methods)
 
 
 def summarize_point(store: StudyStore, spec: StudySpec, point: GridPoint) -> dict[str, Any]:

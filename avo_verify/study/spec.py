@@ -46,6 +46,7 @@ from ..tomlspec import SpecDocument, Table, load_spec_file
 from .sweep import SweepValueError, apply_sweep, is_scenario_key, unknown_key_reason
 
 __all__ = [
+    "MAX_GRID_POINTS",
     "FamilySupport",
     "GridPoint",
     "StudyError",
@@ -56,6 +57,11 @@ __all__ = [
     "parse_study",
     "point_label",
 ]
+
+MAX_GRID_POINTS = 10_000
+"""The most grid points (scenario entries x the product of the sweeps' values) a study may
+have: each point is a validated campaign spec held in memory and a report row; a larger grid
+is refused (exit 2) before any point is built."""
 
 _TABLES = ("study", "noise", "perturb", "sweep")
 _STUDY_KEYS = ("seed", "episodes", "methods", "scenario", "family", "confidence", "threshold")
@@ -291,6 +297,15 @@ def parse_study(document: SpecDocument, families: FamilySupport | None = None) -
                 )  # fmt: skip
             base = replace(base, scenario=families.example(family))
         bases.append((label, family, base, key))
+    n_points = len(bases) * math.prod(len(s.values) for s in sweeps)
+    if n_points > MAX_GRID_POINTS:
+        raise StudyError(
+            source,
+            "[[sweep]]",
+            f"{len(bases)} scenarios x {' x '.join(str(len(s.values)) for s in sweeps)} values "
+            f"= {n_points} grid points, more than the {MAX_GRID_POINTS} allowed "
+            "(docs/limits-and-safety.md): sweep fewer values",
+        )
     points: list[GridPoint] = []
     for label, family, base, _ in bases:
         for values in itertools.product(*(s.values for s in sweeps)):
