@@ -130,9 +130,9 @@ def check_new_file(
         does not exist or cannot be written.
     """
     p = _nonempty(path, option)
-    _refuse_inputs(p, option, inputs)
     if p.is_dir():
         raise InputError(option, str(p), "is a folder; a file is expected here")
+    _refuse_inputs(p, option, inputs)
     if p.exists() or p.is_symlink():
         if not force:
             raise InputError(option, str(p), "already exists (choose a new file, or --force)")

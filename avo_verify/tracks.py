@@ -257,14 +257,13 @@ def _int_id(text: str, source: str, line: int) -> int:
         d = decimal.Decimal(text)
     except decimal.InvalidOperation:
         raise bad from None
-    if not d.is_finite() or d.adjusted() > 19 or d != d.to_integral_value():
+    if not d.is_finite() or (d.adjusted() <= 19 and d != d.to_integral_value()):
         raise bad
-    v = int(d)
-    if not -_ID_MAX - 1 <= v <= _ID_MAX:
+    if d.adjusted() > 19 or not -_ID_MAX - 1 <= int(d) <= _ID_MAX:  # int() of 1e400: no
         raise TrackError(
             source, f"line {line}", f"id: outside the signed 64-bit range, got {_excerpt(text)}"
         )
-    return v
+    return int(d)
 
 
 def _excerpt(text: str, n: int = 40) -> str:

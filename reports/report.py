@@ -137,6 +137,7 @@ def read_finished(
             raise ReportError(f"{d}: no {name} (not a finished {kind} directory)")
     try:
         with store_class.open(d) as store:
+            store.check_integrity()  # a damaged store is an error, never a report
             meta = store.meta()
     except Exception as exc:  # sqlite errors, a foreign file
         raise ReportError(f"{d / db_name}: cannot read ({exc})") from None

@@ -220,6 +220,16 @@ class CampaignStore:
         """The stored ``(method, episode)`` pairs."""
         return {(m, int(e)) for m, e in self._conn.execute("SELECT method, episode FROM episodes")}
 
+    def check_integrity(self) -> None:
+        """Raise ``sqlite3.DatabaseError`` unless SQLite's ``PRAGMA quick_check`` finds the
+        file sound (every page, index and row of the store read back) and the run that wrote
+        it finished (``finished_at`` in ``meta``)."""
+        problems = [r for (r,) in self._conn.execute("PRAGMA quick_check")]
+        if problems != ["ok"]:
+            raise sqlite3.DatabaseError(f"damaged: {'; '.join(problems[:3])}")
+        if "finished_at" not in self.meta():
+            raise sqlite3.DatabaseError("the run that wrote it did not finish (--resume it)")
+
     def done_between(self, methods: Sequence[str], lo: int, hi: int) -> set[tuple[str, int]]:
         """The stored ``(method, episode)`` pairs of ``methods`` with ``lo <= episode < hi``
         (one range of the primary key per method: the cost does not grow with the store)."""
