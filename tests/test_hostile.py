@@ -738,7 +738,7 @@ def test_a_billion_episode_campaign_runs_in_bounded_memory_with_progress(tmp_pat
     cmd += opts
     proc = subprocess.Popen(
         cmd,
-        env=_env(),
+        env=_env() | {"COLUMNS": "200"},  # room for the full count
         cwd=tmp_path,
         stdout=subprocess.DEVNULL,
         stderr=slave,
@@ -754,8 +754,11 @@ def test_a_billion_episode_campaign_runs_in_bounded_memory_with_progress(tmp_pat
             shown += _read(master)
             assert proc.poll() is None, shown.decode(errors="replace")
         assert stored_rows(db) >= 64 and b"/1000000000" in shown, shown.decode(errors="replace")
-        for _ in range(24):  # six seconds of running, RSS sampled every 0.25 s
-            shown += _read(master, 0.25)
+        end = time.monotonic() + 6.0
+        while time.monotonic() < end:  # six seconds of running, RSS sampled every 0.25 s
+            t = time.monotonic() + 0.25
+            while time.monotonic() < t:
+                shown += _read(master, max(t - time.monotonic(), 0.0))
             rss.append(parent.memory_info().rss / 2**20)
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
