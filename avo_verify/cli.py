@@ -252,7 +252,18 @@ def _add_executor_arguments(
 
 def _add_estimate_argument(p: argparse.ArgumentParser, help: str) -> None:
     """``--estimate N``: rare-event estimates of at most N simulations (compare, study)."""
-    p.add_argument("--estimate", type=int, metavar="N", help=help)
+    p.add_argument("--estimate", type=_positive_int, metavar="N", help=help)
+
+
+def _positive_int(text: str) -> int:
+    """An integer >= 1 (argparse exits 2 with the message otherwise)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text[:40]!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
+    return v
 
 
 def _add_store_arguments(

@@ -1,12 +1,13 @@
 """A user's controller for avo-verify, in the three forms the plugin loader accepts.
 
-Run any of them with ``--method`` pointing at this module (it must be importable, e.g. from
-the directory that holds it)::
+Run any of them with ``--method`` pointing at this module. It must be importable: the
+folder that holds it goes on ``PYTHONPATH`` (the ``avo-verify`` script does not import from
+the working directory, so a module there is never run unasked)::
 
-    cd examples
-    avo-verify run crossing --method user_controller:keep_right --out /tmp/keep-right
-    avo-verify run crossing --method user_controller:KeepRight --out /tmp/keep-right-cls
-    avo-verify run crossing --method user_controller:BatchedKeepRight --out /tmp/keep-right-b
+    PYTHONPATH=examples avo-verify run crossing --method user_controller:keep_right --out /tmp/kr
+    PYTHONPATH=examples avo-verify run crossing --method user_controller:KeepRight --out /tmp/krc
+    PYTHONPATH=examples avo-verify run crossing --method user_controller:BatchedKeepRight \
+        --out /tmp/krb
 
 The per-episode forms receive one episode's observation ``obs`` with attributes (numpy arrays
 and floats, SI units): ``t`` (s), ``dt`` (s), ``rover`` (x, y, psi), ``speed`` (m/s), ``c``

@@ -37,6 +37,7 @@ from avo_verify.campaign import (
 from avo_verify.errors import InputError
 from avo_verify.exchange import inside_folder, read_json
 from avo_verify.registry import load_controller
+from avo_verify.sanitize import for_markdown_cell
 from avo_verify.scenario import Scenario, parse_scenario
 from avo_verify.sensing import NoiseConfig, NoisySensor
 from avo_verify.simulator import Batch, simulate
@@ -87,9 +88,11 @@ def _dist(d: Mapping[str, Any] | None, key: str) -> Any:
 
 
 def _md_escape(text: Any) -> str:
-    """Markdown-safe text: table pipes escaped, HTML neutralised."""
-    s = str(text)
-    return s.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;").replace("|", "\\|")
+    """Markdown-safe text: HTML neutralised, then control characters, backslashes, table
+    pipes and newlines escaped (:func:`avo_verify.sanitize.for_markdown_cell`), so a name
+    or a description never breaks a table row."""
+    s = str(text).replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+    return for_markdown_cell(s)
 
 
 # --------------------------------------------------------------------------- loading

@@ -44,6 +44,7 @@ from .errors import ExecutorError
 __all__ = [
     "KINDS",
     "MAX_POOL_RESTARTS",
+    "MAX_WORKERS",
     "Executor",
     "ExecutorError",
     "default_workers",
@@ -57,6 +58,11 @@ MAX_POOL_RESTARTS = 3
 
 KINDS: tuple[str, ...] = ("local", "dask", "serial")
 """The executor names; ``dask://HOST:PORT`` names a running scheduler."""
+
+MAX_WORKERS = 256
+"""The most worker processes an executor starts: each costs about 0.2 GB (the simulator and
+its compiled kernels); 256 is past any single machine this runs on, and a typo of
+``--workers 100000`` is refused instead of forking the machine to a halt."""
 
 INFLIGHT_PER_WORKER = 2
 """Tasks submitted per worker at most (:meth:`Executor.window`)."""
@@ -153,8 +159,8 @@ class Executor:
 
     def __init__(self, kind: str = "local", workers: int | None = None) -> None:
         self.kind, self.address = parse_executor(kind)
-        if workers is not None and (isinstance(workers, bool) or workers < 1):
-            raise ExecutorError(f"--workers must be >= 1, got {workers!r}")
+        if workers is not None and (isinstance(workers, bool) or not 1 <= workers <= MAX_WORKERS):
+            raise ExecutorError(f"--workers must be in [1, {MAX_WORKERS}], got {workers!r}")
         self.workers = workers or default_workers()
         self._pool: Any = None
         self._stack: contextlib.ExitStack | None = None

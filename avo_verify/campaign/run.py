@@ -31,7 +31,7 @@ from ..outpaths import LOCK_NAME, WriterLock
 from ..scenario import dumps_scenario
 from .episodes import ChunkResult, run_chunk
 from .errors import CampaignError, ExecutorError
-from .executors import Executor, default_workers, parse_executor
+from .executors import MAX_WORKERS, Executor, default_workers, parse_executor
 from .progress import ProgressBar
 from .spec import CampaignSpec, load_spec
 from .storage import (
@@ -322,8 +322,8 @@ def run_campaign(
         spec = load_spec(spec)
     if executor != "auto":
         parse_executor(executor)  # a bad --executor is refused before anything is written
-    if workers is not None and (isinstance(workers, bool) or workers < 1):
-        raise CampaignError(f"--workers must be >= 1, got {workers!r}")
+    if workers is not None and (isinstance(workers, bool) or not 1 <= workers <= MAX_WORKERS):
+        raise CampaignError(f"--workers must be in [1, {MAX_WORKERS}], got {workers!r}")
     _check_chunk_size(chunk_size)
     n_workers = workers or default_workers()
     out = Path(out)
