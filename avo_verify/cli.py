@@ -55,7 +55,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             title=f"{result.scenario.name or result.scenario.source} - {args.method}",
         )
     for line in result.summary_lines():
-        print(line)
+        _say(line)
     return EXIT_OK if result.all_hold else EXIT_FAILED
 
 
@@ -102,7 +102,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
 
     outcome = run_campaign(args.spec, Path(args.out), **_store_options(args))
     for line in outcome.summary_lines():
-        print(line)
+        _say(line)
     return EXIT_OK  # a completed campaign succeeds whatever its results
 
 
@@ -126,8 +126,8 @@ def _cmd_study(args: argparse.Namespace) -> int:
         print(f"wrote {path}")
     paths = render_study_report(outcome.out)
     for line in outcome.summary_lines():
-        print(line)
-    print(f"wrote {paths['html']} and {paths['markdown']}")
+        _say(line)
+    _say(f"wrote {paths['html']} and {paths['markdown']}")
     return EXIT_OK  # a completed study succeeds whatever its results
 
 
@@ -148,10 +148,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         estimate_budget=args.estimate,
     )
     for line in outcome.summary_lines()[:-1]:  # one line per method
-        print(line)
+        _say(line)
     # the report last: the one path a first-time user needs
     for kind in ("summary", "markdown", "html"):
-        print(f"wrote {paths[kind]}")
+        _say(f"wrote {paths[kind]}")
     return EXIT_OK
 
 
@@ -160,7 +160,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
     paths = render_report(args.campaign_dir, args.out, args.counterexamples)
     for kind in ("html", "markdown"):
-        print(f"wrote {paths[kind]}")
+        _say(f"wrote {paths[kind]}")
     return EXIT_OK
 
 
@@ -172,7 +172,7 @@ def _cmd_import(args: argparse.Namespace) -> int:
     sc = import_tracks(
         args.file, args.format, args.out, **{k: getattr(args, k) for k in opts + more}
     )
-    print(f"wrote {args.out}: {len(sc.tracks)} recorded obstacles, t_max {sc.sim.t_max:g} s")
+    _say(f"wrote {args.out}: {len(sc.tracks)} recorded obstacles, t_max {sc.sim.t_max:g} s")
     return EXIT_OK
 
 
@@ -511,6 +511,12 @@ def _check_outputs(args: argparse.Namespace) -> None:
     force, resume = getattr(args, "force", False), getattr(args, "resume", False)
     if force and resume:
         raise InputError("--force", "", "cannot be combined with --resume")
+    corpus = getattr(args, "corpus", None)  # fuzz --corpus: read, then added to, in place
+    if args.command == "fuzz" and corpus is not None:
+        if not str(corpus).strip():
+            raise InputError("--corpus", "", "an empty path is refused (name a folder)")
+        if Path(corpus).exists() and not Path(corpus).is_dir():
+            raise InputError("--corpus", str(corpus), "is a file; a folder is expected here")
     for attr, kind, marker, input_attrs in _OUTPUTS.get(args.command, ()):
         value = getattr(args, attr, None)
         if value is None:
@@ -552,11 +558,19 @@ def _handled() -> tuple[type[BaseException], ...]:
     return (InputError, UnknownController, ControllerError)
 
 
-def _error(command: str, message: str) -> None:
-    """Print ``avo-verify COMMAND: error: MESSAGE`` on stderr, control characters escaped."""
+def _error(command: str, message: str, kind: str = "error") -> None:
+    """Print ``avo-verify COMMAND: KIND: MESSAGE`` on stderr, control characters escaped."""
     from .sanitize import for_terminal  # lazy: keeps --help fast
 
-    print(f"avo-verify {for_terminal(command)}: error: {for_terminal(message)}", file=sys.stderr)
+    print(f"avo-verify {for_terminal(command)}: {kind}: {for_terminal(message)}", file=sys.stderr)
+
+
+def _say(line: str) -> None:
+    """Print one line of a verb's output on stdout, control characters escaped (names in
+    it come from files)."""
+    from .sanitize import for_terminal  # lazy: keeps --help fast
+
+    print(for_terminal(line))
 
 
 def _os_message(exc: OSError) -> str:
@@ -582,7 +596,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     def show(message, category, *_: object, **__: object) -> None:
         if str(message) not in shown:  # once per run, however often the file is read
             shown.add(str(message))
-            print(f"avo-verify {args.command}: warning: {message}", file=sys.stderr)
+            _error(args.command, str(message), "warning")
 
     try:
         with warnings.catch_warnings():

@@ -18,6 +18,8 @@ import argparse
 import json
 from typing import Any
 
+from avo_verify.sanitize import for_terminal
+
 __all__ = ["register", "run_falsification_bench"]
 
 EXIT_OK, EXIT_FAILED = 0, 1
@@ -41,7 +43,7 @@ def _fuzz(args: argparse.Namespace) -> int:
         shrink_budget=args.shrink_budget,
     )
     for line in report.summary_lines():
-        print(line)
+        print(for_terminal(line))
     return EXIT_FAILED if report.found else EXIT_OK
 
 
@@ -50,7 +52,7 @@ def _replay(args: argparse.Namespace) -> int:
 
     result = replay(args.file, args.out, method=args.method, allow_plugins=args.allow_plugins)
     for line in result.summary_lines():
-        print(line)
+        print(for_terminal(line))
     return EXIT_OK if result.holds else EXIT_FAILED
 
 

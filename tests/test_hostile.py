@@ -780,3 +780,28 @@ def _read(fd: int, wait: float = 0.2) -> bytes:
         return os.read(fd, 65536)
     except OSError:
         return b""
+
+
+def test_fuzz_corpus_that_is_a_file_is_refused_before_the_search(capsys, tmp_path):
+    corpus = tmp_path / "corpus"
+    corpus.write_text("not a folder", encoding="utf-8")
+    argv = ["fuzz", "--method", "avo", "--family", "head-on", "--corpus", str(corpus)]
+    refused(run_cli(capsys, *argv, "--out", str(tmp_path / "o")), "--corpus", "is a file")
+    assert corpus.read_text(encoding="utf-8") == "not a folder"
+
+
+def test_a_description_with_newlines_and_pipes_keeps_the_markdown_table(capsys, tmp_path):
+    scen = tmp_path / "s.toml"
+    injected = 'description = "first\\n| injected | row |\\n\\u001b[2J"\n'
+    scen.write_text(injected + SCENARIO.replace('name = "hostile"\n', 'name = "a|b"\n'))
+    spec = tmp_path / "c.toml"
+    spec.write_text(campaign_text(seed=1, episodes=2).replace('"paper"', '"s.toml"'))
+    out = tmp_path / "o"
+    assert run_cli(capsys, "campaign", str(spec), "--out", str(out), "--executor", "serial")[0] == 0
+    code, stdout, err = run_cli(capsys, "report", str(out))
+    assert code == 0, err
+    md = (out / "report.md").read_text(encoding="utf-8")
+    assert "\x1b" not in md and "\x1b" not in stdout
+    assert not any(line.startswith("| injected") for line in md.splitlines())
+    row = next(line for line in md.splitlines() if line.startswith("| scenario description |"))
+    assert "first<br>\\| injected \\| row \\|<br>" in row
