@@ -3,7 +3,7 @@
 ``metrics.json`` (:mod:`avo_verify.runner`) and ``summary.json``
 (:mod:`avo_verify.campaign.storage`) go through :func:`json_ready`, so a NaN or an infinity
 becomes ``null`` (strict JSON has neither) and NumPy scalars and paths become plain values;
-``summary.json`` and ``episodes.csv`` are written by :func:`atomic_write_text`.
+``summary.json`` is written by :func:`atomic_write_text` (:mod:`avo_verify.outpaths`).
 """
 
 from __future__ import annotations
@@ -14,6 +14,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from .outpaths import atomic_write_text  # the one atomic writer, re-exported here
 
 __all__ = ["atomic_write_text", "json_ready"]
 
@@ -32,12 +34,3 @@ def json_ready(obj: Any) -> Any:
     if isinstance(obj, Path):
         return str(obj)
     return obj
-
-
-def atomic_write_text(path: str | Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file, fsync'd and renamed over it, so a
-    reader (or a crash) never sees half a file; the temporary file is removed on failure
-    (:func:`avo_verify.outpaths.atomic_write_text`)."""
-    from .outpaths import atomic_write_text as write
-
-    write(path, text)

@@ -25,8 +25,9 @@ import os
 import shutil
 import socket
 import tempfile
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from pathlib import Path
+from typing import IO
 
 from .errors import InputError
 
@@ -36,6 +37,7 @@ __all__ = [
     "WriterLock",
     "atomic_write_bytes",
     "atomic_write_text",
+    "atomic_writer",
     "check_new_file",
     "check_out_dir",
     "check_writable",
@@ -228,6 +230,25 @@ def _atomic_write(path: str | os.PathLike[str], data: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+@contextlib.contextmanager
+def atomic_writer(path: str | os.PathLike[str]) -> Iterator[IO[str]]:
+    """A text file (UTF-8, newlines as written) that becomes ``path`` when the block ends
+    without an error: written through a unique temporary file in the same folder, fsync'd and
+    renamed; removed if anything fails. For files too large to build in memory first."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            yield fh
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)

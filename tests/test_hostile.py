@@ -805,3 +805,32 @@ def test_a_description_with_newlines_and_pipes_keeps_the_markdown_table(capsys, 
     assert not any(line.startswith("| injected") for line in md.splitlines())
     row = next(line for line in md.splitlines() if line.startswith("| scenario description |"))
     assert "first<br>\\| injected \\| row \\|<br>" in row
+
+
+class _Enough(Exception):
+    """Raised by a ``done`` callback to stop a run."""
+
+
+@pytest.mark.parametrize("kind", ["serial", "local"])
+def test_the_executor_pulls_tasks_lazily_a_window_at_a_time(kind):
+    from avo_verify.campaign.executors import Executor
+
+    pulled = 0
+
+    def endless():
+        nonlocal pulled
+        while True:
+            pulled += 1
+            yield (2, pulled % 7)
+
+    got: list[int] = []
+
+    def done(res: int) -> None:
+        got.append(res)
+        if len(got) == 20:
+            raise _Enough
+
+    with Executor(kind, 1) as ex, pytest.raises(_Enough):
+        ex.run(pow, endless(), done)
+    assert len(got) == 20 and all(r in {2**k for k in range(7)} for r in got)
+    assert pulled <= 20 + ex.window()  # never the whole (endless) list

@@ -28,7 +28,6 @@ written by :func:`write_summary_json`.
 from __future__ import annotations
 
 import csv
-import io
 import json
 import math
 import sqlite3
@@ -39,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from ..jsonio import atomic_write_text, json_ready
+from ..outpaths import atomic_writer
 from ..simulator import METRIC_NAMES, WALL_METRIC_NAMES
 
 __all__ = [
@@ -343,21 +343,21 @@ def _csv_cell(col: str, v: Any) -> str:
 
 
 def write_episodes_csv(store: CampaignStore, path: str | Path, methods: Sequence[str]) -> int:
-    """Write ``episodes.csv`` from the store (atomically); returns the number of rows."""
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow([*KEY_COLUMNS, *store.columns])
+    """Write ``episodes.csv`` from the store (atomically, streamed row by row: memory does
+    not grow with the rows); returns the number of rows."""
     names = ", ".join(f'"{c}"' for c in (*KEY_COLUMNS, *store.columns))
     n = 0
-    for m in methods:
-        cur = store._conn.execute(
-            f"SELECT {names} FROM episodes WHERE method = ? ORDER BY episode", (m,)
-        )
-        cols = (*KEY_COLUMNS, *store.columns)
-        for row in cur:
-            w.writerow([_csv_cell(c, v) for c, v in zip(cols, row, strict=True)])
-            n += 1
-    atomic_write_text(path, buf.getvalue())
+    with atomic_writer(path) as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow([*KEY_COLUMNS, *store.columns])
+        for m in methods:
+            cur = store._conn.execute(
+                f"SELECT {names} FROM episodes WHERE method = ? ORDER BY episode", (m,)
+            )
+            cols = (*KEY_COLUMNS, *store.columns)
+            for row in cur:
+                w.writerow([_csv_cell(c, v) for c, v in zip(cols, row, strict=True)])
+                n += 1
     return n
 
 

@@ -33,7 +33,6 @@ campaign summary, without touching the runner.
 from __future__ import annotations
 
 import csv
-import io
 import json
 import math
 import sys
@@ -65,7 +64,7 @@ from ..campaign.run import (
     reopen_store,
     require_new_directory,
 )
-from ..jsonio import atomic_write_text
+from ..outpaths import atomic_writer
 from .spec import FamilySupport, GridPoint, StudySpec, grid_axes, load_study, point_label
 from .statements import compute_statements
 from .store import StudyStore
@@ -184,14 +183,13 @@ def summarize_point(store: StudyStore, spec: StudySpec, point: GridPoint) -> dic
 
 
 def _write_episodes_csv(store: StudyStore, spec: StudySpec, path: Path) -> None:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["method", *spec.keys, "scenario", "episode", "seed", *store.columns])
-    for p in spec.points:
-        grid = [*(repr(float(v)) for v in p.values), p.scenario]
-        for row in store.csv_rows(p.index, spec.methods):
-            w.writerow([row[0], *grid, *row[1:]])
-    atomic_write_text(path, buf.getvalue())
+    with atomic_writer(path) as fh:  # streamed: memory does not grow with the rows
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(["method", *spec.keys, "scenario", "episode", "seed", *store.columns])
+        for p in spec.points:
+            grid = [*(repr(float(v)) for v in p.values), p.scenario]
+            for row in store.csv_rows(p.index, spec.methods):
+                w.writerow([row[0], *grid, *row[1:]])
 
 
 def _finish(store: StudyStore, spec: StudySpec, out: Path) -> dict[str, Any]:
