@@ -834,3 +834,22 @@ def test_the_executor_pulls_tasks_lazily_a_window_at_a_time(kind):
         ex.run(pow, endless(), done)
     assert len(got) == 20 and all(r in {2**k for k in range(7)} for r in got)
     assert pulled <= 20 + ex.window()  # never the whole (endless) list
+
+
+def test_progress_off_a_terminal_is_a_plain_line_now_and_then():
+    import io
+
+    from avo_verify.campaign.progress import PLAIN_INTERVAL_S, ProgressBar
+
+    log = io.StringIO()  # not a terminal: no bar, plain lines
+    bar = ProgressBar(10**9, 64, None, log, plain_interval_s=0.0)
+    bar.advance(64)
+    bar.advance(64)
+    bar.close()
+    lines = log.getvalue().splitlines()
+    assert len(lines) == 2 and lines[1].startswith("campaign: 192/1000000000 episodes, ")
+    assert "episodes/s, about" in lines[1] and "\x1b" not in log.getvalue()
+    quiet = io.StringIO()
+    ProgressBar(10**9, 0, None, quiet).advance(5)  # before the first interval: silent
+    ProgressBar(10**9, 0, False, quiet, plain_interval_s=0.0).advance(5)  # asked off: silent
+    assert quiet.getvalue() == "" and PLAIN_INTERVAL_S >= 10
