@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
@@ -15,7 +14,6 @@ from avo_verify.registry import load_controller
 from avo_verify.scenario import load_scenario, resolve_scenario
 from avo_verify.sensing import NoiseConfig
 from avo_verify.simulator import Batch, simulate
-from properties.cli import register
 from properties.falsify import (
     MUTANTS,
     ControllerSpec,
@@ -31,22 +29,7 @@ from properties.strategies import Case, case_sensor
 
 @pytest.fixture
 def cli(monkeypatch):
-    """``avo_verify.cli.main`` with the properties subcommands (until the CLI registers them)."""
-    original_parser, original_handled = core_cli._parser, core_cli._handled
-
-    def parser() -> argparse.ArgumentParser:
-        p = original_parser()
-        for action in p._actions:
-            if isinstance(action, argparse._SubParsersAction) and "fuzz" not in action.choices:
-                register(action)
-        return p
-
-    def handled() -> tuple[type[BaseException], ...]:
-        known = original_handled()
-        return known if FuzzUsageError in known else (*known, FuzzUsageError)
-
-    monkeypatch.setattr(core_cli, "_parser", parser)
-    monkeypatch.setattr(core_cli, "_handled", handled)
+    """``avo_verify.cli.main``, with a test mutant ``chaser`` registered."""
     monkeypatch.setitem(
         MUTANTS, "chaser", ControllerSpec("chaser", CHASER, doc="heads for obstacles")
     )
@@ -103,6 +86,7 @@ def test_planted_failure_straight_head_on_is_found_shrunk_and_replays(cli, tmp_p
     assert (rp / "trajectory.csv").read_text().startswith("t,x,y,psi,tau")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("strategy", ["cem", "hypothesis"])
 def test_shrinking_keeps_only_the_obstacle_that_matters(tmp_path, strategy) -> None:
     report = fuzz(
@@ -123,6 +107,7 @@ def test_shrinking_keeps_only_the_obstacle_that_matters(tmp_path, strategy) -> N
     assert ev.single(cx.case)[0] == cx.robustness
 
 
+@pytest.mark.slow
 def test_replay_is_exact_for_a_noisy_delayed_mutant(cli, tmp_path) -> None:
     """Noise, noise seed and a sensing delay all go through the replay."""
     noise = NoiseConfig(position_sigma=0.3, detection_probability=0.7)
@@ -146,6 +131,7 @@ def test_replay_is_exact_for_a_noisy_delayed_mutant(cli, tmp_path) -> None:
     assert Evaluator("avo-delay", "min_separation").single(Case(fam_case.scenario))[0] != rob
 
 
+@pytest.mark.slow
 def test_the_replay_path_equals_the_batched_search_path() -> None:
     noise = NoiseConfig(position_sigma=0.2, detection_probability=0.8)
     sc = resolve_scenario("crossing")
@@ -200,6 +186,7 @@ def test_receding_never_yields_a_counterexample(cli, tmp_path, strategy) -> None
         assert not list((out / "counterexamples").glob("*.toml"))
 
 
+@pytest.mark.slow
 def test_searches_on_receding_see_only_margins_above_one_metre() -> None:
     for search in (uniform_search, cem_search):
         res = search(
