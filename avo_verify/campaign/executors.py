@@ -130,6 +130,11 @@ def die_with_parent(parent: int) -> None:
         os._exit(1)
 
 
+def _next(tasks: Iterator[tuple]) -> tuple | None:
+    """The next task of ``tasks``, or None when there is none (tasks are tuples)."""
+    return next(tasks, None)  # type: ignore[arg-type]
+
+
 def _indexed(fn: Callable[..., Any], index: int, *args: Any) -> tuple[int, Any]:
     return index, fn(*args)
 
@@ -270,13 +275,13 @@ class Executor:
                         if i not in futures.values():
                             futures[pool.submit(fn, *task)] = i
                     while not exhausted and len(futures) < self.window():
-                        task = next(tasks, None)
-                        if task is None:
+                        new = _next(tasks)
+                        if new is None:
                             exhausted = True
                             break
                         i = next(counter)
-                        pending[i] = task
-                        futures[pool.submit(fn, *task)] = i
+                        pending[i] = new
+                        futures[pool.submit(fn, *new)] = i
                 if not futures:
                     return
                 finished, _ = wait(futures, return_when=FIRST_COMPLETED)
@@ -366,7 +371,7 @@ class Executor:
             for fut, res in queue:
                 live.discard(fut)
                 done(res)
-                nxt = next(tasks, None)
+                nxt = _next(tasks)
                 if nxt is not None:
                     new = submit(nxt)
                     live.add(new)
