@@ -422,13 +422,22 @@ def fuzz(
     return holder
 
 
-def replay(path: str | Path, *, out: str | Path | None = None, method: str | None = None) -> Replay:
-    """Run a counterexample file again to the same numbers (``avo-verify replay``)."""
+def replay(
+    path: str | Path,
+    *,
+    out: str | Path | None = None,
+    method: str | None = None,
+    allow_plugins: bool = False,
+) -> Replay:
+    """Run a counterexample file again to the same numbers (``avo-verify replay``).
+
+    A ``module:attr`` method or property named inside the file is imported only with
+    ``allow_plugins`` (``--allow-plugins``): the file is data, importing runs code."""
     from properties.fuzz import replay as _replay  # lazy: Hypothesis
 
     holder = Replay(None)
     dest = Path(out) if out is not None else temporary_output(holder, "replay") / "replay"
-    holder.raw = _replay(path, dest, method=method)
+    holder.raw = _replay(path, dest, method=method, allow_plugins=allow_plugins)
     return holder
 
 

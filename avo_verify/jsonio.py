@@ -3,18 +3,19 @@
 ``metrics.json`` (:mod:`avo_verify.runner`) and ``summary.json``
 (:mod:`avo_verify.campaign.storage`) go through :func:`json_ready`, so a NaN or an infinity
 becomes ``null`` (strict JSON has neither) and NumPy scalars and paths become plain values;
-``summary.json`` and ``episodes.csv`` are written by :func:`atomic_write_text`.
+``summary.json`` is written by :func:`atomic_write_text` (:mod:`avo_verify.outpaths`).
 """
 
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from .outpaths import atomic_write_text  # the one atomic writer, re-exported here
 
 __all__ = ["atomic_write_text", "json_ready"]
 
@@ -33,15 +34,3 @@ def json_ready(obj: Any) -> Any:
     if isinstance(obj, Path):
         return str(obj)
     return obj
-
-
-def atomic_write_text(path: str | Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a ``.tmp`` file, fsync'd and renamed over it, so a
-    reader (or a crash) never sees half a file."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", encoding="utf-8", newline="") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)

@@ -12,7 +12,7 @@ from avo_verify.campaign import PerturbConfig, SpecError
 from avo_verify.errors import InputError
 from avo_verify.scenario import ScenarioError
 from avo_verify.sensing import NoiseConfig
-from avo_verify.tomlspec import Table, read_toml
+from avo_verify.tomlspec import MAX_MAGNITUDE, Table, read_toml
 
 
 def test_input_error_names_source_key_and_reason():
@@ -71,8 +71,12 @@ def test_number_accepts_exactly_the_interval(v, lo, width, lo_open, hi_open):
         got = t.number("v", lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open)
     except InputError as exc:
         assert not inside
-        assert exc.key == "v" and exc.reason.startswith("must be in ")
-        assert exc.reason[len("must be in ")] == ("(" if lo_open else "[")
+        assert exc.key == "v"
+        if abs(v) > MAX_MAGNITUDE:  # refused whatever the interval
+            assert exc.reason.startswith("magnitude above")
+        else:
+            assert exc.reason.startswith("must be in ")
+            assert exc.reason[len("must be in ")] == ("(" if lo_open else "[")
     else:
         assert inside and got == v
 

@@ -33,11 +33,11 @@ campaign summary, without touching the runner.
 from __future__ import annotations
 
 import csv
-import io
 import json
 import math
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
@@ -60,10 +60,11 @@ from ..campaign.run import (
     _executor_message,
     _now,
     _versions,
+    lock_output,
     reopen_store,
     require_new_directory,
 )
-from ..jsonio import atomic_write_text
+from ..outpaths import atomic_writer
 from .spec import FamilySupport, GridPoint, StudySpec, grid_axes, load_study, point_label
 from .statements import compute_statements
 from .store import StudyStore
@@ -155,8 +156,9 @@ def _open_store(spec: StudySpec, out: Path, resume: bool) -> StudyStore:
 
 def _tasks(
     spec: StudySpec, stored: set[tuple[int, str, int]], size: int, families: FamilySupport | None
-) -> list[tuple[Any, ...]]:
-    tasks: list[tuple[Any, ...]] = []
+) -> Iterator[tuple[Any, ...]]:
+    """The chunks of missing runs, point by point, generated lazily (the executor keeps only
+    a few in flight)."""
     for p in spec.points:
         fn, plan = _chunk_fn(p, families)
         need = []
@@ -167,8 +169,7 @@ def _tasks(
         for i in range(0, len(need), size):
             part = need[i : i + size]
             methods = tuple(m for m in spec.methods if any(m in ms for _, ms in part))
-            tasks.append((fn, plan, p.index, tuple(e for e, _ in part), methods))
-    return tasks
+            yield (fn, plan, p.index, tuple(e for e, _ in part), methods)
 
 
 def summarize_point(store: StudyStore, spec: StudySpec, point: GridPoint) -> dict[str, Any]:
@@ -182,14 +183,13 @@ def summarize_point(store: StudyStore, spec: StudySpec, point: GridPoint) -> dic
 
 
 def _write_episodes_csv(store: StudyStore, spec: StudySpec, path: Path) -> None:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["method", *spec.keys, "scenario", "episode", "seed", *store.columns])
-    for p in spec.points:
-        grid = [*(repr(float(v)) for v in p.values), p.scenario]
-        for row in store.csv_rows(p.index, spec.methods):
-            w.writerow([row[0], *grid, *row[1:]])
-    atomic_write_text(path, buf.getvalue())
+    with atomic_writer(path) as fh:  # streamed: memory does not grow with the rows
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(["method", *spec.keys, "scenario", "episode", "seed", *store.columns])
+        for p in spec.points:
+            grid = [*(repr(float(v)) for v in p.values), p.scenario]
+            for row in store.csv_rows(p.index, spec.methods):
+                w.writerow([row[0], *grid, *row[1:]])
 
 
 def _finish(store: StudyStore, spec: StudySpec, out: Path) -> dict[str, Any]:
@@ -290,7 +290,12 @@ def run_study(
     _check_chunk_size(chunk_size)
     n_workers = workers or default_workers()
     out = Path(out)
-    store = _open_store(spec, out, resume)
+    lock = lock_output(out, "study", resume)
+    try:
+        store = _open_store(spec, out, resume)
+    except BaseException:
+        lock.release()
+        raise
     runs = n_chunks = 0
     try:
         stored = store.done()
@@ -328,4 +333,5 @@ def run_study(
         store.set_meta("finished_at", _now())
     finally:
         store.close()
+        lock.release()
     return StudyOutcome(out, spec, summary, runs, time.perf_counter() - t0, n_chunks)
