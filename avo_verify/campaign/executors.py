@@ -132,7 +132,7 @@ def die_with_parent(parent: int) -> None:
 
 def _next(tasks: Iterator[tuple]) -> tuple | None:
     """The next task of ``tasks``, or None when there is none (tasks are tuples)."""
-    return next(tasks, None)  # type: ignore[arg-type]
+    return next(tasks, None)
 
 
 def _indexed(fn: Callable[..., Any], index: int, *args: Any) -> tuple[int, Any]:
