@@ -57,6 +57,18 @@ __all__ = [
 ]
 
 
+def _checked_out(
+    out: str | Path, kind: str, marker: str, inputs: Sequence[Any] = (), *, force: bool = False
+) -> Path:
+    """The output rule of every writing verb (:mod:`avo_verify.outpaths`): ``out`` is a new
+    (or empty) folder, or one that holds a ``kind`` result (``marker``) and ``force`` replaces
+    it; never one of the inputs."""
+    from .outpaths import check_out_dir  # lazy: keeps import avo_verify cheap
+
+    named = [str(i) for i in inputs if isinstance(i, str | Path)]
+    return check_out_dir(out, "out", marker=marker, kind=kind, inputs=named, force=force)
+
+
 def scenarios() -> list[str]:
     """The names of the built-in scenarios (``avo-verify scenarios``)."""
     from .scenario import BUILTIN_SCENARIOS  # lazy: keeps import avo_verify cheap
@@ -146,9 +158,12 @@ def run(
     noise: NoiseConfig | None = None,
     seed: int = 0,
     figures: bool = True,
+    force: bool = False,
 ) -> Run:
     """:func:`simulate`, then write ``metrics.json``, ``trajectory.csv`` and the paper's
-    Figs. 4-6 into ``out`` (``avo-verify run``)."""
+    Figs. 4-6 into ``out`` (``avo-verify run``): a new folder, or an earlier run's with
+    ``force`` (cleared first)."""
+    _checked_out(out, "run", "metrics.json", [scenario], force=force)
     result = simulate(scenario, method, noise_sigma=noise_sigma, noise=noise, seed=seed)
     result.write(out, figures=figures)
     return result
@@ -167,6 +182,7 @@ def compare(
     counterexamples: str | Path | None = None,
     estimate: int | None = None,
     progress: bool | None = False,
+    force: bool = False,
 ) -> Comparison:
     """Run methods on the same seeded episodes and write the comparative report
     (``avo-verify compare``).
@@ -191,6 +207,8 @@ def compare(
         violations.
     progress : bool, optional
         Show a progress bar (default off in the API; the CLI shows one on a terminal).
+    force : bool
+        Replace an earlier comparison in ``out`` (the folder is cleared first).
 
     Returns
     -------
@@ -201,6 +219,8 @@ def compare(
     from reports.compare import run_compare  # lazy: matplotlib, jinja2
 
     holder = Comparison(Path("."), {}, [])
+    if out is not None:
+        _checked_out(out, "compare", "summary.json", [target, counterexamples], force=force)
     dest = Path(out) if out is not None else temporary_output(holder, "compare") / "compare"
     paths, outcome = run_compare(
         str(target),
@@ -326,6 +346,7 @@ def run_estimate(
     out: str | Path | None = None,
     executor: str = "serial",
     workers: int | None = None,
+    force: bool = False,
 ) -> Estimate:
     """A rare-event estimate of a failure probability from a spec file
     (``avo-verify estimate``): ``estimate.json``, the report and replayable
@@ -338,6 +359,8 @@ def run_estimate(
     from .estimate import run_estimate as _run_estimate
 
     holder = Estimate(Path("."), {})
+    if out is not None:
+        _checked_out(out, "estimate", "estimate.json", [spec], force=force)
     dest = Path(out) if out is not None else temporary_output(holder, "estimate") / "estimate"
     with Executor(executor, workers) as ex:
         outcome = _run_estimate(spec, dest, property_resolver, family_centre, ex)
@@ -397,12 +420,15 @@ def fuzz(
     noise: NoiseConfig | str | None = None,
     stop_on_first: bool = False,
     shrink_budget: int = 300,
+    force: bool = False,
 ) -> Fuzz:
     """Search a scenario family for counterexamples to a property, shrink and write them
     (``avo-verify fuzz``). Each counterexample file replays with :func:`replay`."""
     from properties import fuzz as fz  # lazy: Hypothesis
 
     holder = Fuzz(Path("."), None)
+    if out is not None:
+        _checked_out(out, "fuzz", "fuzz.json", [corpus], force=force)
     dest = Path(out) if out is not None else temporary_output(holder, "fuzz") / "fuzz"
     holder.report = fz.fuzz(
         method=method,
@@ -428,6 +454,7 @@ def replay(
     out: str | Path | None = None,
     method: str | None = None,
     allow_plugins: bool = False,
+    force: bool = False,
 ) -> Replay:
     """Run a counterexample file again to the same numbers (``avo-verify replay``).
 
@@ -436,6 +463,8 @@ def replay(
     from properties.fuzz import replay as _replay  # lazy: Hypothesis
 
     holder = Replay(None)
+    if out is not None:
+        _checked_out(out, "replay", "metrics.json", [path], force=force)
     dest = Path(out) if out is not None else temporary_output(holder, "replay") / "replay"
     holder.raw = _replay(path, dest, method=method, allow_plugins=allow_plugins)
     return holder

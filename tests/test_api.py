@@ -170,3 +170,19 @@ def test_fuzz_and_replay_agree_with_the_cli(tmp_path: Path) -> None:
         rep = av.replay(path, out=tmp_path / "replay")
         assert rep.reproduced and not rep.holds
         assert math.isclose(rep.robustness, float(result.table["robustness"].iloc[0]))
+
+
+def test_the_api_applies_the_output_rule(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    av.run("head-on", "straight", out=out, figures=False)
+    with pytest.raises(av.InputError, match="already exists and holds a run"):
+        av.run("head-on", "straight", out=out, figures=False)
+    (out / "stale.txt").write_text("from an earlier run")
+    av.run("head-on", "straight", out=out, figures=False, force=True)
+    assert not (out / "stale.txt").exists() and (out / "metrics.json").is_file()
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    with pytest.raises(av.InputError, match="holds no compare"):
+        av.compare("head-on", methods=["straight"], episodes=1, out=other, force=True)
+    assert (other / "notes.txt").read_text() == "mine"
