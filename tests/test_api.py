@@ -186,3 +186,27 @@ def test_the_api_applies_the_output_rule(tmp_path: Path) -> None:
     with pytest.raises(av.InputError, match="holds no compare"):
         av.compare("head-on", methods=["straight"], episodes=1, out=other, force=True)
     assert (other / "notes.txt").read_text() == "mine"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("guarded", [False, True])
+def test_a_script_runs_as_written_with_or_without_the_main_guard(
+    tmp_path: Path, guarded: bool
+) -> None:
+    """Spawned workers import the script again: an unguarded script runs in this process
+    (with a warning that says why) instead of failing in every worker."""
+    body = (
+        'cmp = av.compare("head-on", methods=["straight", "cbf"], episodes=2, seed=0)\n'
+        'print("rows", len(cmp.table))\n'
+    )
+    if guarded:
+        body = 'if __name__ == "__main__":\n' + "".join(f"    {ln}\n" for ln in body.splitlines())
+    script = tmp_path / "script.py"
+    script.write_text("import avo_verify as av\n" + body, encoding="utf-8")
+    env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}
+    r = subprocess.run(
+        [sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stderr
+    assert "rows 2" in r.stdout
+    assert ("has no `if __name__" in r.stderr) == (not guarded)

@@ -20,6 +20,12 @@ the numba cache) once.
 ``serial``
     In this process, in task order (for debugging and for tiny runs).
 
+Worker processes are spawned, and a spawned worker imports the main script again. A script
+that starts parallel work at its top level without an ``if __name__ == "__main__":`` guard
+would start it again in every worker, so such a script runs in this process instead, with a
+warning that says so (:func:`unguarded_main_script`); notebooks, ``python -c`` and guarded
+scripts get the pool.
+
 Dask keys are unique per :meth:`Executor.run` call (a random token), so two runs on one shared
 scheduler never collide; a task that kills its workers repeatedly (``KilledWorker``) is an
 :class:`ExecutorError`. Results never depend on the executor: every random draw is seeded
@@ -34,8 +40,11 @@ import itertools
 import logging
 import multiprocessing
 import os
+import re
 import signal
+import sys
 import uuid
+import warnings
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any
 
@@ -95,6 +104,27 @@ def parse_executor(executor: str) -> tuple[str, str | None]:
     raise ExecutorError(
         f"--executor: unknown executor {executor!r} (local, dask, dask://HOST:PORT or serial)"
     )
+
+
+_MAIN_GUARD = re.compile(r"""__name__\s*==\s*["']__main__["']|["']__main__["']\s*==\s*__name__""")
+
+
+def unguarded_main_script() -> str | None:
+    """The path of the running script when it has no ``if __name__ == "__main__":`` guard.
+
+    A spawned worker imports the main module again (as ``__mp_main__``), which reruns an
+    unguarded script's top level, parallel work included. None when the main module is not a
+    readable file (a notebook, ``python -c``, the REPL) or its source has the guard.
+    """
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if not path or not str(path).endswith(".py"):
+        return None
+    try:
+        source = open(path, encoding="utf-8", errors="replace").read()
+    except OSError:
+        return None
+    return None if _MAIN_GUARD.search(source) else str(path)
 
 
 @contextlib.contextmanager
@@ -164,6 +194,15 @@ class Executor:
 
     def __init__(self, kind: str = "local", workers: int | None = None) -> None:
         self.kind, self.address = parse_executor(kind)
+        script = unguarded_main_script() if self.kind != "serial" and not self.address else None
+        if script is not None:
+            warnings.warn(
+                f'{script} has no `if __name__ == "__main__":` guard, which worker processes '
+                "need (each imports the script again): running in this process; add the guard "
+                "to run in parallel",
+                stacklevel=2,
+            )
+            self.kind = "serial"
         if workers is not None and (isinstance(workers, bool) or not 1 <= workers <= MAX_WORKERS):
             raise ExecutorError(f"--workers must be in [1, {MAX_WORKERS}], got {workers!r}")
         self.workers = workers or default_workers()
