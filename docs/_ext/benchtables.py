@@ -12,7 +12,8 @@ page at the next build. Usage in a MyST page::
 Without ``:rows:`` the directive renders every scalar of the file (nested objects flattened
 to dotted keys) as a two-column table; with ``:rows:`` it renders the list of objects under
 that key, one row each, with the given ``:columns:`` (all keys of the first row when none are
-given; a dotted column such as ``cmaes.found`` reaches into nested objects). ``:keys:`` restricts the scalar table to keys starting with one of the given prefixes.
+given; a dotted column such as ``cmaes.found`` reaches into nested objects). ``:keys:``
+restricts the scalar table to keys starting with one of the given prefixes.
 A path is relative to the repository root. A missing file or key is a build error.
 
 Hand-written rather than a plugin such as sphinx-jsonschema: those render schemas, not
@@ -24,7 +25,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from docutils import nodes
 from docutils.parsers.rst import Directive, directives
@@ -120,7 +121,7 @@ class BenchJson(Directive):
 
     required_arguments = 1
     has_content = False
-    option_spec = {
+    option_spec: ClassVar[dict[str, Any]] = {
         "rows": directives.unchanged,
         "columns": directives.unchanged,
         "keys": directives.unchanged,
