@@ -98,7 +98,11 @@ def table(header: list[str], rows: list[list[str]]) -> nodes.table:
         r = nodes.row()
         for text in cells:
             entry = nodes.entry()
-            entry += nodes.paragraph(text=text)
+            para = nodes.paragraph()
+            for i, piece in enumerate(text.split("`")):  # `code` in a cell renders as code
+                if piece:
+                    para += nodes.literal(text=piece) if i % 2 else nodes.Text(piece)
+            entry += para
             r += entry
         return r
 
