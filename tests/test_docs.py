@@ -55,9 +55,9 @@ def prose(text: str) -> str:
 # --- fast checks --------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("page", markdown_files(), ids=lambda p: str(p.relative_to(ROOT)))
-def test_every_relative_link_points_to_a_file_that_exists(page: Path) -> None:
-    text = page.read_text(encoding="utf-8")
+def missing_links(page: Path, text: str) -> list[str]:
+    """The relative links (Markdown links, images, ``{doc}`` roles) of ``text``, a page at
+    ``page``, whose target does not exist."""
     missing = []
     for m in LINK.finditer(prose(text)):
         target = m["target"].split("#", 1)[0]
@@ -70,7 +70,23 @@ def test_every_relative_link_points_to_a_file_that_exists(page: Path) -> None:
         base = DOCS if target.startswith("/") else page.parent
         if not (base / (target.lstrip("/") + ".md")).is_file():
             missing.append("{doc}" + target)
+    return missing
+
+
+@pytest.mark.parametrize("page", markdown_files(), ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_relative_link_points_to_a_file_that_exists(page: Path) -> None:
+    missing = missing_links(page, page.read_text(encoding="utf-8"))
     assert not missing, f"{page.relative_to(ROOT)}: links to missing files: {missing}"
+
+
+def test_the_link_check_catches_a_missing_file() -> None:
+    page = DOCS / "tutorials" / "study.md"
+    text = (
+        "[ok](../study-spec.md) ![ok](../figures/report.png) {doc}`../campaign-spec` "
+        "[web](https://example.org/x.md) [anchor](#top) `[code](nowhere.md)` "
+        "[gone](../nowhere.md) {doc}`gone-too`"
+    )
+    assert missing_links(page, text) == ["../nowhere.md", "{doc}gone-too"]
 
 
 OUTSIDE = [
@@ -279,3 +295,46 @@ def test_the_readme_python_example_runs_as_written(
     assert list(cmp.table["method"]) == ["avo", "vo-ua"]  # type: ignore[attr-defined]
     assert (tmp_path / "out" / "cmp" / "report.html").is_file()
     assert namespace["run"].metrics["reached_goal"] is True  # type: ignore[attr-defined]
+
+
+def table_errors(text: str) -> list[str]:
+    """Rows of the Markdown tables in ``text`` whose cell count differs from their header's."""
+    header = None
+    bad = []
+    for n, line in enumerate(prose_lines(text), 1):
+        if line is None or not line.startswith("|"):
+            header = None
+            continue
+        cells = len(re.split(r"(?<!\\)\|", line.strip().strip("|")))
+        if header is None:
+            header = cells
+        elif cells != header:
+            bad.append(f"line {n}: {cells} cells, the header has {header}")
+    return bad
+
+
+@pytest.mark.parametrize("page", markdown_files(), ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_table_row_has_as_many_cells_as_its_header(page: Path) -> None:
+    """A ``|`` inside a code span still splits a Markdown table cell (GFM); write ``‖``."""
+    bad = table_errors(page.read_text(encoding="utf-8"))
+    assert not bad, f"{page.relative_to(ROOT)}: " + "; ".join(bad)
+
+
+def test_the_table_check_catches_a_pipe_in_a_code_span() -> None:
+    good = "| a | b |\n|---|---|\n| `x` | `‖D‖` |\n"
+    assert table_errors(good) == []
+    assert table_errors(good.replace("‖D‖", "|D|")) == ["line 3: 4 cells, the header has 2"]
+    assert table_errors("```\n| a |\n| b | c |\n```\n") == []
+
+
+def prose_lines(text: str) -> list[str | None]:
+    """The lines of a Markdown text, ``None`` inside fenced blocks (numbering kept)."""
+    out: list[str | None] = []
+    fence = False
+    for line in text.splitlines():
+        if line.startswith(("```", "~~~")):
+            fence = not fence
+            out.append(None)
+            continue
+        out.append(None if fence else line)
+    return out
