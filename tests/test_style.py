@@ -52,10 +52,12 @@ def _tracked_files() -> list[Path]:
 
 
 def test_nothing_cites_a_document_outside_the_tree_or_a_time_of_day():
-    me = Path(__file__).resolve()
+    """Every tracked text file (code, specs, templates, docs); ``tests/test_docs.py`` holds the
+    stricter check of README.md and docs/ with its own examples of what it catches."""
+    checkers = {Path(__file__).resolve(), (ROOT / "tests" / "test_docs.py").resolve()}
     offenders = []
     for path in _tracked_files():
-        if path.resolve() == me or not path.is_file():
+        if path.resolve() in checkers or not path.is_file():
             continue
         for n, line in enumerate(
             path.read_text(encoding="utf-8", errors="replace").splitlines(), 1
