@@ -356,14 +356,18 @@ def gate(
     counterexamples: str | Path | None = None,
     work: str | Path | None = None,
     stream: TextIO | None = None,
+    baseline: str | None = None,
 ) -> Gate:
     """Run the CI gate of a spec file (``avo-verify gate``): the verdict, and on request
-    JUnit XML, JSON and replayable counterexamples."""
+    JUnit XML, JSON and replayable counterexamples. ``baseline`` (a registered name or
+    ``module:attr``) overrides ``[gate].baseline``, the controller the comparison
+    requirements hold ``controller`` against on the same episodes."""
     from properties.gate import run_gate  # lazy: Hypothesis
 
     outcome = run_gate(
         spec,
         controller=controller,
+        baseline=baseline,
         junit=junit,
         json_path=json,
         counterexamples=counterexamples,
@@ -374,13 +378,17 @@ def gate(
 
 
 def gate_characteristic(
-    spec: str | Path, *, controller: str | None = None, json: str | Path | None = None
+    spec: str | Path,
+    *,
+    controller: str | None = None,
+    json: str | Path | None = None,
+    baseline: str | None = None,
 ) -> Any:
-    """The exact P(PASS | true rate) of every rate requirement of a gate spec, without
-    running an episode (``avo-verify gate --characteristic``)."""
+    """The exact P(PASS) of every rate, comparison and quantile requirement of a gate spec,
+    without running an episode (``avo-verify gate --characteristic``)."""
     from properties.gate import run_characteristic  # lazy: Hypothesis
 
-    return run_characteristic(spec, controller=controller, json_path=json)
+    return run_characteristic(spec, controller=controller, json_path=json, baseline=baseline)
 
 
 def fuzz(

@@ -173,11 +173,14 @@ def _cmd_gate(args: argparse.Namespace) -> int:
             if getattr(args, opt) is not None:
                 reason = "is not used with --characteristic (no episode runs)"
                 raise InputError(f"--{opt}", "", reason)
-        gate_characteristic(args.spec, controller=args.controller, json=args.json)
+        gate_characteristic(
+            args.spec, controller=args.controller, json=args.json, baseline=args.baseline
+        )
         return EXIT_OK
     result = gate(
         args.spec,
         controller=args.controller,
+        baseline=args.baseline,
         junit=args.junit,
         json=args.json,
         counterexamples=args.counterexamples,
@@ -391,6 +394,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     gt.add_argument("spec", help="gate spec TOML (see examples/gate/avo.toml)")
     gt.add_argument("--controller", help="override [gate].controller (name or module:attr)")
+    gt.add_argument(
+        "--baseline",
+        help="override [gate].baseline (name or module:attr), compared on the same episodes",
+    )
     gt.add_argument("--junit", metavar="FILE", help="write JUnit XML (one testcase per check)")
     gt.add_argument(
         "--json", metavar="FILE", help="write the verdict (or the characteristics) as JSON"

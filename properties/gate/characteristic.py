@@ -25,6 +25,7 @@ failures, so a controller needs a rate of at most 0.00053 to pass with 90 % prob
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -36,8 +37,9 @@ from scipy import stats as _st
 
 from avo_verify.stats import clopper_pearson_upper
 
+from .comparisons import comparison_curve
 from .sequential import sequential_rule
-from .spec import PROPERTY_KINDS, GateSpec, Requirement
+from .spec import BASELINE_KINDS, PROPERTY_KINDS, QUANTILE_KINDS, GateSpec, Requirement
 
 __all__ = [
     "GRID_POINTS",
@@ -238,6 +240,13 @@ class Characteristic:
         The SPRT's ``p0`` on the requirement's axis, and P(PASS) there (the power).
     points : tuple of (rate, p_pass)
         The curve on the grid (0 to 3x the limit, or 0.5x to 1 for a success rate).
+    axis : str
+        What the x values are ("" for the rate kinds: their own rate).
+    exact : bool
+        False when ``points`` are an upper bound of P(PASS) (the order-statistics median).
+    points_least : tuple of (x, p_pass)
+        ``no_worse_than_baseline``: the least P(PASS) over the nuisance parameter (``points``
+        is the worst); empty otherwise.
     """
 
     requirement: str
@@ -252,6 +261,9 @@ class Characteristic:
     indifference_rate: float
     pass_probability_at_indifference: float
     points: tuple[tuple[float, float], ...]
+    axis: str = ""
+    exact: bool = True
+    points_least: tuple[tuple[float, float], ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         """The entry of the ``--characteristic --json`` document (exactly its keys)."""
@@ -265,14 +277,27 @@ class Characteristic:
             "sequential": self.sequential,
             "pass_probability_at_limit": self.pass_probability_at_limit,
             "points": [[x, y] for x, y in self.points],
+            **(
+                {
+                    "axis": self.axis,
+                    "exact": self.exact,
+                    "points_least": [[x, y] for x, y in self.points_least],
+                }
+                if self.axis
+                else {}
+            ),
         }
 
 
 def characteristics(spec: GateSpec) -> list[Characteristic]:
-    """Every ``max_violation_rate`` and ``min_success_rate`` requirement on every scenario,
-    in spec order (requirements outer)."""
+    """Every ``max_violation_rate``, ``min_success_rate``, comparison with the baseline and
+    quantile requirement on every scenario, in spec order (requirements outer); the last
+    three from :func:`~properties.gate.comparisons.comparison_curve`."""
     out = []
     for r in spec.requirements:
+        if r.kind in (*BASELINE_KINDS, *QUANTILE_KINDS):
+            out.extend(_comparison_characteristics(spec, r))
+            continue
         if r.kind not in PROPERTY_KINDS:
             continue
         grid = _grid(r)
@@ -298,6 +323,32 @@ def characteristics(spec: GateSpec) -> list[Characteristic]:
     return out
 
 
+def _comparison_characteristics(spec: GateSpec, r: Requirement) -> list[Characteristic]:
+    out = []
+    for e in spec.scenarios:
+        c = comparison_curve(spec, r, e.episodes)
+        out.append(
+            Characteristic(
+                requirement=r.name,
+                scenario=e.label,
+                kind=r.kind,
+                limit=float(c["limit"]),
+                confidence=spec.confidence,
+                episodes=e.episodes,
+                sequential=spec.sequential and r.kind == "no_worse_than_baseline",
+                pass_probability_at_limit=float(c["pass_probability_at_limit"]),
+                rate_at_90_percent_pass=math.nan,
+                indifference_rate=math.nan,
+                pass_probability_at_indifference=math.nan,
+                points=tuple((x, y) for x, y in c["points"]),
+                axis=c["axis"],
+                exact=bool(c["exact"]),
+                points_least=tuple((x, y) for x, y in c["points_least"]),
+            )
+        )
+    return out
+
+
 def characteristic_lines(spec: GateSpec, chars: Sequence[Characteristic]) -> list[str]:
     """Plain text: one line per characteristic, then its curve at a few rates."""
     mode = "sequential (truncated SPRT)" if spec.sequential else "fixed episode count"
@@ -307,6 +358,19 @@ def characteristic_lines(spec: GateSpec, chars: Sequence[Characteristic]) -> lis
         "",
     ]
     for c in chars:
+        if c.axis:
+            what = "P(PASS)" if c.exact else "upper bound of P(PASS)"
+            lines.append(
+                f"  {c.requirement} [{c.scenario}] N={c.episodes}: {what} at the limit "
+                f"{c.limit:g} = {c.pass_probability_at_limit:.4f} (<= {1 - c.confidence:.4g}); "
+                f"x = {c.axis}"
+            )
+            pts = c.points[:: max(1, len(c.points) // 6)]
+            lines.append("    " + "  ".join(f"{x:.4g}: {y:.3f}" for x, y in pts))
+            if c.points_least:
+                least = c.points_least[:: max(1, len(c.points_least) // 6)]
+                lines.append("    least: " + "  ".join(f"{x:.4g}: {y:.3f}" for x, y in least))
+            continue
         axis = "success rate" if c.kind == "min_success_rate" else "violation rate"
         rel = ">=" if c.kind == "min_success_rate" else "<="
         lines.append(
@@ -318,7 +382,7 @@ def characteristic_lines(spec: GateSpec, chars: Sequence[Characteristic]) -> lis
         pts = c.points[:: max(1, len(c.points) // 6)]
         lines.append("    " + "  ".join(f"{x:.4g}: {y:.3f}" for x, y in pts))
     if not chars:
-        lines.append("  (no max_violation_rate or min_success_rate requirement)")
+        lines.append("  (no rate, comparison or quantile requirement)")
     return lines
 
 
@@ -343,7 +407,8 @@ def plot_characteristics(chars: Sequence[Characteristic], path: str | Path) -> P
         ax.axvline(c0.limit, color="0.4", ls="--", lw=1, label="limit")
         ax.axhline(1 - c0.confidence, color="tab:red", ls=":", lw=1, label="1 - confidence")
         axis = "success rate" if c0.kind == "min_success_rate" else "violation rate"
-        ax.set(title=name, xlabel=f"true {axis}", ylabel="P(PASS)", ylim=(-0.02, 1.02))
+        xlabel = c0.axis if c0.axis else f"true {axis}"
+        ax.set(title=name, xlabel=xlabel, ylabel="P(PASS)", ylim=(-0.02, 1.02))
         ax.legend(fontsize=7)
     fig.tight_layout()
     path = Path(path)

@@ -10,7 +10,8 @@ Clopper-Pearson bound computed after optional stopping. Either way the check car
 rule's exact operating characteristic (:mod:`properties.gate.characteristic`): the
 probability of PASS at the limit and the rate at which a controller passes with 90 %
 probability. ``min_separation_at_least`` and ``max_step_us_p99`` are worst cases over the
-episodes; ``[fuzz]`` passes when no counterexample is found.
+episodes; ``[fuzz]`` passes when no counterexample is found. The comparisons with a baseline
+and the quantile requirements are :mod:`properties.gate.comparisons`.
 """
 
 from __future__ import annotations
@@ -26,9 +27,10 @@ import numpy as np
 from avo_verify.campaign import SpecError
 
 from .characteristic import fixed_rate_passes, fixed_rate_statistic, summary_figures
+from .comparisons import comparison_check
 from .montecarlo import ScenarioRun, failure_indicators
 from .sequential import sequential_rule
-from .spec import RATE_KINDS, GateSpec, Requirement
+from .spec import BASELINE_KINDS, QUANTILE_KINDS, RATE_KINDS, GateSpec, Requirement
 
 __all__ = [
     "Check",
@@ -89,7 +91,8 @@ class Check:
         Episodes that counted against the requirement.
     decided_by : str
         ``"clopper-pearson"``, ``"sprt"``, ``"sprt terminal"``, ``"undecided"``,
-        ``"worst case"``, ``"fuzz"``.
+        ``"worst case"``, ``"fuzz"``, ``"paired exact"``, ``"paired sequential"``,
+        ``"order statistics"``, ``"sign test"``.
     sprt : dict or None
         The sequential rule's parameters, thresholds, terminal boundary, decision, the
         episode it decided at and the log-likelihood ratio there.
@@ -104,7 +107,11 @@ class Check:
         The BOUND column when it is not ``relation bound`` (sequential rate checks).
     characteristic : dict or None
         Rate checks: the exact operating characteristic's figures
-        (:func:`~properties.gate.characteristic.summary_figures`).
+        (:func:`~properties.gate.characteristic.summary_figures`); comparison and quantile
+        checks: :func:`~properties.gate.comparisons.comparison_figures`.
+    paired : dict or None
+        Checks against the baseline: both controllers' names, the pairs, the discordant
+        counts (candidate-only and baseline-only failures), the margin and the bounds.
     """
 
     requirement: str
@@ -128,6 +135,7 @@ class Check:
     time_s: float = 0.0
     compared_to: str = ""
     characteristic: dict[str, Any] | None = None
+    paired: dict[str, Any] | None = None
 
     @property
     def passed(self) -> bool:
@@ -258,6 +266,8 @@ def evaluate(spec: GateSpec, r: Requirement, run: ScenarioRun) -> Check:
     """The check of requirement ``r`` on one scenario's Monte Carlo episodes."""
     cols = run.columns
     n = run.episodes_used
+    if r.kind in (*BASELINE_KINDS, *QUANTILE_KINDS):
+        return Check(**comparison_check(spec, r, run))
     if r.kind in RATE_KINDS:
         fail = failure_indicators(r, cols, run.robustness)
         if r.kind == "max_solver_failure_rate":

@@ -12,6 +12,11 @@ computed by the replay path itself, so ``replay`` reproduces it exactly; ``worst
 is the smaller of that and the Monte Carlo value. The file records the gate's seed as
 ``campaign_seed``, so ``replay`` draws the sensor noise from ``SeedSequence([gate seed,
 episode])`` like the Monte Carlo run.
+
+For ``no_worse_than_baseline`` the files are the candidate-only failures (worst candidate
+robustness first): episodes the candidate violates and the baseline does not. Each file is
+replayed with the baseline too (``baseline_replay_robustness``, ``baseline_survives``), and its
+entry carries the command that replays it with the baseline (``replay_baseline``).
 """
 
 from __future__ import annotations
@@ -48,7 +53,7 @@ def write_counterexamples(
     for c in checks:
         if c.property_name is None or c.scenario not in runs or not c.failing_episodes:
             continue
-        if c.kind not in (*PROPERTY_KINDS, "min_separation_at_least"):
+        if c.kind not in (*PROPERTY_KINDS, "min_separation_at_least", "no_worse_than_baseline"):
             continue
         run = runs[c.scenario]
         entry = run.entry
@@ -96,7 +101,22 @@ def write_counterexamples(
                     "replay_fails": rob < 0.0,
                     "exact": rob == rob_mc,
                 }
-            c.counterexamples.append(written[key])
+            entry_cx = written[key]
+            if c.kind == "no_worse_than_baseline" and "baseline" not in entry_cx:
+                assert spec.baseline is not None
+                sc, params = runner.episode(entry, e)
+                fam = entry.ref if entry.kind == "family" else ""
+                case = Case(sc, spec.noise, e, corner_tags(sc, spec.noise), fam, params, spec.seed)
+                bev = evaluators.setdefault(f"baseline:{prop}", Evaluator(spec.baseline, prop))
+                rob_b, _ = bev.single(case)
+                path = Path(entry_cx["file"])
+                entry_cx.update(
+                    baseline=spec.baseline,
+                    baseline_replay_robustness=rob_b,
+                    baseline_survives=bool(rob_b >= 0.0),
+                    replay_baseline=f"{replay_command(path)}-baseline --method {spec.baseline}",
+                )
+            c.counterexamples.append(entry_cx)
     return list(written.values())
 
 

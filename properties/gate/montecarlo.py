@@ -11,6 +11,12 @@ sequential scenario runs in rounds of ``chunk x workers`` episodes and stops whe
 :func:`~properties.gate.sequential.sequential_stop` says, so the episodes used depend on the
 outcomes only, never on the chunking or the executor. Property robustness is computed from
 the per-episode metrics with :mod:`properties.properties`.
+
+With a ``[gate].baseline`` every chunk (and every campaign) runs both controllers on the same
+episodes: the same scenario draws and the same sensor streams (``NoisySensor(noise, seed)``
+with the episode indices), so episode ``i`` of the two is a pair (common random numbers).
+A baseline with the controller's own name is not simulated twice: by the determinism of
+every controller its episodes are the controller's.
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ from avo_verify.scenario import Scenario
 from avo_verify.simulator import Batch, SimResult
 from properties.properties import PropertyError
 
+from .paired import PairedRule
 from .plans import FamilyPlan, entry_episode, entry_plan, run_family_chunk
 from .sequential import sequential_rule, sequential_stop
 from .spec import (
@@ -50,7 +57,7 @@ from .spec import (
     gate_property,
 )
 
-__all__ = ["Runner", "ScenarioRun", "failure_indicators", "safe_name"]
+__all__ = ["Runner", "ScenarioRun", "failure_indicators", "pair_codes", "safe_name"]
 
 
 def failure_indicators(
@@ -62,6 +69,13 @@ def failure_indicators(
         return np.asarray(cols["solver_failures"]) > 0
     assert r.property_name is not None  # the spec gives each property kind its property
     return ~(np.asarray(rob[r.property_name]) >= 0.0)
+
+
+def pair_codes(candidate: np.ndarray, baseline: np.ndarray) -> np.ndarray:
+    """Per-episode codes of paired failure indicators: 0 concordant, 1 candidate-only
+    failure, 2 baseline-only failure."""
+    c, b = np.asarray(candidate, dtype=bool), np.asarray(baseline, dtype=bool)
+    return np.where(c & ~b, 1, np.where(b & ~c, 2, 0)).astype(np.int64)
 
 
 @dataclass
@@ -83,6 +97,8 @@ class ScenarioRun:
         Wall time of the simulation and evaluation (s).
     stop : str
         Why the scenario stopped.
+    baseline_columns, baseline_robustness : dict or None
+        The same for the baseline on the same episodes (None without a baseline).
     """
 
     entry: ScenarioEntry
@@ -92,6 +108,8 @@ class ScenarioRun:
     episodes_simulated: int
     wall_s: float
     stop: str
+    baseline_columns: dict[str, np.ndarray] | None = None
+    baseline_robustness: dict[str, np.ndarray] | None = None
 
     @property
     def stopped_early(self) -> bool:
@@ -113,6 +131,10 @@ class Runner:
         }
         self.workers = spec.workers or default_workers()
         self._executor: Executor | None = None
+        base = spec.baseline
+        self.methods: tuple[str, ...] = (spec.controller,)
+        if base is not None and base != spec.controller:
+            self.methods = (spec.controller, base)
 
     def episode(self, entry: ScenarioEntry, e: int) -> tuple[Scenario, tuple[float, ...]]:
         """Episode ``e``'s scenario and family parameters (``()`` for a scenario)."""
@@ -156,7 +178,12 @@ class Runner:
         return out
 
     def _indicators(
-        self, cols: Mapping[str, np.ndarray], rob: Mapping[str, np.ndarray], cap: int
+        self,
+        cols: Mapping[str, np.ndarray],
+        rob: Mapping[str, np.ndarray],
+        cap: int,
+        base_cols: Mapping[str, np.ndarray],
+        base_rob: Mapping[str, np.ndarray],
     ) -> tuple[list, list]:
         tests, breaches = [], []
         s = self.spec
@@ -167,11 +194,16 @@ class Runner:
                     tests.append((rule, failure_indicators(r, cols, rob)))
             elif r.kind == "min_separation_at_least":
                 breaches.append(cols["min_separation"] < r.bound)
+            elif r.kind == "no_worse_than_baseline":
+                rule = PairedRule(r.bound, s.confidence, s.nuisance_share, cap)
+                fc = failure_indicators(r, cols, rob)
+                fb = failure_indicators(r, base_cols, base_rob)
+                tests.append((rule, pair_codes(fc, fb)))
         return tests, breaches
 
     # ---- running -----------------------------------------------------------------
 
-    def _fixed_campaign(self, entry: ScenarioEntry) -> dict[str, np.ndarray]:
+    def _fixed_campaign(self, entry: ScenarioEntry) -> list[dict[str, np.ndarray]]:
         s = self.spec
         assert entry.scenario is not None
         cspec = CampaignSpec(
@@ -179,7 +211,7 @@ class Runner:
             text=s.text,
             seed=s.seed,
             episodes=entry.episodes,
-            methods=(s.controller,),
+            methods=self.methods,
             scenario_ref=entry.ref,
             scenario=entry.scenario,
             confidence=s.confidence,
@@ -199,62 +231,100 @@ class Runner:
         except CampaignError as exc:
             raise GateError(str(exc)) from None
         with CampaignStore.open(out) as store:
-            data = store.load([s.controller])[s.controller]
-        data.pop("seed", None)
-        return data
+            loaded = store.load(list(self.methods))
+        out_cols = []
+        for m in self.methods:
+            data = loaded[m]
+            data.pop("seed", None)
+            out_cols.append(data)
+        return out_cols
 
-    def _chunks(self, entry: ScenarioEntry, lo: int, hi: int) -> list[dict[str, np.ndarray]]:
+    def _chunks(self, entry: ScenarioEntry, lo: int, hi: int) -> list[list[dict[str, np.ndarray]]]:
+        """Per chunk, the columns of each of :attr:`methods` (same episodes)."""
         size = self.spec.chunk or DEFAULT_CHUNK
         plan = entry_plan(self.spec, entry)
         fn = run_family_chunk if isinstance(plan, FamilyPlan) else run_chunk
-        method = self.spec.controller
-        tasks = [(plan, tuple(range(a, min(a + size, hi))), (method,)) for a in range(lo, hi, size)]
+        methods = self.methods
+        tasks = [(plan, tuple(range(a, min(a + size, hi))), methods) for a in range(lo, hi, size)]
         try:
             results = self.executor().map(fn, tasks)
         except ExecutorError as exc:
             raise GateError(str(exc)) from None
         out = []
         for res in results:
-            cols = dict(res.results[method])
-            cols["episode"] = np.asarray(res.episodes, dtype=np.int64)
-            out.append(cols)
+            per = []
+            for m in methods:
+                cols = dict(res.results[m])
+                cols["episode"] = np.asarray(res.episodes, dtype=np.int64)
+                per.append(cols)
+            out.append(per)
         return out
+
+    def _finish(
+        self,
+        entry: ScenarioEntry,
+        per_method: Sequence[dict[str, np.ndarray]],
+        robs: Sequence[dict[str, np.ndarray]],
+        n: int,
+        simulated: int,
+        t0: float,
+        stop: str,
+    ) -> ScenarioRun:
+        cut = [{k: v[:n] for k, v in c.items()} for c in per_method]
+        rcut = [{k: v[:n] for k, v in r.items()} for r in robs]
+        base_cols = base_rob = None
+        if self.spec.baseline is not None:
+            j = len(self.methods) - 1  # the controller itself when the names are equal
+            base_cols, base_rob = cut[j], rcut[j]
+        return ScenarioRun(
+            entry,
+            cut[0],
+            rcut[0],
+            n,
+            simulated,
+            time.perf_counter() - t0,
+            stop,
+            base_cols,
+            base_rob,
+        )
 
     def run(self, entry: ScenarioEntry) -> ScenarioRun:
         t0 = time.perf_counter()
+        k = len(self.methods)
         if not self.spec.sequential:
             if entry.kind == "scenario":
-                cols = self._fixed_campaign(entry)
+                per_method = self._fixed_campaign(entry)
             else:
-                cols = _concat(self._chunks(entry, 0, entry.episodes))
-            rob = self._robustness(entry, cols)
+                chunks = self._chunks(entry, 0, entry.episodes)
+                per_method = [_concat([c[j] for c in chunks]) for j in range(k)]
+            robs = [self._robustness(entry, c) for c in per_method]
             n = entry.episodes
-            return ScenarioRun(
-                entry, cols, rob, n, n, time.perf_counter() - t0, "fixed episode count"
-            )
+            return self._finish(entry, per_method, robs, n, n, t0, "fixed episode count")
         cap = entry.episodes
         per_round = (self.spec.chunk or DEFAULT_CHUNK) * self.executor().parallelism
-        parts: list[dict[str, np.ndarray]] = []
-        robs: list[dict[str, np.ndarray]] = []
+        parts: list[list[dict[str, np.ndarray]]] = [[] for _ in range(k)]
+        rparts: list[list[dict[str, np.ndarray]]] = [[] for _ in range(k)]
         done = 0
         while True:
             hi = min(cap, done + per_round)
-            for cols in self._chunks(entry, done, hi):
-                parts.append(cols)
-                robs.append(self._robustness(entry, cols))
+            for chunk in self._chunks(entry, done, hi):
+                for j, cols in enumerate(chunk):
+                    parts[j].append(cols)
+                    rparts[j].append(self._robustness(entry, cols))
             done = hi
-            cols_all, rob_all = _concat(parts), _concat(robs)
-            tests, breaches = self._indicators(cols_all, rob_all, cap)
+            per_method = [_concat(p) for p in parts]
+            robs = [_concat(r) for r in rparts]
+            tests, breaches = self._indicators(
+                per_method[0], robs[0], cap, per_method[-1], robs[-1]
+            )
             n = sequential_stop(tests, breaches, done, cap)
             if n is not None:
                 break
-        cols_all = {k: v[:n] for k, v in cols_all.items()}
-        rob_all = {k: v[:n] for k, v in rob_all.items()}
         if n < cap:
             stop = f"sequential: decided after {n} of at most {cap} episodes"
         else:
             stop = f"sequential: ran all {cap} episodes"
-        return ScenarioRun(entry, cols_all, rob_all, n, done, time.perf_counter() - t0, stop)
+        return self._finish(entry, per_method, robs, n, done, t0, stop)
 
 
 def _concat(parts: Sequence[Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:

@@ -6,7 +6,9 @@ bound, margin, PASS/FAIL/UNDECIDED), then the exact operating characteristic of 
 checks (P(PASS) at the limit, the rate at which a controller passes with 90 % probability),
 the failures and the replay commands. After an SPRT decision MEASURED is the log-likelihood
 ratio and BOUND its two thresholds; at a sequential cap, the failures against the terminal
-boundary.
+boundary. A check against the baseline names both controllers, the discordant pairs
+(candidate-only and baseline-only failures), the margin and the bound; its characteristic
+line gives P(PASS) at the margin (the worst case over the nuisance parameter).
 """
 
 from __future__ import annotations
@@ -65,6 +67,16 @@ def _row(c: Check) -> tuple[str, str, str, str, str, str]:
         measured += f" ({bad}/{c.episodes})"
     if c.decided_by == "sprt" and c.sprt:
         measured += f" SPRT {c.sprt['decision']} @ {c.sprt['decided_at']}"
+    if c.kind == "no_worse_than_baseline" and c.paired:
+        p = c.paired
+        if c.decided_by != "paired exact":
+            measured = f"{p['look_b']} cand-only"
+        measured += (
+            f" ({p['candidate_only_failures']} cand-only / {p['baseline_only_failures']} "
+            f"base-only of {p['pairs']})"
+        )
+        if c.decided_by == "paired sequential" and c.sprt:
+            measured += f" {c.sprt['decision']} @ {c.sprt['decided_at']}"
     bound = c.compared_to or f"{c.relation} {_g(c.bound, c.unit)}"
     return (c.requirement, c.scenario, measured, bound, _signed(c.margin, c.unit), c.status)
 
@@ -73,12 +85,19 @@ def _case_properties(c: Check) -> dict[str, str]:
     if c.characteristic is None:
         return {}
     ch = c.characteristic
-    return {
-        "pass_probability_at_limit": f"{ch['pass_probability_at_limit']:.6g}",
-        "rate_at_90_percent_pass": f"{ch['rate_at_90_percent_pass']:.6g}",
-        "characteristic_episodes": str(ch["episodes"]),
-        "limit": f"{c.bound:g}",
-    }
+    out = {"pass_probability_at_limit": f"{ch['pass_probability_at_limit']:.6g}"}
+    if "rate_at_90_percent_pass" in ch:
+        out["rate_at_90_percent_pass"] = f"{ch['rate_at_90_percent_pass']:.6g}"
+    if "pass_probability_equal_least" in ch:
+        out["pass_probability_equal_least"] = f"{ch['pass_probability_equal_least']:.6g}"
+    out["characteristic_episodes"] = str(ch["episodes"])
+    out["limit"] = f"{c.bound:g}"
+    if not ch.get("exact", True):
+        out["characteristic_is_upper_bound"] = "true"
+    for k, v in (c.paired or {}).items():
+        if isinstance(v, (str, int, float)) and not isinstance(v, bool):
+            out[f"paired_{k}"] = f"{v:.6g}" if isinstance(v, float) else str(v)
+    return out
 
 
 @dataclass
@@ -141,7 +160,7 @@ class GateOutcome:
         episode count, the scenarios with the same figures merged."""
         groups: dict[tuple[str, int], list[Check]] = {}
         for c in self.checks:
-            if c.characteristic is not None:
+            if c.characteristic is not None and "rate_at_90_percent_pass" in c.characteristic:
                 groups.setdefault((c.requirement, c.characteristic["episodes"]), []).append(c)
         out = []
         for (name, n), cs in groups.items():
@@ -151,15 +170,37 @@ class GateOutcome:
             out.append((name, ", ".join(c.scenario for c in cs), n, ch, rel))
         return out
 
+    def _comparison_lines(self) -> list[str]:
+        """One line per comparison or quantile check: P(PASS) at its limit."""
+        out = []
+        for c in self.checks:
+            ch = c.characteristic
+            if ch is None or "rate_at_90_percent_pass" in ch:
+                continue
+            what = "exact P(PASS)" if ch.get("exact", True) else "bound on P(PASS)"
+            line = (
+                f"    {c.requirement} [{c.scenario}] N={ch['episodes']}: {what} "
+                f"{ch['pass_probability_at_limit']:.4f} at the limit"
+            )
+            if "pass_probability_equal_least" in ch:
+                line += (
+                    f" (worst case over the concordant and discordant rates); a candidate "
+                    f"equal to the baseline passes with {ch['pass_probability_equal_least']:.3f}"
+                    f" to {ch['pass_probability_equal_worst']:.3f}"
+                )
+            out.append(line)
+        return out
+
     def characteristic_lines(self) -> list[str]:
         """The exact operating characteristic of each rate check, one line per requirement
         and episode count: P(PASS) at the limit and at the SPRT's ``p0``, and the rate at
         which a controller passes with 90 % probability."""
         rows = self._characteristic_rows()
+        lines = self._comparison_lines()
         if not rows:
-            return []
+            return lines
         rule = "truncated SPRT" if self.spec.sequential else "Clopper-Pearson, fixed count"
-        lines = [f"  exact P(PASS | true rate) of the rate checks ({rule}):"]
+        lines = [f"  exact P(PASS | true rate) of the rate checks ({rule}):", *lines]
         for name, scen, n, ch, rel in rows:
             lines.append(
                 f"    {name} [{scen}] N={n}: P(PASS) {ch['pass_probability_at_limit']:.4f} at "
@@ -173,10 +214,11 @@ class GateOutcome:
         """The terminal verdict: one screen of plain, aligned text."""
         s = self.spec
         mode = "sequential (SPRT)" if s.sequential else "fixed episode count"
+        base = f" vs baseline {s.baseline} (same episodes)" if s.baseline else ""
         lines = [
             f"avo-verify gate {s.source}",
-            f"  controller {s.controller} | seed {s.seed} | confidence {100 * s.confidence:g} % "
-            f"| {mode} | executor {s.executor}",
+            f"  controller {s.controller}{base} | seed {s.seed} | confidence "
+            f"{100 * s.confidence:g} % | {mode} | executor {s.executor}",
         ]
         for r in self.runs:
             used = f"{r.episodes_used} episodes"
@@ -277,7 +319,9 @@ class GateOutcome:
         out = [
             f"## avo-verify gate {verdict}: `{s.source}`",
             "",
-            f"Controller `{s.controller}`, seed {s.seed}, confidence {100 * s.confidence:g} %, "
+            f"Controller `{s.controller}`"
+            + (f" against baseline `{s.baseline}` on the same episodes" if s.baseline else "")
+            + f", seed {s.seed}, confidence {100 * s.confidence:g} %, "
             f"{mode}; {sum(c.passed for c in self.checks)} of {len(self.checks)} checks passed "
             f"in {self.wall_s:.1f} s.",
             "",
@@ -313,8 +357,12 @@ class GateOutcome:
                     f"{rel} {ch['rate_at_90_percent_pass']:.4g}",
                 ]
                 out.append("| " + " | ".join(v.replace("|", "\\|") for v in cells) + " |")
-            if figure:
-                out += ["", f"![P(PASS) against the true rate]({figure})"]
+        comparison = self._comparison_lines()
+        if comparison:
+            out += ["", "Operating characteristic of the comparison and quantile checks:", ""]
+            out += [f"- {line.strip()}" for line in comparison]
+        if (rows or comparison) and figure:
+            out += ["", f"![P(PASS) against the true rate]({figure})"]
         if self.counterexamples:
             out.append("")
             out.append(f"Counterexamples (artifact `{self.counterexample_dir}`):")
@@ -333,6 +381,7 @@ class GateOutcome:
         props = {
             "spec": s.source,
             "controller": s.controller,
+            **({"baseline": s.baseline} if s.baseline else {}),
             "seed": str(s.seed),
             "confidence": f"{s.confidence:g}",
             "sequential": str(s.sequential).lower(),

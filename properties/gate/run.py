@@ -33,6 +33,7 @@ def run_gate(
     spec: str | Path | GateSpec,
     *,
     controller: str | None = None,
+    baseline: str | None = None,
     junit: str | Path | None = None,
     json_path: str | Path | None = None,
     counterexamples: str | Path | None = None,
@@ -49,6 +50,10 @@ def run_gate(
         The spec file (or a loaded spec).
     controller : str, optional
         Overrides ``[gate].controller`` (only with a path).
+    baseline : str, optional
+        Overrides ``[gate].baseline`` (only with a path): the controller (registered name or
+        ``module:attr``) the comparison requirements hold the controller against, on the
+        same episodes.
     junit, json_path : path, optional
         Where to write the JUnit XML and the JSON report.
     counterexamples : path, optional
@@ -78,7 +83,7 @@ def run_gate(
     t0 = time.perf_counter()
     started = datetime.now(UTC).isoformat(timespec="seconds")
     if not isinstance(spec, GateSpec):
-        spec = load_gate_spec(spec, controller)
+        spec = load_gate_spec(spec, controller, baseline)
     stream = stream or sys.stdout
     cx_dir = Path(counterexamples) if counterexamples is not None else None
     with ExitStack() as stack:
@@ -153,9 +158,11 @@ def run_characteristic(
     controller: str | None = None,
     json_path: str | Path | None = None,
     stream: TextIO | None = None,
+    baseline: str | None = None,
 ) -> list[Characteristic]:
     """``avo-verify gate SPEC --characteristic``: the exact operating characteristic of
-    every ``max_violation_rate`` and ``min_success_rate`` requirement on every scenario.
+    every ``max_violation_rate``, ``min_success_rate``, comparison with the baseline and
+    quantile requirement on every scenario (``baseline`` overrides ``[gate].baseline``).
 
     Runs no episode. Prints one line per requirement and scenario (P(PASS) at the limit, the
     rate at which a controller passes with 90 % probability, a few points of the curve) and
@@ -167,7 +174,7 @@ def run_characteristic(
         Bad spec (exit 2).
     """
     if not isinstance(spec, GateSpec):
-        spec = load_gate_spec(spec, controller)
+        spec = load_gate_spec(spec, controller, baseline)
     chars = characteristics(spec)
     for line in characteristic_lines(spec, chars):
         print(line, file=stream or sys.stdout)

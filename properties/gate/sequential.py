@@ -320,9 +320,10 @@ def sequential_stop(
 
     Parameters
     ----------
-    tests : sequence of (SequentialRule, failures)
+    tests : sequence of (rule, indicators)
         One rule per rate requirement, with its per-episode failure indicators (bool,
-        length ``>= n_done``, in episode order).
+        length ``>= n_done``, in episode order); or a
+        :class:`~properties.gate.paired.PairedRule` with per-episode pair codes.
     breaches : sequence of ndarray of bool
         Per-episode indicators that end the gate at once (an episode below
         ``min_separation_at_least``).
@@ -343,7 +344,7 @@ def sequential_stop(
     t_all = -math.inf if tests else math.inf
     for rule, failures in tests:
         s = rule.start()
-        s.update(np.asarray(failures[:n_done], dtype=bool))
+        s.update(np.asarray(failures[:n_done]))  # each rule's test reads its own indicators
         if s.decision == "reject":
             t_reject = min(t_reject, s.n)
         if s.decision == "continue":

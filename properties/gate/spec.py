@@ -12,6 +12,7 @@ for scenarios and campaign specs.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -28,14 +29,17 @@ from avo_verify.errors import InputError
 from avo_verify.registry import UnknownController, load_controller
 from avo_verify.scenario import BUILTIN_SCENARIOS, Scenario
 from avo_verify.sensing import NoiseConfig
+from avo_verify.simulator import METRIC_NAMES, WALL_METRIC_NAMES
 from avo_verify.stats import required_episodes
 from avo_verify.tomlspec import SpecDocument, Table, load_spec_file
 from properties.families import FamilyError, get_family
 from properties.properties import PropertyError, get_property
 
+from .paired import DEFAULT_NUISANCE_SHARE, lower_order_index, upper_order_index
 from .sequential import DEFAULT_INDIFFERENCE
 
 __all__ = [
+    "BASELINE_KINDS",
     "DEFAULT_CHUNK",
     "DEFAULT_INDIFFERENCE",
     "DEFAULT_MAX_COUNTEREXAMPLES",
@@ -43,7 +47,10 @@ __all__ = [
     "EXIT_OK",
     "KINDS",
     "MC_STRATEGY",
+    "MEDIAN_METHODS",
+    "METRIC_KINDS",
     "PROPERTY_KINDS",
+    "QUANTILE_KINDS",
     "RATE_KINDS",
     "FuzzConfig",
     "GateError",
@@ -63,21 +70,50 @@ KINDS: tuple[str, ...] = (
     "min_separation_at_least",
     "max_solver_failure_rate",
     "max_step_us_p99",
+    "no_worse_than_baseline",
+    "median_no_worse_than_baseline",
+    "at_least",
+    "at_most",
 )
-"""The requirement kinds of a ``[[requirement]]`` table (each has exactly one)."""
+"""The requirement kinds of a ``[[requirement]]`` table (each has exactly one; ``at_least``
+and ``at_most`` go with ``quantile``)."""
 RATE_KINDS = ("max_violation_rate", "min_success_rate", "max_solver_failure_rate")
 PROPERTY_KINDS = ("max_violation_rate", "min_success_rate")
+BASELINE_KINDS = ("no_worse_than_baseline", "median_no_worse_than_baseline")
+"""Kinds that compare the controller with ``[gate].baseline`` on the same episodes."""
+QUANTILE_KINDS = ("at_least", "at_most")
+METRIC_KINDS = ("median_no_worse_than_baseline", *QUANTILE_KINDS)
+"""Kinds on a per-episode metric (``metric``, a column of ``episodes.csv``)."""
+MEDIAN_METHODS = ("order-statistics", "sign-test")
+"""``median_method`` of ``median_no_worse_than_baseline`` (the first is the default)."""
 _UNITS = {
     "max_violation_rate": "",
     "min_success_rate": "",
     "min_separation_at_least": "m",
     "max_solver_failure_rate": "",
     "max_step_us_p99": "us",
+    "no_worse_than_baseline": "",
+    "median_no_worse_than_baseline": "",
 }
+
+_METRIC_UNITS = {
+    "min_separation": "m",
+    "min_separation_time": "s",
+    "time_to_goal": "s",
+    "path_length": "m",
+    "goal_distance_min": "m",
+    "max_turn_rate": "rad/s",
+    "step_compute_us_median_wall": "us",
+    "step_compute_us_p99_wall": "us",
+}
+GATE_METRICS: tuple[str, ...] = (*METRIC_NAMES, *WALL_METRIC_NAMES)
+"""The per-episode metrics a ``metric`` key may name (columns of ``episodes.csv``)."""
 
 _TOP_KEYS = ("gate", "noise", "perturb", "fuzz", "requirement")
 _GATE_KEYS = (
     "controller",
+    "baseline",
+    "nuisance_share",
     "seed",
     "confidence",
     "sequential",
@@ -90,7 +126,7 @@ _GATE_KEYS = (
 )
 _SCENARIO_KEYS = ("scenario", "family", "episodes", "name")
 _FUZZ_KEYS = ("family", "budget", "property", "strategy", "corpus", "seed", "noise")
-_REQUIREMENT_KEYS = ("name", "property", *KINDS)
+_REQUIREMENT_KEYS = ("name", "property", "metric", "quantile", "better", "median_method", *KINDS)
 
 DEFAULT_CHUNK = 16
 """Episodes per chunk of a sequential or family run when ``[gate].chunk`` is not given."""
@@ -164,9 +200,18 @@ class Requirement:
         Its value (rates dimensionless, ``min_separation_at_least`` in m,
         ``max_step_us_p99`` in us).
     property_name : str or None
-        The property name (the two property kinds only).
+        The property name (the two property kinds and ``no_worse_than_baseline``).
     name : str
         Label in reports.
+    metric : str or None
+        The per-episode metric (``median_no_worse_than_baseline``, ``at_least``,
+        ``at_most``).
+    quantile : float or None
+        The quantile level of ``at_least`` / ``at_most``, in (0, 1).
+    better : {"lower", "higher"}
+        Which direction of ``metric`` is better (``median_no_worse_than_baseline``).
+    median_method : str
+        :data:`MEDIAN_METHODS` (``median_no_worse_than_baseline``).
     """
 
     index: int
@@ -174,10 +219,16 @@ class Requirement:
     bound: float
     property_name: str | None
     name: str
+    metric: str | None = None
+    quantile: float | None = None
+    better: str = "lower"
+    median_method: str = MEDIAN_METHODS[0]
 
     @property
     def unit(self) -> str:
-        """Unit of the bound ("" for rates)."""
+        """Unit of the bound ("" for rates and relative margins)."""
+        if self.kind in QUANTILE_KINDS:
+            return _METRIC_UNITS.get(self.metric or "", "")
         return _UNITS[self.kind]
 
     @property
@@ -189,7 +240,9 @@ class Requirement:
 
 @dataclass(frozen=True)
 class GateSpec:
-    """A validated gate spec (see the module docstring for every field)."""
+    """A validated gate spec (see the module docstring for every field; ``baseline`` is
+    None without one, ``nuisance_share`` the share of ``1 - confidence`` the paired rate
+    test spends on bounding the discordant rate)."""
 
     source: str
     base_dir: Path
@@ -208,12 +261,16 @@ class GateSpec:
     perturb: PerturbConfig
     fuzz: FuzzConfig | None
     requirements: tuple[Requirement, ...]
+    baseline: str | None = None
+    nuisance_share: float = DEFAULT_NUISANCE_SHARE
 
     def describe(self) -> dict[str, Any]:
         """JSON-ready summary of the settings."""
         return {
             "spec": self.source,
             "controller": self.controller,
+            "baseline": self.baseline,
+            "nuisance_share": self.nuisance_share,
             "seed": self.seed,
             "confidence": self.confidence,
             "sequential": self.sequential,
@@ -324,8 +381,14 @@ def _parse_fuzz(f: Table, base_dir: Path, seed: int) -> FuzzConfig:
     return FuzzConfig(family, budget, prop, strategy, corpus, fuzz_seed, noise)
 
 
-def _default_name(kind: str, bound: float, prop: str | None) -> str:
+def _default_name(
+    kind: str, bound: float, prop: str | None, metric: str | None = None, q: float = 0.0
+) -> str:
+    if kind in QUANTILE_KINDS:
+        return f"{metric} {100 * q:g} % quantile"
     return {
+        "no_worse_than_baseline": f"{prop} violation rate vs baseline",
+        "median_no_worse_than_baseline": f"{metric} median vs baseline",
         "max_violation_rate": f"{prop} violation rate",
         "min_success_rate": f"{prop} success rate",
         "min_separation_at_least": "worst min separation",
@@ -334,13 +397,68 @@ def _default_name(kind: str, bound: float, prop: str | None) -> str:
     }[kind]
 
 
-def _parse_requirement(t: Table, i: int) -> Requirement:
+def _parse_metric_requirement(t: Table, i: int, kind: str, baseline: str | None) -> Requirement:
+    """``median_no_worse_than_baseline``, ``at_least`` or ``at_most`` (on ``metric``)."""
+    if t.has("property"):
+        t.fail("property", f"not used by {kind} (it takes metric = a column of episodes.csv)")
+    if not t.has("metric"):
+        t.fail("metric", f"missing: {kind} needs a metric ({', '.join(GATE_METRICS)})")
+    metric = _text(t, "metric")
+    if metric not in GATE_METRICS:
+        t.fail("metric", f"unknown metric {metric!r} (choose from {', '.join(GATE_METRICS)})")
+    v = t.number(kind)
+    if not math.isfinite(v):
+        t.fail(kind, f"expected a finite number, got {v!r}")
+    q = None
+    better, method = "lower", MEDIAN_METHODS[0]
+    if kind in QUANTILE_KINDS:
+        if not t.has("quantile"):
+            t.fail("quantile", f"missing: {kind} needs quantile = a level in (0, 1)")
+        q = t.number("quantile", lo=0.0, hi=1.0, lo_open=True, hi_open=True)
+        for key in ("better", "median_method"):
+            if t.has(key):
+                t.fail(key, f"not used by {kind} (remove it)")
+    else:
+        if t.has("quantile"):
+            t.fail("quantile", f"not used by {kind} (remove it)")
+        if baseline is None:
+            t.fail(kind, "needs a baseline: set [gate].baseline or pass --baseline")
+        if v < 0.0:
+            t.fail(kind, f"a relative margin must be >= 0, got {v!r}")
+        better = _text(t, "better", "lower")
+        if better not in ("lower", "higher"):
+            t.fail("better", f"expected 'lower' or 'higher', got {better!r}")
+        if better == "higher" and v >= 1.0:
+            t.fail(kind, f"with better = 'higher' the margin must be < 1, got {v!r}")
+        method = _text(t, "median_method", MEDIAN_METHODS[0])
+        if method not in MEDIAN_METHODS:
+            t.fail("median_method", f"unknown {method!r} (choose from {', '.join(MEDIAN_METHODS)})")
+    name = _text(t, "name", _default_name(kind, v, None, metric, q or 0.0))
+    return Requirement(i, kind, v, None, name, metric, q, better, method)
+
+
+def _parse_requirement(t: Table, i: int, baseline: str | None = None) -> Requirement:
     kinds = [k for k in KINDS if t.has(k)]
     if len(kinds) != 1:
         got = ", ".join(kinds) if kinds else "none"
         raise SpecError(t.source, t.path, f"needs exactly one of {', '.join(KINDS)} (got {got})")
     kind = kinds[0]
+    if kind in METRIC_KINDS:
+        return _parse_metric_requirement(t, i, kind, baseline)
+    for key in ("metric", "quantile", "better", "median_method"):
+        if t.has(key):
+            t.fail(key, f"not used by {kind} (remove it)")
     v = t.number(kind)
+    if kind == "no_worse_than_baseline":
+        if baseline is None:
+            t.fail(kind, "needs a baseline: set [gate].baseline or pass --baseline")
+        if not 0.0 <= v < 1.0:
+            t.fail(kind, f"a margin on a rate difference must be in [0, 1), got {v!r}")
+        if not t.has("property"):
+            t.fail("property", f"missing: {kind} needs a property")
+        prop = gate_property(_text(t, "property"), t.source, t.key("property"), monte_carlo=True)
+        name = _text(t, "name", _default_name(kind, v, prop.name))
+        return Requirement(i, kind, v, prop.name, name)
     if kind in RATE_KINDS:
         if not 0.0 <= v <= 1.0:
             t.fail(kind, f"a rate must be in [0, 1], got {v!r}")
@@ -404,6 +522,34 @@ def _check_feasible(
     """A rate requirement that no controller could pass with a scenario's episode count is
     an error of the spec (even zero failures would fail it)."""
     for r in reqs:
+        if r.kind in QUANTILE_KINDS:
+            assert r.quantile is not None
+            for e in scenarios:
+                find = lower_order_index if r.kind == "at_least" else upper_order_index
+                if find(e.episodes, r.quantile, confidence) == 0:
+                    raise SpecError(
+                        source,
+                        f"gate.scenario[{e.index}].episodes",
+                        f"{e.episodes} episodes are too few for requirement[{r.index}] "
+                        f"({r.name}): no order statistic is a {100 * confidence:g} % "
+                        f"{'lower' if r.kind == 'at_least' else 'upper'} bound of the "
+                        f"{r.quantile:g} quantile",
+                    )
+            continue
+        if r.kind == "median_no_worse_than_baseline":
+            for e in scenarios:
+                if r.median_method == "order-statistics":
+                    ok = upper_order_index(e.episodes, 0.5, 1 - (1 - confidence) / 2) > 0
+                else:
+                    ok = 0.5**e.episodes <= 1 - confidence
+                if not ok:
+                    raise SpecError(
+                        source,
+                        f"gate.scenario[{e.index}].episodes",
+                        f"{e.episodes} episodes are too few for requirement[{r.index}] "
+                        f"({r.name}, {r.median_method}) at {100 * confidence:g} %",
+                    )
+            continue
         if r.kind not in RATE_KINDS:
             continue
         limit = r.failure_limit
@@ -421,7 +567,16 @@ def _check_feasible(
                 )
 
 
-def parse_gate_spec(document: SpecDocument, controller: str | None = None) -> GateSpec:
+def _load(name: str, source: str, key: str) -> None:
+    try:
+        load_controller(name)
+    except UnknownController as exc:
+        raise SpecError(source, key, str(exc)) from None
+
+
+def parse_gate_spec(
+    document: SpecDocument, controller: str | None = None, baseline: str | None = None
+) -> GateSpec:
     """Validate a decoded gate TOML document (see the module docstring).
 
     Parameters
@@ -431,6 +586,8 @@ def parse_gate_spec(document: SpecDocument, controller: str | None = None) -> Ga
         corpus).
     controller : str, optional
         Overrides ``[gate].controller`` (the ``--controller`` option).
+    baseline : str, optional
+        Overrides ``[gate].baseline`` (the ``--baseline`` option).
 
     Raises
     ------
@@ -472,10 +629,17 @@ def parse_gate_spec(document: SpecDocument, controller: str | None = None) -> Ga
         ctrl, ckey = _text(g, "controller"), "gate.controller"
     else:
         raise SpecError(source, "gate.controller", "missing required key (or pass --controller)")
-    try:
-        load_controller(ctrl)
-    except UnknownController as exc:
-        raise SpecError(source, ckey, str(exc)) from None
+    _load(ctrl, source, ckey)
+    base_name: str | None = None
+    if baseline is not None:
+        if not baseline.strip():
+            raise SpecError(source, "--baseline", f"expected a non-empty string, got {baseline!r}")
+        base_name = baseline
+        _load(base_name, source, "--baseline")
+    elif g.has("baseline"):
+        base_name = _text(g, "baseline")
+        _load(base_name, source, "gate.baseline")
+    share = g.number("nuisance_share", lo=0.0, hi=1.0, hi_open=True, default=DEFAULT_NUISANCE_SHARE)
 
     noise = NoiseConfig.from_table(doc.table("noise", optional=True))
     perturb = PerturbConfig.from_table(doc.table("perturb", optional=True))
@@ -485,10 +649,18 @@ def parse_gate_spec(document: SpecDocument, controller: str | None = None) -> Ga
         ftab = doc.table("fuzz", allowed=_FUZZ_KEYS, required=("family", "budget"))
         fuzz = _parse_fuzz(ftab, base, seed)
     reqs = tuple(
-        _parse_requirement(t, i)
+        _parse_requirement(t, i, base_name)
         for i, t in enumerate(doc.tables("requirement", allowed=_REQUIREMENT_KEYS))
     )
     reqs = _unique_names(reqs)
+    for r in reqs:
+        if sequential and r.kind in METRIC_KINDS:
+            raise SpecError(
+                source,
+                f"requirement[{r.index}].{r.kind}",
+                "not with [gate].sequential = true: an order-statistic bound is exact on a "
+                "fixed episode count, not on a count that other requirements stopped early",
+            )
     _check_feasible(reqs, scenarios, source, confidence)
     if not reqs and fuzz is None:
         raise SpecError(
@@ -512,10 +684,14 @@ def parse_gate_spec(document: SpecDocument, controller: str | None = None) -> Ga
         perturb=perturb,
         fuzz=fuzz,
         requirements=reqs,
+        baseline=base_name,
+        nuisance_share=share,
     )
 
 
-def load_gate_spec(path: str | Path, controller: str | None = None) -> GateSpec:
+def load_gate_spec(
+    path: str | Path, controller: str | None = None, baseline: str | None = None
+) -> GateSpec:
     """Read and validate a gate spec file (see :func:`parse_gate_spec`).
 
     Raises
@@ -523,4 +699,4 @@ def load_gate_spec(path: str | Path, controller: str | None = None) -> GateSpec:
     SpecError
         If the file is missing, is not TOML or breaks the schema.
     """
-    return load_spec_file(path, SpecError, parse_gate_spec, controller)
+    return load_spec_file(path, SpecError, parse_gate_spec, controller, baseline)
