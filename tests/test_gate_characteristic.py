@@ -326,6 +326,7 @@ def test_the_manual_documents_every_key_the_parser_accepts_and_its_example_parse
 
     examples = Path(__file__).resolve().parents[1] / "examples" / "gate"
     monkeypatch.syspath_prepend(str(examples / "my_controller"))
+    monkeypatch.syspath_prepend(str(examples))  # regression.toml's mutants:StaleObstacles
 
     text = (Path(__file__).resolve().parents[1] / "docs" / "gate-spec.md").read_text("utf-8")
     block = text.split("```toml\n", 1)[1].split("```", 1)[0]

@@ -33,6 +33,7 @@ otherwise.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -70,6 +71,7 @@ def _worst(values: np.ndarray, bad: np.ndarray, k: int = 20) -> list[int]:
     return [int(i) for i in idx[np.argsort(values[idx], kind="stable")][:k]]
 
 
+@lru_cache(maxsize=4096)
 def rate_difference_bound(b: int, c: int, n: int, confidence: float, share: float) -> float:
     """The smallest margin ``m`` in (0, 1) at which ``(b, c)`` of ``n`` pass (to 1e-9): the
     test's one-sided upper confidence bound of ``p_cand - p_base``, floored at 0 (the test
@@ -405,21 +407,31 @@ def comparison_figures(spec: GateSpec, r: Requirement, n: int) -> dict[str, Any]
     """The check's figures: ``pass_probability_at_limit``, ``episodes``, ``sequential``,
     ``confidence``, ``axis``, ``exact`` and, for ``no_worse_than_baseline``, the least and
     worst P(PASS) when the candidate equals the baseline (``delta = 0``)."""
-    conf = spec.confidence
     if r.kind == "no_worse_than_baseline":
-        worst, least = noninferiority_curve(
-            n, r.bound, conf, [r.bound, 0.0], spec.nuisance_share, spec.sequential
-        )
-        return {
-            "pass_probability_at_limit": float(worst[0]),
-            "pass_probability_equal_worst": float(worst[1]),
-            "pass_probability_equal_least": float(least[1]),
-            "episodes": int(n),
-            "sequential": spec.sequential,
-            "confidence": conf,
-            "axis": "rate difference",
-            "exact": True,
-        }
+        key = (r.bound, spec.confidence, spec.nuisance_share, spec.sequential, int(n))
+        return dict(_paired_figures(*key))
+    return _other_figures(spec, r, n)
+
+
+@lru_cache(maxsize=256)
+def _paired_figures(
+    margin: float, conf: float, share: float, sequential: bool, n: int
+) -> dict[str, Any]:
+    worst, least = noninferiority_curve(n, margin, conf, [margin, 0.0], share, sequential)
+    return {
+        "pass_probability_at_limit": float(worst[0]),
+        "pass_probability_equal_worst": float(worst[1]),
+        "pass_probability_equal_least": float(least[1]),
+        "episodes": int(n),
+        "sequential": sequential,
+        "confidence": conf,
+        "axis": "rate difference",
+        "exact": True,
+    }
+
+
+def _other_figures(spec: GateSpec, r: Requirement, n: int) -> dict[str, Any]:
+    conf = spec.confidence
     c = comparison_curve(spec, r, n, points=3)
     return {
         "pass_probability_at_limit": c["pass_probability_at_limit"],

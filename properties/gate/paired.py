@@ -228,13 +228,13 @@ def noninferiority_curve(
 # --------------------------------------------------------------------------- sequential
 
 
-def paired_looks(cap: int) -> tuple[int, ...]:
+def paired_looks(cap: int, min_look: int = MIN_LOOK) -> tuple[int, ...]:
     """Episode counts at which the sequential paired rule looks: ``cap`` and up to three
-    halvings of it (rounded up), each of at least :data:`MIN_LOOK` episodes."""
+    halvings of it (rounded up), each of at least ``min_look`` episodes."""
     looks = {int(cap)}
     for k in range(1, MAX_LOOKS):
         v = math.ceil(cap / 2**k)
-        if v >= MIN_LOOK:
+        if v >= min_look:
             looks.add(v)
     return tuple(sorted(looks))
 
@@ -255,10 +255,12 @@ class PairedRule:
     confidence: float
     share: float
     cap: int
+    min_look: int = MIN_LOOK
 
     @property
     def looks(self) -> tuple[int, ...]:
-        return paired_looks(self.cap)
+        """The episode counts it decides at (:func:`paired_looks`)."""
+        return paired_looks(self.cap, self.min_look)
 
     @property
     def alphas(self) -> tuple[float, ...]:
@@ -268,15 +270,18 @@ class PairedRule:
         return tuple(a * v / tot for v in self.looks)
 
     def tables(self) -> list[np.ndarray]:
+        """:func:`pass_table` of each look at its level."""
         return [
             pass_table(v, self.margin, al, self.share)
             for v, al in zip(self.looks, self.alphas, strict=True)
         ]
 
     def start(self) -> PairedTest:
+        """A fresh test following this rule."""
         return PairedTest(self)
 
     def describe(self) -> dict[str, object]:
+        """JSON-ready looks, levels and parameters."""
         return {
             "looks": list(self.looks),
             "alphas": list(self.alphas),
@@ -360,7 +365,9 @@ class PairedTest:
         self.look: int | None = None
 
     @property
-    def llr(self) -> float:  # the interface of TruncatedSPRT; no likelihood ratio here
+    def llr(self) -> float:
+        """NaN: the interface of :class:`~properties.gate.sequential.TruncatedSPRT`; this rule
+        has no likelihood ratio."""
         return math.nan
 
     def update(self, codes: np.ndarray) -> Decision:
@@ -399,6 +406,7 @@ class PairedTest:
 
     @property
     def passed(self) -> bool:
+        """Accepted at a look."""
         return self.decision == "accept"
 
 
