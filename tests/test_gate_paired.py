@@ -554,5 +554,9 @@ def test_sequential_paired_comparison_stops_early_and_does_not_depend_on_the_chu
     (c7, s7, n7, p7), (c16, s16, n16, p16), (ca, sa, na, pa) = outs
     assert (c7, s7) == (1, "FAIL") and (c16, s16, n16, p16) == (c7, s7, n7, p7)
     assert n7 < 200  # the mutant is rejected at an earlier look
-    assert (ca, sa) == (0, "PASS") and na < 200  # avo against itself passes at a look
+    # avo against itself: no discordant pair, so it passes at the first look whose level
+    # admits zero discordant pairs (with margin 0.05 and cap 200, the cap itself)
+    rule = PairedRule(0.05, 0.95, 0.1, 200)
+    first = next(v for v, t in zip(rule.looks, rule.tables(), strict=True) if t[0] >= 0)
+    assert (ca, sa, na) == (0, "PASS", first)
     assert pa["candidate_only_failures"] == pa["baseline_only_failures"] == 0

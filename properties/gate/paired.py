@@ -47,11 +47,15 @@ largest passing ``b``; its worst case over the nuisance at a fixed ``delta``
 Sequential (``sequential = true``): looks at ``n_1 < ... < n_J = cap``
 (:func:`paired_looks`: the cap halved up to three times, looks of at least 20 episodes),
 the fixed rule at look ``j`` with level ``a_j = a n_j / sum(n)``; PASS at the first look that
-passes; FAIL as soon as no later look can pass whatever the remaining episodes (curtailment:
-it does not change P(PASS)). ``P(PASS) <= sum_j P(PASS at look j) <= sum_j a_j = a`` at every
-cap (a union bound: each look's rule is exact at its level). Its exact P(PASS) comes from the
-distribution of ``(b, c)`` on the paths still running, carried from look to look by a 2-D
-convolution with the trinomial increment (:func:`sequential_pass_probability`).
+passes; FAIL at a look before the cap when McNemar's exact one-sided test at level ``a_j``
+shows the candidate worse than the baseline (``P(Binomial(s, 1/2) >= b) <= a_j``: a candidate
+no worse than the baseline, ``delta <= 0``, is failed early with probability at most ``a``), or
+as soon as no later look can pass whatever the remaining episodes (curtailment). Stopping to
+FAIL only removes paths that could pass, so ``P(PASS) <= sum_j P(PASS at look j) <= sum_j a_j
+= a`` at every cap (a union bound: each look's rule is exact at its level). Its exact
+P(PASS) comes from the distribution of ``(b, c)`` on the paths still running, carried from
+look to look by a 2-D convolution with the trinomial increment
+(:meth:`PairedRule.pass_probability`).
 
 Hand-written: no library implements a non-inferiority test on paired binary data with an
 exact guarantee over the nuisance parameter (``statsmodels``' McNemar test has no margin).
@@ -308,7 +312,10 @@ class PairedRule:
             total += float(state[passing].sum())
             state = np.where(passing, 0.0, state)
             if j + 1 < len(looks):
-                state = np.where(_futile(b, c, v, looks[j + 1 :], tables[j + 1 :]), 0.0, state)
+                stop = _worse(b, c, self.alphas[j]) | _futile(
+                    b, c, v, looks[j + 1 :], tables[j + 1 :]
+                )
+                state = np.where(stop, 0.0, state)
         return min(1.0, total)
 
 
@@ -328,6 +335,13 @@ def _trinomial(m: int, p10: float, p01: float, p00: float) -> np.ndarray:
             + xlogy(np.where(ok, m - db - dc, 0), p00)
         )
     return np.where(ok, np.exp(logp), 0.0)
+
+
+def _worse(b: np.ndarray, c: np.ndarray, alpha: float) -> np.ndarray:
+    """McNemar's exact one-sided test at ``alpha`` shows the candidate worse: ``P(Binomial(b +
+    c, 1/2) >= b) <= alpha`` (vectorised; never with no discordant pair)."""
+    s = b + c
+    return (s > 0) & (_st.binom.sf(b - 1, s, 0.5) <= alpha)
 
 
 def _futile(
@@ -389,8 +403,11 @@ class PairedTest:
                 self._set(v, b, c, "accept", j)
                 return self.decision
             rest = looks[j + 1 :]
-            futile = not rest or bool(
-                _futile(np.asarray(b), np.asarray(c), v, rest, tables[j + 1 :])
+            bb, cc_ = np.asarray(b), np.asarray(c)
+            futile = (
+                not rest
+                or bool(_worse(bb, cc_, self.rule.alphas[j]))
+                or bool(_futile(bb, cc_, v, rest, tables[j + 1 :]))
             )
             if futile:
                 self._set(v, b, c, "reject", j)
