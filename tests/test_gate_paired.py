@@ -560,3 +560,39 @@ def test_sequential_paired_comparison_stops_early_and_does_not_depend_on_the_chu
     first = next(v for v, t in zip(rule.looks, rule.tables(), strict=True) if t[0] >= 0)
     assert (ca, sa, na) == (0, "PASS", first)
     assert pa["candidate_only_failures"] == pa["baseline_only_failures"] == 0
+
+
+def test_the_github_actions_example_gates_a_pull_request_against_its_base_branch(
+    tmp_path, capsys, monkeypatch
+):
+    """The workflow's steps, run here: the base branch's ``policy.py`` copied as module
+    ``base_policy``, then the gate command with the workflow's options (``--characteristic``
+    instead of the episodes, so that no episode runs)."""
+    import shlex
+
+    import yaml  # PyYAML: in the test extra
+
+    wf = yaml.safe_load((ROOT / "examples" / "ci" / "github-actions.yml").read_text("utf-8"))
+    assert set(wf[True]) == {"pull_request"}  # YAML 1.1 reads the key `on` as True
+    steps = wf["jobs"]["regression-gate"]["steps"]
+    base = next(s for s in steps if s.get("with", {}).get("path") == "base")
+    assert base["with"]["ref"] == "${{ github.event.pull_request.base.sha }}"
+    copy = next(s for s in steps if "base_policy.py" in s.get("run", ""))
+    src = copy["run"].split("cp ", 1)[1].split()[0].removeprefix("base/")
+    gate = next(s for s in steps if "avo-verify gate" in s.get("run", ""))
+    assert gate["env"]["PYTHONPATH"].endswith("/baseline")
+    argv = shlex.split(gate["run"].replace("\\\n", " "))
+    assert argv[:2] == ["avo-verify", "gate"]
+    (tmp_path / "baseline").mkdir()
+    (tmp_path / "baseline" / "base_policy.py").write_bytes((ROOT / src).read_bytes())
+    monkeypatch.syspath_prepend(str(tmp_path / "baseline"))
+    monkeypatch.syspath_prepend(str(GATE_EXAMPLES / "my_controller"))
+    monkeypatch.chdir(ROOT)
+    args = argv[2:]
+    for opt in ("--junit", "--counterexamples", "--json"):
+        i = args.index(opt)
+        del args[i : i + 2]
+    assert main(["gate", *args, "--characteristic"]) == 0
+    out = capsys.readouterr().out
+    assert "min_separation violation rate vs baseline" in out
+    assert args[args.index("--baseline") + 1] == "base_policy:Policy"
