@@ -156,6 +156,7 @@ def test_the_plug_in_conditional_test_is_not_exact_for_a_margin_and_this_one_is(
 # --------------------------------------------------------------------------- sequential
 
 
+@pytest.mark.slow
 @settings(max_examples=15, deadline=None)
 @given(
     cap=st.integers(3, 8),
@@ -493,9 +494,13 @@ def test_a_stale_obstacle_mutant_fails_against_avo_with_replayable_counterexampl
 
 
 @pytest.mark.slow
-def test_avo_against_itself_passes_and_the_characteristic_command(tmp_path, capsys, mutants):
+def test_avo_against_itself_passes_and_the_characteristic_command(
+    tmp_path, capsys, mutants, monkeypatch
+):
     spec = _regression(tmp_path)
     js = tmp_path / "g.json"
+    summary = tmp_path / "summary.md"
+    monkeypatch.setenv("GITHUB_STEP_SUMMARY", str(summary))
     code = main(
         [
             "gate",
@@ -517,6 +522,11 @@ def test_avo_against_itself_passes_and_the_characteristic_command(tmp_path, caps
     assert paired["paired"]["baseline_only_failures"] == 0
     assert paired["measured"] == pytest.approx(1 - 0.005 ** (1 / 200), abs=1e-8)
     assert "GATE PASSED" in out
+    md = summary.read_text(encoding="utf-8")
+    assert "against baseline `avo_verify.adaptive_vo:AdaptiveVO` on the same episodes" in md
+    assert "Operating characteristic of the comparison and quantile checks" in md
+    assert (tmp_path / "summary-characteristic.png").is_file()
+    monkeypatch.delenv("GITHUB_STEP_SUMMARY")
     cj = tmp_path / "c.json"
     assert main(["gate", str(spec), "--characteristic", "--json", str(cj)]) == 0
     text = capsys.readouterr().out
