@@ -606,3 +606,41 @@ def test_the_github_actions_example_gates_a_pull_request_against_its_base_branch
     out = capsys.readouterr().out
     assert "min_separation violation rate vs baseline" in out
     assert args[args.index("--baseline") + 1] == "base_policy:Policy"
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    kind=st.sampled_from(["median_no_worse_than_baseline", "at_least", "at_most"]),
+    metric=st.sampled_from(["min_separation", "time_to_goal", "path_length", "steps"]),
+    value=st.floats(0.0, 0.9),
+    q=st.floats(0.02, 0.98),
+    better=st.sampled_from(["lower", "higher"]),
+    method=st.sampled_from(["order-statistics", "sign-test"]),
+    episodes=st.integers(60, 300),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_any_accepted_metric_requirement_runs_and_its_characteristic_is_bounded(
+    tmp_path_factory, kind, metric, value, q, better, method, episodes, seed
+):
+    if kind == "median_no_worse_than_baseline":
+        body = f'metric = "{metric}"\n{kind} = {value!r}\nbetter = "{better}"\n'
+        body += f'median_method = "{method}"'
+    else:
+        body = f'metric = "{metric}"\nquantile = {q!r}\n{kind} = {value!r}'
+    tmp = tmp_path_factory.mktemp("any")
+    try:
+        spec = _quantile_spec(tmp, body, episodes)
+    except Exception as exc:  # the schema may refuse (too few episodes): with a reason
+        assert "gate.scenario[0].episodes" in str(exc), exc
+        return
+    r = spec.requirements[0]
+    rng = np.random.default_rng(seed)
+    x, y = rng.gamma(2.0, 1.0, episodes), rng.gamma(2.0, 1.0, episodes)
+    x[rng.random(episodes) < 0.05] = np.nan
+    entry = ScenarioEntry(0, "crossing", "scenario", "crossing", episodes)
+    run = ScenarioRun(entry, {metric: x}, {}, episodes, episodes, 0.0, "t", {metric: y})
+    check = comparison_check(spec, r, run)
+    assert check["status"] in ("PASS", "FAIL") and check["episodes"] == episodes
+    (c,) = characteristics(spec)
+    assert c.pass_probability_at_limit <= 1 - spec.confidence + 1e-12
+    assert all(0.0 <= p <= 1.0 for _, p in c.points)

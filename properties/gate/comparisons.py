@@ -100,6 +100,11 @@ def sign_test_max(n: int, confidence: float) -> int:
     return int(ok[-1]) if ok.size else -1
 
 
+def _empirical(x: np.ndarray, q: float) -> float:
+    """The empirical ``q``-quantile (an order statistic: no interpolation across infinities)."""
+    return float(np.quantile(x, q, method="inverted_cdf"))
+
+
 def _metric(cols: dict[str, np.ndarray], name: str, worst: float) -> np.ndarray:
     x = np.asarray(cols[name], dtype=float)
     return np.where(np.isnan(x), worst, x)
@@ -223,7 +228,7 @@ def _median(spec: GateSpec, r: Requirement, run: ScenarioRun) -> dict[str, Any]:
     factor = 1.0 + m if lower else 1.0 - m
     rel = "<=" if lower else ">="
     names = f"{spec.controller} vs baseline {spec.baseline}"
-    med = f"medians {np.median(x):.4g} vs {np.median(y):.4g}"
+    med = f"medians {_empirical(x, 0.5):.4g} vs {_empirical(y, 0.5):.4g}"
     paired = {"controller": spec.controller, "baseline": spec.baseline, "pairs": n, "margin": m}
     base: dict[str, Any] = dict(
         requirement=r.name,
@@ -310,7 +315,7 @@ def _quantile(spec: GateSpec, r: Requirement, run: ScenarioRun) -> dict[str, Any
         "statistic": f"one-sided {100 * conf:g} % {side} bound of the {q:g} quantile of "
         f"{r.metric} (order statistic {k} of {n})",
         "detail": f"{int(bad.sum())}/{n} episodes {'below' if least else 'above'} "
-        f"{r.bound:g}; empirical {q:g} quantile {np.quantile(x, q):.4g}",
+        f"{r.bound:g}; empirical {q:g} quantile {_empirical(x, q):.4g}",
         "episodes": n,
         "failures": int(bad.sum()),
         "decided_by": "order statistics",
