@@ -377,6 +377,37 @@ def test_median_order_statistics_compare_the_two_bounds(tmp_path):
     assert comparison_check(spec, r, run)["status"] == "FAIL"
 
 
+@pytest.mark.parametrize("method", ["order-statistics", "sign-test"])
+def test_median_with_higher_is_better_and_the_sign_test(tmp_path, method):
+    n = 150
+    spec = _quantile_spec(
+        tmp_path,
+        'metric = "min_separation"\nmedian_no_worse_than_baseline = 0.05\nbetter = "higher"\n'
+        f'median_method = "{method}"',
+        n,
+    )
+    r = spec.requirements[0]
+    rng = np.random.default_rng(5)
+    y = rng.normal(6.0, 0.2, n)
+    entry = ScenarioEntry(0, "crossing", "scenario", "crossing", n)
+    for scale, status in ((1.0, "PASS"), (0.8, "FAIL")):
+        x = y * scale + rng.normal(0, 0.01, n)
+        run = ScenarioRun(entry, {"min_separation": x}, {}, n, n, 0.0, "t", {"min_separation": y})
+        check = comparison_check(spec, r, run)
+        assert check["status"] == status, check
+        if method == "sign-test":
+            against = int(np.count_nonzero(x <= 0.95 * y))
+            assert check["measured"] == against
+            p = stats.binomtest(against, n, 0.5, alternative="less").pvalue
+            assert (status == "PASS") == (p <= 0.05)
+        else:
+            half = 1 - 0.05 / 2
+            assert check["measured"] == np.sort(x)[lower_order_index(n, 0.5, half) - 1]
+            assert check["bound"] == pytest.approx(
+                0.95 * np.sort(y)[upper_order_index(n, 0.5, half) - 1]
+            )
+
+
 # --------------------------------------------------------------------------- spec errors
 
 
@@ -460,6 +491,7 @@ def test_a_stale_obstacle_mutant_fails_against_avo_with_replayable_counterexampl
     out = capsys.readouterr().out
     assert code == 1
     assert "controller mutants:StaleObstacles vs baseline avo" in out
+    assert "baseline survives it: avo-verify replay" in out
     doc = json.loads(js.read_text(encoding="utf-8"))
     (paired,) = [c for c in doc["checks"] if c["kind"] == "no_worse_than_baseline"]
     assert paired["status"] == "FAIL"

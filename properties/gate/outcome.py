@@ -257,6 +257,9 @@ class GateOutcome:
             shown = self.counterexamples[:8]
             for cx in shown:
                 lines.append(f"    {cx['replay']}")
+                if "replay_baseline" in cx:  # a candidate-only failure, replayed with the baseline
+                    fate = "survives" if cx["baseline_survives"] else "also fails"
+                    lines.append(f"      baseline {fate} it: {cx['replay_baseline']}")
             if len(self.counterexamples) > len(shown):
                 lines.append(f"    ... and {len(self.counterexamples) - len(shown)} more")
         elif failed and self.counterexample_dir is None:
