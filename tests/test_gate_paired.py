@@ -520,7 +520,8 @@ def test_a_stale_obstacle_mutant_fails_against_avo_with_replayable_counterexampl
     assert case.find("failure") is not None
     # through the replay command: the candidate violates C_s there, the baseline does not
     f = files[0]["file"]
-    assert main(["replay", f, "--out", str(tmp_path / "rc")]) == 1
+    assert "--allow-plugins" in files[0]["replay"]  # the file names a module:attr controller
+    assert main(["replay", f, "--out", str(tmp_path / "rc"), "--allow-plugins"]) == 1
     assert main(["replay", f, "--out", str(tmp_path / "rb"), "--method", "avo"]) == 0
     capsys.readouterr()
 

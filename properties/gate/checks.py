@@ -50,9 +50,11 @@ def _status(passed: bool) -> Status:
     return "PASS" if passed else "FAIL"
 
 
-def replay_command(path: Path) -> str:
-    """The command that reruns a counterexample file."""
-    return f"avo-verify replay {path} --out out/replay/{path.stem}"
+def replay_command(path: Path, allow_plugins: bool = False) -> str:
+    """The command that reruns a counterexample file (with ``--allow-plugins`` when the file
+    names a ``module:attr`` controller, which ``replay`` imports only when asked)."""
+    flag = " --allow-plugins" if allow_plugins else ""
+    return f"avo-verify replay {path} --out out/replay/{path.stem}{flag}"
 
 
 @dataclass

@@ -91,7 +91,7 @@ def write_counterexamples(
                 path.write_text(dumps_counterexample(cx), encoding="utf-8")
                 written[key] = {
                     "file": str(path),
-                    "replay": replay_command(path),
+                    "replay": replay_command(path, ":" in spec.controller),
                     "source": "monte-carlo",
                     "scenario": entry.label,
                     "episode": e,
@@ -114,7 +114,8 @@ def write_counterexamples(
                     baseline=spec.baseline,
                     baseline_replay_robustness=rob_b,
                     baseline_survives=bool(rob_b >= 0.0),
-                    replay_baseline=f"{replay_command(path)}-baseline --method {spec.baseline}",
+                    replay_baseline=f"avo-verify replay {path} --out out/replay/{path.stem}"
+                    f"-baseline --method {spec.baseline}",
                 )
             c.counterexamples.append(entry_cx)
     return list(written.values())
