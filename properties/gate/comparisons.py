@@ -124,6 +124,7 @@ def _paired(spec: GateSpec, r: Requirement, run: ScenarioRun) -> dict[str, Any]:
     kc, kb = int(fc.sum()), int(fb.sum())
     conf, m, share = spec.confidence, r.bound, spec.nuisance_share
     pct = f"{100 * conf:g} %"
+    assert r.property_name is not None  # a rate comparison always names its property
     rob = run.robustness[r.property_name]
     order = np.where(np.isnan(rob), -np.inf, rob)
     names = f"{spec.controller} vs baseline {spec.baseline}"
@@ -229,7 +230,12 @@ def _median(spec: GateSpec, r: Requirement, run: ScenarioRun) -> dict[str, Any]:
     rel = "<=" if lower else ">="
     names = f"{spec.controller} vs baseline {spec.baseline}"
     med = f"medians {_empirical(x, 0.5):.4g} vs {_empirical(y, 0.5):.4g}"
-    paired = {"controller": spec.controller, "baseline": spec.baseline, "pairs": n, "margin": m}
+    paired: dict[str, Any] = {
+        "controller": spec.controller,
+        "baseline": spec.baseline,
+        "pairs": n,
+        "margin": m,
+    }
     base: dict[str, Any] = dict(
         requirement=r.name,
         kind=r.kind,

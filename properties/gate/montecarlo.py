@@ -26,6 +26,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -185,7 +186,8 @@ class Runner:
         base_cols: Mapping[str, np.ndarray],
         base_rob: Mapping[str, np.ndarray],
     ) -> tuple[list, list]:
-        tests, breaches = [], []
+        tests: list[tuple[Any, np.ndarray]] = []  # (SequentialRule or PairedRule, data)
+        breaches: list[np.ndarray] = []
         s = self.spec
         for r in s.requirements:
             if r.kind in RATE_KINDS:

@@ -134,6 +134,11 @@ DEFAULT_MAX_COUNTEREXAMPLES = 5
 MC_STRATEGY = "gate-monte-carlo"
 """``[replay].strategy`` of the counterexample files written from Monte Carlo episodes."""
 
+MAX_GATE_EPISODES = 1_000_000
+"""Episodes per gate scenario at most: the gate holds every episode's metrics of the candidate
+(and the baseline) in memory for its order statistics and paired tests, about 0.6 KB an
+episode, so a million is about 0.6 GB; a larger gate is refused before any episode runs."""
+
 
 class GateError(InputError):
     """The gate cannot run as asked (a work directory in the way, workers that keep dying).
@@ -334,7 +339,7 @@ def _parse_scenarios(g: Table, base_dir: Path) -> tuple[ScenarioEntry, ...]:
             raise SpecError(
                 source, t.path, "needs exactly one of scenario (a file or built-in name) or family"
             )
-        episodes = t.integer("episodes", 1, 10**9)
+        episodes = t.integer("episodes", 1, MAX_GATE_EPISODES)
         if t.has("scenario"):
             ref = _text(t, "scenario")
             scenario = resolve_scenario_ref(ref, base_dir, source, t.key("scenario"))
@@ -456,9 +461,9 @@ def _parse_requirement(t: Table, i: int, baseline: str | None = None) -> Require
             t.fail(kind, f"a margin on a rate difference must be in [0, 1), got {v!r}")
         if not t.has("property"):
             t.fail("property", f"missing: {kind} needs a property")
-        prop = gate_property(_text(t, "property"), t.source, t.key("property"), monte_carlo=True)
-        name = _text(t, "name", _default_name(kind, v, prop.name))
-        return Requirement(i, kind, v, prop.name, name)
+        gp = gate_property(_text(t, "property"), t.source, t.key("property"), monte_carlo=True)
+        name = _text(t, "name", _default_name(kind, v, gp.name))
+        return Requirement(i, kind, v, gp.name, name)
     if kind in RATE_KINDS:
         if not 0.0 <= v <= 1.0:
             t.fail(kind, f"a rate must be in [0, 1], got {v!r}")
