@@ -1,0 +1,368 @@
+"""The closed loop in interval arithmetic: every cell of a batch from ``t = 0`` to its end.
+
+The loop mirrors :func:`avo_verify.fused._run_steps` with a perfect sensor (noiseless: the
+controller sees the true obstacle states, no tracker runs) step by step: the decision, the
+heading law of :func:`avo_verify.fused._steer_rows`, the exact rover step, the obstacles'
+constant-velocity step, the goal entry and the continuous separation over the step of
+:func:`avo_verify.advance.advance`.
+
+Decisions. A decision of the controller is *settled* on a cell when the same branch is taken
+at every point of it; then the enclosure continues with that branch. Where a decision is not
+settled the enclosure of the cell stops (``unsettled`` records the step) and the driver
+splits the cell. What is settled here:
+
+- ``straight``: no decision; the heading law's wrap of the angle difference (a jump by
+  ``2 pi`` where the difference crosses ``+-pi``).
+- ``avo``, ``avo-ua``, ``avo-paper``: the target-reaching mode, settled when the risk index's
+  upper bound is below ``C_t`` for every obstacle (the flag of eq. 11 then fails, whatever the
+  circle); the heading law's jump limit. The avoidance mode (the circle's rules, ``R``, the
+  cone angle, the side choice) is *not* enclosed: a cell where the flag may be raised is
+  unsettled from that step on. This is the partial part of the certifier.
+- ``vo``, ``vo-single``, ``vo-ua``: the LOS heading, settled when every obstacle's cone is
+  certainly clear of the LOS velocity over the horizon (the first heading of the grid is then
+  admissible and returned); any other grid heading is not enclosed (unsettled).
+
+``avo-ua`` and ``vo-ua`` compute exactly what ``avo`` and ``vo`` do without sensing noise
+(their margin is ``kappa * sqrt(0) = 0``, bit for bit), so the same enclosure serves them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from avo_verify.fused import KIND_AVO, KIND_STRAIGHT, KIND_VO, FusedLaw
+
+from . import interval as iv
+from .dynamics import (
+    RoverStep,
+    point_distance_upper,
+    segment_distance_lower,
+    unwrap_near,
+    wrap_angle,
+)
+from .interval import EPS, Iv
+
+__all__ = ["CellState", "Enclosure", "enclose"]
+
+
+@dataclass
+class CellState:
+    """Interval initial conditions of a batch of cells (each ``Iv`` of shape (N,), obstacle
+    lists of length M)."""
+
+    x: Iv
+    y: Iv
+    psi: Iv
+    v: Iv
+    gx: Iv
+    gy: Iv
+    ox: list[Iv]
+    oy: list[Iv]
+    ovx: list[Iv]
+    ovy: list[Iv]
+
+
+@dataclass
+class Enclosure:
+    """What :func:`enclose` proved about each cell (arrays of shape (N,)).
+
+    Attributes
+    ----------
+    bound : ndarray
+        A lower bound (m) on the simulator's minimum separation at every point of the cell,
+        valid where ``complete``; NaN elsewhere.
+    upper : ndarray
+        An upper bound (m) on it: the simulator's minimum is at most its distance at the
+        start of every step every point of the cell runs.
+    complete : ndarray of bool
+        The enclosure reached the end of every point's episode.
+    unsettled : ndarray of int
+        The step at which a decision could not be settled on the cell (-1: none).
+    stopped : ndarray of int
+        The step at which the cell's enclosure was given up because its bound fell below the
+        threshold (-1: not given up).
+    """
+
+    bound: np.ndarray
+    upper: np.ndarray
+    complete: np.ndarray
+    unsettled: np.ndarray
+    stopped: np.ndarray
+
+
+def initial_state(spec, lo: np.ndarray, hi: np.ndarray) -> CellState:
+    """The interval initial conditions of cells ``[lo, hi]`` (each (N, d), the spec's keys)."""
+    sc = spec.scenario
+    N = lo.shape[0]
+    vals: dict[str, Iv] = {}
+    for j, key in enumerate(spec.keys):
+        vals[key] = Iv.of(lo[:, j], hi[:, j])
+
+    def get(key: str, default: float) -> Iv:
+        return vals[key] if key in vals else Iv.point(default, (N,))
+
+    x = get("rover.position.0", sc.rover.position[0])
+    y = get("rover.position.1", sc.rover.position[1])
+    hd = get("rover.heading_deg", sc.rover.heading_deg)
+    # math.radians(d) = d * (pi / 180) in float: enclosed with the product's rounding
+    psi = hd * (math.pi / 180.0) if "rover.heading_deg" in vals else Iv.point(sc.rover.heading, (N,))
+    if "rover.heading_deg" in vals:
+        psi = psi.widen(psi.mag * 2.0 * EPS)
+    v = get("rover.speed", sc.rover.speed)
+    gx = get("goal.position.0", sc.goal.position[0])
+    gy = get("goal.position.1", sc.goal.position[1])
+    ox, oy, ovx, ovy = [], [], [], []
+    for i, o in enumerate(sc.obstacles):
+        p = f"obstacles.{i}."
+        ox.append(get(p + "position.0", o.position[0]))
+        oy.append(get(p + "position.1", o.position[1]))
+        if p + "heading_deg" in vals or p + "speed" in vals:
+            h = get(p + "heading_deg", o.heading_deg) * (math.pi / 180.0)
+            h = h.widen(h.mag * 2.0 * EPS)
+            sp = get(p + "speed", o.speed)
+            # cos_sin_deg snaps multiples of 90 deg to the exact values, which the enclosure
+            # of cos and sin over the interval contains
+            ovx.append(sp * iv.cos(h))
+            ovy.append(sp * iv.sin(h))
+        else:
+            vx, vy = o.velocity
+            ovx.append(Iv.point(vx, (N,)))
+            ovy.append(Iv.point(vy, (N,)))
+    return CellState(x, y, psi, v, gx, gy, ox, oy, ovx, ovy)
+
+
+def _membership_upper(z_lo: np.ndarray, d1: float, d2: float) -> np.ndarray:
+    """Upper bound on eq. (13)'s ``F`` over ``z >= z_lo``: ``F`` is non-increasing."""
+    u = (z_lo - d1) / (d2 - d1)
+    f = np.where(u <= 0.5, 1.0 - 2.0 * u * u, 2.0 * (u - 1.0) ** 2)
+    f = np.where(z_lo <= d1, 1.0, np.where(z_lo > d2, 0.0, f))
+    return f
+
+
+def _risk_upper(st: CellState, x: Iv, y: Iv, psi: Iv, law: FusedLaw) -> np.ndarray:
+    """Upper bound on AVO's risk index (the maximum of eq. 12 over the obstacles)."""
+    gx, gy = st.gx - x, st.gy - y
+    if int(law.codes[6]) == 0:  # assess along the LOS: v (gx, gy) / |g|
+        n = iv.sqrt(gx.sqr() + gy.sqr())
+        vx, vy = st.v * (gx / n), st.v * (gy / n)
+    else:
+        vx, vy = st.v * iv.cos(psi), st.v * iv.sin(psi)
+    p = law.risk_p
+    worst = np.zeros(x.lo.shape)
+    for i in range(len(st.ox)):
+        dx, dy = st.ox[i] - x, st.oy[i] - y
+        Vx, Vy = st.ovx[i] - vx, st.ovy[i] - vy
+        vv = Vx.sqr() + Vy.sqr()
+        t = -(dx * Vx + dy * Vy) / vv
+        t = iv.where(vv.hi <= 0.0, Iv.point(0.0, t.lo.shape), t)
+        s = Iv(np.maximum(t.lo, 0.0), np.maximum(t.hi, 0.0))
+        cx, cy = dx + Vx * s, dy + Vy * s
+        dc = iv.sqrt(cx.sqr() + cy.sqr())
+        r = iv.sqrt(dx.sqr() + dy.sqr())
+        f_d = _membership_upper(dc.lo, p[0], p[1])
+        f_t = np.where(t.hi < 0.0, 0.0, _membership_upper(np.maximum(t.lo, 0.0), p[2], p[3]))
+        f_r = _membership_upper(r.lo, p[4], p[5])
+        worst = np.maximum(worst, (f_d + f_t + f_r) / 3.0)
+    return np.where(np.isfinite(worst), worst + 1e-12, np.inf)
+
+
+def _vo_los_clear(st: CellState, x: Iv, y: Iv, h: Iv, law: FusedLaw, safety: float):
+    """Cells where the LOS heading is certainly admissible for :func:`vo_heading`: every
+    obstacle's relative path ``D - u t``, ``t`` in ``[0, horizon]``, stays outside its cone's
+    radius (with room for the round-off of :func:`avo_verify.velocity_obstacle.ttc_xy`)."""
+    vx, vy = st.v * iv.cos(h), st.v * iv.sin(h)
+    H = law.horizon * (1.0 + 1e-6) + 1e-9
+    ok = np.ones(x.lo.shape, dtype=bool)
+    for i in range(len(st.ox)):
+        dx, dy = st.ox[i] - x, st.oy[i] - y
+        ux, uy = vx - st.ovx[i], vy - st.ovy[i]
+        far = point_distance_upper(dx, dy)
+        need = safety + 1e-9 * (1.0 + far * far / safety)
+        lower = segment_distance_lower(dx, dy, dx - ux * H, dy - uy * H, pieces=64)
+        ok &= lower > need
+    return ok
+
+
+ROVER_KEYS = ("rover.", "goal.")
+"""A box over a key with one of these prefixes makes the rover's path depend on the box."""
+
+
+@dataclass
+class ReferencePath:
+    """The rover's float path when it is the same at every point of the box (m, m, rad).
+
+    ``x, y, psi`` have ``steps + 1`` entries; the episode ends after step ``steps - 1``
+    (``arrived``: by entering the goal circle).
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    psi: np.ndarray
+    steps: int
+    arrived: bool
+
+
+def reference_path(sc, law: FusedLaw) -> ReferencePath:
+    """The rover's path under the target-reaching branch of ``law``, computed by the
+    simulator's own compiled kernels in the simulator's order of operations.
+
+    Where the box ranges over obstacle keys only and every decision of the controller is
+    settled on a cell to the branch that ignores the obstacles (the LOS heading: ``straight``
+    always, AVO's target mode, VO's LOS heading), every point of the cell drives exactly
+    this path, bit for bit: :func:`avo_verify.fused._steer_rows` with ``psi_des`` the LOS
+    angle and mode 0 throughout, then :func:`avo_verify.advance.advance`'s rover step and goal
+    entry. A test compares it with the simulator's recorded trajectory, bit for bit.
+    """
+    from avo_verify.geometry import segment_closest_xy, wrap_angle_xy
+    from avo_verify.guidance import los_angle
+    from avo_verify.model import rover_step_xy
+
+    dt, c, v = float(sc.sim.dt), float(sc.rover.c), float(sc.rover.speed)
+    om = math.inf if sc.rover.omega_max is None else float(sc.rover.omega_max)
+    gx, gy = float(sc.goal.position[0]), float(sc.goal.position[1])
+    gr = float(sc.goal.radius)
+    x, y, psi = float(sc.rover.position[0]), float(sc.rover.position[1]), float(sc.rover.heading)
+    xs, ys, ps = [x], [y], [psi]
+    if not math.hypot(gx - x, gy - y) > gr:
+        return ReferencePath(np.array(xs), np.array(ys), np.array(ps), 0, True)
+    prev = math.nan
+    ff, jump = law.feedforward, float(law.jump_limit)
+    n = sc.sim.n_steps
+    for k in range(n):
+        psi_des = los_angle(x, y, gx, gy)
+        target = psi + wrap_angle_xy(psi_des - psi)
+        if ff:
+            change = wrap_angle_xy(psi_des - prev)
+            rate = change / dt
+            if math.isnan(prev) or abs(change) > jump:
+                rate = 0.0
+            tau = target + rate / c
+        else:
+            tau = target
+        prev = psi_des
+        x1, y1, p1, _, _ = rover_step_xy(x, y, psi, tau, v, c, om, dt)
+        _, dg = segment_closest_xy(gx - x, gy - y, gx - x1, gy - y1)
+        x, y, psi = x1, y1, p1
+        xs.append(x)
+        ys.append(y)
+        ps.append(psi)
+        if dg <= gr:
+            return ReferencePath(np.array(xs), np.array(ys), np.array(ps), k + 1, True)
+    return ReferencePath(np.array(xs), np.array(ys), np.array(ps), n, False)
+
+
+def enclose(
+    spec, law: FusedLaw, lo: np.ndarray, hi: np.ndarray, threshold: float
+) -> Enclosure:
+    """Run the interval closed loop over the cells ``[lo, hi]`` (each (N, d)).
+
+    Parameters
+    ----------
+    spec : CertifySpec
+    law : FusedLaw
+        The method's compiled law (:func:`avo_verify.fused.fused_law`).
+    lo, hi : ndarray, shape (N, d)
+        The cells, in the spec's key order.
+    threshold : float
+        A cell whose bound falls below it is given up (it cannot be certified).
+    """
+    sc = spec.scenario
+    st = initial_state(spec, lo, hi)
+    N = lo.shape[0]
+    dt, c = float(sc.sim.dt), float(sc.rover.c)
+    n_steps = sc.sim.n_steps
+    step = RoverStep(c, dt)
+    safety = float(sc.safety.min_separation)
+    x, y, psi = st.x, st.y, st.psi
+    ox, oy = list(st.ox), list(st.oy)
+    ref = None
+    if not any(k.startswith(ROVER_KEYS) for k in spec.keys) and (
+        sc.rover.omega_max is None or not math.isfinite(sc.rover.omega_max)
+    ):
+        ref = reference_path(sc, law)
+    M = len(ox)
+    # t = 0: the separation the simulator starts from, and whether the episode runs at all
+    bound = np.full(N, np.inf)
+    upper = np.full(N, np.inf)
+    for i in range(M):
+        dx, dy = ox[i] - x, oy[i] - y
+        d = iv.sqrt(dx.sqr() + dy.sqr())
+        bound = np.minimum(bound, np.maximum(d.lo * (1.0 - 8.0 * EPS), 0.0))
+        upper = np.minimum(upper, point_distance_upper(dx, dy))
+    gr = float(sc.goal.radius)
+    g = iv.sqrt((st.gx - x).sqr() + (st.gy - y).sqr())
+    active = ~(g.hi * (1.0 + 8.0 * EPS) <= gr)  # certainly at the goal: no step runs
+    # a cell that may start inside the goal circle, or not: unsettled at step 0
+    unsettled = np.where(active & (g.lo <= gr * (1.0 + 1e-12)), 0, -1)
+    maybe_done = np.zeros(N, dtype=bool)  # some point of the cell may have reached the goal
+    stopped = np.full(N, -1)
+    prev: Iv | None = None
+    ff, jump = law.feedforward, float(law.jump_limit)
+    for k in range(n_steps if ref is None else ref.steps):
+        if ref is not None:
+            x, y = Iv.point(ref.x[k], (N,)), Iv.point(ref.y[k], (N,))
+            psi = Iv.point(ref.psi[k], (N,))
+        run = active & (unsettled < 0) & (stopped < 0)
+        if not run.any():
+            break
+        bad = np.zeros(N, dtype=bool)
+        # the decision: psi_des (LOS or a settled branch)
+        psi_los, ok = iv.atan2(st.gy - y, st.gx - x)
+        bad |= ~ok
+        if law.kind == KIND_AVO:
+            bad |= ~(_risk_upper(st, x, y, psi, law) < float(law.threshold))
+        elif law.kind == KIND_VO:
+            h = psi_los + float(law.offsets[0])
+            bad |= ~_vo_los_clear(st, x, y, h, law, safety)
+        else:
+            assert law.kind == KIND_STRAIGHT
+        psi_des = psi_los
+        # the heading law of _steer_rows
+        target, ok = unwrap_near(psi_des, psi)
+        bad |= ~ok
+        if ff and prev is not None:
+            change, ok = wrap_angle(psi_des - prev)
+            bad |= ~ok
+            mag = change.mag
+            low = change.abs().lo
+            fresh = low > jump  # certainly a jump: no derivative
+            bad |= ~fresh & (mag > jump)  # may or may not be one
+            rate = change / dt
+            rate = iv.where(fresh, Iv.point(0.0, (N,)), rate)
+            tau = target + rate / c
+        else:
+            tau = target  # the first step (prev is NaN) or no feedforward
+        prev = psi_des
+        if ref is not None:  # the float path itself (the decision was settled to the LOS)
+            x1, y1 = Iv.point(ref.x[k + 1], (N,)), Iv.point(ref.y[k + 1], (N,))
+            psi1 = Iv.point(ref.psi[k + 1], (N,))
+        else:
+            x1, y1, psi1 = step(x, y, psi, tau, st.v)
+        bad |= ~(x1.bounded() & y1.bounded() & psi1.bounded())
+        unsettled = np.where(run & bad, k, unsettled)
+        run &= ~bad
+        # the separation over the step, and the step-start distance for the upper bound
+        for i in range(M):
+            ox1 = ox[i] + st.ovx[i] * dt
+            oy1 = oy[i] + st.ovy[i] * dt
+            d0x, d0y = ox[i] - x, oy[i] - y
+            low_i = segment_distance_lower(d0x, d0y, ox1 - x1, oy1 - y1)
+            bound = np.where(run, np.minimum(bound, low_i), bound)
+            up_i = point_distance_upper(d0x, d0y)
+            upper = np.where(run & ~maybe_done, np.minimum(upper, up_i), upper)
+            ox[i], oy[i] = ox1, oy1
+        # goal entry on the chord: the episode ends at this step where dg <= r
+        g0x, g0y = st.gx - x, st.gy - y
+        g1x, g1y = st.gx - x1, st.gy - y1
+        dg_lo = segment_distance_lower(g0x, g0y, g1x, g1y)
+        dg_hi = np.minimum(point_distance_upper(g0x, g0y), point_distance_upper(g1x, g1y))
+        arrived = run & (dg_hi <= gr * (1.0 - 1e-12))
+        maybe_done |= run & (dg_lo <= gr * (1.0 + 1e-12))
+        active &= ~arrived
+        stopped = np.where(run & (bound < threshold), k, stopped)
+        x, y, psi = x1, y1, psi1
+    complete = (unsettled < 0) & (stopped < 0)
+    return Enclosure(np.where(complete, bound, np.nan), upper, complete, unsettled, stopped)

@@ -1,0 +1,385 @@
+"""Branch and bound over the box: certify cells, find counterexamples, write the certificate.
+
+The box is cut into cells (a first grid of :data:`INITIAL_SPLITS` per key, then bisection
+along the key whose range is widest relative to the box). Each cell is enclosed
+(:func:`properties.certify.closed_loop.enclose`):
+
+- ``certified`` when the enclosure reaches every point's end with a lower bound on the
+  minimum separation at or above the threshold;
+- ``counterexample`` when a simulated point of the cell (the centre and ``samples`` points
+  drawn from ``SeedSequence([seed, cell id])``) falls below the threshold, by the ordinary
+  simulator (:func:`avo_verify.simulator.simulate`), or when the enclosure's *upper* bound
+  is below it (then every point fails);
+- otherwise it is split, breadth first, while the budget (``max_cells`` evaluated cells,
+  ``time_limit_s``) lasts; what is left is ``undecided``.
+
+Cells are evaluated in batches (one interval closed loop for the whole batch); the order of
+evaluation, the draws and so the result do not depend on the batch size.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import math
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from avo_verify import __version__
+from avo_verify.fused import fused_law
+from avo_verify.registry import load_controller
+from avo_verify.scenario import Scenario, dumps_scenario
+
+from .closed_loop import enclose
+from .spec import CertifyError, CertifySpec, apply_point, batch_values, load_certify_spec
+
+__all__ = [
+    "INITIAL_SPLITS",
+    "KERNEL_SOURCES",
+    "CellResult",
+    "CertifyOutcome",
+    "certificate_valid",
+    "certify",
+    "code_hash",
+    "run_certify",
+]
+
+INITIAL_SPLITS = 4
+"""Cells per key of the first grid."""
+BATCH = 1024
+"""Cells per interval closed loop."""
+MAX_DEPTH = 48
+"""Bisections of a cell at most."""
+MAX_FILES = 10
+"""Counterexample files written at most (the lowest separations)."""
+
+KERNEL_SOURCES = (
+    "properties/certify/__init__.py",
+    "properties/certify/interval.py",
+    "properties/certify/dynamics.py",
+    "properties/certify/closed_loop.py",
+    "properties/certify/spec.py",
+    "properties/certify/driver.py",
+    "avo_verify/model.py",
+    "avo_verify/advance.py",
+    "avo_verify/geometry.py",
+    "avo_verify/guidance.py",
+    "avo_verify/adaptive_vo.py",
+    "avo_verify/risk.py",
+    "avo_verify/velocity_obstacle.py",
+    "avo_verify/fused.py",
+    "avo_verify/simulator.py",
+    "avo_verify/scenario.py",
+)
+"""The files a certificate's ``code_hash`` covers: the enclosure and the code it mirrors."""
+
+_ROOT = Path(__file__).resolve().parents[2]
+
+
+def code_hash(root: Path = _ROOT) -> str:
+    """SHA-256 of :data:`KERNEL_SOURCES` (path and bytes of each, in order)."""
+    h = hashlib.sha256()
+    for rel in KERNEL_SOURCES:
+        h.update(rel.encode() + b"\0" + (root / rel).read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def certificate_valid(path: str | Path) -> bool:
+    """Whether a ``certificate.json`` was made by this code (its ``code_hash`` matches)."""
+    doc = json.loads(Path(path).read_text(encoding="utf-8"))
+    return doc.get("code_hash") == code_hash()
+
+
+@dataclass
+class CellResult:
+    """One final cell: bounds in the spec's key order, status and certified bound (m)."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    status: str
+    bound: float
+
+
+@dataclass
+class CertifyOutcome:
+    """What :func:`certify` did.
+
+    Attributes
+    ----------
+    verdict : str
+        ``certified``, ``counterexample`` or ``undecided``.
+    exit_code : int
+        0, 1 or 3 (module docstring of :mod:`properties.certify`).
+    out : Path
+        The output directory.
+    document : dict
+        The content of ``certificate.json``.
+    cells : list of CellResult
+    """
+
+    verdict: str
+    exit_code: int
+    out: Path
+    document: dict[str, Any]
+    cells: list[CellResult] = field(repr=False, default_factory=list)
+
+    def summary_lines(self) -> list[str]:
+        d = self.document
+        lines = [
+            f"certify {d['method']} on {d['scenario']}: {self.verdict} "
+            f"(threshold {d['threshold']:g} m, {d['cells']} cells, {d['wall_time_s']:.1f} s)",
+            f"  certified {100 * d['certified_fraction']:.2f} %, counterexample "
+            f"{100 * d['counterexample_fraction']:.2f} %, undecided "
+            f"{100 * d['undecided_fraction']:.2f} % of the box's volume",
+        ]
+        if d["bound_min"] is not None:
+            lines.append(f"  smallest certified bound {d['bound_min']:.6g} m")
+        for cx in d["counterexamples"][:3]:
+            lines.append(f"  counterexample {cx['file']}: min separation {cx['min_separation']:.6g} m")
+        lines.append(f"wrote {self.out / 'certificate.json'} and {self.out / 'cells.csv'}")
+        return lines
+
+
+def _initial_cells(spec: CertifySpec) -> list[tuple[np.ndarray, np.ndarray, int, int]]:
+    d = len(spec.box)
+    n = INITIAL_SPLITS
+    edges = [np.linspace(b.low, b.high, n + 1) for b in spec.box]
+    edges = [np.concatenate(([b.low], e[1:-1], [b.high])) for b, e in zip(spec.box, edges)]
+    out = []
+    for idx in np.ndindex(*(n,) * d):
+        lo = np.array([edges[j][i] for j, i in enumerate(idx)])
+        hi = np.array([edges[j][i + 1] for j, i in enumerate(idx)])
+        cid = 1 + int(np.ravel_multi_index(idx, (n,) * d))
+        out.append((lo, hi, cid, 0))
+    return out
+
+
+def _split(spec: CertifySpec, lo: np.ndarray, hi: np.ndarray, cid: int, depth: int):
+    rel = (hi - lo) / (spec.high - spec.low)
+    j = int(np.argmax(rel))
+    mid = 0.5 * (lo[j] + hi[j])
+    a_hi, b_lo = hi.copy(), lo.copy()
+    a_hi[j] = mid
+    b_lo[j] = mid
+    return [(lo, a_hi, 2 * cid, depth + 1), (b_lo, hi, 2 * cid + 1, depth + 1)]
+
+
+def _samples(spec: CertifySpec, lo: np.ndarray, hi: np.ndarray, cid: int) -> np.ndarray:
+    rng = np.random.default_rng(np.random.SeedSequence([spec.seed, cid]))
+    u = rng.random((spec.samples, lo.size))
+    pts = np.vstack([0.5 * (lo + hi), lo + (hi - lo) * u])
+    return np.clip(pts, lo, hi)
+
+
+def simulate_points(spec: CertifySpec, points: np.ndarray) -> np.ndarray:
+    """The ordinary simulator's minimum separation (m) at each row of ``points`` (n, d)."""
+    from avo_verify.simulator import simulate
+
+    if points.shape[0] == 0:
+        return np.zeros(0)
+    res = simulate(batch_values(spec, points), load_controller(spec.method))
+    return np.asarray(res.metrics["min_separation"], dtype=float)
+
+
+def _law(spec: CertifySpec):
+    law = fused_law(load_controller(spec.method))
+    if law is None:
+        raise CertifyError(spec.source, "certify.method", f"{spec.method!r} has no compiled law")
+    return law
+
+
+def run_certify(
+    spec: CertifySpec, *, batch: int = BATCH, progress: bool = False
+) -> tuple[list[CellResult], list[tuple[np.ndarray, float]], int, float]:
+    """The branch and bound: ``(final cells, counterexample points with their separations,
+    cells evaluated, wall time)``."""
+    t0 = time.perf_counter()
+    law = _law(spec)
+    queue = deque(_initial_cells(spec))
+    final: list[CellResult] = []
+    found: list[tuple[np.ndarray, float]] = []
+    evaluated = 0
+    thr = spec.threshold
+    while queue:
+        over_time = time.perf_counter() - t0 > spec.time_limit_s
+        if evaluated >= spec.max_cells or over_time:
+            break
+        take = [queue.popleft() for _ in range(min(batch, len(queue), spec.max_cells - evaluated))]
+        evaluated += len(take)
+        lo = np.array([c[0] for c in take])
+        hi = np.array([c[1] for c in take])
+        with np.errstate(all="ignore"):
+            enc = enclose(spec, law, lo, hi, thr)
+        pending = []
+        for j, (clo, chi, cid, depth) in enumerate(take):
+            if enc.complete[j] and enc.bound[j] >= thr:
+                final.append(CellResult(clo, chi, "certified", float(enc.bound[j])))
+            else:
+                pending.append(j)
+        # simulate the centre and the drawn points of every cell not certified
+        pts = [_samples(spec, take[j][0], take[j][1], take[j][2]) for j in pending]
+        seps = simulate_points(spec, np.vstack(pts)) if pts else np.zeros(0)
+        pos = 0
+        for j, p in zip(pending, pts):
+            clo, chi, cid, depth = take[j]
+            s = seps[pos : pos + len(p)]
+            pos += len(p)
+            failing = s < thr
+            for r in np.flatnonzero(failing):
+                found.append((p[r], float(s[r])))
+            bound = float(enc.bound[j]) if enc.complete[j] else math.nan
+            whole = enc.upper[j] < thr
+            room = evaluated + len(queue) + 2 <= spec.max_cells and depth < MAX_DEPTH
+            if whole:
+                final.append(CellResult(clo, chi, "counterexample", bound))
+            elif room:
+                queue.extend(_split(spec, clo, chi, cid, depth))
+            else:
+                status = "counterexample" if failing.any() else "undecided"
+                final.append(CellResult(clo, chi, status, bound))
+        if progress:
+            print(f"  {evaluated} cells evaluated, {len(queue)} queued, {len(final)} final")
+    for clo, chi, _, _ in queue:  # the budget ended first
+        final.append(CellResult(clo, chi, "undecided", math.nan))
+    return final, found, evaluated, time.perf_counter() - t0
+
+
+def _volume(spec: CertifySpec, c: CellResult) -> float:
+    return float(np.prod((c.hi - c.lo) / (spec.high - spec.low)))
+
+
+def _write_counterexample(spec: CertifySpec, point: np.ndarray, out: Path, n: int) -> dict:
+    """A scenario file for ``point`` that ``avo-verify replay`` and ``run`` reproduce: the
+    scenario with the point's values (its ``safety.min_separation`` unchanged: the controllers
+    read ``C_s``) and a ``[replay]`` table for property ``min_separation`` (robustness
+    ``min separation - C_s``; the file's note gives the certified threshold when it differs)."""
+    from properties.fuzz import Counterexample, dumps_counterexample
+    from properties.strategies import Case
+
+    values = {k: float(v) for k, v in zip(spec.keys, point)}
+    sc: Scenario = apply_point(spec.scenario, values)
+    sep = float(simulate_points(spec, point[None, :])[0])
+    rob = sep - sc.safety.min_separation
+    note = f"avo-verify certify {spec.source}: min separation {sep!r} m < threshold {spec.threshold!r} m"
+    cx = Counterexample(Case(sc), spec.method, "min_separation", rob, rob, {"note": note})
+    rel = Path("counterexamples") / f"cx-{n:03d}.toml"
+    (out / rel).parent.mkdir(parents=True, exist_ok=True)
+    (out / rel).write_text(dumps_counterexample(cx), encoding="utf-8")
+    assert dumps_scenario(sc)  # the file is a scenario file first
+    return {"file": str(rel), "point": values, "min_separation": sep}
+
+
+def certify(
+    spec_path: str | Path,
+    out_dir: str | Path,
+    *,
+    max_cells: int | None = None,
+    time_limit_s: float | None = None,
+    batch: int = BATCH,
+    progress: bool = False,
+) -> CertifyOutcome:
+    """Certify a minimum separation over a parameter box, or find a counterexample.
+
+    Parameters
+    ----------
+    spec_path : path
+        The certify spec (TOML, :mod:`properties.certify.spec`).
+    out_dir : path
+        Receives ``certificate.json``, ``cells.csv`` and ``counterexamples/``.
+    max_cells, time_limit_s : optional
+        Override the spec's budget (cells, s).
+    batch : int
+        Cells per interval closed loop (does not change the result).
+    progress : bool
+        Print a line per batch.
+
+    Returns
+    -------
+    CertifyOutcome
+
+    Raises
+    ------
+    CertifyError
+        Bad spec (``FILE: KEY: REASON``).
+    """
+    from dataclasses import replace
+
+    spec = load_certify_spec(spec_path)
+    if max_cells is not None:
+        spec = replace(spec, max_cells=int(max_cells))
+    if time_limit_s is not None:
+        spec = replace(spec, time_limit_s=float(time_limit_s))
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cells, found, evaluated, wall = run_certify(spec, batch=batch, progress=progress)
+    frac = {s: 0.0 for s in ("certified", "counterexample", "undecided")}
+    for c in cells:
+        frac[c.status] += _volume(spec, c)
+    certified_bounds = [c.bound for c in cells if c.status == "certified"]
+    found.sort(key=lambda t: t[1])
+    cxs = [_write_counterexample(spec, p, out, i + 1) for i, (p, _) in enumerate(found[:MAX_FILES])]
+    if found or frac["counterexample"] > 0.0:
+        verdict, code = "counterexample", 1
+    elif frac["undecided"] > 0.0 or any(c.status == "undecided" for c in cells):
+        verdict, code = "undecided", 3
+    else:
+        verdict, code = "certified", 0
+    doc: dict[str, Any] = {
+        "verdict": verdict,
+        "method": spec.method,
+        "scenario": spec.scenario_ref,
+        "box": [{"key": b.key, "low": b.low, "high": b.high} for b in spec.box],
+        "threshold": spec.threshold,
+        "certified_fraction": frac["certified"],
+        "counterexample_fraction": frac["counterexample"],
+        "undecided_fraction": frac["undecided"],
+        "bound_min": min(certified_bounds) if certified_bounds else None,
+        "cells": len(cells),
+        "cells_evaluated": evaluated,
+        "counterexamples": cxs,
+        "counterexample_points_found": len(found),
+        "wall_time_s": wall,
+        "avo_verify_version": __version__,
+        "code_hash": code_hash(),
+        "code_files": list(KERNEL_SOURCES),
+        "enclosed": _enclosed_text(spec.method),
+        "budget": {"max_cells": spec.max_cells, "time_limit_s": _json_num(spec.time_limit_s)},
+        "seed": spec.seed,
+        "samples_per_cell": spec.samples + 1,
+        "spec": str(spec.source),
+    }
+    (out / "certificate.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+    with (out / "cells.csv").open("w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow([*(f"{k}_{e}" for k in spec.keys for e in ("low", "high")), "status", "bound"])
+        for c in cells:
+            row: list[Any] = []
+            for j in range(len(spec.keys)):
+                row += [repr(float(c.lo[j])), repr(float(c.hi[j]))]
+            w.writerow([*row, c.status, "" if math.isnan(c.bound) else repr(c.bound)])
+    return CertifyOutcome(verdict, code, out, doc, cells)
+
+
+def _json_num(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+def _enclosed_text(method: str) -> str:
+    """What the enclosure of ``method`` covers (from :mod:`properties.certify.closed_loop`)."""
+    if method == "straight":
+        return "the whole closed loop (LOS law, heading law, exact rover step, separation)"
+    if method.startswith("avo"):
+        return (
+            "target-reaching mode only: a cell where the risk flag may be raised is split, and "
+            "undecided at the budget's end (the avoidance mode is not enclosed)"
+        )
+    return (
+        "the LOS heading only: a cell where the LOS may not be admissible is split, and "
+        "undecided at the budget's end (the other grid headings are not enclosed)"
+    )
