@@ -196,6 +196,20 @@ def _cmd_gate(args: argparse.Namespace) -> int:
     return outcome.exit_code
 
 
+def _cmd_certify(args: argparse.Namespace) -> int:
+    from properties.certify import certify  # lazy: keeps --help fast
+    from reports.certify_figure import write_partition_figure  # slow import: matplotlib
+
+    outcome = certify(
+        args.spec, Path(args.out), max_cells=args.max_cells, time_limit_s=args.time_limit
+    )
+    figure = write_partition_figure(outcome.out)
+    for line in outcome.summary_lines():
+        print(line)
+    print(f"wrote {figure}")
+    return outcome.exit_code  # 0 certified, 1 counterexample, 3 undecided
+
+
 def estimate_property(name: str) -> tuple[Callable[..., object], bool]:
     """``(robustness, needs_trajectory)`` of any registered property (module level: the
     estimate's executor workers unpickle it)."""
@@ -451,6 +465,20 @@ def _parser() -> argparse.ArgumentParser:
         "numbers are the same on every executor",
         "serial",
         "serial|local|dask|dask://HOST:PORT",
+    )
+
+    cf = _command(
+        sub,
+        "certify",
+        _cmd_certify,
+        "prove a minimum separation for every point of a parameter box (interval arithmetic), "
+        "or find a counterexample: exit 0 certified, 1 counterexample, 3 undecided",
+    )
+    cf.add_argument("spec", help="certify spec TOML (see examples/certify/)")
+    cf.add_argument("--out", required=True, help="output directory")
+    cf.add_argument("--max-cells", type=int, metavar="N", help="override [certify].max_cells")
+    cf.add_argument(
+        "--time-limit", type=float, metavar="S", help="override [certify].time_limit_s (s)"
     )
 
     from properties.cli import register as register_properties  # fuzz, replay, families

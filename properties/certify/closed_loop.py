@@ -45,7 +45,17 @@ from .dynamics import (
 )
 from .interval import EPS, Iv
 
-__all__ = ["CellState", "Enclosure", "enclose"]
+__all__ = ["CAUSES", "CellState", "Enclosure", "ReferencePath", "enclose", "reference_path"]
+
+CAUSES = {
+    0: "",
+    1: "the goal circle may or may not hold the start",
+    2: "an angle wraps or the heading law's jump limit is crossed inside the cell",
+    3: "AVO's risk flag may be raised: the avoidance mode is not enclosed",
+    4: "VO's LOS heading may be inadmissible: the other grid headings are not enclosed",
+    5: "the enclosure became unbounded",
+}
+"""Why a cell's decision was not settled (``Enclosure.cause``)."""
 
 
 @dataclass
@@ -84,6 +94,8 @@ class Enclosure:
     stopped : ndarray of int
         The step at which the cell's enclosure was given up because its bound fell below the
         threshold (-1: not given up).
+    cause : ndarray of int
+        Why a decision was not settled (:data:`CAUSES`; 0 where none).
     """
 
     bound: np.ndarray
@@ -91,6 +103,7 @@ class Enclosure:
     complete: np.ndarray
     unsettled: np.ndarray
     stopped: np.ndarray
+    cause: np.ndarray
 
 
 def initial_state(spec, lo: np.ndarray, hi: np.ndarray) -> CellState:
@@ -297,6 +310,7 @@ def enclose(
     active = ~(g.hi * (1.0 + 8.0 * EPS) <= gr)  # certainly at the goal: no step runs
     # a cell that may start inside the goal circle, or not: unsettled at step 0
     unsettled = np.where(active & (g.lo <= gr * (1.0 + 1e-12)), 0, -1)
+    cause = np.where(unsettled == 0, 1, 0)
     maybe_done = np.zeros(N, dtype=bool)  # some point of the cell may have reached the goal
     stopped = np.full(N, -1)
     prev: Iv | None = None
@@ -309,27 +323,32 @@ def enclose(
         if not run.any():
             break
         bad = np.zeros(N, dtype=bool)
+        why = np.zeros(N, dtype=np.int64)
+
+        def flag(mask: np.ndarray, code: int) -> None:
+            nonlocal bad
+            why[:] = np.where(mask & ~bad, code, why)
+            bad = bad | mask
+
         # the decision: psi_des (LOS or a settled branch)
         psi_los, ok = iv.atan2(st.gy - y, st.gx - x)
-        bad |= ~ok
+        flag(~ok, 2)
         if law.kind == KIND_AVO:
-            bad |= ~(_risk_upper(st, x, y, psi, law) < float(law.threshold))
+            flag(~(_risk_upper(st, x, y, psi, law) < float(law.threshold)), 3)
         elif law.kind == KIND_VO:
             h = psi_los + float(law.offsets[0])
-            bad |= ~_vo_los_clear(st, x, y, h, law, safety)
+            flag(~_vo_los_clear(st, x, y, h, law, safety), 4)
         else:
             assert law.kind == KIND_STRAIGHT
         psi_des = psi_los
         # the heading law of _steer_rows
         target, ok = unwrap_near(psi_des, psi)
-        bad |= ~ok
+        flag(~ok, 2)
         if ff and prev is not None:
             change, ok = wrap_angle(psi_des - prev)
-            bad |= ~ok
-            mag = change.mag
-            low = change.abs().lo
-            fresh = low > jump  # certainly a jump: no derivative
-            bad |= ~fresh & (mag > jump)  # may or may not be one
+            flag(~ok, 2)
+            fresh = change.abs().lo > jump  # certainly a jump: no derivative
+            flag(~fresh & (change.mag > jump), 2)  # may or may not be one
             rate = change / dt
             rate = iv.where(fresh, Iv.point(0.0, (N,)), rate)
             tau = target + rate / c
@@ -341,8 +360,9 @@ def enclose(
             psi1 = Iv.point(ref.psi[k + 1], (N,))
         else:
             x1, y1, psi1 = step(x, y, psi, tau, st.v)
-        bad |= ~(x1.bounded() & y1.bounded() & psi1.bounded())
+        flag(~(x1.bounded() & y1.bounded() & psi1.bounded()), 5)
         unsettled = np.where(run & bad, k, unsettled)
+        cause = np.where(run & bad, why, cause)
         run &= ~bad
         # the separation over the step, and the step-start distance for the upper bound
         for i in range(M):
@@ -365,4 +385,5 @@ def enclose(
         stopped = np.where(run & (bound < threshold), k, stopped)
         x, y, psi = x1, y1, psi1
     complete = (unsettled < 0) & (stopped < 0)
-    return Enclosure(np.where(complete, bound, np.nan), upper, complete, unsettled, stopped)
+    bound = np.where(complete, bound, np.nan)
+    return Enclosure(bound, upper, complete, unsettled, stopped, cause)

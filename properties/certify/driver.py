@@ -36,7 +36,7 @@ from avo_verify.fused import fused_law
 from avo_verify.registry import load_controller
 from avo_verify.scenario import Scenario, dumps_scenario
 
-from .closed_loop import enclose
+from .closed_loop import CAUSES, enclose
 from .spec import CertifyError, CertifySpec, apply_point, batch_values, load_certify_spec
 
 __all__ = [
@@ -98,12 +98,16 @@ def certificate_valid(path: str | Path) -> bool:
 
 @dataclass
 class CellResult:
-    """One final cell: bounds in the spec's key order, status and certified bound (m)."""
+    """One final cell: bounds in the spec's key order, status and certified bound (m);
+    for a cell not certified, why its enclosure stopped (``cause``, :data:`CAUSES`; "budget"
+    for a cell never evaluated) and at which step (-1: none)."""
 
     lo: np.ndarray
     hi: np.ndarray
     status: str
     bound: float
+    cause: str = ""
+    step: int = -1
 
 
 @dataclass
@@ -234,19 +238,23 @@ def run_certify(
             for r in np.flatnonzero(failing):
                 found.append((p[r], float(s[r])))
             bound = float(enc.bound[j]) if enc.complete[j] else math.nan
+            why = CAUSES[int(enc.cause[j])] if enc.unsettled[j] >= 0 else ""
+            if enc.stopped[j] >= 0:
+                why = "the lower bound fell below the threshold"
+            at = int(max(enc.unsettled[j], enc.stopped[j]))
             whole = enc.upper[j] < thr
             room = evaluated + len(queue) + 2 <= spec.max_cells and depth < MAX_DEPTH
             if whole:
-                final.append(CellResult(clo, chi, "counterexample", bound))
+                final.append(CellResult(clo, chi, "counterexample", bound, why, at))
             elif room:
                 queue.extend(_split(spec, clo, chi, cid, depth))
             else:
                 status = "counterexample" if failing.any() else "undecided"
-                final.append(CellResult(clo, chi, status, bound))
+                final.append(CellResult(clo, chi, status, bound, why, at))
         if progress:
             print(f"  {evaluated} cells evaluated, {len(queue)} queued, {len(final)} final")
     for clo, chi, _, _ in queue:  # the budget ended first
-        final.append(CellResult(clo, chi, "undecided", math.nan))
+        final.append(CellResult(clo, chi, "undecided", math.nan, "budget", -1))
     return final, found, evaluated, time.perf_counter() - t0
 
 
@@ -322,6 +330,13 @@ def certify(
     for c in cells:
         frac[c.status] += _volume(spec, c)
     certified_bounds = [c.bound for c in cells if c.status == "certified"]
+    causes: dict[str, float] = {}
+    steps: list[int] = []
+    for c in cells:
+        if c.status == "undecided":
+            causes[c.cause] = causes.get(c.cause, 0.0) + _volume(spec, c)
+            if c.step >= 0:
+                steps.append(c.step)
     found.sort(key=lambda t: t[1])
     cxs = [_write_counterexample(spec, p, out, i + 1) for i, (p, _) in enumerate(found[:MAX_FILES])]
     if found or frac["counterexample"] > 0.0:
@@ -349,6 +364,12 @@ def certify(
         "code_hash": code_hash(),
         "code_files": list(KERNEL_SOURCES),
         "enclosed": _enclosed_text(spec.method),
+        "undecided_causes": causes,
+        "undecided_steps": (
+            {"min": min(steps), "median": float(np.median(steps)), "max": max(steps)}
+            if steps
+            else None
+        ),
         "budget": {"max_cells": spec.max_cells, "time_limit_s": _json_num(spec.time_limit_s)},
         "seed": spec.seed,
         "samples_per_cell": spec.samples + 1,
