@@ -14,7 +14,7 @@ result of the compiled code it mirrors, for every float state inside the input i
   operation, and the Gauss-Legendre remainder
   ``(n!)^4 / ((2n + 1) ((2n)!)^3) h^(2n+1) max |f^(2n)|`` with
   ``|f^(12)| <= c^12 T_12(|e1|)`` (Faa di Bruno, ``T_12`` the Touchard polynomial) and
-  ``c h <= 1`` by the simulator's panel rule.
+  ``c h < min(1, c dt)`` by the simulator's panel rule.
 - :func:`wrap_angle` encloses :func:`avo_verify.geometry.wrap_angle_xy` where it is continuous
   on the interval, and reports the elements where it may jump (a decision to split on).
 - :func:`segment_distance_lower` bounds from below the distance the simulator's
@@ -62,7 +62,8 @@ def float_step_error(x_mag: np.ndarray, e_mag: np.ndarray, v: float, c: float, d
     panels = 1.0 + np.maximum(c * dt, 2.0 * e_mag)
     terms = np.maximum(6.0 * panels, 21.0)
     roundoff = 4.0 * EPS * (x_mag + v * dt) + v * dt * 64.0 * EPS * terms
-    quad = np.where(e_mag > 0.5, v * dt * _GL6 * _touchard12(e_mag), 0.0)
+    ch12 = min(1.0, c * dt) ** 12  # a panel spans h < min(dt, 1 / c)
+    quad = np.where(e_mag > 0.5, v * dt * _GL6 * ch12 * _touchard12(e_mag), 0.0)
     return roundoff + quad + 1e-300
 
 
@@ -192,8 +193,10 @@ def segment_distance_lower(
 
     The chord is cut into ``pieces``; the points of a piece lie in the box hull of the two
     interpolated boxes at its ends (boxes are convex), whose distance from the origin bounds
-    the piece's from below. The float distance the simulator computes at its float minimiser
-    is at least the exact minimum less a few ulp (the factor ``1 - 8 eps``).
+    the piece's from below. The simulator computes the point ``d0 + (d1 - d0) s`` at its float
+    minimiser ``s`` with an absolute round-off of a few ulp of ``|d0| + |d1|`` (not of the
+    distance: at a near-collision the float distance can be 0 where the exact one is not), so
+    ``8 eps (|d0| + |d1|)`` is taken off, and the square root's ulp (``1 - 8 eps``).
     """
     best = np.full(d0x.lo.shape, np.inf)
     ends = []
@@ -205,7 +208,8 @@ def segment_distance_lower(
         hx = Iv(np.minimum(ax.lo, bx.lo), np.maximum(ax.hi, bx.hi))
         hy = Iv(np.minimum(ay.lo, by.lo), np.maximum(ay.hi, by.hi))
         best = np.minimum(best, _box_dist_lower(hx, hy))
-    return best
+    slack = 8.0 * EPS * (d0x.mag + d0y.mag + d1x.mag + d1y.mag)
+    return np.maximum(best - slack, 0.0)
 
 
 def point_distance_upper(dx: Iv, dy: Iv) -> np.ndarray:
