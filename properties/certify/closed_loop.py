@@ -14,8 +14,9 @@ splits the cell. What is settled here:
 - ``straight``: no decision; the heading law's wrap of the angle difference (a jump by
   ``2 pi`` where the difference crosses ``+-pi``).
 - ``avo``, ``avo-ua``, ``avo-paper``: the target-reaching mode, settled when the risk index's
-  upper bound is below ``C_t`` for every obstacle (the flag of eq. 11 then fails, whatever the
-  circle); the heading law's jump limit. The avoidance mode (the circle's rules, ``R``, the
+  upper bound is below ``C_t`` (the flag of eq. 11 fails, whatever the circle) or when no
+  obstacle can be inside the circle by rules (1), (3), (4) (the LOS is not obstructed,
+  whatever the risk); the heading law's jump limit. The avoidance mode (the circle's rules, ``R``, the
   cone angle, the side choice) is *not* enclosed: a cell where the flag may be raised is
   unsettled from that step on. This is the partial part of the certifier.
 - ``vo``, ``vo-single``, ``vo-ua``: the LOS heading, settled when every obstacle's cone is
@@ -51,7 +52,8 @@ CAUSES = {
     0: "",
     1: "the goal circle may or may not hold the start",
     2: "an angle wraps or the heading law's jump limit is crossed inside the cell",
-    3: "AVO's risk flag may be raised: the avoidance mode is not enclosed",
+    3: "AVO may switch to avoidance (risk flag and an obstacle in the circle possible): "
+    "the avoidance mode is not enclosed",
     4: "VO's LOS heading may be inadmissible: the other grid headings are not enclosed",
     5: "the enclosure became unbounded",
 }
@@ -155,16 +157,17 @@ def _membership_upper(z_lo: np.ndarray, d1: float, d2: float) -> np.ndarray:
     return f
 
 
-def _risk_upper(st: CellState, x: Iv, y: Iv, psi: Iv, law: FusedLaw) -> np.ndarray:
-    """Upper bound on AVO's risk index (the maximum of eq. 12 over the obstacles)."""
+def _assessed(st: CellState, x: Iv, y: Iv, psi: Iv, law: FusedLaw) -> list[tuple[Iv, ...]]:
+    """Per obstacle ``(dx, dy, tcpa, dcpa, distance)`` of :func:`avo_verify.adaptive_vo.
+    _circle_one` with the assessed rover velocity (``assess_velocity``: along the LOS or the
+    current heading), as intervals; :func:`avo_verify.geometry.cpa_xy`'s operations."""
     gx, gy = st.gx - x, st.gy - y
     if int(law.codes[6]) == 0:  # assess along the LOS: v (gx, gy) / |g|
         n = iv.sqrt(gx.sqr() + gy.sqr())
         vx, vy = st.v * (gx / n), st.v * (gy / n)
     else:
         vx, vy = st.v * iv.cos(psi), st.v * iv.sin(psi)
-    p = law.risk_p
-    worst = np.zeros(x.lo.shape)
+    out = []
     for i in range(len(st.ox)):
         dx, dy = st.ox[i] - x, st.oy[i] - y
         Vx, Vy = st.ovx[i] - vx, st.ovy[i] - vy
@@ -175,11 +178,60 @@ def _risk_upper(st: CellState, x: Iv, y: Iv, psi: Iv, law: FusedLaw) -> np.ndarr
         cx, cy = dx + Vx * s, dy + Vy * s
         dc = iv.sqrt(cx.sqr() + cy.sqr())
         r = iv.sqrt(dx.sqr() + dy.sqr())
+        out.append((dx, dy, t, dc, r))
+    return out
+
+
+def _risk_upper(law: FusedLaw, cpa: list[tuple[Iv, ...]]) -> np.ndarray:
+    """Upper bound on AVO's risk index (the maximum of eq. 12 over the obstacles), with room
+    for the float evaluation's round-off (1e-12)."""
+    p = law.risk_p
+    worst = np.zeros(cpa[0][0].lo.shape) if cpa else np.zeros(0)
+    for _, _, t, dc, r in cpa:
         f_d = _membership_upper(dc.lo, p[0], p[1])
         f_t = np.where(t.hi < 0.0, 0.0, _membership_upper(np.maximum(t.lo, 0.0), p[2], p[3]))
         f_r = _membership_upper(r.lo, p[4], p[5])
         worst = np.maximum(worst, (f_d + f_t + f_r) / 3.0)
     return np.where(np.isfinite(worst), worst + 1e-12, np.inf)
+
+
+def _circle_empty(st: CellState, law: FusedLaw, cpa: list[tuple[Iv, ...]], ds: float):
+    """Cells where no obstacle can be inside AVO's circle by rules (1), (3), (4) (rule 2
+    only adds neighbours of obstacles inside): then ``Q = 0``, the LOS is not obstructed and
+    the mode is target reaching whatever the risk index.
+
+    Rule (1): distance ``>= d_safe``. Rule (3) ``dcpa``: ``DCPA >= d_safe``; ``point``: the
+    obstacle's own path from now to its CPA stays ``d_safe`` away from the rover's position.
+    Rule (4) ``predicted``: its distance at ``TCPA_d`` from the rover predicted there is at
+    least the DCPA; ``current``: its path over ``[0, max TCPA]`` stays away from the rover.
+    Each test has a margin of 1e-9 relative far above the float rules' round-off.
+    """
+    rule3, rule4 = int(law.codes[0]), int(law.codes[3])
+    need = ds * (1.0 + 1e-9) + 1e-9
+    if not cpa:
+        return np.ones(0, dtype=bool)
+    t_all = np.max([np.maximum(t.hi, 0.0) for _, _, t, _, _ in cpa], axis=0)
+    ok = np.ones(cpa[0][0].lo.shape, dtype=bool)
+    for i, (dx, dy, t, dc, r) in enumerate(cpa):
+        ok &= r.lo >= need
+        path_own = path_all = None
+        if rule3 == 1:
+            s = np.maximum(t.hi, 0.0)
+            path_own = segment_distance_lower(
+                dx, dy, dx + st.ovx[i] * Iv(s, s), dy + st.ovy[i] * Iv(s, s), pieces=16
+            )
+            ok &= path_own >= need
+        else:
+            ok &= dc.lo >= need
+        if rule4 == 0:
+            ok &= dc.lo >= need
+        else:
+            T = Iv(t_all, t_all)
+            path_all = segment_distance_lower(
+                dx, dy, dx + st.ovx[i] * T, dy + st.ovy[i] * T, pieces=16
+            )
+            ok &= path_all >= need
+    return ok
 
 
 def _vo_los_clear(st: CellState, x: Iv, y: Iv, h: Iv, law: FusedLaw, safety: float):
@@ -334,7 +386,10 @@ def enclose(
         psi_los, ok = iv.atan2(st.gy - y, st.gx - x)
         flag(~ok, 2)
         if law.kind == KIND_AVO:
-            flag(~(_risk_upper(st, x, y, psi, law) < float(law.threshold)), 3)
+            cpa = _assessed(st, x, y, psi, law)
+            target_mode = _risk_upper(law, cpa) < float(law.threshold)
+            target_mode |= _circle_empty(st, law, cpa, safety)
+            flag(~target_mode, 3)
         elif law.kind == KIND_VO:
             h = psi_los + float(law.offsets[0])
             flag(~_vo_los_clear(st, x, y, h, law, safety), 4)

@@ -255,6 +255,9 @@ def run_certify(
             print(f"  {evaluated} cells evaluated, {len(queue)} queued, {len(final)} final")
     for clo, chi, _, _ in queue:  # the budget ended first
         final.append(CellResult(clo, chi, "undecided", math.nan, "budget", -1))
+    # the order of the batches' results depends on the batch size: sort
+    final.sort(key=lambda c: (*c.lo.tolist(), *c.hi.tolist()))
+    found.sort(key=lambda t: (t[1], *t[0].tolist()))
     return final, found, evaluated, time.perf_counter() - t0
 
 
@@ -263,7 +266,8 @@ def _volume(spec: CertifySpec, c: CellResult) -> float:
 
 
 def _write_counterexample(spec: CertifySpec, point: np.ndarray, out: Path, n: int) -> dict:
-    """A scenario file for ``point`` that ``avo-verify replay`` and ``run`` reproduce: the
+    """Files for ``point`` that ``avo-verify replay`` (``file``) and ``run``
+    (``scenario_file``, the same scenario without the ``[replay]`` table) reproduce: the
     scenario with the point's values (its ``safety.min_separation`` unchanged: the controllers
     read ``C_s``) and a ``[replay]`` table for property ``min_separation`` (robustness
     ``min separation - C_s``; the file's note gives the certified threshold when it differs)."""
@@ -277,10 +281,11 @@ def _write_counterexample(spec: CertifySpec, point: np.ndarray, out: Path, n: in
     note = f"avo-verify certify {spec.source}: min separation {sep!r} m < threshold {spec.threshold!r} m"
     cx = Counterexample(Case(sc), spec.method, "min_separation", rob, rob, {"note": note})
     rel = Path("counterexamples") / f"cx-{n:03d}.toml"
+    plain = Path("counterexamples") / f"cx-{n:03d}.scenario.toml"
     (out / rel).parent.mkdir(parents=True, exist_ok=True)
     (out / rel).write_text(dumps_counterexample(cx), encoding="utf-8")
-    assert dumps_scenario(sc)  # the file is a scenario file first
-    return {"file": str(rel), "point": values, "min_separation": sep}
+    (out / plain).write_text(dumps_scenario(sc), encoding="utf-8")  # for `avo-verify run`
+    return {"file": str(rel), "scenario_file": str(plain), "point": values, "min_separation": sep}
 
 
 def certify(
@@ -337,7 +342,6 @@ def certify(
             causes[c.cause] = causes.get(c.cause, 0.0) + _volume(spec, c)
             if c.step >= 0:
                 steps.append(c.step)
-    found.sort(key=lambda t: t[1])
     cxs = [_write_counterexample(spec, p, out, i + 1) for i, (p, _) in enumerate(found[:MAX_FILES])]
     if found or frac["counterexample"] > 0.0:
         verdict, code = "counterexample", 1

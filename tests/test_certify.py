@@ -1,0 +1,314 @@
+"""``avo-verify certify``: the closed form, dense sampling of certified cells, a known failure,
+a mutation, the reference path bit for bit, the output contract, bad input, replay.
+
+The closed form is ``straight`` against an obstacle on a parallel line at lateral offset
+``y`` (``examples/certify/parallel.toml``): the rover drives along the x axis (its LOS
+heading is exactly 0), the obstacle the same way, slower, and is overtaken before the goal,
+so the minimum separation is ``|y|`` exactly, whatever the obstacle's start ``x``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from avo_verify.fused import fused_law
+from avo_verify.registry import load_controller
+from avo_verify.simulator import simulate
+from properties.certify import CertifyError, certificate_valid, certify, load_certify_spec
+from properties.certify import closed_loop as cl
+from properties.certify.driver import simulate_points
+from properties.certify.spec import parse_certify_spec
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = ROOT / "examples" / "certify"
+PARALLEL = EXAMPLES / "parallel.toml"
+
+
+def _spec_file(tmp_path: Path, method: str, boxes, threshold=5.0, scenario=PARALLEL, **more) -> Path:
+    lines = ["[certify]", f'method = "{method}"', f'scenario = "{scenario}"']
+    lines += [f"threshold = {threshold!r}"] + [f"{k} = {v!r}" for k, v in more.items()]
+    for key, lo, hi in boxes:
+        lines += ["[[box]]", f'key = "{key}"', f"low = {lo!r}", f"high = {hi!r}"]
+    p = tmp_path / "spec.toml"
+    p.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return p
+
+
+def _cells(out: Path) -> list[dict[str, str]]:
+    with (out / "cells.csv").open(encoding="utf-8") as fh:
+        return list(csv.DictReader(fh))
+
+
+Y, X = "obstacles.0.position.1", "obstacles.0.position.0"
+
+
+@pytest.fixture(scope="module")
+def safe_run(tmp_path_factory):
+    """The parallel obstacle at y in [5.5, 7.5], x in [10, 14]: every point is safe."""
+    tmp = tmp_path_factory.mktemp("safe")
+    spec = _spec_file(tmp, "straight", [(Y, 5.5, 7.5), (X, 10.0, 14.0)], max_cells=200)
+    return spec, certify(spec, tmp / "out")
+
+
+@pytest.fixture(scope="module")
+def straddle_run(tmp_path_factory):
+    """y in [4, 8] straddles the threshold 5 m: the true safe fraction is 3/4."""
+    tmp = tmp_path_factory.mktemp("straddle")
+    spec = _spec_file(tmp, "straight", [(Y, 4.0, 8.0), (X, 10.0, 14.0)], max_cells=300)
+    return spec, certify(spec, tmp / "out")
+
+
+def test_closed_form_bounds_are_below_the_truth_and_within_one_percent(safe_run):
+    _, outcome = safe_run
+    assert outcome.verdict == "certified" and outcome.exit_code == 0
+    assert outcome.document["certified_fraction"] == pytest.approx(1.0)
+    for c in outcome.cells:
+        truth = c.lo[0]  # min over the cell of |y|, y > 0
+        assert c.status == "certified"
+        assert c.bound <= truth
+        assert c.bound >= 0.99 * truth
+    assert outcome.document["bound_min"] <= 5.5
+
+
+def test_straddling_box_certifies_no_more_than_the_true_safe_fraction(straddle_run):
+    _, outcome = straddle_run
+    d = outcome.document
+    assert d["verdict"] == "counterexample" and outcome.exit_code == 1
+    assert d["certified_fraction"] <= 0.75
+    assert d["certified_fraction"] > 0.6  # and it is useful
+    assert d["counterexamples"], "a counterexample is found"
+    for cx in d["counterexamples"]:
+        assert cx["point"][Y] < 5.0 and cx["min_separation"] < 5.0
+    # the known failure region (y < 5) is never certified
+    for c in outcome.cells:
+        if c.status == "certified":
+            assert c.lo[0] >= 5.0
+    total = d["certified_fraction"] + d["counterexample_fraction"] + d["undecided_fraction"]
+    assert total == pytest.approx(1.0)
+
+
+def _certified_points(outcome, n: int, rng) -> tuple[np.ndarray, np.ndarray]:
+    cells = [c for c in outcome.cells if c.status == "certified"]
+    vol = np.array([np.prod(c.hi - c.lo) for c in cells])
+    pick = rng.choice(len(cells), size=n, p=vol / vol.sum())
+    lo = np.array([cells[i].lo for i in pick])
+    hi = np.array([cells[i].hi for i in pick])
+    u = rng.random(lo.shape)
+    u[: min(n, 64)] = rng.integers(0, 2, size=(min(n, 64), lo.shape[1]))  # corners too
+    return lo + (hi - lo) * u, np.array([cells[i].bound for i in pick])
+
+
+def test_sampled_points_of_certified_cells_stay_above_their_bounds(straddle_run):
+    spec_path, outcome = straddle_run
+    spec = load_certify_spec(spec_path)
+    pts, bounds = _certified_points(outcome, 4000, np.random.default_rng(1))
+    seps = simulate_points(spec, pts)
+    assert np.all(seps >= bounds)
+    assert np.all(seps >= spec.threshold)
+
+
+@pytest.mark.slow
+def test_dense_sampling_of_100000_points_over_certified_cells(straddle_run):
+    spec_path, outcome = straddle_run
+    spec = load_certify_spec(spec_path)
+    pts, bounds = _certified_points(outcome, 100_000, np.random.default_rng(2))
+    seps = np.concatenate(
+        [simulate_points(spec, pts[i : i + 20_000]) for i in range(0, len(pts), 20_000)]
+    )
+    assert seps.size == 100_000
+    assert np.all(seps >= bounds)
+
+
+@settings(max_examples=60, deadline=None)
+@given(data=st.data())
+def test_hypothesis_points_of_certified_cells(straddle_run, data):
+    spec_path, outcome = straddle_run
+    spec = load_certify_spec(spec_path)
+    cells = [c for c in outcome.cells if c.status == "certified"]
+    c = cells[data.draw(st.integers(0, len(cells) - 1))]
+    p = [data.draw(st.floats(float(a), float(b))) for a, b in zip(c.lo, c.hi)]
+    assert simulate_points(spec, np.array([p]))[0] >= c.bound
+
+
+def test_known_collision_course_is_never_certified(tmp_path):
+    # straight on `crossing` drives into the obstacle: every point of the box fails
+    spec = _spec_file(
+        tmp_path, "straight", [(X, 24.5, 25.5), (Y, -16.0, -15.0)], scenario="crossing",
+        max_cells=40,
+    )  # fmt: skip
+    out = certify(spec, tmp_path / "out")
+    assert out.verdict == "counterexample" and out.exit_code == 1
+    assert out.document["certified_fraction"] == 0.0
+    assert all(c.status != "certified" for c in out.cells)
+
+
+def test_reference_path_is_the_simulators_trajectory_bit_for_bit():
+    spec = load_certify_spec(EXAMPLES / "straight-parallel.toml")
+    for method in ("straight", "avo"):
+        sc = spec.scenario
+        law = fused_law(load_controller(method))
+        ref = cl.reference_path(sc, law)
+        res = simulate(sc, load_controller("straight"), record=True, fused=False)
+        tr = res.trajectory
+        k = np.flatnonzero(tr.active[0])
+        rover = tr.rover[0, k]
+        assert ref.arrived and ref.steps == int(res.metrics["steps"][0])
+        if method == "straight":
+            np.testing.assert_array_equal(rover[:, 0], ref.x)
+            np.testing.assert_array_equal(rover[:, 1], ref.y)
+            np.testing.assert_array_equal(rover[:, 2], ref.psi)
+
+
+def test_mutation_of_a_rule_by_1e_6_changes_a_bound_or_is_detected(tmp_path, monkeypatch):
+    """The LOS rule of the certifier's path changed by 1e-6 rad: the certified bounds move
+    (or, if they did not, sampled separations fall below them)."""
+    spec = _spec_file(tmp_path, "straight", [(Y, 5.5, 7.5)], max_cells=8)
+    base = certify(spec, tmp_path / "base")
+    import avo_verify.guidance as guidance
+
+    orig = guidance.los_angle
+    monkeypatch.setattr(guidance, "los_angle", lambda x, y, gx, gy: orig(x, y, gx, gy) + 1e-6)
+    mutated = certify(spec, tmp_path / "mutant")
+    b0 = np.array([c.bound for c in base.cells])
+    b1 = np.array([c.bound for c in mutated.cells])
+    s = load_certify_spec(spec)
+    lo = np.array([c.lo for c in mutated.cells])
+    below = simulate_points(s, lo) < b1
+    assert np.any(b0 != b1) or np.any(below)
+    assert np.max(np.abs(b0 - b1)) > 1e-6
+
+
+def test_same_result_for_any_batch_size(tmp_path):
+    spec = _spec_file(tmp_path, "straight", [(Y, 4.0, 8.0)], max_cells=24, samples=3)
+    a = certify(spec, tmp_path / "a", batch=1024)
+    b = certify(spec, tmp_path / "b", batch=3)
+    assert _cells(tmp_path / "a") == _cells(tmp_path / "b")
+    for k in ("certified_fraction", "counterexample_fraction", "undecided_fraction", "bound_min"):
+        assert a.document[k] == b.document[k]
+    assert a.document["counterexamples"] == b.document["counterexamples"]
+
+
+def test_output_contract_and_code_version(straddle_run):
+    _, outcome = straddle_run
+    out = outcome.out
+    doc = json.loads((out / "certificate.json").read_text())
+    for k in (
+        "verdict", "method", "scenario", "box", "threshold", "certified_fraction",
+        "counterexample_fraction", "undecided_fraction", "bound_min", "cells",
+        "counterexamples", "wall_time_s", "avo_verify_version",
+    ):  # fmt: skip
+        assert k in doc, k
+    assert doc["box"] == [
+        {"key": Y, "low": 4.0, "high": 8.0},
+        {"key": X, "low": 10.0, "high": 14.0},
+    ]
+    rows = _cells(out)
+    assert list(rows[0]) == [f"{Y}_low", f"{Y}_high", f"{X}_low", f"{X}_high", "status", "bound"]
+    assert len(rows) == doc["cells"]
+    assert {r["status"] for r in rows} <= {"certified", "counterexample", "undecided"}
+    for cx in doc["counterexamples"]:
+        assert (out / cx["file"]).is_file() and set(cx["point"]) == {Y, X}
+    assert certificate_valid(out / "certificate.json")
+    doc["code_hash"] = "0" * 64
+    (out / "stale.json").write_text(json.dumps(doc))
+    assert not certificate_valid(out / "stale.json")
+
+
+def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}
+    return subprocess.run(
+        [sys.executable, "-m", "avo_verify.cli", *args], cwd=cwd, capture_output=True,
+        text=True, env=env, check=False,
+    )  # fmt: skip
+
+
+def test_cli_end_to_end_and_the_counterexample_replays(tmp_path):
+    spec = _spec_file(tmp_path, "straight", [(Y, 4.0, 8.0)], max_cells=16)
+    r = _cli("certify", str(spec), "--out", str(tmp_path / "out"), cwd=tmp_path)
+    assert r.returncode == 1, r.stderr
+    assert (tmp_path / "out" / "partition.png").stat().st_size > 1000
+    doc = json.loads((tmp_path / "out" / "certificate.json").read_text())
+    cx = doc["counterexamples"][0]
+    r = _cli("replay", str(tmp_path / "out" / cx["file"]), "--out", str(tmp_path / "rp"), cwd=tmp_path)
+    assert r.returncode == 1, r.stderr  # the property still fails
+    m = json.loads((tmp_path / "rp" / "metrics.json").read_text())
+    assert m["min_separation"] == cx["min_separation"]
+    r = _cli("run", str(tmp_path / "out" / cx["scenario_file"]), "--method", "straight", "--out",
+             str(tmp_path / "run"),
+             "--no-figures", cwd=tmp_path)  # fmt: skip
+    assert json.loads((tmp_path / "run" / "metrics.json").read_text())["min_separation"] == (
+        cx["min_separation"]
+    )
+
+
+def test_cli_exit_3_when_cells_remain_undecided(tmp_path):
+    spec = _spec_file(tmp_path, "straight", [(Y, 4.999, 5.001)], max_cells=4, samples=0)
+    r = _cli("certify", str(spec), "--out", str(tmp_path / "out"), cwd=tmp_path)
+    doc = json.loads((tmp_path / "out" / "certificate.json").read_text())
+    if doc["counterexamples"]:
+        assert r.returncode == 1
+    else:
+        assert r.returncode == 3 and doc["verdict"] == "undecided"
+        assert doc["undecided_fraction"] > 0.0
+
+
+@pytest.mark.parametrize(
+    ("certify_table", "box", "key", "reason"),
+    [
+        ({"method": "mpc"}, (Y, 1.0, 2.0), "certify.method", "cannot be certified"),
+        ({"method": "pkg.mod:ctrl"}, (Y, 1.0, 2.0), "certify.method", "cannot be certified"),
+        ({}, ("obstacles.4.position.1", 1.0, 2.0), "box[0].key", "unknown key"),
+        ({}, ("rover.nope", 1.0, 2.0), "box[0].key", "unknown key"),
+        ({}, (Y, 2.0, 2.0), "box[0].high", "empty or inverted"),
+        ({}, (Y, 3.0, 2.0), "box[0].high", "empty or inverted"),
+        ({}, ("rover.c", 0.4, 0.6), "box[0].key", "cannot be boxed"),
+        ({"threshold": -1.0}, (Y, 1.0, 2.0), "certify.threshold", "must be"),
+        ({"max_cells": 0}, (Y, 1.0, 2.0), "certify.max_cells", "must be in"),
+        ({"bogus": 1}, (Y, 1.0, 2.0), "certify.bogus", "unknown key"),
+        ({"scenario": "nope.toml"}, (Y, 1.0, 2.0), "certify.scenario", "cannot read file"),
+    ],
+)
+def test_bad_input_names_file_key_reason(certify_table, box, key, reason):
+    table = {"method": "straight", "scenario": str(PARALLEL), **certify_table}
+    with pytest.raises(CertifyError) as exc:
+        parse_certify_spec({"certify": table, "box": [dict(zip(("key", "low", "high"), box))]}, "s.toml")
+    assert exc.value.source == "s.toml" and exc.value.key == key
+    assert reason in exc.value.reason
+
+
+def test_cli_bad_input_exits_2_without_traceback(tmp_path):
+    spec = _spec_file(tmp_path, "mpc", [(Y, 4.0, 8.0)])
+    r = _cli("certify", str(spec), "--out", str(tmp_path / "out"), cwd=tmp_path)
+    assert r.returncode == 2
+    assert f"{spec}: certify.method: 'mpc' cannot be certified" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_avo_and_vo_partial_enclosures_are_sound_where_they_certify(tmp_path):
+    """AVO and VO far from the obstacle (their LOS branch settled throughout): certified, and
+    the simulator agrees; on `crossing` the avoidance mode is not enclosed: undecided, never
+    certified."""
+    far = [(Y, 20.0, 22.0), (X, 10.0, 12.0)]
+    for method in ("avo", "vo"):
+        spec = _spec_file(tmp_path, method, far, max_cells=16)
+        out = certify(spec, tmp_path / method)
+        assert out.verdict == "certified", (method, out.document["undecided_causes"])
+        s = load_certify_spec(spec)
+        pts = np.array([[20.0, 10.0], [22.0, 12.0], [21.0, 11.0]])
+        assert np.all(simulate_points(s, pts) >= out.document["bound_min"])
+    spec = _spec_file(
+        tmp_path, "avo", [(X, 24.0, 26.0), (Y, -16.625, -14.625)], scenario="crossing",
+        max_cells=8,
+    )  # fmt: skip
+    out = certify(spec, tmp_path / "crossing")
+    assert out.document["certified_fraction"] == 0.0 and out.exit_code == 3
+    assert "the avoidance mode is not enclosed" in " ".join(out.document["undecided_causes"])
