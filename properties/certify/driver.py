@@ -24,7 +24,6 @@ import hashlib
 import json
 import math
 import time
-from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -202,63 +201,93 @@ def run_certify(
     spec: CertifySpec, *, batch: int = BATCH, progress: bool = False
 ) -> tuple[list[CellResult], list[tuple[np.ndarray, float]], int, float]:
     """The branch and bound: ``(final cells, counterexample points with their separations,
-    cells evaluated, wall time)``."""
+    cells evaluated, wall time)``.
+
+    It runs in rounds: a round evaluates the whole frontier (in chunks of ``batch`` cells),
+    in priority order while the cell budget lasts, and its splits form the next frontier.
+    Priority: cells whose bound fell below the threshold (subdivision tightens it) before
+    cells with an unsettled decision, and those before cells that already hold a
+    counterexample; then the larger cells. Which cells are evaluated and split so does not
+    depend on ``batch`` (only ``time_limit_s``, checked between chunks, depends on the
+    machine).
+    """
     t0 = time.perf_counter()
     law = _law(spec)
-    queue = deque(_initial_cells(spec))
+    frontier = [(*c, 1) for c in _initial_cells(spec)]  # (lo, hi, id, depth, priority)
     final: list[CellResult] = []
     found: list[tuple[np.ndarray, float]] = []
     evaluated = 0
     thr = spec.threshold
-    while queue:
-        over_time = time.perf_counter() - t0 > spec.time_limit_s
-        if evaluated >= spec.max_cells or over_time:
-            break
-        take = [queue.popleft() for _ in range(min(batch, len(queue), spec.max_cells - evaluated))]
+    out_of_time = False
+    while frontier and not out_of_time and evaluated < spec.max_cells:
+        frontier.sort(key=lambda c: (c[4], c[3], c[2]))
+        n_take = min(len(frontier), spec.max_cells - evaluated)
+        take, rest = frontier[:n_take], frontier[n_take:]
+        results = []
+        for k0 in range(0, len(take), batch):
+            if time.perf_counter() - t0 > spec.time_limit_s:
+                out_of_time = True
+                rest = take[k0:] + rest
+                take = take[:k0]
+                break
+            results.extend(_evaluate(spec, law, take[k0 : k0 + batch]))
         evaluated += len(take)
-        lo = np.array([c[0] for c in take])
-        hi = np.array([c[1] for c in take])
-        with np.errstate(all="ignore"):
-            enc = enclose(spec, law, lo, hi, thr)
-        pending = []
-        for j, (clo, chi, cid, depth) in enumerate(take):
-            if enc.complete[j] and enc.bound[j] >= thr:
-                final.append(CellResult(clo, chi, "certified", float(enc.bound[j])))
-            else:
-                pending.append(j)
-        # simulate the centre and the drawn points of every cell not certified
-        pts = [_samples(spec, take[j][0], take[j][1], take[j][2]) for j in pending]
-        seps = simulate_points(spec, np.vstack(pts)) if pts else np.zeros(0)
-        pos = 0
-        for j, p in zip(pending, pts):
-            clo, chi, cid, depth = take[j]
-            s = seps[pos : pos + len(p)]
-            pos += len(p)
-            failing = s < thr
-            for r in np.flatnonzero(failing):
-                found.append((p[r], float(s[r])))
-            bound = float(enc.bound[j]) if enc.complete[j] else math.nan
-            why = CAUSES[int(enc.cause[j])] if enc.unsettled[j] >= 0 else ""
-            if enc.stopped[j] >= 0:
-                why = "the lower bound fell below the threshold"
-            at = int(max(enc.unsettled[j], enc.stopped[j]))
-            whole = enc.upper[j] < thr
-            room = evaluated + len(queue) + 2 <= spec.max_cells and depth < MAX_DEPTH
-            if whole:
-                final.append(CellResult(clo, chi, "counterexample", bound, why, at))
-            elif room:
-                queue.extend(_split(spec, clo, chi, cid, depth))
-            else:
-                status = "counterexample" if failing.any() else "undecided"
+        nxt = []
+        for (clo, chi, cid, depth, _), (status, bound, failing, why, at, prio) in zip(take, results):
+            found.extend(failing)
+            room = evaluated + len(nxt) + len(rest) + 2 <= spec.max_cells and depth < MAX_DEPTH
+            if status is not None:
                 final.append(CellResult(clo, chi, status, bound, why, at))
+            elif room and not out_of_time:
+                nxt.extend((*c, prio) for c in _split(spec, clo, chi, cid, depth))
+            else:
+                status = "counterexample" if failing else "undecided"
+                final.append(CellResult(clo, chi, status, bound, why, at))
+        for clo, chi, _, _, _ in rest:  # the budget ended first
+            final.append(CellResult(clo, chi, "undecided", math.nan, "budget", -1))
+        frontier = nxt
         if progress:
-            print(f"  {evaluated} cells evaluated, {len(queue)} queued, {len(final)} final")
-    for clo, chi, _, _ in queue:  # the budget ended first
+            print(f"  {evaluated} cells evaluated, {len(frontier)} to split, {len(final)} final")
+    for clo, chi, _, _, _ in frontier:
         final.append(CellResult(clo, chi, "undecided", math.nan, "budget", -1))
-    # the order of the batches' results depends on the batch size: sort
     final.sort(key=lambda c: (*c.lo.tolist(), *c.hi.tolist()))
     found.sort(key=lambda t: (t[1], *t[0].tolist()))
     return final, found, evaluated, time.perf_counter() - t0
+
+
+def _evaluate(spec: CertifySpec, law, cells: list) -> list[tuple]:
+    """Enclose and sample a chunk of cells: per cell ``(status or None to split, bound,
+    failing points, cause, step, priority of its children)``."""
+    thr = spec.threshold
+    lo = np.array([c[0] for c in cells])
+    hi = np.array([c[1] for c in cells])
+    with np.errstate(all="ignore"):
+        enc = enclose(spec, law, lo, hi, thr)
+    certified = enc.complete & (enc.bound >= thr)
+    # simulate the centre and the drawn points of every cell not certified
+    pts = {j: _samples(spec, c[0], c[1], c[2]) for j, c in enumerate(cells) if not certified[j]}
+    seps = simulate_points(spec, np.vstack(list(pts.values()))) if pts else np.zeros(0)
+    out: list[tuple] = []
+    pos = 0
+    for j in range(len(cells)):
+        if certified[j]:
+            out.append(("certified", float(enc.bound[j]), [], "", -1, 0))
+            continue
+        p = pts[j]
+        s = seps[pos : pos + len(p)]
+        pos += len(p)
+        failing = [(p[r], float(s[r])) for r in np.flatnonzero(s < thr)]
+        bound = float(enc.bound[j]) if enc.complete[j] else math.nan
+        why = CAUSES[int(enc.cause[j])] if enc.unsettled[j] >= 0 else ""
+        prio = 1
+        if enc.stopped[j] >= 0:
+            why, prio = "the lower bound fell below the threshold", 0
+        if failing:
+            prio = 2
+        at = int(max(enc.unsettled[j], enc.stopped[j]))
+        status = "counterexample" if enc.upper[j] < thr else None  # every point fails
+        out.append((status, bound, failing, why, at, prio))
+    return out
 
 
 def _volume(spec: CertifySpec, c: CellResult) -> float:
