@@ -59,7 +59,8 @@ def main(argv: list[str] | None = None) -> None:
             f"{d['cells_evaluated']} cells"
         )
     doc = {
-        "command": "python benchmarks/certify.py " + " ".join(sys.argv[1:] if argv is None else argv),
+        "command": "python benchmarks/certify.py "
+        + " ".join(sys.argv[1:] if argv is None else argv),
         "time_limit_s": args.time_limit,
         "max_cells": args.max_cells,
         "runs": rows,

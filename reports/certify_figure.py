@@ -35,7 +35,7 @@ def write_partition_figure(out_dir: str | Path) -> Path:
         rows = list(csv.DictReader(fh))
     pairs = list(itertools.combinations(range(len(keys)), 2)) or [(0, None)]
     fig, axes = plt.subplots(1, len(pairs), figsize=(5.2 * len(pairs), 4.6), squeeze=False)
-    for ax, (i, j) in zip(axes[0], pairs):
+    for ax, (i, j) in zip(axes[0], pairs, strict=True):
         bi = doc["box"][i]
         for r in rows:
             x0, x1 = float(r[f"{keys[i]}_low"]), float(r[f"{keys[i]}_high"])

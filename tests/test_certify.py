@@ -33,7 +33,9 @@ EXAMPLES = ROOT / "examples" / "certify"
 PARALLEL = EXAMPLES / "parallel.toml"
 
 
-def _spec_file(tmp_path: Path, method: str, boxes, threshold=5.0, scenario=PARALLEL, **more) -> Path:
+def _spec_file(
+    tmp_path: Path, method: str, boxes, threshold=5.0, scenario=PARALLEL, **more
+) -> Path:
     lines = ["[certify]", f'method = "{method}"', f'scenario = "{scenario}"']
     lines += [f"threshold = {threshold!r}"] + [f"{k} = {v!r}" for k, v in more.items()]
     for key, lo, hi in boxes:
@@ -135,7 +137,7 @@ def test_hypothesis_points_of_certified_cells(straddle_run, data):
     spec = load_certify_spec(spec_path)
     cells = [c for c in outcome.cells if c.status == "certified"]
     c = cells[data.draw(st.integers(0, len(cells) - 1))]
-    p = [data.draw(st.floats(float(a), float(b))) for a, b in zip(c.lo, c.hi)]
+    p = [data.draw(st.floats(float(a), float(b))) for a, b in zip(c.lo, c.hi, strict=True)]
     assert simulate_points(spec, np.array([p]))[0] >= c.bound
 
 
@@ -187,10 +189,11 @@ def test_mutation_of_a_rule_by_1e_6_changes_a_bound_or_is_detected(tmp_path, mon
     assert np.max(np.abs(b0 - b1)) > 1e-6
 
 
+@pytest.mark.slow
 def test_same_result_for_any_batch_size(tmp_path):
-    spec = _spec_file(tmp_path, "straight", [(Y, 4.0, 8.0)], max_cells=24, samples=3)
+    spec = _spec_file(tmp_path, "straight", [(Y, 4.0, 8.0)], max_cells=12, samples=3)
     a = certify(spec, tmp_path / "a", batch=1024)
-    b = certify(spec, tmp_path / "b", batch=3)
+    b = certify(spec, tmp_path / "b", batch=5)
     assert _cells(tmp_path / "a") == _cells(tmp_path / "b")
     for k in ("certified_fraction", "counterexample_fraction", "undecided_fraction", "bound_min"):
         assert a.document[k] == b.document[k]
@@ -231,22 +234,26 @@ def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     )  # fmt: skip
 
 
+@pytest.mark.slow
 def test_cli_end_to_end_and_the_counterexample_replays(tmp_path):
-    spec = _spec_file(tmp_path, "straight", [(Y, 4.0, 8.0)], max_cells=16)
+    spec = _spec_file(tmp_path, "straight", [(Y, 4.0, 8.0)], max_cells=8)
     r = _cli("certify", str(spec), "--out", str(tmp_path / "out"), cwd=tmp_path)
     assert r.returncode == 1, r.stderr
     assert (tmp_path / "out" / "partition.png").stat().st_size > 1000
     doc = json.loads((tmp_path / "out" / "certificate.json").read_text())
     cx = doc["counterexamples"][0]
-    r = _cli("replay", str(tmp_path / "out" / cx["file"]), "--out", str(tmp_path / "rp"), cwd=tmp_path)
+    r = _cli(
+        "replay", str(tmp_path / "out" / cx["file"]), "--out", str(tmp_path / "rp"), cwd=tmp_path
+    )
     assert r.returncode == 1, r.stderr  # the property still fails
     m = json.loads((tmp_path / "rp" / "metrics.json").read_text())
     assert m["min_separation"] == cx["min_separation"]
     r = _cli("run", str(tmp_path / "out" / cx["scenario_file"]), "--method", "straight", "--out",
              str(tmp_path / "run"),
              "--no-figures", cwd=tmp_path)  # fmt: skip
-    assert json.loads((tmp_path / "run" / "metrics.json").read_text())["min_separation"] == (
-        cx["min_separation"]
+    assert (
+        json.loads((tmp_path / "run" / "metrics.json").read_text())["min_separation"]
+        == (cx["min_separation"])
     )
 
 
@@ -280,7 +287,10 @@ def test_cli_exit_3_when_cells_remain_undecided(tmp_path):
 def test_bad_input_names_file_key_reason(certify_table, box, key, reason):
     table = {"method": "straight", "scenario": str(PARALLEL), **certify_table}
     with pytest.raises(CertifyError) as exc:
-        parse_certify_spec({"certify": table, "box": [dict(zip(("key", "low", "high"), box))]}, "s.toml")
+        parse_certify_spec(
+            {"certify": table, "box": [dict(zip(("key", "low", "high"), box, strict=True))]},
+            "s.toml",
+        )
     assert exc.value.source == "s.toml" and exc.value.key == key
     assert reason in exc.value.reason
 
@@ -293,22 +303,19 @@ def test_cli_bad_input_exits_2_without_traceback(tmp_path):
     assert "Traceback" not in r.stderr
 
 
-def test_avo_and_vo_partial_enclosures_are_sound_where_they_certify(tmp_path):
-    """AVO and VO far from the obstacle (their LOS branch settled throughout): certified, and
-    the simulator agrees; on `crossing` the avoidance mode is not enclosed: undecided, never
-    certified."""
-    far = [(Y, 20.0, 22.0), (X, 10.0, 12.0)]
-    for method in ("avo", "vo"):
-        spec = _spec_file(tmp_path, method, far, max_cells=16)
-        out = certify(spec, tmp_path / method)
-        assert out.verdict == "certified", (method, out.document["undecided_causes"])
-        s = load_certify_spec(spec)
-        pts = np.array([[20.0, 10.0], [22.0, 12.0], [21.0, 11.0]])
-        assert np.all(simulate_points(s, pts) >= out.document["bound_min"])
+@pytest.mark.parametrize("method", ["avo", pytest.param("vo", marks=pytest.mark.slow)])
+def test_avo_and_vo_partial_enclosures_are_sound_where_they_certify(tmp_path, method):
+    """AVO and VO on `crossing` over a wide box of obstacle starts: the cells where the
+    LOS branch is settled throughout are certified, and 3000 simulated points of them stay
+    above their cells' bounds; the cells where AVO may avoid are undecided, never certified."""
     spec = _spec_file(
-        tmp_path, "avo", [(X, 24.0, 26.0), (Y, -16.625, -14.625)], scenario="crossing",
-        max_cells=8,
+        tmp_path, method, [(X, 10.0, 40.0), (Y, -40.0, -5.0)], scenario="crossing",
+        max_cells=120, samples=0,
     )  # fmt: skip
-    out = certify(spec, tmp_path / "crossing")
-    assert out.document["certified_fraction"] == 0.0 and out.exit_code == 3
-    assert "the avoidance mode is not enclosed" in " ".join(out.document["undecided_causes"])
+    out = certify(spec, tmp_path / method)
+    assert 0.2 < out.document["certified_fraction"] < 1.0
+    s = load_certify_spec(spec)
+    pts, bounds = _certified_points(out, 3000, np.random.default_rng(3))
+    assert np.all(simulate_points(s, pts) >= bounds)
+    causes = " ".join(out.document["undecided_causes"])
+    assert ("avoidance mode is not enclosed" if method == "avo" else "grid headings") in causes

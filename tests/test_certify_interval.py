@@ -106,7 +106,9 @@ def test_atan2_and_hypot_enclose_arb(x0, y0, wx, wy, u, v):
 
 
 def test_atan2_flags_the_branch_cut_and_the_origin():
-    _, ok = iv.atan2(Iv.of([-0.1, 0.0, 0.5], [0.1, 0.0, 0.6]), Iv.of([-3.0, 0.0, -1.0], [-2.0, 0.0, 1.0]))
+    _, ok = iv.atan2(
+        Iv.of([-0.1, 0.0, 0.5], [0.1, 0.0, 0.6]), Iv.of([-3.0, 0.0, -1.0], [-2.0, 0.0, 1.0])
+    )
     assert list(ok) == [False, False, True]
 
 
@@ -196,7 +198,7 @@ def test_segment_distance_lower_is_below_the_simulators_distance(d0, d1, w, u):
 
     box = [_interval(z, w) for z in (*d0, *d1)]
     lower = segment_distance_lower(*box)[0]
-    pts = [float(b.lo[0] + (b.hi[0] - b.lo[0]) * t) for b, t in zip(box, u)]
+    pts = [float(b.lo[0] + (b.hi[0] - b.lo[0]) * t) for b, t in zip(box, u, strict=True)]
     _, dist = segment_closest_xy(*pts)
     assert lower <= dist
     # exact at a point box (no widening beyond round-off and the piecewise hull)

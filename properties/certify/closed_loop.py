@@ -16,9 +16,9 @@ splits the cell. What is settled here:
 - ``avo``, ``avo-ua``, ``avo-paper``: the target-reaching mode, settled when the risk index's
   upper bound is below ``C_t`` (the flag of eq. 11 fails, whatever the circle) or when no
   obstacle can be inside the circle by rules (1), (3), (4) (the LOS is not obstructed,
-  whatever the risk); the heading law's jump limit. The avoidance mode (the circle's rules, ``R``, the
-  cone angle, the side choice) is *not* enclosed: a cell where the flag may be raised is
-  unsettled from that step on. This is the partial part of the certifier.
+  whatever the risk); the heading law's jump limit. The avoidance mode (the circle's rules,
+  ``R``, the cone angle, the side choice) is *not* enclosed: a cell where AVO may switch to
+  it is unsettled from that step on. This is the partial part of the certifier.
 - ``vo``, ``vo-single``, ``vo-ua``: the LOS heading, settled when every obstacle's cone is
   certainly clear of the LOS velocity over the horizon (the first heading of the grid is then
   admissible and returned); any other grid heading is not enclosed (unsettled).
@@ -30,10 +30,11 @@ splits the cell. What is settled here:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from avo_verify import geometry, guidance, model
 from avo_verify.fused import KIND_AVO, KIND_STRAIGHT, KIND_VO, FusedLaw
 
 from . import interval as iv
@@ -123,7 +124,9 @@ def initial_state(spec, lo: np.ndarray, hi: np.ndarray) -> CellState:
     y = get("rover.position.1", sc.rover.position[1])
     hd = get("rover.heading_deg", sc.rover.heading_deg)
     # math.radians(d) = d * (pi / 180) in float: enclosed with the product's rounding
-    psi = hd * (math.pi / 180.0) if "rover.heading_deg" in vals else Iv.point(sc.rover.heading, (N,))
+    psi = (
+        hd * (math.pi / 180.0) if "rover.heading_deg" in vals else Iv.point(sc.rover.heading, (N,))
+    )
     if "rover.heading_deg" in vals:
         psi = psi.widen(psi.mag * 2.0 * EPS)
     v = get("rover.speed", sc.rover.speed)
@@ -260,7 +263,7 @@ class ReferencePath:
     """The rover's float path when it is the same at every point of the box (m, m, rad).
 
     ``x, y, psi`` have ``steps + 1`` entries; the episode ends after step ``steps - 1``
-    (``arrived``: by entering the goal circle).
+    (``arrived``: by entering the goal circle). ``los`` is the LOS angle at each step.
     """
 
     x: np.ndarray
@@ -268,6 +271,7 @@ class ReferencePath:
     psi: np.ndarray
     steps: int
     arrived: bool
+    los: np.ndarray
 
 
 def reference_path(sc, law: FusedLaw) -> ReferencePath:
@@ -281,23 +285,28 @@ def reference_path(sc, law: FusedLaw) -> ReferencePath:
     angle and mode 0 throughout, then :func:`avo_verify.advance.advance`'s rover step and goal
     entry. A test compares it with the simulator's recorded trajectory, bit for bit.
     """
-    from avo_verify.geometry import segment_closest_xy, wrap_angle_xy
-    from avo_verify.guidance import los_angle
-    from avo_verify.model import rover_step_xy
-
+    wrap_angle_xy, los_angle = geometry.wrap_angle_xy, guidance.los_angle
+    rover_step_xy, segment_closest_xy = model.rover_step_xy, geometry.segment_closest_xy
     dt, c, v = float(sc.sim.dt), float(sc.rover.c), float(sc.rover.speed)
     om = math.inf if sc.rover.omega_max is None else float(sc.rover.omega_max)
     gx, gy = float(sc.goal.position[0]), float(sc.goal.position[1])
     gr = float(sc.goal.radius)
     x, y, psi = float(sc.rover.position[0]), float(sc.rover.position[1]), float(sc.rover.heading)
-    xs, ys, ps = [x], [y], [psi]
+    xs, ys, ps, los = [x], [y], [psi], []
+
+    def path(steps: int, arrived: bool) -> ReferencePath:
+        return ReferencePath(
+            np.array(xs), np.array(ys), np.array(ps), steps, arrived, np.array(los)
+        )
+
     if not math.hypot(gx - x, gy - y) > gr:
-        return ReferencePath(np.array(xs), np.array(ys), np.array(ps), 0, True)
+        return path(0, True)
     prev = math.nan
     ff, jump = law.feedforward, float(law.jump_limit)
     n = sc.sim.n_steps
     for k in range(n):
         psi_des = los_angle(x, y, gx, gy)
+        los.append(psi_des)
         target = psi + wrap_angle_xy(psi_des - psi)
         if ff:
             change = wrap_angle_xy(psi_des - prev)
@@ -315,13 +324,23 @@ def reference_path(sc, law: FusedLaw) -> ReferencePath:
         ys.append(y)
         ps.append(psi)
         if dg <= gr:
-            return ReferencePath(np.array(xs), np.array(ys), np.array(ps), k + 1, True)
-    return ReferencePath(np.array(xs), np.array(ys), np.array(ps), n, False)
+            return path(k + 1, True)
+    return path(n, False)
 
 
-def enclose(
-    spec, law: FusedLaw, lo: np.ndarray, hi: np.ndarray, threshold: float
-) -> Enclosure:
+class _Flags:
+    """Marks cells whose decision is not settled, with the first cause (code of
+    :data:`CAUSES`) per cell; updates the two arrays in place."""
+
+    def __init__(self, bad: np.ndarray, why: np.ndarray) -> None:
+        self.bad, self.why = bad, why
+
+    def __call__(self, mask: np.ndarray, code: int) -> None:
+        self.why[:] = np.where(mask & ~self.bad, code, self.why)
+        self.bad |= mask
+
+
+def enclose(spec, law: FusedLaw, lo: np.ndarray, hi: np.ndarray, threshold: float) -> Enclosure:
     """Run the interval closed loop over the cells ``[lo, hi]`` (each (N, d)).
 
     Parameters
@@ -376,46 +395,46 @@ def enclose(
             break
         bad = np.zeros(N, dtype=bool)
         why = np.zeros(N, dtype=np.int64)
+        flag = _Flags(bad, why)
 
-        def flag(mask: np.ndarray, code: int) -> None:
-            nonlocal bad
-            why[:] = np.where(mask & ~bad, code, why)
-            bad = bad | mask
-
-        # the decision: psi_des (LOS or a settled branch)
-        psi_los, ok = iv.atan2(st.gy - y, st.gx - x)
-        flag(~ok, 2)
+        # the decision: psi_des (LOS or a settled branch), on the obstacles' states now
+        now = replace(st, ox=ox, oy=oy)
+        if ref is None:
+            psi_los, ok = iv.atan2(st.gy - y, st.gx - x)
+            flag(~ok, 2)
+        else:  # the simulator's own float LOS angle of the reference position
+            psi_los = Iv.point(ref.los[k], (N,))
         if law.kind == KIND_AVO:
-            cpa = _assessed(st, x, y, psi, law)
+            cpa = _assessed(now, x, y, psi, law)
             target_mode = _risk_upper(law, cpa) < float(law.threshold)
-            target_mode |= _circle_empty(st, law, cpa, safety)
+            target_mode |= _circle_empty(now, law, cpa, safety)
             flag(~target_mode, 3)
         elif law.kind == KIND_VO:
             h = psi_los + float(law.offsets[0])
-            flag(~_vo_los_clear(st, x, y, h, law, safety), 4)
+            flag(~_vo_los_clear(now, x, y, h, law, safety), 4)
         else:
             assert law.kind == KIND_STRAIGHT
-        psi_des = psi_los
-        # the heading law of _steer_rows
-        target, ok = unwrap_near(psi_des, psi)
-        flag(~ok, 2)
-        if ff and prev is not None:
-            change, ok = wrap_angle(psi_des - prev)
-            flag(~ok, 2)
-            fresh = change.abs().lo > jump  # certainly a jump: no derivative
-            flag(~fresh & (change.mag > jump), 2)  # may or may not be one
-            rate = change / dt
-            rate = iv.where(fresh, Iv.point(0.0, (N,)), rate)
-            tau = target + rate / c
-        else:
-            tau = target  # the first step (prev is NaN) or no feedforward
-        prev = psi_des
         if ref is not None:  # the float path itself (the decision was settled to the LOS)
             x1, y1 = Iv.point(ref.x[k + 1], (N,)), Iv.point(ref.y[k + 1], (N,))
             psi1 = Iv.point(ref.psi[k + 1], (N,))
         else:
+            psi_des = psi_los
+            # the heading law of _steer_rows
+            target, ok = unwrap_near(psi_des, psi)
+            flag(~ok, 2)
+            if ff and prev is not None:
+                change, ok = wrap_angle(psi_des - prev)
+                flag(~ok, 2)
+                fresh = change.abs().lo > jump  # certainly a jump: no derivative
+                flag(~fresh & (change.mag > jump), 2)  # may or may not be one
+                rate = change / dt
+                rate = iv.where(fresh, Iv.point(0.0, (N,)), rate)
+                tau = target + rate / c
+            else:
+                tau = target  # the first step (prev is NaN) or no feedforward
+            prev = psi_des
             x1, y1, psi1 = step(x, y, psi, tau, st.v)
-        flag(~(x1.bounded() & y1.bounded() & psi1.bounded()), 5)
+            flag(~(x1.bounded() & y1.bounded() & psi1.bounded()), 5)
         unsettled = np.where(run & bad, k, unsettled)
         cause = np.where(run & bad, why, cause)
         run &= ~bad
@@ -429,6 +448,10 @@ def enclose(
             up_i = point_distance_upper(d0x, d0y)
             upper = np.where(run & ~maybe_done, np.minimum(upper, up_i), upper)
             ox[i], oy[i] = ox1, oy1
+        stopped = np.where(run & (bound < threshold), k, stopped)
+        if ref is not None:  # the reference path ends where the episode does
+            x, y, psi = x1, y1, psi1
+            continue
         # goal entry on the chord: the episode ends at this step where dg <= r
         g0x, g0y = st.gx - x, st.gy - y
         g1x, g1y = st.gx - x1, st.gy - y1
@@ -437,7 +460,6 @@ def enclose(
         arrived = run & (dg_hi <= gr * (1.0 - 1e-12))
         maybe_done |= run & (dg_lo <= gr * (1.0 + 1e-12))
         active &= ~arrived
-        stopped = np.where(run & (bound < threshold), k, stopped)
         x, y, psi = x1, y1, psi1
     complete = (unsettled < 0) & (stopped < 0)
     bound = np.where(complete, bound, np.nan)

@@ -24,7 +24,7 @@ import hashlib
 import json
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +34,7 @@ from avo_verify import __version__
 from avo_verify.fused import fused_law
 from avo_verify.registry import load_controller
 from avo_verify.scenario import Scenario, dumps_scenario
+from avo_verify.simulator import simulate
 
 from .closed_loop import CAUSES, enclose
 from .spec import CertifyError, CertifySpec, apply_point, batch_values, load_certify_spec
@@ -144,7 +145,9 @@ class CertifyOutcome:
         if d["bound_min"] is not None:
             lines.append(f"  smallest certified bound {d['bound_min']:.6g} m")
         for cx in d["counterexamples"][:3]:
-            lines.append(f"  counterexample {cx['file']}: min separation {cx['min_separation']:.6g} m")
+            lines.append(
+                f"  counterexample {cx['file']}: min separation {cx['min_separation']:.6g} m"
+            )
         lines.append(f"wrote {self.out / 'certificate.json'} and {self.out / 'cells.csv'}")
         return lines
 
@@ -153,7 +156,9 @@ def _initial_cells(spec: CertifySpec) -> list[tuple[np.ndarray, np.ndarray, int,
     d = len(spec.box)
     n = INITIAL_SPLITS
     edges = [np.linspace(b.low, b.high, n + 1) for b in spec.box]
-    edges = [np.concatenate(([b.low], e[1:-1], [b.high])) for b, e in zip(spec.box, edges)]
+    edges = [
+        np.concatenate(([b.low], e[1:-1], [b.high])) for b, e in zip(spec.box, edges, strict=True)
+    ]
     out = []
     for idx in np.ndindex(*(n,) * d):
         lo = np.array([edges[j][i] for j, i in enumerate(idx)])
@@ -182,8 +187,6 @@ def _samples(spec: CertifySpec, lo: np.ndarray, hi: np.ndarray, cid: int) -> np.
 
 def simulate_points(spec: CertifySpec, points: np.ndarray) -> np.ndarray:
     """The ordinary simulator's minimum separation (m) at each row of ``points`` (n, d)."""
-    from avo_verify.simulator import simulate
-
     if points.shape[0] == 0:
         return np.zeros(0)
     res = simulate(batch_values(spec, points), load_controller(spec.method))
@@ -203,11 +206,12 @@ def run_certify(
     """The branch and bound: ``(final cells, counterexample points with their separations,
     cells evaluated, wall time)``.
 
-    It runs in rounds: a round evaluates the whole frontier (in chunks of ``batch`` cells),
-    in priority order while the cell budget lasts, and its splits form the next frontier.
-    Priority: cells whose bound fell below the threshold (subdivision tightens it) before
-    cells with an unsettled decision, and those before cells that already hold a
-    counterexample; then the larger cells. Which cells are evaluated and split so does not
+    It runs in rounds: a round evaluates the frontier's cells of its best priority (in chunks
+    of ``batch`` cells, the larger cells first) while the cell budget lasts; their splits
+    join the frontier. Priority: cells whose bound fell below the threshold (subdivision
+    tightens it) before cells with an unsettled decision (a cell across the boundary where a
+    mode switch moves from one step to the next stays unsettled however small), and those
+    before cells that already hold a counterexample. Which cells are evaluated and split so does not
     depend on ``batch`` (only ``time_limit_s``, checked between chunks, depends on the
     machine).
     """
@@ -217,12 +221,13 @@ def run_certify(
     final: list[CellResult] = []
     found: list[tuple[np.ndarray, float]] = []
     evaluated = 0
-    thr = spec.threshold
     out_of_time = False
     while frontier and not out_of_time and evaluated < spec.max_cells:
         frontier.sort(key=lambda c: (c[4], c[3], c[2]))
-        n_take = min(len(frontier), spec.max_cells - evaluated)
-        take, rest = frontier[:n_take], frontier[n_take:]
+        best = sum(1 for c in frontier if c[4] == frontier[0][4])  # one priority per round
+        n_take = min(best, spec.max_cells - evaluated)
+        take, waiting = frontier[:n_take], frontier[n_take:]
+        rest = waiting if n_take < best else []
         results = []
         for k0 in range(0, len(take), batch):
             if time.perf_counter() - t0 > spec.time_limit_s:
@@ -233,7 +238,9 @@ def run_certify(
             results.extend(_evaluate(spec, law, take[k0 : k0 + batch]))
         evaluated += len(take)
         nxt = []
-        for (clo, chi, cid, depth, _), (status, bound, failing, why, at, prio) in zip(take, results):
+        for (clo, chi, cid, depth, _), (status, bound, failing, why, at, prio) in zip(
+            take, results, strict=True
+        ):
             found.extend(failing)
             room = evaluated + len(nxt) + len(rest) + 2 <= spec.max_cells and depth < MAX_DEPTH
             if status is not None:
@@ -245,7 +252,7 @@ def run_certify(
                 final.append(CellResult(clo, chi, status, bound, why, at))
         for clo, chi, _, _, _ in rest:  # the budget ended first
             final.append(CellResult(clo, chi, "undecided", math.nan, "budget", -1))
-        frontier = nxt
+        frontier = nxt + ([] if rest else waiting)
         if progress:
             print(f"  {evaluated} cells evaluated, {len(frontier)} to split, {len(final)} final")
     for clo, chi, _, _, _ in frontier:
@@ -300,14 +307,17 @@ def _write_counterexample(spec: CertifySpec, point: np.ndarray, out: Path, n: in
     scenario with the point's values (its ``safety.min_separation`` unchanged: the controllers
     read ``C_s``) and a ``[replay]`` table for property ``min_separation`` (robustness
     ``min separation - C_s``; the file's note gives the certified threshold when it differs)."""
-    from properties.fuzz import Counterexample, dumps_counterexample
+    from properties.fuzz import Counterexample, dumps_counterexample  # lazy: hypothesis
     from properties.strategies import Case
 
-    values = {k: float(v) for k, v in zip(spec.keys, point)}
+    values = {k: float(v) for k, v in zip(spec.keys, point, strict=True)}
     sc: Scenario = apply_point(spec.scenario, values)
     sep = float(simulate_points(spec, point[None, :])[0])
     rob = sep - sc.safety.min_separation
-    note = f"avo-verify certify {spec.source}: min separation {sep!r} m < threshold {spec.threshold!r} m"
+    note = (
+        f"avo-verify certify {spec.source}: min separation {sep!r} m "
+        f"< threshold {spec.threshold!r} m"
+    )
     cx = Counterexample(Case(sc), spec.method, "min_separation", rob, rob, {"note": note})
     rel = Path("counterexamples") / f"cx-{n:03d}.toml"
     plain = Path("counterexamples") / f"cx-{n:03d}.scenario.toml"
@@ -350,8 +360,6 @@ def certify(
     CertifyError
         Bad spec (``FILE: KEY: REASON``).
     """
-    from dataclasses import replace
-
     spec = load_certify_spec(spec_path)
     if max_cells is not None:
         spec = replace(spec, max_cells=int(max_cells))

@@ -186,9 +186,7 @@ def _box_dist_lower(x: Iv, y: Iv) -> np.ndarray:
     return np.maximum(d * (1.0 - 8.0 * EPS) - 1e-300, 0.0)
 
 
-def segment_distance_lower(
-    d0x: Iv, d0y: Iv, d1x: Iv, d1y: Iv, pieces: int = 4
-) -> np.ndarray:
+def segment_distance_lower(d0x: Iv, d0y: Iv, d1x: Iv, d1y: Iv, pieces: int = 4) -> np.ndarray:
     """Lower bound (m) on ``min_s |d0 + (d1 - d0) s|``, ``s`` in [0, 1], over the boxes.
 
     The chord is cut into ``pieces``; the points of a piece lie in the box hull of the two

@@ -26,6 +26,7 @@ from avo_verify.scenario import (
     resolve_scenario,
     scenario_to_dict,
 )
+from avo_verify.simulator import Batch
 from avo_verify.tomlspec import Table, read_toml
 
 __all__ = [
@@ -154,7 +155,9 @@ def apply_point(scenario: Scenario, point: dict[str, float]) -> Scenario:
     return parse_scenario(doc, scenario.source)
 
 
-def parse_certify_spec(data: dict[str, Any], source: str, base_dir: str | Path = ".") -> CertifySpec:
+def parse_certify_spec(
+    data: dict[str, Any], source: str, base_dir: str | Path = "."
+) -> CertifySpec:
     """Validate a decoded certify spec (module docstring)."""
     doc = Table(data, source, allowed=("certify", "box"), error=CertifyError)
     t = doc.table("certify", allowed=_CERTIFY_KEYS, required=("method", "scenario"))
@@ -228,8 +231,6 @@ def batch_values(spec: CertifySpec, points: np.ndarray):
     The arrays are those :meth:`Batch.from_scenarios` builds from :func:`apply_point`'s
     scenarios (the same radians and velocity functions), without building n scenarios.
     """
-    from avo_verify.simulator import Batch
-
     n = points.shape[0]
     b = Batch.repeat(spec.scenario, n)
     obs = spec.scenario.obstacles
