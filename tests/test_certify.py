@@ -319,3 +319,22 @@ def test_avo_and_vo_partial_enclosures_are_sound_where_they_certify(tmp_path, me
     assert np.all(simulate_points(s, pts) >= bounds)
     causes = " ".join(out.document["undecided_causes"])
     assert ("avoidance mode is not enclosed" if method == "avo" else "grid headings") in causes
+
+
+def test_full_interval_closed_loop_over_rover_keys_is_below_the_simulator(tmp_path):
+    """A box over the rover's start runs the whole interval closed loop (rover step, heading
+    law, LOS, goal entry): on a short horizon it completes, and every sampled point's
+    separation is at or above its cell's bound."""
+    sc = PARALLEL.read_text().replace("t_max = 1500.0", "t_max = 200.0")
+    (tmp_path / "short.toml").write_text(sc)
+    spec = _spec_file(
+        tmp_path, "straight", [("rover.position.1", -0.05, 0.05), ("rover.heading_deg", -1.0, 1.0)],
+        threshold=1.0, scenario=tmp_path / "short.toml", max_cells=16,
+    )  # fmt: skip
+    out = certify(spec, tmp_path / "out")
+    assert out.document["certified_fraction"] == pytest.approx(1.0)
+    s = load_certify_spec(spec)
+    pts, bounds = _certified_points(out, 500, np.random.default_rng(4))
+    seps = simulate_points(s, pts)
+    assert np.all(seps >= bounds)
+    assert np.all(bounds >= seps.min() - 0.5)  # and not vacuous

@@ -206,12 +206,12 @@ def run_certify(
     """The branch and bound: ``(final cells, counterexample points with their separations,
     cells evaluated, wall time)``.
 
-    It runs in rounds: a round evaluates the frontier's cells of its best priority (in chunks
-    of ``batch`` cells, the larger cells first) while the cell budget lasts; their splits
-    join the frontier. Priority: cells whose bound fell below the threshold (subdivision
-    tightens it) before cells with an unsettled decision (a cell across the boundary where a
-    mode switch moves from one step to the next stays unsettled however small), and those
-    before cells that already hold a counterexample. Which cells are evaluated and split so does not
+    It runs in rounds: a round evaluates the whole frontier (in chunks of ``batch`` cells)
+    while the cell budget lasts, and the cells it splits form the next frontier. When the
+    budget ends inside a round, the cells evaluated first are those whose bound fell below
+    the threshold (subdivision tightens it), then those with an unsettled decision (a cell
+    across the strip where a mode switch moves from one step to the next stays unsettled
+    however small), then those that already hold a counterexample; the larger cells first. Which cells are evaluated and split so does not
     depend on ``batch`` (only ``time_limit_s``, checked between chunks, depends on the
     machine).
     """
@@ -224,10 +224,8 @@ def run_certify(
     out_of_time = False
     while frontier and not out_of_time and evaluated < spec.max_cells:
         frontier.sort(key=lambda c: (c[4], c[3], c[2]))
-        best = sum(1 for c in frontier if c[4] == frontier[0][4])  # one priority per round
-        n_take = min(best, spec.max_cells - evaluated)
-        take, waiting = frontier[:n_take], frontier[n_take:]
-        rest = waiting if n_take < best else []
+        n_take = min(len(frontier), spec.max_cells - evaluated)
+        take, rest = frontier[:n_take], frontier[n_take:]
         results = []
         for k0 in range(0, len(take), batch):
             if time.perf_counter() - t0 > spec.time_limit_s:
@@ -252,7 +250,7 @@ def run_certify(
                 final.append(CellResult(clo, chi, status, bound, why, at))
         for clo, chi, _, _, _ in rest:  # the budget ended first
             final.append(CellResult(clo, chi, "undecided", math.nan, "budget", -1))
-        frontier = nxt + ([] if rest else waiting)
+        frontier = nxt
         if progress:
             print(f"  {evaluated} cells evaluated, {len(frontier)} to split, {len(final)} final")
     for clo, chi, _, _, _ in frontier:
