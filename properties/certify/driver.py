@@ -211,9 +211,9 @@ def run_certify(
     budget ends inside a round, the cells evaluated first are those whose bound fell below
     the threshold (subdivision tightens it), then those with an unsettled decision (a cell
     across the strip where a mode switch moves from one step to the next stays unsettled
-    however small), then those that already hold a counterexample; the larger cells first. Which cells are evaluated and split so does not
-    depend on ``batch`` (only ``time_limit_s``, checked between chunks, depends on the
-    machine).
+    however small), then those that already hold a counterexample; the larger cells first.
+    Which cells are evaluated and split so does not depend on ``batch`` (only
+    ``time_limit_s``, checked between chunks, depends on the machine).
     """
     t0 = time.perf_counter()
     law = _law(spec)
