@@ -4,7 +4,8 @@ This module is the top of the dependency graph: it imports ``comparators`` and `
 (and through them the solvers) lazily, inside the subcommand that needs them, so
 ``avo-verify --help`` stays fast.
 
-Exit codes (DESIGN section 11): 0 ok, 1 a property or gate failed, 2 bad input or usage.
+Exit codes (DESIGN section 11): 0 ok, 1 a property or gate failed, 2 bad input or usage;
+``certify`` also 3, cells left undecided and none failed.
 """
 
 from __future__ import annotations

@@ -34,7 +34,7 @@ def write_partition_figure(out_dir: str | Path) -> Path:
     with (out / "cells.csv").open(encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
     pairs = list(itertools.combinations(range(len(keys)), 2)) or [(0, None)]
-    fig, axes = plt.subplots(1, len(pairs), figsize=(5.2 * len(pairs), 4.6), squeeze=False)
+    fig, axes = plt.subplots(1, len(pairs), figsize=(6.4 * len(pairs), 5.2), squeeze=False)
     for ax, (i, j) in zip(axes[0], pairs, strict=True):
         bi = doc["box"][i]
         for r in rows:
@@ -67,7 +67,7 @@ def write_partition_figure(out_dir: str | Path) -> Path:
         f"certify {doc['method']} on {doc['scenario']}: {doc['verdict']} "
         f"(threshold {doc['threshold']:g} m)\ncertified {100 * doc['certified_fraction']:.2f} %, "
         f"counterexample {100 * doc['counterexample_fraction']:.2f} %, "
-        f"undecided {100 * doc['undecided_fraction']:.2f} % of the volume; "
+        f"undecided {100 * doc['undecided_fraction']:.2f} % of the volume\n"
         f"{doc['cells']} cells",
         fontsize=9,
     )

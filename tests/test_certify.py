@@ -226,6 +226,14 @@ def test_output_contract_and_code_version(straddle_run):
     assert not certificate_valid(out / "stale.json")
 
 
+def test_partition_figure_is_drawn_from_the_files(safe_run):
+    from reports.certify_figure import write_partition_figure  # the figure lives in reports
+
+    _, outcome = safe_run
+    path = write_partition_figure(outcome.out)
+    assert path.name == "partition.png" and path.stat().st_size > 5000
+
+
 def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}
     return subprocess.run(
