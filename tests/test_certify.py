@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -346,3 +347,17 @@ def test_full_interval_closed_loop_over_rover_keys_is_below_the_simulator(tmp_pa
     seps = simulate_points(s, pts)
     assert np.all(seps >= bounds)
     assert np.all(bounds >= seps.min() - 0.5)  # and not vacuous
+
+
+def test_examples_parse_and_the_docs_page_names_every_key():
+    from properties.certify.spec import CERTIFY_KEYS  # the parser's own list
+
+    page = (ROOT / "docs" / "certify.md").read_text(encoding="utf-8")
+    for key in (*CERTIFY_KEYS, "box", "key", "low", "high"):
+        assert re.search(rf"\b{key}\b", page), key
+    examples = sorted(EXAMPLES.glob("*.toml"))
+    specs = [p for p in examples if p.name != "parallel.toml"]
+    assert len(specs) == 4
+    for p in specs:
+        spec = load_certify_spec(p)
+        assert spec.method in page and p.name in page

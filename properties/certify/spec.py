@@ -32,6 +32,7 @@ from avo_verify.tomlspec import Table, read_toml
 __all__ = [
     "BOXABLE",
     "CERTIFIABLE",
+    "CERTIFY_KEYS",
     "BoxRange",
     "CertifyError",
     "CertifySpec",
@@ -56,7 +57,8 @@ BOXABLE = (
 (``rover.c``, ``sim.dt``, radii, ``safety.min_separation``) fix the enclosure's constants and
 are refused with that reason."""
 
-_CERTIFY_KEYS = ("method", "scenario", "threshold", "max_cells", "time_limit_s", "seed", "samples")
+CERTIFY_KEYS = ("method", "scenario", "threshold", "max_cells", "time_limit_s", "seed", "samples")
+"""The keys of the ``[certify]`` table."""
 
 
 class CertifyError(InputError):
@@ -160,7 +162,7 @@ def parse_certify_spec(
 ) -> CertifySpec:
     """Validate a decoded certify spec (module docstring)."""
     doc = Table(data, source, allowed=("certify", "box"), error=CertifyError)
-    t = doc.table("certify", allowed=_CERTIFY_KEYS, required=("method", "scenario"))
+    t = doc.table("certify", allowed=CERTIFY_KEYS, required=("method", "scenario"))
     method = t.string("method", nonempty=True, what="a method name")
     if method not in CERTIFIABLE:
         t.fail(
