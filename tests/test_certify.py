@@ -10,6 +10,7 @@ so the minimum separation is ``|y|`` exactly, whatever the obstacle's start ``x`
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import re
 import subprocess
@@ -23,7 +24,6 @@ from hypothesis import strategies as st
 
 from avo_verify.fused import fused_law
 from avo_verify.registry import load_controller
-from avo_verify.simulator import simulate
 from properties.certify import CertifyError, certificate_valid, certify, load_certify_spec
 from properties.certify import closed_loop as cl
 from properties.certify.driver import simulate_points
@@ -154,32 +154,44 @@ def test_known_collision_course_is_never_certified(tmp_path):
     assert all(c.status != "certified" for c in out.cells)
 
 
-def test_reference_path_is_the_simulators_trajectory_bit_for_bit():
-    spec = load_certify_spec(EXAMPLES / "straight-parallel.toml")
-    for method in ("straight", "avo"):
-        sc = spec.scenario
-        law = fused_law(load_controller(method))
-        ref = cl.reference_path(sc, law)
-        res = simulate(sc, load_controller("straight"), record=True, fused=False)
-        tr = res.trajectory
-        k = np.flatnonzero(tr.active[0])
-        rover = tr.rover[0, k]
-        assert ref.arrived and ref.steps == int(res.metrics["steps"][0])
-        if method == "straight":
-            np.testing.assert_array_equal(rover[:, 0], ref.x)
-            np.testing.assert_array_equal(rover[:, 1], ref.y)
-            np.testing.assert_array_equal(rover[:, 2], ref.psi)
+@pytest.mark.parametrize(
+    ("method", "scenario", "point"),
+    [
+        ("straight", PARALLEL, (6.0, 12.0)),
+        ("avo", PARALLEL, (6.0, 12.0)),
+        ("vo", PARALLEL, (5.5, 12.0)),
+        pytest.param("vo", "crossing", (-15.625, 25.0), marks=pytest.mark.slow),
+        ("straight", "crossing", (-15.0, 25.3)),
+    ],
+)
+def test_point_cells_reproduce_the_simulator(tmp_path, method, scenario, point):
+    """A cell of one point: the float path of :mod:`properties.certify.float_path` is the
+    simulator's (the bound is the simulator's separation less round-off only), and the bound
+    is at or below it."""
+    boxes = [(Y, point[0], point[0] + 1.0), (X, point[1], point[1] + 1.0)]
+    spec = load_certify_spec(_spec_file(tmp_path, method, boxes, scenario=scenario))
+    law = fused_law(load_controller(method))
+    p = np.array([point])
+    with np.errstate(all="ignore"):
+        enc = cl.enclose(spec, law, p, p, 0.0)
+    sep = simulate_points(spec, p)[0]
+    assert enc.complete[0], enc
+    assert enc.bound[0] <= sep <= enc.bound[0] + 1e-9
 
 
 def test_mutation_of_a_rule_by_1e_6_changes_a_bound_or_is_detected(tmp_path, monkeypatch):
-    """The LOS rule of the certifier's path changed by 1e-6 rad: the certified bounds move
-    (or, if they did not, sampled separations fall below them)."""
-    spec = _spec_file(tmp_path, "straight", [(Y, 5.5, 7.5)], max_cells=8)
-    base = certify(spec, tmp_path / "base")
-    import avo_verify.guidance as guidance
+    """VO's first grid heading (the LOS, offset 0) moved by 1e-6 rad in the certifier's law:
+    the certified bounds move, or sampled separations of the real controller fall below
+    them."""
+    import properties.certify.driver as drv
 
-    orig = guidance.los_angle
-    monkeypatch.setattr(guidance, "los_angle", lambda x, y, gx, gy: orig(x, y, gx, gy) + 1e-6)
+    spec = _spec_file(tmp_path, "vo", [(Y, 5.5, 7.5)], max_cells=8)
+    base = certify(spec, tmp_path / "base")
+    law = drv._law(load_certify_spec(spec))
+    offsets = np.array(law.offsets, dtype=float)
+    offsets[0] += 1e-6
+    mutant = dataclasses.replace(law, offsets=offsets)
+    monkeypatch.setattr(drv, "_law", lambda s: mutant)
     mutated = certify(spec, tmp_path / "mutant")
     b0 = np.array([c.bound for c in base.cells])
     b1 = np.array([c.bound for c in mutated.cells])
@@ -187,7 +199,7 @@ def test_mutation_of_a_rule_by_1e_6_changes_a_bound_or_is_detected(tmp_path, mon
     lo = np.array([c.lo for c in mutated.cells])
     below = simulate_points(s, lo) < b1
     assert np.any(b0 != b1) or np.any(below)
-    assert np.max(np.abs(b0 - b1)) > 1e-6
+    assert np.nanmax(np.abs(b0 - b1)) > 1e-6
 
 
 @pytest.mark.slow

@@ -34,9 +34,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from avo_verify import geometry, guidance, model
 from avo_verify.fused import KIND_AVO, KIND_STRAIGHT, KIND_VO, FusedLaw
 
+from . import float_path
 from . import interval as iv
 from .dynamics import (
     RoverStep,
@@ -47,7 +47,7 @@ from .dynamics import (
 )
 from .interval import EPS, Iv
 
-__all__ = ["CAUSES", "CellState", "Enclosure", "ReferencePath", "enclose", "reference_path"]
+__all__ = ["CAUSES", "ROVER_KEYS", "CellState", "Enclosure", "enclose", "initial_state"]
 
 CAUSES = {
     0: "",
@@ -55,7 +55,8 @@ CAUSES = {
     2: "an angle wraps or the heading law's jump limit is crossed inside the cell",
     3: "AVO may switch to avoidance (risk flag and an obstacle in the circle possible): "
     "the avoidance mode is not enclosed",
-    4: "VO's LOS heading may be inadmissible: the other grid headings are not enclosed",
+    4: "VO's grid heading is not settled (admissible at some points, not at others, or none "
+    "admissible, or vo-single's kept obstacle)",
     5: "the enclosure became unbounded",
 }
 """Why a cell's decision was not settled (``Enclosure.cause``)."""
@@ -237,95 +238,82 @@ def _circle_empty(st: CellState, law: FusedLaw, cpa: list[tuple[Iv, ...]], ds: f
     return ok
 
 
-def _vo_los_clear(st: CellState, x: Iv, y: Iv, h: Iv, law: FusedLaw, safety: float):
-    """Cells where the LOS heading is certainly admissible for :func:`vo_heading`: every
+def _vo_status(st: CellState, x: Iv, y: Iv, h: np.ndarray, law: FusedLaw, safety: float):
+    """``(admissible, inadmissible)``: cells where the grid heading ``h`` (rad, a float per
+    cell) is certainly admissible for :func:`avo_verify.velocity_obstacle.vo_heading` (every
     obstacle's relative path ``D - u t``, ``t`` in ``[0, horizon]``, stays outside its cone's
-    radius (with room for the round-off of :func:`avo_verify.velocity_obstacle.ttc_xy`)."""
-    vx, vy = st.v * iv.cos(h), st.v * iv.sin(h)
-    H = law.horizon * (1.0 + 1e-6) + 1e-9
-    ok = np.ones(x.lo.shape, dtype=bool)
+    radius), and cells where it certainly is not (some obstacle is certainly outside its cone
+    now and certainly inside it at a time before the horizon). Both with room far above the
+    round-off of :func:`avo_verify.velocity_obstacle.ttc_xy`."""
+    hh = Iv.point(h)
+    vx, vy = st.v * iv.cos(hh), st.v * iv.sin(hh)
+    H = law.horizon
+    adm = np.ones(h.shape, dtype=bool)
+    inadm = np.zeros(h.shape, dtype=bool)
+    if not math.isfinite(H):  # an infinite horizon: not enclosed
+        return ~adm, inadm
     for i in range(len(st.ox)):
         dx, dy = st.ox[i] - x, st.oy[i] - y
         ux, uy = vx - st.ovx[i], vy - st.ovy[i]
         far = point_distance_upper(dx, dy)
-        need = safety + 1e-9 * (1.0 + far * far / safety)
-        lower = segment_distance_lower(dx, dy, dx - ux * H, dy - uy * H, pieces=64)
-        ok &= lower > need
-    return ok
+        room = 1e-9 * (1.0 + far * far / safety)
+        # the closest approach of the cell's centre along its centre velocity, then the
+        # triangle inequality for the other points: |D - u t| is within r_B + |du| t of it
+        cx, cy = 0.5 * (dx.lo + dx.hi), 0.5 * (dy.lo + dy.hi)
+        wx, wy = 0.5 * (ux.lo + ux.hi), 0.5 * (uy.lo + uy.hi)
+        r_b = 0.5 * np.hypot(dx.width, dy.width) * (1.0 + 1e-12)
+        r_u = 0.5 * np.hypot(ux.width, uy.width) * (1.0 + 1e-12)
+        ww = wx * wx + wy * wy
+        t_star = np.clip(np.where(ww > 0.0, (cx * wx + cy * wy) / ww, 0.0), 0.0, H)
+        slack = 1e-12 * (np.hypot(cx, cy) + np.sqrt(ww) * H) + 1e-300
+        gap = np.hypot(cx - wx * t_star, cy - wy * t_star)
+        Hx = H * (1.0 + 1e-6) + 1e-9
+        lower = segment_distance_lower(dx, dy, dx - ux * Hx, dy - uy * Hx, pieces=8)
+        lower = np.maximum(lower, gap - r_b - r_u * Hx - slack)
+        adm &= lower > safety + room
+        outside = iv.sqrt(dx.sqr() + dy.sqr()).lo > safety + room
+        t_in = np.minimum(t_star, H * (1.0 - 1e-6))
+        reach = np.hypot(cx - wx * t_in, cy - wy * t_in) + r_b + r_u * t_in + slack
+        inadm |= outside & (reach < safety - room)
+    return adm, inadm
+
+
+def _subset(st: CellState, idx: np.ndarray) -> CellState:
+    def f(a: Iv) -> Iv:
+        return a[idx]
+
+    return CellState(
+        f(st.x), f(st.y), f(st.psi), f(st.v), f(st.gx), f(st.gy),
+        [f(a) for a in st.ox], [f(a) for a in st.oy], [f(a) for a in st.ovx],
+        [f(a) for a in st.ovy],
+    )  # fmt: skip
+
+
+def _vo_choice(now: CellState, px: np.ndarray, py: np.ndarray, los: np.ndarray, run, law, safety):
+    """The grid index ``k`` :func:`avo_verify.velocity_obstacle.vo_heading` returns at every
+    point of each cell, or -1 where it is not settled: headings ``0 .. k - 1`` certainly
+    inadmissible and ``k`` certainly admissible. ``vo-single`` with several obstacles is
+    settled at ``k = 0`` only (which obstacle it keeps is not enclosed); no admissible
+    heading at all (the latest collision is chosen) is not enclosed."""
+    choice = np.full(px.shape, -1, dtype=np.int64)
+    searching = run.copy()
+    offsets = np.asarray(law.offsets, dtype=float)
+    for k in range(offsets.shape[0]):
+        idx = np.flatnonzero(searching)
+        if idx.size == 0:
+            break
+        if law.single and len(now.ox) > 1 and k > 0:
+            break
+        sub = _subset(now, idx)
+        h = los[idx] + offsets[k]  # the float heading vo_heading tries
+        adm, inadm = _vo_status(sub, Iv.point(px[idx]), Iv.point(py[idx]), h, law, safety)
+        choice[idx[adm]] = k
+        searching[idx[adm | ~inadm]] = False
+    return choice
 
 
 ROVER_KEYS = ("rover.", "goal.")
 """A box over a key with one of these prefixes makes the rover's path depend on the box."""
-
-
-@dataclass
-class ReferencePath:
-    """The rover's float path when it is the same at every point of the box (m, m, rad).
-
-    ``x, y, psi`` have ``steps + 1`` entries; the episode ends after step ``steps - 1``
-    (``arrived``: by entering the goal circle). ``los`` is the LOS angle at each step.
-    """
-
-    x: np.ndarray
-    y: np.ndarray
-    psi: np.ndarray
-    steps: int
-    arrived: bool
-    los: np.ndarray
-
-
-def reference_path(sc, law: FusedLaw) -> ReferencePath:
-    """The rover's path under the target-reaching branch of ``law``, computed by the
-    simulator's own compiled kernels in the simulator's order of operations.
-
-    Where the box ranges over obstacle keys only and every decision of the controller is
-    settled on a cell to the branch that ignores the obstacles (the LOS heading: ``straight``
-    always, AVO's target mode, VO's LOS heading), every point of the cell drives exactly
-    this path, bit for bit: :func:`avo_verify.fused._steer_rows` with ``psi_des`` the LOS
-    angle and mode 0 throughout, then :func:`avo_verify.advance.advance`'s rover step and goal
-    entry. A test compares it with the simulator's recorded trajectory, bit for bit.
-    """
-    wrap_angle_xy, los_angle = geometry.wrap_angle_xy, guidance.los_angle
-    rover_step_xy, segment_closest_xy = model.rover_step_xy, geometry.segment_closest_xy
-    dt, c, v = float(sc.sim.dt), float(sc.rover.c), float(sc.rover.speed)
-    om = math.inf if sc.rover.omega_max is None else float(sc.rover.omega_max)
-    gx, gy = float(sc.goal.position[0]), float(sc.goal.position[1])
-    gr = float(sc.goal.radius)
-    x, y, psi = float(sc.rover.position[0]), float(sc.rover.position[1]), float(sc.rover.heading)
-    xs, ys, ps, los = [x], [y], [psi], []
-
-    def path(steps: int, arrived: bool) -> ReferencePath:
-        return ReferencePath(
-            np.array(xs), np.array(ys), np.array(ps), steps, arrived, np.array(los)
-        )
-
-    if not math.hypot(gx - x, gy - y) > gr:
-        return path(0, True)
-    prev = math.nan
-    ff, jump = law.feedforward, float(law.jump_limit)
-    n = sc.sim.n_steps
-    for k in range(n):
-        psi_des = los_angle(x, y, gx, gy)
-        los.append(psi_des)
-        target = psi + wrap_angle_xy(psi_des - psi)
-        if ff:
-            change = wrap_angle_xy(psi_des - prev)
-            rate = change / dt
-            if math.isnan(prev) or abs(change) > jump:
-                rate = 0.0
-            tau = target + rate / c
-        else:
-            tau = target
-        prev = psi_des
-        x1, y1, p1, _, _ = rover_step_xy(x, y, psi, tau, v, c, om, dt)
-        _, dg = segment_closest_xy(gx - x, gy - y, gx - x1, gy - y1)
-        x, y, psi = x1, y1, p1
-        xs.append(x)
-        ys.append(y)
-        ps.append(psi)
-        if dg <= gr:
-            return path(k + 1, True)
-    return path(n, False)
 
 
 class _Flags:
@@ -357,25 +345,101 @@ def enclose(spec, law: FusedLaw, lo: np.ndarray, hi: np.ndarray, threshold: floa
     st = initial_state(spec, lo, hi)
     N = lo.shape[0]
     dt, c = float(sc.sim.dt), float(sc.rover.c)
-    n_steps = sc.sim.n_steps
-    step = RoverStep(c, dt)
     safety = float(sc.safety.min_separation)
-    x, y, psi = st.x, st.y, st.psi
     ox, oy = list(st.ox), list(st.oy)
-    ref = None
-    if not any(k.startswith(ROVER_KEYS) for k in spec.keys) and (
-        sc.rover.omega_max is None or not math.isfinite(sc.rover.omega_max)
-    ):
-        ref = reference_path(sc, law)
     M = len(ox)
-    # t = 0: the separation the simulator starts from, and whether the episode runs at all
     bound = np.full(N, np.inf)
     upper = np.full(N, np.inf)
-    for i in range(M):
-        dx, dy = ox[i] - x, oy[i] - y
+    for i in range(M):  # t = 0: the separation the simulator starts from
+        dx, dy = ox[i] - st.x, oy[i] - st.y
         d = iv.sqrt(dx.sqr() + dy.sqr())
         bound = np.minimum(bound, np.maximum(d.lo * (1.0 - 8.0 * EPS), 0.0))
         upper = np.minimum(upper, point_distance_upper(dx, dy))
+    point = not any(k.startswith(ROVER_KEYS) for k in spec.keys)
+    if point:
+        return _enclose_point(spec, law, st, ox, oy, bound, upper, threshold)
+    return _enclose_boxes(spec, law, st, ox, oy, bound, upper, threshold, dt, c, safety)
+
+
+def _enclose_point(spec, law, st, ox, oy, bound, upper, threshold) -> Enclosure:
+    """The closed loop where the rover's start is a point: its float path per cell
+    (:mod:`properties.certify.float_path`) while every decision is settled, intervals for the
+    obstacles and the decisions."""
+    sc = spec.scenario
+    N, M = bound.shape[0], len(ox)
+    dt, c, v = float(sc.sim.dt), float(sc.rover.c), float(sc.rover.speed)
+    om = math.inf if sc.rover.omega_max is None else float(sc.rover.omega_max)
+    gx, gy, gr = float(sc.goal.position[0]), float(sc.goal.position[1]), float(sc.goal.radius)
+    safety = float(sc.safety.min_separation)
+    px, py, ppsi, prev, mode_prev = float_path.new_paths(
+        N, sc.rover.position[0], sc.rover.position[1], sc.rover.heading
+    )
+    active = np.full(N, math.hypot(gx - px[0], gy - py[0]) > gr)
+    unsettled = np.full(N, -1)
+    stopped = np.full(N, -1)
+    cause = np.zeros(N, dtype=np.int64)
+    los = np.empty(N)
+    psi_des = np.empty(N)
+    mode = np.zeros(N, dtype=np.int8)
+    arrive = np.zeros(N, dtype=np.bool_)
+    steer = (bool(law.feedforward), float(law.jump_limit), bool(law.restart_on_switch))
+    rover, goal = (v, c, om, dt), (gx, gy, gr)
+    for k in range(sc.sim.n_steps):
+        run = active & (unsettled < 0) & (stopped < 0)
+        if not run.any():
+            break
+        bad = np.zeros(N, dtype=bool)
+        why = np.zeros(N, dtype=np.int64)
+        flag = _Flags(bad, why)
+        float_path.los_angles(px, py, gx, gy, los)
+        x, y, psi = Iv.point(px), Iv.point(py), Iv.point(ppsi)
+        now = replace(st, ox=ox, oy=oy)
+        psi_des[:] = los
+        mode[:] = 0
+        if law.kind == KIND_AVO:
+            cpa = _assessed(now, x, y, psi, law)
+            target_mode = _risk_upper(law, cpa) < float(law.threshold)
+            target_mode |= _circle_empty(now, law, cpa, safety)
+            flag(~target_mode, 3)
+        elif law.kind == KIND_VO:
+            choice = _vo_choice(now, px, py, los, run, law, safety)
+            flag(run & (choice < 0), 4)
+            k_ok = np.maximum(choice, 0)
+            psi_des[:] = los + np.asarray(law.offsets, dtype=float)[k_ok]
+            mode[:] = np.where(choice == 0, 0, 1)
+        else:
+            assert law.kind == KIND_STRAIGHT
+        unsettled = np.where(run & bad, k, unsettled)
+        cause = np.where(run & bad, why, cause)
+        run &= ~bad
+        x0, y0 = px.copy(), py.copy()
+        float_path.steer_and_step(
+            px, py, ppsi, prev, mode_prev, psi_des, mode, run, steer, rover, goal, arrive
+        )
+        x1, y1 = Iv.point(px), Iv.point(py)
+        xs, ys = Iv.point(x0), Iv.point(y0)
+        for i in range(M):
+            ox1 = ox[i] + st.ovx[i] * dt
+            oy1 = oy[i] + st.ovy[i] * dt
+            d0x, d0y = ox[i] - xs, oy[i] - ys
+            low_i = segment_distance_lower(d0x, d0y, ox1 - x1, oy1 - y1)
+            bound = np.where(run, np.minimum(bound, low_i), bound)
+            upper = np.where(run, np.minimum(upper, point_distance_upper(d0x, d0y)), upper)
+            ox[i], oy[i] = ox1, oy1
+        active &= ~(run & arrive)
+        stopped = np.where(run & (bound < threshold), k, stopped)
+    complete = (unsettled < 0) & (stopped < 0)
+    return Enclosure(np.where(complete, bound, np.nan), upper, complete, unsettled, stopped, cause)
+
+
+def _enclose_boxes(spec, law, st, ox, oy, bound, upper, threshold, dt, c, safety) -> Enclosure:
+    """The closed loop where the rover's start is a box too (rover or goal keys): the rover
+    step, the heading law and the LOS in interval arithmetic (the obstacle-ignoring branches
+    only: a cell where AVO may avoid or VO may leave the LOS is unsettled)."""
+    sc = spec.scenario
+    N, M = bound.shape[0], len(ox)
+    step = RoverStep(c, dt)
+    x, y, psi = st.x, st.y, st.psi
     gr = float(sc.goal.radius)
     g = iv.sqrt((st.gx - x).sqr() + (st.gy - y).sqr())
     active = ~(g.hi * (1.0 + 8.0 * EPS) <= gr)  # certainly at the goal: no step runs
@@ -386,55 +450,38 @@ def enclose(spec, law: FusedLaw, lo: np.ndarray, hi: np.ndarray, threshold: floa
     stopped = np.full(N, -1)
     prev: Iv | None = None
     ff, jump = law.feedforward, float(law.jump_limit)
-    for k in range(n_steps if ref is None else ref.steps):
-        if ref is not None:
-            x, y = Iv.point(ref.x[k], (N,)), Iv.point(ref.y[k], (N,))
-            psi = Iv.point(ref.psi[k], (N,))
+    for k in range(sc.sim.n_steps):
         run = active & (unsettled < 0) & (stopped < 0)
         if not run.any():
             break
         bad = np.zeros(N, dtype=bool)
         why = np.zeros(N, dtype=np.int64)
         flag = _Flags(bad, why)
-
-        # the decision: psi_des (LOS or a settled branch), on the obstacles' states now
         now = replace(st, ox=ox, oy=oy)
-        if ref is None:
-            psi_los, ok = iv.atan2(st.gy - y, st.gx - x)
-            flag(~ok, 2)
-        else:  # the simulator's own float LOS angle of the reference position
-            psi_los = Iv.point(ref.los[k], (N,))
+        psi_los, ok = iv.atan2(st.gy - y, st.gx - x)
+        flag(~ok, 2)
         if law.kind == KIND_AVO:
             cpa = _assessed(now, x, y, psi, law)
             target_mode = _risk_upper(law, cpa) < float(law.threshold)
             target_mode |= _circle_empty(now, law, cpa, safety)
             flag(~target_mode, 3)
         elif law.kind == KIND_VO:
-            h = psi_los + float(law.offsets[0])
-            flag(~_vo_los_clear(now, x, y, h, law, safety), 4)
-        else:
-            assert law.kind == KIND_STRAIGHT
-        if ref is not None:  # the float path itself (the decision was settled to the LOS)
-            x1, y1 = Iv.point(ref.x[k + 1], (N,)), Iv.point(ref.y[k + 1], (N,))
-            psi1 = Iv.point(ref.psi[k + 1], (N,))
-        else:
-            psi_des = psi_los
-            # the heading law of _steer_rows
-            target, ok = unwrap_near(psi_des, psi)
+            flag(np.ones(N, dtype=bool), 4)  # the grid's float headings need a point rover
+        psi_des = psi_los
+        target, ok = unwrap_near(psi_des, psi)  # the heading law of _steer_rows
+        flag(~ok, 2)
+        if ff and prev is not None:
+            change, ok = wrap_angle(psi_des - prev)
             flag(~ok, 2)
-            if ff and prev is not None:
-                change, ok = wrap_angle(psi_des - prev)
-                flag(~ok, 2)
-                fresh = change.abs().lo > jump  # certainly a jump: no derivative
-                flag(~fresh & (change.mag > jump), 2)  # may or may not be one
-                rate = change / dt
-                rate = iv.where(fresh, Iv.point(0.0, (N,)), rate)
-                tau = target + rate / c
-            else:
-                tau = target  # the first step (prev is NaN) or no feedforward
-            prev = psi_des
-            x1, y1, psi1 = step(x, y, psi, tau, st.v)
-            flag(~(x1.bounded() & y1.bounded() & psi1.bounded()), 5)
+            fresh = change.abs().lo > jump  # certainly a jump: no derivative
+            flag(~fresh & (change.mag > jump), 2)  # may or may not be one
+            rate = iv.where(fresh, Iv.point(0.0, (N,)), change / dt)
+            tau = target + rate / c
+        else:
+            tau = target  # the first step (prev is NaN) or no feedforward
+        prev = psi_des
+        x1, y1, psi1 = step(x, y, psi, tau, st.v)
+        flag(~(x1.bounded() & y1.bounded() & psi1.bounded()), 5)
         unsettled = np.where(run & bad, k, unsettled)
         cause = np.where(run & bad, why, cause)
         run &= ~bad
@@ -449,9 +496,6 @@ def enclose(spec, law: FusedLaw, lo: np.ndarray, hi: np.ndarray, threshold: floa
             upper = np.where(run & ~maybe_done, np.minimum(upper, up_i), upper)
             ox[i], oy[i] = ox1, oy1
         stopped = np.where(run & (bound < threshold), k, stopped)
-        if ref is not None:  # the reference path ends where the episode does
-            x, y, psi = x1, y1, psi1
-            continue
         # goal entry on the chord: the episode ends at this step where dg <= r
         g0x, g0y = st.gx - x, st.gy - y
         g1x, g1y = st.gx - x1, st.gy - y1
@@ -462,5 +506,4 @@ def enclose(spec, law: FusedLaw, lo: np.ndarray, hi: np.ndarray, threshold: floa
         active &= ~arrived
         x, y, psi = x1, y1, psi1
     complete = (unsettled < 0) & (stopped < 0)
-    bound = np.where(complete, bound, np.nan)
-    return Enclosure(bound, upper, complete, unsettled, stopped, cause)
+    return Enclosure(np.where(complete, bound, np.nan), upper, complete, unsettled, stopped, cause)

@@ -194,7 +194,9 @@ def segment_distance_lower(d0x: Iv, d0y: Iv, d1x: Iv, d1y: Iv, pieces: int = 4) 
     the piece's from below. The simulator computes the point ``d0 + (d1 - d0) s`` at its float
     minimiser ``s`` with an absolute round-off of a few ulp of ``|d0| + |d1|`` (not of the
     distance: at a near-collision the float distance can be 0 where the exact one is not), so
-    ``8 eps (|d0| + |d1|)`` is taken off, and the square root's ulp (``1 - 8 eps``).
+    ``8 eps (|d0| + |d1|)`` is taken off, and the square root's ulp (``1 - 8 eps``). A second
+    bound, tight for small boxes, is the centre chord's minimum less the boxes' half
+    diagonals; the larger of the two is returned.
     """
     best = np.full(d0x.lo.shape, np.inf)
     ends = []
@@ -206,8 +208,20 @@ def segment_distance_lower(d0x: Iv, d0y: Iv, d1x: Iv, d1y: Iv, pieces: int = 4) 
         hx = Iv(np.minimum(ax.lo, bx.lo), np.maximum(ax.hi, bx.hi))
         hy = Iv(np.minimum(ay.lo, by.lo), np.maximum(ay.hi, by.hi))
         best = np.minimum(best, _box_dist_lower(hx, hy))
+    # and the centre chord's exact minimum less the boxes' half diagonals: every chord is
+    # within (1 - s) r0 + s r1 <= max(r0, r1) of the centre chord at each s
+    c0x, c0y = 0.5 * (d0x.lo + d0x.hi), 0.5 * (d0y.lo + d0y.hi)
+    c1x, c1y = 0.5 * (d1x.lo + d1x.hi), 0.5 * (d1y.lo + d1y.hi)
+    ex, ey = c1x - c0x, c1y - c0y
+    ee = ex * ex + ey * ey
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.clip(np.where(ee > 0.0, -(c0x * ex + c0y * ey) / ee, 0.0), 0.0, 1.0)
+    centre = np.hypot(c0x + ex * t, c0y + ey * t)
+    r = 0.5 * np.maximum(np.hypot(d0x.width, d0y.width), np.hypot(d1x.width, d1y.width))
     slack = 8.0 * EPS * (d0x.mag + d0y.mag + d1x.mag + d1y.mag)
-    return np.maximum(best - slack, 0.0)
+    centre = centre * (1.0 - 8.0 * EPS) - r * (1.0 + 1e-12) - slack
+    best = np.where(np.isfinite(centre), np.maximum(best - slack, centre), best - slack)
+    return np.maximum(best, 0.0)
 
 
 def point_distance_upper(dx: Iv, dy: Iv) -> np.ndarray:
