@@ -6,6 +6,15 @@ heading law of :func:`avo_verify.fused._steer_rows`, the exact rover step, the o
 constant-velocity step, the goal entry and the continuous separation over the step of
 :func:`avo_verify.advance.advance`.
 
+Two forms. Where the box ranges over obstacle keys only (:func:`_enclose_point`), the rover
+starts at one float state; while every decision is settled to a branch whose desired heading
+depends on the rover alone, every point of the cell drives the same float path, which is
+computed per cell by the simulator's own kernels (:mod:`properties.certify.float_path`), and
+only the obstacles and the decisions are intervals. Where the box ranges over rover or goal
+keys (:func:`_enclose_boxes`), the rover step, the heading law and the LOS are enclosed too
+(:class:`~properties.certify.dynamics.RoverStep`); that form loses the correlation between the
+rover's position and its heading (the wrapping effect) and gives up after some hundred steps.
+
 Decisions. A decision of the controller is *settled* on a cell when the same branch is taken
 at every point of it; then the enclosure continues with that branch. Where a decision is not
 settled the enclosure of the cell stops (``unsettled`` records the step) and the driver
@@ -19,9 +28,11 @@ splits the cell. What is settled here:
   whatever the risk); the heading law's jump limit. The avoidance mode (the circle's rules,
   ``R``, the cone angle, the side choice) is *not* enclosed: a cell where AVO may switch to
   it is unsettled from that step on. This is the partial part of the certifier.
-- ``vo``, ``vo-single``, ``vo-ua``: the LOS heading, settled when every obstacle's cone is
-  certainly clear of the LOS velocity over the horizon (the first heading of the grid is then
-  admissible and returned); any other grid heading is not enclosed (unsettled).
+- ``vo``, ``vo-single``, ``vo-ua`` (a point rover only): the grid heading ``k`` returned by
+  :func:`avo_verify.velocity_obstacle.vo_heading`, settled when headings ``0 .. k - 1`` are
+  certainly inadmissible and ``k`` certainly admissible at every point (:func:`_vo_choice`);
+  not enclosed: no admissible heading at all (the latest collision is chosen) and
+  ``vo-single``'s kept obstacle when there are several.
 
 ``avo-ua`` and ``vo-ua`` compute exactly what ``avo`` and ``vo`` do without sensing noise
 (their margin is ``kappa * sqrt(0) = 0``, bit for bit), so the same enclosure serves them.

@@ -64,6 +64,7 @@ KERNEL_SOURCES = (
     "properties/certify/interval.py",
     "properties/certify/dynamics.py",
     "properties/certify/closed_loop.py",
+    "properties/certify/float_path.py",
     "properties/certify/spec.py",
     "properties/certify/driver.py",
     "avo_verify/model.py",
@@ -440,6 +441,6 @@ def _enclosed_text(method: str) -> str:
             "undecided at the budget's end (the avoidance mode is not enclosed)"
         )
     return (
-        "the LOS heading only: a cell where the LOS may not be admissible is split, and "
-        "undecided at the budget's end (the other grid headings are not enclosed)"
+        "the grid heading chosen at every step, where it is the same at every point of a cell "
+        "(a box over obstacle keys only); no admissible heading at all is not enclosed"
     )
