@@ -339,7 +339,7 @@ def test_avo_and_vo_partial_enclosures_are_sound_where_they_certify(tmp_path, me
     pts, bounds = _certified_points(out, 3000, np.random.default_rng(3))
     assert np.all(simulate_points(s, pts) >= bounds)
     causes = " ".join(out.document["undecided_causes"])
-    assert ("avoidance mode is not enclosed" if method == "avo" else "grid headings") in causes
+    assert ("avoidance mode is not enclosed" if method == "avo" else "grid heading") in causes
 
 
 def test_full_interval_closed_loop_over_rover_keys_is_below_the_simulator(tmp_path):
