@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_help import help_and_imports
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -314,6 +315,13 @@ def test_bad_input_names_file_key_reason(certify_table, box, key, reason):
         )
     assert exc.value.source == "s.toml" and exc.value.key == key
     assert reason in exc.value.reason
+
+
+def test_certify_help_imports_nothing_heavy():
+    heavy = ("numba", "matplotlib", "properties.certify", "reports.certify_figure", "flint")
+    text, loaded = help_and_imports("certify", heavy)
+    assert "--max-cells N" in text and "--time-limit S" in text
+    assert loaded == []
 
 
 def test_cli_bad_input_exits_2_without_traceback(tmp_path):
