@@ -332,7 +332,8 @@ def test_cli_bad_input_exits_2_without_traceback(tmp_path):
     assert "Traceback" not in r.stderr
 
 
-@pytest.mark.parametrize("method", ["avo", pytest.param("vo", marks=pytest.mark.slow)])
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["avo", "vo"])
 def test_avo_and_vo_partial_enclosures_are_sound_where_they_certify(tmp_path, method):
     """AVO and VO on `crossing` over a wide box of obstacle starts: the cells where the
     LOS branch is settled throughout are certified, and 3000 simulated points of them stay
