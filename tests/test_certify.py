@@ -382,3 +382,28 @@ def test_examples_parse_and_the_docs_page_names_every_key():
     for p in specs:
         spec = load_certify_spec(p)
         assert spec.method in page and p.name in page
+
+
+def test_float_path_is_the_simulators_trajectory_bit_for_bit():
+    import math
+
+    from avo_verify.scenario import resolve_scenario
+    from avo_verify.simulator import simulate
+    from properties.certify import float_path as fp
+
+    sc = resolve_scenario(PARALLEL)
+    law = fused_law(load_controller("straight"))
+    res = simulate(sc, load_controller("straight"), record=True)
+    rover = res.trajectory.rover[0]
+    x, y, p, prev, mode_prev = fp.new_paths(1, *sc.rover.position, sc.rover.heading)
+    los, mode = np.empty(1), np.zeros(1, dtype=np.int8)
+    arrive, run = np.zeros(1, dtype=np.bool_), np.ones(1, dtype=np.bool_)
+    steer = (law.feedforward, law.jump_limit, law.restart_on_switch)
+    rv = (sc.rover.speed, sc.rover.c, math.inf, sc.sim.dt)
+    goal = (*sc.goal.position, sc.goal.radius)
+    n = int(res.metrics["steps"][0])
+    for k in range(n):
+        fp.los_angles(x, y, *sc.goal.position, los)
+        fp.steer_and_step(x, y, p, prev, mode_prev, los.copy(), mode, run, steer, rv, goal, arrive)
+        assert (x[0], y[0], p[0]) == tuple(rover[k + 1])
+    assert arrive[0] and res.metrics["reached_goal"][0]

@@ -26,17 +26,22 @@ from avo_verify.geometry import segment_closest_xy, wrap_angle_xy
 from avo_verify.guidance import los_angle
 from avo_verify.model import rover_step_xy
 
-__all__ = ["los_angles", "steer_and_step"]
+__all__ = ["los_angles", "new_paths", "steer_and_step"]
+
+_compiled = numba.njit(cache=False, error_model="numpy")
+"""Not cached on disk: numba keys a cache by the caller's source file only, and these kernels
+compile the simulator's functions into themselves; a cached copy would keep running an old
+``rover_step_xy`` after it changed, and the certificate would describe another simulator."""
 
 
-@numba.njit(cache=True)
+@_compiled
 def los_angles(x, y, gx, gy, out):  # pragma: no cover - compiled
     """``out[b] = los_angle(x[b], y[b], gx, gy)`` (rad)."""
     for b in range(x.shape[0]):
         out[b] = los_angle(x[b], y[b], gx, gy)
 
 
-@numba.njit(cache=True)
+@_compiled
 def steer_and_step(
     x, y, psi, prev, mode_prev, psi_des, mode, run, law, rover, goal, arrive
 ):  # pragma: no cover - compiled; tested against the simulator's trajectories
