@@ -23,6 +23,7 @@ from ._version import __version__
 
 if TYPE_CHECKING:  # the names as the type checker sees them; loaded lazily at run time
     from .api import (
+        certify,
         compare,
         families,
         fuzz,
@@ -53,6 +54,7 @@ __all__ = [
     "Observation",
     "Scenario",
     "__version__",
+    "certify",
     "check_controller",
     "compare",
     "families",

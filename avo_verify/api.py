@@ -25,6 +25,7 @@ from typing import Any, TextIO
 
 from .results import (
     Campaign,
+    Certificate,
     Comparison,
     Estimate,
     Fuzz,
@@ -38,6 +39,7 @@ from .scenario import Scenario
 from .sensing import NoiseConfig
 
 __all__ = [
+    "certify",
     "compare",
     "families",
     "fuzz",
@@ -475,6 +477,47 @@ def replay(
         _checked_out(out, "replay", "metrics.json", [path], force=force)
     dest = Path(out) if out is not None else temporary_output(holder, "replay") / "replay"
     holder.raw = _replay(path, dest, method=method, allow_plugins=allow_plugins)
+    return holder
+
+
+def certify(
+    spec: str | Path,
+    *,
+    out: str | Path | None = None,
+    max_cells: int | None = None,
+    time_limit_s: float | None = None,
+    force: bool = False,
+) -> Certificate:
+    """Prove a minimum separation for every point of a parameter box, or find a
+    counterexample (``avo-verify certify``): ``certificate.json``, ``cells.csv``, the
+    partition figure and replayable counterexamples in ``out``.
+
+    Parameters
+    ----------
+    spec : path
+        A certify spec (``[certify]`` and ``[[box]]`` tables, ``docs/certify.md``).
+    out : path, optional
+        A new folder; default a temporary one.
+    max_cells, time_limit_s : optional
+        Override the spec's budget (cells; s).
+    force : bool
+        Replace an earlier certificate in ``out``.
+
+    Returns
+    -------
+    Certificate
+        ``.verdict`` (``certified``, ``counterexample`` or ``undecided``), ``.exit_code``
+        (0, 1, 3), ``.document`` (``certificate.json``), ``.cells`` (``cells.csv``).
+    """
+    from properties.certify import certify as _certify  # lazy: the interval kernels
+    from reports.certify_figure import write_partition_figure  # lazy: matplotlib
+
+    holder = Certificate(Path("."), None)
+    if out is not None:
+        _checked_out(out, "certify", "certificate.json", [spec], force=force)
+    dest = Path(out) if out is not None else temporary_output(holder, "certify") / "certify"
+    holder.raw = _certify(spec, dest, max_cells=max_cells, time_limit_s=time_limit_s)
+    holder.out, holder.figure = dest, write_partition_figure(dest)
     return holder
 
 

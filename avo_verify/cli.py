@@ -4,7 +4,8 @@ This module is the top of the dependency graph: it imports ``comparators`` and `
 (and through them the solvers) lazily, inside the subcommand that needs them, so
 ``avo-verify --help`` stays fast.
 
-Exit codes (a contract): 0 ok, 1 a property or gate failed, 2 bad input or usage.
+Exit codes (a contract): 0 ok, 1 a property or gate failed, 2 bad input or usage;
+``certify`` also 3, cells left undecided and none failed.
 """
 
 from __future__ import annotations
@@ -187,6 +188,18 @@ def _cmd_gate(args: argparse.Namespace) -> int:
         work=args.work,
     )
     return result.exit_code
+
+
+def _cmd_certify(args: argparse.Namespace) -> int:
+    from .api import certify  # lazy: keeps --help fast
+
+    result = certify(
+        args.spec, out=Path(args.out), max_cells=args.max_cells, time_limit_s=args.time_limit
+    )
+    for line in result.raw.summary_lines():
+        print(line)
+    print(f"wrote {result.figure}")
+    return result.exit_code  # 0 certified, 1 counterexample, 3 undecided
 
 
 def _cmd_estimate(args: argparse.Namespace) -> int:
@@ -454,6 +467,20 @@ def build_parser() -> argparse.ArgumentParser:
         "serial|local|dask|dask://HOST:PORT",
     )
 
+    cf = _command(
+        sub,
+        "certify",
+        _cmd_certify,
+        "prove a minimum separation for every point of a parameter box (interval arithmetic), "
+        "or find a counterexample: exit 0 certified, 1 counterexample, 3 undecided",
+    )
+    cf.add_argument("spec", help="certify spec TOML (see examples/certify/)")
+    cf.add_argument("--out", required=True, help="output directory")
+    cf.add_argument("--max-cells", type=int, metavar="N", help="override [certify].max_cells")
+    cf.add_argument(
+        "--time-limit", type=float, metavar="S", help="override [certify].time_limit_s (s)"
+    )
+
     _add_search_commands(sub)
     _add_force_options(sub)
     return p
@@ -587,6 +614,7 @@ _OUTPUTS: dict[str, tuple[tuple[str, str, str, tuple[str, ...]], ...]] = {
     ),
     "import": (("out", "file", "", ("file",)),),
     "estimate": (("out", "dir", "estimate.json", ("spec",)),),
+    "certify": (("out", "dir", "certificate.json", ("spec",)),),
     "fuzz": (("out", "dir", "fuzz.json", ("corpus",)),),
     "replay": (("out", "dir", "metrics.json", ("file",)),),
 }

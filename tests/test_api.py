@@ -32,7 +32,8 @@ def _timeless(doc: Any) -> Any:
             for k, v in doc.items()
             if not (
                 k.endswith("_wall")
-                or k in ("wall_s", "started_at", "finished_at", "created_at", "out", "versions")
+                or k in ("wall_s", "wall_time_s", "started_at", "finished_at", "created_at")
+                or k in ("out", "versions")
             )
         }
     if isinstance(doc, list):
@@ -210,3 +211,19 @@ def test_a_script_runs_as_written_with_or_without_the_main_guard(
     assert r.returncode == 0, r.stderr
     assert "rows 2" in r.stdout
     assert ("has no `if __name__" in r.stderr) == (not guarded)
+
+
+def test_certify_writes_what_the_cli_writes(tmp_path: Path) -> None:
+    spec = ROOT / "examples" / "certify" / "straight-parallel.toml"
+    cert = av.certify(spec, out=tmp_path / "api", max_cells=64)
+    code = main(["certify", str(spec), "--out", str(tmp_path / "cli"), "--max-cells", "64"])
+    assert code == cert.exit_code and cert.verdict in ("certified", "counterexample", "undecided")
+    api_doc = json.loads((tmp_path / "api" / "certificate.json").read_text(encoding="utf-8"))
+    cli_doc = json.loads((tmp_path / "cli" / "certificate.json").read_text(encoding="utf-8"))
+    assert _timeless({**api_doc, "counterexamples": None}) == _timeless(
+        {**cli_doc, "counterexamples": None}
+    )
+    cells = cert.cells
+    assert len(cells) == api_doc["cells"] and {"status", "bound"} <= set(cells.columns)
+    assert cert.figure is not None and cert.figure.is_file()
+    assert cert.table["verdict"].iloc[0] == cert.verdict
