@@ -66,7 +66,17 @@ from .risk import _margin_batch
 from .tracking import kf_track
 from .velocity_obstacle import vo_heading
 
-__all__ = ["KIND_VO", "FusedLaw", "SensorFeed", "fused_law", "register_fused_law", "run_fused"]
+__all__ = [
+    "KIND_VO",
+    "FusedLaw",
+    "FusedState",
+    "SensorFeed",
+    "fused_law",
+    "fused_state",
+    "fused_steps",
+    "register_fused_law",
+    "run_fused",
+]
 
 KIND_STRAIGHT = 0
 KIND_AVO = 1
@@ -437,3 +447,172 @@ def _empty_track() -> tuple[Any, ...]:
         np.zeros(0, dtype=np.bool_),
         np.zeros((0, 2)),
     )
+
+
+# --- resumable form (adaptive multilevel splitting, :mod:`avo_verify.estimate.ams`) ---------
+
+_ROW_FIELDS = (
+    "state", "obstacles", "active", "reached", "n_steps", "speed", "c", "omega", "goal",
+    "goal_radius", "safety", "x", "P", "init", "z", "Q", "R", "P_init", "prev", "side",
+    "mode_prev", "mode", "psi_des", "tau", "margin", "out_i", "out_f", "inside", "tcpa", "dcpa",
+    "dist", *("m_" + str(i) for i in range(11)),
+)  # fmt: skip
+"""Every per-episode array of :class:`FusedState` (first axis ``B``, or ``B M`` for tracks)."""
+
+
+@dataclass
+class FusedState:
+    """The complete state of a batch of episodes in the fused loop, resumable and copyable.
+
+    ``arrays`` holds every per-episode array the loop reads or writes (:data:`_ROW_FIELDS`:
+    rover, true obstacles, the track bank's means, covariances and matrices, the controller's
+    memory, the metrics in :data:`avo_verify.advance.METRIC_ARRAYS` order as ``m_0 ..
+    m_10``); ``F`` is shared. The sensor's future noise is not part of it: every call of
+    :func:`fused_steps` is given its draws. Copying rows (:meth:`rows`) gives episodes that
+    continue exactly as the originals would with the same draws (a test).
+    """
+
+    arrays: dict[str, np.ndarray]
+    F: np.ndarray
+    perfect: bool
+    noise: tuple[float, ...]
+    dt: float
+
+    @property
+    def size(self) -> int:
+        """Episodes B."""
+        return int(self.arrays["state"].shape[0])
+
+    @property
+    def n_obstacles(self) -> int:
+        """Obstacles M."""
+        return int(self.arrays["obstacles"].shape[1])
+
+    def rows(self, idx: np.ndarray) -> FusedState:
+        """A deep copy of episodes ``idx`` (in that order; repeats allowed)."""
+        idx = np.asarray(idx, dtype=np.int64)
+        B, M = self.size, self.n_obstacles
+        out: dict[str, np.ndarray] = {}
+        for name, a in self.arrays.items():
+            per = a.shape[0] // B if B else 1
+            if per == 1:
+                out[name] = np.ascontiguousarray(a[idx])
+            else:  # track arrays: B M rows
+                r = a.reshape(B, M, *a.shape[1:])[idx]
+                out[name] = np.ascontiguousarray(r.reshape(len(idx) * M, *a.shape[1:]))
+        return FusedState(out, self.F, self.perfect, self.noise, self.dt)
+
+    @classmethod
+    def concat(cls, parts: list[FusedState]) -> FusedState:
+        """The episodes of ``parts`` in one batch (same M, dt and sensor)."""
+        head = parts[0]
+        arrays = {
+            k: np.ascontiguousarray(np.concatenate([p.arrays[k] for p in parts]))
+            for k in head.arrays
+        }
+        return cls(arrays, head.F, head.perfect, head.noise, head.dt)
+
+
+def fused_state(batch: Any, feed: SensorFeed, run: LoopArrays) -> FusedState:
+    """The :class:`FusedState` of a batch at ``t = 0`` (the arrays :func:`run_fused` builds).
+
+    Parameters
+    ----------
+    batch : avo_verify.simulator.Batch
+    feed : SensorFeed
+        From the sensor, after its ``reset``.
+    run : LoopArrays
+        The simulator's arrays at ``t = 0``.
+    """
+    B, M = batch.size, batch.n_obstacles
+    n = B * M
+    if feed.perfect:
+        F, Q, R = np.eye(4), np.zeros((n, 4, 4)), np.zeros((n, 2, 2))
+        P_init = np.zeros((n, 4, 4))
+    else:
+        assert feed.F is not None and feed.Q is not None and feed.R is not None
+        assert feed.P_init is not None
+        F = feed.F
+        Q = np.ascontiguousarray(np.broadcast_to(feed.Q, (n, 4, 4)))
+        R = np.ascontiguousarray(np.broadcast_to(feed.R, (n, 2, 2)))
+        P_init = np.ascontiguousarray(feed.P_init)
+    speed, c, omega, goal, goal_radius = run.rover
+    a: dict[str, np.ndarray] = {
+        "state": run.state,
+        "obstacles": run.obstacles,
+        "active": run.active,
+        "reached": run.reached,
+        "n_steps": batch.n_steps.astype(np.int64),
+        "speed": speed,
+        "c": c,
+        "omega": omega,
+        "goal": goal,
+        "goal_radius": goal_radius,
+        "safety": np.ascontiguousarray(batch.safety_distance, dtype=float),
+        "x": np.full((n, 4), np.nan),
+        "P": np.full((n, 4, 4), np.nan),
+        "init": np.zeros(n, dtype=np.bool_),
+        "z": np.zeros((n, 2)),
+        "Q": Q,
+        "R": R,
+        "P_init": P_init,
+        "prev": np.full(B, np.nan),
+        "side": np.zeros(B),
+        "mode_prev": np.zeros(B, dtype=np.int8),
+        "mode": np.zeros(B, dtype=np.int8),
+        "psi_des": np.empty(B),
+        "tau": np.empty(B),
+        "margin": np.zeros((B, M)),
+        "out_i": np.zeros((B, 2), dtype=np.int64),
+        "out_f": np.zeros((B, 5)),
+        "inside": np.zeros((B, M), dtype=np.bool_),
+        **{k: np.full((B, M), np.nan) for k in ("tcpa", "dcpa", "dist")},
+    }
+    for i, m in enumerate(run.metrics):
+        a[f"m_{i}"] = m
+    return FusedState(a, F, feed.perfect, feed.noise, float(batch.dt))
+
+
+def fused_steps(
+    fs: FusedState, law: FusedLaw, k0: int, k1: int, draws: np.ndarray
+) -> tuple[int, int, int]:
+    """Run kernel steps ``k0 .. k1 - 1`` of every active episode of ``fs`` (in place).
+
+    ``k`` is the loop's step index: it sets the time ``k dt`` of the time metrics, the end
+    ``k + 1 < n_steps`` and whether the step is the first (``k == 0``: no mode switch
+    counted). An episode resumed at its step ``s > 0`` can run with ``k0 >= 1`` and its
+    ``n_steps`` shifted by ``k0 - s`` (then its time metrics are shifted by ``(s - k0) dt``).
+
+    Parameters
+    ----------
+    draws : ndarray, shape (B, k1 - k0, M, 5)
+        The sensor's standard normals of these steps (ignored for a perfect sensor).
+
+    Returns
+    -------
+    (k, status, bad) : as the compiled loop: status 0 all ran, 1 no episode left at ``k``,
+    2 a non-finite command at ``k`` from episode ``bad`` (else -1).
+    """
+    a = fs.arrays
+    B, M = fs.size, fs.n_obstacles
+    est = a["obstacles"] if fs.perfect else a["x"].reshape(B, M, 4)
+    cov = np.zeros((B, M, 4, 4)) if fs.perfect else a["P"].reshape(B, M, 4, 4)
+    vis = np.ones((B, M), dtype=np.bool_) if fs.perfect else a["init"].reshape(B, M)
+    track = (fs.F, a["Q"], a["R"], a["P_init"], a["x"], a["P"], a["init"], a["z"])
+    rover = (a["speed"], a["c"], a["omega"], a["goal"], a["goal_radius"])
+    sim = (a["state"], a["obstacles"], a["active"], a["reached"], a["n_steps"], fs.dt, rover,
+           a["safety"], est, cov, vis)  # fmt: skip
+    circ = (a["inside"], a["tcpa"], a["dcpa"], a["dist"])
+    bad = np.full(1, -1, dtype=np.int64)
+    ctrl = (a["prev"], a["side"], a["mode_prev"], a["mode"], a["psi_des"], a["tau"],
+            a["margin"], a["out_i"], a["out_f"], circ, bad)  # fmt: skip
+    metrics = tuple(a[f"m_{i}"] for i in range(11))
+    step_us = np.zeros(max(k1, 1))
+    clock = np.array([0, 0, _CLOCK], dtype=np.int64)
+    if fs.perfect or draws.shape[1] == 0:
+        draws = np.zeros((B, max(k1 - k0, 1), M, 5))
+    k, status = _run_steps(
+        k0, k1, np.ascontiguousarray(draws), fs.perfect, fs.noise, track, law.numbers(), sim,
+        ctrl, metrics, step_us, clock,
+    )  # fmt: skip
+    return int(k), int(status), int(bad[0])
