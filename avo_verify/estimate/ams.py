@@ -44,6 +44,7 @@ the simulator (:mod:`.ams_episodes`) go through the same code.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -51,15 +52,20 @@ import numpy as np
 from scipy import stats
 
 __all__ = [
+    "MIN_RUNS",
     "ROUND",
     "SELECT",
+    "AmsRounds",
     "AmsRun",
     "RandomWalk",
     "Replica",
     "SplittingSystem",
+    "ams_rounds",
     "ams_run",
     "combine_runs",
     "random_walk_probability",
+    "random_walk_task",
+    "run_summary",
     "t_lognormal_interval",
 ]
 
@@ -67,6 +73,8 @@ SELECT = 0x5E1EC7
 """Last word of the seed of the survivors' choice (module docstring)."""
 ROUND = 4
 """Independent runs per round; the stopping rule is checked between rounds."""
+MIN_RUNS = 8
+"""Fewest independent runs behind a stated error (the t interval's degrees of freedom)."""
 MAX_ITERATIONS = 100_000
 """Safety stop of one run (an iteration removes at least one replica below the level)."""
 
@@ -197,6 +205,80 @@ def ams_run(system: SplittingSystem, n: int, k: int, seed: int, run: int) -> Ams
     return AmsRun(p, levels, killed_counts, int(0 if extinct else fails), extinct, reps)
 
 
+def run_summary(system: SplittingSystem, run: AmsRun, index: int) -> dict[str, Any]:
+    """One run's record: its estimate, levels, the killed, the costs so far of ``system``."""
+    return {
+        "run": index,
+        "probability": run.probability,
+        "levels": len(run.levels),
+        "killed": int(sum(run.killed)),
+        "failures": run.failures,
+        "extinct": run.extinct,
+        "simulated_steps": system.simulated_steps,
+        "fresh_steps": system.fresh_steps,
+        "fresh_runs": system.fresh_runs,
+    }
+
+
+@dataclass
+class AmsRounds:
+    """Independent runs to a target error (module docstring, "Error and interval").
+
+    Attributes
+    ----------
+    runs : list of dict
+        :func:`run_summary` of every run (each on its own system: costs are per run).
+    probability, relative_error : float
+        Mean of the runs and its coefficient of variation.
+    ci_low, ci_high : float
+        :func:`t_lognormal_interval`.
+    simulated_steps : int
+    mean_episode_steps : float
+        Mean steps of the replicas run from the start.
+    """
+
+    runs: list[dict[str, Any]]
+    probability: float
+    relative_error: float
+    ci_low: float
+    ci_high: float
+    simulated_steps: int
+    mean_episode_steps: float
+
+    @property
+    def simulations(self) -> float:
+        """Episode-equivalents: ``simulated_steps / mean_episode_steps``."""
+        return self.simulated_steps / self.mean_episode_steps
+
+
+def ams_rounds(
+    task: Callable[[int], dict[str, Any]],
+    budget: float,
+    target: float,
+    confidence: float,
+    mapper: Callable[[Callable[[int], dict[str, Any]], list[int]], list[Any]] | None = None,
+) -> AmsRounds:
+    """Rounds of :data:`ROUND` runs ``task(run)`` (a :func:`run_summary`) until the relative
+    error is at most ``target`` after at least :data:`MIN_RUNS` runs, or another round would
+    pass ``budget`` episode-equivalents (the first round always runs). ``mapper(task,
+    indices)`` computes a round (an executor's map; default in this process): the rule sees
+    whole rounds only, so the runs done do not depend on it."""
+    runs: list[dict[str, Any]] = []
+    while True:
+        idx = list(range(len(runs), len(runs) + ROUND))
+        runs += mapper(task, idx) if mapper is not None else [task(i) for i in idx]
+        steps = sum(r["simulated_steps"] for r in runs)
+        mean_steps = sum(r["fresh_steps"] for r in runs) / sum(r["fresh_runs"] for r in runs)
+        sims = steps / mean_steps
+        p, cov = combine_runs([r["probability"] for r in runs])
+        if len(runs) >= MIN_RUNS and cov <= target:
+            break
+        if sims + sims / len(runs) * ROUND > budget:
+            break
+    lo, hi = t_lognormal_interval(p, cov, len(runs), confidence)
+    return AmsRounds(runs, p, cov, lo, hi, steps, mean_steps)
+
+
 def t_lognormal_interval(p: float, cov: float, runs: int, confidence: float) -> tuple[float, float]:
     """``p exp(-+ t s)``, ``s = sqrt(ln(1 + cov^2))``, ``t`` the Student-t quantile of
     ``runs - 1`` degrees of freedom; ``(0, 1)`` when there is nothing to build it from."""
@@ -293,3 +375,9 @@ def random_walk_probability(a: float, steps: int, points: int = 4001) -> float:
         f = kern @ (w * f)
     survive = float(w @ f)
     return 1.0 - survive
+
+
+def random_walk_task(a: float, steps: int, n: int, k: int, seed: int, run: int) -> dict[str, Any]:
+    """One AMS run on :class:`RandomWalk` ``(a, steps)``: its :func:`run_summary`."""
+    system = RandomWalk(a, steps)
+    return run_summary(system, ams_run(system, n, k, seed, run), run)

@@ -95,6 +95,7 @@ class EpisodeSystem:
     perturb: PerturbConfig = field(default_factory=PerturbConfig)
     property: str = "min_separation"
     score: str = "separation"
+    weight: float = 1.0
     simulated_steps: int = 0
     fresh_steps: int = 0
     fresh_runs: int = 0
@@ -162,7 +163,8 @@ class EpisodeSystem:
         cpa = np.hypot(dx + wx * t, dy + wy * t)
         r_cpa = np.min(cpa - thr, axis=1)
         pred = np.maximum(np.minimum(r, r_cpa), 0.0)
-        return np.where(r < 0.0, -r, -(r + pred) / 2.0)
+        w = self.weight
+        return np.where(r < 0.0, -r, -(w * r + pred) / (1.0 + w))
 
     # --- running -------------------------------------------------------------------------
     def _run(

@@ -123,7 +123,7 @@ class EstimateResult:
     Attributes
     ----------
     algorithm : str
-        ``ce-is``, ``subset`` or ``crude``.
+        ``ce-is``, ``subset``, ``crude`` or ``ams``.
     probability : float
         Estimated ``P(robustness < 0)``.
     relative_error : float
@@ -132,7 +132,8 @@ class EstimateResult:
         Interval at ``confidence`` (module docstring).
     confidence : float
     simulations : int
-        Episodes simulated.
+        Episodes simulated (``ams``: episode-equivalents, rover steps over the mean steps
+        of an episode run from the start).
     steps : list of dict
         ``levels`` (subset) or ``iterations`` (ce-is, crude): thresholds, conditional
         probabilities, samples.

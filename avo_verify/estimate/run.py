@@ -2,9 +2,12 @@
 
 ``DIR/estimate.json``: ``probability``, ``ci_low``, ``ci_high`` (at ``confidence``; how the
 interval is built is in ``interval``), ``relative_error``, ``simulations``, ``algorithm``,
-``levels`` (subset) or ``iterations`` (ce-is, crude), ``crude_equivalent_simulations``,
-``variance_reduction``, and the context (spec, dimension of ``u``, acceptance probability of
-the perturbation, counterexample files).
+``levels`` (subset) or ``iterations`` (ce-is, crude) or (ams: one entry per independent
+run, its estimate ``run_estimate``, the running mean ``probability`` and the cumulative
+episode-equivalents ``samples``, its levels and costs; ``simulated_steps``, ``runs``,
+``replicas``, ``kill``, ``score`` beside them; AMS writes no counterexample files),
+``crude_equivalent_simulations``, ``variance_reduction``, and the context (spec, dimension
+of ``u``, acceptance probability of the perturbation, counterexample files).
 
 With a perturbation that can be rejected (:mod:`avo_verify.estimate.inputs`), the estimator's
 ``P(failure and A)`` is divided by ``P(A)`` and the relative errors add in quadrature; the
@@ -150,6 +153,16 @@ def estimate(
         target_relative_error=spec.target_relative_error,
         keep=4 * COUNTEREXAMPLES,
     )
+    if algo == "ams":  # draws the campaign's accepted perturbations itself: no P(A) ratio
+        from .ams_spec import ams_estimate
+
+        result = ams_estimate(spec, executor)
+        outcome = EstimateOutcome(
+            spec, result, model.dim, (1.0, 0.0), result.simulations, time.perf_counter() - t0, []
+        )
+        if out is not None:
+            write_outputs(outcome, model, Path(out))
+        return outcome
     result = {"ce-is": ce_is, "subset": subset, "crude": crude}[algo](problem)
     acc = acceptance_probability(model, spec.seed)
     if acc[0] < 1.0 and math.isfinite(result.probability):

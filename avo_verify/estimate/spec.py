@@ -7,13 +7,18 @@
     seed = 5                    # int >= 0: every random number of the estimate
     budget = 20000              # simulations at most (int >= 100)
     confidence = 0.95           # optional, in (0, 1)
-    algorithm = "auto"          # optional: auto | ce-is | subset | crude
+    algorithm = "auto"          # optional: auto | ce-is | subset | crude | ams
+    ams_replicas = 100          # optional (ams): replicas N per run, int >= 10
+    ams_kill = 10               # optional (ams): rank k of the level, 1 <= k < N
+    ams_score = "separation"    # optional (ams): separation | predicted
     target_relative_error = 0.1 # optional, > 0: stop early when reached
     [noise]                     # optional, the campaign table (default: perfect sensing)
     [perturb]                   # optional, the campaign table (default: none)
 
-``auto`` is ``ce-is`` when only the perturbation is random (perfect sensing) and ``subset``
-otherwise. ``family`` (instead of ``scenario``) takes the family's centre scenario; families
+``auto`` is ``ce-is`` when only the perturbation is random (perfect sensing); with sensor
+noise it is ``ams`` (adaptive multilevel splitting, :mod:`.ams_spec`) where that applies (a
+fused controller, AVO, VO or straight, and ``min_separation`` or ``no_collision``), else
+``subset``. ``family`` (instead of ``scenario``) takes the family's centre scenario; families
 and properties beyond :data:`~avo_verify.estimate.inputs.BASIC_PROPERTIES` live in the
 ``properties`` layer, so they are resolved by callables the CLI passes in. Every error names
 the file, the key and the reason (:class:`EstimateSpecError`, an
@@ -42,7 +47,7 @@ __all__ = [
     "parse_estimate_spec",
 ]
 
-ALGORITHMS = ("auto", "ce-is", "subset", "crude")
+ALGORITHMS = ("auto", "ce-is", "subset", "crude", "ams")
 _KEYS = (
     "method",
     "scenario",
@@ -53,6 +58,9 @@ _KEYS = (
     "confidence",
     "algorithm",
     "target_relative_error",
+    "ams_replicas",
+    "ams_kill",
+    "ams_score",
 )
 _REQUIRED = ("method", "property", "seed", "budget")
 MIN_BUDGET = 100
@@ -101,13 +109,22 @@ class EstimateSpec:
     perturb: PerturbConfig = field(default_factory=PerturbConfig)
     text: str = ""
     property_ref: tuple[PropertyResolver, str] | None = field(default=None, compare=False)
+    ams_replicas: int = 100
+    ams_kill: int = 10
+    ams_score: str = "separation"
 
     @property
     def resolved_algorithm(self) -> str:
-        """``auto`` resolved: ``ce-is`` with perfect sensing, ``subset`` otherwise."""
+        """``auto`` resolved: ``ce-is`` with perfect sensing; with sensor noise ``ams``
+        where it applies (:func:`~avo_verify.estimate.ams_spec.ams_applies`), else
+        ``subset``."""
         if self.algorithm != "auto":
             return self.algorithm
-        return "ce-is" if self.noise.is_perfect else "subset"
+        if self.noise.is_perfect:
+            return "ce-is"
+        from .ams_spec import ams_applies  # lazy: loads the controller
+
+        return "subset" if ams_applies(self.method, self.property, self.noise) else "ams"
 
 
 def parse_estimate_spec(
@@ -184,7 +201,22 @@ def parse_estimate_spec(
         noise=noise,
         perturb=perturb,
         text=text,
+        ams_replicas=e.integer("ams_replicas", 10, 10**6, default=100),
+        ams_kill=e.integer("ams_kill", 1, 10**6, default=10),
+        ams_score=e.string("ams_score", "separation"),
     )
+    if spec.ams_kill >= spec.ams_replicas:
+        e.fail("ams_kill", f"must be below ams_replicas ({spec.ams_replicas})")
+    from .ams_episodes import SCORES
+
+    if spec.ams_score not in SCORES:
+        e.fail("ams_score", f"expected one of {', '.join(SCORES)}, got {spec.ams_score!r}")
+    if spec.algorithm == "ams":
+        from .ams_spec import ams_applies
+
+        why = ams_applies(spec.method, spec.property, spec.noise)
+        if why:
+            e.fail("algorithm", why)
     dim = (0 if perturb.is_zero else 5 + 4 * scenario.n_obstacles) + (
         0 if noise.is_perfect else scenario.sim.n_steps * scenario.n_obstacles * 5
     )
