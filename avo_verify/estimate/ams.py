@@ -356,7 +356,7 @@ class RandomWalk:
         return out
 
 
-def random_walk_probability(a: float, steps: int, points: int = 4001) -> float:
+def random_walk_probability(a: float, steps: int, points: int = 801) -> float:
     """``P(max_{j <= steps} X_j >= a)`` for the standard Gaussian walk (sigma = 1), by
     Gauss-Legendre quadrature of the killed transition kernel on ``[-L, a]`` with
     ``L = a + 8 sqrt(steps)`` (the tail below is below 1e-15).
