@@ -29,7 +29,7 @@ from .inputs import InputModel
 from .result import Problem
 from .subset import subset
 
-__all__ = ["PAPER_NOISE", "run_rare_bench"]
+__all__ = ["AMS_TARGETS", "PAPER_NOISE", "run_ams_bench", "run_rare_bench"]
 
 TARGET = 0.1
 BUDGET = 20_000
@@ -109,4 +109,179 @@ def run_rare_bench(quick: bool = False) -> dict[str, Any]:
     for k, v in out["rare_paper_noise"].items():
         if isinstance(v, int | float):
             out[f"rare_paper_noise_{k}"] = v
+    out["rare_ams"] = run_ams_bench(quick)
+    return out
+
+
+# --- adaptive multilevel splitting (ams) ------------------------------------------------------
+
+AMS_TARGETS = {
+    "headon_1e3": (0.1, 4000),
+    "paper_noise": (0.1, 5000),
+    "headon_1e6": (0.2, 20000),
+}
+"""``case: (relative error, episode-equivalents at most)`` of the ``ams`` targets."""
+HEADON = {"headon_1e3": 0.2, "headon_1e6": 0.12, "coverage": 0.3}
+"""Sensor position sigma (m) of the head-on cases: AVO, no perturbation, so a failure comes
+from the per-step noise only."""
+
+
+def _crude_reference(scenario: str, sigma: float, episodes: int, seed: int) -> dict[str, Any]:
+    """Crude Monte Carlo with the campaign's seeded sensor (exact Clopper-Pearson 95 %)."""
+    from ..registry import load_controller
+    from ..sensing import NoisySensor
+    from ..simulator import Batch, simulate
+    from ..stats import clopper_pearson
+
+    sc = resolve_scenario(scenario)
+    t0 = time.perf_counter()
+    k, done = 0, 0
+    while done < episodes:
+        n = min(5000, episodes - done)
+        r = simulate(
+            Batch.repeat(sc, n),
+            load_controller("avo"),
+            sensor=NoisySensor(NoiseConfig(position_sigma=sigma), seed=seed),
+            seeds=np.arange(done, done + n),
+        )
+        k += int((r.metrics["min_separation"] < sc.safety.min_separation).sum())
+        done += n
+    lo, hi = clopper_pearson(k, episodes, 0.95)
+    return {
+        "episodes": episodes,
+        "failures": k,
+        "probability": k / episodes,
+        "ci_low": float(lo),
+        "ci_high": float(hi),
+        "seed": seed,
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+def _ams_spec(scenario: str, sigma: float, seed: int, budget: int, target: float, score: str):
+    from .inputs import basic_robustness
+    from .spec import EstimateSpec
+
+    return EstimateSpec(
+        source="<bench rare>",
+        method="avo",
+        scenario=resolve_scenario(scenario),
+        scenario_ref=scenario,
+        property="min_separation",
+        robustness=basic_robustness("min_separation"),
+        needs_trajectory=False,
+        seed=seed,
+        budget=budget,
+        target_relative_error=target,
+        noise=NoiseConfig(position_sigma=sigma),
+        algorithm="ams",
+        ams_score=score,
+    )
+
+
+def _ams_case(
+    name: str, scenario: str, sigma: float, score: str, reference: dict[str, Any] | None
+) -> dict[str, Any]:
+    from .ams_spec import ams_estimate
+
+    target, budget = AMS_TARGETS[name]
+    t0 = time.perf_counter()
+    r = ams_estimate(_ams_spec(scenario, sigma, 5, budget, target, score))
+    met = r.relative_error <= target and r.simulations <= budget
+    out: dict[str, Any] = {
+        "scenario": scenario,
+        "method": "avo",
+        "position_sigma": sigma,
+        "score": score,
+        "probability": r.probability,
+        "ci_low": r.ci_low,
+        "ci_high": r.ci_high,
+        "relative_error": r.relative_error,
+        "simulations": r.simulations,
+        "simulated_steps": r.extra["simulated_steps"],
+        "runs": r.extra["runs"],
+        "extinct_runs": r.extra["extinct_runs"],
+        "levels_mean": r.extra["levels_mean"],
+        "crude_equivalent_simulations": r.crude_equivalent_simulations,
+        "variance_reduction": r.variance_reduction,
+        "target_relative_error": target,
+        "target_simulations": budget,
+        "target_met": bool(met),
+        # the relative error reached against the target; the cost it would take at this
+        # error's rate (relative variance times simulations is about constant)
+        "relative_error_over_target": r.relative_error / target,
+        "simulations_for_target_at_this_rate": r.simulations * (r.relative_error / target) ** 2,
+        "wall_s": time.perf_counter() - t0,
+    }
+    if reference is not None:
+        out["crude_reference"] = reference
+        se = math.hypot(
+            r.probability * r.relative_error if math.isfinite(r.relative_error) else math.inf,
+            math.sqrt(
+                reference["probability"] * (1 - reference["probability"]) / reference["episodes"]
+            ),
+        )
+        out["agreement_z"] = (r.probability - reference["probability"]) / se if se > 0 else math.nan
+        out["crude_in_interval"] = bool(r.ci_low <= reference["probability"] <= r.ci_high)
+    return out
+
+
+def _ams_coverage(seeds: int, reference: dict[str, Any]) -> dict[str, Any]:
+    """Coverage of the stated 95 % interval at the crude reference's estimate, over ``seeds``
+    estimates of one round-limited budget each (50 replicas, k = 5)."""
+    from dataclasses import replace
+
+    from .ams_spec import ams_estimate
+
+    p = reference["probability"]
+    hit, rel, sims = 0, [], []
+    t0 = time.perf_counter()
+    for s in range(seeds):
+        spec = replace(
+            _ams_spec("head-on", HEADON["coverage"], 1000 + s, 400, 0.1, "separation"),
+            ams_replicas=50,
+            ams_kill=5,
+        )
+        r = ams_estimate(spec)
+        hit += r.ci_low <= p <= r.ci_high
+        rel.append(r.relative_error)
+        sims.append(r.simulations)
+    from ..stats import clopper_pearson
+
+    lo, hi = clopper_pearson(hit, seeds, 0.95)
+    return {
+        "scenario": "head-on",
+        "position_sigma": HEADON["coverage"],
+        "seeds": seeds,
+        "covered": hit,
+        "coverage_95": hit / seeds,
+        "coverage_ci_low": float(lo),
+        "coverage_ci_high": float(hi),
+        "stated_relative_error_mean": float(np.mean(rel)),
+        "simulations_mean": float(np.mean(sims)),
+        "reference": reference,
+        "note": "coverage of the crude estimate (not the exact probability: the crude "
+        "reference has its own error, in `reference`)",
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+def run_ams_bench(quick: bool = False) -> dict[str, Any]:
+    """AMS on noise-driven failures: the targets of :data:`AMS_TARGETS`, met or missed, the
+    two scores side by side at 1e-3, agreement with crude runs, and the coverage of the
+    interval at a higher probability of the same family (head-on, AVO, noisy sensor)."""
+    crude_n = 20_000 if quick else 100_000
+    out: dict[str, Any] = {"quick": quick}
+    ref_1e3 = _crude_reference("head-on", HEADON["headon_1e3"], crude_n, 71)
+    for score in ("separation", "predicted"):
+        out[f"headon_1e3_{score}"] = _ams_case(
+            "headon_1e3", "head-on", HEADON["headon_1e3"], score, ref_1e3
+        )
+    ref_paper = _crude_reference("paper", PAPER_NOISE.position_sigma, crude_n // 5, 72)
+    out["paper_noise"] = _ams_case(
+        "paper_noise", "paper", PAPER_NOISE.position_sigma, "separation", ref_paper
+    )
+    out["headon_1e6"] = _ams_case("headon_1e6", "head-on", HEADON["headon_1e6"], "separation", None)
+    ref_cov = _crude_reference("head-on", HEADON["coverage"], crude_n // 5, 73)
+    out["coverage"] = _ams_coverage(30 if quick else 100, ref_cov)
     return out
