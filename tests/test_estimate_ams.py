@@ -25,6 +25,7 @@ from avo_verify.estimate.ams import (
     ams_run,
     random_walk_probability,
     random_walk_task,
+    run_summary,
     t_lognormal_interval,
 )
 from avo_verify.estimate.ams_episodes import STRIDE, EpisodeSystem
@@ -237,10 +238,10 @@ def test_spec_auto_picks_ams_and_bad_keys_name_the_key(tmp_path) -> None:
             load_estimate_spec(f)
     text = _spec_text('algorithm = "ams"', "[noise]\nposition_sigma = 0.3")
     f.write_text(text.replace('"min_separation"', '"reach_goal"'), encoding="utf-8")
-    with pytest.raises(InputError, match="estimate.algorithm"):
+    with pytest.raises(InputError, match=r"estimate\.algorithm"):
         load_estimate_spec(f)
     f.write_text(_spec_text('algorithm = "ams"', "[perturb]\nobstacle_position_sigma = 1.0"))
-    with pytest.raises(InputError, match="estimate.algorithm"):
+    with pytest.raises(InputError, match=r"estimate\.algorithm"):
         load_estimate_spec(f)
 
 
@@ -294,7 +295,5 @@ def test_agrees_with_crude_at_1e2_on_sensor_noise() -> None:
 
 
 def _episode_task(sc, noise, run: int):
-    from avo_verify.estimate.ams import run_summary
-
     system = EpisodeSystem(sc, "avo", noise)
     return run_summary(system, ams_run(system, 100, 10, 8, run), run)

@@ -16,17 +16,23 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from ..campaign import PerturbConfig
+from ..registry import load_controller
 from ..scenario import resolve_scenario
-from ..sensing import NoiseConfig
+from ..sensing import NoiseConfig, NoisySensor
+from ..simulator import Batch, simulate
+from ..stats import clopper_pearson
+from .ams_spec import ams_estimate
 from .analytic import lateral_case
 from .ce_is import ce_is
-from .inputs import InputModel
+from .inputs import InputModel, basic_robustness
 from .result import Problem
+from .spec import EstimateSpec
 from .subset import subset
 
 __all__ = ["AMS_TARGETS", "PAPER_NOISE", "run_ams_bench", "run_rare_bench"]
@@ -128,10 +134,6 @@ from the per-step noise only."""
 
 def _crude_reference(scenario: str, sigma: float, episodes: int, seed: int) -> dict[str, Any]:
     """Crude Monte Carlo with the campaign's seeded sensor (exact Clopper-Pearson 95 %)."""
-    from ..registry import load_controller
-    from ..sensing import NoisySensor
-    from ..simulator import Batch, simulate
-    from ..stats import clopper_pearson
 
     sc = resolve_scenario(scenario)
     t0 = time.perf_counter()
@@ -159,8 +161,6 @@ def _crude_reference(scenario: str, sigma: float, episodes: int, seed: int) -> d
 
 
 def _ams_spec(scenario: str, sigma: float, seed: int, budget: int, target: float, score: str):
-    from .inputs import basic_robustness
-    from .spec import EstimateSpec
 
     return EstimateSpec(
         source="<bench rare>",
@@ -182,7 +182,6 @@ def _ams_spec(scenario: str, sigma: float, seed: int, budget: int, target: float
 def _ams_case(
     name: str, scenario: str, sigma: float, score: str, reference: dict[str, Any] | None
 ) -> dict[str, Any]:
-    from .ams_spec import ams_estimate
 
     target, budget = AMS_TARGETS[name]
     t0 = time.perf_counter()
@@ -229,9 +228,6 @@ def _ams_case(
 def _ams_coverage(seeds: int, reference: dict[str, Any]) -> dict[str, Any]:
     """Coverage of the stated 95 % interval at the crude reference's estimate, over ``seeds``
     estimates of one round-limited budget each (50 replicas, k = 5)."""
-    from dataclasses import replace
-
-    from .ams_spec import ams_estimate
 
     p = reference["probability"]
     hit, rel, sims = 0, [], []
@@ -246,7 +242,6 @@ def _ams_coverage(seeds: int, reference: dict[str, Any]) -> dict[str, Any]:
         hit += r.ci_low <= p <= r.ci_high
         rel.append(r.relative_error)
         sims.append(r.simulations)
-    from ..stats import clopper_pearson
 
     lo, hi = clopper_pearson(hit, seeds, 0.95)
     return {

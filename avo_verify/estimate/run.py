@@ -154,7 +154,7 @@ def estimate(
         keep=4 * COUNTEREXAMPLES,
     )
     if algo == "ams":  # draws the campaign's accepted perturbations itself: no P(A) ratio
-        from .ams_spec import ams_estimate
+        from .ams_spec import ams_estimate  # lazy: the fused loop's modules, for ams only
 
         result = ams_estimate(spec, executor)
         outcome = EstimateOutcome(

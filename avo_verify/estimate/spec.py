@@ -207,12 +207,12 @@ def parse_estimate_spec(
     )
     if spec.ams_kill >= spec.ams_replicas:
         e.fail("ams_kill", f"must be below ams_replicas ({spec.ams_replicas})")
-    from .ams_episodes import SCORES
+    from .ams_episodes import SCORES  # lazy: the fused loop's modules, for ams specs only
 
     if spec.ams_score not in SCORES:
         e.fail("ams_score", f"expected one of {', '.join(SCORES)}, got {spec.ams_score!r}")
     if spec.algorithm == "ams":
-        from .ams_spec import ams_applies
+        from .ams_spec import ams_applies  # lazy: loads the controller
 
         why = ams_applies(spec.method, spec.property, spec.noise)
         if why:
