@@ -373,7 +373,8 @@ def test_compare_estimate_shows_the_estimate_beside_clopper_pearson(tmp_path) ->
     assert summary["methods"]["straight"]["violations"] == 20 and "straight" not in est
     assert summary["methods"]["avo"]["violations"] < 10
     e = est["avo"]
-    assert e["label"] == "estimate" and e["algorithm"] == "subset" and e["simulations"] <= 4000
+    # auto: ams for a fused controller behind a noisy sensor (the budget rule of ams_rounds)
+    assert e["label"] == "estimate" and e["algorithm"] == "ams" and e["simulations"] <= 4400
     assert e["crude_violations"] == summary["methods"]["avo"]["violations"]
     md = (out / "report.md").read_text()
     assert "an estimate, not a bound" in md and "Clopper-Pearson" in md

@@ -253,9 +253,12 @@ def test_cli_estimate_ams_writes_json_and_report(tmp_path, capsys) -> None:
     out = tmp_path / "o"
     assert main(["estimate", str(f), "--out", str(out)]) == 0
     doc = json.loads((out / "estimate.json").read_text())
-    assert doc["algorithm"] == "ams" and doc["runs"] == 4
+    assert doc["algorithm"] == "ams" and doc["runs"] == len(doc["iterations"]) >= 2
     assert doc["simulations"] == round(doc["simulated_steps"] / doc["mean_episode_steps"])
-    assert len(doc["iterations"]) == 4 and doc["score"] == "separation"
+    # the budget rule: the last run started while the projected cost was within the budget
+    before = doc["iterations"][-2]["samples"]
+    assert before * (1 + 1 / (doc["runs"] - 1)) <= 100
+    assert doc["score"] == "separation"
     assert (out / "report.md").exists()
     f.write_text(_spec_text("ams_kill = 0"), encoding="utf-8")
     capsys.readouterr()

@@ -21,10 +21,10 @@ Error and interval
 ``R`` independent runs (each unbiased) are averaged: the relative error is the standard
 error of the mean over it (``s / sqrt(R) / mean``), the interval is log-normal at that
 coefficient of variation with a Student-t quantile of ``R - 1`` degrees of freedom (it stays
-positive). Runs go in rounds of a fixed number (:data:`ROUND`), so the stopping rule (target
-relative error or budget, checked after each round) does not depend on the workers; its
-coverage is measured (``tests/test_estimate_ams.py`` on the random walk, ``avo-verify bench
-rare`` on a scenario).
+positive). The stopping rule (:func:`ams_rounds`: target relative error after at least
+:data:`MIN_RUNS` runs, or the budget) is checked after every run, in run order, so it does
+not depend on the workers; its coverage is measured (``tests/test_estimate_ams.py`` on the
+random walk, ``avo-verify bench rare`` on a scenario).
 
 Randomness
 ----------
@@ -72,7 +72,7 @@ __all__ = [
 SELECT = 0x5E1EC7
 """Last word of the seed of the survivors' choice (module docstring)."""
 ROUND = 4
-"""Independent runs per round; the stopping rule is checked between rounds."""
+"""Independent runs computed at a time on an executor."""
 MIN_RUNS = 8
 """Fewest independent runs behind a stated error (the t interval's degrees of freedom)."""
 MAX_ITERATIONS = 100_000
@@ -258,23 +258,34 @@ def ams_rounds(
     confidence: float,
     mapper: Callable[[Callable[[int], dict[str, Any]], list[int]], list[Any]] | None = None,
 ) -> AmsRounds:
-    """Rounds of :data:`ROUND` runs ``task(run)`` (a :func:`run_summary`) until the relative
-    error is at most ``target`` after at least :data:`MIN_RUNS` runs, or another round would
-    pass ``budget`` episode-equivalents (the first round always runs). ``mapper(task,
-    indices)`` computes a round (an executor's map; default in this process): the rule sees
-    whole rounds only, so the runs done do not depend on it."""
+    """Independent runs ``task(0), task(1), ...`` (each a :func:`run_summary`) in order, until
+    the relative error is at most ``target`` after at least :data:`MIN_RUNS` runs, or the
+    next run would pass ``budget`` episode-equivalents at the mean cost of those done (the
+    first run always runs). ``mapper(task, indices)`` computes :data:`ROUND` runs at a time
+    (an executor's map); the rule walks them in order and drops those after its stop, so
+    the runs kept do not depend on it (the dropped runs' cost is not in the estimate's)."""
     runs: list[dict[str, Any]] = []
-    while True:
-        idx = list(range(len(runs), len(runs) + ROUND))
-        runs += mapper(task, idx) if mapper is not None else [task(i) for i in idx]
+
+    def stop() -> bool:
+        if not runs:
+            return False
         steps = sum(r["simulated_steps"] for r in runs)
-        mean_steps = sum(r["fresh_steps"] for r in runs) / sum(r["fresh_runs"] for r in runs)
-        sims = steps / mean_steps
-        p, cov = combine_runs([r["probability"] for r in runs])
-        if len(runs) >= MIN_RUNS and cov <= target:
-            break
-        if sims + sims / len(runs) * ROUND > budget:
-            break
+        unit = sum(r["fresh_steps"] for r in runs) / sum(r["fresh_runs"] for r in runs)
+        if len(runs) >= MIN_RUNS and combine_runs([r["probability"] for r in runs])[1] <= target:
+            return True
+        return steps / unit * (1 + 1 / len(runs)) > budget
+
+    while not stop():
+        if mapper is None:
+            runs.append(task(len(runs)))
+            continue
+        for r in mapper(task, list(range(len(runs), len(runs) + ROUND))):
+            if stop():
+                break
+            runs.append(r)
+    steps = sum(r["simulated_steps"] for r in runs)
+    mean_steps = sum(r["fresh_steps"] for r in runs) / sum(r["fresh_runs"] for r in runs)
+    p, cov = combine_runs([r["probability"] for r in runs])
     lo, hi = t_lognormal_interval(p, cov, len(runs), confidence)
     return AmsRounds(runs, p, cov, lo, hi, steps, mean_steps)
 

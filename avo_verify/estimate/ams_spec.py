@@ -1,12 +1,13 @@
 """``algorithm = "ams"`` of the estimate spec: independent AMS runs to a target error.
 
-:func:`ams_estimate` runs rounds of :data:`~avo_verify.estimate.ams.ROUND` independent AMS
-runs (:func:`~avo_verify.estimate.ams.ams_run` on an
-:class:`~avo_verify.estimate.ams_episodes.EpisodeSystem`) until the relative error of their
-mean reaches the target (at least :data:`MIN_RUNS` runs) or the budget of episode-equivalents
-would be passed by another round. ``simulations`` counts episode-equivalents: the rover steps
-simulated in all (replays included), ``simulated_steps``, over the mean steps of the
-replicas run from the start (episodes of the spec from ``t = 0``).
+:func:`ams_estimate` runs independent AMS runs (:func:`~avo_verify.estimate.ams.ams_run` on
+an :class:`~avo_verify.estimate.ams_episodes.EpisodeSystem`) until the relative error of
+their mean reaches the target or the next run would pass the budget of episode-equivalents
+at the mean cost of those done (:func:`~avo_verify.estimate.ams.ams_rounds`; the first run
+always runs, so a budget below one run's cost is passed by that run). ``simulations``
+counts episode-equivalents: the rover steps simulated in all (replays included),
+``simulated_steps``, over the mean steps of the replicas run from the start (episodes of
+the spec from ``t = 0``).
 
 Spec keys (optional, in ``[estimate]``): ``ams_replicas`` (``N``, default 100),
 ``ams_kill`` (``k``, default 10), ``ams_score`` (``separation`` or ``predicted``, default
