@@ -143,7 +143,7 @@ def test_fresh_replica_is_the_simulators_episode_bit_for_bit() -> None:
     """A fresh replica's minimum separation and steps equal ``simulate``'s (fused and step by
     step) given the same normals (the replica's stream drawn in blocks of STRIDE)."""
     sc, noise = _head_on()
-    system = EpisodeSystem(sc, "avo", noise)
+    system = EpisodeSystem(sc, "avo", noise, score="separation")
     key = (5, 0, 0, 3)
     rep = system.fresh([key])[0]
     gen = np.random.default_rng(np.random.SeedSequence(list(key)))
@@ -258,7 +258,7 @@ def test_cli_estimate_ams_writes_json_and_report(tmp_path, capsys) -> None:
     # the budget rule: the last run started while the projected cost was within the budget
     before = doc["iterations"][-2]["samples"]
     assert before * (1 + 1 / (doc["runs"] - 1)) <= 100
-    assert doc["score"] == "separation"
+    assert doc["score"] == "predicted"
     assert (out / "report.md").exists()
     f.write_text(_spec_text("ams_kill = 0"), encoding="utf-8")
     capsys.readouterr()

@@ -15,11 +15,14 @@ over obstacles of separation minus the threshold, ``C_s`` for ``min_separation``
 for ``no_collision``):
 
 - ``separation``: ``xi = -r`` (already a running maximum);
-- ``predicted``: ``xi = -r`` once ``r < 0``, else ``-(r + max(min(r, r_cpa), 0)) / 2`` with
+- ``predicted``: ``xi = -r`` once ``r < 0``, else ``-r / (1 + exp(-r_cpa / L))`` with
   ``r_cpa`` the closest approach of the straight-line extrapolation of the true rover
-  (heading, speed) and obstacles over the rest of the episode minus the threshold; its
-  running maximum. It lies in ``[-r, -r / 2]`` and is 0 only on the failure boundary, so the
-  failure set is still exactly ``xi > 0``.
+  (heading, speed) and obstacles over the rest of the episode minus the threshold, and
+  ``L`` = :data:`PREDICT_SCALE`; its running maximum. For ``r > 0`` it lies in ``(-r, 0)``:
+  near 0 when the extrapolation collides, near ``-r`` when it passes wide; the failure set
+  is still exactly ``xi > 0``. (A first form, ``-(r + max(min(r, r_cpa), 0)) / 2``, was a
+  monotone function of ``r`` whenever the extrapolation collided, as on a head-on course,
+  and gave the same levels as ``separation`` there.)
 
 The other controllers run step by step in Python (:func:`avo_verify.simulator.simulate`);
 their copies are not implemented here (``auto`` does not pick ``ams`` for them).
@@ -48,6 +51,8 @@ __all__ = ["SCORES", "STRIDE", "EpisodeSystem", "fused_applies"]
 STRIDE = 32
 """Steps per block of draws and between snapshots."""
 SCORES = ("separation", "predicted")
+PREDICT_SCALE = 0.5
+"""``L`` of the ``predicted`` score (m): how fast its weight moves with ``r_cpa``."""
 AMS_PROPERTIES = ("min_separation", "no_collision")
 
 
@@ -94,8 +99,7 @@ class EpisodeSystem:
     noise: NoiseConfig
     perturb: PerturbConfig = field(default_factory=PerturbConfig)
     property: str = "min_separation"
-    score: str = "separation"
-    weight: float = 1.0
+    score: str = "predicted"
     simulated_steps: int = 0
     fresh_steps: int = 0
     fresh_runs: int = 0
@@ -158,13 +162,11 @@ class EpisodeSystem:
         wx, wy = ob[..., 2] - vx[:, None], ob[..., 3] - vy[:, None]
         w2 = wx * wx + wy * wy
         horizon = ((a["n_steps_true"] - a["step"]) * fs.dt)[:, None]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.clip(np.where(w2 > 0, -(dx * wx + dy * wy) / w2, 0.0), 0.0, horizon)
-        cpa = np.hypot(dx + wx * t, dy + wy * t)
-        r_cpa = np.min(cpa - thr, axis=1)
-        pred = np.maximum(np.minimum(r, r_cpa), 0.0)
-        w = self.weight
-        return np.where(r < 0.0, -r, -(w * r + pred) / (1.0 + w))
+        t = np.where(w2 > 0, -(dx * wx + dy * wy) / np.where(w2 > 0, w2, 1.0), 0.0)
+        t = np.clip(t, 0.0, horizon)
+        r_cpa = np.min(np.hypot(dx + wx * t, dy + wy * t) - thr, axis=1)
+        g = 0.5 * (1.0 + np.tanh(r_cpa / (2.0 * PREDICT_SCALE)))  # the logistic, no overflow
+        return np.where(r < 0.0, -r, -r * g)
 
     # --- running -------------------------------------------------------------------------
     def _run(

@@ -10,7 +10,7 @@ counts episode-equivalents: the rover steps simulated in all (replays included),
 the spec from ``t = 0``).
 
 Spec keys (optional, in ``[estimate]``): ``ams_replicas`` (``N``, default 100),
-``ams_kill`` (``k``, default 10), ``ams_score`` (``separation`` or ``predicted``, default
+``ams_kill`` (``k``, default 10), ``ams_score`` (``predicted`` or ``separation``, default
 :data:`DEFAULT_SCORE`).
 """
 
@@ -27,8 +27,10 @@ from .ams_episodes import AMS_PROPERTIES, EpisodeSystem, fused_applies
 from .result import EstimateResult, FailureSet
 
 __all__ = ["DEFAULT_SCORE", "ams_applies", "ams_estimate", "ams_task", "iterations"]
-DEFAULT_SCORE = "separation"
-"""The score when the spec names none (``avo-verify bench rare`` measures both)."""
+DEFAULT_SCORE = "predicted"
+"""The score when the spec names none: on head-on at about 1.8e-2, 8 runs of 100 replicas
+died out 0 times with it against 2 with ``separation``, at a lower spread; ``avo-verify bench
+rare`` measures both at 1e-3."""
 
 
 def ams_applies(method: str, property: str, noise: NoiseConfig) -> str:

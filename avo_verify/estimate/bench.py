@@ -27,7 +27,7 @@ from ..scenario import resolve_scenario
 from ..sensing import NoiseConfig, NoisySensor
 from ..simulator import Batch, simulate
 from ..stats import clopper_pearson
-from .ams_spec import ams_estimate
+from .ams_spec import DEFAULT_SCORE, ams_estimate
 from .analytic import lateral_case
 from .ce_is import ce_is
 from .inputs import InputModel, basic_robustness
@@ -210,6 +210,13 @@ def _ams_case(
         # error's rate (relative variance times simulations is about constant)
         "relative_error_over_target": r.relative_error / target,
         "simulations_for_target_at_this_rate": r.simulations * (r.relative_error / target) ** 2,
+        "why": (
+            "met"
+            if met
+            else f"{r.extra['extinct_runs']} of {r.extra['runs']} runs died out (every replica "
+            f"tied at a level: estimate 0); relative error {r.relative_error:.3g} against "
+            f"{target:g} in {r.simulations} episode-equivalents"
+        ),
         "wall_s": time.perf_counter() - t0,
     }
     if reference is not None:
@@ -230,16 +237,18 @@ def _ams_coverage(seeds: int, reference: dict[str, Any]) -> dict[str, Any]:
     estimates of one round-limited budget each (50 replicas, k = 5)."""
 
     p = reference["probability"]
-    hit, rel, sims = 0, [], []
+    hit, informative, hit_informative, rel, sims = 0, 0, 0, [], []
     t0 = time.perf_counter()
     for s in range(seeds):
         spec = replace(
-            _ams_spec("head-on", HEADON["coverage"], 1000 + s, 400, 0.1, "separation"),
+            _ams_spec("head-on", HEADON["coverage"], 1000 + s, 400, 0.1, DEFAULT_SCORE),
             ams_replicas=50,
             ams_kill=5,
         )
         r = ams_estimate(spec)
         hit += r.ci_low <= p <= r.ci_high
+        informative += r.ci_high < 1.0
+        hit_informative += r.ci_high < 1.0 and r.ci_low <= p <= r.ci_high
         rel.append(r.relative_error)
         sims.append(r.simulations)
 
@@ -250,9 +259,13 @@ def _ams_coverage(seeds: int, reference: dict[str, Any]) -> dict[str, Any]:
         "seeds": seeds,
         "covered": hit,
         "coverage_95": hit / seeds,
+        # an estimate whose runs all died out states [0, 1]: it covers without informing
+        "informative_intervals": informative,
+        "covered_informative": hit_informative,
+        "score": DEFAULT_SCORE,
         "coverage_ci_low": float(lo),
         "coverage_ci_high": float(hi),
-        "stated_relative_error_mean": float(np.mean(rel)),
+        "stated_relative_error_median": float(np.median(rel)),
         "simulations_mean": float(np.mean(sims)),
         "reference": reference,
         "note": "coverage of the crude estimate (not the exact probability: the crude "
@@ -274,9 +287,11 @@ def run_ams_bench(quick: bool = False) -> dict[str, Any]:
         )
     ref_paper = _crude_reference("paper", PAPER_NOISE.position_sigma, crude_n // 5, 72)
     out["paper_noise"] = _ams_case(
-        "paper_noise", "paper", PAPER_NOISE.position_sigma, "separation", ref_paper
+        "paper_noise", "paper", PAPER_NOISE.position_sigma, DEFAULT_SCORE, ref_paper
     )
-    out["headon_1e6"] = _ams_case("headon_1e6", "head-on", HEADON["headon_1e6"], "separation", None)
+    out["headon_1e6"] = _ams_case(
+        "headon_1e6", "head-on", HEADON["headon_1e6"], DEFAULT_SCORE, None
+    )
     ref_cov = _crude_reference("head-on", HEADON["coverage"], crude_n // 5, 73)
     out["coverage"] = _ams_coverage(30 if quick else 100, ref_cov)
     return out

@@ -10,7 +10,7 @@
     algorithm = "auto"          # optional: auto | ce-is | subset | crude | ams
     ams_replicas = 100          # optional (ams): replicas N per run, int >= 10
     ams_kill = 10               # optional (ams): rank k of the level, 1 <= k < N
-    ams_score = "separation"    # optional (ams): separation | predicted
+    ams_score = "predicted"     # optional (ams): predicted | separation
     target_relative_error = 0.1 # optional, > 0: stop early when reached
     [noise]                     # optional, the campaign table (default: perfect sensing)
     [perturb]                   # optional, the campaign table (default: none)
@@ -111,7 +111,7 @@ class EstimateSpec:
     property_ref: tuple[PropertyResolver, str] | None = field(default=None, compare=False)
     ams_replicas: int = 100
     ams_kill: int = 10
-    ams_score: str = "separation"
+    ams_score: str = "predicted"
 
     @property
     def resolved_algorithm(self) -> str:
@@ -203,7 +203,7 @@ def parse_estimate_spec(
         text=text,
         ams_replicas=e.integer("ams_replicas", 10, 10**6, default=100),
         ams_kill=e.integer("ams_kill", 1, 10**6, default=10),
-        ams_score=e.string("ams_score", "separation"),
+        ams_score=e.string("ams_score", "predicted"),
     )
     if spec.ams_kill >= spec.ams_replicas:
         e.fail("ams_kill", f"must be below ams_replicas ({spec.ams_replicas})")
