@@ -380,6 +380,7 @@ def test_compare_estimate_shows_the_estimate_beside_clopper_pearson(tmp_path) ->
     assert summary["methods"]["straight"]["violations"] == 20 and "straight" not in est
     assert summary["methods"]["avo"]["violations"] < 10
     e = est["avo"]
+    # auto: subset simulation behind a noisy sensor (ams only when named)
     assert e["label"] == "estimate" and e["algorithm"] == "subset" and e["simulations"] <= 4000
     assert e["crude_violations"] == summary["methods"]["avo"]["violations"]
     md = (out / "report.md").read_text()
