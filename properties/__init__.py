@@ -5,7 +5,7 @@
 
 #: The public names of :mod:`properties.stl` that ``properties`` re-exports; the engine's own
 #: ``__all__`` is built from this tuple, so the two lists are one.
-_STL_NAMES = (
+STL_NAMES = (
     "Always",
     "And",
     "Eventually",
@@ -24,7 +24,7 @@ _STL_NAMES = (
 # instance ``properties.cli`` from ``avo-verify --help``) imports neither scipy, the
 # simulator, Hypothesis nor the comparators.
 _LAZY = {
-    **dict.fromkeys(_STL_NAMES, "properties.stl"),
+    **dict.fromkeys(STL_NAMES, "properties.stl"),
     "Property": "properties.properties",
     "STLProperty": "properties.properties",
     "FunctionProperty": "properties.properties",

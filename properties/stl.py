@@ -84,9 +84,9 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
-from . import _STL_NAMES  # the names the package re-exports, listed once there
+from . import STL_NAMES  # the names the package re-exports, listed once there
 
-__all__ = ["RTAMT_RESERVED", "Interval", "Signals", *_STL_NAMES]
+__all__ = ["RTAMT_RESERVED", "Interval", "Signals", *STL_NAMES]
 
 Interval = tuple[float, float]
 """A time window ``(a, b)`` relative to the current sample, in seconds; ``b`` may be inf."""

@@ -125,7 +125,7 @@ class CampaignOutcome:
         return lines
 
 
-def _versions() -> dict[str, str]:
+def package_versions() -> dict[str, str]:
     import scipy  # slow import: only its version is read
 
     try:
@@ -143,7 +143,7 @@ def _versions() -> dict[str, str]:
     }
 
 
-def _now() -> str:
+def utc_now() -> str:
     return datetime.now(UTC).isoformat(timespec="seconds")
 
 
@@ -177,7 +177,7 @@ def reopen_store(
             f"(in {', '.join(diff) or 'format'}); start a new directory instead"
         )
     resumed = json.loads(store.meta().get("resumed_at", "[]"))
-    store.set_meta("resumed_at", [*resumed, _now()])
+    store.set_meta("resumed_at", [*resumed, utc_now()])
     return store
 
 
@@ -220,8 +220,8 @@ def _open_store(spec: CampaignSpec, out: Path, resume: bool) -> CampaignStore:
             "methods": list(spec.methods),
             "scenario_ref": spec.scenario_ref,
             "scenario_toml": dumps_scenario(spec.scenario),
-            "versions": _versions(),
-            "started_at": _now(),
+            "versions": package_versions(),
+            "started_at": utc_now(),
         },
     )
 
@@ -252,7 +252,7 @@ def _task(n: int, part: list[tuple[int, tuple[str, ...]]], methods: tuple[str, .
     return (n, tuple(e for e, _ in part), used)
 
 
-def _campaign_info(spec: CampaignSpec) -> dict[str, Any]:
+def campaign_info(spec: CampaignSpec) -> dict[str, Any]:
     return {
         "spec": spec.source,
         "seed": spec.seed,
@@ -319,7 +319,7 @@ def run_campaign(
         parse_executor(executor)  # a bad --executor is refused before anything is written
     if workers is not None and (isinstance(workers, bool) or not 1 <= workers <= MAX_WORKERS):
         raise CampaignError(f"--workers must be in [1, {MAX_WORKERS}], got {workers!r}")
-    _check_chunk_size(chunk_size)
+    check_chunk_size(chunk_size)
     n_workers = workers or default_workers()
     out = Path(out)
     lock = lock_output(out, "campaign", resume)
@@ -350,7 +350,7 @@ def run_campaign(
             lo, hi = int(res.episodes.min()), int(res.episodes.max()) + 1
             stored = store.done_between(spec.methods, lo, hi)
             rows = res.new_rows(lambda m, e: (m, e) in stored)
-            n = store.write_chunk(spec.seed, rows, log=res.log_row(_now()))
+            n = store.write_chunk(spec.seed, rows, log=res.log_row(utc_now()))
             runs += n
             n_chunks += 1
             bar.advance(n)
@@ -359,7 +359,7 @@ def run_campaign(
             with Executor(kind, n_workers) as ex:
                 ex.run(run_chunk, ((plan, eps, ms) for _, eps, ms in tasks), done)
         except ExecutorError as exc:
-            raise CampaignError(_executor_message(exc)) from None
+            raise CampaignError(executor_message(exc)) from None
         finally:
             bar.close()
         if store.count() != spec.episodes * len(spec.methods):  # pragma: no cover - a bug
@@ -368,10 +368,10 @@ def run_campaign(
             )
         write_episodes_csv(store, out / CSV_NAME, spec.methods)
         summary = summarize(
-            store.load(spec.methods), spec.methods, spec.confidence, _campaign_info(spec)
+            store.load(spec.methods), spec.methods, spec.confidence, campaign_info(spec)
         )
         write_summary_json(summary, out / SUMMARY_NAME)
-        store.set_meta("finished_at", _now())
+        store.set_meta("finished_at", utc_now())
     finally:
         store.close()
         lock.release()
@@ -386,13 +386,13 @@ def run_campaign(
     )
 
 
-def _check_chunk_size(chunk_size: int | None) -> None:
+def check_chunk_size(chunk_size: int | None) -> None:
     """Refuse a ``--chunk-size`` below 1 (or a bool) with :class:`CampaignError`."""
     if chunk_size is not None and (isinstance(chunk_size, bool) or chunk_size < 1):
         raise CampaignError(f"--chunk-size must be >= 1, got {chunk_size!r}")
 
 
-def _executor_message(exc: ExecutorError) -> str:
+def executor_message(exc: ExecutorError) -> str:
     keep = "(the stored results are kept: fix the cause and --resume)"
     if exc.killed is not None:
         return f"a chunk killed {exc.killed} workers repeatedly {keep}"

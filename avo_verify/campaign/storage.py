@@ -97,7 +97,7 @@ def _sql_type(col: str) -> str:
     return "INTEGER" if col in BOOL_METRICS or col in INT_METRICS else "REAL"
 
 
-def _py(col: str, v: Any) -> Any:
+def sql_value(col: str, v: Any) -> Any:
     """A metric value as the Python value stored (NaN as None)."""
     if col in BOOL_METRICS:
         return int(bool(v))
@@ -274,7 +274,7 @@ class CampaignStore:
                         method,
                         int(e),
                         int(seed),
-                        *(_py(c, a[j]) for c, a in zip(self.columns, arrays, strict=True)),
+                        *(sql_value(c, a[j]) for c, a in zip(self.columns, arrays, strict=True)),
                     )
                 )
         conn = self._conn
@@ -308,7 +308,7 @@ class CampaignStore:
             cols = list(zip(*rows, strict=True)) if rows else [()] * (2 + len(self.columns))
             d: dict[str, np.ndarray] = {}
             for c, vals in zip(("episode", "seed", *self.columns), cols, strict=True):
-                d[c] = _column_array(c, vals)
+                d[c] = column_array(c, vals)
             out[m] = d
         return out
 
@@ -319,7 +319,7 @@ class CampaignStore:
         return [dict(zip(keys, r, strict=True)) for r in cur.fetchall()]
 
 
-def _column_array(col: str, vals: Sequence[Any]) -> np.ndarray:
+def column_array(col: str, vals: Sequence[Any]) -> np.ndarray:
     if col in ("episode", "seed") or col in INT_METRICS:
         return np.asarray(vals, dtype=np.int64).reshape(len(vals))
     if col in BOOL_METRICS:
@@ -330,7 +330,7 @@ def _column_array(col: str, vals: Sequence[Any]) -> np.ndarray:
 # --------------------------------------------------------------------------- CSV
 
 
-def _csv_cell(col: str, v: Any) -> str:
+def csv_cell(col: str, v: Any) -> str:
     if v is None:
         return ""
     if col in BOOL_METRICS or col in INT_METRICS or col in ("episode", "seed"):
@@ -354,7 +354,7 @@ def write_episodes_csv(store: CampaignStore, path: str | Path, methods: Sequence
             )
             cols = (*KEY_COLUMNS, *store.columns)
             for row in cur:
-                w.writerow([_csv_cell(c, v) for c, v in zip(cols, row, strict=True)])
+                w.writerow([csv_cell(c, v) for c, v in zip(cols, row, strict=True)])
                 n += 1
     return n
 

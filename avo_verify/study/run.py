@@ -55,14 +55,14 @@ from ..campaign import (
 )
 from ..campaign.progress import ProgressBar
 from ..campaign.run import (
-    _campaign_info,
-    _check_chunk_size,
-    _executor_message,
-    _now,
-    _versions,
+    campaign_info,
+    check_chunk_size,
+    executor_message,
     lock_output,
+    package_versions,
     reopen_store,
     require_new_directory,
+    utc_now,
 )
 from ..outpaths import atomic_writer
 from .spec import FamilySupport, GridPoint, StudySpec, grid_axes, load_study, point_label
@@ -148,8 +148,8 @@ def _open_store(spec: StudySpec, out: Path, resume: bool) -> StudyStore:
             "methods": list(spec.methods),
             "keys": list(spec.keys),
             "points": [{"scenario": p.scenario, "values": list(p.values)} for p in spec.points],
-            "versions": _versions(),
-            "started_at": _now(),
+            "versions": package_versions(),
+            "started_at": utc_now(),
         },
     )
 
@@ -176,7 +176,7 @@ def summarize_point(store: StudyStore, spec: StudySpec, point: GridPoint) -> dic
     """The campaign summary of one grid point (:func:`avo_verify.campaign.summarize` of its
     stored rows), with the campaign description of the point."""
     data = store.load_point(point.index, spec.methods)
-    info = _campaign_info(point.spec) | {"scenario": point.scenario}
+    info = campaign_info(point.spec) | {"scenario": point.scenario}
     if point.family:
         info["family"] = point.family
     return summarize(data, spec.methods, spec.confidence, info)
@@ -287,7 +287,7 @@ def run_study(
     if not isinstance(spec, StudySpec):
         spec = load_study(spec, families)
     Executor(executor, workers)  # validates --executor and --workers before anything runs
-    _check_chunk_size(chunk_size)
+    check_chunk_size(chunk_size)
     n_workers = workers or default_workers()
     out = Path(out)
     lock = lock_output(out, "study", resume)
@@ -313,7 +313,7 @@ def run_study(
             nonlocal runs, n_chunks
             res, point = chunk.result, chunk.point
             rows = res.new_rows(lambda m, e: (point, m, e) in stored)
-            n = store.write_point_chunk(point, spec.seed, rows, res.log_row(_now()))
+            n = store.write_point_chunk(point, spec.seed, rows, res.log_row(utc_now()))
             for m, (eps, _) in rows.items():
                 stored.update((chunk.point, m, int(e)) for e in eps)
             runs += n
@@ -324,13 +324,13 @@ def run_study(
             with Executor(executor, n_workers) as ex:  # one pool for the whole grid
                 ex.run(run_point_chunk, tasks, done)
         except ExecutorError as exc:
-            raise CampaignError(_executor_message(exc)) from None
+            raise CampaignError(executor_message(exc)) from None
         finally:
             bar.close()
         if store.count() != spec.total_runs:  # pragma: no cover - a bug
             raise CampaignError(f"{out}: {store.count()} rows stored, expected {spec.total_runs}")
         summary = _finish(store, spec, out)
-        store.set_meta("finished_at", _now())
+        store.set_meta("finished_at", utc_now())
     finally:
         store.close()
         lock.release()

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from ..campaign import KEY_COLUMNS, CampaignStore
-from ..campaign.storage import _column_array, _csv_cell, _py
+from ..campaign.storage import column_array, csv_cell, sql_value
 
 __all__ = ["STUDY_DB_NAME", "StudyStore"]
 
@@ -76,7 +76,7 @@ class StudyStore(CampaignStore):
             arrays = [cols.get(c) for c in self.columns]
             for j, e in enumerate(episodes):
                 vals = (
-                    None if a is None else _py(c, a[j])
+                    None if a is None else sql_value(c, a[j])
                     for c, a in zip(self.columns, arrays, strict=True)
                 )
                 rows.append((int(point), method, int(e), int(seed), *vals))
@@ -107,7 +107,7 @@ class StudyStore(CampaignStore):
             ).fetchall()
             vals = list(zip(*rows, strict=True)) if rows else [()] * (2 + len(self.columns))
             cols = ("episode", "seed", *self.columns)
-            out[m] = {c: _column_array(c, v) for c, v in zip(cols, vals, strict=True)}
+            out[m] = {c: column_array(c, v) for c, v in zip(cols, vals, strict=True)}
         return out
 
     def csv_rows(self, point: int, methods: Sequence[str]) -> list[list[str]]:
@@ -121,5 +121,5 @@ class StudyStore(CampaignStore):
                 f"SELECT {names} FROM episodes WHERE point = ? AND method = ? ORDER BY episode",
                 (int(point), m),
             )
-            out.extend([_csv_cell(c, v) for c, v in zip(cols, row, strict=True)] for row in cur)
+            out.extend([csv_cell(c, v) for c, v in zip(cols, row, strict=True)] for row in cur)
         return out
