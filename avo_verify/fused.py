@@ -299,7 +299,7 @@ def _run_steps(
     kind, codes, risk_p, threshold, hold_side, kappa, feedforward, jump_limit, restart = law[:9]
     offsets, horizon, single = law[9:]
     (state, obstacles, active, reached, n_steps, dt, rover, safety, est, cov, vis) = sim
-    speed, c, _, goal, _ = rover
+    speed, c, goal = rover[0], rover[1], rover[3]
     (prev, side, mode_prev, mode, psi_des, tau, margin, out_i, out_f, circ, bad) = ctrl
     inside, tcpa, dcpa, dist = circ
     B, M = obstacles.shape[0], obstacles.shape[1]

@@ -42,10 +42,18 @@ radii), ``violated`` (closer than the safety distance), ``reached_goal``, ``time
 (s, NaN when not reached), ``path_length`` (m, sum of step chords up to the goal entry),
 ``path_efficiency`` (straight-line distance to the goal circle over the path length, NaN when
 not reached), ``mode_switches``, ``max_turn_rate`` (rad/s), ``control_effort`` (integral of
-``psi'^2``, rad^2/s), ``steps``, ``goal_distance_min`` (m, continuous), and the diagnostic
-counts ``solver_failures``, ``fallback_steps``, ``slack_steps``. Without obstacles
-``min_separation`` is ``+inf``, ``min_separation_time`` NaN and ``min_separation_obstacle`` -1
-(JSON writers turn both non-finite values into ``null``).
+``psi'^2``, rad^2/s), ``steps``, ``goal_distance_min`` (m, continuous), the diagnostic
+counts ``solver_failures``, ``fallback_steps``, ``slack_steps``, and the severity of the
+closest encounter: ``violation_depth`` (m, ``C_s`` minus ``min_separation``, 0 without a
+violation), ``time_inside_cs`` (s, the total time the separation to some obstacle is below
+``C_s``, exact on every step's linear relative motion), ``cpa_relative_speed`` (m/s, the
+relative speed of the step's chord at the minimum separation, NaN without obstacles) and
+``ttc_min`` (s, the smallest time to collision, separation down to the sum of the radii,
+under constant velocities from the true states at the start of any step; NaN, ``null`` in
+JSON, when never on a collision course). :mod:`avo_verify.advance` gives the closed forms.
+Without obstacles ``min_separation`` is ``+inf``, ``min_separation_time`` and
+``cpa_relative_speed`` NaN and ``min_separation_obstacle`` -1 (JSON writers turn the
+non-finite values into ``null``).
 
 Two paths, one set of numbers
 -----------------------------
@@ -77,7 +85,15 @@ from typing import Any, Protocol
 import numpy as np
 
 from ._jit import inlined_kernel, kernel
-from .advance import LoopArrays, advance, new_metrics, rover_params
+from .advance import (
+    LoopArrays,
+    advance,
+    inside_interval,
+    new_metrics,
+    rover_params,
+    time_to_collision,
+    union_length,
+)
 from .controller import Controller, ControllerError, ControlOutput, Observation
 from .fused import SensorFeed, fused_law, run_fused
 from .scenario import Scenario
@@ -112,6 +128,10 @@ METRIC_NAMES: tuple[str, ...] = (
     "solver_failures",
     "fallback_steps",
     "slack_steps",
+    "violation_depth",
+    "time_inside_cs",
+    "cpa_relative_speed",
+    "ttc_min",
 )
 """Deterministic per-episode metrics: the same seed gives the same values everywhere."""
 
@@ -347,6 +367,7 @@ def _track_step(
     min_sep,
     min_sep_time,
     min_sep_obs,
+    severity,
 ):  # pragma: no cover - compiled; tested through simulate()
     """The tracks' part of one step (after :func:`_advance` moved the rover from ``prev`` to
     ``state``): exact minimum separation on every sub-interval where the relative motion is
@@ -359,13 +380,27 @@ def _track_step(
     distances (one square root per track and step). Measured (CPU time, B = 4096, paper
     scenario, AVO): its 3 obstacles as tracks sampled every 0.4 s cost 0.476-0.502 us per
     episode-step against 0.337-0.346 us as constant-velocity obstacles.
+
+    ``severity`` is ``(speed, radii, safety, inside_time, cpa_speed, ttc_min, ivl)``: the
+    tracks' pieces add to the severity metrics as :func:`advance` does for the others
+    (``ivl`` holds the constant-velocity obstacles' intervals inside ``C_s`` of this step,
+    absolute times, so that the union counts time inside two circles once), and a step is
+    split whenever its lower bound could come within ``C_s``.
     """
+    speed, radii, safety, inside_time, cpa_speed, ttc_min, ivl = severity
     B, N = state.shape[0], tn.shape[0]
+    buf = np.empty((mcv + N * (tt.shape[1] + 1), 2))
     for b in range(B):
         if not active[b]:
             continue
         rx0, ry0 = prev[b, 0], prev[b, 1]
         rcx, rcy = (state[b, 0] - rx0) / dt, (state[b, 1] - ry0) / dt  # chord velocity
+        vrx, vry = speed[b] * math.cos(prev[b, 2]), speed[b] * math.sin(prev[b, 2])
+        cs = safety[b]
+        n_buf = 0
+        for i in range(mcv):
+            buf[n_buf, 0], buf[n_buf, 1] = ivl[b, i, 0], ivl[b, i, 1]
+            n_buf += 1
         for j in range(N):
             n, off, sc = tn[j], t0[b, j], scale[b, j]
             inv = 1.0 / sc
@@ -376,12 +411,16 @@ def _track_step(
             i = mcv + j
             if lo <= hi and lo == t and not math.isnan(tracks[b, j, 0]):
                 dax, day = tracks[b, j, 0] - rx0, tracks[b, j, 1] - ry0
+                tc = time_to_collision(
+                    dax, day, tracks[b, j, 2] - vrx, tracks[b, j, 3] - vry, radii[b, j]
+                )
+                ttc_min[b] = min(ttc_min[b], tc)
                 da = math.sqrt(dax * dax + day * day)
                 v = math.sqrt(rcx * rcx + rcy * rcy) + sc * vmax[j]
-                if da - v * (hi - lo) - 1e-9 * (1.0 + da) > per_obs_min[b, i]:
-                    hi = -math.inf  # cannot come closer than it has been: skip the split
+                if da - v * (hi - lo) - 1e-9 * (1.0 + da) > max(per_obs_min[b, i], cs):
+                    hi = -math.inf  # cannot come closer, nor inside C_s: skip the split
             if lo <= hi:
-                a, best2, best_t = lo, math.inf, lo
+                a, best2, best_t, best_w = lo, math.inf, lo, math.nan
                 px, py, k = _track_xy(tt, txy, tv, j, n, off + sc * a, k)
                 ax, ay = c * px - s * py + bx, s * px + c * py + by
                 while True:
@@ -402,6 +441,17 @@ def _track_step(
                     d2 = cx * cx + cy * cy
                     if d2 < best2:
                         best2, best_t = d2, a + f * (e - a)
+                        # the piece's relative velocity: the track's (rotated, scaled) minus
+                        # the rover's chord
+                        wx, wy = (
+                            (tv[j, k, 0] * c - tv[j, k, 1] * s) * sc,
+                            (tv[j, k, 0] * s + tv[j, k, 1] * c) * sc,
+                        )
+                        best_w = math.sqrt((wx - rcx) ** 2 + (wy - rcy) ** 2)
+                    s_lo, s_hi = inside_interval(d0x, d0y, gx, gy, cs)
+                    if s_lo < s_hi:
+                        buf[n_buf, 0], buf[n_buf, 1] = a + s_lo * (e - a), a + s_hi * (e - a)
+                        n_buf += 1
                     if e >= hi or k + 2 >= n:
                         break
                     k += 1
@@ -410,9 +460,14 @@ def _track_step(
                 per_obs_min[b, i] = min(per_obs_min[b, i], dist)
                 if dist < min_sep[b]:
                     min_sep[b], min_sep_time[b], min_sep_obs[b] = dist, best_t, i
+                    cpa_speed[b] = best_w
+                elif i == min_sep_obs[b] and math.isnan(cpa_speed[b]):
+                    cpa_speed[b] = best_w  # the minimum at t = 0
             x, y, vx, vy, k = _track_state(tt, txy, tv, tn, t0, scale, aff, b, j, t + dt, k)
             tracks[b, j, 0], tracks[b, j, 1], tracks[b, j, 2], tracks[b, j, 3] = x, y, vx, vy
             cursor[b, j] = k
+        if n_buf > mcv:  # the tracks' time inside C_s beyond the other obstacles'
+            inside_time[b] += union_length(buf, n_buf) - union_length(ivl[b], mcv)
 
 
 class Sensor(Protocol):
@@ -588,7 +643,9 @@ def _step_loop(
         cursor = np.zeros((B, n_tr), dtype=np.int64)
         track_v = _track_velocities(batch.track_t, batch.track_xy)
         track_vmax = np.hypot(track_v[..., 0], track_v[..., 1]).max(axis=1)
-        prev_xy = np.empty((B, 2))
+        prev_xy = np.empty((B, 3))
+        radii = batch.rover_radius[:, None] + batch.obstacle_radii[:, mcv:]
+        severity = (batch.speed, radii, batch.safety_distance, *metrics[11:15])
     per_obs_min, min_sep, min_sep_time, min_sep_obs = metrics[:4]
     prev_mode = np.zeros(B, dtype=np.int8)
     arrive = np.zeros(B, dtype=np.bool_)
@@ -649,7 +706,7 @@ def _step_loop(
             rec["est"].append(np.where(active[:, None, None], est, np.nan))
             rec["act"].append(active.copy())
         if n_tr:
-            prev_xy[:] = state[:, :2]
+            prev_xy[:] = state
         advance(
             state, cv if n_tr else obstacles, np.ascontiguousarray(tau), mode, prev_mode, k == 0,
             active, rover, dt, t, metrics, arrive, s_end,
@@ -677,6 +734,7 @@ def _step_loop(
                 min_sep,
                 min_sep_time,
                 min_sep_obs,
+                severity,
             )
         reached |= arrive
         prev_mode = mode
@@ -741,7 +799,8 @@ def simulate(
     rover = rover_params(batch)
     metrics, active = new_metrics(state, obstacles, dist_goal0, batch.goal_radius)
     per_obs_min, min_sep, min_sep_time, min_sep_obs, goal_min, path_length = metrics[:6]
-    max_turn, effort, mode_switches, steps, time_to_goal = metrics[6:]
+    max_turn, effort, mode_switches, steps, time_to_goal = metrics[6:11]
+    inside_time, cpa_speed, ttc_min = metrics[11:14]
     reached = ~active
     counts = {k: np.zeros(B, dtype=np.int64) for k in ("solver_failed", "fallback", "slack_used")}
     rec: dict[str, list[np.ndarray]] = {
@@ -807,6 +866,10 @@ def simulate(
         "solver_failures": counts["solver_failed"],
         "fallback_steps": counts["fallback"],
         "slack_steps": counts["slack_used"],
+        "violation_depth": np.maximum(batch.safety_distance - min_sep, 0.0),
+        "time_inside_cs": inside_time,
+        "cpa_relative_speed": cpa_speed,
+        "ttc_min": np.where(np.isinf(ttc_min), np.nan, ttc_min),
         "per_obstacle_min_separation": per_obs_min,
         **_compute_time_metrics(np.asarray(step_us), steps),
     }
