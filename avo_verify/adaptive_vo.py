@@ -634,6 +634,19 @@ class AdaptiveVO:
         side choice, and the risk index (DCPA and distance reduced by the margin). None
         (default, ``avo``): no tightening. With zero covariance the margin is exactly 0 and
         ``avo-ua`` computes bit for bit what ``avo`` does.
+    max_margin_ratio : float, optional
+        With ``risk_level``: each margin is at most ``max_margin_ratio * C_s`` (m). None
+        (default): no cap, the literal chance constraint. Why ``avo-ua`` caps at 1: the sensor
+        keeps coasting a track after its obstacle leaves the detection range, and its position
+        covariance grows without bound (sigma of tens of metres after a thousand seconds at
+        the paper's ``accel_sigma``). Uncapped, the margin of such a stale track exceeds its
+        distance, rule (1) puts it inside the circle from anywhere, the circle encloses the
+        rover and the goal, and the rover circles the goal in avoidance mode until ``t_max``
+        (4 of 20 noisy paper episodes, ``tests/test_adaptive_vo.py``). A capped track keeps
+        its tightening up to ``C_s`` (a detected track's margin at 0.5 m noise and
+        ``risk_level = 0.01`` is about 1.2 m, far below the cap), but its probability
+        guarantee lapses: a stale track's margin is a bounded inflation, not a chance
+        constraint.
 
     Attributes
     ----------
@@ -646,10 +659,14 @@ class AdaptiveVO:
         params: AdaptiveVOParams | None = None,
         name: str = "avo",
         risk_level: float | None = None,
+        max_margin_ratio: float | None = None,
     ) -> None:
+        if max_margin_ratio is not None and not max_margin_ratio >= 0.0:
+            raise ValueError(f"max_margin_ratio must be >= 0 or None, got {max_margin_ratio}")
         self.params = params or AdaptiveVOParams()
         self.name = name
         self.risk_level = risk_level
+        self.max_margin_ratio = max_margin_ratio
         self._kappa = None if risk_level is None else quantile(risk_level)
         self.law = HeadingLaw(self.params.feedforward, jump_limit=self.params.feedforward_jump)
         self._codes = _kernel_codes(self.params)
@@ -668,7 +685,19 @@ class AdaptiveVO:
         if self.risk_level is not None:
             d["risk_level"] = self.risk_level
             d["tightening"] = "C_s + Phi^-1(1 - risk_level) sqrt(n^T Sigma_pos n), per obstacle"
+            d["max_margin_ratio"] = self.max_margin_ratio
+            d["margin_cap"] = (
+                "none: the literal chance constraint"
+                if self.max_margin_ratio is None
+                else f"each margin at most {self.max_margin_ratio:g} C_s (a stale track's "
+                "growing covariance would otherwise enclose the rover)"
+            )
         return d
+
+    @property
+    def margin_cap(self) -> float:
+        """``max_margin_ratio`` as a float, ``inf`` for no cap."""
+        return math.inf if self.max_margin_ratio is None else float(self.max_margin_ratio)
 
     def act(self, obs: Observation) -> ControlOutput:
         B, M = obs.n_episodes, obs.n_obstacles
@@ -686,6 +715,8 @@ class AdaptiveVO:
             margin = chance_margin(
                 obs.rover, obs.obstacles, obs.covariances, obs.visible, self._kappa
             )
+            if self.max_margin_ratio is not None:
+                margin = np.minimum(margin, self.margin_cap * obs.safety_distance[:, None])
         ins = (
             np.ascontiguousarray(obs.rover),
             np.ascontiguousarray(obs.speed),
@@ -721,6 +752,8 @@ def paper_variant() -> AdaptiveVO:
     return AdaptiveVO(AdaptiveVOParams.paper(), name="avo-paper")
 
 
-def uncertainty_aware(risk_level: float = 0.01) -> AdaptiveVO:
-    """``avo-ua``: AVO with the chance-constraint tightening at ``risk_level`` (default 0.01)."""
-    return AdaptiveVO(name="avo-ua", risk_level=risk_level)
+def uncertainty_aware(risk_level: float = 0.01, max_margin_ratio: float | None = 1.0) -> AdaptiveVO:
+    """``avo-ua``: AVO with the chance-constraint tightening at ``risk_level`` (default 0.01),
+    each margin at most ``max_margin_ratio * C_s`` (default 1; None: uncapped, see
+    :class:`AdaptiveVO`)."""
+    return AdaptiveVO(name="avo-ua", risk_level=risk_level, max_margin_ratio=max_margin_ratio)

@@ -108,6 +108,8 @@ class FusedLaw:
         ``KIND_VO``: the cones' truncation (s).
     single : bool
         ``KIND_VO``: the first-colliding obstacle's cone only.
+    margin_cap : float
+        Each chance-constraint margin at most ``margin_cap * C_s`` (``inf``: no cap).
     """
 
     kind: int
@@ -122,6 +124,7 @@ class FusedLaw:
     offsets: np.ndarray = field(default_factory=lambda: np.zeros(1))
     horizon: float = math.inf
     single: bool = False
+    margin_cap: float = math.inf
 
     def numbers(self) -> tuple[Any, ...]:
         """The tuple :func:`_run_steps` takes."""
@@ -138,6 +141,7 @@ class FusedLaw:
             np.ascontiguousarray(self.offsets, dtype=float),
             float(self.horizon),
             bool(self.single),
+            float(self.margin_cap),
         )
 
 
@@ -153,6 +157,7 @@ def _avo_law(c: AdaptiveVO) -> FusedLaw:
         feedforward=c.law.feedforward,
         jump_limit=c.law.jump_limit,
         restart_on_switch=not p.derivative_on_switch,
+        margin_cap=c.margin_cap,
     )
 
 
@@ -297,7 +302,7 @@ def _run_steps(
     them all (``k = k1 - 1``), 1 stopped at ``k`` with no episode left, 2 stopped at ``k``
     on a non-finite command (episode in ``ctrl``'s last slot)."""
     kind, codes, risk_p, threshold, hold_side, kappa, feedforward, jump_limit, restart = law[:9]
-    offsets, horizon, single = law[9:]
+    offsets, horizon, single, margin_cap = law[9:]
     (state, obstacles, active, reached, n_steps, dt, rover, safety, est, cov, vis) = sim
     speed, c, goal = rover[0], rover[1], rover[3]
     (prev, side, mode_prev, mode, psi_des, tau, margin, out_i, out_f, circ, bad) = ctrl
@@ -324,6 +329,10 @@ def _run_steps(
         t0 = _now_ns(clock)
         if kind != 0 and not math.isnan(kappa):
             _margin_batch(state, est, cov, vis, kappa, margin)
+            if margin_cap < math.inf:
+                for b in range(B):
+                    for i in range(M):
+                        margin[b, i] = min(margin[b, i], margin_cap * safety[b])
         b_bad = _steer_rows(steer, ins, outs, scratch, active, dt)
         if b_bad >= 0:
             bad[0] = b_bad

@@ -173,3 +173,58 @@ def test_avo_is_deterministic_and_batch_independent():
 
     many = simulate(Batch.repeat(s, 3), AdaptiveVO()).metrics["min_separation"]
     assert np.all(many == one[0])
+
+
+def _compare_episode(episode: int):
+    """Episode ``episode`` of ``avo-verify compare paper`` (seed 0, 0.5 m noise): its scenario
+    and sensor, as the campaign runs them."""
+    import tomli_w
+
+    from avo_verify.campaign import parse_spec
+    from avo_verify.campaign.episodes import episode_scenario
+    from avo_verify.sensing import NoisySensor
+    from avo_verify.tomlspec import SpecDocument
+    from reports.compare import build_compare_spec
+
+    doc, base = build_compare_spec("paper", methods=["avo-ua"], noise_sigma=0.5, seed=0)
+    spec = parse_spec(SpecDocument(doc, "compare", base, tomli_w.dumps(doc)))
+    plan = spec.plan()
+    return episode_scenario(plan, episode), NoisySensor(plan.noise, plan.seed)
+
+
+@pytest.mark.parametrize("fused", [True, False])
+def test_avo_ua_reaches_the_goal_where_a_stale_track_made_it_circle(fused):
+    # episode 9 of the paper comparison at 0.5 m noise: uncapped, the coasted track of an
+    # obstacle out of the detection range grows a margin of tens of metres, the circle holds
+    # rover and goal, and avo-ua circles the goal at 6 m until t_max (160 m driven)
+    from avo_verify.adaptive_vo import uncertainty_aware
+
+    scenario, _ = _compare_episode(9)
+    runs = {}
+    for cap in (None, 1.0):
+        _, sensor = _compare_episode(9)
+        ctl = uncertainty_aware(max_margin_ratio=cap)
+        runs[cap] = simulate(scenario, ctl, sensor=sensor, seeds=np.array([9]), fused=fused).metrics
+    assert not runs[None]["reached_goal"][0]  # the failure this test guards against
+    assert runs[None]["goal_distance_min"][0] > 5.0
+    assert runs[1.0]["reached_goal"][0]
+    assert not runs[1.0]["violated"][0]
+
+
+def test_the_margin_cap_binds_only_beyond_it():
+    from avo_verify.adaptive_vo import uncertainty_aware
+
+    with pytest.raises(ValueError, match="max_margin_ratio"):
+        uncertainty_aware(max_margin_ratio=-1.0)
+    assert uncertainty_aware().describe()["max_margin_ratio"] == 1.0
+    assert "literal" in uncertainty_aware(max_margin_ratio=None).describe()["margin_cap"]
+    # a cap far above every margin changes nothing, bit for bit
+    scenario, _ = _compare_episode(3)
+    out = []
+    for cap in (None, 1e6):
+        _, sensor = _compare_episode(3)
+        m = simulate(
+            scenario, uncertainty_aware(max_margin_ratio=cap), sensor=sensor, seeds=np.array([3])
+        ).metrics
+        out.append((m["time_to_goal"][0], m["min_separation"][0], m["path_length"][0]))
+    assert out[0] == out[1]

@@ -112,9 +112,7 @@ def test_a_recorded_track_gives_the_constant_velocity_numbers():
     ts = np.arange(0.0, 40.0, 0.7)
     track = Track(id=1, t=tuple(ts), xy=tuple((x0 - u * t, h) for t in ts), radius=RADIUS)
     cv = simulate(head_on(x0, h, u, v, cs), StraightLine()).metrics
-    s = origin_scenario(
-        (150.0, 0.0), v, RADIUS, min_separation=cs, t_max=39.0, tracks=(track,)
-    )
+    s = origin_scenario((150.0, 0.0), v, RADIUS, min_separation=cs, t_max=39.0, tracks=(track,))
     tr = simulate(s, StraightLine()).metrics
     for key in SEVERITY:
         assert tr[key][0] == pytest.approx(cv[key][0], rel=1e-9, abs=1e-9), key

@@ -3,9 +3,10 @@
 :func:`summarize` gives Clopper-Pearson intervals of the violation, collision and success
 rates (:mod:`avo_verify.stats`), the one-sided upper bound of each failure rate (which, for
 zero failures, is reported as a bound and never as "safe"), distribution figures of the
-minimum separation and the time to goal, the solver diagnostics, and paired comparisons of
-every method with the reference (the first method): exact McNemar on the violations and
-Wilcoxon signed-rank on the minimum separation, Holm-adjusted over the pairs.
+minimum separation, the severity metrics and the time to goal, the solver diagnostics, and
+paired comparisons of every method with the reference (the first method): exact McNemar on
+the violations and on reaching the goal, Wilcoxon signed-rank on the minimum separation and on
+the time to goal (episodes both reached), each Holm-adjusted over the pairs.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import numpy as np
 
 from .. import stats
 
-__all__ = ["summarize", "summarize_method"]
+__all__ = ["PAIRED_TESTS", "summarize", "summarize_method"]
 
 
 def _rate(k: int, n: int, confidence: float) -> dict[str, Any]:
@@ -84,6 +85,12 @@ def summarize_method(cols: Mapping[str, np.ndarray], confidence: float) -> dict[
     out["min_separation"]["no_obstacle"] = int(
         np.count_nonzero(np.isposinf(cols["min_separation"]))
     )
+    for c in ("violation_depth", "time_inside_cs", "cpa_relative_speed"):
+        if c in cols:  # absent from a campaign stored before the severity columns
+            out[c] = _distribution(cols[c])
+    if "ttc_min" in cols:
+        out["ttc_min"] = _distribution(cols["ttc_min"])  # over the episodes on a course
+        out["ttc_min"]["never"] = int(np.count_nonzero(~np.isfinite(cols["ttc_min"])))
     out["time_to_goal"] = _distribution(cols["time_to_goal"][cols["reached_goal"]])
     out["path_length"] = _distribution(cols["path_length"])
     out["path_efficiency"] = _distribution(cols["path_efficiency"][cols["reached_goal"]])
@@ -99,18 +106,42 @@ def summarize_method(cols: Mapping[str, np.ndarray], confidence: float) -> dict[
     return out
 
 
-def _pair(
-    ref: Mapping[str, np.ndarray], other: Mapping[str, np.ndarray]
-) -> tuple[dict[str, Any], dict[str, Any] | None]:
+PAIRED_TESTS: tuple[str, ...] = (
+    "mcnemar_violations",
+    "wilcoxon_min_separation",
+    "mcnemar_reached_goal",
+    "wilcoxon_time_to_goal",
+)
+"""The paired tests of every method against the reference, each a Holm family."""
+
+
+def _wilcoxon(x: np.ndarray, y: np.ndarray) -> dict[str, Any] | None:
+    if x.size and np.isfinite(x).all() and np.isfinite(y).all():
+        return stats.wilcoxon_paired(x, y)
+    return None
+
+
+def _pair(ref: Mapping[str, np.ndarray], other: Mapping[str, np.ndarray]) -> dict[str, Any]:
     common, ia, ib = np.intersect1d(ref["episode"], other["episode"], return_indices=True)
-    mc = stats.mcnemar_exact(ref["violated"][ia], other["violated"][ib]) if common.size else None
-    x, y = ref["min_separation"][ia], other["min_separation"][ib]
-    wx = (
-        stats.wilcoxon_paired(x, y)
-        if common.size and np.isfinite(x).all() and np.isfinite(y).all()
+    out: dict[str, Any] = {"episodes": int(common.size)}
+    out["mcnemar_violations"] = (
+        stats.mcnemar_exact(ref["violated"][ia], other["violated"][ib]) if common.size else None
+    )
+    out["wilcoxon_min_separation"] = _wilcoxon(
+        ref["min_separation"][ia], other["min_separation"][ib]
+    )
+    # a failure to reach the goal is the "failure" of this McNemar: b01 = the reference
+    # reached and the method did not
+    out["mcnemar_reached_goal"] = (
+        stats.mcnemar_exact(~ref["reached_goal"][ia], ~other["reached_goal"][ib])
+        if common.size
         else None
     )
-    return ({"episodes": int(common.size), "mcnemar": mc}, wx)
+    both = ref["reached_goal"][ia] & other["reached_goal"][ib]
+    out["wilcoxon_time_to_goal"] = _wilcoxon(
+        ref["time_to_goal"][ia][both], other["time_to_goal"][ib][both]
+    )
+    return out
 
 
 def summarize(
@@ -140,7 +171,9 @@ def summarize(
         ``episodes``; ``violations``, ``violation_rate``, ``violation_ci`` (two-sided
         Clopper-Pearson), ``violation_upper_bound`` (one-sided; the exact zero-failure bound
         when there is none) and ``violation_statement``; the same for ``collision*``;
-        ``reached``, ``success_rate``, ``success_ci``; ``min_separation``, ``time_to_goal``
+        ``reached``, ``success_rate``, ``success_ci``; ``min_separation``, the severity
+        ``violation_depth``, ``time_inside_cs``, ``cpa_relative_speed`` and ``ttc_min``
+        (over the episodes on a collision course; ``never`` counts the others), ``time_to_goal``
         (reached episodes only), ``path_length``, ``path_efficiency`` (reached episodes
         only), ``control_effort``, ``max_turn_rate``, ``mode_switches`` and the wall-clock
         ``step_compute_us_median_wall`` / ``step_compute_us_p99_wall`` (per-episode values)
@@ -150,7 +183,9 @@ def summarize(
         with any. Each entry of ``pairs`` compares a method with the
         reference on their common episodes: ``mcnemar_violations`` (exact McNemar on
         ``violated``: ``b01`` = reference ok and method violated, ``b10`` the reverse) and
-        ``wilcoxon_min_separation`` (signed-rank on reference minus method), each with
+        ``wilcoxon_min_separation`` (signed-rank on reference minus method),
+        ``mcnemar_reached_goal`` (exact McNemar on not reaching the goal) and
+        ``wilcoxon_time_to_goal`` (signed-rank on the episodes both reached), each with
         ``pvalue_holm``, Holm-adjusted over the pairs within that test's family.
     """
     ms = {m: summarize_method(data[m], confidence) for m in methods}
@@ -158,17 +193,8 @@ def summarize(
     if methods:
         ref = methods[0]
         for m in methods[1:]:
-            base, wx = _pair(data[ref], data[m])
-            pairs.append(
-                {
-                    "reference": ref,
-                    "method": m,
-                    "episodes": base["episodes"],
-                    "mcnemar_violations": base["mcnemar"],
-                    "wilcoxon_min_separation": wx,
-                }
-            )
-        for key in ("mcnemar_violations", "wilcoxon_min_separation"):
+            pairs.append({"reference": ref, "method": m, **_pair(data[ref], data[m])})
+        for key in PAIRED_TESTS:
             idx = [i for i, p in enumerate(pairs) if p[key] is not None]
             if idx:
                 adj = stats.holm([pairs[i][key]["pvalue"] for i in idx])

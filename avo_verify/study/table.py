@@ -5,9 +5,12 @@ by the key (``noise.position_sigma``); ``scenario``; ``episodes``; ``violations`
 ``violation_rate``, ``violation_ci_low``, ``violation_ci_high``; ``collisions``,
 ``collision_rate``, ``collision_ci_low``, ``collision_ci_high``; ``success_rate``;
 ``min_separation_min``, ``min_separation_p05``, ``min_separation_median`` (m);
-``time_to_goal_median`` (s, episodes that reached the goal); ``path_efficiency_median``; and
-the wall-clock columns ``step_compute_us_median_wall`` and ``step_compute_us_p99_wall`` (us per
-step: the median over the point's episodes of each episode's median and 99th percentile).
+``time_to_goal_median`` (s, episodes that reached the goal); ``path_efficiency_median``; the
+severity ``violation_depth_mean``, ``violation_depth_max`` (m), ``time_inside_cs_mean`` (s),
+``cpa_relative_speed_median`` (m/s) and ``ttc_min_min`` (s, the smallest over the episodes on
+a collision course; empty when none was); and the wall-clock columns
+``step_compute_us_median_wall`` and ``step_compute_us_p99_wall`` (us per step: the median
+over the point's episodes of each episode's median and 99th percentile).
 
 The intervals are the two-sided Clopper-Pearson intervals at the study's confidence of the
 point's campaign summary (:func:`avo_verify.campaign.summarize`, through
@@ -54,6 +57,11 @@ _RATE_COLUMNS = (
     "min_separation_median",
     "time_to_goal_median",
     "path_efficiency_median",
+    "violation_depth_mean",
+    "violation_depth_max",
+    "time_inside_cs_mean",
+    "cpa_relative_speed_median",
+    "ttc_min_min",
 )
 WALL_COLUMNS = ("step_compute_us_median_wall", "step_compute_us_p99_wall")
 _INT_COLUMNS = frozenset({"episodes", "violations", "collisions"})
@@ -89,6 +97,11 @@ def study_row(method: str, grid: Mapping[str, Any], s: Mapping[str, Any]) -> dic
         "min_separation_median": _get(s.get("min_separation"), "median"),
         "time_to_goal_median": _get(s.get("time_to_goal"), "median"),
         "path_efficiency_median": _get(s.get("path_efficiency"), "median"),
+        "violation_depth_mean": _get(s.get("violation_depth"), "mean"),
+        "violation_depth_max": _get(s.get("violation_depth"), "max"),
+        "time_inside_cs_mean": _get(s.get("time_inside_cs"), "mean"),
+        "cpa_relative_speed_median": _get(s.get("cpa_relative_speed"), "median"),
+        "ttc_min_min": _get(s.get("ttc_min"), "min"),
         **{c: _get(s.get(c), "median") for c in WALL_COLUMNS},
     }
 
