@@ -682,6 +682,30 @@ class AdaptiveVO:
 
     def describe(self) -> dict[str, Any]:
         d = {"method": "adaptive_vo", "variant": self.name, **self.params.as_dict()}
+        p = self.params
+        reading = (
+            "the paper's literal reading of every gap"
+            if p == AdaptiveVOParams.paper()
+            else "the defended reading of the paper's gaps"
+        )
+        d["sensing"] = "nominal" if self.risk_level is None else "uncertainty-aware"
+        d["description"] = (
+            f"Adaptive VO (the paper's section 3), {reading} (rule 3 {p.rule3}, danger "
+            f"{p.danger}, rule 2 {p.rule2}, rule 4 {p.rule4}, cone {p.cone_angle}, side "
+            f"{p.side}); avoidance when the risk index exceeds {p.risk.threshold:g} and the "
+            "adaptive circle obstructs the LOS; "
+            + (
+                "C_s on the estimates as if exact"
+                if self.risk_level is None
+                else f"C_s plus the track's chance-constraint margin at risk level "
+                f"{self.risk_level:g}"
+                + (
+                    ""
+                    if self.max_margin_ratio is None
+                    else f", each margin at most {self.max_margin_ratio:g} C_s"
+                )
+            )
+        )
         if self.risk_level is not None:
             d["risk_level"] = self.risk_level
             d["tightening"] = "C_s + Phi^-1(1 - risk_level) sqrt(n^T Sigma_pos n), per obstacle"

@@ -142,4 +142,10 @@ class StraightLine:
         return ControlOutput(tau=tau, mode=np.full(obs.n_episodes, MODE_TARGET, dtype=np.int8))
 
     def describe(self) -> dict[str, Any]:
-        return {"method": "straight", "feedforward": self.law.feedforward}
+        return {
+            "method": "straight",
+            "feedforward": self.law.feedforward,
+            "sensing": "none: ignores the obstacles",
+            "description": "the LOS law to the goal, blind to every obstacle (a lower bound "
+            "on time to goal and an upper bound on failures)",
+        }

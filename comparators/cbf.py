@@ -457,6 +457,14 @@ class CBFQP:
     def describe(self) -> dict[str, Any]:
         """Every parameter that changes behaviour (reports print it)."""
         return {
+            "sensing": "nominal",
+            "description": (
+                "CBF-QP: the LOS law's command filtered by a second-order exponential control "
+                f"barrier on |p - p_o|^2 - C_s^2 (a1 = {self.a1:g}, a2 = {self.a2:g} 1/s) on "
+                "the estimates as if exact, an L1 slack, solved by Clarabel through cvxpy; "
+                "the barrier loses authority when the heading points along the line to an "
+                "obstacle (head-on), where only the slack holds"
+            ),
             "method": "cbf-qp",
             "barrier": "h = |p - p_o|^2 - C_s^2 (m^2), exponential HOCBF",
             "a1_per_s": self.a1,

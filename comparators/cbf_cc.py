@@ -161,6 +161,13 @@ class ChanceConstrainedCBF(CBFQP):
         """Every parameter that changes behaviour (reports print it)."""
         return {
             **super().describe(),
+            "sensing": "uncertainty-aware",
+            "description": (
+                "chance-constrained CBF: the CBF-QP's barrier condition required with "
+                f"probability 1 - {self.risk_level:g} under the track's Gaussian error, "
+                "linearised into a second-order cone, solved by Clarabel through cvxpy "
+                f"(a1 = {self.a1:g}, a2 = {self.a2:g} 1/s, L1 slack)"
+            ),
             "method": "cbf-cc",
             "risk_level": self.risk_level,
             "chance_constraint": "linearised Gaussian HOCBF condition, a second-order cone",

@@ -323,7 +323,26 @@ class MPC:
 
     def describe(self) -> dict[str, Any]:
         """Every parameter that changes behaviour (reports print it)."""
+        solver = (
+            f"CasADi's SQP (sqpmethod, {self.settings['qpsol']} QPs, exact Hessian "
+            "eigen-clipped), a local solver"
+            if self.settings["solver"] == "sqp"
+            else "IPOPT through CasADi, a local solver"
+        )
         return {
+            "sensing": "nominal" if self.risk_level is None else "uncertainty-aware",
+            "description": (
+                f"nonlinear MPC over {self.horizon} steps, single shooting, solved by {solver} "
+                f"(at most {self.settings['max_iter']} iterations, warm-started); separation "
+                + (
+                    "C_s on the estimates as if exact"
+                    if self.risk_level is None
+                    else "C_s plus a chance-constraint margin at risk level "
+                    f"{self.risk_level:g} from the covariance propagated at constant velocity"
+                )
+                + " kept through one slack per step; failed solves fall back to the shifted "
+                "plan, else the LOS law"
+            ),
             "method": "mpc",
             "horizon_steps": self.horizon,
             "step_s": "dt" if self.step is None else self.step,

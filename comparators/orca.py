@@ -136,7 +136,21 @@ class ORCA:
 
     def describe(self) -> dict[str, Any]:
         """Every parameter that changes behaviour (reports print it)."""
+        share = (
+            "the rover takes the whole avoidance (the ORCA step iterated "
+            f"{self.full_iterations} times toward its fixed point), as against obstacles "
+            "that do not react"
+            if self.full_responsibility
+            else "RVO2 as documented: each agent takes half of the avoidance, which the "
+            "non-reacting obstacles never take"
+        )
         return {
+            "sensing": "nominal",
+            "description": (
+                f"ORCA through RVO2 (pyrvo), horizon {self.time_horizon:g} s, combined radius "
+                f"C_s, on the estimates as if exact; {share}; the command is the direction "
+                "of RVO2's new velocity"
+            ),
             "method": "orca",
             "library": "RVO2 via pyrvo",
             "time_horizon_s": self.time_horizon,

@@ -119,6 +119,18 @@ class VelocityObstacle:
         if self.risk_level is not None:
             d["risk_level"] = self.risk_level
             d["inflated_radius"] = "C_s + Phi^-1(1 - risk_level) sqrt(n^T Sigma_pos n)"
+        cones = "the first-colliding obstacle's cone" if self.single else "every obstacle's cone"
+        d["sensing"] = "nominal" if self.risk_level is None else "uncertainty-aware"
+        d["description"] = (
+            f"velocity obstacle: the heading nearest the LOS among {self.n_headings} that leaves "
+            f"{cones} truncated at {self.time_horizon:g} s, each cone of radius "
+            + (
+                "C_s (the estimates taken as exact)"
+                if self.risk_level is None
+                else f"C_s plus the track's chance-constraint margin at risk level "
+                f"{self.risk_level:g}"
+            )
+        )
         return d
 
     def margin(self, obs: Observation) -> np.ndarray:

@@ -7,9 +7,14 @@ from one context (the same formatted strings), so they show the same numbers as
 and the replay is checked against the stored metrics (a mismatch is reported in the page,
 never hidden).
 
-The HTML is one self-contained file: figures are inline SVG, there is no script and no
-network fetch, and the jinja2 environment autoescapes, so a scenario called
-``<script>alert(1)</script>`` shows as text.
+The report opens with the verdict (:mod:`reports.verdict`): the ranked table and the
+safety-against-efficiency figure; the details follow. Every sentence about a method comes from
+its own ``describe()`` (``description`` and ``sensing``), none from fixed prose here.
+
+The HTML is one self-contained file: figures are inline SVG, the encounter player
+(:mod:`reports.animation`) is an inline script with inline data, there is no network fetch,
+and the jinja2 environment autoescapes, so a scenario called ``<script>alert(1)</script>``
+shows as text.
 """
 
 from __future__ import annotations
@@ -41,9 +46,11 @@ from avo_verify.sensing import NoiseConfig, NoisySensor
 from avo_verify.simulator import Batch, simulate
 from avo_verify.tomlspec import Table
 
+from .animation import episode_frames, player_html
 from .figures_svg import Figure, compute_time_figure, ecdf_figure, rates_figure, scenario_figure
+from .verdict import RANK_RULE, safety_efficiency_figure, verdict_rows
 
-__all__ = ["ReportError", "build_context", "render_report"]
+__all__ = ["ReportError", "build_context", "highlight_episodes", "render_report"]
 
 
 class ReportError(InputError):
@@ -216,6 +223,8 @@ def _method_row(name: str, s: Mapping[str, Any]) -> dict[str, Any]:
 def _pair_row(p: Mapping[str, Any]) -> dict[str, Any]:
     mc = p.get("mcnemar_violations") or {}
     wx = p.get("wilcoxon_min_separation") or {}
+    goal = p.get("mcnemar_reached_goal") or {}
+    ttg = p.get("wilcoxon_time_to_goal") or {}
     return {
         "method": p["method"],
         "episodes": p["episodes"],
@@ -226,6 +235,11 @@ def _pair_row(p: Mapping[str, Any]) -> dict[str, Any]:
         "median_difference": fmt(wx.get("median_difference")),
         "wilcoxon_p": fmt(wx.get("pvalue")),
         "wilcoxon_holm": fmt(wx.get("pvalue_holm")),
+        "goal_b01": goal.get("b01", "n/a"),
+        "goal_b10": goal.get("b10", "n/a"),
+        "goal_holm": fmt(goal.get("pvalue_holm")),
+        "ttg_difference": fmt(ttg.get("median_difference")),
+        "ttg_holm": fmt(ttg.get("pvalue_holm")),
     }
 
 
@@ -243,32 +257,11 @@ def _limitations(methods: Sequence[str], scenario: Scenario, noise: Mapping[str,
         "step (the rover's arc between samples is approximated by its chord: error below "
         "v dt |dpsi| / 8).",
     ]
-    if any(m.startswith("avo") for m in methods):
-        out.append(
-            "AVO resolves the paper's gaps as documented in avo_verify.adaptive_vo "
-            "(AdaptiveVOParams); 'avo' runs the defended reading and 'avo-paper' the literal "
-            "one. The parameters of each variant that ran are listed under Provenance."
-        )
-    if "orca" in methods:
-        out.append(
-            "ORCA (RVO2) assumes reciprocal agents that each take half of the avoidance; the "
-            "obstacles here do not react, so ORCA's rover takes only its half. It is the "
-            "reference users already have, not a straw man, but it is used outside its "
-            "assumptions."
-        )
-    if "cbf" in methods:
-        out.append(
-            "The CBF-QP loses authority when the heading points along the line to an "
-            "obstacle (the tau coefficient 2 c v (p - p_o).e_perp vanishes): head-on and "
-            "overtaking encounters are then held only by the slack, which is counted."
-        )
-    if "mpc" in methods:
-        out.append(
-            "The MPC is a local solver (IPOPT) over a 20-step horizon; failed or "
-            "non-converged solves are counted and fall back to the shifted plan or the LOS law."
-        )
-    if any(m.startswith("vo") for m in methods):
-        out.append("VO chooses among a grid of headings (2 deg resolution by default).")
+    out.append(
+        "What each method is, as it ran, is its own description (Methods that ran, and "
+        "every parameter under Provenance); solver failures, fallbacks and slack use are "
+        "counted per method in the table of details."
+    )
     if "RECONSTRUCTED" in scenario.description:
         out.append(
             "The paper scenario is reconstructed: the paper does not print the obstacles' "
@@ -294,38 +287,97 @@ def _git_commit() -> str:
     return r.stdout.strip() if r.returncode == 0 else "unavailable"
 
 
-def _representative(c: Campaign, reference: str) -> tuple[int, list[dict[str, Any]], str]:
-    """Re-simulate the episode whose reference min separation is the median, for each method."""
+def highlight_episodes(
+    data: Mapping[str, Mapping[str, np.ndarray]], methods: Sequence[str]
+) -> dict[str, dict[str, int]]:
+    """Per method ``{"representative": e, "worst": w}``: ``e`` the episode of the reference's
+    (the first method's) median minimum separation, the same for every method so that the
+    player compares them on one encounter; ``w`` the method's episode of smallest minimum
+    separation (the first such episode on a tie)."""
+    ref = data[methods[0]]
+    order = np.argsort(ref["min_separation"], kind="stable")
+    pick = int(ref["episode"][order[(len(order) - 1) // 2]])
+    out = {}
+    for m in methods:
+        d = data[m]
+        worst = int(d["episode"][int(np.argmin(d["min_separation"]))])
+        out[m] = {"representative": pick, "worst": worst}
+    return out
+
+
+class _Replays:
+    """Episodes of a stored campaign re-simulated from their seeds, recorded, each once."""
+
+    def __init__(self, c: Campaign) -> None:
+        canonical = json.loads(c.meta["canonical"])
+        self.plan = CampaignPlan(
+            source=c.meta.get("spec_path", str(c.directory)),
+            seed=int(c.meta["seed"]),
+            scenario=c.scenario,
+            noise=NoiseConfig.from_table(Table(canonical["noise"], str(c.directory), "noise")),
+            perturb=PerturbConfig.from_table(
+                Table(canonical["perturb"], str(c.directory), "perturb")
+            ),
+        )
+        self.c = c
+        self._done: dict[tuple[str, int], Any] = {}
+        self.mismatches: list[str] = []
+
+    def scenario(self, episode: int) -> Scenario:
+        return episode_scenario(self.plan, episode)
+
+    def __call__(self, method: str, episode: int) -> Any:
+        key = (method, episode)
+        if key not in self._done:
+            res = simulate(
+                Batch.from_scenarios([self.scenario(episode)]),
+                load_controller(method),
+                sensor=NoisySensor(self.plan.noise, self.plan.seed),
+                seeds=np.array([episode]),
+                record=True,
+            )
+            stored = self.c.data[method]
+            row = int(np.flatnonzero(stored["episode"] == episode)[0])
+            again = float(res.metrics["min_separation"][0])
+            if again != float(stored["min_separation"][row]):
+                self.mismatches.append(
+                    f"{method} episode {episode}: stored "
+                    f"{stored['min_separation'][row]!r}, replayed {again!r}"
+                )
+            self._done[key] = res
+        return self._done[key]
+
+
+def _player(c: Campaign, replays: _Replays, highlights: Mapping[str, Mapping[str, int]]) -> str:
+    """The encounter player over every method's representative and worst episode."""
+    episodes = []
+    for m in c.methods:
+        for kind in ("representative", "worst"):
+            e = highlights[m][kind]
+            res = replays(m, e)
+            episodes.append(
+                episode_frames(
+                    res.trajectory,
+                    replays.scenario(e),
+                    method=m,
+                    kind=kind,
+                    episode=e,
+                    metrics=res.episode_metrics(0),
+                )
+            )
+    return player_html(episodes)
+
+
+def _representative(
+    c: Campaign, reference: str, replays: _Replays, pick: int
+) -> tuple[int, list[dict[str, Any]], str]:
+    """The episode whose reference min separation is the median, replayed for each method."""
     from .figures import plot_distances, plot_heading, plot_paths  # slow import: matplotlib
 
-    ref = c.data[reference]
-    ms = ref["min_separation"]
-    order = np.argsort(ms, kind="stable")
-    pick = int(ref["episode"][order[(len(order) - 1) // 2]])
-    canonical = json.loads(c.meta["canonical"])
-    plan = CampaignPlan(
-        source=c.meta.get("spec_path", str(c.directory)),
-        seed=int(c.meta["seed"]),
-        scenario=c.scenario,
-        noise=NoiseConfig.from_table(Table(canonical["noise"], str(c.directory), "noise")),
-        perturb=PerturbConfig.from_table(Table(canonical["perturb"], str(c.directory), "perturb")),
-    )
-    scenario = episode_scenario(plan, pick)
+    scenario = replays.scenario(pick)
     out = []
-    mismatches = []
     for m in c.methods:
-        res = simulate(
-            Batch.from_scenarios([scenario]),
-            load_controller(m),
-            sensor=NoisySensor(plan.noise, plan.seed),
-            seeds=np.array([pick]),
-            record=True,
-        )
-        stored = c.data[m]
-        row = int(np.flatnonzero(stored["episode"] == pick)[0])
-        again = float(res.metrics["min_separation"][0])
-        if again != float(stored["min_separation"][row]):
-            mismatches.append(f"{m}: stored {stored['min_separation'][row]!r}, replayed {again!r}")
+        res = replays(m, pick)
         figs = []
         for key, title, draw, size in (
             ("paths", "Paths (paper Fig. 4)", plot_paths, (6, 5)),
@@ -352,13 +404,8 @@ def _representative(c: Campaign, reference: str) -> tuple[int, list[dict[str, An
         )
     sentence = (
         f"Episode {pick} (the median minimum separation of {reference}), re-simulated from its "
-        "seed for every method; the replay reproduced the stored minimum separation exactly."
+        "seed for every method."
     )
-    if mismatches:
-        sentence = (
-            f"Episode {pick}, re-simulated from its seed. WARNING: the replay did NOT reproduce "
-            "the stored numbers: " + "; ".join(mismatches)
-        )
     return pick, out, sentence
 
 
@@ -424,10 +471,49 @@ def estimate_cells(
     }
 
 
+def _forms_and_sentence(c: Campaign, outcome: Any) -> tuple[list[dict[str, Any]], str, str]:
+    """The methods' own descriptions, why this set ran, and the budget sentence (from the
+    outcome of ``compare``, else from ``compare.json`` beside the campaign, else the spec)."""
+    if outcome is not None:
+        forms, sentence, budget = outcome.forms, outcome.methods_sentence, outcome.budget
+    else:
+        doc: dict[str, Any] = {}
+        path = Path(c.directory) / "compare.json"
+        if path.is_file():
+            doc = json.loads(path.read_text(encoding="utf-8"))
+        sentence = doc.get("methods_sentence", "The methods of the campaign spec, in its order.")
+        budget = doc.get("budget")
+        forms = []
+        for m in c.methods:
+            describe = getattr(load_controller(m), "describe", None)
+            d = describe() if callable(describe) else {}
+            forms.append(
+                {
+                    "method": m,
+                    "sensing": str(d.get("sensing", "not stated")),
+                    "description": str(d.get("description", "no description given")),
+                }
+            )
+    budget_sentence = ""
+    if budget:
+        budget_sentence = (
+            f"--budget {budget['budget_s']:g} s: a pilot of {budget['pilot_episodes']} "
+            f"episodes took {budget['pilot_wall_s']:.3g} s of wall time, which gave "
+            f"{budget['episodes']} episodes per method ({budget['rule']})."
+        )
+    return forms, sentence, budget_sentence
+
+
 def build_context(
-    campaign_dir: str | Path, counterexamples_dir: str | Path | None = None
+    campaign_dir: str | Path,
+    counterexamples_dir: str | Path | None = None,
+    outcome: Any = None,
 ) -> dict[str, Any]:
-    """Everything the templates show, computed once (both formats render this)."""
+    """Everything the templates show, computed once (both formats render this).
+
+    ``outcome`` is the :class:`reports.compare.CompareOutcome` of a comparison that just ran
+    (its descriptions, method sentence and highlighted episodes), or None for a stored
+    campaign."""
     c = load_campaign(campaign_dir)
     summary = c.summary
     reference = c.methods[0]
@@ -443,7 +529,24 @@ def build_context(
         rates_figure(rows, confidence),
         compute_time_figure(rows),
     ]
-    pick, representative, rep_sentence = _representative(c, reference)
+    highlights = (
+        outcome.highlights if outcome is not None else highlight_episodes(c.data, c.methods)
+    )
+    replays = _Replays(c)
+    pick = highlights[reference]["representative"]
+    pick, representative, rep_sentence = _representative(c, reference, replays, pick)
+    player = _player(c, replays, highlights)
+    if replays.mismatches:
+        rep_sentence += " WARNING: the replay did NOT reproduce the stored numbers: " + "; ".join(
+            replays.mismatches
+        )
+    else:
+        rep_sentence += (
+            " Every replay (here and in the player) reproduced the stored minimum separation "
+            "exactly."
+        )
+    verdict = verdict_rows(summary, c.methods, c.data)
+    forms, methods_sentence, budget_sentence = _forms_and_sentence(c, outcome)
     versions = json.loads(c.meta.get("versions", "{}"))
     controllers = []
     for m in c.methods:
@@ -468,6 +571,14 @@ def build_context(
             f"perturbation {json.dumps(info.get('perturb', {}), sort_keys=True)})."
         ),
         "rows": rows,
+        "verdict": verdict,
+        "verdict_figure": safety_efficiency_figure(verdict, confidence),
+        "rank_rule": RANK_RULE,
+        "forms": forms,
+        "methods_sentence": methods_sentence,
+        "budget_sentence": budget_sentence,
+        "player": player,
+        "highlights": [{"method": m, **highlights[m]} for m in c.methods],
         "estimates": _estimates(Path(c.directory), rows),
         "estimates_sentence": (
             "Methods with fewer than 10 violations: the probability of a violation on the same "
@@ -522,6 +633,7 @@ def render_report(
     campaign_dir: str | Path,
     out_dir: str | Path | None = None,
     counterexamples_dir: str | Path | None = None,
+    outcome: Any = None,
 ) -> dict[str, Path]:
     """Write ``report.html``, ``report.md`` and ``figures/*.png`` for a stored campaign.
 
@@ -533,16 +645,19 @@ def render_report(
         Where to write (default: the campaign directory).
     counterexamples_dir : path, optional
         An ``avo-verify fuzz --out`` directory whose counterexamples the report lists.
+    outcome : reports.compare.CompareOutcome, optional
+        The comparison that just ran (see :func:`build_context`).
 
     Returns
     -------
     dict
         ``{"html": path, "markdown": path}``.
     """
-    ctx = build_context(campaign_dir, counterexamples_dir)
+    ctx = build_context(campaign_dir, counterexamples_dir, outcome)
     out = Path(out_dir) if out_dir is not None else Path(campaign_dir)
     out.mkdir(parents=True, exist_ok=True)
     fig_dir = out / "figures"
+    ctx["verdict_figure"].write_png(fig_dir)
     for f in ctx["summary_figures"]:
         f.write_png(fig_dir)
     for m in ctx["representative"]:
