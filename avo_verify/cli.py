@@ -145,6 +145,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         workers=args.workers,
         counterexamples=args.counterexamples,
         estimate_budget=args.estimate,
+        budget=args.budget,
     )
     for line in outcome.summary_lines()[:-1]:  # one line per method
         print(line)
@@ -362,11 +363,15 @@ def _parser() -> argparse.ArgumentParser:
         "run every method on the same seeded episodes and write report.html/.md and summary.json",
     )
     cmp_.add_argument("target", help="campaign spec TOML, scenario TOML or built-in name")
-    cmp_.add_argument("--methods", help="comma-separated methods (default: every built-in)")
+    cmp_.add_argument(
+        "--methods",
+        help="comma-separated methods (default: each family's form for the sensing, see "
+        "the report)",
+    )
     cmp_.add_argument(
         "--episodes",
         type=int,
-        help="episodes per method (default: the spec's, or 4 for a scenario)",
+        help="episodes per method (default: the spec's, or 30 for a scenario)",
     )
     cmp_.add_argument(
         "--noise-sigma",
@@ -374,6 +379,13 @@ def _parser() -> argparse.ArgumentParser:
         help="position noise sigma (m; default: the spec's, or 0.5 for a scenario)",
     )
     cmp_.add_argument("--seed", type=int, help="campaign seed (default 0)")
+    cmp_.add_argument(
+        "--budget",
+        type=float,
+        metavar="SECONDS",
+        help="fit the episode count to about this wall time (a pilot measures the cost per "
+        "episode; the count is recorded in compare.json and the report)",
+    )
     _add_executor_arguments(cmp_, "local, dask or dask://HOST:PORT", "local", workers_metavar=None)
     cmp_.add_argument("--counterexamples", help="an `avo-verify fuzz --out` directory to list")
     _add_estimate_argument(

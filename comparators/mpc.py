@@ -241,6 +241,11 @@ class MPC:
     warm_max_iter : int
         Iteration limit of a warm SQP solve (default 20; the 99th percentile is 3 on
         ``paper``): past it the step goes to the retry.
+    rescue_mu_strategy : {"adaptive", "monotone"}
+        IPOPT's barrier update in the SQP's IPOPT rescue (slack steps and the multi-start).
+        ``"adaptive"`` (default) takes about a fifth less CPU per noisy ``mpc-cc`` episode than
+        IPOPT's default ``"monotone"`` and returned the same plans on the episodes compared
+        (``benchmarks/results/compare-cost.json``); ``mpc-ipopt`` keeps IPOPT's defaults.
     slack_ipopt : bool
         SQP only: a step whose SQP plan uses slack is re-solved by IPOPT from the same start,
         and its multi-start uses cold IPOPT (default True; see the module docstring).
@@ -272,6 +277,7 @@ class MPC:
         sqp_tol: float = 1e-6,
         warm_max_iter: int = 20,
         slack_ipopt: bool = True,
+        rescue_mu_strategy: str = "adaptive",
         name: str = "mpc",
     ) -> None:
         if horizon < 1 or max_iter < 0 or warm_max_iter < 0:
@@ -299,6 +305,7 @@ class MPC:
             "warm_max_iter": int(warm_max_iter),
             # the IPOPT rescue of the SQP keeps IPOPT's default limit
             "ipopt_max_iter": int(max_iter) if solver == "ipopt" else 100,
+            "rescue_mu_strategy": str(rescue_mu_strategy),
         }
         self.tau_range = float(tau_range)
         self.slack_tol = float(slack_tol)

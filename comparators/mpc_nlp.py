@@ -329,18 +329,19 @@ class _NLP:
         if self._rescue is None:
             import casadi as ca  # slow import: casadi
 
+            mu = {"ipopt.mu_strategy": self._settings.get("rescue_mu_strategy", "monotone")}
             self._rescue = (
                 ca.nlpsol(
                     f"mpc_rescue_warm_{self.m}",
                     "ipopt",
                     self._nlp,
-                    _ipopt_options(self._settings, True),
+                    {**_ipopt_options(self._settings, True), **mu},
                 ),
                 ca.nlpsol(
                     f"mpc_rescue_cold_{self.m}",
                     "ipopt",
                     self._nlp,
-                    _ipopt_options(self._settings, False),
+                    {**_ipopt_options(self._settings, False), **mu},
                 ),
             )
         return self._rescue

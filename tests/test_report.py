@@ -59,7 +59,10 @@ def test_compare_writes_the_three_files(campaign):
 
 def test_html_is_self_contained_and_escaped(campaign):
     html = (campaign / "report.html").read_text()
-    assert "<script" not in html.lower().replace("&lt;script&gt;", "")
+    # the only scripts are the encounter player's inline data and code
+    scripts = re.findall(r"<script[^>]*>", html.replace("&lt;script&gt;", ""), re.I)
+    assert scripts == ['<script type="application/json" id="player-data">', "<script>"]
+    assert "alert(1)</script>" not in html.split('id="player-data">')[0]
     assert "&lt;script&gt;alert(1)&lt;/script&gt;" in html
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", html)
     assert "<link" not in html
@@ -69,6 +72,7 @@ def test_html_is_self_contained_and_escaped(campaign):
 
 
 def _cells(text: str, method: str, html: bool) -> list[str]:
+    text = text[text.index('id="summary"') :] if html else text[text.index("## Details") :]
     if html:
         m = re.search(rf'<td class="name">{re.escape(method)}</td>(.*?)</tr>', text, re.S)
         return [
@@ -99,7 +103,7 @@ def test_html_markdown_and_json_show_the_same_numbers(campaign):
 
 def test_representative_replay_matches_the_stored_episode(campaign):
     html = (campaign / "report.html").read_text()
-    assert "replay reproduced the stored minimum separation exactly" in html
+    assert "reproduced the stored minimum separation exactly" in html
     assert "did NOT reproduce" not in html
 
 

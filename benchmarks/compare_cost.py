@@ -1,0 +1,119 @@
+"""What ``avo-verify compare paper`` costs: per method and episode, and the whole command cold.
+
+Per method (``--episodes N``, default 4): the first ``N`` episodes of the default comparison
+(paper scenario, seed 0, the compare defaults of sensing and perturbation) simulated by that
+method alone, in this process, after one warm-up episode (numba compiled, solvers built):
+CPU (``time.process_time``) and wall time per episode.
+
+``--full``: the README's first command, ``python -m avo_verify.cli compare paper --out DIR``,
+in a child process from a cold numba cache (every ``*.nbi`` / ``*.nbc`` under this checkout
+deleted first): its wall time, its CPU time (user + system of the children, from
+``resource.getrusage``), the episodes per method it ran, and the workers it used.
+
+Writes ``benchmarks/results/compare-cost.json`` (the command line that made it included).
+
+    python benchmarks/compare_cost.py --episodes 4 --full
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import tomli_w
+
+from avo_verify.campaign import parse_spec
+from avo_verify.campaign.episodes import episode_scenario
+from avo_verify.registry import load_controller
+from avo_verify.sensing import NoisySensor
+from avo_verify.simulator import Batch, simulate
+from avo_verify.tomlspec import SpecDocument
+from reports.compare import NOISY_METHODS, build_compare_spec
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "benchmarks" / "results" / "compare-cost.json"
+
+
+def per_method(episodes: int, methods: list[str]) -> dict:
+    doc, base = build_compare_spec("paper", methods=methods)
+    plan = parse_spec(SpecDocument(doc, "compare_cost", base, tomli_w.dumps(doc))).plan()
+    scenarios = [episode_scenario(plan, e) for e in range(episodes + 1)]
+    out = {}
+    for m in methods:
+        warm = Batch.from_scenarios(scenarios[-1:])
+        simulate(warm, load_controller(m), sensor=NoisySensor(plan.noise, plan.seed),
+                 seeds=np.array([episodes]))  # fmt: skip
+        cpu, wall = 0.0, 0.0
+        for e in range(episodes):  # one episode per call, as a chunk of one
+            c0, w0 = time.process_time(), time.perf_counter()
+            simulate(Batch.from_scenarios([scenarios[e]]), load_controller(m),
+                     sensor=NoisySensor(plan.noise, plan.seed), seeds=np.array([e]))  # fmt: skip
+            cpu += time.process_time() - c0
+            wall += time.perf_counter() - w0
+        out[m] = {"cpu_s_per_episode": cpu / episodes, "wall_s_per_episode": wall / episodes}
+        print(f"{m}: {cpu / episodes:.3g} s CPU, {wall / episodes:.3g} s wall per episode")
+    return out
+
+
+def full_command() -> dict:
+    removed = 0
+    for pattern in ("*.nbi", "*.nbc"):
+        for f in ROOT.rglob(pattern):
+            f.unlink()
+            removed += 1
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "paper-compare"
+        cmd = [sys.executable, "-m", "avo_verify.cli", "compare", "paper", "--out", str(out)]
+        env = {**os.environ, "PYTHONPATH": str(ROOT)}
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        w0 = time.perf_counter()
+        r = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+        wall = time.perf_counter() - w0
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        if r.returncode != 0:
+            raise SystemExit(r.stderr[-3000:])
+        summary = json.loads((out / "summary.json").read_text())
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    eps = {m: s["episodes"] for m, s in summary["methods"].items()}
+    print(f"full command: {wall:.1f} s wall, {cpu:.1f} s CPU, episodes {eps}")
+    return {
+        "command": "python -m avo_verify.cli compare paper --out DIR (cold numba cache)",
+        "numba_cache_files_removed": removed,
+        "wall_s": wall,
+        "cpu_s": cpu,
+        "cores": os.cpu_count(),
+        "episodes_per_method": eps,
+        "methods": list(eps),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--episodes", type=int, default=4)
+    ap.add_argument("--methods", default=",".join(NOISY_METHODS))
+    ap.add_argument("--full", action="store_true", help="also time the whole command, cold")
+    ap.add_argument("--out", type=Path, default=OUT)
+    args = ap.parse_args(argv)
+    doc: dict = {
+        "command": "python benchmarks/compare_cost.py " + " ".join(argv or sys.argv[1:]),
+        "episodes_timed_per_method": args.episodes,
+    }
+    if args.full:  # first: the cold cache is the point
+        doc["full_command"] = full_command()
+    doc["per_method"] = per_method(args.episodes, args.methods.split(","))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
