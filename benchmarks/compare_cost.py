@@ -10,9 +10,14 @@ in a child process from a cold numba cache (every ``*.nbi`` / ``*.nbc`` under th
 deleted first): its wall time, its CPU time (user + system of the children, from
 ``resource.getrusage``), the episodes per method it ran, and the workers it used.
 
+``--mpc-check N``: ``mpc-cc`` on the first ``N`` episodes with the SQP's IPOPT rescue under
+IPOPT's default barrier update (``rescue_mu_strategy="monotone"``) and under the default
+``"adaptive"``: CPU per episode of each, and the largest per-episode differences of the
+minimum separation and the time to goal, and the violations of each.
+
 Writes ``benchmarks/results/compare-cost.json`` (the command line that made it included).
 
-    python benchmarks/compare_cost.py --episodes 4 --full
+    python benchmarks/compare_cost.py --episodes 4 --full --mpc-check 6
 """
 
 from __future__ import annotations
@@ -63,6 +68,37 @@ def per_method(episodes: int, methods: list[str]) -> dict:
     return out
 
 
+def mpc_check(episodes: int) -> dict:
+    from comparators.mpc import chance_constrained
+
+    doc, base = build_compare_spec("paper", methods=["mpc-cc"])
+    plan = parse_spec(SpecDocument(doc, "compare_cost", base, tomli_w.dumps(doc))).plan()
+    batch = Batch.from_scenarios([episode_scenario(plan, e) for e in range(episodes)])
+    out, metrics = {}, {}
+    for mu in ("monotone", "adaptive"):
+        ctl = chance_constrained()
+        ctl.settings["rescue_mu_strategy"] = mu
+        c0 = time.process_time()
+        m = simulate(batch, ctl, sensor=NoisySensor(plan.noise, plan.seed),
+                     seeds=np.arange(episodes)).metrics  # fmt: skip
+        out[mu] = {
+            "cpu_s_per_episode": (time.process_time() - c0) / episodes,
+            "violations": int(m["violated"].sum()),
+            "reached": int(m["reached_goal"].sum()),
+        }
+        metrics[mu] = m
+    a, b = metrics["monotone"], metrics["adaptive"]
+    out["max_abs_min_separation_difference_m"] = float(
+        np.max(np.abs(a["min_separation"] - b["min_separation"]))
+    )
+    out["max_abs_time_to_goal_difference_s"] = float(
+        np.nanmax(np.abs(a["time_to_goal"] - b["time_to_goal"]))
+    )
+    out["episodes"] = episodes
+    print(f"mpc-cc rescue: {out}")
+    return out
+
+
 def full_command() -> dict:
     removed = 0
     for pattern in ("*.nbi", "*.nbc"):
@@ -100,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, default=4)
     ap.add_argument("--methods", default=",".join(NOISY_METHODS))
     ap.add_argument("--full", action="store_true", help="also time the whole command, cold")
+    ap.add_argument("--mpc-check", type=int, default=0, metavar="N")
     ap.add_argument("--out", type=Path, default=OUT)
     args = ap.parse_args(argv)
     doc: dict = {
@@ -109,6 +146,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.full:  # first: the cold cache is the point
         doc["full_command"] = full_command()
     doc["per_method"] = per_method(args.episodes, args.methods.split(","))
+    if args.mpc_check:
+        doc["mpc_cc_rescue_barrier"] = mpc_check(args.mpc_check)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
     print(f"wrote {args.out}")

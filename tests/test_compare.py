@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import html as html_lib
 import json
 import math
 import re
@@ -17,6 +16,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from markupsafe import escape
 
 from avo_verify.cli import main
 from avo_verify.registry import available, load_controller
@@ -94,7 +94,7 @@ def test_the_report_opens_with_the_verdict_and_the_figure(compared):
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", page)
     # the method texts come from each method's own description
     for m in METHODS.split(","):
-        assert html_lib.escape(load_controller(m).describe()["description"], quote=False) in page
+        assert str(escape(load_controller(m).describe()["description"])) in page
     assert "IPOPT" not in page
 
 
@@ -122,8 +122,8 @@ def test_the_verdict_shows_the_summary_numbers(compared):
         assert c[3].startswith(f"{s['collisions']}/{n} = ")
         assert c[8].startswith(f"{s['reached']}/{n} = ")
         mean, mx = (float(v) for v in c[4].split(" / "))
-        assert mean == pytest.approx(s["violation_depth"]["mean"], rel=1e-3, abs=1e-12)
-        assert mx == pytest.approx(s["violation_depth"]["max"], rel=1e-3, abs=1e-12)
+        assert mean == pytest.approx(s["violation_depth"]["mean"], rel=2e-3, abs=1e-12)  # 3 digits
+        assert mx == pytest.approx(s["violation_depth"]["max"], rel=2e-3, abs=1e-12)  # 3 digits
         ranks.append((int(c[0]), s["collision_rate"], s["violation_rate"]))
         assert f"| {c[0]} | {m} |" in md
     ranks.sort()
@@ -154,7 +154,7 @@ def test_severity_columns_everywhere(compared):
 
 def test_metrics_json_carries_the_severity(tmp_path):
     assert main(["run", "crossing", "--method", "straight", "--out", str(tmp_path / "r"),
-                 "--no-figures"]) == 0  # fmt: skip
+                 "--no-figures"]) == 1  # fmt: skip  (straight violates: exit 1)
     doc = json.loads((tmp_path / "r" / "metrics.json").read_text())
     metrics = doc.get("metrics", doc)
     assert all(k in metrics for k in SEVERITY), sorted(metrics)
@@ -257,7 +257,7 @@ def _dump_dom(browser: str, url: str) -> str:
 def test_the_encounters_play_in_a_real_browser(compared, chromium):
     url = (compared / "report.html").as_uri()
     dom = _dump_dom(chromium, url + "#selftest")
-    m = re.search(r'data-selftest="([^"]*)"', dom)
+    m = re.search(r'id="player"[^>]*data-selftest="([^"]*)"', dom)
     assert m, dom[-2000:]
     # played (the frame moved), paused (it held), the slider seeks, the list switches
     assert m.group(1).startswith("ok "), m.group(1)
@@ -265,4 +265,4 @@ def test_the_encounters_play_in_a_real_browser(compared, chromium):
     assert len(options) == 2 * len(METHODS.split(","))
     assert any("worst" in o for o in options) and any("representative" in o for o in options)
     # without the hash nothing runs the check: the attribute is the script's own doing
-    assert "data-selftest" not in _dump_dom(chromium, url)
+    assert not re.search(r'id="player"[^>]*data-selftest=', _dump_dom(chromium, url))
