@@ -5,7 +5,8 @@ defaults of sensing and perturbation), run by ``avo``, ``avo-ua`` (margins cappe
 ``C_s``, the default) and ``avo-ua`` uncapped (``max_margin_ratio=None``, the literal chance
 constraint that circled the goal). Per method: goals reached with the two-sided 95 %
 Clopper-Pearson interval, violations; per pair: exact McNemar on not reaching the goal
-(b01 = the first reached it and the second did not). Writes
+(b01 = the first reached it and the second did not) and the one-sided 95 % upper bound of
+the rate of such episodes (exact; the zero-failure bound when there is none). Writes
 ``benchmarks/results/avo-ua-goal.json``.
 
     python benchmarks/avo_ua_goal.py --episodes 200
@@ -77,8 +78,14 @@ def main(argv: list[str] | None = None) -> int:
         }
     for a, b in (("avo", "avo-ua"), ("avo", "avo-ua-uncapped"), ("avo-ua-uncapped", "avo-ua")):
         mc = stats.mcnemar_exact(~runs[a]["reached_goal"], ~runs[b]["reached_goal"])
+        ub = (
+            stats.zero_failure_upper_bound(args.episodes, 0.95)
+            if mc["b01"] == 0
+            else stats.clopper_pearson_upper(mc["b01"], args.episodes, 0.95)
+        )
         out["pairs"].append({"first": a, "second": b, "test": "exact McNemar on not reaching "
-                             "the goal; b01: first reached, second did not", **mc})  # fmt: skip
+                             "the goal; b01: first reached, second did not", **mc,
+                             "b01_rate_upper_bound_95": float(ub)})  # fmt: skip
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=2, default=float) + "\n", encoding="utf-8")
     for name, s in out["methods"].items():
