@@ -91,6 +91,14 @@ estimates inside ``C_s`` do not allow. That was measured before the branch fix b
 flipped turn near an obstacle may have been part of it); not re-measured without the rule
 since.
 
+The multi-start is skipped where no plan can be slack-free: when, for some prediction step
+and visible obstacle, the constraint forces a slack whatever the commands (the rover is never
+more than ``k v h`` from its start after ``k`` steps;
+:func:`comparators.mpc_nlp.slack_unavoidable`). Its two cold IPOPT solves could only return
+plans it discards, and IPOPT keeps no state between calls, so every number is the same
+(``tests/test_mpc_unavoidable.py``), at about a quarter less CPU per noisy ``mpc-cc``
+episode on the paper scenario.
+
 ``solver="ipopt"`` (``mpc-ipopt``, ``mpc-cc-ipopt``, ``mpc-naive``): IPOPT, cold with its
 defaults, warm with ``warm_start_init_point`` and a small ``mu_init``: the reference the SQP
 is measured against (``avo-verify bench mpc``). Before the branch fix below, the SQP reached
@@ -177,7 +185,7 @@ from avo_verify.geometry import unwrap_near, wrap_angle
 from avo_verify.guidance import los_heading
 from avo_verify.risk import quantile
 
-from .mpc_nlp import _NLP, Plan, _quiet_stdout, _Warm, rollout
+from .mpc_nlp import _NLP, Plan, _quiet_stdout, _Warm, rollout, slack_unavoidable
 
 __all__ = [
     "MPC",
@@ -243,9 +251,10 @@ class MPC:
         ``paper``): past it the step goes to the retry.
     rescue_mu_strategy : {"adaptive", "monotone"}
         IPOPT's barrier update in the SQP's IPOPT rescue (slack steps and the multi-start).
-        ``"adaptive"`` (default) takes about a fifth less CPU per noisy ``mpc-cc`` episode than
-        IPOPT's default ``"monotone"`` and returned the same plans on the episodes compared
-        (``benchmarks/results/compare-cost.json``); ``mpc-ipopt`` keeps IPOPT's defaults.
+        ``"adaptive"`` (default) takes about a quarter less CPU per noisy ``mpc-cc`` episode
+        than IPOPT's default ``"monotone"``, with the same minimum separations to 1e-10 m and
+        times to goal to 1e-6 s on the episodes compared (``mpc_cc_rescue_barrier`` in
+        ``benchmarks/results/compare-cost.json``); ``mpc-ipopt`` keeps IPOPT's defaults.
     slack_ipopt : bool
         SQP only: a step whose SQP plan uses slack is re-solved by IPOPT from the same start,
         and its multi-start uses cold IPOPT (default True; see the module docstring).
@@ -483,7 +492,20 @@ class MPC:
                 iters[b] += int(stats_i.get("iter_count", -1))
                 if ok_i:
                     sol, x, stats = sol_i, x_i, stats_i
-            if ok and self.multistart and float(x[n:].max()) > self.slack_tol:
+            if (
+                ok
+                and self.multistart
+                and float(x[n:].max()) > self.slack_tol
+                # the multi-start keeps only slack-free plans: none exists when the slack is
+                # forced whatever the commands (the same result, without the two solves; only
+                # with IPOPT's cold solver, which keeps no state between calls, unlike qpOASES)
+                and not (
+                    (cold is not nlp.cold or not nlp.sqp)
+                    and slack_unavoidable(
+                        bounds["p"], M, n, self.settings["intersample_margin"], self.slack_tol
+                    )
+                )
+            ):
                 for side in (1.0, -1.0):
                     guess = self._guess(los[b], side * self.start_offset)
                     ok2, sol2, x2, stats2 = self._solve(cold, bounds, guess, nlp.sqp)

@@ -157,6 +157,36 @@ def _formulate(tau: Any, slack: Any, p: Any, m: int, n: int, settings: dict[str,
     return cost, ca.vertcat(*dpsi, *sep)
 
 
+UNAVOIDABLE_MARGIN = 1e-2
+"""m^2 beyond ``slack_tol`` by which :func:`slack_unavoidable` wants the slack forced: far
+above IPOPT's constraint violation tolerance (1e-4), so that no solver's plan can report a
+slack within the tolerance there."""
+
+
+def slack_unavoidable(p: np.ndarray, m: int, n: int, intersample: bool, tol: float) -> bool:
+    """True when every plan needs a slack above ``tol`` (m^2) at some prediction step.
+
+    The rover's predicted position after ``k`` steps is within ``k v h`` of its start (each
+    Simpson step moves it by ``v h |e0 + 4 e_m + e1| / 6 <= v h``), so the separation
+    constraint of :func:`_formulate` at step ``k`` for a visible obstacle ``i`` forces
+    ``s_k >= rad_ki^2 + margin_i - (|p_0 - p_oi(t_k)| + k v h)^2`` for every command
+    sequence. If that exceeds ``tol`` by :data:`UNAVOIDABLE_MARGIN` for some ``k`` and ``i``,
+    no solve can return a slack-free plan. ``p`` is the NLP's parameter vector.
+    """
+    x, y, _, _, _, cs, v, _, h = (float(p[i]) for i in range(_NP))
+    est = np.asarray(p[_NP : _NP + 4 * m], dtype=float).reshape(m, 4)
+    act = np.asarray(p[_NP + 4 * m : _NP + 5 * m], dtype=float) > 0.5
+    tight = np.asarray(p[_NP + 5 * m : _NP + 5 * m + n * m], dtype=float).reshape(n, m)
+    t = (np.arange(1, n + 1) * h)[:, None]
+    dx = est[None, :, 0] + est[None, :, 2] * t - x
+    dy = est[None, :, 1] + est[None, :, 3] * t - y
+    reach = np.hypot(dx, dy) + v * t  # farthest the rover can be, per (k, i)
+    chord = (v + np.hypot(est[:, 2], est[:, 3])) * h
+    margin = (chord**2 / 4 if intersample else 0.0) * np.ones(m)
+    forced = (cs + tight) ** 2 + margin[None, :] - reach**2
+    return bool(np.any(act[None, :] & (forced > tol + UNAVOIDABLE_MARGIN)))
+
+
 def _sqp_options(settings: dict[str, Any], max_iter: int) -> dict[str, Any]:
     """Options of CasADi's ``sqpmethod`` with the dense qpOASES QP solver (see the module
     docstring): exact Hessian of the Lagrangian with its eigenvalues clipped, L1-merit line
