@@ -41,6 +41,7 @@ from avo_verify.registry import load_controller
 from avo_verify.sensing import NoisySensor
 from avo_verify.simulator import Batch, simulate
 from avo_verify.tomlspec import SpecDocument
+from comparators.mpc import chance_constrained
 from reports.compare import NOISY_METHODS, build_compare_spec
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -69,8 +70,6 @@ def per_method(episodes: int, methods: list[str]) -> dict:
 
 
 def mpc_check(episodes: int) -> dict:
-    from comparators.mpc import chance_constrained
-
     doc, base = build_compare_spec("paper", methods=["mpc-cc"])
     plan = parse_spec(SpecDocument(doc, "compare_cost", base, tomli_w.dumps(doc))).plan()
     batch = Batch.from_scenarios([episode_scenario(plan, e) for e in range(episodes)])

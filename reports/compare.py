@@ -27,10 +27,11 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import time
 import tomllib
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -38,8 +39,11 @@ import numpy as np
 import tomli_w
 
 from avo_verify.campaign import parse_spec, read_episodes_csv, run_campaign
+from avo_verify.campaign.summary import PAIRED_TESTS
+from avo_verify.registry import load_controller
 from avo_verify.scenario import BUILTIN_SCENARIOS, ScenarioError
 from avo_verify.sensing import NoiseConfig
+from avo_verify.study.table import study_row
 from avo_verify.tomlspec import SpecDocument, Table
 
 from .report import highlight_episodes, render_report
@@ -252,8 +256,6 @@ class CompareOutcome:
 
 def paired_rows(summary: dict[str, Any]) -> list[dict[str, Any]]:
     """The paired tests of ``summary.json`` as flat rows (see :class:`CompareOutcome`)."""
-    from avo_verify.campaign.summary import PAIRED_TESTS
-
     alpha = 1.0 - float(summary["confidence"])
     rows = []
     for p in summary.get("pairs", []):
@@ -276,8 +278,6 @@ def paired_rows(summary: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def _forms(methods: Sequence[str]) -> list[dict[str, Any]]:
-    from avo_verify.registry import load_controller
-
     out = []
     for m in methods:
         describe = getattr(load_controller(m), "describe", None)
@@ -299,8 +299,6 @@ def _pilot_budget(
     :data:`MIN_BUDGET_EPISODES` episodes measures the wall time per episode of all methods
     together, and the rest of the budget is divided by it (less a 15 % reserve for the report
     and the imbalance of the last chunks)."""
-    from dataclasses import replace
-
     t0 = time.perf_counter()
     pilot = replace(spec, episodes=MIN_BUDGET_EPISODES)
     run_campaign(pilot, scratch, executor=executor, workers=workers, chunk_size=1, progress=False)
@@ -358,8 +356,6 @@ def compute_compare(
         spec0 = parse_spec(SpecDocument(doc, f"{target} (compare)", base, tomli_w.dumps(doc)))
         pilot_dir = out.with_name(out.name + ".pilot")
         n, budget_info = _pilot_budget(spec0, float(budget), n_workers, executor, pilot_dir)
-        import shutil
-
         shutil.rmtree(pilot_dir, ignore_errors=True)
         if episodes is None:
             doc["campaign"]["episodes"] = n
@@ -376,7 +372,10 @@ def compute_compare(
     extra: dict[str, Any] = {"spec_text": text}
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     if estimate_budget is not None:
-        from avo_verify.estimate.compare import estimate_rare_rates, write_estimates
+        from avo_verify.estimate.compare import (  # lazy: only with --estimate
+            estimate_rare_rates,
+            write_estimates,
+        )
 
         violations = {m: int(summary["methods"][m]["violations"]) for m in spec.methods}
         est = estimate_rare_rates(
@@ -390,8 +389,6 @@ def compute_compare(
             source=spec.source,
         )
         extra["estimates"] = write_estimates(est, out)
-    from avo_verify.study.table import study_row
-
     data = read_episodes_csv(out / "episodes.csv")
     methods_ran = list(spec.methods)
     compare_doc = {"methods_sentence": sentence, "budget": budget_info}
