@@ -10,6 +10,11 @@ in a child process from a cold numba cache (every ``*.nbi`` / ``*.nbc`` under th
 deleted first): its wall time, its CPU time (user + system of the children, from
 ``resource.getrusage``), the episodes per method it ran, and the workers it used.
 
+The wall time on a loaded machine says little; the record adds the critical path in CPU
+time from the campaign's own chunk records: the busiest worker's chunk CPU plus all the CPU
+spent outside the chunks, counted as serial (an upper estimate of the wall time on free
+cores). ``--episodes 0`` skips the per-method part.
+
 ``--mpc-check N``: ``mpc-cc`` on the first ``N`` episodes with the SQP's IPOPT rescue under
 IPOPT's default barrier update (``rescue_mu_strategy="monotone"``) and under the default
 ``"adaptive"``: CPU per episode of each, and the largest per-episode differences of the
@@ -116,15 +121,34 @@ def full_command() -> dict:
         if r.returncode != 0:
             raise SystemExit(r.stderr[-3000:])
         summary = json.loads((out / "summary.json").read_text())
+        import sqlite3  # only here: the campaign's chunk records
+
+        with sqlite3.connect(out / "campaign.sqlite") as db:
+            chunks = db.execute("SELECT worker, cpu_s, wall_s FROM chunks").fetchall()
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     eps = {m: s["episodes"] for m, s in summary["methods"].items()}
-    print(f"full command: {wall:.1f} s wall, {cpu:.1f} s CPU, episodes {eps}")
+    per_worker: dict[str, float] = {}
+    for worker, chunk_cpu, _ in chunks:
+        per_worker[worker] = per_worker.get(worker, 0.0) + chunk_cpu
+    chunk_cpu_total = sum(per_worker.values())
+    # the wall time on free cores is at least the busiest worker's chunks and at most that
+    # plus everything outside the chunks (start-up, imports, the report) run one after another
+    critical = max(per_worker.values(), default=0.0) + (cpu - chunk_cpu_total)
+    print(f"full command: {wall:.1f} s wall, {cpu:.1f} s CPU, critical path {critical:.1f} s CPU, "
+          f"episodes {eps}")  # fmt: skip
     return {
         "command": "python -m avo_verify.cli compare paper --out DIR (cold numba cache)",
         "numba_cache_files_removed": removed,
         "wall_s": wall,
         "cpu_s": cpu,
         "cores": os.cpu_count(),
+        "chunks": len(chunks),
+        "chunk_cpu_s_per_worker": per_worker,
+        "cpu_s_outside_chunks": cpu - chunk_cpu_total,
+        "critical_path_cpu_s": critical,
+        "critical_path_rule": "the busiest worker's chunk CPU plus all CPU outside the "
+        "chunks (start-up, imports, report) as if serial: the wall time of this run on as "
+        "many free cores as workers, an upper estimate (CPU time does not count waiting)",
         "episodes_per_method": eps,
         "methods": list(eps),
     }
@@ -138,13 +162,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mpc-check", type=int, default=0, metavar="N")
     ap.add_argument("--out", type=Path, default=OUT)
     args = ap.parse_args(argv)
-    doc: dict = {
-        "command": "python benchmarks/compare_cost.py " + " ".join(argv or sys.argv[1:]),
-        "episodes_timed_per_method": args.episodes,
-    }
+    command = "python benchmarks/compare_cost.py " + " ".join(argv or sys.argv[1:])
+    doc: dict = {"command": command, "episodes_timed_per_method": args.episodes}
+    if not args.episodes and args.out.is_file():  # keep the per-method figures of the file
+        doc = {**json.loads(args.out.read_text(encoding="utf-8")), "full_command_by": command}
     if args.full:  # first: the cold cache is the point
         doc["full_command"] = full_command()
-    doc["per_method"] = per_method(args.episodes, args.methods.split(","))
+    if args.episodes:
+        doc["per_method"] = per_method(args.episodes, args.methods.split(","))
     if args.mpc_check:
         doc["mpc_cc_rescue_barrier"] = mpc_check(args.mpc_check)
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -251,7 +251,7 @@ class MPC:
         ``paper``): past it the step goes to the retry.
     rescue_mu_strategy : {"adaptive", "monotone"}
         IPOPT's barrier update in the SQP's IPOPT rescue (slack steps and the multi-start).
-        ``"adaptive"`` (default) takes about a quarter less CPU per noisy ``mpc-cc`` episode
+        ``"adaptive"`` (default) takes about a sixth less CPU per noisy ``mpc-cc`` episode
         than IPOPT's default ``"monotone"``, with the same minimum separations to 1e-10 m and
         times to goal to 1e-6 s on the episodes compared (``mpc_cc_rescue_barrier`` in
         ``benchmarks/results/compare-cost.json``); ``mpc-ipopt`` keeps IPOPT's defaults.

@@ -78,6 +78,7 @@ def test_the_mpc_description_names_the_solver_that_runs():
     assert "IPOPT" not in load_controller("mpc").describe()["description"]
 
 
+@pytest.mark.slow
 def test_the_report_opens_with_the_verdict_and_the_figure(compared):
     page = (compared / "report.html").read_text()
     verdict, figure, player, details = (
@@ -109,6 +110,7 @@ def _verdict_cells(page: str) -> dict[str, list[str]]:
     return out
 
 
+@pytest.mark.slow
 def test_the_verdict_shows_the_summary_numbers(compared):
     summary = json.loads((compared / "summary.json").read_text())
     cells = _verdict_cells((compared / "report.html").read_text())
@@ -132,6 +134,7 @@ def test_the_verdict_shows_the_summary_numbers(compared):
     assert max(ranks)[0] == int(cells["straight"][0])
 
 
+@pytest.mark.slow
 def test_severity_columns_everywhere(compared):
     with (compared / "episodes.csv").open() as f:
         rows = list(csv.DictReader(f))
@@ -161,6 +164,7 @@ def test_metrics_json_carries_the_severity(tmp_path):
     assert metrics["violation_depth"] > 0 and metrics["ttc_min"] is not None
 
 
+@pytest.mark.slow
 def test_compute_then_render_elsewhere(tmp_path):
     outcome = compute_compare(
         "crossing", tmp_path / "c", methods=["avo", "straight"], episodes=4, seed=1,
@@ -187,6 +191,7 @@ def test_compute_then_render_elsewhere(tmp_path):
     assert "The methods given (--methods)" in paths["html"].read_text()
 
 
+@pytest.mark.slow
 def test_budget_records_the_episode_count(tmp_path):
     out = tmp_path / "b"
     code = main(["compare", "crossing", "--methods", "avo,straight", "--budget", "1",
@@ -253,6 +258,7 @@ def _dump_dom(browser: str, url: str) -> str:
     return r.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.browser
 def test_the_encounters_play_in_a_real_browser(compared, chromium):
     url = (compared / "report.html").as_uri()
