@@ -156,8 +156,8 @@ def test_severity_columns_everywhere(compared):
 
 
 def test_metrics_json_carries_the_severity(tmp_path):
-    assert main(["run", "crossing", "--method", "straight", "--out", str(tmp_path / "r"),
-                 "--no-figures"]) == 1  # fmt: skip  (straight violates: exit 1)
+    argv = ["run", "crossing", "--method", "straight", "--out", str(tmp_path / "r"), "--no-figures"]
+    assert main(argv) == 1  # straight violates its properties: exit 1
     doc = json.loads((tmp_path / "r" / "metrics.json").read_text())
     metrics = doc.get("metrics", doc)
     assert all(k in metrics for k in SEVERITY), sorted(metrics)
