@@ -183,6 +183,7 @@ def compare(
     workers: int | None = None,
     counterexamples: str | Path | None = None,
     estimate: int | None = None,
+    budget: float | None = None,
     progress: bool | None = False,
     force: bool = False,
 ) -> Comparison:
@@ -207,6 +208,9 @@ def compare(
     estimate : int, optional
         A rare-event estimate of at most this many simulations for each method with few
         violations.
+    budget : float, optional
+        Fit the episode count to about this wall time (s): a pilot measures the cost per
+        episode; the count is recorded. An explicit ``episodes`` wins.
     progress : bool, optional
         Show a progress bar (default off in the API; the CLI shows one on a terminal).
     force : bool
@@ -218,13 +222,13 @@ def compare(
         ``.table`` (one row a method, in the given order), ``.paired``, ``.episodes``,
         ``.write_report(dir)``.
     """
-    from reports.compare import run_compare  # lazy: matplotlib, jinja2
+    from reports.compare import compute_compare, render_compare  # lazy: matplotlib, jinja2
 
     holder = Comparison(Path("."), {}, [])
     if out is not None:
         _checked_out(out, "compare", "summary.json", [target, counterexamples], force=force)
     dest = Path(out) if out is not None else temporary_output(holder, "compare") / "compare"
-    paths, outcome = run_compare(
+    outcome = compute_compare(
         str(target),
         dest,
         methods=list(methods) if methods is not None else None,
@@ -233,13 +237,16 @@ def compare(
         seed=seed,
         executor=executor,
         workers=workers,
-        counterexamples=counterexamples,
         estimate_budget=estimate,
         progress=progress,
+        budget=budget,
     )
-    holder.out, holder.summary = outcome.out, outcome.summary
-    holder.methods, holder.report = list(outcome.spec.methods), dict(paths)
-    holder.keep = outcome
+    paths: dict[str, Path] = dict(render_compare(outcome, counterexamples=counterexamples))
+    if "estimates" in outcome.extra:
+        paths["estimates"] = outcome.extra["estimates"]
+    paths["spec"] = outcome.directory / "compare-spec.toml"
+    holder.out, holder.summary, holder.methods = outcome.directory, outcome.summary, outcome.methods
+    holder.report, holder.keep, holder.outcome = paths, outcome.campaign, outcome
     return holder
 
 

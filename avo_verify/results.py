@@ -203,24 +203,38 @@ class Comparison(Campaign):
     ----------
     report : dict
         Paths of what was written (``html``, ``markdown``, ``summary``, ``spec``, ...).
+    outcome : reports.compare.CompareOutcome
+        Everything the report shows, in memory (the forms that ran and why, the verdict's
+        rows, the paired tests, the highlighted episodes).
     """
 
     report: dict[str, Path] = field(default_factory=dict)
+    outcome: Any = field(default=None, compare=False)
+
+    @property
+    def table(self) -> pd.DataFrame:
+        """One row a method, in the given order: ``method`` and the metric columns of
+        ``study.csv``."""
+        return pd.DataFrame(self.outcome.table)
+
+    @property
+    def paired(self) -> pd.DataFrame:
+        """The paired tests of the report: one row a (method, test) against the reference,
+        with ``pvalue``, ``pvalue_holm`` and ``significant`` (after Holm)."""
+        return pd.DataFrame(self.outcome.paired)
 
     def write_report(self, out: str | Path) -> Path:
         """Write ``report.html``, ``report.md`` and ``summary.json`` into ``out``; return the
         HTML path. ``out`` must be a new (or empty) folder, or the comparison's own."""
         out = Path(out)
         if out.resolve() == self.out.resolve():
-            return self.report.get("html", out / "report.html")
+            return Path(self.report.get("html", out / "report.html"))
         if out.exists() and (not out.is_dir() or any(out.iterdir())):
             raise InputError(str(out), "", "must be a new or empty folder")
         out.mkdir(parents=True, exist_ok=True)
-        from reports.report import render_report  # lazy: matplotlib and jinja2
+        from reports.compare import render_compare  # lazy: matplotlib and jinja2
 
-        shutil.copyfile(self.out / "summary.json", out / "summary.json")
-        paths = render_report(self.out, out, None)
-        return Path(paths["html"])
+        return Path(render_compare(self.outcome, out)["html"])
 
 
 @dataclass(repr=False)

@@ -91,6 +91,14 @@ estimates inside ``C_s`` do not allow. That was measured before the branch fix b
 flipped turn near an obstacle may have been part of it); not re-measured without the rule
 since.
 
+The multi-start is skipped where no plan can be slack-free: when, for some prediction step
+and visible obstacle, the constraint forces a slack whatever the commands (the rover is never
+more than ``k v h`` from its start after ``k`` steps;
+:func:`comparators.mpc_nlp.slack_unavoidable`). Its two cold IPOPT solves could only return
+plans it discards, and IPOPT keeps no state between calls, so every number is the same
+(``tests/test_mpc_unavoidable.py``), at about a quarter less CPU per noisy ``mpc-cc``
+episode on the paper scenario.
+
 ``solver="ipopt"`` (``mpc-ipopt``, ``mpc-cc-ipopt``, ``mpc-naive``): IPOPT, cold with its
 defaults, warm with ``warm_start_init_point`` and a small ``mu_init``: the reference the SQP
 is measured against (``avo-verify bench mpc``). Before the branch fix below, the SQP reached
@@ -177,7 +185,7 @@ from avo_verify.geometry import unwrap_near, wrap_angle
 from avo_verify.guidance import los_heading
 from avo_verify.risk import quantile
 
-from .mpc_nlp import _NLP, Plan, _quiet_stdout, _Warm, rollout
+from .mpc_nlp import _NLP, Plan, _quiet_stdout, _Warm, rollout, slack_unavoidable
 
 __all__ = [
     "MPC",
@@ -241,6 +249,12 @@ class MPC:
     warm_max_iter : int
         Iteration limit of a warm SQP solve (default 20; the 99th percentile is 3 on
         ``paper``): past it the step goes to the retry.
+    rescue_mu_strategy : {"adaptive", "monotone"}
+        IPOPT's barrier update in the SQP's IPOPT rescue (slack steps and the multi-start).
+        ``"adaptive"`` (default) takes about a sixth less CPU per noisy ``mpc-cc`` episode
+        than IPOPT's default ``"monotone"``, with the same minimum separations to 1e-10 m and
+        times to goal to 1e-6 s on the episodes compared (``mpc_cc_rescue_barrier`` in
+        ``benchmarks/results/compare-cost.json``); ``mpc-ipopt`` keeps IPOPT's defaults.
     slack_ipopt : bool
         SQP only: a step whose SQP plan uses slack is re-solved by IPOPT from the same start,
         and its multi-start uses cold IPOPT (default True; see the module docstring).
@@ -272,6 +286,7 @@ class MPC:
         sqp_tol: float = 1e-6,
         warm_max_iter: int = 20,
         slack_ipopt: bool = True,
+        rescue_mu_strategy: str = "adaptive",
         name: str = "mpc",
     ) -> None:
         if horizon < 1 or max_iter < 0 or warm_max_iter < 0:
@@ -299,6 +314,7 @@ class MPC:
             "warm_max_iter": int(warm_max_iter),
             # the IPOPT rescue of the SQP keeps IPOPT's default limit
             "ipopt_max_iter": int(max_iter) if solver == "ipopt" else 100,
+            "rescue_mu_strategy": str(rescue_mu_strategy),
         }
         self.tau_range = float(tau_range)
         self.slack_tol = float(slack_tol)
@@ -323,7 +339,26 @@ class MPC:
 
     def describe(self) -> dict[str, Any]:
         """Every parameter that changes behaviour (reports print it)."""
+        solver = (
+            f"CasADi's SQP (sqpmethod, {self.settings['qpsol']} QPs, exact Hessian "
+            "eigen-clipped), a local solver"
+            if self.settings["solver"] == "sqp"
+            else "IPOPT through CasADi, a local solver"
+        )
         return {
+            "sensing": "nominal" if self.risk_level is None else "uncertainty-aware",
+            "description": (
+                f"nonlinear MPC over {self.horizon} steps, single shooting, solved by {solver} "
+                f"(at most {self.settings['max_iter']} iterations, warm-started); separation "
+                + (
+                    "C_s on the estimates as if exact"
+                    if self.risk_level is None
+                    else "C_s plus a chance-constraint margin at risk level "
+                    f"{self.risk_level:g} from the covariance propagated at constant velocity"
+                )
+                + " kept through one slack per step; failed solves fall back to the shifted "
+                "plan, else the LOS law"
+            ),
             "method": "mpc",
             "horizon_steps": self.horizon,
             "step_s": "dt" if self.step is None else self.step,
@@ -457,7 +492,20 @@ class MPC:
                 iters[b] += int(stats_i.get("iter_count", -1))
                 if ok_i:
                     sol, x, stats = sol_i, x_i, stats_i
-            if ok and self.multistart and float(x[n:].max()) > self.slack_tol:
+            if (
+                ok
+                and self.multistart
+                and float(x[n:].max()) > self.slack_tol
+                # the multi-start keeps only slack-free plans: none exists when the slack is
+                # forced whatever the commands (the same result, without the two solves; only
+                # with IPOPT's cold solver, which keeps no state between calls, unlike qpOASES)
+                and not (
+                    (cold is not nlp.cold or not nlp.sqp)
+                    and slack_unavoidable(
+                        bounds["p"], M, n, self.settings["intersample_margin"], self.slack_tol
+                    )
+                )
+            ):
                 for side in (1.0, -1.0):
                     guess = self._guess(los[b], side * self.start_offset)
                     ok2, sol2, x2, stats2 = self._solve(cold, bounds, guess, nlp.sqp)

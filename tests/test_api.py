@@ -126,8 +126,11 @@ def test_compare_contract_and_the_cli_writes_the_same(tmp_path: Path) -> None:
         m = s[row["method"]]
         assert row["episodes"] == 3 and row["violations"] == m["violations"]
         assert row["violation_ci_high"] == m["violation_ci"][1]
-    assert list(cmp.paired["method"]) == ["avo"] and list(cmp.paired["reference"]) == ["straight"]
-    assert "mcnemar_violations_pvalue_holm" in cmp.paired.columns
+    assert set(cmp.paired["method"]) == {"avo"} and set(cmp.paired["reference"]) == {"straight"}
+    assert {"test", "pvalue", "pvalue_holm", "significant"} <= set(cmp.paired.columns)
+    mc = cmp.summary["pairs"][0]["mcnemar_violations"]
+    row = cmp.paired[cmp.paired["test"] == "mcnemar_violations"].iloc[0]
+    assert row["pvalue_holm"] == mc["pvalue_holm"] and row["b01"] == mc["b01"]
     assert len(cmp.episodes) == 6 and set(cmp.episodes["method"]) == {"straight", "avo"}
     html = cmp.write_report(tmp_path / "elsewhere")
     assert html == tmp_path / "elsewhere" / "report.html" and html.is_file()
