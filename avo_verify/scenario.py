@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from .agents import Agent, agent_to_table, parse_agent_tables
 from .errors import InputError
 from .tomlspec import Table, read_toml
 from .tracks import Track, TrackError, parse_track_tables, track_to_table
@@ -30,6 +31,7 @@ from .tracks import Track, TrackError, parse_track_tables, track_to_table
 __all__ = [
     "BUILTIN_SCENARIOS",
     "MAX_STEPS",
+    "Agent",
     "CoarseStepWarning",
     "Goal",
     "Obstacle",
@@ -158,15 +160,19 @@ class Scenario:
     description: str = ""
     tracks: tuple[Track, ...] = ()
     source: str = field(default="<memory>", compare=False)
+    agents: tuple[Agent, ...] = ()
 
     @property
     def n_obstacles(self) -> int:
-        """Number of obstacles M (constant-velocity obstacles, then recorded tracks)."""
-        return len(self.obstacles) + len(self.tracks)
+        """Number of obstacles M (constant-velocity obstacles, reactive agents, then recorded
+        tracks)."""
+        return len(self.obstacles) + len(self.agents) + len(self.tracks)
 
     def obstacle_states(self) -> np.ndarray:
-        """Initial states ``(M, 4)`` of the constant-velocity obstacles: x, y, vx, vy (m, m/s)."""
+        """Initial states ``(M, 4)`` of the constant-velocity obstacles, then of the agents
+        (:mod:`avo_verify.agents`): x, y, vx, vy (m, m/s)."""
         rows = [(*o.position, *o.velocity) for o in self.obstacles]
+        rows += [(*a.position, *a.velocity) for a in self.agents]
         return np.asarray(rows, dtype=float).reshape(len(rows), 4)
 
     def with_obstacles(self, obstacles: tuple[Obstacle, ...]) -> Scenario:
@@ -185,7 +191,17 @@ _KEYS: dict[str, tuple[str, ...]] = {
 }
 _POINTS = ("position",)
 _OPTIONAL = ("omega_max",)
-_TOP_LEVEL = {"name", "description", "rover", "goal", "obstacles", "safety", "sim", "tracks"}
+_TOP_LEVEL = {
+    "name",
+    "description",
+    "rover",
+    "goal",
+    "obstacles",
+    "safety",
+    "sim",
+    "tracks",
+    "agents",
+}
 _REQUIRED_TABLES = ("rover", "goal", "safety", "sim")
 
 
@@ -224,6 +240,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<memory>") -> Scenari
         for o in doc.tables("obstacles", allowed=_KEYS["obstacles"], required=_KEYS["obstacles"])
     )
     rover = Rover(**tables["rover"])
+    agents = parse_agent_tables(doc.tables("agents"), rover.position, rover.radius)
     try:
         tracks = parse_track_tables(data.get("tracks", []), source, rover.position, rover.radius)
     except TrackError as exc:
@@ -238,6 +255,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<memory>") -> Scenari
         name=name,
         description=description,
         source=source,
+        agents=agents,
     )
     return _check_semantics(scenario)
 
@@ -296,6 +314,7 @@ def coarse_step_message(s: Scenario) -> str | None:
     Recorded tracks count with their fastest piece; scenarios without obstacles never warn.
     """
     speeds = [o.speed for o in s.obstacles] + [t.max_speed() for t in s.tracks]
+    speeds += [a.max_speed for a in s.agents]
     if not speeds:
         return None
     v_o = max(speeds)
@@ -361,6 +380,8 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
             }
             for o in s.obstacles
         ]
+    if s.agents:
+        doc["agents"] = [agent_to_table(a) for a in s.agents]
     if s.tracks:  # inline samples: a saved scenario does not depend on the track file
         doc["tracks"] = [track_to_table(t) for t in s.tracks]
     return doc
@@ -396,6 +417,7 @@ BUILTIN_SCENARIOS: tuple[str, ...] = (
     "swarm",
     "goal-behind",
     "crowd",
+    "crowd-orca",
 )
 
 

@@ -78,6 +78,7 @@ import numpy as np
 
 from ._jit import inlined_kernel, kernel
 from .advance import LoopArrays, advance, new_metrics, rover_params
+from .agents import Agent, AgentStepper
 from .controller import Controller, ControllerError, ControlOutput, Observation
 from .fused import SensorFeed, fused_law, run_fused
 from .scenario import Scenario
@@ -146,6 +147,9 @@ class Batch:
     track_time_offset: np.ndarray | None = None  # (B, N) track time at t = 0 (s)
     track_time_scale: np.ndarray | None = None  # (B, N) track s per scenario s
     track_affine: np.ndarray | None = None  # (B, N, 4) cos, sin, bx, by: R p + b (m)
+    # reactive agents (avo_verify.agents): the A obstacle rows before the tracks, shared
+    # policies, goals and parameters; positions and radii per episode in the arrays above
+    agents: tuple[Agent, ...] = ()
 
     _SHARED = ("track_t", "track_xy", "track_n")
 
@@ -180,6 +184,11 @@ class Batch:
         return self.obstacles0.shape[1]
 
     @property
+    def n_agents(self) -> int:
+        """Number A of reactive agents: the obstacle rows ``M - N - A .. M - N``."""
+        return len(self.agents)
+
+    @property
     def n_tracks(self) -> int:
         """Number N of obstacles that follow recorded tracks (the last N of the M)."""
         assert self.track_n is not None  # __post_init__ fills every track field
@@ -195,6 +204,10 @@ class Batch:
         if len(dts) != 1 or len(ms) != 1:
             raise ValueError("scenarios of one batch must share sim.dt and the obstacle count")
         m = ms.pop()
+        agents = scenarios[0].agents
+        shapes = [a.shape() for a in agents]
+        if any([a.shape() for a in s.agents] != shapes for s in scenarios[1:]):
+            raise ValueError("scenarios of one batch must share their agents but for positions")
         tracks = _track_fields(scenarios)
         states0 = tracks.pop("_states0")
         return cls(
@@ -219,7 +232,11 @@ class Batch:
             ),
             obstacle_radii=np.array(
                 [
-                    [*(o.radius for o in s.obstacles), *(tr.radius for tr in s.tracks)]
+                    [
+                        *(o.radius for o in s.obstacles),
+                        *(a.radius for a in s.agents),
+                        *(tr.radius for tr in s.tracks),
+                    ]
                     for s in scenarios
                 ],
                 dtype=float,
@@ -227,6 +244,7 @@ class Batch:
             safety_distance=np.array([s.safety.min_separation for s in scenarios]),
             n_steps=np.array([s.sim.n_steps for s in scenarios], dtype=np.int64),
             dt=dts.pop(),
+            agents=agents,
         )
 
     @classmethod
@@ -612,10 +630,15 @@ def _step_loop(
     n_max = int(batch.n_steps.max())
     step_us: list[float] = []
     k = 0
+    stepper = AgentStepper(batch.agents, mcv - batch.n_agents) if batch.n_agents else None
     for k in range(n_max):
         if not active.any():
             break
         t = k * dt
+        if stepper is not None:  # agents decide from the true states, then move like obstacles
+            stepper.decide(
+                dt, state, batch.speed, batch.rover_radius, cv if n_tr else obstacles, active
+            )
         if n_tr:
             obstacles = np.concatenate((cv, trk), axis=1)
         est, cov, visible = sensor.observe(t, state, obstacles)
@@ -754,7 +777,9 @@ def simulate(
         k: [] for k in ("rover", "tau", "mode", "obs", "est", "act")
     }
 
-    law = fused_law(controller) if fused and not record and not batch.n_tracks else None
+    # the fused loop has no agents: a batch with agents steps from Python
+    plain = not record and not batch.n_tracks and not batch.n_agents
+    law = fused_law(controller) if fused and plain else None
     feed = getattr(sensor, "fused_feed", lambda: None)() if law is not None else None
     run = LoopArrays(state, obstacles, active, reached, rover, metrics)
     if law is not None and feed is not None:
