@@ -351,6 +351,7 @@ def _bad(old: str, new: str, nth: int = 0) -> str:
     return old.join(parts[: nth + 1]) + new + old.join(parts[nth + 1 :])
 
 
+PREF, THO = "preferred_speed = 0.03", "time_horizon_obst = 50.0"
 BAD = [
     (_bad('policy = "orca"', 'policy = "boids"'), "agents[0].policy", "must be one of"),
     (_bad('policy = "orca"\n', ""), "agents[0].policy", "missing required key"),
@@ -359,9 +360,9 @@ BAD = [
     (_bad("[20.0, 0.5]", "[2e12, 0.5]"), "agents[0].position[0]", "magnitude"),
     (_bad("goal = [-10.0, 0.5]\n", ""), "agents[0].goal", "missing required key"),
     (_bad("[-10.0, 0.5]", '["w", 0.5]'), "agents[0].goal[0]", "expected a number"),
-    (_bad("preferred_speed = 0.03", "preferred_speed = -0.03"), "agents[0].preferred_speed", ">= 0"),
-    (_bad("preferred_speed = 0.03", "preferred_speed = 0.05"), "agents[0].preferred_speed", "max_speed"),
-    (_bad("preferred_speed = 0.03", "preferred_speed = 1e-310"), "agents[0].preferred_speed", "subnormal"),
+    (_bad(PREF, "preferred_speed = -0.03"), "agents[0].preferred_speed", ">= 0"),
+    (_bad(PREF, "preferred_speed = 0.05"), "agents[0].preferred_speed", "max_speed"),
+    (_bad(PREF, "preferred_speed = 1e-310"), "agents[0].preferred_speed", "subnormal"),
     (_bad("max_speed = 0.04", "max_speed = 0.0"), "agents[0].max_speed", "> 0"),
     (_bad("max_speed = 0.04", "max_speed = inf"), "agents[0].max_speed", "finite"),
     (_bad("radius = 1.0\nsees", "radius = -1.0\nsees"), "agents[0].radius", ">= 0"),
@@ -370,7 +371,7 @@ BAD = [
     (_bad("max_neighbors = 5", "max_neighbors = 0"), "agents[0].max_neighbors", "must be in"),
     (_bad("max_neighbors = 5", "max_neighbors = 2.5"), "agents[0].max_neighbors", "integer"),
     (_bad("time_horizon = 100.0", "time_horizon = -1.0"), "agents[0].time_horizon", "> 0"),
-    (_bad("time_horizon_obst = 50.0", "time_horizon_obst = 0"), "agents[0].time_horizon_obst", "> 0"),
+    (_bad(THO, "time_horizon_obst = 0"), "agents[0].time_horizon_obst", "> 0"),
     (_bad("A = 2.0", "A = -2.0"), "agents[1].A", ">= 0"),
     (_bad("B = 0.4", "B = 0.0"), "agents[1].B", "> 0"),
     (_bad("lambda = 0.3", "lambda = 1.5"), "agents[1].lambda", "must be in [0, 1]"),
