@@ -344,6 +344,8 @@ class AgentStepper:
         psi; its speed (m/s) and radius (m))."""
         n = len(self.agents)
         lo = self.first
+        if all(a.policy == "constant-velocity" for a in self.agents):
+            return  # their velocities never change
         for b in np.flatnonzero(active):
             b = int(b)
             st = rows[b, lo : lo + n]
