@@ -207,7 +207,7 @@ def parse_agent_tables(
             if k == "max_neighbors":
                 params.append((k, float(t.integer(k, 1, 100_000, int(default)))))
             elif k == "lambda":
-                params.append((k, t.number(k, lo=0.0, hi=1.0, default=default)))
+                params.append((k, _magnitude(t, k, t.number(k, lo=0.0, hi=1.0, default=default))))
             elif k == "A":
                 params.append((k, _magnitude(t, k, t.number(k, lo=0.0, default=default))))
             else:

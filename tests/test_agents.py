@@ -375,6 +375,7 @@ BAD = [
     (_bad("A = 2.0", "A = -2.0"), "agents[1].A", ">= 0"),
     (_bad("B = 0.4", "B = 0.0"), "agents[1].B", "> 0"),
     (_bad("lambda = 0.3", "lambda = 1.5"), "agents[1].lambda", "must be in [0, 1]"),
+    (_bad("lambda = 0.3", "lambda = 1e-320"), "agents[1].lambda", "subnormal"),
     (_bad("tau = 0.6", 'tau = "slow"'), "agents[1].tau", "expected a number"),
     (_bad("A = 2.0", "A = 2e13"), "agents[1].A", "magnitude"),
     (_bad("time_horizon = 100.0", "A = 2.0"), "agents[0].A", "unknown key for policy 'orca'"),
