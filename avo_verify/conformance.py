@@ -17,6 +17,13 @@ and raises :class:`ConformanceError` with a message that names the rule it broke
    perturbations of the scenario), which also catches one episode's data leaking into
    another's; :func:`check_controller` with ``identical=True`` repeats one episode instead.
 
+A scenario whose rover can brake (``rover.model = "unicycle"``, :mod:`avo_verify.unicycle`)
+adds a rule: the observation carries the current speed and the bounds ``max_speed`` and
+``accel_max``; an optional speed command (:attr:`~avo_verify.controller.ControlOutput.speed`)
+must convert to float with shape ``(B,)``, be finite for every active episode and repeat to
+the bit in check 4; the closed loop steps the braking rover exactly. Without a speed command
+the rover keeps its speed.
+
 Checks 4 and 5 replay the recorded observations of the first run (open loop), so a difference
 cannot come from trajectories drifting apart. Along the run one obstacle loses its estimate on
 every third step and its row is NaN, as the :class:`~avo_verify.controller.Observation`
@@ -35,6 +42,7 @@ from .controller import ControlOutput, Observation
 from .model import step_obstacles, step_rover
 from .scenario import Obstacle, Scenario, resolve_scenario
 from .simulator import Batch
+from .unicycle import unicycle_step_xy
 
 __all__ = ["ConformanceError", "check_controller", "default_scenario"]
 
@@ -115,8 +123,13 @@ def _observation(
     obstacles: np.ndarray,
     visible: np.ndarray,
     active: np.ndarray,
+    speed: np.ndarray | None = None,
 ) -> Observation:
     B, M = batch.size, batch.n_obstacles
+    braking: dict[str, Any] = {}
+    if batch.unicycle:  # a rover that can brake: its bounds (avo_verify.unicycle)
+        assert batch.max_speed is not None and batch.accel_max is not None
+        braking = {"max_speed": batch.max_speed.copy(), "accel_max": batch.accel_max.copy()}
     est = np.where(visible[..., None], obstacles, np.nan)
     return Observation(
         t=t,
@@ -129,11 +142,12 @@ def _observation(
         visible=visible.copy(),
         obstacle_radii=batch.obstacle_radii.copy(),
         rover_radius=batch.rover_radius.copy(),
-        speed=batch.speed.copy(),
+        speed=(batch.speed if speed is None else speed).copy(),
         c=batch.c.copy(),
         omega_max=batch.omega_max.copy(),
         safety_distance=batch.safety_distance.copy(),
         active=active.copy(),
+        **braking,
     )
 
 
@@ -158,6 +172,37 @@ def _slice(obs: Observation, b: int) -> Observation:
 
 def _call(ctrl: Any, name: str, obs: Observation, k: int, what: str) -> np.ndarray:
     """One checked ``act``; returns tau as float64 (B,)."""
+    return _call_full(ctrl, name, obs, k, what)[0]
+
+
+def _speed(out: ControlOutput, name: str, obs: Observation, k: int) -> np.ndarray | None:
+    """The checked optional speed command (m/s, float64 (B,)), or None."""
+    if out.speed is None:
+        return None
+    B = obs.n_episodes
+    try:
+        u = np.asarray(out.speed, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ConformanceError(
+            f"controller {name!r}: speed is not convertible to float ({exc!r})"
+        ) from exc
+    if u.shape != (B,):
+        raise ConformanceError(
+            f"controller {name!r}: speed has shape {u.shape}, expected ({B},) at step {k}"
+        )
+    bad = obs.active & ~np.isfinite(u)
+    if bad.any():
+        raise ConformanceError(
+            f"controller {name!r}: non-finite speed for active episode "
+            f"{int(np.flatnonzero(bad)[0])} at step {k}"
+        )
+    return u
+
+
+def _call_full(
+    ctrl: Any, name: str, obs: Observation, k: int, what: str
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """One checked ``act``: tau and the optional speed command as float64 (B,)."""
     B = obs.n_episodes
     before = _copy(obs)
     try:
@@ -224,7 +269,23 @@ def _call(ctrl: Any, name: str, obs: Observation, k: int, what: str) -> np.ndarr
                 f"controller {name!r}: info[{key!r}] must be an ndarray of shape ({B},), got "
                 f"{type(value).__name__}" + (f" of shape {shape}" if shape is not None else "")
             )
-    return tau
+    return tau, _speed(out, name, obs, k)
+
+
+def _unicycle_step(
+    batch: Batch, state: np.ndarray, speed: np.ndarray, tau: np.ndarray, u: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The braking rover's exact step (:func:`avo_verify.unicycle.unicycle_step_xy`)."""
+    assert batch.max_speed is not None and batch.accel_max is not None
+    new, v = state.copy(), speed.copy()
+    for b in range(batch.size):
+        x, y, p, v[b], _, _ = unicycle_step_xy(
+            *(float(w) for w in state[b]), float(tau[b]), float(speed[b]), float(u[b]),
+            float(batch.accel_max[b]), float(batch.max_speed[b]), float(batch.c[b]),
+            float(batch.omega_max[b]), batch.dt,
+        )  # fmt: skip
+        new[b] = (x, y, p)
+    return new, v
 
 
 def _reset(ctrl: Any, name: str, n: int, seed: int) -> None:
@@ -288,25 +349,40 @@ def check_controller(
     active = np.ones(B, dtype=bool)
     observations: list[Observation] = []
     taus: list[np.ndarray] = []
+    speeds: list[np.ndarray | None] = []
+    speed = batch.speed.copy()
     for k in range(steps):
         visible = np.ones((B, M), dtype=bool)
         if M and k % 3 == 2:
             visible[:, M - 1] = False  # a dropout: that row is NaN
-        obs = _observation(batch, k * batch.dt, state, obstacles, visible, active)
+        obs = _observation(batch, k * batch.dt, state, obstacles, visible, active, speed)
         observations.append(_copy(obs))
-        tau = _call(ctrl, name, obs, k, "closed-loop run")
+        tau, u = _call_full(ctrl, name, obs, k, "closed-loop run")
         taus.append(tau)
+        speeds.append(u)
         tau = np.where(active, tau, state[:, 2])
-        state = step_rover(
-            state, tau, speed=batch.speed, c=batch.c, omega_max=batch.omega_max, dt=batch.dt
-        ).state
+        if batch.unicycle:  # the braking rover: the simulator's exact step
+            state, speed = _unicycle_step(batch, state, speed, tau, speed if u is None else u)
+        else:
+            state = step_rover(
+                state, tau, speed=batch.speed, c=batch.c, omega_max=batch.omega_max, dt=batch.dt
+            ).state
         obstacles = step_obstacles(obstacles, batch.dt)
 
     # run 2: a fresh run on the same observations must repeat every tau to the bit
     ctrl2 = factory() if factory is not None else ctrl
     _reset(ctrl2, name, B, seed)
     for k, obs in enumerate(observations):
-        tau = _call(ctrl2, name, _copy(obs), k, "repeat run")
+        tau, u = _call_full(ctrl2, name, _copy(obs), k, "repeat run")
+        if (u is None) != (speeds[k] is None) or (
+            u is not None
+            and np.where(obs.active, u, 0.0).tobytes()
+            != np.where(obs.active, speeds[k], 0.0).tobytes()
+        ):
+            raise ConformanceError(
+                f"controller {name!r} is non-deterministic: two fresh runs with seed {seed} "
+                f"gave different speed commands at step {k}"
+            )
         a = np.where(obs.active, taus[k], 0.0)
         b = np.where(obs.active, tau, 0.0)
         if a.tobytes() != b.tobytes():

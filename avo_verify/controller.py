@@ -72,7 +72,7 @@ class Observation:
     rover_radius : ndarray, shape (B,)
         Rover radius (m).
     speed : ndarray, shape (B,)
-        The rover's constant speed (m/s).
+        The rover's constant speed (m/s); for a rover that can brake, its current speed.
     c : ndarray, shape (B,)
         The heading rate constant (1/s).
     omega_max : ndarray, shape (B,)
@@ -81,6 +81,10 @@ class Observation:
         The scenario's safety distance ``C_s`` (m), centre to centre.
     active : ndarray of bool, shape (B,)
         Episodes still running; commands for the others are ignored.
+    max_speed, accel_max : ndarray, shape (B,), or None
+        For a rover that can brake (``rover.model = "unicycle"``): its top speed (m/s) and
+        acceleration bound (m/s^2); None for the paper's constant-speed rover. A controller
+        that commands speeds (:attr:`ControlOutput.speed`) uses them when they are given.
     """
 
     t: float
@@ -98,6 +102,8 @@ class Observation:
     omega_max: np.ndarray
     safety_distance: np.ndarray
     active: np.ndarray
+    max_speed: np.ndarray | None = None
+    accel_max: np.ndarray | None = None
 
     @property
     def n_episodes(self) -> int:
@@ -165,11 +171,18 @@ class ControlOutput:
     info : mapping of str to ndarray (B,)
         Diagnostics. Recognised keys, counted per episode by the simulator:
         ``solver_failed`` (bool), ``fallback`` (bool), ``slack_used`` (bool).
+    speed : ndarray, shape (B,), optional
+        Speed commands (m/s), held over the step, for a rover that can brake
+        (``rover.model = "unicycle"``, :mod:`avo_verify.unicycle`): its speed moves towards
+        ``clip(speed, 0, max_speed)`` at the acceleration bound. None (the default, and every
+        controller written for the paper's rover) keeps the current speed. Ignored by the
+        paper's constant-speed rover.
     """
 
     tau: np.ndarray
     mode: np.ndarray
     info: Mapping[str, np.ndarray] = field(default_factory=dict)
+    speed: np.ndarray | None = None
 
 
 @runtime_checkable

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import re
+import sys
 import tomllib
 import warnings
 from collections.abc import Mapping
@@ -27,6 +28,7 @@ from .agents import Agent, agent_to_table, parse_agent_tables
 from .errors import InputError
 from .tomlspec import Table, read_toml
 from .tracks import Track, TrackError, parse_track_tables, track_to_table
+from .unicycle import MODELS
 
 __all__ = [
     "BUILTIN_SCENARIOS",
@@ -84,7 +86,10 @@ def cos_sin_deg(deg: float) -> tuple[float, float]:
 class Rover:
     """The rover.
 
-    Position (m), heading (deg), speed (m/s), c (1/s), radius (m), omega_max (rad/s or None).
+    Position (m), heading (deg), speed (m/s; the initial speed of a ``unicycle``), c (1/s),
+    radius (m), omega_max (rad/s or None); ``model`` (``constant-speed``, the paper's, or
+    ``unicycle``: :mod:`avo_verify.unicycle`) with its ``max_speed`` (m/s) and ``accel_max``
+    (m/s^2), None for ``constant-speed``.
     """
 
     position: tuple[float, float]
@@ -93,6 +98,9 @@ class Rover:
     c: float
     radius: float
     omega_max: float | None = None
+    model: str = "constant-speed"
+    max_speed: float | None = None
+    accel_max: float | None = None
 
     @property
     def heading(self) -> float:
@@ -183,14 +191,25 @@ class Scenario:
 # --------------------------------------------------------------------------- parsing
 
 _KEYS: dict[str, tuple[str, ...]] = {
-    "rover": ("position", "heading_deg", "speed", "c", "radius", "omega_max"),
+    "rover": (
+        "position",
+        "heading_deg",
+        "speed",
+        "c",
+        "radius",
+        "omega_max",
+        "model",
+        "max_speed",
+        "accel_max",
+    ),
     "goal": ("position", "radius"),
     "obstacles": ("position", "heading_deg", "speed", "radius"),
     "safety": ("min_separation",),
     "sim": ("dt", "t_max"),
 }
 _POINTS = ("position",)
-_OPTIONAL = ("omega_max",)
+_OPTIONAL = ("omega_max", "model", "max_speed", "accel_max")
+_STRINGS = ("model",)
 _TOP_LEVEL = {
     "name",
     "description",
@@ -211,7 +230,10 @@ def _fields(table: Table, kind: str) -> dict[str, Any]:
     for k in _KEYS[kind]:
         if k in _OPTIONAL and not table.has(k):
             continue
-        out[k] = table.point(k) if k in _POINTS else table.number(k)
+        if k in _STRINGS:
+            out[k] = table.string(k)
+        else:
+            out[k] = table.point(k) if k in _POINTS else table.number(k)
     return out
 
 
@@ -274,6 +296,7 @@ def _check_semantics(s: Scenario) -> Scenario:
         _require(
             r.omega_max > 0.0, src, "rover.omega_max", f"must be > 0 rad/s, got {r.omega_max!r}"
         )
+    _check_model(r, src)
     _require(s.goal.radius > 0.0, src, "goal.radius", f"must be > 0 m, got {s.goal.radius!r}")
     _require(
         s.safety.min_separation >= 0.0,
@@ -303,6 +326,37 @@ def _check_semantics(s: Scenario) -> Scenario:
             f"{o.radius + r.radius:.6g} m)",
         )
     return s
+
+
+def _check_model(r: Rover, src: str) -> None:
+    """``rover.model`` and its keys: ``max_speed`` and ``accel_max`` with ``unicycle`` only."""
+    _require(
+        r.model in MODELS,
+        src,
+        "rover.model",
+        f"must be one of {', '.join(MODELS)}, got {r.model!r}",
+    )
+    for key in ("max_speed", "accel_max"):
+        v = getattr(r, key)
+        if r.model != "unicycle":
+            _require(v is None, src, f"rover.{key}", 'only with rover.model = "unicycle"')
+            continue
+        unit = "m/s" if key == "max_speed" else "m/s^2"
+        _require(
+            v is not None, src, f"rover.{key}", 'missing required key (rover.model = "unicycle")'
+        )
+        assert v is not None  # for the type checker: _require raised otherwise
+        _require(v > 0.0, src, f"rover.{key}", f"must be > 0 {unit}, got {v!r}")
+        _require(v <= 1e12, src, f"rover.{key}", f"magnitude must be <= 1e+12, got {v!r}")
+        _require(v >= sys.float_info.min, src, f"rover.{key}", "must be normal (no subnormals)")
+    if r.model == "unicycle":
+        assert r.max_speed is not None
+        _require(
+            r.speed <= r.max_speed,
+            src,
+            "rover.speed",
+            f"the initial speed must be <= rover.max_speed = {r.max_speed!r} m/s, got {r.speed!r}",
+        )
 
 
 def coarse_step_message(s: Scenario) -> str | None:
@@ -359,6 +413,12 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
     }
     if s.rover.omega_max is not None:
         rover["omega_max"] = s.rover.omega_max
+    if s.rover.model != "constant-speed":
+        rover |= {
+            "model": s.rover.model,
+            "max_speed": s.rover.max_speed,
+            "accel_max": s.rover.accel_max,
+        }
     doc: dict[str, Any] = {}
     if s.name:
         doc["name"] = s.name

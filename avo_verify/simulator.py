@@ -82,6 +82,7 @@ from .agents import Agent, AgentStepper
 from .controller import Controller, ControllerError, ControlOutput, Observation
 from .fused import SensorFeed, fused_law, run_fused
 from .scenario import Scenario
+from .unicycle import advance_unicycle
 
 __all__ = [
     "METRIC_NAMES",
@@ -150,6 +151,10 @@ class Batch:
     # reactive agents (avo_verify.agents): the A obstacle rows before the tracks, shared
     # policies, goals and parameters; positions and radii per episode in the arrays above
     agents: tuple[Agent, ...] = ()
+    # a rover that can brake (avo_verify.unicycle): shared flag, per-episode bounds
+    unicycle: bool = False
+    max_speed: np.ndarray | None = None  # (B,) m/s (default: speed)
+    accel_max: np.ndarray | None = None  # (B,) m/s^2 (default: 0)
 
     _SHARED = ("track_t", "track_xy", "track_n")
 
@@ -166,6 +171,10 @@ class Batch:
         for name, shape in empty.items():
             if getattr(self, name) is None:
                 object.__setattr__(self, name, np.zeros(shape))
+        if self.max_speed is None:
+            object.__setattr__(self, "max_speed", np.array(self.speed, dtype=float))
+        if self.accel_max is None:
+            object.__setattr__(self, "accel_max", np.zeros(b))
         # the compiled kernels want contiguous float64 (and int64 counts)
         for name, value in self.__dict__.items():
             if isinstance(value, np.ndarray):
@@ -208,6 +217,9 @@ class Batch:
         shapes = [a.shape() for a in agents]
         if any([a.shape() for a in s.agents] != shapes for s in scenarios[1:]):
             raise ValueError("scenarios of one batch must share their agents but for positions")
+        if len({s.rover.model for s in scenarios}) != 1:
+            raise ValueError("scenarios of one batch must share rover.model")
+        unicycle = scenarios[0].rover.model == "unicycle"
         tracks = _track_fields(scenarios)
         states0 = tracks.pop("_states0")
         return cls(
@@ -245,6 +257,9 @@ class Batch:
             n_steps=np.array([s.sim.n_steps for s in scenarios], dtype=np.int64),
             dt=dts.pop(),
             agents=agents,
+            unicycle=unicycle,
+            max_speed=np.array([s.rover.max_speed or s.rover.speed for s in scenarios]),
+            accel_max=np.array([s.rover.accel_max or 0.0 for s in scenarios]),
         )
 
     @classmethod
@@ -552,6 +567,27 @@ def _check_output(out: Any, b: int, active: np.ndarray, name: str) -> np.ndarray
     return tau
 
 
+def _speed_command(
+    out: ControlOutput, b: int, active: np.ndarray, name: str, current: np.ndarray
+) -> np.ndarray:
+    """The speed commands (m/s) of a step of the braking rover: the controller's, or the
+    current speed where it gives none."""
+    if out.speed is None:
+        return current.copy()
+    u = np.asarray(out.speed, dtype=float)
+    if u.shape != (b,):
+        raise ControllerError(
+            f"controller {name!r} returned speed of shape {u.shape}, expected ({b},)"
+        )
+    bad = active & ~np.isfinite(u)
+    if bad.any():
+        raise ControllerError(
+            f"controller {name!r} returned a non-finite speed for episode "
+            f"{int(np.flatnonzero(bad)[0])}"
+        )
+    return np.ascontiguousarray(np.where(active, u, current))
+
+
 @kernel
 def _prefix_quantiles(x, lengths, q, out):  # pragma: no cover - compiled
     """``out[j, :]`` = the ``q`` quantiles (numpy's default, linear) of ``x[:lengths[j]]``
@@ -631,6 +667,9 @@ def _step_loop(
     step_us: list[float] = []
     k = 0
     stepper = AgentStepper(batch.agents, mcv - batch.n_agents) if batch.n_agents else None
+    speed_now = batch.speed.copy()  # the braking rover's current speed (m/s)
+    if batch.unicycle:
+        ro |= dict(max_speed=_readonly(batch.max_speed), accel_max=_readonly(batch.accel_max))
     for k in range(n_max):
         if not active.any():
             break
@@ -650,7 +689,7 @@ def _step_loop(
             covariances=cov,
             visible=visible,
             active=_readonly(active.copy()),
-            **ro,
+            **(ro | ({"speed": _readonly(speed_now.copy())} if batch.unicycle else {})),
         )
         t_act = time.perf_counter()
         try:
@@ -679,10 +718,18 @@ def _step_loop(
             rec["act"].append(active.copy())
         if n_tr:
             prev_xy[:] = state[:, :2]
-        advance(
-            state, cv if n_tr else obstacles, np.ascontiguousarray(tau), mode, prev_mode, k == 0,
-            active, rover, dt, t, metrics, arrive, s_end,
-        )  # fmt: skip
+        if batch.unicycle:  # the braking rover: its own step (avo_verify.unicycle)
+            u = _speed_command(out, B, active, name, speed_now)
+            advance_unicycle(
+                state, speed_now, u, batch.accel_max, batch.max_speed, cv if n_tr else obstacles,
+                np.ascontiguousarray(tau), mode, prev_mode, k == 0, active, rover, dt, t, metrics,
+                arrive, s_end,
+            )  # fmt: skip
+        else:
+            advance(
+                state, cv if n_tr else obstacles, np.ascontiguousarray(tau), mode, prev_mode,
+                k == 0, active, rover, dt, t, metrics, arrive, s_end,
+            )  # fmt: skip
         if n_tr:
             _track_step(
                 prev_xy,
@@ -778,7 +825,7 @@ def simulate(
     }
 
     # the fused loop has no agents: a batch with agents steps from Python
-    plain = not record and not batch.n_tracks and not batch.n_agents
+    plain = not record and not batch.n_tracks and not batch.n_agents and not batch.unicycle
     law = fused_law(controller) if fused and plain else None
     feed = getattr(sensor, "fused_feed", lambda: None)() if law is not None else None
     run = LoopArrays(state, obstacles, active, reached, rover, metrics)

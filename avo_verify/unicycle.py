@@ -40,9 +40,13 @@ import math
 import numpy as np
 
 from ._jit import kernel
+from .geometry import segment_closest_xy
 from .model import GAUSS_NODES, heading_at, rover_step_xy
 
-__all__ = ["speed_profile", "unicycle_step_xy"]
+__all__ = ["MODELS", "advance_unicycle", "speed_profile", "unicycle_step_xy"]
+
+MODELS: tuple[str, ...] = ("constant-speed", "unicycle")
+"""The values of ``rover.model``: the paper's constant speed (default) and the braking rover."""
 
 _X, _W = np.polynomial.legendre.leggauss(GAUSS_NODES)
 _NODES = 0.5 * (_X + 1.0)  # Gauss-Legendre nodes and weights on [0, 1]
@@ -131,3 +135,95 @@ def unicycle_step_xy(
                 cy += w * math.sin(p)
         lo = hi
     return x1 - a * cx, y1 - a * cy, psi1, v1, rate, effort
+
+
+@kernel
+def advance_unicycle(
+    state,
+    speed_now,
+    u,
+    accel_max,
+    max_speed,
+    obstacles,
+    tau,
+    mode,
+    prev_mode,
+    first,
+    active,
+    rover,
+    dt,
+    t,
+    metrics,
+    arrive,
+    s_end_out,
+):  # pragma: no cover - compiled; tested through simulate()
+    """:func:`avo_verify.advance.advance` for the braking rover: the same step, goal entry,
+    continuous separation and metrics, with the rover moved by :func:`unicycle_step_xy` from
+    its current speed ``speed_now`` (B,) under the speed command ``u`` (B,) (m/s);
+    ``speed_now`` receives the speed at the end of the step.
+
+    A mirror of ``advance`` rather than a parameter of it: ``advance`` is the constant-speed
+    kernel the fused loop inlines, and its signature stays the paper's. Any change to the
+    metrics there must be made here too; a test runs both on the same motion (a unicycle
+    rover commanded to keep its speed) and requires equal numbers, bit for bit.
+    """
+    _speed, c, omega, goal, goal_radius = rover
+    (
+        per_obs_min,
+        min_sep,
+        min_sep_time,
+        min_sep_obs,
+        goal_min,
+        path_length,
+        max_turn,
+        effort,
+        mode_switches,
+        steps,
+        time_to_goal,
+    ) = metrics
+    B, M = obstacles.shape[0], obstacles.shape[1]
+    for b in range(B):
+        arrive[b] = False
+        if not active[b]:
+            continue
+        x0, y0 = state[b, 0], state[b, 1]
+        x1, y1, p1, v1, rate, eff = unicycle_step_xy(
+            x0, y0, state[b, 2], tau[b], speed_now[b], u[b], accel_max[b], max_speed[b], c[b],
+            omega[b], dt,
+        )  # fmt: skip
+        speed_now[b] = v1
+        cx, cy = x1 - x0, y1 - y0
+        g0x, g0y = goal[b, 0] - x0, goal[b, 1] - y0
+        _, dg = segment_closest_xy(g0x, g0y, goal[b, 0] - x1, goal[b, 1] - y1)
+        goal_min[b] = min(goal_min[b], dg)
+        s_end = 1.0
+        if dg <= goal_radius[b]:
+            arrive[b] = True
+            a = cx * cx + cy * cy
+            bq = -2.0 * (g0x * cx + g0y * cy)
+            cq = g0x * g0x + g0y * g0y - goal_radius[b] * goal_radius[b]
+            root = (-bq - math.sqrt(max(bq * bq - 4.0 * a * cq, 0.0))) / (2.0 * a) if a > 0 else 0.0
+            s_end = min(max(root, 0.0), 1.0)
+        s_end_out[b] = s_end
+        for i in range(M):
+            ox0, oy0 = obstacles[b, i, 0], obstacles[b, i, 1]
+            ox1, oy1 = ox0 + obstacles[b, i, 2] * dt, oy0 + obstacles[b, i, 3] * dt
+            d0x, d0y = ox0 - x0, oy0 - y0
+            d1x, d1y = ox1 - x1, oy1 - y1
+            s, _ = segment_closest_xy(d0x, d0y, d1x, d1y)
+            s = min(s, s_end)
+            ex, ey = d0x + (d1x - d0x) * s, d0y + (d1y - d0y) * s
+            dist = math.sqrt(ex * ex + ey * ey)
+            per_obs_min[b, i] = min(per_obs_min[b, i], dist)
+            if dist < min_sep[b]:
+                min_sep[b], min_sep_time[b], min_sep_obs[b] = dist, t + s * dt, i
+            obstacles[b, i, 0], obstacles[b, i, 1] = ox1, oy1
+        path_length[b] += math.sqrt(cx * cx + cy * cy) * s_end
+        max_turn[b] = max(max_turn[b], rate)
+        effort[b] += eff
+        if not first and mode[b] != prev_mode[b]:
+            mode_switches[b] += 1
+        steps[b] += 1
+        if arrive[b]:
+            time_to_goal[b] = t + s_end * dt
+        state[b, 0], state[b, 1], state[b, 2] = x1, y1, p1

@@ -4,6 +4,11 @@ from __future__ import annotations
 
 import itertools
 import math
+import subprocess
+import sys
+import tomllib
+from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,7 +16,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
+from avo_verify.conformance import ConformanceError, check_controller
+from avo_verify.controller import ControlOutput, Observation
 from avo_verify.model import rover_step_xy
+from avo_verify.registry import load_controller
+from avo_verify.scenario import (
+    ScenarioError,
+    dumps_scenario,
+    load_scenario,
+    parse_scenario,
+    resolve_scenario,
+)
+from avo_verify.simulator import METRIC_NAMES, ControllerError, simulate
 from avo_verify.unicycle import speed_profile, unicycle_step_xy
 
 
@@ -85,3 +101,147 @@ def test_braking_straight_is_the_closed_form():
     assert speed_profile(0.04, 0.0, 0.01, 0.05, 1.0) == (-0.01, 1.0, 0.03)
     assert speed_profile(0.04, 9.0, 0.01, 0.05, 1.0) == (0.01, 1.0, 0.05)  # capped at max
     assert speed_profile(0.01, -1.0, 0.1, 0.05, 1.0) == pytest.approx((-0.1, 0.1, 0.0))  # stops
+
+
+# --------------------------------------------------------------------------- in the simulator
+
+
+def _braking(scenario, max_speed=0.05, accel_max=0.01):
+    return replace(
+        scenario,
+        rover=replace(scenario.rover, model="unicycle", max_speed=max_speed, accel_max=accel_max),
+    )
+
+
+class Braker:
+    """The LOS law and a speed command ``u`` (m/s): the smallest controller that brakes."""
+
+    def __init__(self, u: float = 0.0, bad: str = "") -> None:
+        self.name, self.u, self.bad = "braker", u, bad
+        self.inner = load_controller("straight")
+
+    def describe(self) -> dict:
+        return {"method": "braker", "speed_command_m_s": self.u}
+
+    def reset(self, n_episodes: int, seed=None) -> None:
+        self.inner.reset(n_episodes, seed)
+
+    def act(self, obs: Observation) -> ControlOutput:
+        out = self.inner.act(obs)
+        speed = np.full(obs.n_episodes, self.u)
+        if self.bad == "shape":
+            speed = speed[:-1]
+        elif self.bad == "nan":
+            speed[:] = np.nan
+        return ControlOutput(out.tau, out.mode, out.info, speed=speed)
+
+
+@pytest.mark.parametrize("method", ["avo", "vo", "straight", "cbf"])
+@pytest.mark.parametrize("name", ["head-on", "crossing"])
+def test_without_a_speed_command_the_unicycle_is_the_papers_rover_bit_for_bit(method, name):
+    """Controllers that command no speed keep it: every metric equals the constant-speed
+    rover's (which runs advance, the braking one its mirror advance_unicycle)."""
+    s = resolve_scenario(name)
+    a = simulate(s, load_controller(method))
+    b = simulate(_braking(s), load_controller(method))
+    for k in METRIC_NAMES:
+        np.testing.assert_array_equal(a.metrics[k], b.metrics[k], err_msg=k)
+
+
+def test_a_braking_rover_stops_where_the_closed_form_says():
+    """Commanded to stop on head-on's straight line: it covers v0^2 / (2 a) and stands; the
+    obstacle, which does not react, then runs into it (braking alone cannot avoid it)."""
+    s = _braking(resolve_scenario("head-on"))
+    res = simulate(s, Braker(0.0), record=True)
+    v0, a = s.rover.speed, s.rover.accel_max
+    assert res.metrics["path_length"][0] == pytest.approx(v0 * v0 / (2 * a), rel=1e-12)
+    tr = res.trajectory
+    assert tr is not None
+    assert tr.rover[0, -1, 0] == pytest.approx(v0 * v0 / (2 * a), rel=1e-12)
+    assert (tr.rover[0, :, 1] == 0.0).all()
+    assert not res.metrics["reached_goal"][0] and res.metrics["collided"][0]
+    # speeding up to max_speed: the goal 50 m away, 0.5 m radius, reached at the closed form
+    fast = simulate(s, Braker(1.0))
+    vmax = s.rover.max_speed
+    ta = (vmax - v0) / a
+    ramp = v0 * ta + 0.5 * a * ta * ta
+    assert fast.metrics["time_to_goal"][0] == pytest.approx(ta + (49.5 - ramp) / vmax, rel=1e-9)
+
+
+def test_check_controller_covers_the_braking_rover():
+    s = _braking(resolve_scenario("crossing"))
+    check_controller(lambda: Braker(0.02), scenario=s, steps=6, n_episodes=3)
+    check_controller(lambda: load_controller("avo"), scenario=s, steps=6, n_episodes=3)
+    with pytest.raises(ConformanceError, match=r"speed has shape \(2,\), expected \(3,\)"):
+        check_controller(lambda: Braker(0.02, bad="shape"), scenario=s, steps=3, n_episodes=3)
+    with pytest.raises(ConformanceError, match="non-finite speed"):
+        check_controller(lambda: Braker(0.02, bad="nan"), scenario=s, steps=3, n_episodes=3)
+    with pytest.raises(ControllerError, match="non-finite speed"):
+        simulate(s, Braker(0.02, bad="nan"))
+
+
+# --------------------------------------------------------------------------- schema
+
+GOOD = """[rover]
+position = [0.0, 0.0]
+heading_deg = 0.0
+speed = 0.04
+c = 0.5
+radius = 1.0
+model = "unicycle"
+max_speed = 0.05
+accel_max = 0.01
+[goal]
+position = [30.0, 0.0]
+radius = 0.5
+[safety]
+min_separation = 3.0
+[sim]
+dt = 1.0
+t_max = 20.0
+"""
+
+BAD = [
+    ('model = "unicycle"', 'model = "tank"', "rover.model", "must be one of"),
+    ('model = "unicycle"', "model = 3", "rover.model", "expected a string"),
+    ('model = "unicycle"', 'model = "constant-speed"', "rover.max_speed", "only with"),
+    ("accel_max = 0.01\n", "", "rover.accel_max", "missing required key"),
+    ("accel_max = 0.01", "accel_max = 0.0", "rover.accel_max", "> 0"),
+    ("max_speed = 0.05", "max_speed = -1.0", "rover.max_speed", "> 0"),
+    ("max_speed = 0.05", "max_speed = 2e12", "rover.max_speed", "magnitude"),
+    ("accel_max = 0.01", "accel_max = 1e-310", "rover.accel_max", "subnormal"),
+    ("max_speed = 0.05", "max_speed = 0.03", "rover.speed", "rover.max_speed"),
+    ("max_speed = 0.05", 'max_speed = "fast"', "rover.max_speed", "expected a number"),
+]
+
+
+@pytest.mark.parametrize(("old", "new", "key", "reason"), BAD, ids=[b[2] + ":" + b[3] for b in BAD])
+def test_every_braking_key_has_its_bad_input_error(tmp_path, old, new, key, reason):
+    p = tmp_path / "s.toml"
+    assert old in GOOD
+    p.write_text(GOOD.replace(old, new), encoding="utf-8")
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(p)
+    assert err.value.key == key and reason in str(err.value) and str(p) in str(err.value)
+
+
+def test_bad_braking_file_exits_2_and_a_good_one_round_trips(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text(GOOD.replace("accel_max = 0.01", "accel_max = -2.0"), encoding="utf-8")
+    r = subprocess.run(
+        [sys.executable, "-m", "avo_verify.cli", "run", str(p), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        cwd=Path(__file__).resolve().parents[1],
+        check=False,
+    )
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert f"{p}: rover.accel_max: must be > 0 m/s^2" in r.stderr
+    s = parse_scenario(tomllib.loads(GOOD), "<g>")
+    assert s.rover.model == "unicycle" and s.rover.accel_max == 0.01
+    assert parse_scenario(tomllib.loads(dumps_scenario(s)), "<g>") == s
+    plain = parse_scenario(
+        tomllib.loads(GOOD.split('model = "unicycle"')[0] + GOOD.split("accel_max = 0.01\n")[1]),
+        "<p>",
+    )
+    assert "model" not in dumps_scenario(plain)  # the paper's files are unchanged
