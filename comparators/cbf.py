@@ -84,7 +84,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -93,7 +93,14 @@ from avo_verify.controller import MODE_AVOID, MODE_TARGET, ControlOutput, Observ
 from avo_verify.geometry import unwrap_near, wrap_angle
 from avo_verify.guidance import HeadingLaw, los_heading
 
-__all__ = ["CBFQP", "QPData", "deadlock_perturbation", "hocbf_terms", "naive"]
+__all__ = [
+    "CBFQP",
+    "QPData",
+    "braking_acceleration",
+    "deadlock_perturbation",
+    "hocbf_terms",
+    "naive",
+]
 
 _OK_STATUS = ("Solved", "AlmostSolved")
 
@@ -143,6 +150,60 @@ def hocbf_terms(
     A = 2.0 * cc * v * (-rx * sin + ry * cos)
     B = 2.0 * (wx * wx + wy * wy) - A * psi + (a1 + a2) * hd + a1 * a2 * h
     return A, B
+
+
+def braking_acceleration(
+    rover: np.ndarray,
+    obstacles: np.ndarray,
+    visible: np.ndarray,
+    A: np.ndarray,
+    B: np.ndarray,
+    tau: np.ndarray,
+    speed: np.ndarray,
+    cruise: np.ndarray,
+    accel_max: np.ndarray,
+    dt: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The braking rover's acceleration from the HOCBF, before the heading QP.
+
+    With ``v' = a`` the barrier's second derivative gains ``2 (r . e) a``, so the condition at
+    the nominal heading is ``D_i a + A_i tau + B_i >= 0`` with ``D_i = 2 (p - p_o) . e(psi)``
+    (m^2/s^2 per m/s^2), affine in ``a``. An obstacle ahead (``D_i < 0``) bounds ``a`` from
+    above; the result is the nominal acceleration towards the cruise speed,
+    ``clip((cruise - v) / dt, -accel_max, accel_max)``, lowered to the tightest of those bounds
+    and clipped to ``[-accel_max, accel_max]``. Lower bounds (an obstacle behind, which
+    would ask the rover to speed up) are not enforced: the heading QP handles them.
+
+    Parameters
+    ----------
+    rover, obstacles, visible : ndarray
+        As in :func:`hocbf_terms`; ``visible`` (B, M).
+    A, B : ndarray, shape (B, M)
+        :func:`hocbf_terms`' coefficients.
+    tau : ndarray, shape (B,)
+        The nominal heading command (rad).
+    speed, cruise, accel_max : ndarray, shape (B,)
+        Current and cruise speed (m/s), acceleration bound (m/s^2).
+    dt : float
+        Step (s).
+
+    Returns
+    -------
+    a : ndarray, shape (B,)
+        Acceleration (m/s^2).
+    D : ndarray, shape (B, M)
+        ``2 (p - p_o) . e(psi)`` (0 for obstacles not visible).
+    """
+    psi = rover[:, 2][:, None]
+    rx = rover[:, 0][:, None] - obstacles[..., 0]
+    ry = rover[:, 1][:, None] - obstacles[..., 1]
+    D = np.where(visible, 2.0 * (rx * np.cos(psi) + ry * np.sin(psi)), 0.0)
+    slack = np.where(visible, A * tau[:, None] + B, np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        upper = np.where(D < 0.0, slack / -D, np.inf)
+    a = np.clip((cruise - speed) / dt, -accel_max, accel_max)
+    a = np.minimum(a, upper.min(axis=1, initial=np.inf))
+    return np.clip(a, -accel_max, accel_max), D
 
 
 def deadlock_perturbation(
@@ -412,6 +473,19 @@ class CBFQP:
     deadlock_bias : float
         Perturbation of the nominal heading when an aligned obstacle makes the condition bind
         (rad; default 0.3; 0 disables the remedy: ``cbf-naive``).
+    brake : str
+        On a rover that can brake (``rover.model = "unicycle"``: the observation carries
+        ``max_speed`` and ``accel_max``; otherwise this changes nothing), the acceleration
+        ``a`` from :func:`braking_acceleration` (speed command ``v + a dt``; cruise speed: the
+        rover's speed at its first step). ``"after"`` (default): the heading QP as on the
+        paper's rover, then ``a`` from the conditions at its command, so the rover brakes only
+        for what steering left unmet (its slack) and otherwise returns to its cruise speed;
+        a rover that never needs slack moves exactly as at constant speed. ``"first"``: ``a``
+        at the nominal heading, then the heading QP with ``D_i a`` in its conditions, so it
+        steers only for what braking leaves: braking satisfies the local condition against an
+        obstacle coming head-on, the rover slows, and its steering authority (``A_i``, which
+        is proportional to ``v``) vanishes with its speed (measured in ``docs/worlds.md``).
+        ``"none"``: constant speed.
     name : str
         Name for reports.
 
@@ -434,6 +508,7 @@ class CBFQP:
         deadlock_angle: float = 0.1,
         deadlock_bias: float = 0.3,
         name: str = "cbf",
+        brake: str = "after",
     ) -> None:
         if a1 <= 0 or a2 <= 0:
             raise ValueError("the class-K gains a1, a2 must be > 0 (1/s)")
@@ -449,6 +524,10 @@ class CBFQP:
             raise ValueError("deadlock_angle and deadlock_bias must be >= 0 (rad)")
         self.deadlock_angle = float(deadlock_angle)
         self.deadlock_bias = float(deadlock_bias)
+        if brake not in ("after", "first", "none"):
+            raise ValueError(f"brake must be 'after', 'first' or 'none', got {brake!r}")
+        self.brake = brake
+        self._cruise: np.ndarray | None = None
         self.name = name
         self.law = HeadingLaw(feedforward)
         self._qps: dict[tuple[int, bool], _ParametricQP] = {}
@@ -479,6 +558,13 @@ class CBFQP:
             ),
             "deadlock_angle_rad": self.deadlock_angle,
             "deadlock_bias_rad": self.deadlock_bias,
+            "braking": {
+                "after": "on a rover that can brake: heading QP, then the acceleration from the "
+                "HOCBF at its command (brakes for the slack); cruise speed = first speed",
+                "first": "on a rover that can brake: acceleration from the HOCBF at the nominal "
+                "heading, then the heading QP; cruise speed = first speed",
+                "none": "none (constant speed)",
+            }[self.brake],
         }
 
     def reset(self, n_episodes: int, seed: int | np.ndarray | None = None) -> None:
@@ -486,6 +572,7 @@ class CBFQP:
         self.law.reset(n_episodes)
         self._solvers = [{} for _ in range(n_episodes)]
         self.last_qp = [None] * n_episodes
+        self._cruise = None
 
     def _settings(self) -> Any:
         import clarabel  # slow import: clarabel
@@ -602,6 +689,10 @@ class CBFQP:
         solve_us = np.zeros(B)
         max_slack = np.zeros(B)
         instances = self.instances(obs, nominal)
+        speed_cmd = None
+        braking = self.brake != "none" and obs.max_speed is not None
+        if braking and self.brake == "first":
+            instances, speed_cmd = self._brake(obs, instances, None)
         for b in np.flatnonzero(obs.active):
             d = instances[b]
             t0 = time.perf_counter()
@@ -614,6 +705,8 @@ class CBFQP:
             tau[b] = tb
             max_slack[b] = float(slack.max(initial=0.0))
             slack_used[b] = max_slack[b] > self.slack_tol
+        if braking and self.brake == "after":
+            _, speed_cmd = self._brake(obs, instances, tau)
         tau = unwrap_near(tau, psi)
         deviates = (np.abs(wrap_angle(tau - nominal)) > self.mode_tol) | slack_used
         mode = np.where(deviates & ~failed, MODE_AVOID, MODE_TARGET).astype(np.int8)
@@ -627,7 +720,36 @@ class CBFQP:
                 "max_slack": max_slack,
                 "solve_us": solve_us,
             },
+            speed=speed_cmd,
         )
+
+    def _brake(
+        self, obs: Observation, instances: list[QPData], tau: np.ndarray | None
+    ) -> tuple[list[QPData], Any]:
+        """The braking rover's acceleration at heading ``tau`` (rad; None: the nominal) and the
+        QP instances with ``D_i a`` in their conditions; returns them and the speed commands
+        (m/s)."""
+        assert obs.accel_max is not None
+        if self._cruise is None:
+            self._cruise = np.array(obs.speed, dtype=float, copy=True)
+        M = obs.n_obstacles
+        if not M:
+            return instances, np.array(self._cruise, copy=True)
+        A = np.array([d.A[:M] for d in instances])
+        Bc = np.array([d.B[:M] for d in instances])
+        if tau is None:
+            tau = np.array([d.nominal for d in instances])
+        est = np.where(obs.visible[..., None], obs.obstacles, 0.0)
+        a, D = braking_acceleration(
+            obs.rover, est, obs.visible, A, Bc, tau, obs.speed, self._cruise,
+            obs.accel_max, obs.dt,
+        )  # fmt: skip
+        out = []
+        for i, d in enumerate(instances):
+            b_new = d.B.copy()
+            b_new[:M] += D[i] * a[i]
+            out.append(replace(d, B=b_new))
+        return out, obs.speed + a * obs.dt
 
 
 def naive() -> CBFQP:

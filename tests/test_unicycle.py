@@ -29,6 +29,7 @@ from avo_verify.scenario import (
 )
 from avo_verify.simulator import METRIC_NAMES, ControllerError, simulate
 from avo_verify.unicycle import speed_profile, unicycle_step_xy
+from comparators.cbf import CBFQP
 
 
 def _reference(x, y, psi0, tau, v0, u, amax, vmax, c, omega, dt):
@@ -136,14 +137,22 @@ class Braker:
         return ControlOutput(out.tau, out.mode, out.info, speed=speed)
 
 
-@pytest.mark.parametrize("method", ["avo", "vo", "straight", "cbf"])
+FACTORIES = {
+    "avo": lambda: load_controller("avo"),
+    "vo": lambda: load_controller("vo"),
+    "straight": lambda: load_controller("straight"),
+    "cbf-brake-none": lambda: CBFQP(brake="none"),
+}
+
+
+@pytest.mark.parametrize("method", sorted(FACTORIES))
 @pytest.mark.parametrize("name", ["head-on", "crossing"])
 def test_without_a_speed_command_the_unicycle_is_the_papers_rover_bit_for_bit(method, name):
     """Controllers that command no speed keep it: every metric equals the constant-speed
     rover's (which runs advance, the braking one its mirror advance_unicycle)."""
     s = resolve_scenario(name)
-    a = simulate(s, load_controller(method))
-    b = simulate(_braking(s), load_controller(method))
+    a = simulate(s, FACTORIES[method]())
+    b = simulate(_braking(s), FACTORIES[method]())
     for k in METRIC_NAMES:
         np.testing.assert_array_equal(a.metrics[k], b.metrics[k], err_msg=k)
 
@@ -245,3 +254,46 @@ def test_bad_braking_file_exits_2_and_a_good_one_round_trips(tmp_path):
         "<p>",
     )
     assert "model" not in dumps_scenario(plain)  # the paper's files are unchanged
+
+
+# --------------------------------------------------------------------------- the braking cbf
+
+
+def _offset(res, s) -> float:
+    """Largest distance (m) of the rover from the start-goal line (both on y = 0 here)."""
+    tr = res.trajectory
+    return float(np.abs(tr.rover[0, tr.active[0], 1]).max())
+
+
+def test_braking_cbf_keeps_cs_head_on_and_brakes_instead_of_swerving_when_overtaking():
+    """``cbf`` on the unicycle (``brake = "after"``) keeps C_s in head-on; with
+    ``brake = "first"`` it keeps C_s in overtaking by slowing behind the obstacle, off the
+    line by less than a fifth of the constant-speed filter's swerve."""
+    head = resolve_scenario("head-on")
+    res = simulate(_braking(head, head.rover.speed, 0.002), CBFQP(), record=True)
+    assert res.metrics["min_separation"][0] >= head.safety.min_separation
+    assert res.metrics["reached_goal"][0]
+    over = resolve_scenario("overtaking")
+    const = simulate(over, CBFQP(brake="none"), record=True)
+    brake = simulate(_braking(over, over.rover.speed, 0.002), CBFQP(brake="first"), record=True)
+    assert const.metrics["min_separation"][0] >= over.safety.min_separation
+    assert brake.metrics["min_separation"][0] >= over.safety.min_separation
+    assert brake.metrics["reached_goal"][0] and brake.metrics["slack_steps"][0] == 0
+    assert _offset(brake, over) < _offset(const, over) / 5
+    assert const.metrics["time_to_goal"][0] < brake.metrics["time_to_goal"][0]  # the price
+
+
+def test_brake_option_changes_nothing_on_the_papers_rover():
+    s = resolve_scenario("head-on")
+    ref = simulate(s, CBFQP(brake="none"))
+    for brake in ("after", "first"):
+        got = simulate(s, CBFQP(brake=brake))
+        for k in METRIC_NAMES:
+            np.testing.assert_array_equal(ref.metrics[k], got.metrics[k], err_msg=k)
+    with pytest.raises(ValueError, match="brake must be"):
+        CBFQP(brake="sometimes")
+
+
+def test_braking_cbf_passes_check_controller():
+    s = _braking(resolve_scenario("head-on"), resolve_scenario("head-on").rover.speed, 0.002)
+    check_controller(lambda: CBFQP(brake="first"), scenario=s, steps=5, n_episodes=3)
