@@ -372,12 +372,13 @@ def coarse_step_message(s: Scenario) -> str | None:
     if not speeds:
         return None
     v_o = max(speeds)
-    closing = (s.rover.speed + v_o) * s.sim.dt
+    v = max(s.rover.speed, s.rover.max_speed or 0.0)  # a braking rover's top speed
+    closing = (v + v_o) * s.sim.dt
     if closing <= s.safety.min_separation:
         return None
     return (
         f"{s.source}: sim.dt: one step of {s.sim.dt:g} s closes up to {closing:.4g} m "
-        f"(rover {s.rover.speed:g} m/s + fastest obstacle {v_o:g} m/s), more than "
+        f"(rover {v:g} m/s + fastest obstacle {v_o:g} m/s), more than "
         f"safety.min_separation = {s.safety.min_separation:g} m: the controller acts once per "
         "step and may first react inside the safety distance"
     )

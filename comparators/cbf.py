@@ -96,10 +96,12 @@ from avo_verify.guidance import HeadingLaw, los_heading
 __all__ = [
     "CBFQP",
     "QPData",
+    "brake_first",
     "braking_acceleration",
     "deadlock_perturbation",
     "hocbf_terms",
     "naive",
+    "no_brake",
 ]
 
 _OK_STATUS = ("Solved", "AlmostSolved")
@@ -755,3 +757,14 @@ class CBFQP:
 def naive() -> CBFQP:
     """``cbf-naive``: the filter without the deadlock remedy (collides when aligned)."""
     return CBFQP(deadlock_bias=0.0, name="cbf-naive")
+
+
+def brake_first() -> CBFQP:
+    """``cbf-brake-first``: on a rover that can brake, the acceleration before the heading QP
+    (see :class:`CBFQP`'s ``brake``); on the paper's rover, ``cbf``."""
+    return CBFQP(brake="first", name="cbf-brake-first")
+
+
+def no_brake() -> CBFQP:
+    """``cbf-no-brake``: ``cbf`` at constant speed even on a rover that can brake."""
+    return CBFQP(brake="none", name="cbf-no-brake")

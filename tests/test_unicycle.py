@@ -1,9 +1,11 @@
-"""The braking rover's exact step (:mod:`avo_verify.unicycle`) against an ODE solver."""
+"""The braking rover: its exact step against an ODE solver, the schema, the simulator and the
+braking ``cbf``."""
 
 from __future__ import annotations
 
 import itertools
 import math
+import os
 import subprocess
 import sys
 import tomllib
@@ -297,3 +299,38 @@ def test_brake_option_changes_nothing_on_the_papers_rover():
 def test_braking_cbf_passes_check_controller():
     s = _braking(resolve_scenario("head-on"), resolve_scenario("head-on").rover.speed, 0.002)
     check_controller(lambda: CBFQP(brake="first"), scenario=s, steps=5, n_episodes=3)
+
+
+PLUGIN = """from comparators.cbf import CBFQP
+
+
+class BrakeFirst(CBFQP):
+    def __init__(self) -> None:
+        super().__init__(brake="first", name="cbf-brake-first")
+
+
+class NoBrake(CBFQP):
+    def __init__(self) -> None:
+        super().__init__(brake="none", name="cbf-no-brake")
+"""
+
+
+@pytest.mark.slow
+def test_compare_runs_braking_and_constant_speed_cbf_on_a_braking_rover(tmp_path):
+    """End to end: ``compare`` on a scenario whose rover can brake, the filter braking and at
+    constant speed side by side in one report."""
+    (tmp_path / "brakes.py").write_text(PLUGIN, encoding="utf-8")
+    over = resolve_scenario("overtaking")
+    s = _braking(replace(over, name="overtaking-braking"), over.rover.speed, 0.002)
+    (tmp_path / "s.toml").write_text(dumps_scenario(s), encoding="utf-8")
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run(
+        [sys.executable, "-m", "avo_verify.cli", "compare", str(tmp_path / "s.toml"),
+         "--methods", "brakes:NoBrake,brakes:BrakeFirst", "--episodes", "2",
+         "--out", str(tmp_path / "cmp")],
+        capture_output=True, text=True, cwd=root, check=False,
+        env={**os.environ, "PYTHONPATH": os.pathsep.join([str(root), str(tmp_path)])},
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    report = (tmp_path / "cmp" / "report.md").read_text(encoding="utf-8")
+    assert "brakes:NoBrake" in report and "brakes:BrakeFirst" in report
