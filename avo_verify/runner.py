@@ -112,7 +112,7 @@ class RunResult:
         }
         if self.sensing:
             doc["sensing"] = self.sensing
-        if not self.scenario.obstacles:
+        if not self.scenario.n_obstacles:
             doc["notes"] = [NO_OBSTACLE_NOTE]
         return json_ready(doc)
 

@@ -43,7 +43,7 @@ def plot_paths(result: SimResult, scenario: Scenario, ax: plt.Axes, b: int = 0) 
     j = int(np.clip(np.searchsorted(tr.t[k], t_min), 0, k.size - 1)) if np.isfinite(t_min) else -1
     kk = k[j]
     radii = result.batch.obstacle_radii[b]
-    n_cv = len(scenario.obstacles)
+    n_cv = len(scenario.obstacles) + len(scenario.agents)  # the rows before the tracks
     for i in range(tr.obstacles.shape[2]):
         (line,) = ax.plot(
             tr.obstacles[b, k, i, 0], tr.obstacles[b, k, i, 1], "--", label=_label(scenario, i)
@@ -90,6 +90,10 @@ def _label(scenario: Scenario, i: int) -> str:
     n_cv = len(scenario.obstacles)
     if i < n_cv:
         return f"obstacle {i}"
+    if i < n_cv + len(scenario.agents):  # reactive agents (avo_verify.agents)
+        a = scenario.agents[i - n_cv]
+        return f"obstacle {i} (agent, {a.policy}{'' if a.sees_rover else ', blind'})"
+    n_cv += len(scenario.agents)
     tr = scenario.tracks[i - n_cv]
     tau = tr.scenario_times()
     return f"obstacle {i} (track {tr.id}, present {tau[0]:.4g}-{tau[-1]:.4g} s)"

@@ -112,7 +112,7 @@ def scenario_figure(scenario: Scenario) -> Figure:
                 )
             )
             ax.annotate(str(i), o.position, textcoords="offset points", xytext=(4, 4), fontsize=8)
-        _draw_tracks(ax, scenario, len(scenario.obstacles))
+        _draw_tracks(ax, scenario, len(scenario.obstacles) + len(scenario.agents))
         ax.set_aspect("equal", adjustable="datalim")
         ax.autoscale_view()
         ax.set_xlabel("x (m)")

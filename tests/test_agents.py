@@ -418,9 +418,8 @@ def test_good_file_runs_and_metrics_json_records_policies(tmp_path):
     assert s.n_obstacles == 2 and s.agents[0].param("max_neighbors") == 5
     from avo_verify.cli import main
 
-    assert main(
-        ["run", str(p), "--method", "avo", "--out", str(tmp_path / "o"), "--no-figures"]
-    ) in (0, 1)
+    assert main(["run", str(p), "--method", "avo", "--out", str(tmp_path / "o")]) in (0, 1)
+    assert (tmp_path / "o" / "fig4_paths.png").stat().st_size > 0  # figures label agents
     doc = json.loads((tmp_path / "o" / "metrics.json").read_text())
     agents = doc["scenario"]["agents"]
     assert agents[0]["policy"] == "orca" and agents[0]["time_horizon_obst"] == 50.0
@@ -477,3 +476,19 @@ def test_schema_round_trip_and_every_accepted_file_runs(tables):
     speeds = np.hypot(obs[:, :, 2], obs[:, :, 3])
     caps = np.array([a.max_speed for a in s.agents])
     assert (speeds <= caps * (1 + 1e-6) + 1e-12).all()  # never above max_speed
+
+
+def test_agents_sit_between_obstacles_and_tracks():
+    """``crowd``'s recorded tracks with a blind agent, against the same tracks with the
+    equivalent obstacle (the straight rover's path does not depend on them): every row's
+    minimum separation is the same, bit for bit, in the same order."""
+    crowd = resolve_scenario("crowd")
+    agent = _agent("constant-velocity", position=(6.0, 3.0), goal=(6.0, -1000.0),
+                   preferred_speed=0.5, max_speed=1.0, radius=0.3)  # fmt: skip
+    with_agent = replace(crowd, agents=(agent,))
+    with_obstacle = replace(crowd, obstacles=(Obstacle((6.0, 3.0), -90.0, 0.5, 0.3),))
+    a = simulate(with_agent, load_controller("straight"))
+    b = simulate(with_obstacle, load_controller("straight"))
+    assert a.batch.n_agents == 1 and a.batch.n_tracks == len(crowd.tracks) > 0
+    _same(a, b)
+    assert np.isfinite(a.metrics["per_obstacle_min_separation"][0, 0])
