@@ -44,7 +44,7 @@ from .scenario import Obstacle, Scenario, resolve_scenario
 from .simulator import Batch
 from .unicycle import unicycle_step_xy
 
-__all__ = ["ConformanceError", "check_controller", "default_scenario"]
+__all__ = ["ConformanceError", "braking_scenario", "check_controller", "default_scenario"]
 
 BATCH_TOLERANCE = 1e-12
 """Largest ``|tau_batch - tau_alone|`` accepted by the batch-consistency check (rad)."""
@@ -315,7 +315,9 @@ def check_controller(
         instance; an instance is reused after ``reset``).
     scenario : Scenario or str, optional
         Scenario (or built-in name / file) to run; default :func:`default_scenario`, which has
-        obstacles near enough to make avoiding controllers act within a few steps.
+        obstacles near enough to make avoiding controllers act within a few steps, run twice:
+        with the paper's constant-speed rover and with a rover that can brake
+        (:func:`braking_scenario`), so both rover models are covered.
     n_episodes : int
         Batch size ``B`` of the closed-loop run (>= 1).
     steps : int
@@ -334,9 +336,32 @@ def check_controller(
     if n_episodes < 1 or steps < 1:
         raise ValueError("n_episodes and steps must be >= 1")
     if scenario is None:
-        scenario = default_scenario()
-    elif isinstance(scenario, str):
-        scenario = resolve_scenario(scenario)
+        base = default_scenario()
+        scenarios = [base, braking_scenario(base)]
+    else:
+        scenarios = [resolve_scenario(scenario) if isinstance(scenario, str) else scenario]
+    for sc in scenarios:
+        _check_on(controller_or_factory, sc, n_episodes, steps, seed, identical)
+
+
+def braking_scenario(base: Scenario) -> Scenario:
+    """``base`` with a rover that can brake (:mod:`avo_verify.unicycle`): top speed 1.25 times
+    its speed, ``accel_max = 0.002 m/s^2``."""
+    rover = replace(
+        base.rover, model="unicycle", max_speed=1.25 * base.rover.speed, accel_max=0.002
+    )
+    return replace(base, rover=rover)
+
+
+def _check_on(
+    controller_or_factory: Any,
+    scenario: Scenario,
+    n_episodes: int,
+    steps: int,
+    seed: int,
+    identical: bool,
+) -> None:
+    """:func:`check_controller` on one scenario."""
     ctrl, factory = _make(controller_or_factory)
     name = _check_interface(ctrl)
     batch = _perturbed(scenario, n_episodes, seed, identical)
