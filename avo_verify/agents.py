@@ -290,10 +290,14 @@ def social_force_velocity(
         Strength (m/s^2), range (m), anisotropy (1) and relaxation time (s).
     dt, vmax : float
         Step (s) and speed cap (m/s).
+
+    The force is summed scaled by its largest exponential (as a log-sum-exp), so that no
+    accepted input overflows; where ``|tau F|`` exceeds ``e^650`` the velocity is ``vmax``
+    along ``F``, its limit.
     """
     ex, ey = v if (v[0] != 0.0 or v[1] != 0.0) else v_pref
     en = math.hypot(ex, ey)
-    fx = fy = 0.0
+    terms: list[tuple[float, float, float, float]] = []  # (exponent, n_x, n_y, weight)
     for ox, oy, r in others:
         dx, dy = p[0] - ox, p[1] - oy
         d = math.hypot(dx, dy)
@@ -302,12 +306,27 @@ def social_force_velocity(
         nx, ny = dx / d, dy / d
         cos_phi = -(nx * ex + ny * ey) / en if en > 0.0 else 1.0
         w = lam + (1.0 - lam) * (1.0 + cos_phi) / 2.0
-        mag = A * math.exp((radius + r - d) / B) * w
-        fx += mag * nx
-        fy += mag * ny
-    sx, sy = v_pref[0] + tau * fx, v_pref[1] + tau * fy
+        terms.append(((radius + r - d) / B, nx, ny, w))
     decay = math.exp(-dt / tau)
-    return _cap(sx + (v[0] - sx) * decay, sy + (v[1] - sy) * decay, vmax)
+    tfx = tfy = 0.0  # tau F (m/s)
+    if terms and A > 0.0:
+        # sum_j A exp(x_j) w_j n_j scaled by exp(-max x) (no overflow for any accepted input)
+        top = max(t[0] for t in terms)
+        sx = sy = 0.0
+        for x, nx, ny, w in terms:
+            scale = (1.0 if x == top else 0.0) if math.isinf(top) else math.exp(x - top)
+            sx += scale * w * nx
+            sy += scale * w * ny
+        sn = math.hypot(sx, sy)
+        if sn > 0.0:
+            log_tf = math.log(tau) + math.log(A) + top + math.log(sn)  # log |tau F|
+            gain = max(-math.expm1(-dt / tau), 5e-324)  # 1 - decay
+            if log_tf + math.log(gain) > 650.0:  # the force swamps everything: saturate
+                return (sx / sn * vmax, sy / sn * vmax)
+            mag = math.exp(log_tf)
+            tfx, tfy = mag * (sx / sn), mag * (sy / sn)
+    sx_, sy_ = v_pref[0] + tfx, v_pref[1] + tfy
+    return _cap(sx_ + (v[0] - sx_) * decay, sy_ + (v[1] - sy_) * decay, vmax)
 
 
 class AgentStepper:

@@ -270,7 +270,7 @@ def test_social_force_directions_and_stability():
     star = (0.0, 0.5 * f)  # v0 = 0, a body 2 m south, isotropic (lambda = 1), tau = 0.5 s
     same = social_force_velocity((0, 0), star, (0, 0), 0.5, [(0, -2.0, 0.5)],
                                  2.1, 0.3, 1.0, 0.5, 10.0, 1e9)  # fmt: skip
-    assert same == pytest.approx(star, rel=1e-15)
+    assert same == pytest.approx(star, rel=1e-13)
     for dt in (0.1, 1.0, 10.0):
         v1 = social_force_velocity((0, 0), (0.0, -0.2), (0, 0), 0.5, [(0, -2.0, 0.5)],
                                    2.1, 0.3, 1.0, 0.5, dt, 1e9)  # fmt: skip
@@ -492,3 +492,40 @@ def test_agents_sit_between_obstacles_and_tracks():
     assert a.batch.n_agents == 1 and a.batch.n_tracks == len(crowd.tracks) > 0
     _same(a, b)
     assert np.isfinite(a.metrics["per_obstacle_min_separation"][0, 0])
+
+
+EXTREMES = {
+    "social-force": [
+        {"A": 1e12, "B": 2.3e-308, "tau": 2.3e-308},
+        {"A": 0.0, "B": 1e12, "tau": 1e12},
+        {"A": 1e-300, "B": 1e-300, "tau": 0.5},
+        {"A": 1e12, "B": 1.0, "tau": 1e12},
+    ],
+    "orca": [
+        {"time_horizon": 2.3e-308, "neighbor_dist": 1e12, "max_neighbors": 1},
+        {"time_horizon": 1e12, "neighbor_dist": 2.3e-308, "max_neighbors": 100000},
+        {"time_horizon": 1e12, "time_horizon_obst": 1e-300, "neighbor_dist": 1e12},
+    ],
+}
+
+
+@pytest.mark.parametrize(
+    ("policy", "params"), [(p, q) for p, qs in EXTREMES.items() for q in qs], ids=str
+)
+@pytest.mark.parametrize("speed", [0.0, 1e12])
+def test_extreme_accepted_agents_run_to_finite_states(policy, params, speed):
+    """Two agents 1e-9 m apart, with the schema's extreme magnitudes: the run finishes with
+    finite states (no overflow, no NaN) and no agent above its max_speed."""
+    doc = tomllib.loads(GOOD.split("[[agents]]")[0])
+    doc["sim"]["t_max"] = 3.0
+    doc["agents"] = [
+        {"policy": policy, "position": [10.0, 1e-9 * j], "goal": [-1e12, 1e12],
+         "preferred_speed": speed, "max_speed": 1e12, "radius": 0.5, **params}
+        for j in range(2)
+    ]  # fmt: skip
+    s = parse_scenario(doc, "<x>")
+    res = simulate(s, load_controller("avo"), record=True)
+    assert res.trajectory is not None
+    obs = res.trajectory.obstacles
+    assert np.isfinite(obs).all()
+    assert (np.hypot(obs[..., 2], obs[..., 3]) <= 1e12 * (1 + 1e-9)).all()

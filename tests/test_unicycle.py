@@ -334,3 +334,13 @@ def test_compare_runs_braking_and_constant_speed_cbf_on_a_braking_rover(tmp_path
     assert r.returncode == 0, r.stderr
     report = (tmp_path / "cmp" / "report.md").read_text(encoding="utf-8")
     assert "brakes:NoBrake" in report and "brakes:BrakeFirst" in report
+
+
+@pytest.mark.parametrize("accel_max", [2.3e-308, 1e12])
+@pytest.mark.parametrize("max_speed", [0.0444444444444444446, 1e12])
+@pytest.mark.parametrize("u", [0.0, 1e12, -1e12])
+def test_extreme_accepted_braking_rovers_run_to_finite_states(accel_max, max_speed, u):
+    s = _braking(resolve_scenario("crossing"), max_speed, accel_max)
+    res = simulate(replace(s, sim=replace(s.sim, t_max=5.0)), Braker(u), record=True)
+    assert res.trajectory is not None and np.isfinite(res.trajectory.rover).all()
+    assert np.isfinite(res.metrics["path_length"]).all()
