@@ -445,7 +445,11 @@ class AgentStepper:
             sim.set_agent_radius(n, float(rover_radius))
             sim.set_agent_max_speed(n, rover_speed)
         sim.do_step()
-        return [tuple(float(u) for u in sim.get_agent_velocity(i).to_tuple()) for i in range(n)]
+        out: list[tuple[float, float]] = []
+        for i in range(n):
+            ux, uy = sim.get_agent_velocity(i).to_tuple()
+            out.append((float(ux), float(uy)))
+        return out
 
 
 def _new_simulator(agents: Sequence[Agent], dt: float, with_rover: bool) -> Any:

@@ -279,8 +279,9 @@ def _unicycle_step(
     assert batch.max_speed is not None and batch.accel_max is not None
     new, v = state.copy(), speed.copy()
     for b in range(batch.size):
+        x0, y0, p0 = (float(w) for w in state[b])
         x, y, p, v[b], _, _ = unicycle_step_xy(
-            *(float(w) for w in state[b]), float(tau[b]), float(speed[b]), float(u[b]),
+            x0, y0, p0, float(tau[b]), float(speed[b]), float(u[b]),
             float(batch.accel_max[b]), float(batch.max_speed[b]), float(batch.c[b]),
             float(batch.omega_max[b]), batch.dt,
         )  # fmt: skip
@@ -399,10 +400,12 @@ def _check_on(
     _reset(ctrl2, name, B, seed)
     for k, obs in enumerate(observations):
         tau, u = _call_full(ctrl2, name, _copy(obs), k, "repeat run")
-        if (u is None) != (speeds[k] is None) or (
+        first_u = speeds[k]
+        if (u is None) != (first_u is None) or (
             u is not None
+            and first_u is not None
             and np.where(obs.active, u, 0.0).tobytes()
-            != np.where(obs.active, speeds[k], 0.0).tobytes()
+            != np.where(obs.active, first_u, 0.0).tobytes()
         ):
             raise ConformanceError(
                 f"controller {name!r} is non-deterministic: two fresh runs with seed {seed} "

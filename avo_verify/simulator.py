@@ -669,6 +669,7 @@ def _step_loop(
     stepper = AgentStepper(batch.agents, mcv - batch.n_agents) if batch.n_agents else None
     speed_now = batch.speed.copy()  # the braking rover's current speed (m/s)
     if batch.unicycle:
+        assert batch.max_speed is not None and batch.accel_max is not None  # __post_init__
         ro |= dict(max_speed=_readonly(batch.max_speed), accel_max=_readonly(batch.accel_max))
     for k in range(n_max):
         if not active.any():
