@@ -59,6 +59,11 @@ of steps; 3.0x less CPU per noisy campaign episode, ``avo-verify bench``). Both 
 compiled step (:func:`avo_verify.advance.advance`) and give the same deterministic metrics
 bit for bit (``tests/test_fused.py``); ``simulate(..., fused=False)`` forces the Python loop.
 
+Reactive agents (:mod:`avo_verify.agents`: obstacle rows after the constant-velocity ones,
+their velocity re-decided from the true states before the sensor looks at every step) and a
+rover that can brake (``Batch.unicycle``, :mod:`avo_verify.unicycle`: ``advance_unicycle``
+with the controller's optional speed command) run in the step-by-step loop only.
+
 Wall-clock metrics end in ``_wall``: ``step_compute_us_median_wall`` and
 ``step_compute_us_p99_wall`` are the median and 99th percentile, over the steps an episode
 ran, of the controller's ``act`` time for that step divided by the number of active episodes
