@@ -142,11 +142,11 @@ class Agent:
         return (self.preferred_speed * (dx / d), self.preferred_speed * (dy / d))
 
     def shape(self) -> Agent:
-        """This agent without its position: what all episodes of one batch must share."""
+        """This agent without its position and goal: what all episodes of one batch share."""
         return Agent(
             self.policy,
             (0.0, 0.0),
-            self.goal,
+            (0.0, 0.0),
             self.preferred_speed,
             self.max_speed,
             self.radius,
@@ -338,11 +338,16 @@ class AgentStepper:
         The batch's agents (shared by its episodes; positions come from the state rows).
     first : int
         Index of the first agent row among the obstacles.
+    goals : ndarray, shape (B, A, 2), optional
+        Each episode's goals of the agents (m); default: the agents' own.
     """
 
-    def __init__(self, agents: Sequence[Agent], first: int) -> None:
+    def __init__(
+        self, agents: Sequence[Agent], first: int, goals: np.ndarray | None = None
+    ) -> None:
         self.agents = tuple(agents)
         self.first = int(first)
+        self.goals = goals
         self._sims: dict[tuple[int, bool], Any] = {}
 
     def reset(self) -> None:
@@ -373,7 +378,9 @@ class AgentStepper:
             rvel = (rv * math.cos(psi), rv * math.sin(psi))
             new = [(float(st[i, 2]), float(st[i, 3])) for i in range(n)]
             prefs = [
-                preferred_velocity(float(st[i, 0]), float(st[i, 1]), *a.goal, a.preferred_speed, dt)
+                preferred_velocity(
+                    float(st[i, 0]), float(st[i, 1]), *self._goal(b, i), a.preferred_speed, dt
+                )
                 for i, a in enumerate(self.agents)
             ]
             for i, a in enumerate(self.agents):
@@ -415,6 +422,12 @@ class AgentStepper:
                     new[i] = vel[i]
             for i in range(n):
                 st[i, 2], st[i, 3] = new[i]
+
+    def _goal(self, b: int, i: int) -> tuple[float, float]:
+        """Agent ``i``'s goal in episode ``b`` (m)."""
+        if self.goals is None:
+            return self.agents[i].goal
+        return (float(self.goals[b, i, 0]), float(self.goals[b, i, 1]))
 
     def _orca(
         self,

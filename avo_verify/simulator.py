@@ -156,6 +156,7 @@ class Batch:
     # reactive agents (avo_verify.agents): the A obstacle rows before the tracks, shared
     # policies, goals and parameters; positions and radii per episode in the arrays above
     agents: tuple[Agent, ...] = ()
+    agent_goal: np.ndarray | None = None  # (B, A, 2) each episode's agent goals (m)
     # a rover that can brake (avo_verify.unicycle): shared flag, per-episode bounds
     unicycle: bool = False
     max_speed: np.ndarray | None = None  # (B,) m/s (default: speed)
@@ -176,6 +177,13 @@ class Batch:
         for name, shape in empty.items():
             if getattr(self, name) is None:
                 object.__setattr__(self, name, np.zeros(shape))
+        if self.agent_goal is None:
+            goals = [a.goal for a in self.agents]
+            object.__setattr__(
+                self,
+                "agent_goal",
+                np.tile(np.array(goals, dtype=float).reshape(1, -1, 2), (b, 1, 1)),
+            )
         if self.max_speed is None:
             object.__setattr__(self, "max_speed", np.array(self.speed, dtype=float))
         if self.accel_max is None:
@@ -221,7 +229,9 @@ class Batch:
         agents = scenarios[0].agents
         shapes = [a.shape() for a in agents]
         if any([a.shape() for a in s.agents] != shapes for s in scenarios[1:]):
-            raise ValueError("scenarios of one batch must share their agents but for positions")
+            raise ValueError(
+                "scenarios of one batch must share their agents but for positions and goals"
+            )
         if len({s.rover.model for s in scenarios}) != 1:
             raise ValueError("scenarios of one batch must share rover.model")
         unicycle = scenarios[0].rover.model == "unicycle"
@@ -262,6 +272,9 @@ class Batch:
             n_steps=np.array([s.sim.n_steps for s in scenarios], dtype=np.int64),
             dt=dts.pop(),
             agents=agents,
+            agent_goal=np.array(
+                [[a.goal for a in s.agents] for s in scenarios], dtype=float
+            ).reshape(len(scenarios), len(agents), 2),
             unicycle=unicycle,
             max_speed=np.array([s.rover.max_speed or s.rover.speed for s in scenarios]),
             accel_max=np.array([s.rover.accel_max or 0.0 for s in scenarios]),
@@ -671,7 +684,11 @@ def _step_loop(
     n_max = int(batch.n_steps.max())
     step_us: list[float] = []
     k = 0
-    stepper = AgentStepper(batch.agents, mcv - batch.n_agents) if batch.n_agents else None
+    stepper = (
+        AgentStepper(batch.agents, mcv - batch.n_agents, batch.agent_goal)
+        if batch.n_agents
+        else None
+    )
     speed_now = batch.speed.copy()  # the braking rover's current speed (m/s)
     if batch.unicycle:
         assert batch.max_speed is not None and batch.accel_max is not None  # __post_init__

@@ -529,3 +529,27 @@ def test_extreme_accepted_agents_run_to_finite_states(policy, params, speed):
     obs = res.trajectory.obstacles
     assert np.isfinite(obs).all()
     assert (np.hypot(obs[..., 2], obs[..., 3]) <= 1e12 * (1 + 1e-9)).all()
+
+
+def test_a_batch_of_episodes_with_other_agent_positions_and_goals_gives_each_its_numbers():
+    """Episodes of one batch may differ in their agents' starts and goals: each episode of
+    the batch gives the numbers it gives alone, bit for bit (every policy)."""
+    base = _head_on(True)
+    a = base.agents[0]
+    sf = _agent("social-force", position=(20.0, -4.0), goal=(20.0, 100.0), sees_rover=True)
+    one = replace(base, agents=(a, sf))
+    two = replace(
+        base,
+        agents=(
+            replace(a, position=(25.0, -1.0), goal=(-100.0, 3.0)),
+            replace(sf, position=(18.0, -6.0), goal=(30.0, 100.0)),
+        ),
+    )
+    batch = simulate(Batch.from_scenarios([one, two]), load_controller("avo"))
+    for b, s in enumerate((one, two)):
+        alone = simulate(s, load_controller("avo"))
+        for k in METRIC_NAMES:
+            np.testing.assert_array_equal(batch.metrics[k][b], alone.metrics[k][0], err_msg=k)
+    assert batch.metrics["min_separation"][0] != batch.metrics["min_separation"][1]
+    with pytest.raises(ValueError, match="share their agents"):
+        Batch.from_scenarios([one, replace(two, agents=(replace(a, radius=2.0), sf))])
