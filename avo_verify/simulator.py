@@ -87,7 +87,7 @@ from .agents import Agent, AgentStepper
 from .controller import Controller, ControllerError, ControlOutput, Observation
 from .fused import SensorFeed, fused_law, run_fused
 from .scenario import Scenario
-from .unicycle import advance_unicycle
+from .unicycle import advance_unicycle, speed_command
 
 __all__ = [
     "METRIC_NAMES",
@@ -585,27 +585,6 @@ def _check_output(out: Any, b: int, active: np.ndarray, name: str) -> np.ndarray
     return tau
 
 
-def _speed_command(
-    out: ControlOutput, b: int, active: np.ndarray, name: str, current: np.ndarray
-) -> np.ndarray:
-    """The speed commands (m/s) of a step of the braking rover: the controller's, or the
-    current speed where it gives none."""
-    if out.speed is None:
-        return current.copy()
-    u = np.asarray(out.speed, dtype=float)
-    if u.shape != (b,):
-        raise ControllerError(
-            f"controller {name!r} returned speed of shape {u.shape}, expected ({b},)"
-        )
-    bad = active & ~np.isfinite(u)
-    if bad.any():
-        raise ControllerError(
-            f"controller {name!r} returned a non-finite speed for episode "
-            f"{int(np.flatnonzero(bad)[0])}"
-        )
-    return np.ascontiguousarray(np.where(active, u, current))
-
-
 @kernel
 def _prefix_quantiles(x, lengths, q, out):  # pragma: no cover - compiled
     """``out[j, :]`` = the ``q`` quantiles (numpy's default, linear) of ``x[:lengths[j]]``
@@ -684,11 +663,8 @@ def _step_loop(
     n_max = int(batch.n_steps.max())
     step_us: list[float] = []
     k = 0
-    stepper = (
-        AgentStepper(batch.agents, mcv - batch.n_agents, batch.agent_goal)
-        if batch.n_agents
-        else None
-    )
+    first = mcv - batch.n_agents
+    stepper = AgentStepper(batch.agents, first, batch.agent_goal) if batch.n_agents else None
     speed_now = batch.speed.copy()  # the braking rover's current speed (m/s)
     if batch.unicycle:
         assert batch.max_speed is not None and batch.accel_max is not None  # __post_init__
@@ -742,7 +718,7 @@ def _step_loop(
         if n_tr:
             prev_xy[:] = state[:, :2]
         if batch.unicycle:  # the braking rover: its own step (avo_verify.unicycle)
-            u = _speed_command(out, B, active, name, speed_now)
+            u = speed_command(out, B, active, name, speed_now)
             advance_unicycle(
                 state, speed_now, u, batch.accel_max, batch.max_speed, cv if n_tr else obstacles,
                 np.ascontiguousarray(tau), mode, prev_mode, k == 0, active, rover, dt, t, metrics,

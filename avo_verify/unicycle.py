@@ -29,8 +29,9 @@ against ``scipy.integrate.solve_ivp`` (DOP853, ``rtol = 1e-12``).
 Hand-written, not an ODE solver: the step runs inside the compiled loops, and the closed
 forms make it exact rather than tolerance-bound.
 
-This module is the integrator only: scenarios (``rover.model``), the simulator's step loop,
-the Controller protocol's speed command and the ``cbf`` comparator do not use it yet.
+A scenario asks for this rover with ``rover.model = "unicycle"`` (``docs/worlds.md``); the
+simulator's step-by-step loop then moves it with :func:`advance_unicycle` under the
+controller's optional speed command (:func:`speed_command`); the fused loop does not.
 """
 
 from __future__ import annotations
@@ -40,10 +41,11 @@ import math
 import numpy as np
 
 from ._jit import kernel
+from .controller import ControllerError, ControlOutput
 from .geometry import segment_closest_xy
 from .model import GAUSS_NODES, heading_at, rover_step_xy
 
-__all__ = ["MODELS", "advance_unicycle", "speed_profile", "unicycle_step_xy"]
+__all__ = ["MODELS", "advance_unicycle", "speed_command", "speed_profile", "unicycle_step_xy"]
 
 MODELS: tuple[str, ...] = ("constant-speed", "unicycle")
 """The values of ``rover.model``: the paper's constant speed (default) and the braking rover."""
@@ -227,3 +229,24 @@ def advance_unicycle(
         if arrive[b]:
             time_to_goal[b] = t + s_end * dt
         state[b, 0], state[b, 1], state[b, 2] = x1, y1, p1
+
+
+def speed_command(
+    out: ControlOutput, b: int, active: np.ndarray, name: str, current: np.ndarray
+) -> np.ndarray:
+    """The speed commands (m/s) of a step of the braking rover: the controller's, or the
+    current speed where it gives none."""
+    if out.speed is None:
+        return current.copy()
+    u = np.asarray(out.speed, dtype=float)
+    if u.shape != (b,):
+        raise ControllerError(
+            f"controller {name!r} returned speed of shape {u.shape}, expected ({b},)"
+        )
+    bad = active & ~np.isfinite(u)
+    if bad.any():
+        raise ControllerError(
+            f"controller {name!r} returned a non-finite speed for episode "
+            f"{int(np.flatnonzero(bad)[0])}"
+        )
+    return np.ascontiguousarray(np.where(active, u, current))
