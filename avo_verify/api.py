@@ -25,6 +25,7 @@ from typing import Any, TextIO
 
 from .results import (
     Campaign,
+    Certificate,
     Comparison,
     Estimate,
     Fuzz,
@@ -38,6 +39,7 @@ from .scenario import Scenario
 from .sensing import NoiseConfig
 
 __all__ = [
+    "certify",
     "compare",
     "families",
     "fuzz",
@@ -55,6 +57,18 @@ __all__ = [
     "scenarios",
     "simulate",
 ]
+
+
+def _checked_out(
+    out: str | Path, kind: str, marker: str, inputs: Sequence[Any] = (), *, force: bool = False
+) -> Path:
+    """The output rule of every writing verb (:mod:`avo_verify.outpaths`): ``out`` is a new
+    (or empty) folder, or one that holds a ``kind`` result (``marker``) and ``force`` replaces
+    it; never one of the inputs."""
+    from .outpaths import check_out_dir  # lazy: keeps import avo_verify cheap
+
+    named = [str(i) for i in inputs if isinstance(i, str | Path)]
+    return check_out_dir(out, "out", marker=marker, kind=kind, inputs=named, force=force)
 
 
 def scenarios() -> list[str]:
@@ -146,9 +160,12 @@ def run(
     noise: NoiseConfig | None = None,
     seed: int = 0,
     figures: bool = True,
+    force: bool = False,
 ) -> Run:
     """:func:`simulate`, then write ``metrics.json``, ``trajectory.csv`` and the paper's
-    Figs. 4-6 into ``out`` (``avo-verify run``)."""
+    Figs. 4-6 into ``out`` (``avo-verify run``): a new folder, or an earlier run's with
+    ``force`` (cleared first)."""
+    _checked_out(out, "run", "metrics.json", [scenario], force=force)
     result = simulate(scenario, method, noise_sigma=noise_sigma, noise=noise, seed=seed)
     result.write(out, figures=figures)
     return result
@@ -167,6 +184,7 @@ def compare(
     counterexamples: str | Path | None = None,
     estimate: int | None = None,
     progress: bool | None = False,
+    force: bool = False,
 ) -> Comparison:
     """Run methods on the same seeded episodes and write the comparative report
     (``avo-verify compare``).
@@ -191,6 +209,8 @@ def compare(
         violations.
     progress : bool, optional
         Show a progress bar (default off in the API; the CLI shows one on a terminal).
+    force : bool
+        Replace an earlier comparison in ``out`` (the folder is cleared first).
 
     Returns
     -------
@@ -201,6 +221,8 @@ def compare(
     from reports.compare import run_compare  # lazy: matplotlib, jinja2
 
     holder = Comparison(Path("."), {}, [])
+    if out is not None:
+        _checked_out(out, "compare", "summary.json", [target, counterexamples], force=force)
     dest = Path(out) if out is not None else temporary_output(holder, "compare") / "compare"
     paths, outcome = run_compare(
         str(target),
@@ -326,6 +348,7 @@ def run_estimate(
     out: str | Path | None = None,
     executor: str = "serial",
     workers: int | None = None,
+    force: bool = False,
 ) -> Estimate:
     """A rare-event estimate of a failure probability from a spec file
     (``avo-verify estimate``): ``estimate.json``, the report and replayable
@@ -338,6 +361,8 @@ def run_estimate(
     from .estimate import run_estimate as _run_estimate
 
     holder = Estimate(Path("."), {})
+    if out is not None:
+        _checked_out(out, "estimate", "estimate.json", [spec], force=force)
     dest = Path(out) if out is not None else temporary_output(holder, "estimate") / "estimate"
     with Executor(executor, workers) as ex:
         outcome = _run_estimate(spec, dest, property_resolver, family_centre, ex)
@@ -356,14 +381,18 @@ def gate(
     counterexamples: str | Path | None = None,
     work: str | Path | None = None,
     stream: TextIO | None = None,
+    baseline: str | None = None,
 ) -> Gate:
     """Run the CI gate of a spec file (``avo-verify gate``): the verdict, and on request
-    JUnit XML, JSON and replayable counterexamples."""
+    JUnit XML, JSON and replayable counterexamples. ``baseline`` (a registered name or
+    ``module:attr``) overrides ``[gate].baseline``, the controller the comparison
+    requirements hold ``controller`` against on the same episodes."""
     from properties.gate import run_gate  # lazy: Hypothesis
 
     outcome = run_gate(
         spec,
         controller=controller,
+        baseline=baseline,
         junit=junit,
         json_path=json,
         counterexamples=counterexamples,
@@ -374,13 +403,17 @@ def gate(
 
 
 def gate_characteristic(
-    spec: str | Path, *, controller: str | None = None, json: str | Path | None = None
+    spec: str | Path,
+    *,
+    controller: str | None = None,
+    json: str | Path | None = None,
+    baseline: str | None = None,
 ) -> Any:
-    """The exact P(PASS | true rate) of every rate requirement of a gate spec, without
-    running an episode (``avo-verify gate --characteristic``)."""
+    """The exact P(PASS) of every rate, comparison and quantile requirement of a gate spec,
+    without running an episode (``avo-verify gate --characteristic``)."""
     from properties.gate import run_characteristic  # lazy: Hypothesis
 
-    return run_characteristic(spec, controller=controller, json_path=json)
+    return run_characteristic(spec, controller=controller, json_path=json, baseline=baseline)
 
 
 def fuzz(
@@ -397,12 +430,15 @@ def fuzz(
     noise: NoiseConfig | str | None = None,
     stop_on_first: bool = False,
     shrink_budget: int = 300,
+    force: bool = False,
 ) -> Fuzz:
     """Search a scenario family for counterexamples to a property, shrink and write them
     (``avo-verify fuzz``). Each counterexample file replays with :func:`replay`."""
     from properties import fuzz as fz  # lazy: Hypothesis
 
     holder = Fuzz(Path("."), None)
+    if out is not None:
+        _checked_out(out, "fuzz", "fuzz.json", [corpus], force=force)
     dest = Path(out) if out is not None else temporary_output(holder, "fuzz") / "fuzz"
     holder.report = fz.fuzz(
         method=method,
@@ -422,13 +458,66 @@ def fuzz(
     return holder
 
 
-def replay(path: str | Path, *, out: str | Path | None = None, method: str | None = None) -> Replay:
-    """Run a counterexample file again to the same numbers (``avo-verify replay``)."""
+def replay(
+    path: str | Path,
+    *,
+    out: str | Path | None = None,
+    method: str | None = None,
+    allow_plugins: bool = False,
+    force: bool = False,
+) -> Replay:
+    """Run a counterexample file again to the same numbers (``avo-verify replay``).
+
+    A ``module:attr`` method or property named inside the file is imported only with
+    ``allow_plugins`` (``--allow-plugins``): the file is data, importing runs code."""
     from properties.fuzz import replay as _replay  # lazy: Hypothesis
 
     holder = Replay(None)
+    if out is not None:
+        _checked_out(out, "replay", "metrics.json", [path], force=force)
     dest = Path(out) if out is not None else temporary_output(holder, "replay") / "replay"
-    holder.raw = _replay(path, dest, method=method)
+    holder.raw = _replay(path, dest, method=method, allow_plugins=allow_plugins)
+    return holder
+
+
+def certify(
+    spec: str | Path,
+    *,
+    out: str | Path | None = None,
+    max_cells: int | None = None,
+    time_limit_s: float | None = None,
+    force: bool = False,
+) -> Certificate:
+    """Prove a minimum separation for every point of a parameter box, or find a
+    counterexample (``avo-verify certify``): ``certificate.json``, ``cells.csv``, the
+    partition figure and replayable counterexamples in ``out``.
+
+    Parameters
+    ----------
+    spec : path
+        A certify spec (``[certify]`` and ``[[box]]`` tables, ``docs/certify.md``).
+    out : path, optional
+        A new folder; default a temporary one.
+    max_cells, time_limit_s : optional
+        Override the spec's budget (cells; s).
+    force : bool
+        Replace an earlier certificate in ``out``.
+
+    Returns
+    -------
+    Certificate
+        ``.verdict`` (``certified``, ``counterexample`` or ``undecided``), ``.exit_code``
+        (0, 1, 3), ``.document`` (``certificate.json``), ``.cells`` (``cells.csv``).
+    """
+    from properties.certify import certify as _certify  # lazy: the interval kernels
+    from reports.certify_figure import write_partition_figure  # lazy: matplotlib
+
+    holder = Certificate(Path("."), None)
+    if out is not None:
+        _checked_out(out, "certify", "certificate.json", [spec], force=force)
+    dest = Path(out) if out is not None else temporary_output(holder, "certify") / "certify"
+    holder.raw = _certify(spec, dest, max_cells=max_cells, time_limit_s=time_limit_s)
+    holder.out, holder.figure = dest, write_partition_figure(dest)
     return holder
 
 

@@ -4,12 +4,14 @@ This module is the top of the dependency graph: it imports ``comparators`` and `
 (and through them the solvers) lazily, inside the subcommand that needs them, so
 ``avo-verify --help`` stays fast.
 
-Exit codes (a contract): 0 ok, 1 a property or gate failed, 2 bad input or usage.
+Exit codes (a contract): 0 ok, 1 a property or gate failed, 2 bad input or usage;
+``certify`` also 3, cells left undecided and none failed.
 """
 
 from __future__ import annotations
 
 import argparse
+import sqlite3
 import sys
 import warnings
 from collections.abc import Callable, Sequence
@@ -53,7 +55,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         figures=not args.no_figures,
     )
     for line in result.raw.summary_lines():
-        print(line)
+        _say(line)
     return EXIT_OK if result.holds else EXIT_FAILED
 
 
@@ -100,7 +102,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
 
     result = run_campaign(args.spec, out=Path(args.out), progress=None, **_store_options(args))
     for line in result.keep.summary_lines():
-        print(line)
+        _say(line)
     return EXIT_OK  # a completed campaign succeeds whatever its results
 
 
@@ -111,10 +113,10 @@ def _cmd_study(args: argparse.Namespace) -> int:
         args.spec, out=Path(args.out), estimate=args.estimate, progress=None, **_store_options(args)
     )
     if "estimates" in result.report:
-        print(f"wrote {result.report['estimates']}")
+        _say(f"wrote {result.report['estimates']}")
     for line in result.keep.summary_lines():
-        print(line)
-    print(f"wrote {result.report['html']} and {result.report['markdown']}")
+        _say(line)
+    _say(f"wrote {result.report['html']} and {result.report['markdown']}")
     return EXIT_OK  # a completed study succeeds whatever its results
 
 
@@ -136,10 +138,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         progress=None,
     )
     for line in result.keep.summary_lines()[:-1]:  # one line per method
-        print(line)
+        _say(line)
     # the report last: the one path a first-time user needs
     for kind in ("summary", "markdown", "html"):
-        print(f"wrote {result.report[kind]}")
+        _say(f"wrote {result.report[kind]}")
     return EXIT_OK
 
 
@@ -148,7 +150,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
     paths = report(args.campaign_dir, out=args.out, counterexamples=args.counterexamples)
     for kind in ("html", "markdown"):
-        print(f"wrote {paths[kind]}")
+        _say(f"wrote {paths[kind]}")
     return EXIT_OK
 
 
@@ -160,7 +162,7 @@ def _cmd_import(args: argparse.Namespace) -> int:
     sc = import_tracks(
         args.file, format=args.format, out=args.out, **{k: getattr(args, k) for k in opts + more}
     )
-    print(f"wrote {args.out}: {len(sc.tracks)} recorded obstacles, t_max {sc.sim.t_max:g} s")
+    _say(f"wrote {args.out}: {len(sc.tracks)} recorded obstacles, t_max {sc.sim.t_max:g} s")
     return EXIT_OK
 
 
@@ -172,17 +174,32 @@ def _cmd_gate(args: argparse.Namespace) -> int:
             if getattr(args, opt) is not None:
                 reason = "is not used with --characteristic (no episode runs)"
                 raise InputError(f"--{opt}", "", reason)
-        gate_characteristic(args.spec, controller=args.controller, json=args.json)
+        gate_characteristic(
+            args.spec, controller=args.controller, json=args.json, baseline=args.baseline
+        )
         return EXIT_OK
     result = gate(
         args.spec,
         controller=args.controller,
+        baseline=args.baseline,
         junit=args.junit,
         json=args.json,
         counterexamples=args.counterexamples,
         work=args.work,
     )
     return result.exit_code
+
+
+def _cmd_certify(args: argparse.Namespace) -> int:
+    from .api import certify  # lazy: keeps --help fast
+
+    result = certify(
+        args.spec, out=Path(args.out), max_cells=args.max_cells, time_limit_s=args.time_limit
+    )
+    for line in result.raw.summary_lines():
+        print(line)
+    print(f"wrote {result.figure}")
+    return result.exit_code  # 0 certified, 1 counterexample, 3 undecided
 
 
 def _cmd_estimate(args: argparse.Namespace) -> int:
@@ -192,7 +209,7 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
         args.spec, out=Path(args.out), executor=args.executor, workers=args.workers
     )
     for line in result.keep.summary_lines():
-        print(line)
+        _say(line)
     return EXIT_OK
 
 
@@ -221,7 +238,18 @@ def _add_executor_arguments(
 
 def _add_estimate_argument(p: argparse.ArgumentParser, help: str) -> None:
     """``--estimate N``: rare-event estimates of at most N simulations (compare, study)."""
-    p.add_argument("--estimate", type=int, metavar="N", help=help)
+    p.add_argument("--estimate", type=_positive_int, metavar="N", help=help)
+
+
+def _positive_int(text: str) -> int:
+    """An integer >= 1 (argparse exits 2 with the message otherwise)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text[:40]!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
+    return v
 
 
 def _add_store_arguments(
@@ -379,6 +407,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     gt.add_argument("spec", help="gate spec TOML (see examples/gate/avo.toml)")
     gt.add_argument("--controller", help="override [gate].controller (name or module:attr)")
+    gt.add_argument(
+        "--baseline",
+        help="override [gate].baseline (name or module:attr), compared on the same episodes",
+    )
     gt.add_argument("--junit", metavar="FILE", help="write JUnit XML (one testcase per check)")
     gt.add_argument(
         "--json", metavar="FILE", help="write the verdict (or the characteristics) as JSON"
@@ -435,7 +467,22 @@ def build_parser() -> argparse.ArgumentParser:
         "serial|local|dask|dask://HOST:PORT",
     )
 
+    cf = _command(
+        sub,
+        "certify",
+        _cmd_certify,
+        "prove a minimum separation for every point of a parameter box (interval arithmetic), "
+        "or find a counterexample: exit 0 certified, 1 counterexample, 3 undecided",
+    )
+    cf.add_argument("spec", help="certify spec TOML (see examples/certify/)")
+    cf.add_argument("--out", required=True, help="output directory")
+    cf.add_argument("--max-cells", type=int, metavar="N", help="override [certify].max_cells")
+    cf.add_argument(
+        "--time-limit", type=float, metavar="S", help="override [certify].time_limit_s (s)"
+    )
+
     _add_search_commands(sub)
+    _add_force_options(sub)
     return p
 
 
@@ -457,16 +504,16 @@ def _cmd_fuzz(args: argparse.Namespace) -> int:
         shrink_budget=args.shrink_budget,
     )
     for line in result.report.summary_lines():
-        print(line)
+        _say(line)
     return EXIT_FAILED if result.found else EXIT_OK
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
     from .api import replay  # lazy: keeps --help fast
 
-    result = replay(args.file, out=args.out, method=args.method)
+    result = replay(args.file, out=args.out, method=args.method, allow_plugins=args.allow_plugins)
     for line in result.raw.summary_lines():
-        print(line)
+        _say(line)
     return EXIT_OK if result.holds else EXIT_FAILED
 
 
@@ -540,9 +587,93 @@ def _add_search_commands(sub: argparse._SubParsersAction) -> None:
     r.add_argument("file", help="counterexample TOML (a scenario file with a [replay] table)")
     r.add_argument("--out", required=True, metavar="DIR", help="output directory")
     r.add_argument("--method", default=None, help="replay with another method")
+    r.add_argument(
+        "--allow-plugins",
+        action="store_true",
+        help="import a package.module:attribute method or property the file names (runs its code)",
+    )
 
     m = _command(sub, "families", _cmd_families, "list the scenario families and their ranges")
     m.add_argument("--json", action="store_true", help="print them as JSON")
+
+
+# The output rule of every writing verb (avo_verify.outpaths): command -> (option, "dir" or
+# "file", marker file of a result of that kind, the options that name the command's inputs).
+_OUTPUTS: dict[str, tuple[tuple[str, str, str, tuple[str, ...]], ...]] = {
+    "run": (("out", "dir", "metrics.json", ("scenario",)),),
+    "bench": (("json", "file", "", ()),),
+    "campaign": (("out", "dir", "campaign.sqlite", ("spec",)),),
+    "study": (("out", "dir", "study.sqlite", ("spec",)),),
+    "compare": (("out", "dir", "summary.json", ("target", "counterexamples")),),
+    "report": (("out", "dir", "report.html", ("counterexamples",)),),
+    "gate": (
+        ("junit", "file", "", ("spec",)),
+        ("json", "file", "", ("spec",)),
+        ("counterexamples", "dir", "", ("spec",)),  # "": a new or empty folder only
+        ("work", "dir", "", ("spec",)),
+    ),
+    "import": (("out", "file", "", ("file",)),),
+    "estimate": (("out", "dir", "estimate.json", ("spec",)),),
+    "certify": (("out", "dir", "certificate.json", ("spec",)),),
+    "fuzz": (("out", "dir", "fuzz.json", ("corpus",)),),
+    "replay": (("out", "dir", "metrics.json", ("file",)),),
+}
+
+
+def _add_force_options(sub: argparse._SubParsersAction) -> None:
+    """``--force`` on every writing verb: replace an output of the same kind."""
+    for name in _OUTPUTS:
+        sub.choices[name].add_argument(
+            "--force",
+            action="store_true",
+            help="replace an existing output of the same kind (a folder is cleared first)",
+        )
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Apply the output rule to the command's outputs before any work (exit 2 on refusal)."""
+    from .outpaths import check_new_file, check_out_dir  # lazy: keeps --help fast
+
+    force, resume = getattr(args, "force", False), getattr(args, "resume", False)
+    if force and resume:
+        raise InputError("--force", "", "cannot be combined with --resume")
+    corpus = getattr(args, "corpus", None)  # fuzz --corpus: read, then added to, in place
+    if args.command == "fuzz" and corpus is not None:
+        if not str(corpus).strip():
+            raise InputError("--corpus", "", "an empty path is refused (name a folder)")
+        if Path(corpus).exists() and not Path(corpus).is_dir():
+            raise InputError("--corpus", str(corpus), "is a file; a folder is expected here")
+    for attr, kind, marker, input_attrs in _OUTPUTS.get(args.command, ()):
+        value = getattr(args, attr, None)
+        if value is None:
+            continue
+        option = "--" + attr.replace("_", "-")
+        inputs = [v for a in input_attrs if isinstance(v := getattr(args, a, None), str)]
+        if kind == "file":
+            check_new_file(value, option, inputs=inputs, force=force)
+            continue
+        if args.command == "report" and str(value).strip():
+            _check_report_out(Path(value), Path(args.campaign_dir))
+            if Path(value).resolve() == Path(args.campaign_dir).resolve():
+                continue  # the campaign's own folder: its report is rewritten, as by default
+        check_out_dir(
+            value,
+            option,
+            marker=marker,
+            kind=args.command,
+            inputs=inputs,
+            resume=resume,
+            force=force,
+        )
+
+
+def _check_report_out(out: Path, campaign_dir: Path) -> None:
+    """``report A --out B``: B must not hold another campaign (its report would sit beside
+    a store it does not describe)."""
+    if out.resolve() != campaign_dir.resolve() and (out / "campaign.sqlite").exists():
+        raise InputError(
+            "--out", str(out), "holds another campaign's store: its report would not describe it"
+        )
 
 
 def _handled() -> tuple[type[BaseException], ...]:
@@ -551,6 +682,29 @@ def _handled() -> tuple[type[BaseException], ...]:
     from .simulator import ControllerError
 
     return (InputError, UnknownController, ControllerError)
+
+
+def _error(command: str, message: str, kind: str = "error") -> None:
+    """Print ``avo-verify COMMAND: KIND: MESSAGE`` on stderr, control characters escaped."""
+    from .sanitize import for_terminal  # lazy: keeps --help fast
+
+    print(f"avo-verify {for_terminal(command)}: {kind}: {for_terminal(message)}", file=sys.stderr)
+
+
+def _say(line: str) -> None:
+    """Print one line of a verb's output on stdout, control characters escaped (names in
+    it come from files)."""
+    from .sanitize import for_terminal  # lazy: keeps --help fast
+
+    print(for_terminal(line))
+
+
+def _os_message(exc: OSError) -> str:
+    """``PATH: REASON`` of an ``OSError`` (``REASON`` alone when it names no file)."""
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    if exc.filename is not None:
+        return f"{exc.filename}: {reason}"
+    return reason
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -568,15 +722,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     def show(message, category, *_: object, **__: object) -> None:
         if str(message) not in shown:  # once per run, however often the file is read
             shown.add(str(message))
-            print(f"avo-verify {args.command}: warning: {message}", file=sys.stderr)
+            _error(args.command, str(message), "warning")
 
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("always", CoarseStepWarning)
             warnings.showwarning = show
+            _check_outputs(args)
             return func(args)
     except _handled() as exc:
-        print(f"avo-verify {args.command}: error: {exc}", file=sys.stderr)
+        _error(args.command, str(exc))
+        return EXIT_USAGE
+    except OSError as exc:  # a disk, a permission, a scheduler: the machine's state, exit 2
+        _error(args.command, _os_message(exc))
+        return EXIT_USAGE
+    except sqlite3.Error as exc:
+        _error(args.command, f"a store cannot be used: {exc} (damaged, or its disk is full)")
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

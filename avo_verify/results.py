@@ -9,7 +9,6 @@ API and the CLI cannot disagree.
 from __future__ import annotations
 
 import json
-import math
 import shutil
 import tempfile
 import weakref
@@ -24,6 +23,7 @@ from .runner import RunResult, trajectory_table, write_run
 
 __all__ = [
     "Campaign",
+    "Certificate",
     "Comparison",
     "Estimate",
     "Fuzz",
@@ -410,6 +410,47 @@ class Replay(_Tabular):
         return f"Replay({self.raw.method}: robustness {self.robustness:+.6g}, {state})"
 
 
-def finite_or_none(x: float | None) -> float | None:
-    """``x`` when finite, else None (as the JSON files write it)."""
-    return None if x is None or not math.isfinite(x) else x
+@dataclass(repr=False)
+class Certificate(_Tabular):
+    """A certificate over a parameter box (:func:`avo_verify.certify`): a proof where a cell
+    is ``certified`` (its bound holds for every point of the cell), a replayable point where
+    it is ``counterexample``, and nothing at all where it is ``undecided``."""
+
+    out: Path
+    raw: Any
+    figure: Path | None = None
+
+    @property
+    def verdict(self) -> str:
+        """``certified`` (the whole box), ``counterexample`` or ``undecided``."""
+        return str(self.raw.verdict)
+
+    @property
+    def exit_code(self) -> int:
+        """What ``avo-verify certify`` exits with: 0, 1 or 3."""
+        return int(self.raw.exit_code)
+
+    @property
+    def document(self) -> dict[str, Any]:
+        """The content of ``certificate.json``."""
+        return dict(self.raw.document)
+
+    @property
+    def cells(self) -> pd.DataFrame:
+        """The rows of ``cells.csv``: each cell's range per key, status and bound (m)."""
+        return pd.read_csv(self.out / "cells.csv")
+
+    @property
+    def table(self) -> pd.DataFrame:
+        """One row: the verdict and the fractions of the box's volume."""
+        d = self.raw.document
+        keys = ("verdict", "method", "scenario", "threshold", "certified_fraction")
+        more = ("counterexample_fraction", "undecided_fraction", "bound_min", "cells")
+        return pd.DataFrame([{k: d.get(k) for k in (*keys, *more)}])
+
+    def __repr__(self) -> str:
+        d = self.raw.document
+        return (
+            f"Certificate({self.verdict}: certified {d['certified_fraction']:.1%}, "
+            f"undecided {d['undecided_fraction']:.1%})"
+        )

@@ -23,7 +23,7 @@ from typing import Any, Final, NoReturn, TypeVar
 
 from .errors import InputError
 
-__all__ = ["MISSING", "SpecDocument", "Table", "load_spec_file", "read_toml"]
+__all__ = ["MAX_MAGNITUDE", "MISSING", "SpecDocument", "Table", "load_spec_file", "read_toml"]
 
 _Spec = TypeVar("_Spec")
 
@@ -99,6 +99,20 @@ def load_spec_file(
     path = Path(path)
     data, text = read_toml(path, error)
     return parse(SpecDocument(data, str(path), path.parent, text), *args)
+
+
+MAX_MAGNITUDE: Final = 1e12
+"""The largest magnitude any number of an input file may have, whatever its key (SI units:
+1e12 m is beyond the solar system; squares of it stay far from overflow). Keys with a
+physical range check a tighter one (``sim.dt >= 1e-6`` s, headings, bearing noise). Tiny
+numbers, subnormal ones included, are accepted where the key's range allows them: values
+computed from a family's parameters are subnormal at times, and harmless."""
+
+
+def _short(v: Any, n: int = 24) -> str:
+    """``repr(v)`` cut to ``n`` characters (a 300-digit integer is not echoed whole)."""
+    r = repr(v)
+    return r if len(r) <= n else f"{r[:n]}... ({len(r)} characters)"
 
 
 def _type(v: Any) -> str:
@@ -227,7 +241,7 @@ class Table(Mapping[str, Any]):
         if isinstance(v, bool) or not isinstance(v, int):
             self.fail(name, f"expected an integer, got {_type(v)} {v!r}")
         if not lo <= v <= hi:
-            self.fail(name, f"must be in [{lo}, {hi}], got {v!r}")
+            self.fail(name, f"must be in [{lo}, {hi}], got {_short(v)}")
         return int(v)
 
     def number(
@@ -268,9 +282,19 @@ class Table(Mapping[str, Any]):
             v = math.inf
         if isinstance(v, bool) or not isinstance(v, int | float):
             raise self.error(self.source, key, f"expected a number, got {_type(v)} {v!r}")
-        f = float(v)
+        try:
+            f = float(v)
+        except OverflowError:  # a TOML integer of hundreds of digits
+            raise self.error(self.source, key, f"must be finite, got {_short(v)}") from None
         if math.isnan(f) or (math.isinf(f) and not accepted.allow_inf):
             raise self.error(self.source, key, f"must be finite, got {v!r}")
+        if math.isfinite(f) and abs(f) > MAX_MAGNITUDE:
+            raise self.error(
+                self.source,
+                key,
+                f"magnitude above {MAX_MAGNITUDE:g}, the largest number any key takes, got "
+                f"{_short(v)}",
+            )
         if not accepted.contains(f):
             reason = f"{accepted.what} {accepted.text()}, got {v!r}".lstrip()
             raise self.error(self.source, key, reason)
@@ -313,6 +337,16 @@ class Table(Mapping[str, Any]):
             self.fail(name, f"expected [x, y] (two numbers, m), got {v!r}")
         key = self.key(name)
         return (self._number(v[0], f"{key}[0]"), self._number(v[1], f"{key}[1]"))
+
+    def number_list(self, name: str, default: Any = MISSING) -> tuple[float, ...]:
+        """An array of finite numbers (each checked as :meth:`number` checks one)."""
+        found, v = self._lookup(name, default)
+        if not found:
+            return v
+        if not isinstance(v, list | tuple):
+            self.fail(name, f"expected an array of numbers, got {_type(v)}")
+        key = self.key(name)
+        return tuple(self._number(x, f"{key}[{i}]") for i, x in enumerate(v))
 
     def string_list(
         self,

@@ -32,7 +32,8 @@ def _timeless(doc: Any) -> Any:
             for k, v in doc.items()
             if not (
                 k.endswith("_wall")
-                or k in ("wall_s", "started_at", "finished_at", "created_at", "out", "versions")
+                or k in ("wall_s", "wall_time_s", "started_at", "finished_at", "created_at")
+                or k in ("out", "versions")
             )
         }
     if isinstance(doc, list):
@@ -170,3 +171,59 @@ def test_fuzz_and_replay_agree_with_the_cli(tmp_path: Path) -> None:
         rep = av.replay(path, out=tmp_path / "replay")
         assert rep.reproduced and not rep.holds
         assert math.isclose(rep.robustness, float(result.table["robustness"].iloc[0]))
+
+
+def test_the_api_applies_the_output_rule(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    av.run("head-on", "straight", out=out, figures=False)
+    with pytest.raises(av.InputError, match="already exists and holds a run"):
+        av.run("head-on", "straight", out=out, figures=False)
+    (out / "stale.txt").write_text("from an earlier run")
+    av.run("head-on", "straight", out=out, figures=False, force=True)
+    assert not (out / "stale.txt").exists() and (out / "metrics.json").is_file()
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    with pytest.raises(av.InputError, match="holds no compare"):
+        av.compare("head-on", methods=["straight"], episodes=1, out=other, force=True)
+    assert (other / "notes.txt").read_text() == "mine"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("guarded", [False, True])
+def test_a_script_runs_as_written_with_or_without_the_main_guard(
+    tmp_path: Path, guarded: bool
+) -> None:
+    """Spawned workers import the script again: an unguarded script runs in this process
+    (with a warning that says why) instead of failing in every worker."""
+    body = (
+        'cmp = av.compare("head-on", methods=["straight", "cbf"], episodes=2, seed=0)\n'
+        'print("rows", len(cmp.table))\n'
+    )
+    if guarded:
+        body = 'if __name__ == "__main__":\n' + "".join(f"    {ln}\n" for ln in body.splitlines())
+    script = tmp_path / "script.py"
+    script.write_text("import avo_verify as av\n" + body, encoding="utf-8")
+    env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}
+    r = subprocess.run(
+        [sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stderr
+    assert "rows 2" in r.stdout
+    assert ("has no `if __name__" in r.stderr) == (not guarded)
+
+
+def test_certify_writes_what_the_cli_writes(tmp_path: Path) -> None:
+    spec = ROOT / "examples" / "certify" / "straight-parallel.toml"
+    cert = av.certify(spec, out=tmp_path / "api", max_cells=64)
+    code = main(["certify", str(spec), "--out", str(tmp_path / "cli"), "--max-cells", "64"])
+    assert code == cert.exit_code and cert.verdict in ("certified", "counterexample", "undecided")
+    api_doc = json.loads((tmp_path / "api" / "certificate.json").read_text(encoding="utf-8"))
+    cli_doc = json.loads((tmp_path / "cli" / "certificate.json").read_text(encoding="utf-8"))
+    assert _timeless({**api_doc, "counterexamples": None}) == _timeless(
+        {**cli_doc, "counterexamples": None}
+    )
+    cells = cert.cells
+    assert len(cells) == api_doc["cells"] and {"status", "bound"} <= set(cells.columns)
+    assert cert.figure is not None and cert.figure.is_file()
+    assert cert.table["verdict"].iloc[0] == cert.verdict

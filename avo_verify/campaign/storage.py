@@ -28,7 +28,6 @@ written by :func:`write_summary_json`.
 from __future__ import annotations
 
 import csv
-import io
 import json
 import math
 import sqlite3
@@ -39,6 +38,7 @@ from typing import Any, Self
 import numpy as np
 
 from ..jsonio import atomic_write_text, json_ready
+from ..outpaths import atomic_writer
 from ..simulator import METRIC_NAMES, WALL_METRIC_NAMES
 
 __all__ = [
@@ -218,6 +218,22 @@ class CampaignStore:
         """The stored ``(method, episode)`` pairs."""
         return {(m, int(e)) for m, e in self._conn.execute("SELECT method, episode FROM episodes")}
 
+    def check_integrity(self) -> None:
+        """Raise ``sqlite3.DatabaseError`` unless SQLite's ``PRAGMA quick_check`` finds the
+        file sound (every page, index and row of the store read back) and the run that wrote
+        it finished (``finished_at`` in ``meta``)."""
+        problems = [r for (r,) in self._conn.execute("PRAGMA quick_check")]
+        if problems != ["ok"]:
+            raise sqlite3.DatabaseError(f"damaged: {'; '.join(problems[:3])}")
+        if "finished_at" not in self.meta():
+            raise sqlite3.DatabaseError("the run that wrote it did not finish (--resume it)")
+
+    def done_between(self, methods: Sequence[str], lo: int, hi: int) -> set[tuple[str, int]]:
+        """The stored ``(method, episode)`` pairs of ``methods`` with ``lo <= episode < hi``
+        (one range of the primary key per method: the cost does not grow with the store)."""
+        sql = "SELECT episode FROM episodes WHERE method = ? AND episode >= ? AND episode < ?"
+        return {(m, int(e)) for m in methods for (e,) in self._conn.execute(sql, (m, lo, hi))}
+
     def count(self) -> int:
         """Number of stored rows."""
         return int(self._conn.execute("SELECT COUNT(*) FROM episodes").fetchone()[0])
@@ -325,21 +341,21 @@ def _csv_cell(col: str, v: Any) -> str:
 
 
 def write_episodes_csv(store: CampaignStore, path: str | Path, methods: Sequence[str]) -> int:
-    """Write ``episodes.csv`` from the store (atomically); returns the number of rows."""
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow([*KEY_COLUMNS, *store.columns])
+    """Write ``episodes.csv`` from the store (atomically, streamed row by row: memory does
+    not grow with the rows); returns the number of rows."""
     names = ", ".join(f'"{c}"' for c in (*KEY_COLUMNS, *store.columns))
     n = 0
-    for m in methods:
-        cur = store._conn.execute(
-            f"SELECT {names} FROM episodes WHERE method = ? ORDER BY episode", (m,)
-        )
-        cols = (*KEY_COLUMNS, *store.columns)
-        for row in cur:
-            w.writerow([_csv_cell(c, v) for c, v in zip(cols, row, strict=True)])
-            n += 1
-    atomic_write_text(path, buf.getvalue())
+    with atomic_writer(path) as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow([*KEY_COLUMNS, *store.columns])
+        for m in methods:
+            cur = store._conn.execute(
+                f"SELECT {names} FROM episodes WHERE method = ? ORDER BY episode", (m,)
+            )
+            cols = (*KEY_COLUMNS, *store.columns)
+            for row in cur:
+                w.writerow([_csv_cell(c, v) for c, v in zip(cols, row, strict=True)])
+                n += 1
     return n
 
 
