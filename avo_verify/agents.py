@@ -53,6 +53,7 @@ from typing import Any
 
 import numpy as np
 
+from .tomlspec import MAX_MAGNITUDE as MAX_INPUT_MAGNITUDE
 from .tomlspec import Table
 
 __all__ = [
@@ -95,9 +96,10 @@ POLICY_PARAMS: dict[str, dict[str, float]] = {
 """Each policy's parameters and their defaults (units: m, s, m/s^2; see the module
 docstring). The ORCA defaults are the ``orca`` comparator's: 60 m, 10 neighbours, 240 s."""
 
-MAX_MAGNITUDE = 1.0e12
-"""The largest magnitude of any agent number (m, m/s, s, m/s^2); a non-zero magnitude below
-``sys.float_info.min`` (a subnormal) is rejected too."""
+MAX_MAGNITUDE = MAX_INPUT_MAGNITUDE
+"""The largest magnitude of any agent number (m, m/s, s, m/s^2): every input's bound
+(:data:`avo_verify.tomlspec.MAX_MAGNITUDE`, checked by :class:`~avo_verify.tomlspec.Table`);
+a non-zero magnitude below ``sys.float_info.min`` (a subnormal) is rejected too."""
 
 _UNITS = {
     "neighbor_dist": " m",
@@ -156,8 +158,7 @@ class Agent:
 
 
 def _magnitude(t: Table, name: str, v: float) -> float:
-    if abs(v) > MAX_MAGNITUDE:
-        t.fail(name, f"magnitude must be <= {MAX_MAGNITUDE:g}, got {v!r}")
+    """``v`` unless it is subnormal (:meth:`Table.number` already bounds the magnitude)."""
     if v != 0.0 and abs(v) < sys.float_info.min:
         t.fail(name, f"must be 0 or of magnitude >= {sys.float_info.min:g} (no subnormals)")
     return v

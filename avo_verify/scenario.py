@@ -398,7 +398,6 @@ def _check_model(r: Rover, src: str) -> None:
         )
         assert v is not None  # for the type checker: _require raised otherwise
         _require(v > 0.0, src, f"rover.{key}", f"must be > 0 {unit}, got {v!r}")
-        _require(v <= 1e12, src, f"rover.{key}", f"magnitude must be <= 1e+12, got {v!r}")
         _require(v >= sys.float_info.min, src, f"rover.{key}", "must be normal (no subnormals)")
     if r.model == "unicycle":
         assert r.max_speed is not None
