@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._jit import kernel
+from ._jit import inlined_kernel, kernel
 from .geometry import segment_closest_xy
 from .model import rover_step_xy
 
@@ -38,6 +38,7 @@ __all__ = [
     "inside_interval",
     "new_metrics",
     "rover_params",
+    "step_episode",
     "time_to_collision",
     "union_length",
 ]
@@ -212,18 +213,20 @@ def union_length(buf, n):  # pragma: no cover - compiled
     return total
 
 
-@kernel
-def advance(
-    state, obstacles, tau, mode, prev_mode, first, active, rover, dt, t, metrics, arrive, s_end_out
-):  # pragma: no cover - compiled; tested through simulate()
-    """One step of every active episode: exact rover step, obstacle step, goal entry on the
-    chord, continuous separation over the step, metric updates. Mutates its arguments.
+@inlined_kernel
+def step_episode(
+    b, x0, y0, x1, y1, p1, vrx, vry, rate, eff, state, obstacles, mode, prev_mode, first,
+    rover, dt, t, metrics, arrive, s_end_out,
+):  # fmt: skip  # pragma: no cover - compiled; inlined into advance and advance_unicycle
+    """Episode ``b``'s step after its rover moved from ``(x0, y0)`` to ``(x1, y1, p1)`` at
+    velocity ``(vrx, vry)`` (m/s, at the step's start; ``rate`` its largest turn rate,
+    ``eff`` its control effort): goal entry on the chord, the continuous separation from
+    every obstacle over the step, the severity and every other metric, the obstacles' step.
 
-    ``rover`` is :func:`rover_params`' tuple, ``metrics`` :func:`new_metrics`' (order
-    :data:`METRIC_ARRAYS`); ``arrive`` and ``s_end_out`` (B,) receive whether the episode
-    entered the goal circle and at which fraction of the step.
+    One body for both rover models (:func:`advance` and
+    :func:`avo_verify.unicycle.advance_unicycle`), so a metric is computed once.
     """
-    speed, c, omega, goal, goal_radius, rover_radius, obstacle_radii, safety = rover
+    _speed, _c, _omega, goal, goal_radius, rover_radius, obstacle_radii, safety = rover
     (
         per_obs_min,
         min_sep,
@@ -241,7 +244,71 @@ def advance(
         ttc_min,
         ivl,
     ) = metrics
-    B, M = obstacles.shape[0], obstacles.shape[1]
+    M = obstacles.shape[1]
+    cx, cy = x1 - x0, y1 - y0
+    g0x, g0y = goal[b, 0] - x0, goal[b, 1] - y0
+    _, dg = segment_closest_xy(g0x, g0y, goal[b, 0] - x1, goal[b, 1] - y1)
+    goal_min[b] = min(goal_min[b], dg)
+    s_end = 1.0
+    if dg <= goal_radius[b]:
+        # smallest s in [0, 1] with |g0 - s chord| = r
+        arrive[b] = True
+        a = cx * cx + cy * cy
+        bq = -2.0 * (g0x * cx + g0y * cy)
+        cq = g0x * g0x + g0y * g0y - goal_radius[b] * goal_radius[b]
+        root = (-bq - math.sqrt(max(bq * bq - 4.0 * a * cq, 0.0))) / (2.0 * a) if a > 0 else 0.0
+        s_end = min(max(root, 0.0), 1.0)
+    s_end_out[b] = s_end
+    for i in range(M):
+        ox0, oy0 = obstacles[b, i, 0], obstacles[b, i, 1]
+        ovx, ovy = obstacles[b, i, 2], obstacles[b, i, 3]
+        ox1, oy1 = ox0 + ovx * dt, oy0 + ovy * dt
+        d0x, d0y = ox0 - x0, oy0 - y0
+        d1x, d1y = ox1 - x1, oy1 - y1
+        s, _ = segment_closest_xy(d0x, d0y, d1x, d1y)
+        s = min(s, s_end)
+        gx, gy = d1x - d0x, d1y - d0y
+        ex, ey = d0x + gx * s, d0y + gy * s
+        dist = math.sqrt(ex * ex + ey * ey)
+        per_obs_min[b, i] = min(per_obs_min[b, i], dist)
+        if dist < min_sep[b]:
+            min_sep[b], min_sep_time[b], min_sep_obs[b] = dist, t + s * dt, i
+            cpa_speed[b] = math.sqrt(gx * gx + gy * gy) / dt
+        elif i == min_sep_obs[b] and math.isnan(cpa_speed[b]):
+            cpa_speed[b] = math.sqrt(gx * gx + gy * gy) / dt  # the minimum at t = 0
+        lo, hi = inside_interval(d0x, d0y, gx, gy, safety[b])
+        ivl[b, i, 0], ivl[b, i, 1] = t + lo * dt, t + min(hi, s_end) * dt
+        tc = time_to_collision(
+            d0x, d0y, ovx - vrx, ovy - vry, rover_radius[b] + obstacle_radii[b, i]
+        )
+        ttc_min[b] = min(ttc_min[b], tc)
+        obstacles[b, i, 0], obstacles[b, i, 1] = ox1, oy1
+    if M:
+        inside_time[b] += union_length(ivl[b], M)
+    path_length[b] += math.sqrt(cx * cx + cy * cy) * s_end
+    max_turn[b] = max(max_turn[b], rate)
+    effort[b] += eff
+    if not first and mode[b] != prev_mode[b]:
+        mode_switches[b] += 1
+    steps[b] += 1
+    if arrive[b]:
+        time_to_goal[b] = t + s_end * dt
+    state[b, 0], state[b, 1], state[b, 2] = x1, y1, p1
+
+
+@kernel
+def advance(
+    state, obstacles, tau, mode, prev_mode, first, active, rover, dt, t, metrics, arrive, s_end_out
+):  # pragma: no cover - compiled; tested through simulate()
+    """One step of every active episode: exact rover step, obstacle step, goal entry on the
+    chord, continuous separation over the step, metric updates. Mutates its arguments.
+
+    ``rover`` is :func:`rover_params`' tuple, ``metrics`` :func:`new_metrics`' (order
+    :data:`METRIC_ARRAYS`); ``arrive`` and ``s_end_out`` (B,) receive whether the episode
+    entered the goal circle and at which fraction of the step.
+    """
+    speed, c, omega = rover[0], rover[1], rover[2]
+    B = obstacles.shape[0]
     for b in range(B):
         arrive[b] = False
         if not active[b]:
@@ -250,53 +317,8 @@ def advance(
         x1, y1, p1, rate, eff = rover_step_xy(
             x0, y0, state[b, 2], tau[b], speed[b], c[b], omega[b], dt
         )
-        cx, cy = x1 - x0, y1 - y0
-        g0x, g0y = goal[b, 0] - x0, goal[b, 1] - y0
-        _, dg = segment_closest_xy(g0x, g0y, goal[b, 0] - x1, goal[b, 1] - y1)
-        goal_min[b] = min(goal_min[b], dg)
-        s_end = 1.0
-        if dg <= goal_radius[b]:
-            # smallest s in [0, 1] with |g0 - s chord| = r
-            arrive[b] = True
-            a = cx * cx + cy * cy
-            bq = -2.0 * (g0x * cx + g0y * cy)
-            cq = g0x * g0x + g0y * g0y - goal_radius[b] * goal_radius[b]
-            root = (-bq - math.sqrt(max(bq * bq - 4.0 * a * cq, 0.0))) / (2.0 * a) if a > 0 else 0.0
-            s_end = min(max(root, 0.0), 1.0)
-        s_end_out[b] = s_end
         vrx, vry = speed[b] * math.cos(state[b, 2]), speed[b] * math.sin(state[b, 2])
-        for i in range(M):
-            ox0, oy0 = obstacles[b, i, 0], obstacles[b, i, 1]
-            ovx, ovy = obstacles[b, i, 2], obstacles[b, i, 3]
-            ox1, oy1 = ox0 + ovx * dt, oy0 + ovy * dt
-            d0x, d0y = ox0 - x0, oy0 - y0
-            d1x, d1y = ox1 - x1, oy1 - y1
-            s, _ = segment_closest_xy(d0x, d0y, d1x, d1y)
-            s = min(s, s_end)
-            gx, gy = d1x - d0x, d1y - d0y
-            ex, ey = d0x + gx * s, d0y + gy * s
-            dist = math.sqrt(ex * ex + ey * ey)
-            per_obs_min[b, i] = min(per_obs_min[b, i], dist)
-            if dist < min_sep[b]:
-                min_sep[b], min_sep_time[b], min_sep_obs[b] = dist, t + s * dt, i
-                cpa_speed[b] = math.sqrt(gx * gx + gy * gy) / dt
-            elif i == min_sep_obs[b] and math.isnan(cpa_speed[b]):
-                cpa_speed[b] = math.sqrt(gx * gx + gy * gy) / dt  # the minimum at t = 0
-            lo, hi = inside_interval(d0x, d0y, gx, gy, safety[b])
-            ivl[b, i, 0], ivl[b, i, 1] = t + lo * dt, t + min(hi, s_end) * dt
-            tc = time_to_collision(
-                d0x, d0y, ovx - vrx, ovy - vry, rover_radius[b] + obstacle_radii[b, i]
-            )
-            ttc_min[b] = min(ttc_min[b], tc)
-            obstacles[b, i, 0], obstacles[b, i, 1] = ox1, oy1
-        if M:
-            inside_time[b] += union_length(ivl[b], M)
-        path_length[b] += math.sqrt(cx * cx + cy * cy) * s_end
-        max_turn[b] = max(max_turn[b], rate)
-        effort[b] += eff
-        if not first and mode[b] != prev_mode[b]:
-            mode_switches[b] += 1
-        steps[b] += 1
-        if arrive[b]:
-            time_to_goal[b] = t + s_end * dt
-        state[b, 0], state[b, 1], state[b, 2] = x1, y1, p1
+        step_episode(
+            b, x0, y0, x1, y1, p1, vrx, vry, rate, eff, state, obstacles, mode, prev_mode,
+            first, rover, dt, t, metrics, arrive, s_end_out,
+        )  # fmt: skip

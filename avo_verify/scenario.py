@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import re
+import sys
 import tomllib
 import warnings
 from collections.abc import Mapping
@@ -23,9 +24,11 @@ from typing import Any
 
 import numpy as np
 
+from .agents import Agent, agent_to_table, parse_agent_tables
 from .errors import InputError
 from .tomlspec import Table, read_toml
 from .tracks import Track, TrackError, parse_track_tables, track_to_table
+from .unicycle import MODELS
 
 __all__ = [
     "BUILTIN_SCENARIOS",
@@ -34,6 +37,7 @@ __all__ = [
     "MAX_STEPS",
     "MAX_STEP_OBSTACLES",
     "MIN_DT",
+    "Agent",
     "CoarseStepWarning",
     "Goal",
     "Obstacle",
@@ -106,7 +110,10 @@ def cos_sin_deg(deg: float) -> tuple[float, float]:
 class Rover:
     """The rover.
 
-    Position (m), heading (deg), speed (m/s), c (1/s), radius (m), omega_max (rad/s or None).
+    Position (m), heading (deg), speed (m/s; the initial speed of a ``unicycle``), c (1/s),
+    radius (m), omega_max (rad/s or None); ``model`` (``constant-speed``, the paper's, or
+    ``unicycle``: :mod:`avo_verify.unicycle`) with its ``max_speed`` (m/s) and ``accel_max``
+    (m/s^2), None for ``constant-speed``.
     """
 
     position: tuple[float, float]
@@ -115,6 +122,9 @@ class Rover:
     c: float
     radius: float
     omega_max: float | None = None
+    model: str = "constant-speed"
+    max_speed: float | None = None
+    accel_max: float | None = None
 
     @property
     def heading(self) -> float:
@@ -182,15 +192,19 @@ class Scenario:
     description: str = ""
     tracks: tuple[Track, ...] = ()
     source: str = field(default="<memory>", compare=False)
+    agents: tuple[Agent, ...] = ()
 
     @property
     def n_obstacles(self) -> int:
-        """Number of obstacles M (constant-velocity obstacles, then recorded tracks)."""
-        return len(self.obstacles) + len(self.tracks)
+        """Number of obstacles M (constant-velocity obstacles, reactive agents, then recorded
+        tracks)."""
+        return len(self.obstacles) + len(self.agents) + len(self.tracks)
 
     def obstacle_states(self) -> np.ndarray:
-        """Initial states ``(M, 4)`` of the constant-velocity obstacles: x, y, vx, vy (m, m/s)."""
+        """Initial states ``(M, 4)`` of the constant-velocity obstacles, then of the agents
+        (:mod:`avo_verify.agents`): x, y, vx, vy (m, m/s)."""
         rows = [(*o.position, *o.velocity) for o in self.obstacles]
+        rows += [(*a.position, *a.velocity) for a in self.agents]
         return np.asarray(rows, dtype=float).reshape(len(rows), 4)
 
     def with_obstacles(self, obstacles: tuple[Obstacle, ...]) -> Scenario:
@@ -201,15 +215,36 @@ class Scenario:
 # --------------------------------------------------------------------------- parsing
 
 _KEYS: dict[str, tuple[str, ...]] = {
-    "rover": ("position", "heading_deg", "speed", "c", "radius", "omega_max"),
+    "rover": (
+        "position",
+        "heading_deg",
+        "speed",
+        "c",
+        "radius",
+        "omega_max",
+        "model",
+        "max_speed",
+        "accel_max",
+    ),
     "goal": ("position", "radius"),
     "obstacles": ("position", "heading_deg", "speed", "radius"),
     "safety": ("min_separation",),
     "sim": ("dt", "t_max"),
 }
 _POINTS = ("position",)
-_OPTIONAL = ("omega_max",)
-_TOP_LEVEL = {"name", "description", "rover", "goal", "obstacles", "safety", "sim", "tracks"}
+_OPTIONAL = ("omega_max", "model", "max_speed", "accel_max")
+_STRINGS = ("model",)
+_TOP_LEVEL = {
+    "name",
+    "description",
+    "rover",
+    "goal",
+    "obstacles",
+    "safety",
+    "sim",
+    "tracks",
+    "agents",
+}
 _REQUIRED_TABLES = ("rover", "goal", "safety", "sim")
 
 
@@ -219,7 +254,10 @@ def _fields(table: Table, kind: str) -> dict[str, Any]:
     for k in _KEYS[kind]:
         if k in _OPTIONAL and not table.has(k):
             continue
-        out[k] = table.point(k) if k in _POINTS else table.number(k)
+        if k in _STRINGS:
+            out[k] = table.string(k)
+        else:
+            out[k] = table.point(k) if k in _POINTS else table.number(k)
     return out
 
 
@@ -248,6 +286,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<memory>") -> Scenari
         for o in doc.tables("obstacles", allowed=_KEYS["obstacles"], required=_KEYS["obstacles"])
     )
     rover = Rover(**tables["rover"])
+    agents = parse_agent_tables(doc.tables("agents"), rover.position, rover.radius)
     try:
         tracks = parse_track_tables(data.get("tracks", []), source, rover.position, rover.radius)
     except TrackError as exc:
@@ -262,6 +301,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<memory>") -> Scenari
         name=name,
         description=description,
         source=source,
+        agents=agents,
     )
     return _check_semantics(scenario)
 
@@ -280,6 +320,7 @@ def _check_semantics(s: Scenario) -> Scenario:
         _require(
             r.omega_max > 0.0, src, "rover.omega_max", f"must be > 0 rad/s, got {r.omega_max!r}"
         )
+    _check_model(r, src)
     _require(s.goal.radius > 0.0, src, "goal.radius", f"must be > 0 m, got {s.goal.radius!r}")
     _require(
         s.safety.min_separation >= 0.0,
@@ -338,6 +379,36 @@ def _check_semantics(s: Scenario) -> Scenario:
     return s
 
 
+def _check_model(r: Rover, src: str) -> None:
+    """``rover.model`` and its keys: ``max_speed`` and ``accel_max`` with ``unicycle`` only."""
+    _require(
+        r.model in MODELS,
+        src,
+        "rover.model",
+        f"must be one of {', '.join(MODELS)}, got {r.model!r}",
+    )
+    for key in ("max_speed", "accel_max"):
+        v = getattr(r, key)
+        if r.model != "unicycle":
+            _require(v is None, src, f"rover.{key}", 'only with rover.model = "unicycle"')
+            continue
+        unit = "m/s" if key == "max_speed" else "m/s^2"
+        _require(
+            v is not None, src, f"rover.{key}", 'missing required key (rover.model = "unicycle")'
+        )
+        assert v is not None  # for the type checker: _require raised otherwise
+        _require(v > 0.0, src, f"rover.{key}", f"must be > 0 {unit}, got {v!r}")
+        _require(v >= sys.float_info.min, src, f"rover.{key}", "must be normal (no subnormals)")
+    if r.model == "unicycle":
+        assert r.max_speed is not None
+        _require(
+            r.speed <= r.max_speed,
+            src,
+            "rover.speed",
+            f"the initial speed must be <= rover.max_speed = {r.max_speed!r} m/s, got {r.speed!r}",
+        )
+
+
 def coarse_step_message(s: Scenario) -> str | None:
     """Why the step is too coarse for the safety distance, or None when it is not.
 
@@ -347,15 +418,17 @@ def coarse_step_message(s: Scenario) -> str | None:
     Recorded tracks count with their fastest piece; scenarios without obstacles never warn.
     """
     speeds = [o.speed for o in s.obstacles] + [t.max_speed() for t in s.tracks]
+    speeds += [a.max_speed for a in s.agents]
     if not speeds:
         return None
     v_o = max(speeds)
-    closing = (s.rover.speed + v_o) * s.sim.dt
+    v = max(s.rover.speed, s.rover.max_speed or 0.0)  # a braking rover's top speed
+    closing = (v + v_o) * s.sim.dt
     if closing <= s.safety.min_separation:
         return None
     return (
         f"{s.source}: sim.dt: one step of {s.sim.dt:g} s closes up to {closing:.4g} m "
-        f"(rover {s.rover.speed:g} m/s + fastest obstacle {v_o:g} m/s), more than "
+        f"(rover {v:g} m/s + fastest obstacle {v_o:g} m/s), more than "
         f"safety.min_separation = {s.safety.min_separation:g} m: the controller acts once per "
         "step and may first react inside the safety distance"
     )
@@ -391,6 +464,12 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
     }
     if s.rover.omega_max is not None:
         rover["omega_max"] = s.rover.omega_max
+    if s.rover.model != "constant-speed":
+        rover |= {
+            "model": s.rover.model,
+            "max_speed": s.rover.max_speed,
+            "accel_max": s.rover.accel_max,
+        }
     doc: dict[str, Any] = {}
     if s.name:
         doc["name"] = s.name
@@ -412,6 +491,8 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
             }
             for o in s.obstacles
         ]
+    if s.agents:
+        doc["agents"] = [agent_to_table(a) for a in s.agents]
     if s.tracks:  # inline samples: a saved scenario does not depend on the track file
         doc["tracks"] = [track_to_table(t) for t in s.tracks]
     return doc
@@ -447,6 +528,7 @@ BUILTIN_SCENARIOS: tuple[str, ...] = (
     "swarm",
     "goal-behind",
     "crowd",
+    "crowd-orca",
 )
 
 

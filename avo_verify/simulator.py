@@ -67,6 +67,11 @@ of steps; 3.0x less CPU per noisy campaign episode, ``avo-verify bench``). Both 
 compiled step (:func:`avo_verify.advance.advance`) and give the same deterministic metrics
 bit for bit (``tests/test_fused.py``); ``simulate(..., fused=False)`` forces the Python loop.
 
+Reactive agents (:mod:`avo_verify.agents`: obstacle rows after the constant-velocity ones,
+their velocity re-decided from the true states before the sensor looks at every step) and a
+rover that can brake (``Batch.unicycle``, :mod:`avo_verify.unicycle`: ``advance_unicycle``
+with the controller's optional speed command) run in the step-by-step loop only.
+
 Wall-clock metrics end in ``_wall``: ``step_compute_us_median_wall`` and
 ``step_compute_us_p99_wall`` are the median and 99th percentile, over the steps an episode
 ran, of the controller's ``act`` time for that step divided by the number of active episodes
@@ -84,19 +89,19 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from ._jit import inlined_kernel, kernel
+from ._jit import kernel
 from .advance import (
     LoopArrays,
     advance,
-    inside_interval,
     new_metrics,
     rover_params,
-    time_to_collision,
-    union_length,
 )
+from .agents import Agent, AgentStepper
 from .controller import Controller, ControllerError, ControlOutput, Observation
 from .fused import SensorFeed, fused_law, run_fused
 from .scenario import Scenario
+from .track_motion import track_fields, track_step, track_velocities
+from .unicycle import advance_unicycle, speed_command
 
 __all__ = [
     "METRIC_NAMES",
@@ -166,6 +171,14 @@ class Batch:
     track_time_offset: np.ndarray | None = None  # (B, N) track time at t = 0 (s)
     track_time_scale: np.ndarray | None = None  # (B, N) track s per scenario s
     track_affine: np.ndarray | None = None  # (B, N, 4) cos, sin, bx, by: R p + b (m)
+    # reactive agents (avo_verify.agents): the A obstacle rows before the tracks, shared
+    # policies, goals and parameters; positions and radii per episode in the arrays above
+    agents: tuple[Agent, ...] = ()
+    agent_goal: np.ndarray | None = None  # (B, A, 2) each episode's agent goals (m)
+    # a rover that can brake (avo_verify.unicycle): shared flag, per-episode bounds
+    unicycle: bool = False
+    max_speed: np.ndarray | None = None  # (B,) m/s (default: speed)
+    accel_max: np.ndarray | None = None  # (B,) m/s^2 (default: 0)
 
     _SHARED = ("track_t", "track_xy", "track_n")
 
@@ -182,6 +195,17 @@ class Batch:
         for name, shape in empty.items():
             if getattr(self, name) is None:
                 object.__setattr__(self, name, np.zeros(shape))
+        if self.agent_goal is None:
+            goals = [a.goal for a in self.agents]
+            object.__setattr__(
+                self,
+                "agent_goal",
+                np.tile(np.array(goals, dtype=float).reshape(1, -1, 2), (b, 1, 1)),
+            )
+        if self.max_speed is None:
+            object.__setattr__(self, "max_speed", np.array(self.speed, dtype=float))
+        if self.accel_max is None:
+            object.__setattr__(self, "accel_max", np.zeros(b))
         # the compiled kernels want contiguous float64 (and int64 counts)
         for name, value in self.__dict__.items():
             if isinstance(value, np.ndarray):
@@ -200,6 +224,11 @@ class Batch:
         return self.obstacles0.shape[1]
 
     @property
+    def n_agents(self) -> int:
+        """Number A of reactive agents: the obstacle rows ``M - N - A .. M - N``."""
+        return len(self.agents)
+
+    @property
     def n_tracks(self) -> int:
         """Number N of obstacles that follow recorded tracks (the last N of the M)."""
         assert self.track_n is not None  # __post_init__ fills every track field
@@ -215,7 +244,16 @@ class Batch:
         if len(dts) != 1 or len(ms) != 1:
             raise ValueError("scenarios of one batch must share sim.dt and the obstacle count")
         m = ms.pop()
-        tracks = _track_fields(scenarios)
+        agents = scenarios[0].agents
+        shapes = [a.shape() for a in agents]
+        if any([a.shape() for a in s.agents] != shapes for s in scenarios[1:]):
+            raise ValueError(
+                "scenarios of one batch must share their agents but for positions and goals"
+            )
+        if len({s.rover.model for s in scenarios}) != 1:
+            raise ValueError("scenarios of one batch must share rover.model")
+        unicycle = scenarios[0].rover.model == "unicycle"
+        tracks = track_fields(scenarios)
         states0 = tracks.pop("_states0")
         return cls(
             **tracks,
@@ -239,7 +277,11 @@ class Batch:
             ),
             obstacle_radii=np.array(
                 [
-                    [*(o.radius for o in s.obstacles), *(tr.radius for tr in s.tracks)]
+                    [
+                        *(o.radius for o in s.obstacles),
+                        *(a.radius for a in s.agents),
+                        *(tr.radius for tr in s.tracks),
+                    ]
                     for s in scenarios
                 ],
                 dtype=float,
@@ -247,6 +289,13 @@ class Batch:
             safety_distance=np.array([s.safety.min_separation for s in scenarios]),
             n_steps=np.array([s.sim.n_steps for s in scenarios], dtype=np.int64),
             dt=dts.pop(),
+            agents=agents,
+            agent_goal=np.array(
+                [[a.goal for a in s.agents] for s in scenarios], dtype=float
+            ).reshape(len(scenarios), len(agents), 2),
+            unicycle=unicycle,
+            max_speed=np.array([s.rover.max_speed or s.rover.speed for s in scenarios]),
+            accel_max=np.array([s.rover.accel_max or 0.0 for s in scenarios]),
         )
 
     @classmethod
@@ -261,218 +310,6 @@ class Batch:
             },
             **{k: getattr(one, k) for k in cls._SHARED},
         )
-
-
-def _track_fields(scenarios: Sequence[Scenario]) -> dict[str, np.ndarray]:
-    """Shared samples, per-episode transforms and ``t = 0`` states of the scenarios' tracks."""
-    first = scenarios[0].tracks
-    for s in scenarios[1:]:
-        if len(s.tracks) != len(first) or any(
-            a.t != b.t or a.xy != b.xy for a, b in zip(s.tracks, first, strict=True)
-        ):
-            raise ValueError("scenarios of one batch must share the recorded tracks' samples")
-    n, b = len(first), len(scenarios)
-    k = max((len(tr.t) for tr in first), default=1)
-    tt, txy = np.zeros((n, k)), np.zeros((n, k, 2))
-    for j, tr in enumerate(first):
-        tt[j, : len(tr.t)], tt[j, len(tr.t) :] = tr.t, tr.t[-1]
-        txy[j, : len(tr.t)], txy[j, len(tr.t) :] = tr.xy, tr.xy[-1]
-    out = {
-        "track_t": tt,
-        "track_xy": txy,
-        "track_n": np.array([len(tr.t) for tr in first], dtype=np.int64),
-        "track_time_offset": np.array([[tr.time_offset for tr in s.tracks] for s in scenarios]),
-        "track_time_scale": np.array([[tr.time_scale for tr in s.tracks] for s in scenarios]),
-        "track_affine": np.array([[tr.affine() for tr in s.tracks] for s in scenarios]),
-    }
-    for key, shape in (("track_time_offset", (b, n)), ("track_time_scale", (b, n))):
-        out[key] = out[key].reshape(shape)
-    out["track_affine"] = out["track_affine"].reshape(b, n, 4)
-    states = np.empty((b, n, 4))
-    _track_states_at(
-        tt,
-        txy,
-        _track_velocities(tt, txy),
-        out["track_n"],
-        out["track_time_offset"],
-        out["track_time_scale"],
-        out["track_affine"],
-        0.0,
-        np.zeros((b, n), dtype=np.int64),
-        states,
-    )
-    out["_states0"] = states
-    return out
-
-
-def _track_velocities(tt: np.ndarray, txy: np.ndarray) -> np.ndarray:
-    """Recorded velocity of every segment ``(N, K, 2)`` (m/s, track clock; 0 after the last)."""
-    v = np.zeros_like(txy)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        d = np.diff(txy, axis=1) / np.diff(tt, axis=1)[..., None]
-    v[:, :-1] = np.where(np.isfinite(d), d, 0.0)  # padding repeats the last sample: 0 / 0
-    return np.ascontiguousarray(v)
-
-
-@inlined_kernel
-def _track_xy(tt, txy, tv, j, n, T, k):  # pragma: no cover - compiled
-    """Recorded position of track ``j`` at track time ``T`` (s), clamped to its samples, and
-    the segment ``k`` (searched forward from ``k``) it is on. No division: the segment
-    velocities are precomputed (:func:`_track_velocities`)."""
-    while k + 2 < n and tt[j, k + 1] <= T:
-        k += 1
-    dT = min(max(T, tt[j, 0]), tt[j, n - 1]) - tt[j, k]
-    return txy[j, k, 0] + dT * tv[j, k, 0], txy[j, k, 1] + dT * tv[j, k, 1], k
-
-
-@inlined_kernel
-def _track_state(tt, txy, tv, tn, t0, scale, aff, b, j, u, k):  # pragma: no cover - compiled
-    """``(x, y, vx, vy, k)`` of episode ``b``'s track ``j`` at scenario time ``u`` (s): NaN
-    while absent (track time before the first sample or after the last)."""
-    n, sc = tn[j], scale[b, j]
-    T = t0[b, j] + sc * u
-    if T < tt[j, 0] or T > tt[j, n - 1]:
-        return math.nan, math.nan, math.nan, math.nan, k
-    px, py, k = _track_xy(tt, txy, tv, j, n, T, k)
-    c, s, bx, by = aff[b, j, 0], aff[b, j, 1], aff[b, j, 2], aff[b, j, 3]
-    vx, vy = tv[j, k, 0] * sc, tv[j, k, 1] * sc
-    return c * px - s * py + bx, s * px + c * py + by, c * vx - s * vy, s * vx + c * vy, k
-
-
-@kernel
-def _track_states_at(tt, txy, tv, tn, t0, scale, aff, u, cursor, out):  # pragma: no cover
-    """True states ``(B, N, 4)`` of every episode's tracks at scenario time ``u`` (s)."""
-    for b in range(out.shape[0]):
-        for j in range(out.shape[1]):
-            x, y, vx, vy, k = _track_state(tt, txy, tv, tn, t0, scale, aff, b, j, u, cursor[b, j])
-            out[b, j, 0], out[b, j, 1], out[b, j, 2], out[b, j, 3] = x, y, vx, vy
-            cursor[b, j] = k
-
-
-@kernel
-def _track_step(
-    prev,
-    state,
-    s_end,
-    active,
-    tt,
-    txy,
-    tv,
-    vmax,
-    tn,
-    t0,
-    scale,
-    aff,
-    dt,
-    t,
-    mcv,
-    tracks,
-    cursor,
-    per_obs_min,
-    min_sep,
-    min_sep_time,
-    min_sep_obs,
-    severity,
-):  # pragma: no cover - compiled; tested through simulate()
-    """The tracks' part of one step (after :func:`_advance` moved the rover from ``prev`` to
-    ``state``): exact minimum separation on every sub-interval where the relative motion is
-    linear, within the track's presence and up to the goal entry; then the new true states.
-
-    A step whose lower bound (distance at its start minus the largest relative speed times
-    its length, ``vmax``: the track's fastest recorded segment) cannot beat the obstacle's
-    minimum so far is not split: the result is the same (the skipped pieces cannot lower the
-    minimum), and a receding track costs one distance per step. The pieces compare squared
-    distances (one square root per track and step). Measured (CPU time, B = 4096, paper
-    scenario, AVO): its 3 obstacles as tracks sampled every 0.4 s cost 0.476-0.502 us per
-    episode-step against 0.337-0.346 us as constant-velocity obstacles.
-
-    ``severity`` is ``(speed, radii, safety, inside_time, cpa_speed, ttc_min, ivl)``: the
-    tracks' pieces add to the severity metrics as :func:`advance` does for the others
-    (``ivl`` holds the constant-velocity obstacles' intervals inside ``C_s`` of this step,
-    absolute times, so that the union counts time inside two circles once), and a step is
-    split whenever its lower bound could come within ``C_s``.
-    """
-    speed, radii, safety, inside_time, cpa_speed, ttc_min, ivl = severity
-    B, N = state.shape[0], tn.shape[0]
-    buf = np.empty((mcv + N * (tt.shape[1] + 1), 2))
-    for b in range(B):
-        if not active[b]:
-            continue
-        rx0, ry0 = prev[b, 0], prev[b, 1]
-        rcx, rcy = (state[b, 0] - rx0) / dt, (state[b, 1] - ry0) / dt  # chord velocity
-        vrx, vry = speed[b] * math.cos(prev[b, 2]), speed[b] * math.sin(prev[b, 2])
-        cs = safety[b]
-        n_buf = 0
-        for i in range(mcv):
-            buf[n_buf, 0], buf[n_buf, 1] = ivl[b, i, 0], ivl[b, i, 1]
-            n_buf += 1
-        for j in range(N):
-            n, off, sc = tn[j], t0[b, j], scale[b, j]
-            inv = 1.0 / sc
-            c, s, bx, by = aff[b, j, 0], aff[b, j, 1], aff[b, j, 2], aff[b, j, 3]
-            lo = max(t, (tt[j, 0] - off) * inv)  # scenario times (s)
-            hi = min(t + s_end[b] * dt, (tt[j, n - 1] - off) * inv)
-            k = cursor[b, j]
-            i = mcv + j
-            if lo <= hi and lo == t and not math.isnan(tracks[b, j, 0]):
-                dax, day = tracks[b, j, 0] - rx0, tracks[b, j, 1] - ry0
-                tc = time_to_collision(
-                    dax, day, tracks[b, j, 2] - vrx, tracks[b, j, 3] - vry, radii[b, j]
-                )
-                ttc_min[b] = min(ttc_min[b], tc)
-                da = math.sqrt(dax * dax + day * day)
-                v = math.sqrt(rcx * rcx + rcy * rcy) + sc * vmax[j]
-                if da - v * (hi - lo) - 1e-9 * (1.0 + da) > max(per_obs_min[b, i], cs):
-                    hi = -math.inf  # cannot come closer, nor inside C_s: skip the split
-            if lo <= hi:
-                a, best2, best_t, best_w = lo, math.inf, lo, math.nan
-                px, py, k = _track_xy(tt, txy, tv, j, n, off + sc * a, k)
-                ax, ay = c * px - s * py + bx, s * px + c * py + by
-                while True:
-                    e = hi
-                    if k + 1 < n:
-                        e = min(hi, (tt[j, k + 1] - off) * inv)
-                    # on segment k up to e (clamped to it: no search past its end)
-                    dT = min(max(off + sc * e, tt[j, k]), tt[j, min(k + 1, n - 1)]) - tt[j, k]
-                    px, py = txy[j, k, 0] + dT * tv[j, k, 0], txy[j, k, 1] + dT * tv[j, k, 1]
-                    ex_, ey_ = c * px - s * py + bx, s * px + c * py + by
-                    d0x, d0y = ax - (rx0 + rcx * (a - t)), ay - (ry0 + rcy * (a - t))
-                    d1x, d1y = ex_ - (rx0 + rcx * (e - t)), ey_ - (ry0 + rcy * (e - t))
-                    # segment_closest_xy's closed form, squared (one square root per step)
-                    gx, gy = d1x - d0x, d1y - d0y
-                    vv, dot = gx * gx + gy * gy, d0x * gx + d0y * gy
-                    f = min(-dot / vv, 1.0) if dot < 0.0 else 0.0
-                    cx, cy = d0x + gx * f, d0y + gy * f
-                    d2 = cx * cx + cy * cy
-                    if d2 < best2:
-                        best2, best_t = d2, a + f * (e - a)
-                        # the piece's relative velocity: the track's (rotated, scaled) minus
-                        # the rover's chord
-                        wx, wy = (
-                            (tv[j, k, 0] * c - tv[j, k, 1] * s) * sc,
-                            (tv[j, k, 0] * s + tv[j, k, 1] * c) * sc,
-                        )
-                        best_w = math.sqrt((wx - rcx) ** 2 + (wy - rcy) ** 2)
-                    s_lo, s_hi = inside_interval(d0x, d0y, gx, gy, cs)
-                    if s_lo < s_hi:
-                        buf[n_buf, 0], buf[n_buf, 1] = a + s_lo * (e - a), a + s_hi * (e - a)
-                        n_buf += 1
-                    if e >= hi or k + 2 >= n:
-                        break
-                    k += 1
-                    a, ax, ay = e, ex_, ey_
-                dist = math.sqrt(best2)
-                per_obs_min[b, i] = min(per_obs_min[b, i], dist)
-                if dist < min_sep[b]:
-                    min_sep[b], min_sep_time[b], min_sep_obs[b] = dist, best_t, i
-                    cpa_speed[b] = best_w
-                elif i == min_sep_obs[b] and math.isnan(cpa_speed[b]):
-                    cpa_speed[b] = best_w  # the minimum at t = 0
-            x, y, vx, vy, k = _track_state(tt, txy, tv, tn, t0, scale, aff, b, j, t + dt, k)
-            tracks[b, j, 0], tracks[b, j, 1], tracks[b, j, 2], tracks[b, j, 3] = x, y, vx, vy
-            cursor[b, j] = k
-        if n_buf > mcv:  # the tracks' time inside C_s beyond the other obstacles'
-            inside_time[b] += union_length(buf, n_buf) - union_length(ivl[b], mcv)
 
 
 class Sensor(Protocol):
@@ -647,7 +484,7 @@ def _step_loop(
         cv, trk = obstacles[:, :mcv].copy(), obstacles[:, mcv:].copy()
         cursor = np.zeros((B, n_tr), dtype=np.int64)
         assert batch.track_t is not None and batch.track_xy is not None  # see Batch.n_tracks
-        track_v = _track_velocities(batch.track_t, batch.track_xy)
+        track_v = track_velocities(batch.track_t, batch.track_xy)
         track_vmax = np.hypot(track_v[..., 0], track_v[..., 1]).max(axis=1)
         prev_xy = np.empty((B, 3))
         radii = batch.rover_radius[:, None] + batch.obstacle_radii[:, mcv:]
@@ -669,10 +506,20 @@ def _step_loop(
     n_max = int(batch.n_steps.max())
     step_us: list[float] = []
     k = 0
+    first = mcv - batch.n_agents
+    stepper = AgentStepper(batch.agents, first, batch.agent_goal) if batch.n_agents else None
+    speed_now = batch.speed.copy()  # the braking rover's current speed (m/s)
+    if batch.unicycle:
+        assert batch.max_speed is not None and batch.accel_max is not None  # __post_init__
+        ro |= dict(max_speed=_readonly(batch.max_speed), accel_max=_readonly(batch.accel_max))
     for k in range(n_max):
         if not active.any():
             break
         t = k * dt
+        if stepper is not None:  # agents decide from the true states, then move like obstacles
+            stepper.decide(
+                dt, state, batch.speed, batch.rover_radius, cv if n_tr else obstacles, active
+            )
         if n_tr:
             obstacles = np.concatenate((cv, trk), axis=1)
         est, cov, visible = sensor.observe(t, state, obstacles)
@@ -684,7 +531,7 @@ def _step_loop(
             covariances=cov,
             visible=visible,
             active=_readonly(active.copy()),
-            **ro,
+            **(ro | ({"speed": _readonly(speed_now.copy())} if batch.unicycle else {})),
         )
         t_act = time.perf_counter()
         try:
@@ -713,12 +560,20 @@ def _step_loop(
             rec["act"].append(active.copy())
         if n_tr:
             prev_xy[:] = state
-        advance(
-            state, cv if n_tr else obstacles, np.ascontiguousarray(tau), mode, prev_mode, k == 0,
-            active, rover, dt, t, metrics, arrive, s_end,
-        )  # fmt: skip
+        if batch.unicycle:  # the braking rover: its own step (avo_verify.unicycle)
+            u = speed_command(out, B, active, name, speed_now)
+            advance_unicycle(
+                state, speed_now, u, batch.accel_max, batch.max_speed, cv if n_tr else obstacles,
+                np.ascontiguousarray(tau), mode, prev_mode, k == 0, active, rover, dt, t, metrics,
+                arrive, s_end,
+            )  # fmt: skip
+        else:
+            advance(
+                state, cv if n_tr else obstacles, np.ascontiguousarray(tau), mode, prev_mode,
+                k == 0, active, rover, dt, t, metrics, arrive, s_end,
+            )  # fmt: skip
         if n_tr:
-            _track_step(
+            track_step(
                 prev_xy,
                 state,
                 s_end,
@@ -813,7 +668,9 @@ def simulate(
         k: [] for k in ("rover", "tau", "mode", "obs", "est", "act")
     }
 
-    law = fused_law(controller) if fused and not record and not batch.n_tracks else None
+    # the fused loop has no agents: a batch with agents steps from Python
+    plain = not record and not batch.n_tracks and not batch.n_agents and not batch.unicycle
+    law = fused_law(controller) if fused and plain else None
     feed = getattr(sensor, "fused_feed", lambda: None)() if law is not None else None
     run = LoopArrays(state, obstacles, active, reached, rover, metrics)
     if law is not None and feed is not None:

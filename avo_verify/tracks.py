@@ -2,8 +2,8 @@
 
 A track is one obstacle whose motion is a sequence of timed samples ``(t, x, y)`` (s, m): it
 exists from its first sample to its last, and between samples it moves linearly (its velocity
-is piecewise constant). The simulator's motion and exact separation of tracks live in
-:mod:`avo_verify.simulator`; this module reads the files and the ``[[tracks]]`` tables of a
+is piecewise constant). Their motion and exact separation in the simulator live in
+:mod:`avo_verify.track_motion`; this module reads the files and the ``[[tracks]]`` tables of a
 scenario (``docs/scenario-tracks.md``).
 
 File formats
