@@ -28,7 +28,7 @@ The paper leaves gaps; every resolution is a field of :class:`AdaptiveVOParams`,
 defaults are the readings we defend, and :meth:`AdaptiveVOParams.paper` is the literal reading
 (registry name ``avo-paper``). Reports print :meth:`AdaptiveVO.describe`.
 
-Implementation: the per-episode decision (:func:`_circle_one`, :func:`_decide_one`) is
+Implementation: the per-episode decision (:func:`_circle_one`, :func:`decide_one`) is
 written as plain scalar code, close to the paper's rule list, and compiled with numba; the
 batch loop runs over episodes inside the compiled code, so one call serves ``B`` episodes at a
 fraction of a microsecond each (``avo-verify bench``). The heading law is shared with
@@ -494,7 +494,7 @@ def _worst_dcpa(b, px, py, speed, heading, obs, vis, margin):  # pragma: no cove
     return worst
 
 
-def _decide_one(b, ins, outs, scratch):  # pragma: no cover - compiled; tested through AdaptiveVO
+def decide_one(b, ins, outs, scratch):  # pragma: no cover - compiled; tested through AdaptiveVO
     """Section 3.3's switch and eq. (9) for episode ``b``; fills row ``b`` of the outputs.
 
     ``ins`` is the tuple of :data:`DECISION_INPUTS`, ``outs`` that of
@@ -564,7 +564,7 @@ def _decide_one(b, ins, outs, scratch):  # pragma: no cover - compiled; tested t
     side[b], mode[b], psi_des[b] = s, 1, psi_los + s * alpha
 
 
-_decide_one = inlined_refcount_free_kernel(_decide_one)
+decide_one = inlined_refcount_free_kernel(decide_one)
 
 
 DECISION_INPUTS: tuple[str, ...] = (
@@ -582,7 +582,7 @@ DECISION_INPUTS: tuple[str, ...] = (
     "prev_side",
     "prev_mode",
 )
-"""The ``ins`` tuple of :func:`_decide_one` and :func:`_decide_batch`, by position: (B, 3)
+"""The ``ins`` tuple of :func:`decide_one` and :func:`decide_batch`, by position: (B, 3)
 rover states, (B,) speeds, (B, 2) goals, (B, M, 4) estimates, (B, M) visibility, (B,)
 ``C_s``, (B, M) margins, the risk bounds, ``C_t``, the option codes, ``hold_side``, and the
 last step's (B,) sides and modes."""
@@ -603,8 +603,8 @@ index, (B, 5) ``x_mc, y_mc, R, d_s, risk``, and the (B, M) circle arrays."""
 
 
 @kernel
-def _decide_batch(ins, outs):  # pragma: no cover - compiled
-    """:func:`_decide_one` for every episode of the batch (``ins``, ``outs``: the tuples of
+def decide_batch(ins, outs):  # pragma: no cover - compiled
+    """:func:`decide_one` for every episode of the batch (``ins``, ``outs``: the tuples of
     :data:`DECISION_INPUTS` and :data:`DECISION_OUTPUTS`). It allocates the scratch and runs
     the refcount-free loop :func:`_decide_rows`."""
     _decide_rows(np.empty((4, ins[3].shape[1])), ins, outs)
@@ -612,9 +612,9 @@ def _decide_batch(ins, outs):  # pragma: no cover - compiled
 
 @refcount_free_kernel
 def _decide_rows(scratch, ins, outs):  # pragma: no cover - compiled
-    """The loop of :func:`_decide_batch`, without refcounts (the caller allocates)."""
+    """The loop of :func:`decide_batch`, without refcounts (the caller allocates)."""
     for b in range(ins[0].shape[0]):
-        _decide_one(b, ins, outs, scratch)
+        decide_one(b, ins, outs, scratch)
 
 
 class AdaptiveVO:
@@ -757,7 +757,7 @@ class AdaptiveVO:
             self._mode,
         )
         circ = (circle.inside, circle.tcpa, circle.dcpa, circle.distance)
-        _decide_batch(ins, (psi_des, mode, side, out_i, out_f, *circ))
+        decide_batch(ins, (psi_des, mode, side, out_i, out_f, *circ))
         circle.count[:], circle.danger[:] = out_i[:, 0], out_i[:, 1]
         circle.center_x[:], circle.cpa_y[:], circle.radius[:], circle.d_s[:], circle.risk[:] = (
             out_f.T

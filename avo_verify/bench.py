@@ -14,7 +14,7 @@ Measured:
   ``orca_pyrvo_do_step_us`` is ``do_step`` alone;
 - the ratio of the two (``avo_vs_rvo2_do_step_speedup`` against ``do_step`` alone), and how
   the AVO cost per episode-step grows with ``B`` and with ``M``;
-- ``avo_decision_us_per_episode``: AVO's compiled decision alone (``_decide_batch``: risk
+- ``avo_decision_us_per_episode``: AVO's compiled decision alone (``decide_batch``: risk
   index, circle, switch, side) per episode at ``B = 4096`` on the paper scenario's own
   closed-loop states, beside the same ``do_step`` (``avo_decision_vs_rvo2_do_step_speedup``);
 - ``campaign_avo_episodes_per_s``: noisy, tracked AVO episodes of the paper scenario through
@@ -162,14 +162,14 @@ class _RecordingAVO:
 
 
 def time_avo_decision(scenario: Scenario, n_episodes: int, repeats: int = 5) -> float:
-    """Microseconds per episode of AVO's compiled decision alone (``_decide_batch``: the
+    """Microseconds per episode of AVO's compiled decision alone (``decide_batch``: the
     circle, the risk index, the switch and the side) at batch size ``n_episodes``.
 
     The batch is the scenario's own closed-loop states: one episode is simulated with the
     perfect sensor, every step's observation (and the controller's previous mode and side) is
     kept, and row ``b`` of the batch is step ``b mod T`` of that episode. Best of ``repeats``.
     """
-    from .adaptive_vo import _decide_batch  # the compiled kernel itself
+    from .adaptive_vo import decide_batch  # the compiled kernel itself
 
     rec = _RecordingAVO()
     simulate(scenario, rec)
@@ -193,11 +193,11 @@ def time_avo_decision(scenario: Scenario, n_episodes: int, repeats: int = 5) -> 
     ins = (rover, speed, goal, obstacles, visible, d_safe, np.zeros((b, m)), ctrl._risk)
     ins += (float(ctrl.params.risk.threshold), ctrl._codes, ctrl.params.hold_side)
     ins += (prev_side, prev_mode)
-    _decide_batch(ins, outs)  # compile or load before timing
+    decide_batch(ins, outs)  # compile or load before timing
 
     def once() -> float:
         t0 = time.perf_counter()
-        _decide_batch(ins, outs)
+        decide_batch(ins, outs)
         return (time.perf_counter() - t0) / b * 1e6
 
     return _best(once, repeats)
@@ -333,7 +333,7 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
     t.add_row("VO batched, the same stepped from Python", f"{vo_stepwise:.3f}")
     t.add_row("ORCA pyrvo, per step incl. adapter (4 bodies)", f"{orca:.3f}")
     t.add_row("ORCA pyrvo, do_step alone", f"{orca_step:.3f}")
-    t.add_row("AVO decision alone (_decide_batch), per episode (B=4096, M=3)", f"{decision:.3f}")
+    t.add_row("AVO decision alone (decide_batch), per episode (B=4096, M=3)", f"{decision:.3f}")
     console.print(t)
     console.print(
         f"recorded tracks cost [bold]{trk / avo_stepwise:.2f}x[/bold] the constant-velocity "

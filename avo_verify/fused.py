@@ -9,7 +9,7 @@ calls). This module runs the same steps in one compiled loop per block of steps
 (:func:`_run_steps`): the measurement model of :func:`avo_verify.sensing.measure`, the track
 bank of :class:`avo_verify.tracking.TrackBank` (its per-track Kalman step,
 :func:`avo_verify.tracking.kf_track`), the controller's decision
-(:func:`avo_verify.adaptive_vo._decide_one`, :func:`avo_verify.velocity_obstacle.vo_heading`,
+(:func:`avo_verify.adaptive_vo.decide_one`, :func:`avo_verify.velocity_obstacle.vo_heading`,
 or the LOS law for ``straight``), the heading law of :class:`avo_verify.guidance.HeadingLaw`,
 and :func:`avo_verify.advance.advance`. Finished
 episodes are skipped, their noise is not even drawn.
@@ -57,12 +57,12 @@ import numpy as np
 from numba import types
 
 from ._jit import kernel, refcount_free_kernel
-from .adaptive_vo import AdaptiveVO, _decide_one
+from .adaptive_vo import AdaptiveVO, decide_one
 from .advance import LoopArrays, advance
 from .geometry import wrap_angle_xy
 from .guidance import StraightLine, los_angle
 from .measurement import measure_xy
-from .risk import _margin_batch
+from .risk import margin_batch
 from .tracking import kf_track
 from .velocity_obstacle import vo_heading
 
@@ -276,7 +276,7 @@ def _steer_rows(steer, ins, outs, scratch, active, dt):  # pragma: no cover - co
             tau[b] = state[b, 2]
             continue
         if kind == 1:
-            _decide_one(b, ins, outs, scratch)
+            decide_one(b, ins, outs, scratch)
         elif kind == 2:
             h, choice, _ = vo_heading(
                 b, state, speed, goal, est, vis, safety, margin, offsets, horizon, single
@@ -338,7 +338,7 @@ def _run_steps(
                     _observe_row(b, k0, k, draws, noise, track, obstacles, state)
         t0 = _now_ns(clock)
         if kind != 0 and not math.isnan(kappa):
-            _margin_batch(state, est, cov, vis, kappa, margin)
+            margin_batch(state, est, cov, vis, kappa, margin)
             if margin_cap < math.inf:
                 for b in range(B):
                     for i in range(M):

@@ -185,7 +185,7 @@ def chance_margin(
         The margin (m), exactly 0 where the covariance is zero.
     """
     out = np.empty(np.shape(visible))
-    _margin_batch(
+    margin_batch(
         np.ascontiguousarray(rover_xy, dtype=float),
         np.ascontiguousarray(obstacles, dtype=float),
         np.ascontiguousarray(covariances, dtype=float),
@@ -197,7 +197,7 @@ def chance_margin(
 
 
 @kernel
-def _margin_batch(rover_xy, obstacles, cov, visible, kappa, out):  # pragma: no cover - compiled
+def margin_batch(rover_xy, obstacles, cov, visible, kappa, out):  # pragma: no cover - compiled
     """The loop of :func:`chance_margin`, compiled: a numpy ``einsum`` over ``(B, M)`` cost
     2.3 us per episode-step at B = 4096, more than AVO's whole step (``avo-verify bench``)."""
     for b in range(out.shape[0]):

@@ -53,7 +53,7 @@ from avo_verify.simulator import simulate
 from .cbf import CBFQP, QPData
 from .cbf_cc import ChanceConstrainedCBF
 from .mpc import MPC
-from .mpc_nlp import _formulate
+from .mpc_nlp import formulate
 from .orca import ORCA
 
 __all__ = [
@@ -196,7 +196,7 @@ class _OptiSolver:
         opti = ca.Opti()
         tau = opti.variable(n)
         slack = opti.variable(n)
-        cost, g = _formulate(tau, slack, ca.DM(p), m, n, self.settings)
+        cost, g = formulate(tau, slack, ca.DM(p), m, n, self.settings)
         opti.minimize(cost)
         opti.subject_to(opti.bounded(lbx[:n], tau, ubx[:n]))
         opti.subject_to(slack >= 0)
@@ -245,7 +245,7 @@ class NaiveOptiMPC(MPC):
     def nlp(self, m: int, episode: int | None = None) -> Any:
         """The Opti NLP for ``m`` obstacles (IPOPT: shared by the episodes)."""
         if m not in self._nlps:
-            # the Opti NLP stands in for MPC's _NLP (the same solve interface, another class)
+            # the Opti NLP stands in for MPC's NLP (the same solve interface, another class)
             self._nlps[m] = _OptiNLP(m, self.horizon, self.settings)  # type: ignore[assignment]
         return self._nlps[m]
 

@@ -185,7 +185,7 @@ from avo_verify.geometry import unwrap_near, wrap_angle
 from avo_verify.guidance import los_heading
 from avo_verify.risk import quantile
 
-from .mpc_nlp import _NLP, Plan, _quiet_stdout, _Warm, rollout, slack_unavoidable
+from .mpc_nlp import NLP, Plan, Warm, quiet_stdout, rollout, slack_unavoidable
 
 __all__ = [
     "MPC",
@@ -326,9 +326,9 @@ class MPC:
         self.risk_level = risk_level
         self._kappa = None if risk_level is None else quantile(risk_level)
         self.name = name
-        self._nlps: dict[int, _NLP] = {}
-        self._episode_nlps: list[dict[int, _NLP]] = []
-        self._best: list[_Warm | None] = []
+        self._nlps: dict[int, NLP] = {}
+        self._episode_nlps: list[dict[int, NLP]] = []
+        self._best: list[Warm | None] = []
         self._age: list[int] = []
         self._plans: list[Plan | None] = []
 
@@ -398,12 +398,12 @@ class MPC:
         self._plans = [None] * n_episodes
         self._episode_nlps = [{} for _ in range(n_episodes)]
 
-    def nlp(self, m: int, episode: int | None = None) -> _NLP:
+    def nlp(self, m: int, episode: int | None = None) -> NLP:
         """The cached NLP and solvers for ``m`` obstacles; with ``episode``, that episode's
-        own SQP solver objects (:meth:`_NLP.for_episode`), made on its first solve after a
+        own SQP solver objects (:meth:`NLP.for_episode`), made on its first solve after a
         ``reset``."""
         if m not in self._nlps:
-            self._nlps[m] = _NLP(m, self.horizon, self.settings)
+            self._nlps[m] = NLP(m, self.horizon, self.settings)
         if episode is None:
             return self._nlps[m]
         own = self._episode_nlps[episode]
@@ -415,7 +415,7 @@ class MPC:
         """The plan of episode ``b``'s last successful solve (None before the first)."""
         return self._plans[b] if b < len(self._plans) else None
 
-    def _shift(self, w: _Warm, by: int, m: int) -> _Warm:
+    def _shift(self, w: Warm, by: int, m: int) -> Warm:
         n = self.horizon
 
         def sh(v: np.ndarray) -> np.ndarray:
@@ -429,7 +429,7 @@ class MPC:
         lg_sep = w.lam_g[n:].reshape(n, m) if m else np.zeros((n, 0))
         if by > 0 and m:
             lg_sep = np.concatenate([lg_sep[by:], np.repeat(lg_sep[-1:], min(by, n), axis=0)])
-        return _Warm(x, lx, np.concatenate([lg_rate, lg_sep.ravel()]))
+        return Warm(x, lx, np.concatenate([lg_rate, lg_sep.ravel()]))
 
     def act(self, obs: Observation) -> ControlOutput:
         """Heading commands (rad) for every active episode; see the class docstring."""
@@ -519,7 +519,7 @@ class MPC:
                         break
             solve_us[b] = (time.perf_counter() - t0) * 1e6
             if ok:
-                self._best[b] = _Warm(
+                self._best[b] = Warm(
                     x,
                     np.asarray(sol["lam_x"], dtype=float).ravel(),
                     np.asarray(sol["lam_g"], dtype=float).ravel(),
@@ -608,7 +608,7 @@ class MPC:
         solver: Any, bounds: dict[str, np.ndarray], kw: dict[str, np.ndarray], quiet: bool
     ) -> tuple[bool, Any, np.ndarray, dict[str, Any]]:
         if quiet:
-            with _quiet_stdout():
+            with quiet_stdout():
                 sol = solver(**bounds, **kw)
         else:
             sol = solver(**bounds, **kw)

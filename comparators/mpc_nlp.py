@@ -110,13 +110,13 @@ class Plan:
 
 
 @dataclass
-class _Warm:
+class Warm:
     x: np.ndarray
     lam_x: np.ndarray
     lam_g: np.ndarray
 
 
-def _formulate(tau: Any, slack: Any, p: Any, m: int, n: int, settings: dict[str, Any]) -> Any:
+def formulate(tau: Any, slack: Any, p: Any, m: int, n: int, settings: dict[str, Any]) -> Any:
     """Cost and constraint vector ``g = [heading increments (N), separations (N M)]``.
 
     Written once for CasADi symbols of any kind (SX for the cached solver, MX/DM for the
@@ -168,7 +168,7 @@ def slack_unavoidable(p: np.ndarray, m: int, n: int, intersample: bool, tol: flo
 
     The rover's predicted position after ``k`` steps is within ``k v h`` of its start (each
     Simpson step moves it by ``v h |e0 + 4 e_m + e1| / 6 <= v h``), so the separation
-    constraint of :func:`_formulate` at step ``k`` for a visible obstacle ``i`` forces
+    constraint of :func:`formulate` at step ``k`` for a visible obstacle ``i`` forces
     ``s_k >= rad_ki^2 + margin_i - (|p_0 - p_oi(t_k)| + k v h)^2`` for every command
     sequence. If that exceeds ``tol`` by :data:`UNAVOIDABLE_MARGIN` for some ``k`` and ``i``,
     no solve can return a slack-free plan. ``p`` is the NLP's parameter vector.
@@ -242,7 +242,7 @@ _DEVNULL: list[Any] = []  # [libc, fd of os.devnull, text file on it], opened on
 
 
 @contextmanager
-def _quiet_stdout() -> Iterator[None]:
+def quiet_stdout() -> Iterator[None]:
     """Silence standard output around qpOASES: it prints its licence banner when it allocates
     a solver, and its error messages ("Maximum number of working set recalculations
     performed") when a QP fails, whatever ``printLevel`` says (the level is process-global in
@@ -267,7 +267,7 @@ def _quiet_stdout() -> Iterator[None]:
         os.close(saved)
 
 
-class _NLP:
+class NLP:
     """The parametric NLP for ``M`` obstacles and its two solver objects (cold and warm)."""
 
     def __init__(self, m: int, n: int, settings: dict[str, Any]) -> None:
@@ -277,16 +277,16 @@ class _NLP:
         tau = ca.SX.sym("tau", n)
         slack = ca.SX.sym("slack", n)
         p = ca.SX.sym("p", _NP + 5 * m + n * m)
-        cost, g = _formulate(tau, slack, p, m, n, settings)
+        cost, g = formulate(tau, slack, p, m, n, settings)
         nlp = {"x": ca.vertcat(tau, slack), "p": p, "f": cost, "g": g}
         self.n_x, self.n_g = 2 * n, n + n * m
         self.sqp = settings["solver"] == "sqp"
         self._nlp, self._settings = nlp, settings
         self._rescue: Any = None
-        self._master: _NLP | None = None
+        self._master: NLP | None = None
         self._blobs: tuple[str, str] | None = None
         if self.sqp:
-            with _quiet_stdout():
+            with quiet_stdout():
                 self.cold = ca.nlpsol(
                     f"mpc_sqp_cold_{m}",
                     "sqpmethod",
@@ -325,7 +325,7 @@ class _NLP:
         warm, cold = self.ipopt()
         return [(cold, False)] if solver is self.cold else [(warm, True), (cold, False)]
 
-    def for_episode(self) -> _NLP:
+    def for_episode(self) -> NLP:
         """This NLP with SQP solver objects of its own, for one episode.
 
         qpOASES hot-starts every QP from the last one its solver object solved, and CasADi
@@ -344,7 +344,7 @@ class _NLP:
             self._blobs = (self.cold.serialize(), self.warm.serialize())
         twin = copy.copy(self)
         twin._master = self
-        with _quiet_stdout():
+        with quiet_stdout():
             twin.cold = ca.Function.deserialize(self._blobs[0])
             twin.warm = (
                 twin.cold if self.warm is self.cold else ca.Function.deserialize(self._blobs[1])

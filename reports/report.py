@@ -83,12 +83,13 @@ def fmt(x: Any, digits: int = 4) -> str:
     return f"{x:.{digits}g}"
 
 
-def _pct(x: float) -> str:
+def pct(x: float) -> str:
+    """A fraction as a percentage with three significant digits (``0.0123`` -> ``1.23 %``)."""
     return f"{100.0 * x:.3g} %"
 
 
 def _rate_text(k: int, n: int, rate: float, ci: Sequence[float]) -> str:
-    return f"{k}/{n} = {_pct(rate)} [{_pct(ci[0])}, {_pct(ci[1])}]"
+    return f"{k}/{n} = {pct(rate)} [{pct(ci[0])}, {pct(ci[1])}]"
 
 
 def _dist(d: Mapping[str, Any] | None, key: str) -> Any:
@@ -278,7 +279,7 @@ def _limitations(methods: Sequence[str], scenario: Scenario, noise: Mapping[str,
     return out
 
 
-def _git_commit() -> str:
+def git_commit() -> str:
     try:
         r = subprocess.run(
             ["git", "rev-parse", "HEAD"],
@@ -585,9 +586,9 @@ def build_context(
         "title": title,
         "subtitle": (
             f"{n} episodes per method, seed {c.meta.get('seed')}, confidence "
-            f"{_pct(confidence)}; avo-verify {__version__}"
+            f"{pct(confidence)}; avo-verify {__version__}"
         ),
-        "confidence_pct": _pct(confidence),
+        "confidence_pct": pct(confidence),
         "episodes_sentence": (
             f"{n} episodes of scenario '{c.scenario.name or c.scenario.source}' per method "
             f"(seed {c.meta.get('seed')}; noise {json.dumps(noise, sort_keys=True)}; "
@@ -624,7 +625,7 @@ def build_context(
         "limitations": _limitations(c.methods, c.scenario, noise),
         "provenance": [
             ("toolkit", f"avo-verify {__version__}"),
-            ("git commit", _git_commit()),
+            ("git commit", git_commit()),
             *((f"version of {k}", v) for k, v in sorted(versions.items())),
             ("campaign directory", str(c.directory)),
             ("spec", c.meta.get("spec_path", "")),

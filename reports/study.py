@@ -23,7 +23,7 @@ from avo_verify._version import __version__
 from avo_verify.study import STUDY_CSV_NAME, STUDY_DB_NAME, StudyStore, read_study_csv
 from avo_verify.study.statements import lines_along
 
-from .report import _git_commit, _pct, estimate_cells, fmt, read_finished, write_report_files
+from .report import estimate_cells, fmt, git_commit, pct, read_finished, write_report_files
 from .study_figures import heatmap_figure, rate_figure, separation_figure
 
 __all__ = ["build_study_context", "render_study_report"]
@@ -136,7 +136,7 @@ def build_study_context(study_dir: str | Path) -> dict[str, Any]:
         "title": f"Study: {len(methods)} methods over {n_points} grid points",
         "subtitle": (
             f"{info['episodes']} episodes per grid point and method, seed {info['seed']}, "
-            f"confidence {_pct(confidence)}; avo-verify {__version__}"
+            f"confidence {pct(confidence)}; avo-verify {__version__}"
         ),
         "grid_sentence": (
             f"Grid: {sizes} = {n_points} points; methods {', '.join(methods)} "
@@ -145,14 +145,14 @@ def build_study_context(study_dir: str | Path) -> dict[str, Any]:
             "SeedSequence([seed, i]), as a campaign does (common random numbers): neighbouring "
             "points differ only by the swept value, and paired tests are valid."
         ),
-        "confidence_pct": _pct(confidence),
+        "confidence_pct": pct(confidence),
         "statements": [s["text"] for s in summary["statements"] if s["kind"] != "bounded"],
         "bounded": [s["text"] for s in summary["statements"] if s["kind"] == "bounded"],
         "statement_note": (
             f"Paired: exact McNemar on the violations of the same episodes, p-values "
             f"Holm-adjusted over the methods at each grid point, significant below "
             f"{1 - confidence:g}. Thresholds: the point estimate against "
-            f"{_pct(info['threshold'])}, and the two-sided {_pct(confidence)} Clopper-Pearson "
+            f"{pct(info['threshold'])}, and the two-sided {pct(confidence)} Clopper-Pearson "
             "interval wholly above it."
         ),
         "figures": figures,
@@ -160,7 +160,7 @@ def build_study_context(study_dir: str | Path) -> dict[str, Any]:
         "table": table,
         "provenance": [
             ("toolkit", f"avo-verify {__version__}"),
-            ("git commit", _git_commit()),
+            ("git commit", git_commit()),
             *((f"version of {k}", v) for k, v in sorted(versions.items())),
             ("study directory", str(d)),
             ("spec", meta.get("spec_path", "")),

@@ -1,7 +1,7 @@
 """Test helper: AVO's per-step decisions in closed loop, and the inputs that produced them.
 
 :func:`record` runs ``simulate`` with an :class:`~avo_verify.adaptive_vo.AdaptiveVO` whose
-every call of the compiled decision ``_decide_batch`` is recorded: its inputs (so that another
+every call of the compiled decision ``decide_batch`` is recorded: its inputs (so that another
 build of the kernel can be fed the very same states, :func:`replay`) and its outputs (mode,
 side, desired heading, the circle), plus the command ``tau`` of each step. The variants are
 the registered ones and every non-default option of :class:`AdaptiveVOParams`.
@@ -50,19 +50,19 @@ def record(batch: Batch, factory: Callable[[], AdaptiveVO], noisy: bool = False)
     ``noisy``: through :data:`NOISE` (seed 7), so that ``avo-ua``'s margins are non-zero.
     """
     calls: list[tuple[tuple[Any, ...], dict[str, np.ndarray]]] = []
-    kernel = adaptive_vo._decide_batch
+    kernel = adaptive_vo.decide_batch
 
     def spy(ins: tuple[Any, ...], outs: tuple[np.ndarray, ...]) -> None:
         kernel(ins, outs)
         kept = tuple(np.copy(a) if isinstance(a, np.ndarray) else a for a in ins)
         calls.append((kept, {k: np.copy(a) for k, a in zip(OUTPUTS, outs, strict=True)}))
 
-    adaptive_vo._decide_batch = spy
+    adaptive_vo.decide_batch = spy
     try:
         sensor = NoisySensor(NOISE, seed=7) if noisy else None
         res = simulate(batch, factory(), sensor=sensor, record=True)
     finally:
-        adaptive_vo._decide_batch = kernel
+        adaptive_vo.decide_batch = kernel
     assert res.trajectory is not None
     return {"calls": calls, "tau": res.trajectory.tau, "mode": res.trajectory.mode}
 
@@ -78,7 +78,7 @@ def _unset(a: np.ndarray) -> np.ndarray:
 def replay(
     calls: list[tuple[tuple[Any, ...], dict[str, np.ndarray]]], decide: Callable[..., None]
 ) -> list[dict[str, np.ndarray]]:
-    """The outputs of ``decide`` (a build of ``_decide_batch``) on each recorded input."""
+    """The outputs of ``decide`` (a build of ``decide_batch``) on each recorded input."""
     out = []
     for ins, outs in calls:
         fresh = {k: _unset(a) for k, a in outs.items()}
@@ -115,7 +115,7 @@ _COMPILED = {
 
 
 def decide_interpreted(ins: tuple[Any, ...], outs: tuple[np.ndarray, ...]) -> None:
-    """``_decide_batch`` run by the Python interpreter: ``_decide_one``'s source and that of
+    """``decide_batch`` run by the Python interpreter: ``decide_one``'s source and that of
     every compiled function it reaches (their ``py_func``), row by row; the reference build
     the compiled ones are held bit-equal to."""
     saved = {(m, n): getattr(m, n) for m, names in _COMPILED.items() for n in names}
@@ -125,7 +125,7 @@ def decide_interpreted(ins: tuple[Any, ...], outs: tuple[np.ndarray, ...]) -> No
         scratch = np.empty((4, ins[3].shape[1]))
         with np.errstate(all="ignore"):  # the kernels' error model: inf and NaN, no warning
             for b in range(ins[0].shape[0]):
-                adaptive_vo._decide_one.py_func(b, ins, outs, scratch)
+                adaptive_vo.decide_one.py_func(b, ins, outs, scratch)
     finally:
         for (m, n), f in saved.items():
             setattr(m, n, f)

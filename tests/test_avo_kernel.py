@@ -1,7 +1,7 @@
 """AVO's compiled decision: every build of it decides bit for bit what its Python source does.
 
-The decision (``_decide_one``, compiled without reference counting) is inlined into the
-refcount-free loops of ``_decide_batch`` and of the fused episode kernel, and here, as a
+The decision (``decide_one``, compiled without reference counting) is inlined into the
+refcount-free loops of ``decide_batch`` and of the fused episode kernel, and here, as a
 second build, into an ordinary refcounting kernel (which gets the refcounts back); the
 reference is the same Python functions run by the interpreter
 (:func:`avo_decisions.decide_interpreted`). They are compared on every step of every built-in
@@ -35,8 +35,8 @@ NOISY = ("avo", "avo-ua", "avo-paper")
 
 
 def _row_loop(one):
-    """An ordinary (refcounting) kernel that calls ``one`` (``_decide_one``) row by row with
-    ``_decide_batch``'s arguments: a second build of the decision, with refcounts."""
+    """An ordinary (refcounting) kernel that calls ``one`` (``decide_one``) row by row with
+    ``decide_batch``'s arguments: a second build of the decision, with refcounts."""
 
     @njit(nogil=True, error_model="numpy")
     def loop(ins, outs):  # pragma: no cover - compiled
@@ -47,7 +47,7 @@ def _row_loop(one):
     return loop
 
 
-_called_from_a_refcounting_kernel = _row_loop(adaptive_vo._decide_one)
+_called_from_a_refcounting_kernel = _row_loop(adaptive_vo.decide_one)
 
 
 def _switches(call) -> bool:
@@ -57,10 +57,10 @@ def _switches(call) -> bool:
 
 def _all_builds_agree(calls, interpreted: bool) -> None:
     recorded = [outs for _, outs in calls]
-    compiled = replay(calls, adaptive_vo._decide_batch)
-    assert first_difference(compiled, recorded) is None, "_decide_batch"
+    compiled = replay(calls, adaptive_vo.decide_batch)
+    assert first_difference(compiled, recorded) is None, "decide_batch"
     called = replay(calls, _called_from_a_refcounting_kernel)
-    assert first_difference(called, recorded) is None, "_decide_one in a refcounting kernel"
+    assert first_difference(called, recorded) is None, "decide_one in a refcounting kernel"
     if interpreted:  # the interpreter is slow: every switch (the side is chosen there) and
         # every 10th other step
         some = [c for k, c in enumerate(calls) if k % 10 == 0 or _switches(c)]
@@ -145,7 +145,7 @@ def encounters(draw):
 @settings(max_examples=150)
 @given(encounters())
 def test_builds_agree_on_drawn_encounters(call):
-    compiled = replay([call], adaptive_vo._decide_batch)
+    compiled = replay([call], adaptive_vo.decide_batch)
     assert set(compiled[0]["mode"].tolist()) <= {0, 1}
     for build in (_called_from_a_refcounting_kernel, decide_interpreted):
         assert first_difference(replay([call], build), compiled) is None

@@ -42,7 +42,7 @@ def test_bench_quick_prints_each_figure_beside_its_reference(tmp_path, capsys):
     assert row["ORCA pyrvo, per step incl. adapter (4 bodies)"] == pytest.approx(orca, abs=5e-4)
     # the decision alone is part of the simulated step: it cannot cost more than the step
     decision = data["avo_decision_us_per_episode"]
-    label = "AVO decision alone (_decide_batch), per episode (B=4096, M=3)"
+    label = "AVO decision alone (decide_batch), per episode (B=4096, M=3)"
     assert row[label] == pytest.approx(decision, abs=5e-4)
     assert 0 < decision < avo
     stated = float(re.search(r"AVO per rover-step is ([0-9.]+)x cheaper", printed).group(1))

@@ -203,3 +203,42 @@ def test_no_module_is_over_900_lines():
         if (n := len(path.read_text(encoding="utf-8").splitlines())) > 900
     }
     assert {k: v for k, v in long.items() if k not in OVERSIZE_EXEMPT} == {}
+
+
+def _private_imports(name: str, path: Path) -> list[str]:
+    """``from M import _x`` where ``M`` is another project module and ``_x`` is not a
+    submodule: a private name crossing a module boundary."""
+    is_pkg = path.name == "__init__.py"
+    package = name if is_pkg else name.rpartition(".")[0]
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if not isinstance(node, ast.ImportFrom):
+            continue
+        if node.level:
+            base = package.split(".")
+            base = base[: len(base) - (node.level - 1)]
+            mod = ".".join([*base, node.module] if node.module else base)
+        else:
+            mod = node.module or ""
+        if mod.split(".")[0] not in PACKAGES or mod == name:
+            continue
+        for a in node.names:
+            private = a.name.startswith("_") and not a.name.startswith("__")
+            if private and f"{mod}.{a.name}" not in MODULES:
+                found.append(f"{name}:{node.lineno}: from {mod} import {a.name}")
+    return found
+
+
+def test_no_module_imports_another_modules_private_names():
+    """A kernel two modules share gets a public name (or a private module of its own)."""
+    offenders = [x for name, path in MODULES.items() for x in _private_imports(name, path)]
+    assert offenders == []
+
+
+def test_the_private_import_check_sees_one(tmp_path):
+    mod = tmp_path / "m.py"
+    mod.write_text("from avo_verify.adaptive_vo import _hidden\nfrom .sibling import _x\n")
+    assert _private_imports("avo_verify.m", mod) == [
+        "avo_verify.m:1: from avo_verify.adaptive_vo import _hidden",
+        "avo_verify.m:2: from avo_verify.sibling import _x",
+    ]

@@ -19,7 +19,7 @@ from avo_verify.model import step_rover
 from avo_verify.registry import available, load_controller
 from avo_verify.scenario import Obstacle, resolve_scenario
 from avo_verify.simulator import Batch, simulate
-from comparators.mpc import _NLP, MPC, rollout
+from comparators.mpc import MPC, NLP, rollout
 
 # The MPC imposes the separation at the prediction instants, inflated by the inter-sample
 # margin l^2 / 4 (l = (v + v_o) dt = 0.072 m) that keeps the chord between two instants outside
@@ -217,7 +217,7 @@ def test_failure_after_success_follows_the_shifted_last_plan(solver):
 
         def act(self, obs):
             if obs.t == 5.0:  # from now on every solve fails
-                mpc._nlps[obs.n_obstacles] = _NLP(
+                mpc._nlps[obs.n_obstacles] = NLP(
                     obs.n_obstacles,
                     mpc.horizon,
                     {**mpc.settings, "max_iter": 0, "warm_max_iter": 0, "ipopt_max_iter": 0},
