@@ -58,7 +58,7 @@ from numba import types
 
 from ._jit import kernel, refcount_free_kernel
 from .adaptive_vo import AdaptiveVO, decide_one
-from .advance import LoopArrays, advance
+from .advance import METRIC_ARRAYS, LoopArrays, advance
 from .geometry import wrap_angle_xy
 from .guidance import StraightLine, los_angle
 from .measurement import measure_xy
@@ -545,7 +545,7 @@ def fused_state(batch: Any, feed: SensorFeed, run: LoopArrays) -> FusedState:
         Q = np.ascontiguousarray(np.broadcast_to(feed.Q, (n, 4, 4)))
         R = np.ascontiguousarray(np.broadcast_to(feed.R, (n, 2, 2)))
         P_init = np.ascontiguousarray(feed.P_init)
-    speed, c, omega, goal, goal_radius = run.rover
+    speed, c, omega, goal, goal_radius, rover_radius, obstacle_radii, rover_safety = run.rover
     a: dict[str, np.ndarray] = {
         "state": run.state,
         "obstacles": run.obstacles,
@@ -557,6 +557,9 @@ def fused_state(batch: Any, feed: SensorFeed, run: LoopArrays) -> FusedState:
         "omega": omega,
         "goal": goal,
         "goal_radius": goal_radius,
+        "rover_radius": rover_radius,
+        "obstacle_radii": obstacle_radii,
+        "rover_safety": rover_safety,
         "safety": np.ascontiguousarray(batch.safety_distance, dtype=float),
         "x": np.full((n, 4), np.nan),
         "P": np.full((n, 4, 4), np.nan),
@@ -608,14 +611,15 @@ def fused_steps(
     cov = np.zeros((B, M, 4, 4)) if fs.perfect else a["P"].reshape(B, M, 4, 4)
     vis = np.ones((B, M), dtype=np.bool_) if fs.perfect else a["init"].reshape(B, M)
     track = (fs.F, a["Q"], a["R"], a["P_init"], a["x"], a["P"], a["init"], a["z"])
-    rover = (a["speed"], a["c"], a["omega"], a["goal"], a["goal_radius"])
+    rover = (a["speed"], a["c"], a["omega"], a["goal"], a["goal_radius"], a["rover_radius"],
+             a["obstacle_radii"], a["rover_safety"])  # fmt: skip
     sim = (a["state"], a["obstacles"], a["active"], a["reached"], a["n_steps"], fs.dt, rover,
            a["safety"], est, cov, vis)  # fmt: skip
     circ = (a["inside"], a["tcpa"], a["dcpa"], a["dist"])
     bad = np.full(1, -1, dtype=np.int64)
     ctrl = (a["prev"], a["side"], a["mode_prev"], a["mode"], a["psi_des"], a["tau"],
             a["margin"], a["out_i"], a["out_f"], circ, bad)  # fmt: skip
-    metrics = tuple(a[f"m_{i}"] for i in range(11))
+    metrics = tuple(a[f"m_{i}"] for i in range(len(METRIC_ARRAYS)))
     step_us = np.zeros(max(k1, 1))
     clock = np.array([0, 0, _CLOCK], dtype=np.int64)
     if fs.perfect or draws.shape[1] == 0:
