@@ -77,7 +77,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             run_falsification_bench,
         )
 
-        out = run_falsification_bench(quick=args.quick)
+        out = run_falsification_bench(quick=args.quick, peers=args.peers)
         print_figures("Falsification: simulations to the first counterexample", out)
         print_mutant_table(out)
     else:
@@ -303,6 +303,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     b.add_argument("--quick", action="store_true", help="fewer repetitions and sizes")
     b.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
+    b.add_argument(
+        "--peers",
+        action="store_true",
+        help="falsification: also run the peer tools (PSY-TaLiRo) on the same rows, each in its "
+        "own virtual environment (sh benchmarks/peers/make_venvs.sh creates them)",
+    )
 
     c = _command(
         sub,
@@ -511,10 +517,10 @@ def _add_search_commands(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--seed", type=int, default=0, help="seed of the search (0)")
     f.add_argument(
         "--strategy",
-        choices=("hypothesis", "random", "cem"),
+        choices=("hypothesis", "random", "cem", "cmaes"),
         default="hypothesis",
-        help="Hypothesis (targeted, shrinking), uniform random blocks, or the cross-entropy "
-        "method (default hypothesis)",
+        help="Hypothesis (targeted, shrinking), uniform random blocks, the cross-entropy "
+        "method or CMA-ES (default hypothesis, the falsification benchmark's headline)",
     )
     f.add_argument("--corpus", metavar="DIR", help="replay these counterexamples first; add new")
     f.add_argument("--out", required=True, metavar="DIR", help="output directory")

@@ -56,13 +56,16 @@ search of runs x 1500 simulations cost hours.
 
 from __future__ import annotations
 
+import json
 import os
 import platform
+import subprocess
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import get_context
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -139,6 +142,10 @@ BENCH_CASES: tuple[BenchCase, ...] = (
     BenchCase("avo-kmh", "crossing-clear", _SEP, "avo", False),
     BenchCase("avo-kmh", "crossing-rare", _SEP, "avo", False),
     BenchCase("avo-kmh", "crossing-sparse", _SEP, "avo", False),
+    # the same scenarios on shifted boxes: no simple value is an encounter (pooled apart)
+    BenchCase("avo-delay", "crossing-rare-shifted", _SEP, "avo", False),
+    BenchCase("avo-blind", "crossing-clear-shifted", _SEP, "avo", False),
+    BenchCase("avo-kmh", "crossing-sparse-shifted", _SEP, "avo", False),
 )
 """Mutant, family, property, base controller, part of ``--quick``."""
 
@@ -158,11 +165,14 @@ def _task(
     method: str, family: str, prop: str, strategy: str, seed: int, budget: int, batch: int
 ) -> dict[str, Any]:
     from properties.falsify import Evaluator, run_search  # slow import: hypothesis
+    from properties.fuzz import hypothesis_search
 
     t0 = time.perf_counter()
-    res = run_search(
-        strategy, family, Evaluator(method, prop), budget, seed, batch, stop_on_first=True
-    )
+    evaluator = Evaluator(method, prop)
+    if strategy == "hypothesis":
+        res, _ = hypothesis_search(family, evaluator, budget, seed, stop_on_first=True)
+    else:
+        res = run_search(strategy, family, evaluator, budget, seed, batch, stop_on_first=True)
     return {
         "found": res.found,
         # the counterexample's own index in draw order (module docstring), or the budget
@@ -171,6 +181,61 @@ def _task(
         "best_robustness": res.best_robustness,
         "wall_s": time.perf_counter() - t0,
     }
+
+
+PEERS: dict[str, tuple[str, str]] = {
+    "staliro-uniform": ("staliro", "UniformRandom"),
+    "staliro-annealing": ("staliro", "DualAnnealing"),
+}
+"""Peer searchers of ``--peers``: name -> (peer tool, its optimizer). PSY-TaLiRo 3.2.0 through
+its public ``staliro.staliro`` API (``benchmarks/peers/staliro_runner.py``)."""
+
+PEER_SEED_OFFSET = 1
+"""Run ``r`` of a peer uses seed ``r + PEER_SEED_OFFSET`` (PSY-TaLiRo requires seeds > 0)."""
+
+PEER_VENV_COMMAND = "sh benchmarks/peers/make_venvs.sh"
+"""The command that creates the peers' virtual environments (``docs/falsification.md``)."""
+
+
+def peer_python(tool: str) -> Path:
+    """The interpreter of a peer's virtual environment: ``$AVO_VERIFY_PEER_<TOOL>`` or
+    ``~/.cache/avo-verify/peers/<tool>/bin/python`` (what :data:`PEER_VENV_COMMAND` creates)."""
+    env = os.environ.get(f"AVO_VERIFY_PEER_{tool.upper()}")
+    if env:
+        return Path(env)
+    return Path.home() / ".cache" / "avo-verify" / "peers" / tool / "bin" / "python"
+
+
+def _repo_root() -> Path:
+    return Path(__file__).resolve().parent.parent
+
+
+def _peer_task(
+    method: str, family: str, prop: str, peer: str, seeds: tuple[int, ...], budget: int
+) -> list[dict[str, Any]]:
+    """Every seed of one peer on one row, in the peer's own interpreter (one process)."""
+    tool, optimizer = PEERS[peer]
+    root = _repo_root()
+    task = {
+        "method": method,
+        "family": family,
+        "property": prop,
+        "optimizer": optimizer,
+        "seeds": [s + PEER_SEED_OFFSET for s in seeds],
+        "budget": budget,
+    }
+    env = {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]),
+    }
+    done = subprocess.run(
+        [str(peer_python(tool)), str(root / "benchmarks" / "peers" / f"{tool}_runner.py"),
+         json.dumps(task)],
+        capture_output=True, text=True, env=env, check=False,
+    )  # fmt: skip
+    if done.returncode != 0:
+        raise RuntimeError(f"peer {peer} failed on {method}/{family}: {done.stderr[-2000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 def _clean_note(budget: int, censored: int, search_censored: int, n: int) -> str:
@@ -217,15 +282,40 @@ def _run_tasks(tasks: list[tuple], n_workers: int) -> dict[tuple, dict[str, Any]
     return dict(zip(unique, out, strict=True))
 
 
+def _searcher_entry(rs: list[dict[str, Any]]) -> dict[str, Any]:
+    sims = [int(r["sims"]) for r in rs]
+    found = sum(bool(r["found"]) for r in rs)
+    return {
+        "found": found,
+        "runs": len(rs),
+        "median_sims": _median(sims),
+        "censored": len(rs) - found,
+        "median_is_lower_bound": found < len(rs),
+        "sims": sims,
+        "lowest_robustness": min(float(r["best_robustness"]) for r in rs),
+        "wall_s": round(sum(r["wall_s"] for r in rs), 2),
+    }
+
+
+def _peer_ratio(peer_sims: dict[str, list[int]], ours: list[int]) -> tuple[float | None, str]:
+    """The best peer's pooled median over ours, and which peer that is."""
+    meds = {p: _median(x) for p, x in peer_sims.items() if x}
+    if not meds or not ours:
+        return None, ""
+    best = min(meds, key=lambda p: (meds[p], p))
+    return _ratio(peer_sims[best], ours), best
+
+
 def run_falsification_bench(
     quick: bool = False,
     runs: int | None = None,
     budget: int = 1500,
     batch_size: int = 32,
     workers: int | None = None,
-    searches: tuple[str, ...] = ("cmaes", "cem"),
+    searches: tuple[str, ...] | None = None,
     cases: Sequence[BenchCase] | None = None,
     controls: Sequence[BenchCase] | None = None,
+    peers: bool | Sequence[str] = False,
 ) -> dict[str, Any]:
     """Run the benchmark; returns the JSON-ready report (module docstring).
 
@@ -239,32 +329,52 @@ def run_falsification_bench(
         Simulation budget per run.
     batch_size : int
         Block size of ``random`` and population of ``cem`` (CMA-ES uses its own default
-        population, :class:`properties.falsify.CMASettings`).
+        population, :class:`properties.falsify.CMASettings`; Hypothesis simulates one case
+        at a time).
     workers : int, optional
         Worker processes (default: 2, or 1 on a single CPU).
-    searches : tuple of str
-        The searches run beside ``random`` (:data:`properties.falsify.SEARCHES`); the first is
-        the headline ``search`` of ``rows`` and ``clean_ratio``, every one is reported in
-        ``clean_ratio_by_search`` and in the per-row table.
+    searches : tuple of str, optional
+        The toolkit's searches run beside ``random`` (default: every strategy of
+        ``fuzz``, :data:`properties.fuzz.STRATEGIES`, :data:`properties.fuzz.DEFAULT_STRATEGY`
+        first); the first is the headline ``search`` of ``rows``, ``clean_ratio`` and
+        ``peer_ratio``, every one is reported in ``clean_ratio_by_search`` and per row.
     cases, controls : sequence of BenchCase, optional
         Rows and negative-control rows to run instead of :data:`BENCH_CASES` and
         :data:`NEGATIVE_CONTROLS` (then ``quick`` only sets the number of runs).
+    peers : bool or sequence of str
+        Also run the peer searchers (:data:`PEERS`; True for all) on every row that is not
+        a negative control, each in its own virtual environment (:data:`PEER_VENV_COMMAND`).
 
     Returns
     -------
     dict
         ``rows`` (one per mutant and family, and per negative control, with exactly the
         keys of :data:`ROW_KEYS`), ``clean_ratio`` (the headline), ``clean_rows``,
+        ``peer_ratio``, the same over the shifted rows (``shifted_*``),
         ``clean_ratio_is_lower_bound``, ``clean_ratio_by_search``, the same over the rows
         whose base survived every search (``clean_rows_every_search``,
-        ``clean_ratio_every_search``), the per-row table ``mutants``, ``targets`` and the
-        settings.
+        ``clean_ratio_every_search``), the per-row table ``mutants`` (an entry per searcher:
+        ``found``, ``runs``, ``median_sims``, ``censored``), ``targets`` and the settings.
     """
     from properties.falsify import SEARCHES, resolve_method  # slow import: hypothesis
     from properties.families import get_family
+    from properties.fuzz import DEFAULT_STRATEGY, STRATEGIES
 
-    if not searches or any(s not in SEARCHES or s == "random" for s in searches):
-        raise ValueError(f"searches must name some of {[s for s in SEARCHES if s != 'random']}")
+    known = [s for s in (*STRATEGIES, *SEARCHES) if s != "random"]
+    if searches is None:
+        searches = (DEFAULT_STRATEGY, *(s for s in known if s != DEFAULT_STRATEGY))
+        searches = tuple(dict.fromkeys(searches))
+    if not searches or any(s not in known for s in searches):
+        raise ValueError(f"searches must name some of {sorted(set(known))}")
+    peer_names = tuple(PEERS) if peers is True else tuple(peers) if peers else ()
+    if any(p not in PEERS for p in peer_names):
+        raise ValueError(f"peers must name some of {list(PEERS)}")
+    for p in peer_names:
+        if not peer_python(PEERS[p][0]).exists():
+            raise ValueError(
+                f"peer {p}: no interpreter at {peer_python(PEERS[p][0])}; create the peers' "
+                f"virtual environments with `{PEER_VENV_COMMAND}`"
+            )
     headline = searches[0]
     n_runs = runs if runs is not None else (3 if quick else 10)
     cases = list(cases) if cases is not None else [c for c in BENCH_CASES if c.cheap or not quick]
@@ -292,9 +402,21 @@ def run_falsification_bench(
         for s in searches
         for r in seeds(c)
     ]
+    peer_jobs = sorted({(c.mutant, c.family, c.property, p) for c in cases for p in peer_names})
     n_workers = workers or min(2, os.cpu_count() or 1)
     t0 = time.perf_counter()
     done = _run_tasks(tasks, n_workers)
+    t_toolkit = time.perf_counter() - t0
+    peer_done: dict[tuple, list[dict[str, Any]]] = {}
+    if peer_jobs:
+        seed_tuple = tuple(range(n_runs))
+        args = [(*j, seed_tuple, budget) for j in peer_jobs]
+        if n_workers > 1:
+            with ProcessPoolExecutor(n_workers, mp_context=get_context("fork")) as pool:
+                outs = list(pool.map(_peer_task, *zip(*args, strict=True)))
+        else:
+            outs = [_peer_task(*a) for a in args]
+        peer_done = dict(zip(peer_jobs, outs, strict=True))
     wall = time.perf_counter() - t0
 
     def runs_of(method: str, c: BenchCase, strategy: str) -> list[dict[str, Any]]:
@@ -302,9 +424,12 @@ def run_falsification_bench(
 
     table: list[dict[str, Any]] = []
     rows: list[dict[str, Any]] = []
-    pooled: dict[str, list[int]] = {s: [] for s in strategies}
+    pooled: dict[bool, dict[str, list[int]]] = {
+        sh: {s: [] for s in (*strategies, *peer_names)} for sh in (False, True)
+    }
     for c in cases + negatives:
         negative = c in negatives
+        shifted = c.family.endswith("-shifted")
         entry: dict[str, Any] = {
             "mutant": c.mutant,
             "doc": resolve_method(c.mutant).doc or ("LOS law, no avoidance" if c.mutant ==
@@ -313,19 +438,15 @@ def run_falsification_bench(
             "property": c.property,
             "seeds": [seeds(c).start, seeds(c).stop - 1],
             "negative_control": negative,
+            "shifted": shifted,
         }  # fmt: skip
         for s in strategies:
-            rs = runs_of(c.mutant, c, s)
-            sims = [int(r["sims"]) for r in rs]
-            entry[s] = {
-                "found": sum(r["found"] for r in rs),
-                "runs": len(rs),
-                "median_sims": _median(sims),
-                "median_is_lower_bound": any(not r["found"] for r in rs),
-                "sims": sims,
-                "lowest_robustness": min(r["best_robustness"] for r in rs),
-                "wall_s": round(sum(r["wall_s"] for r in rs), 2),
-            }
+            entry[s] = _searcher_entry(runs_of(c.mutant, c, s))
+        row_peers = [p for p in peer_names if not negative]
+        for p in row_peers:
+            entry[p] = _searcher_entry(peer_done[(c.mutant, c.family, c.property, p)])
+            entry[p]["seeds"] = [PEER_SEED_OFFSET, n_runs - 1 + PEER_SEED_OFFSET]
+        entry["searchers"] = [*strategies, *row_peers]
         entry["base"] = c.base
         entry["base_fails_by_search"] = (
             None
@@ -340,6 +461,8 @@ def run_falsification_bench(
             base_fails = entry["base_fails_by_search"][headline]
         entry["base_also_fails"] = base_fails
         entry["ratio"] = {s: _ratio(entry["random"]["sims"], entry[s]["sims"]) for s in searches}
+        ratio, best = _peer_ratio({p: entry[p]["sims"] for p in row_peers}, entry[headline]["sims"])
+        entry["peer_ratio"], entry["best_peer"] = ratio, best or None
         rows.append(
             {
                 "mutant": c.mutant,
@@ -355,18 +478,53 @@ def run_falsification_bench(
         )
         table.append(entry)
         if not negative and base_fails == 0:
-            for s in strategies:
-                pooled[s].extend(entry[s]["sims"])
-    clean = [e for e in table if not e["negative_control"] and e["base_also_fails"] == 0]
-    censored = sum(e["random"]["runs"] - e["random"]["found"] for e in clean)
-    search_censored = sum(e[headline]["runs"] - e[headline]["found"] for e in clean)
-    clean_ratio = _ratio(pooled["random"], pooled[headline])
+            for s in (*strategies, *row_peers):
+                pooled[shifted][s].extend(entry[s]["sims"])
+
+    def is_clean(e: dict[str, Any], shifted: bool) -> bool:
+        return not e["negative_control"] and e["base_also_fails"] == 0 and e["shifted"] == shifted
+
+    clean = [e for e in table if is_clean(e, False)]
+    clean_shifted = [e for e in table if is_clean(e, True)]
+    censored = sum(e["random"]["censored"] for e in clean)
+    search_censored = sum(e[headline]["censored"] for e in clean)
+    clean_ratio = _ratio(pooled[False]["random"], pooled[False][headline])
+    peer_ratio, best_peer = _peer_ratio(
+        {p: pooled[False][p] for p in peer_names}, pooled[False][headline]
+    )
+    shifted_ratio = _ratio(pooled[True]["random"], pooled[True][headline])
+    shifted_peer_ratio, shifted_best_peer = _peer_ratio(
+        {p: pooled[True][p] for p in peer_names}, pooled[True][headline]
+    )
     # stricter: the base survived every search, not only the headline one
     strict = [e for e in clean if not any(e["base_fails_by_search"].values())]
     strict_random = [x for e in strict for x in e["random"]["sims"]]
     negative_ok = all(
         e[s]["found"] == 0 for e in table if e["negative_control"] for s in strategies
     )
+    targets: dict[str, Any] = {
+        "clean_ratio_at_least_12_over_4_rows": bool(
+            clean_ratio is not None and clean_ratio >= 12.0 and len(clean) >= 4
+        ),
+        "search_finds_every_run_on_every_clean_row": all(
+            e[headline]["found"] == e[headline]["runs"] for e in clean
+        ),
+        "negative_controls_never_fail": negative_ok,
+    }
+    misses: list[str] = []
+    if clean_ratio is None or clean_ratio < 12.0:
+        misses.append(f"clean_ratio {clean_ratio} < 12")
+    if peer_names:
+        row_ratios = [(e["mutant"], e["family"], e["peer_ratio"]) for e in clean + clean_shifted]
+        targets["peer_ratio_at_least_3"] = bool(peer_ratio is not None and peer_ratio >= 3.0)
+        targets["peer_ratio_at_least_1_5_on_every_clean_row"] = all(
+            r is not None and r >= 1.5 for *_, r in row_ratios
+        )
+        if not targets["peer_ratio_at_least_3"]:
+            misses.append(f"peer_ratio {peer_ratio} < 3")
+        misses += [
+            f"{m} / {f}: peer_ratio {r} < 1.5" for m, f, r in row_ratios if not (r and r >= 1.5)
+        ]
     return {
         "quick": quick,
         "runs": n_runs,
@@ -374,56 +532,89 @@ def run_falsification_bench(
         "batch_size": batch_size,
         "search": headline,
         "searches": list(searches),
+        "peers": list(peer_names),
         "rows": rows,
         "clean_ratio": clean_ratio,
         "clean_rows": len(clean),
-        "clean_random_median_sims": _median(pooled["random"]),
-        "clean_search_median_sims": _median(pooled[headline]),
+        "peer_ratio": peer_ratio,
+        "best_peer": best_peer or None,
+        "peer_ratio_note": (
+            "peer_ratio = pooled median simulations to the first counterexample of the best "
+            "peer (the one with the lowest pooled median) over the headline search's, over the "
+            "clean unshifted rows; censored runs count at the budget"
+        ),
+        "shifted_clean_rows": len(clean_shifted),
+        "shifted_clean_ratio": shifted_ratio,
+        "shifted_peer_ratio": shifted_peer_ratio,
+        "shifted_best_peer": shifted_best_peer or None,
+        "shifted_clean_ratio_by_search": {
+            s: _ratio(pooled[True]["random"], pooled[True][s]) for s in searches
+        },
+        "clean_random_median_sims": _median(pooled[False]["random"]),
+        "clean_search_median_sims": _median(pooled[False][headline]),
+        "clean_median_sims_by_searcher": {
+            s: _median(pooled[False][s]) for s in (*strategies, *peer_names)
+        },
+        "shifted_median_sims_by_searcher": {
+            s: _median(pooled[True][s]) for s in (*strategies, *peer_names)
+        },
         "clean_random_runs_censored": censored,
         "clean_search_runs_censored": search_censored,
         "clean_ratio_is_lower_bound": bool(censored) and not search_censored,
         "clean_ratio_note": _clean_note(budget, censored, search_censored, n_runs * len(clean)),
-        "clean_ratio_by_search": {s: _ratio(pooled["random"], pooled[s]) for s in searches},
+        "clean_ratio_by_search": {
+            s: _ratio(pooled[False]["random"], pooled[False][s]) for s in searches
+        },
         "clean_search_runs_censored_by_search": {
-            s: sum(e[s]["runs"] - e[s]["found"] for e in clean) for s in searches
+            s: sum(e[s]["censored"] for e in clean) for s in (*searches, *peer_names)
         },
         "clean_rows_every_search": len(strict),
         "clean_ratio_every_search": {
             s: _ratio(strict_random, [x for e in strict for x in e[s]["sims"]]) for s in searches
         },
         "mutants": table,
-        "targets": {
-            "clean_ratio_at_least_12_over_4_rows": bool(
-                clean_ratio is not None and clean_ratio >= 12.0 and len(clean) >= 4
-            ),
-            "search_finds_every_run_on_every_clean_row": all(
-                e[headline]["found"] == e[headline]["runs"] for e in clean
-            ),
-            "negative_controls_never_fail": negative_ok,
-        },
+        "targets": targets,
+        "targets_missed": misses,
         "families": {
             name: get_family(name).describe()
             for name in sorted({c.family for c in cases + negatives})
         },
         "search_settings": {
+            "hypothesis": "fuzz's hypothesis strategy (properties.fuzz.hypothesis_search): "
+            "family_cases with target(-robustness), no example database, hypothesis.seed(r), "
+            "one case per simulation, stopped at the first failure (no shrinking)",
             "cem": "cross-entropy method: population batch_size, elite fraction 0.2, "
             "rank-weighted elites, smoothing 0.7, min std 0.02, restart on collapse",
             "cmaes": "CMA-ES (library cma), population 4 + floor(3 ln d), sigma0 0.25 of the "
             "unit box, started at the best of one uniform generation, local restarts",
+            **{
+                p: f"PSY-TaLiRo {PEERS[p][1]}(min_cost=0.0) through staliro.staliro, box in the "
+                "family's units (TestOptions.static_inputs), one simulation per cost call, seed "
+                f"r + {PEER_SEED_OFFSET}"
+                for p in peer_names
+            },
         },
         "wall_time_s": round(wall, 1),
+        "wall_time_toolkit_s": round(t_toolkit, 1),
         "workers": n_workers,
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
-        "total_simulations": int(sum(r["simulations"] for r in done.values())),
+        "total_simulations": int(sum(r["simulations"] for r in done.values()))
+        + int(sum(r["simulations"] for rs in peer_done.values() for r in rs)),
         "notes": [
             "sims: simulations up to and including the first counterexample in the order the "
-            "points were drawn (SearchResult.first_at); runs without one count at the budget",
+            "points were drawn (SearchResult.first_at; Hypothesis and the peers: the count of "
+            "distinct simulations up to the first failing one); runs without one count at the "
+            "budget (censored)",
             "run r of every strategy uses seed r (mutant == base controls: "
-            f"{CONTROL_SEED_OFFSET} + r): the searches' first generation is the random "
-            "baseline's first block",
+            f"{CONTROL_SEED_OFFSET} + r): the batched searches' first generation is the random "
+            f"baseline's first block; peers use seed r + {PEER_SEED_OFFSET}",
             "base_also_fails: runs of the headline search (same seed, budget) on the "
             "unweakened controller that found a counterexample; base_fails_by_search gives "
             "every search's count; null for straight (no base controller)",
+            "shifted rows (family *-shifted, properties.families.shifted): the same scenarios "
+            "with the timing axis shifted so that no simple value (0, a bound) is an "
+            "encounter; pooled apart (shifted_*)",
+            "peers run on every row but the negative controls",
         ],
     }
 

@@ -809,3 +809,73 @@ _BENCH_VARIANTS: tuple[tuple[str, str, float, float, dict[str, tuple[float, floa
 for _base, _name, _speed, _t_max, _ranges, _text in _BENCH_VARIANTS:
     _fam = FAMILIES[_base].variant(name=_name, ranges=_ranges, t_max=_t_max, rover_speed=_speed)
     register_family(replace(_fam, description=_text))
+
+
+# --------------------------------------------------------------------------------------
+# Shifted boxes: the same scenarios, no simple value on an encounter
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Shifted:
+    """Builder of a shifted family: subtracts ``shifts`` from the named values, then builds
+    with the base family's builder."""
+
+    base: Builder
+    shifts: tuple[tuple[str, str, float], ...]  # (new name, base name, shift)
+
+    def __call__(self, fam: Family, v: Mapping[str, float]) -> Built:
+        vals = dict(v)
+        for new, old, s in self.shifts:
+            vals[old] = vals.pop(new) - s
+        return self.base(fam, vals)
+
+
+TIMING_SHIFT = 2718.2818
+"""s: the shift of the ``timing`` axis of the benchmark's ``*-shifted`` families. Hypothesis
+prefers simple values (0, the bounds, small integers); in the unshifted families ``timing = 0``
+is an exact collision course, so a search that tries 0 first finds the encounter by the
+parametrisation, not by searching. The shifted families are the same scenarios with the axis
+``timing_shifted = timing + TIMING_SHIFT``: 0 and the bounds are then ``timing`` values of
+-2718 s, -1500 s and +1500 s (or the wider families' bounds), all far from an encounter (whose
+window is 100-500 s wide around ``timing`` 0)."""
+
+
+def shifted(family: Family | str, name: str, shifts: Mapping[str, float]) -> Family:
+    """The family with some axes shifted: parameter ``p`` becomes ``p_shifted = p + shift``
+    (range shifted alike), so the family's scenarios are unchanged but its simple values
+    (0, the bounds) land elsewhere.
+
+    Parameters
+    ----------
+    family : Family or str
+        Base family.
+    name : str
+        Name of the new family.
+    shifts : mapping of str to float
+        Shift per parameter name (units of the parameter).
+    """
+    base = get_family(family)
+    unknown = set(shifts) - set(base.names)
+    if unknown:
+        raise FamilyError(f"family {base.name!r} has no parameters {sorted(unknown)}")
+    params = tuple(
+        replace(
+            p,
+            name=p.name + "_shifted",
+            low=p.low + shifts[p.name],
+            high=p.high + shifts[p.name],
+            doc=f"{p.doc}, plus {shifts[p.name]:g} {p.unit}",
+        )
+        if p.name in shifts
+        else p
+        for p in base.params
+    )
+    builder = _Shifted(base.builder, tuple((k + "_shifted", k, float(s)) for k, s in shifts.items()))
+    text = f"{base.description}; the axes {', '.join(sorted(shifts))} shifted (no simple value "
+    text += "is an encounter)"
+    return replace(base, name=name, description=text, params=params, builder=builder)
+
+
+for _base in ("crossing-clear", "crossing-rare", "crossing-sparse"):
+    register_family(shifted(_base, _base + "-shifted", {"timing": TIMING_SHIFT}))

@@ -13,6 +13,10 @@ cases that violate a property, with one of three strategies:
     :func:`properties.falsify.uniform_search`: uniform blocks of the box, batched.
 ``cem``
     :func:`properties.falsify.cem_search`: the cross-entropy method, batched.
+``cmaes``
+    :func:`properties.falsify.cmaes_search`: CMA-ES with restarts, batched per generation.
+
+:data:`DEFAULT_STRATEGY` is the default of ``fuzz`` and of the gate's ``[fuzz]``.
 
 The budget (``--budget``) bounds the simulations of the search; shrinking and the final
 single-episode verification spend at most ``shrink_budget`` more, and ``fuzz.json`` reports
@@ -81,12 +85,18 @@ from avo_verify.scenario import (
 )
 from avo_verify.sensing import NoiseConfig
 from avo_verify.tomlspec import Table, read_toml
-from properties.falsify import Evaluator, cem_search, resolve_method, uniform_search
-from properties.families import FamilyError, get_family
+from properties.falsify import (
+    Evaluator,
+    SearchResult,
+    resolve_method,
+    run_search,
+)
+from properties.families import Family, FamilyError, get_family
 from properties.properties import PropertyError, get_property
 from properties.strategies import PERFECT, Case, corner_tags, family_cases
 
 __all__ = [
+    "DEFAULT_STRATEGY",
     "STRATEGIES",
     "Counterexample",
     "FuzzReport",
@@ -94,13 +104,19 @@ __all__ = [
     "ReplayResult",
     "dumps_counterexample",
     "fuzz",
+    "hypothesis_search",
     "load_counterexample",
     "parse_noise",
     "replay",
     "shrink_case",
 ]
 
-STRATEGIES: tuple[str, ...] = ("hypothesis", "random", "cem")
+STRATEGIES: tuple[str, ...] = ("hypothesis", "random", "cem", "cmaes")
+"""The search strategies of :func:`fuzz` (the benchmark runs every one)."""
+
+DEFAULT_STRATEGY = "hypothesis"
+"""The default strategy of ``fuzz`` and of the gate's ``[fuzz]``: the one the falsification
+benchmark (:mod:`properties.bench`) names as its headline."""
 
 
 class FuzzUsageError(InputError):
@@ -403,46 +419,98 @@ class _Violation(AssertionError):
     pass
 
 
-def _hypothesis_search(
-    family: Any, evaluator: Evaluator, budget: int, seed: int, noise: NoiseConfig
-) -> tuple[Case | None, float, float]:
-    """Hypothesis-driven search: ``(shrunk failing case or None, its robustness, worst)``."""
+def hypothesis_search(
+    family: Family | str,
+    evaluator: Evaluator,
+    budget: int,
+    seed: int,
+    noise: NoiseConfig = PERFECT,
+    stop_on_first: bool = False,
+) -> tuple[SearchResult, Case | None]:
+    """The ``hypothesis`` strategy as a search: Hypothesis generates cases of the family
+    (:func:`properties.strategies.family_cases`) guided by ``target(-robustness)``.
 
+    Every distinct case is simulated once (a repeated example is looked up, not simulated),
+    one episode per simulation, and the search never spends more than ``budget``: once it is
+    spent, further examples pass unsimulated.
+    :attr:`SearchResult.first_at` counts the simulations up to and including the first
+    failing case, as the batched searches do; shrinking is not counted there.
+
+    Parameters
+    ----------
+    family : Family or str
+    evaluator : Evaluator
+        Method and property (its simulation counter is read and advanced).
+    budget : int
+        Most simulations of the generation and targeting phases (and shrinking).
+    seed : int
+        ``hypothesis.seed``; no example database, so a seed fixes the run.
+    noise : NoiseConfig
+        Sensor model of the cases.
+    stop_on_first : bool
+        Stop at the first failure (no shrinking by Hypothesis).
+
+    Returns
+    -------
+    result : SearchResult
+        Strategy ``"hypothesis"``; ``failures`` lists every failing case seen (generation,
+        targeting and Hypothesis's own shrinking).
+    shrunk : Case or None
+        Hypothesis's shrunk failing case (the first failure when ``stop_on_first``).
+    """
+    fam = get_family(family)
     memo: dict[tuple, float] = {}
-    state: dict[str, Any] = {"worst": math.inf, "last": None, "last_rob": math.inf}
+    res = SearchResult("hypothesis")
+    state: dict[str, Any] = {"last": None}
+    start = evaluator.simulations
 
     def rob_of(case: Case) -> float:
         key = (case.scenario, case.noise, case.noise_seed)
         if key not in memo:
-            memo[key] = float(evaluator.robustness([case])[0])
+            if evaluator.simulations - start >= budget:
+                return math.inf  # spent: a pass, not simulated (Hypothesis runs out soon)
+            rob = float(evaluator.robustness([case])[0])
+            memo[key] = rob
+            res.simulations = evaluator.simulations - start
+            res.history.append(rob)
+            if rob < res.best_robustness:
+                res.best, res.best_robustness = case, rob
+            if rob < 0.0:
+                if res.first_at is None:
+                    res.first_at = res.sims_to_first = res.simulations
+                res.failures.append((case, rob))
         return memo[key]
 
+    phases = (Phase.generate, Phase.target)
+    if not stop_on_first:
+        phases = (*phases, Phase.shrink)
+
     @settings(
-        max_examples=budget,
+        max_examples=int(budget),
         database=None,
         deadline=None,
         derandomize=False,
-        phases=(Phase.generate, Phase.target, Phase.shrink),
+        phases=phases,
         report_multiple_bugs=False,
         suppress_health_check=list(HealthCheck),
         verbosity=Verbosity.quiet,
         print_blob=False,
     )
-    @hseed(seed)
-    @given(family_cases(family, noise=noise))
+    @hseed(int(seed))
+    @given(family_cases(fam, noise=noise))
     def probe(case: Case) -> None:
         rob = rob_of(case)
         target(-min(rob, 1e9), label="-robustness")
         if rob < 0.0:
-            state["worst"] = min(state["worst"], rob)
-            state["last"], state["last_rob"] = case, rob
+            state["last"] = case
             raise _Violation(f"robustness {rob!r}")
 
     try:
         probe()
     except _Violation:
-        return state["last"], state["last_rob"], state["worst"]
-    return None, math.inf, state["worst"]
+        pass
+    res.simulations = evaluator.simulations - start
+    return res, state["last"]
 
 
 # --------------------------------------------------------------------------------------
@@ -530,7 +598,7 @@ def fuzz(
     budget: int,
     seed: int,
     out: str | Path,
-    strategy: str = "hypothesis",
+    strategy: str = DEFAULT_STRATEGY,
     corpus: str | Path | None = None,
     batch_size: int = 32,
     noise: NoiseConfig | str | None = None,
@@ -553,7 +621,8 @@ def fuzz(
         Seed of the search (>= 0).
     out : path
         Output directory (``counterexamples/`` and ``fuzz.json``).
-    strategy : {"hypothesis", "random", "cem"}
+    strategy : {"hypothesis", "random", "cem", "cmaes"}
+        Search (module docstring); :data:`DEFAULT_STRATEGY` by default.
     corpus : path, optional
         Corpus directory: replayed first, new counterexamples copied in.
     batch_size : int
@@ -561,7 +630,8 @@ def fuzz(
     noise : NoiseConfig or str, optional
         Sensor model (:func:`parse_noise` syntax); perfect by default.
     stop_on_first : bool
-        Random/CEM: stop after the first block with a counterexample.
+        Stop at the first counterexample (random, CEM, CMA-ES: after its block; Hypothesis:
+        without its own shrinking).
     shrink_budget : int
         Simulations for shrinking and verification.
 
@@ -641,27 +711,31 @@ def fuzz(
     # 2. the search
     found: Case | None = None
     worst = math.inf
-    sims_to_first: int | None = None
     if strategy == "hypothesis":
-        found, _, worst = _hypothesis_search(fam, evaluator, int(budget), int(seed), noise_cfg)
-        search_sims = evaluator.simulations - corpus_sims
-        sims_to_first = None
-    else:
-        search = uniform_search if strategy == "random" else cem_search
-        res = search(
-            fam, evaluator, int(budget), int(seed), int(batch_size), noise_cfg, stop_on_first
+        res, found = hypothesis_search(
+            fam, evaluator, int(budget), int(seed), noise_cfg, stop_on_first
         )
-        search_sims = evaluator.simulations - corpus_sims
-        sims_to_first = res.sims_to_first
+    else:
+        res = run_search(
+            strategy,
+            fam,
+            evaluator,
+            int(budget),
+            int(seed),
+            int(batch_size),
+            noise_cfg,
+            stop_on_first,
+        )
         if res.found:
-            found, worst = res.best, res.best_robustness
+            found = res.best
+    worst = res.best_robustness if res.found else math.inf
+    search_sims = evaluator.simulations - corpus_sims
+    sims_to_first = res.sims_to_first
 
     # 3. shrink, verify by the replay path, write
     shrink_sims = 0
     note = None
     if found is not None:
-        if strategy == "hypothesis":
-            sims_to_first = search_sims
         before = evaluator.simulations
         shrunk, _, shrink_worst = shrink_case(found, evaluator, max(shrink_budget - 2, 0))
         worst = min(worst, shrink_worst)
