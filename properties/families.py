@@ -871,7 +871,8 @@ def shifted(family: Family | str, name: str, shifts: Mapping[str, float]) -> Fam
         else p
         for p in base.params
     )
-    builder = _Shifted(base.builder, tuple((k + "_shifted", k, float(s)) for k, s in shifts.items()))
+    moved = tuple((k + "_shifted", k, float(s)) for k, s in shifts.items())
+    builder = _Shifted(base.builder, moved)
     text = f"{base.description}; the axes {', '.join(sorted(shifts))} shifted (no simple value "
     text += "is an encounter)"
     return replace(base, name=name, description=text, params=params, builder=builder)

@@ -32,66 +32,66 @@ import sys
 import time
 from typing import Any
 
-
 OPTIMIZERS = ("UniformRandom", "DualAnnealing")
 """PSY-TaLiRo optimizers this runner drives."""
 
 
-def run(task: dict[str, Any]) -> list[dict[str, Any]]:
-    """Every seed of one task (module docstring); seeds must be > 0 (PSY-TaLiRo's rule)."""
+def _one(task: dict[str, Any], seed: int, evaluator: Any) -> dict[str, Any]:
+    """One seeded run of the task's optimizer (module docstring)."""
     import numpy as np
     import staliro
     from staliro.optimizers import DualAnnealing, UniformRandom
 
-    from properties.falsify import Evaluator
     from properties.families import get_family
     from properties.strategies import PERFECT, Case, corner_tags
 
     fam = get_family(task["family"])
     budget = int(task["budget"])
+    state: dict[str, Any] = {"calls": 0, "first": None, "best": float("inf")}
+
+    @staliro.costfunc
+    def cost(inputs: Any) -> float:
+        if state["calls"] >= budget:
+            return 1e6  # past the budget: not simulated, not counted
+        x = np.array([inputs.static[p.name] for p in fam.params], dtype=float)
+        x = np.clip(x, fam.lows, fam.highs)  # the optimizers stay in the box; round-off
+        sc = fam.scenario(x)
+        case = Case(sc, PERFECT, 0, corner_tags(sc, PERFECT), fam.name, tuple(x))
+        rob = float(evaluator.robustness([case])[0])
+        state["calls"] += 1
+        state["best"] = min(state["best"], rob)
+        if rob < 0.0 and state["first"] is None:
+            state["first"] = state["calls"]
+        return rob if np.isfinite(rob) else 1e6
+
+    optimizer = {
+        "UniformRandom": UniformRandom(min_cost=0.0),
+        "DualAnnealing": DualAnnealing(min_cost=0.0),
+    }[task["optimizer"]]
+    options = staliro.TestOptions(
+        runs=1,
+        iterations=budget,
+        seed=int(seed),
+        static_inputs={p.name: (p.low, p.high) for p in fam.params},
+    )
+    t0 = time.perf_counter()
+    staliro.staliro(cost, optimizer, options)
+    found = state["first"] is not None
+    return {
+        "found": found,
+        "sims": state["first"] if found else budget,
+        "simulations": state["calls"],
+        "best_robustness": state["best"],
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+def run(task: dict[str, Any]) -> list[dict[str, Any]]:
+    """Every seed of one task (module docstring); seeds must be > 0 (PSY-TaLiRo's rule)."""
+    from properties.falsify import Evaluator
+
     evaluator = Evaluator(task["method"], task["property"])
-    out = []
-    for seed in task["seeds"]:
-        state: dict[str, Any] = {"calls": 0, "first": None, "best": float("inf")}
-
-        @staliro.costfunc
-        def cost(inputs: Any) -> float:
-            if state["calls"] >= budget:
-                return 1e6  # past the budget: not simulated, not counted
-            x = np.array([inputs.static[p.name] for p in fam.params], dtype=float)
-            x = np.clip(x, fam.lows, fam.highs)  # the optimizers stay in the box; round-off
-            sc = fam.scenario(x)
-            case = Case(sc, PERFECT, 0, corner_tags(sc, PERFECT), fam.name, tuple(x))
-            rob = float(evaluator.robustness([case])[0])
-            state["calls"] += 1
-            state["best"] = min(state["best"], rob)
-            if rob < 0.0 and state["first"] is None:
-                state["first"] = state["calls"]
-            return rob if np.isfinite(rob) else 1e6
-
-        optimizer = {
-            "UniformRandom": UniformRandom(min_cost=0.0),
-            "DualAnnealing": DualAnnealing(min_cost=0.0),
-        }[task["optimizer"]]
-        options = staliro.TestOptions(
-            runs=1,
-            iterations=budget,
-            seed=int(seed),
-            static_inputs={p.name: (p.low, p.high) for p in fam.params},
-        )
-        t0 = time.perf_counter()
-        staliro.staliro(cost, optimizer, options)
-        found = state["first"] is not None
-        out.append(
-            {
-                "found": found,
-                "sims": state["first"] if found else budget,
-                "simulations": state["calls"],
-                "best_robustness": state["best"],
-                "wall_s": time.perf_counter() - t0,
-            }
-        )
-    return out
+    return [_one(task, int(seed), evaluator) for seed in task["seeds"]]
 
 
 if __name__ == "__main__":
