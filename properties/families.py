@@ -56,6 +56,7 @@ from avo_verify.scenario import (
     scenario_to_dict,
 )
 from avo_verify.tracks import Track
+from properties.turning import TurningSpec, turning_params, turning_track
 
 __all__ = [
     "FAMILIES",
@@ -66,6 +67,8 @@ __all__ = [
     "family_names",
     "get_family",
     "register_family",
+    "shifted",
+    "turning_family",
 ]
 
 ROVER_SPEED = 0.16 / 3.6  # m/s (0.16 km/h, the paper's rover)
@@ -880,3 +883,68 @@ def shifted(family: Family | str, name: str, shifts: Mapping[str, float]) -> Fam
 
 for _base in ("crossing-clear", "crossing-rare", "crossing-sparse"):
     register_family(shifted(_base, _base + "-shifted", {"timing": TIMING_SHIFT}))
+
+
+# --------------------------------------------------------------------------------------
+# Adversaries that change course (properties.turning)
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Turning:
+    """Builder of a turning family (:func:`properties.turning.turning_track`)."""
+
+    spec: TurningSpec
+
+    def __call__(self, fam: Family, v: Mapping[str, float]) -> Built:
+        e = fam.setup
+        tr = turning_track(self.spec, v, e.rover_speed, e.t_max, e.dt, e.obstacle_radius)
+        return 0.0, _goal(fam), [], (tr,)
+
+
+def turning_family(
+    name: str,
+    spec: TurningSpec,
+    base: Family | str = "crossing-clear",
+    description: str | None = None,
+) -> Family:
+    """A family whose one obstacle starts on ``base``'s crossing course and then changes
+    heading and speed at ``spec.k - 1`` control points (:mod:`properties.turning`).
+
+    Parameters
+    ----------
+    name : str
+    spec : TurningSpec
+        ``k``, the turn-rate bound and the speed bounds.
+    base : Family or str
+        A crossing family (its ``angle``, ``speed_ratio``, ``cross_x``, ``timing`` box and
+        its fixed setup).
+    description : str, optional
+    """
+    b = get_family(base)
+    if b.names != ("angle", "speed_ratio", "cross_x", "timing"):
+        raise FamilyError(f"turning_family needs a crossing family, got {b.name!r}")
+    e = b.setup
+    extra = tuple(Param(*p) for p in turning_params(spec, e.t_max, e.dt))
+    text = description or (
+        f"{b.description}; the obstacle changes heading (<= {spec.turn_rate:g} deg/s mean "
+        f"turn rate) and speed ({spec.speed_low:g}-{spec.speed_high:g} x the rover) at "
+        f"{spec.k - 1} control points"
+    )
+    return Family(name, text, (*b.params, *extra), 1, _Turning(spec), e)
+
+
+TURNING_SPEC = TurningSpec(k=3, turn_rate=1.0, speed_low=0.1, speed_high=0.5)
+"""The signal of ``crossing-turning``: 3 control points (2 changes, at 100 s and 200 s of
+the 300 s run), turns of at most 1 deg/s on average over a 100 s segment (100 deg), speeds
+0.1-0.5 x the rover (the range of its initial speed), multipliers 0.5-2 per change."""
+
+register_family(
+    turning_family(
+        "crossing-turning",
+        TURNING_SPEC,
+        "crossing-clear",
+        "a crossing-clear obstacle that changes heading (<= 100 deg) and speed (0.1-0.5 x the "
+        "rover) at 100 s and 200 s; piecewise-linear, stepped exactly (a recorded track)",
+    )
+)
