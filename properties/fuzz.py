@@ -93,6 +93,7 @@ from properties.falsify import (
 )
 from properties.families import Family, FamilyError, get_family
 from properties.properties import PropertyError, get_property
+from properties.search import DEFAULT_STRATEGY, STRATEGIES
 from properties.strategies import PERFECT, Case, corner_tags, family_cases
 
 __all__ = [
@@ -111,12 +112,7 @@ __all__ = [
     "shrink_case",
 ]
 
-STRATEGIES: tuple[str, ...] = ("hypothesis", "random", "cem", "cmaes")
-"""The search strategies of :func:`fuzz` (the benchmark runs every one)."""
 
-DEFAULT_STRATEGY = "hypothesis"
-"""The default strategy of ``fuzz`` and of the gate's ``[fuzz]``: the one the falsification
-benchmark (:mod:`properties.bench`) names as its headline."""
 
 
 class FuzzUsageError(InputError):

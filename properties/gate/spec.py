@@ -144,7 +144,7 @@ class FuzzConfig:
     family: str
     budget: int
     property: str = "min_separation"
-    strategy: str = "random"
+    strategy: str = "hypothesis"  # properties.search.DEFAULT_STRATEGY
     corpus: Path | None = None
     seed: int = 0
     noise: bool = False
@@ -299,7 +299,7 @@ def _parse_scenarios(g: Table, base_dir: Path) -> tuple[ScenarioEntry, ...]:
 
 
 def _parse_fuzz(f: Table, base_dir: Path, seed: int) -> FuzzConfig:
-    from properties.fuzz import STRATEGIES  # slow import: hypothesis
+    from properties.search import DEFAULT_STRATEGY, STRATEGIES
 
     family = _text(f, "family")
     try:
@@ -310,7 +310,7 @@ def _parse_fuzz(f: Table, base_dir: Path, seed: int) -> FuzzConfig:
     prop = _text(f, "property", "min_separation")
     if f.has("property"):
         gate_property(prop, f.source, "fuzz.property", monte_carlo=False)
-    strategy = _text(f, "strategy", "random")
+    strategy = _text(f, "strategy", DEFAULT_STRATEGY)
     if strategy not in STRATEGIES:
         f.fail("strategy", f"unknown strategy {strategy!r} (choose from {', '.join(STRATEGIES)})")
     corpus = None
