@@ -397,6 +397,8 @@ def fuzz(
     noise: NoiseConfig | str | None = None,
     stop_on_first: bool = False,
     shrink_budget: int = 300,
+    group_radius: float = 0.1,
+    envelope_budget: int = 300,
 ) -> Fuzz:
     """Search a scenario family for counterexamples to a property, shrink and write them
     (``avo-verify fuzz``). Each counterexample file replays with :func:`replay`."""
@@ -417,6 +419,8 @@ def fuzz(
         noise=noise,
         stop_on_first=stop_on_first,
         shrink_budget=shrink_budget,
+        group_radius=group_radius,
+        envelope_budget=envelope_budget,
     )
     holder.out = dest
     return holder

@@ -460,6 +460,8 @@ def _cmd_fuzz(args: argparse.Namespace) -> int:
         noise=args.noise,
         stop_on_first=args.stop_on_first,
         shrink_budget=args.shrink_budget,
+        group_radius=args.group_radius,
+        envelope_budget=args.envelope_budget,
     )
     for line in result.report.summary_lines():
         print(line)
@@ -532,9 +534,23 @@ def _add_search_commands(sub: argparse._SubParsersAction) -> None:
         help="sensor noise, e.g. position_sigma=0.3,detection_probability=0.8 (default none)",
     )
     f.add_argument(
-        "--stop-on-first", action="store_true", help="random/CEM: stop at the first failure"
+        "--stop-on-first",
+        action="store_true",
+        help="stop at the first failure (Hypothesis: without its own shrinking)",
     )
     f.add_argument("--shrink-budget", type=int, default=300, help="simulations for shrinking (300)")
+    f.add_argument(
+        "--group-radius",
+        type=float,
+        default=0.1,
+        help="distance cut of the single-linkage grouping of failures, in the normalised box (0.1)",
+    )
+    f.add_argument(
+        "--envelope-budget",
+        type=int,
+        default=300,
+        help="simulations for the groups' representatives and safe envelopes (300; 0: none)",
+    )
 
     r = _command(
         sub,

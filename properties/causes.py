@@ -73,7 +73,6 @@ class Envelope:
         of the final bisection bracket; None when it still fails at ``low`` (``high``).
     fails_below, fails_above : float
         The failing end of that bracket (``low`` / ``high`` when it fails to the end).
-    simulations : int
     """
 
     name: str
@@ -85,7 +84,6 @@ class Envelope:
     flip_above: float | None
     fails_below: float
     fails_above: float
-    simulations: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready."""
@@ -124,6 +122,7 @@ class FailureGroup:
     members_unit: np.ndarray
     replay_robustness: float | None = None
     envelope: list[Envelope] | None = None
+    envelope_simulations: int = 0
     file: str | None = None
 
     def to_dict(self, names: Sequence[str]) -> dict[str, Any]:
@@ -139,6 +138,7 @@ class FailureGroup:
             and self.replay_robustness < 0.0,
             "file": self.file,
             "envelope": None if self.envelope is None else [e.to_dict() for e in self.envelope],
+            "envelope_simulations": self.envelope_simulations,
         }
 
 
@@ -291,7 +291,6 @@ def safe_envelope(
                 j["fail"] = m
             else:
                 j["pass"] = m
-    spent = evaluator.simulations - start
     out = []
     for i, p in enumerate(family.params):
         below = next((j for j in jobs if j["i"] == i and j["end"] < x0[i]), None)
@@ -309,8 +308,6 @@ def safe_envelope(
                 fails_above=float(x0[i]) if above is None else above["fail"],
             )
         )
-    if out:
-        out[0].simulations = spent  # the envelope's cost, booked once
     return out
 
 

@@ -71,8 +71,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from hypothesis import HealthCheck, Phase, Verbosity, given, settings, target
-from hypothesis import seed as hseed
 
 from avo_verify.errors import InputError
 from avo_verify.runner import run_single
@@ -85,16 +83,23 @@ from avo_verify.scenario import (
 )
 from avo_verify.sensing import NoiseConfig
 from avo_verify.tomlspec import Table, read_toml
+from properties.causes import (
+    CLUSTER_ALGORITHM,
+    DEFAULT_RADIUS,
+    group_failures,
+    plot_groups,
+    safe_envelope,
+)
 from properties.falsify import (
     Evaluator,
-    SearchResult,
     resolve_method,
     run_search,
 )
 from properties.families import Family, FamilyError, get_family
 from properties.properties import PropertyError, get_property
 from properties.search import DEFAULT_STRATEGY, STRATEGIES
-from properties.strategies import PERFECT, Case, corner_tags, family_cases
+from properties.search.hypothesis_search import hypothesis_search
+from properties.strategies import PERFECT, Case, corner_tags
 
 __all__ = [
     "DEFAULT_STRATEGY",
@@ -111,8 +116,6 @@ __all__ = [
     "replay",
     "shrink_case",
 ]
-
-
 
 
 class FuzzUsageError(InputError):
@@ -411,104 +414,6 @@ def shrink_case(case: Case, evaluator: Evaluator, max_sims: int = 300) -> tuple[
 # --------------------------------------------------------------------------------------
 
 
-class _Violation(AssertionError):
-    pass
-
-
-def hypothesis_search(
-    family: Family | str,
-    evaluator: Evaluator,
-    budget: int,
-    seed: int,
-    noise: NoiseConfig = PERFECT,
-    stop_on_first: bool = False,
-) -> tuple[SearchResult, Case | None]:
-    """The ``hypothesis`` strategy as a search: Hypothesis generates cases of the family
-    (:func:`properties.strategies.family_cases`) guided by ``target(-robustness)``.
-
-    Every distinct case is simulated once (a repeated example is looked up, not simulated),
-    one episode per simulation, and the search never spends more than ``budget``: once it is
-    spent, further examples pass unsimulated.
-    :attr:`SearchResult.first_at` counts the simulations up to and including the first
-    failing case, as the batched searches do; shrinking is not counted there.
-
-    Parameters
-    ----------
-    family : Family or str
-    evaluator : Evaluator
-        Method and property (its simulation counter is read and advanced).
-    budget : int
-        Most simulations of the generation and targeting phases (and shrinking).
-    seed : int
-        ``hypothesis.seed``; no example database, so a seed fixes the run.
-    noise : NoiseConfig
-        Sensor model of the cases.
-    stop_on_first : bool
-        Stop at the first failure (no shrinking by Hypothesis).
-
-    Returns
-    -------
-    result : SearchResult
-        Strategy ``"hypothesis"``; ``failures`` lists every failing case seen (generation,
-        targeting and Hypothesis's own shrinking).
-    shrunk : Case or None
-        Hypothesis's shrunk failing case (the first failure when ``stop_on_first``).
-    """
-    fam = get_family(family)
-    memo: dict[tuple, float] = {}
-    res = SearchResult("hypothesis")
-    state: dict[str, Any] = {"last": None}
-    start = evaluator.simulations
-
-    def rob_of(case: Case) -> float:
-        key = (case.scenario, case.noise, case.noise_seed)
-        if key not in memo:
-            if evaluator.simulations - start >= budget:
-                return math.inf  # spent: a pass, not simulated (Hypothesis runs out soon)
-            rob = float(evaluator.robustness([case])[0])
-            memo[key] = rob
-            res.simulations = evaluator.simulations - start
-            res.history.append(rob)
-            if rob < res.best_robustness:
-                res.best, res.best_robustness = case, rob
-            if rob < 0.0:
-                if res.first_at is None:
-                    res.first_at = res.sims_to_first = res.simulations
-                res.failures.append((case, rob))
-        return memo[key]
-
-    phases = (Phase.generate, Phase.target)
-    if not stop_on_first:
-        phases = (*phases, Phase.shrink)
-
-    @settings(
-        max_examples=int(budget),
-        database=None,
-        deadline=None,
-        derandomize=False,
-        phases=phases,
-        report_multiple_bugs=False,
-        suppress_health_check=list(HealthCheck),
-        verbosity=Verbosity.quiet,
-        print_blob=False,
-    )
-    @hseed(int(seed))
-    @given(family_cases(fam, noise=noise))
-    def probe(case: Case) -> None:
-        rob = rob_of(case)
-        target(-min(rob, 1e9), label="-robustness")
-        if rob < 0.0:
-            state["last"] = case
-            raise _Violation(f"robustness {rob!r}")
-
-    try:
-        probe()
-    except _Violation:
-        pass
-    res.simulations = evaluator.simulations - start
-    return res, state["last"]
-
-
 # --------------------------------------------------------------------------------------
 # fuzz
 # --------------------------------------------------------------------------------------
@@ -545,6 +450,14 @@ class FuzzReport:
             )
         if not self.counterexamples:
             lines.append("  no counterexample found")
+        causes = d.get("causes") or {}
+        for k, g in enumerate(causes.get("groups", [])[: causes.get("detailed_groups", 0)]):
+            lines.append(
+                f"  group {k + 1}: {g['size']} failures, worst {g['worst_robustness']:+.6g}"
+                + (f", representative {g['file']}" if g["file"] else "")
+            )
+        if causes.get("n_groups", 0) > causes.get("detailed_groups", 0):
+            lines.append(f"  ({causes['n_groups']} groups in all, see fuzz.json)")
         lines.append(f"  wrote {self.out / 'fuzz.json'}")
         return lines
 
@@ -587,6 +500,67 @@ def _verified(history: list[Case], evaluator: Evaluator) -> tuple[Case, float] |
     return None
 
 
+def _causes(
+    fam: Family,
+    evaluator: Evaluator,
+    failures: list[tuple[Case, float]],
+    radius: float,
+    budget: int,
+    max_groups: int,
+    out: Path,
+    method: str,
+    prop: str,
+    strategy: str,
+    seed: int,
+) -> dict[str, Any]:
+    """The failures of the search grouped (:mod:`properties.causes`), for ``fuzz.json``:
+    per group its size, most severe member, a representative written to ``causes/`` that
+    replays, and its safe envelope; a figure ``causes.png``."""
+    groups = group_failures(fam, failures, radius)
+    start = evaluator.simulations
+    cause_dir = out / "causes"
+    for k, g in enumerate(groups[:max_groups]):
+        if evaluator.simulations - start >= budget:
+            break
+        rob, _ = evaluator.single(g.representative)
+        g.replay_robustness = rob
+        if rob < 0.0:
+            cause_dir.mkdir(exist_ok=True)
+            cx = Counterexample(
+                g.representative, method, prop, rob, g.worst_robustness,
+                {"family": fam.name, "params": list(g.worst_params), "strategy": strategy,
+                 "fuzz_seed": seed, "note": f"representative of failure group {k + 1}"},
+            )  # fmt: skip
+            (cause_dir / f"group-{k + 1}.toml").write_text(
+                dumps_counterexample(cx), encoding="utf-8"
+            )
+            g.file = f"causes/group-{k + 1}.toml"
+        left = budget - (evaluator.simulations - start)
+        if left > 2 * fam.dim and rob < 0.0:
+            n0 = evaluator.simulations
+            g.envelope = safe_envelope(fam, evaluator, g.representative, max_sims=left)
+            g.envelope_simulations = evaluator.simulations - n0
+    figure = None
+    if groups:
+        figure = plot_groups(
+            fam, groups[:max_groups], out / "causes.png",
+            f"{method} on {fam.name}, {prop}: {len(groups)} groups of {sum(g.size for g in groups)}"
+            " failures",
+        ).name  # fmt: skip
+    return {
+        "algorithm": CLUSTER_ALGORITHM,
+        "radius": radius,
+        "failures": sum(g.size for g in groups),
+        "n_groups": len(groups),
+        "groups": [g.to_dict(fam.names) for g in groups],
+        "detailed_groups": min(len(groups), max_groups),
+        "envelope": "per parameter, from the representative towards each end of its range, "
+        "the value where the property flips to holding, bisected to 1e-3 of the range "
+        "(flip_below / flip_above: the holding end; None: fails to the end)",
+        "figure": figure,
+    }
+
+
 def fuzz(
     method: str,
     family: str,
@@ -600,6 +574,9 @@ def fuzz(
     noise: NoiseConfig | str | None = None,
     stop_on_first: bool = False,
     shrink_budget: int = 300,
+    group_radius: float = DEFAULT_RADIUS,
+    envelope_budget: int = 300,
+    max_groups: int = 5,
 ) -> FuzzReport:
     """Search for counterexamples, shrink them and write them (``avo-verify fuzz``).
 
@@ -630,6 +607,14 @@ def fuzz(
         without its own shrinking).
     shrink_budget : int
         Simulations for shrinking and verification.
+    group_radius : float
+        Distance cut of the grouping of the failures (unit-cube units,
+        :func:`properties.causes.group_failures`).
+    envelope_budget : int
+        Simulations for the groups' representatives (one replay-path episode each) and their
+        safe envelopes (bisection, :func:`properties.causes.safe_envelope`); 0: no envelopes.
+    max_groups : int
+        Most groups given a representative file and an envelope (largest first).
 
     Returns
     -------
@@ -651,9 +636,15 @@ def fuzz(
         ("seed", seed, 0),
         ("batch", batch_size, 1),
         ("shrink budget", shrink_budget, 0),
+        ("envelope budget", envelope_budget, 0),
+        ("max groups", max_groups, 0),
     ):
         if isinstance(v, bool) or int(v) != v or v < lo:
             raise FuzzUsageError(f"{name} must be an integer >= {lo}, got {v!r}")
+    if not (isinstance(group_radius, int | float) and math.isfinite(group_radius)) or not (
+        group_radius > 0
+    ):
+        raise FuzzUsageError(f"group radius must be a number > 0, got {group_radius!r}")
     try:
         fam = get_family(family)
     except FamilyError as exc:
@@ -752,6 +743,14 @@ def fuzz(
                 True,
             )
 
+    # 4. group the failures into causes; a representative file and an envelope per group
+    before = evaluator.simulations
+    causes = _causes(
+        fam, evaluator, res.failures, group_radius, envelope_budget, max_groups, out, meth.name,
+        property_.name, strategy, int(seed),
+    )  # fmt: skip
+    cause_sims = evaluator.simulations - before
+
     detail = {
         "method": meth.name,
         "family": fam.name,
@@ -768,6 +767,8 @@ def fuzz(
         "sims_to_first": sims_to_first,
         "worst_robustness_seen": None if not math.isfinite(worst) else worst,
         "note": note,
+        "cause_simulations": cause_sims,
+        "causes": causes,
     }
     doc = {
         "simulations": evaluator.simulations,

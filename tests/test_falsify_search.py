@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from properties.bench import ROW_KEYS, BenchCase, run_falsification_bench
+from properties.search import DEFAULT_STRATEGY
 from properties.falsify import CMASettings, Evaluator, run_search
 from properties.families import get_family
 
@@ -120,10 +121,11 @@ def test_bench_rows_contract_censoring_and_negative_controls() -> None:
     assert r["clean_random_runs_censored"] == censored
     if censored:
         assert "lower bound" in r["clean_ratio_note"]
-    assert r["search"] == "cmaes"  # the headline search
-    if clean and all(e["cmaes"]["found"] for e in clean):  # then the pooled medians make it
+    assert r["search"] == "hypothesis" == DEFAULT_STRATEGY  # the headline: fuzz's default
+    assert r["searches"] == ["hypothesis", "cem", "cmaes"]  # every strategy of fuzz, and CMA-ES
+    if clean and all(e["hypothesis"]["found"] for e in clean):  # then the medians make it
         rnd = np.median([x for e in clean for x in e["random"]["sims"]])
-        srch = np.median([x for e in clean for x in e["cmaes"]["sims"]])
+        srch = np.median([x for e in clean for x in e["hypothesis"]["sims"]])
         assert r["clean_ratio"] == pytest.approx(rnd / srch, abs=0.01)
         assert r["clean_ratio_is_lower_bound"] == bool(censored)
 
