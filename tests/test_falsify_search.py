@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from properties.bench import ROW_KEYS, BenchCase, run_falsification_bench
-from properties.search import DEFAULT_STRATEGY
 from properties.falsify import CMASettings, Evaluator, run_search
 from properties.families import get_family
+from properties.search import DEFAULT_STRATEGY
 
 TARGET = np.array([0.83, 0.21, 0.64, 0.37])
 """The centre of the failure ball of :class:`Ball`, in the unit cube of ``crossing``."""
