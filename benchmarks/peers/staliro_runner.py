@@ -11,7 +11,8 @@ PSY-TaLiRo 3.2.0 needs ``attrs>=24.1``, VerifAI pins ``attrs<23``), with the pro
 
 prints one JSON list, an entry per seed: ``found``, ``sims`` (cost-function calls up to and
 including the first negative cost, or the budget), ``simulations`` (calls made),
-``best_robustness`` and ``wall_s``.
+``best_robustness``, ``wall_s`` and ``first_params`` (the first counterexample's parameters, in
+the family's units, or null).
 
 Protocol. PSY-TaLiRo's public API only: a ``@staliro.costfunc`` cost that reads
 ``inputs.static[name]`` for every family parameter (the family's box in its own units, as
@@ -47,7 +48,7 @@ def _one(task: dict[str, Any], seed: int, evaluator: Any) -> dict[str, Any]:
 
     fam = get_family(task["family"])
     budget = int(task["budget"])
-    state: dict[str, Any] = {"calls": 0, "first": None, "best": float("inf")}
+    state: dict[str, Any] = {"calls": 0, "first": None, "best": float("inf"), "x": None}
 
     @staliro.costfunc
     def cost(inputs: Any) -> float:
@@ -61,7 +62,7 @@ def _one(task: dict[str, Any], seed: int, evaluator: Any) -> dict[str, Any]:
         state["calls"] += 1
         state["best"] = min(state["best"], rob)
         if rob < 0.0 and state["first"] is None:
-            state["first"] = state["calls"]
+            state["first"], state["x"] = state["calls"], [float(v) for v in x]
         return rob if np.isfinite(rob) else 1e6
 
     optimizer = {
@@ -83,6 +84,7 @@ def _one(task: dict[str, Any], seed: int, evaluator: Any) -> dict[str, Any]:
         "simulations": state["calls"],
         "best_robustness": state["best"],
         "wall_s": time.perf_counter() - t0,
+        "first_params": state["x"],
     }
 
 
