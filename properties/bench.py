@@ -165,7 +165,7 @@ def _task(
     method: str, family: str, prop: str, strategy: str, seed: int, budget: int, batch: int
 ) -> dict[str, Any]:
     from properties.falsify import Evaluator, run_search  # slow import: hypothesis
-    from properties.fuzz import hypothesis_search
+    from properties.search.hypothesis_search import hypothesis_search  # slow: hypothesis
 
     t0 = time.perf_counter()
     evaluator = Evaluator(method, prop)
@@ -358,7 +358,7 @@ def run_falsification_bench(
     """
     from properties.falsify import SEARCHES, resolve_method  # slow import: hypothesis
     from properties.families import get_family
-    from properties.fuzz import DEFAULT_STRATEGY, STRATEGIES
+    from properties.search import DEFAULT_STRATEGY, STRATEGIES  # with the searches above
 
     known = [s for s in (*STRATEGIES, *SEARCHES) if s != "random"]
     if searches is None:

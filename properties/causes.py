@@ -317,10 +317,10 @@ def plot_groups(
     """Two panels as a PNG: the groups' members in the unit cube (parameter of largest spread
     against the next), and each group's safe envelope per parameter (the failing interval
     through its representative, on the parameter's range scaled to [0, 1])."""
-    import matplotlib
+    import matplotlib  # slow import: only a run with failures draws
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # slow import: as above
 
     path = Path(path)
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(12, 4.8))

@@ -56,7 +56,8 @@ from avo_verify.scenario import (
     scenario_to_dict,
 )
 from avo_verify.tracks import Track
-from properties.turning import TurningSpec, turning_params, turning_track
+from properties.shifted import TIMING_SHIFT, ShiftedBuilder
+from properties.turning import TURNING_SPEC, TurningBuilder, TurningSpec, turning_params
 
 __all__ = [
     "FAMILIES",
@@ -819,63 +820,22 @@ for _base, _name, _speed, _t_max, _ranges, _text in _BENCH_VARIANTS:
 # --------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class _Shifted:
-    """Builder of a shifted family: subtracts ``shifts`` from the named values, then builds
-    with the base family's builder."""
-
-    base: Builder
-    shifts: tuple[tuple[str, str, float], ...]  # (new name, base name, shift)
-
-    def __call__(self, fam: Family, v: Mapping[str, float]) -> Built:
-        vals = dict(v)
-        for new, old, s in self.shifts:
-            vals[old] = vals.pop(new) - s
-        return self.base(fam, vals)
-
-
-TIMING_SHIFT = 2718.2818
-"""s: the shift of the ``timing`` axis of the benchmark's ``*-shifted`` families. Hypothesis
-prefers simple values (0, the bounds, small integers); in the unshifted families ``timing = 0``
-is an exact collision course, so a search that tries 0 first finds the encounter by the
-parametrisation, not by searching. The shifted families are the same scenarios with the axis
-``timing_shifted = timing + TIMING_SHIFT``: 0 and the bounds are then ``timing`` values of
--2718 s, -1500 s and +1500 s (or the wider families' bounds), all far from an encounter (whose
-window is 100-500 s wide around ``timing`` 0)."""
-
-
 def shifted(family: Family | str, name: str, shifts: Mapping[str, float]) -> Family:
-    """The family with some axes shifted: parameter ``p`` becomes ``p_shifted = p + shift``
-    (range shifted alike), so the family's scenarios are unchanged but its simple values
-    (0, the bounds) land elsewhere.
-
-    Parameters
-    ----------
-    family : Family or str
-        Base family.
-    name : str
-        Name of the new family.
-    shifts : mapping of str to float
-        Shift per parameter name (units of the parameter).
-    """
+    """``family`` renamed ``name`` with parameter ``p`` replaced by ``p_shifted = p + shift``
+    for every ``p: shift`` (family units) of ``shifts``: the same scenarios, but the simple
+    values (0, the bounds) land elsewhere."""
     base = get_family(family)
     unknown = set(shifts) - set(base.names)
     if unknown:
         raise FamilyError(f"family {base.name!r} has no parameters {sorted(unknown)}")
     params = tuple(
-        replace(
-            p,
-            name=p.name + "_shifted",
-            low=p.low + shifts[p.name],
-            high=p.high + shifts[p.name],
-            doc=f"{p.doc}, plus {shifts[p.name]:g} {p.unit}",
-        )
-        if p.name in shifts
-        else p
+        replace(p, name=p.name + "_shifted", low=p.low + shifts[p.name],
+                high=p.high + shifts[p.name], doc=f"{p.doc}, plus {shifts[p.name]:g} {p.unit}")
+        if p.name in shifts else p
         for p in base.params
-    )
+    )  # fmt: skip
     moved = tuple((k + "_shifted", k, float(s)) for k, s in shifts.items())
-    builder = _Shifted(base.builder, moved)
+    builder = ShiftedBuilder(base.builder, moved)
     text = f"{base.description}; the axes {', '.join(sorted(shifts))} shifted (no simple value "
     text += "is an encounter)"
     return replace(base, name=name, description=text, params=params, builder=builder)
@@ -888,18 +848,6 @@ for _base in ("crossing-clear", "crossing-rare", "crossing-sparse"):
 # --------------------------------------------------------------------------------------
 # Adversaries that change course (properties.turning)
 # --------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class _Turning:
-    """Builder of a turning family (:func:`properties.turning.turning_track`)."""
-
-    spec: TurningSpec
-
-    def __call__(self, fam: Family, v: Mapping[str, float]) -> Built:
-        e = fam.setup
-        tr = turning_track(self.spec, v, e.rover_speed, e.t_max, e.dt, e.obstacle_radius)
-        return 0.0, _goal(fam), [], (tr,)
 
 
 def turning_family(
@@ -931,13 +879,8 @@ def turning_family(
         f"turn rate) and speed ({spec.speed_low:g}-{spec.speed_high:g} x the rover) at "
         f"{spec.k - 1} control points"
     )
-    return Family(name, text, (*b.params, *extra), 1, _Turning(spec), e)
+    return Family(name, text, (*b.params, *extra), 1, TurningBuilder(spec), e)
 
-
-TURNING_SPEC = TurningSpec(k=3, turn_rate=1.0, speed_low=0.1, speed_high=0.5)
-"""The signal of ``crossing-turning``: 3 control points (2 changes, at 100 s and 200 s of
-the 300 s run), turns of at most 1 deg/s on average over a 100 s segment (100 deg), speeds
-0.1-0.5 x the rover (the range of its initial speed), multipliers 0.5-2 per change."""
 
 register_family(
     turning_family(

@@ -30,12 +30,20 @@ import itertools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from avo_verify.tracks import Track
 
-__all__ = ["TurningSpec", "constant_velocity_ranges", "turning_params", "turning_track"]
+__all__ = [
+    "TURNING_SPEC",
+    "TurningBuilder",
+    "TurningSpec",
+    "constant_velocity_ranges",
+    "turning_params",
+    "turning_track",
+]
 
 
 @dataclass(frozen=True)
@@ -146,3 +154,21 @@ def turning_track(
             h = math.radians(heading)
             speed = float(np.clip(speed * v[f"speed_scale{j}"], lo, hi))
     return Track(id=1, t=tuple(times), xy=tuple(xy), radius=radius, source="family")
+
+
+@dataclass(frozen=True)
+class TurningBuilder:
+    """Builder of a turning family (:func:`properties.turning.turning_track`)."""
+
+    spec: TurningSpec
+
+    def __call__(self, fam: Any, v: Mapping[str, float]) -> Any:
+        e = fam.setup
+        tr = turning_track(self.spec, v, e.rover_speed, e.t_max, e.dt, e.obstacle_radius)
+        return 0.0, (e.goal_distance, 0.0), [], (tr,)
+
+
+TURNING_SPEC = TurningSpec(k=3, turn_rate=1.0, speed_low=0.1, speed_high=0.5)
+"""The signal of ``crossing-turning``: 3 control points (2 changes, at 100 s and 200 s of
+the 300 s run), turns of at most 1 deg/s on average over a 100 s segment (100 deg), speeds
+0.1-0.5 x the rover (the range of its initial speed), multipliers 0.5-2 per change."""

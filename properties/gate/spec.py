@@ -32,6 +32,7 @@ from avo_verify.stats import required_episodes
 from avo_verify.tomlspec import SpecDocument, Table, load_spec_file
 from properties.families import FamilyError, get_family
 from properties.properties import PropertyError, get_property
+from properties.search import DEFAULT_STRATEGY, STRATEGIES
 
 from .sequential import DEFAULT_INDIFFERENCE
 
@@ -144,7 +145,7 @@ class FuzzConfig:
     family: str
     budget: int
     property: str = "min_separation"
-    strategy: str = "hypothesis"  # properties.search.DEFAULT_STRATEGY
+    strategy: str = DEFAULT_STRATEGY
     corpus: Path | None = None
     seed: int = 0
     noise: bool = False
@@ -299,8 +300,6 @@ def _parse_scenarios(g: Table, base_dir: Path) -> tuple[ScenarioEntry, ...]:
 
 
 def _parse_fuzz(f: Table, base_dir: Path, seed: int) -> FuzzConfig:
-    from properties.search import DEFAULT_STRATEGY, STRATEGIES
-
     family = _text(f, "family")
     try:
         get_family(family)
