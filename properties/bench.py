@@ -1,57 +1,58 @@
 """Falsification benchmark (ARCH-COMP style): how fast does a search find injected bugs?
 
-``avo-verify bench falsification --json FILE`` runs :func:`run_falsification_bench`.
+``avo-verify bench falsification [--peers] --json FILE`` runs :func:`run_falsification_bench`.
 
 Protocol
 --------
 Each *row* pairs a mutant (a weakened controller, :data:`properties.falsify.MUTANTS`, or
 ``straight``) with a family and a property (:data:`BENCH_CASES`). For every row, ``runs``
-seeded runs (seeds ``0 .. runs - 1``) of each strategy search for a counterexample with a
+seeded runs (seeds ``0 .. runs - 1``) of each searcher look for a counterexample with a
 budget of ``budget`` simulations and stop at the first one:
 
+* ``hypothesis``: ``fuzz``'s default strategy (:func:`properties.search.hypothesis_search.
+  hypothesis_search`), one case per simulation, stopped at the first failure;
 * ``random``: uniform blocks of ``batch_size`` points of the box;
 * ``cem``: the cross-entropy method (:mod:`properties.falsify`), population ``batch_size``;
-* ``cmaes``: CMA-ES through the ``cma`` library, its default population, local restarts.
+* ``cmaes``: CMA-ES through the ``cma`` library, its default population, local restarts;
+* with ``peers``: PSY-TaLiRo's ``UniformRandom`` and ``DualAnnealing`` (:data:`PEERS`), in
+  their own virtual environment (:data:`PEER_VENV_COMMAND`), seeds ``r + 1``.
 
-The first of ``searches`` is the headline ``search`` of ``rows`` and ``clean_ratio``; every
-search's figure is reported (``clean_ratio_by_search``, the per-row table ``mutants``). All
-strategies use the same harness (:class:`properties.falsify.Evaluator`), the same family box,
-the same robustness objective and the same budget. A run's count is the number of simulations
-up to and including its first counterexample in the order the points were drawn
-(:attr:`properties.falsify.SearchResult.first_at`): the points of a block are drawn before any
-of them is simulated, so this is what a sequential run of the same points would have spent,
-and it does not depend on the block size. A run that found none counts at the budget: it is
-censored, and a median over censored runs is a lower bound (the report says how many, per row
-and pooled). Run ``r`` of every strategy uses seed ``r``, and each search's first generation is
-uniform, the random baseline's first points (a paired comparison).
+The headline ``search`` of ``rows``, ``clean_ratio`` and ``peer_ratio`` is ``fuzz``'s default
+(:data:`properties.search.DEFAULT_STRATEGY`); every searcher's figure is reported
+(``clean_ratio_by_search``, the per-row table ``mutants``). All searchers use the same
+harness (:class:`properties.falsify.Evaluator`), the same family box, the same robustness
+objective and the same budget. A run's count is the number of simulations up to and
+including its first counterexample in the order the points were drawn
+(:attr:`properties.falsify.SearchResult.first_at`; for Hypothesis and the peers, which
+simulate one case at a time, the count of distinct simulations up to the failing one): the
+points of a block are drawn before any of them is simulated, so this is what a sequential run
+of the same points would have spent, and it does not depend on the block size. A run that
+found none counts at the budget: it is censored, and a median over censored runs is a lower
+bound (the report says how many, per row and pooled).
 
-Base check. Every row with a base controller is also searched as its base, by every search,
-with the same seeds and budget; ``base_also_fails`` counts the runs in which the headline
-search broke the base. Only rows with ``base_also_fails == 0`` measure finding an injected bug;
-``clean_ratio`` pools their runs: the median of all their random runs over the median of all
-their headline-search runs.
+Base check. Every row with a base controller is also searched as its base, by every toolkit
+search, with the same seeds and budget; ``base_also_fails`` counts the runs in which the
+headline search broke the base. Only rows with ``base_also_fails == 0`` measure finding an
+injected bug; ``clean_ratio`` pools their runs: the median of all their random runs over the
+median of all their headline-search runs; ``peer_ratio`` is the best peer's pooled median
+over the headline's.
+
+Shifted rows (families ``*-shifted``, :func:`properties.families.shifted`): the same
+scenarios with the ``timing`` axis shifted so that no simple value (0, a bound) is an
+encounter; they are pooled apart (``shifted_clean_ratio``, ``shifted_peer_ratio``), so that
+the unshifted figure can be read against one that measures the search, not the
+parametrisation.
 
 Negative controls (``negative_control`` true): ``receding-fast``, where no counterexample can
 exist (:mod:`properties.families`), and rows whose "mutant" is the base controller itself
 (``avo``, ``vo``), searched with seeds :data:`CONTROL_SEED_OFFSET` + ``r`` that the base check
 did not use: a find there would be the base's, so these rows must report none. No negative
-control counts towards ``clean_ratio``.
+control counts towards ``clean_ratio``; the peers do not run on them.
 
-Measured (10 runs per row and strategy, budget 1500, 1 worker at load 2.2-4.2, 1,463 s,
-699,804 simulations; ``benchmarks/results/falsification-10runs.json``, the README has the table):
-``clean_ratio`` 3.27 over 10 clean rows (``avo-delay``, ``avo-delay1`` on ``crossing-clear``
-and ``crossing-rare``; the perception bugs ``avo-blind``, ``avo-kmh`` on those and on
-``crossing-sparse``), CEM 6.13 over the same rows; 38 of their 100 random runs and 27 of their
-100 CMA-ES runs were censored, so the ratio is no bound either way. The target of 12x is not
-met: the delays are centimetre needles in the avoiders' plateau, the dead zone of
-``avo-blind`` is a slab thinner than 10 s in timing (near-exact collision courses only) with no
-slope leading to it, and ``avo-kmh`` fails by centimetres over a quarter of every box's
-encounters, so its ratio is that of reaching an encounter (1.3x to 4.6x). Two negative controls
-found base failures with their own seeds (CMA-ES broke ``avo`` on ``crossing-sparse`` once in
-10 runs, by 1.4 cm; CMA-ES and CEM each broke ``vo`` on ``crossing-clear`` once), all at the
-box corner angle 150 deg, crossing 10 m ahead: "clean" holds for seeds 0-9 of this budget
-only. The MPC mutant is not in the rows: an IPOPT solve per step and episode makes a base-MPC
-search of runs x 1500 simulations cost hours.
+Measured: ``benchmarks/results/falsification-peers.json`` (every searcher and both
+PSY-TaLiRo optimizers on a cut of the rows, ``benchmarks/falsify_peers.py``; the file has the
+command, wall time and the targets missed) and ``benchmarks/results/falsification-10runs.json``
+(every row, with CMA-ES as the headline, before Hypothesis was among the searchers).
 """
 
 from __future__ import annotations

@@ -124,3 +124,46 @@ def test_fuzz_on_the_turning_family_writes_a_counterexample_that_replays_bit_for
     data.pop("replay")
     sc = parse_scenario(data, str(file))
     assert parse_scenario(scenario_to_dict(sc), "again") == sc
+
+
+GATE = """\
+[gate]
+controller = "avo"
+seed = 0
+executor = "serial"
+
+[[gate.scenario]]
+scenario = "head-on"
+episodes = 2
+
+[[requirement]]
+property = "min_separation"
+max_violation_rate = 1.0
+
+[fuzz]
+family = "crossing-turning"
+budget = 200
+seed = 1
+strategy = "cem"
+"""
+
+
+@pytest.mark.slow
+def test_the_gate_fuzzes_the_turning_family_and_its_default_is_the_headline(
+    tmp_path, capsys
+) -> None:
+    """The gate's ``[fuzz]`` runs on a turning family; without ``strategy`` it takes fuzz's
+    default (the benchmark's headline)."""
+    from properties.gate import load_gate_spec
+    from properties.search import DEFAULT_STRATEGY
+
+    spec = tmp_path / "gate.toml"
+    spec.write_text(GATE, encoding="utf-8")
+    code = core_cli.main(["gate", str(spec), "--json", str(tmp_path / "g.json")])
+    capsys.readouterr()
+    doc = json.loads((tmp_path / "g.json").read_text())
+    fz = [c for c in doc["checks"] if c["kind"] == "fuzz"]
+    assert code == 1 and fz[0]["status"] == "FAIL" and fz[0]["failures"] >= 1
+    assert fz[0]["scenario"] == "fuzz:crossing-turning"
+    spec.write_text(GATE.replace('strategy = "cem"\n', ""), encoding="utf-8")
+    assert load_gate_spec(spec).fuzz.strategy == DEFAULT_STRATEGY
