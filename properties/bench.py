@@ -9,8 +9,9 @@ Each *row* pairs a mutant (a weakened controller, :data:`properties.falsify.MUTA
 seeded runs (seeds ``0 .. runs - 1``) of each searcher look for a counterexample with a
 budget of ``budget`` simulations and stop at the first one:
 
-* ``hypothesis``: ``fuzz``'s default strategy (:func:`properties.search.hypothesis_search.
-  hypothesis_search`), one case per simulation, stopped at the first failure;
+* ``hypothesis``: ``fuzz``'s default strategy
+  (:func:`~properties.search.hypothesis_search.hypothesis_search`), one case per simulation,
+  stopped at the first failure;
 * ``random``: uniform blocks of ``batch_size`` points of the box;
 * ``cem``: the cross-entropy method (:mod:`properties.falsify`), population ``batch_size``;
 * ``cmaes``: CMA-ES through the ``cma`` library, its default population, local restarts;
