@@ -51,6 +51,13 @@ top-level keys, so :func:`load_counterexample` strips ``[replay]`` before
 and ``counterexamples`` (``file`` relative to ``DIR``, ``robustness``,
 ``worst_robustness``), and more detail.
 
+Causes: every failing case the search saw is grouped (:mod:`properties.causes`: single
+linkage in the normalised box, cut at ``group_radius``); ``fuzz.json`` gains ``causes`` (per
+group its size, most severe member, a representative file ``causes/group-K.toml`` that
+replays, and the safe envelope per parameter by bisection) and ``cause_simulations``, and
+``DIR/causes.png`` draws them. The representatives are not counterexamples of the run's list
+(``counterexamples`` keeps one shrunk case per run, as before).
+
 A corpus (``--corpus DIR``) is replayed first on every run, with the run's method and
 property (it holds the *inputs* that once failed; a fixed bug stays fixed only if they pass
 now); those that still fail are counterexamples of this run too. New counterexamples are
