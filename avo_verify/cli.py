@@ -77,7 +77,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             run_falsification_bench,
         )
 
-        out = run_falsification_bench(quick=args.quick, peers=args.peers)
+        for flag, v in (("--runs", args.runs), ("--budget", args.budget)):
+            if v is not None and v < 1:
+                raise InputError(flag, "", f"must be an integer >= 1, got {v}")
+        out = run_falsification_bench(
+            quick=args.quick, runs=args.runs, budget=args.budget, peers=args.peers
+        )
         print_figures("Falsification: simulations to the first counterexample", out)
         print_mutant_table(out)
     else:
@@ -308,6 +313,12 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="falsification: also run the peer tools (PSY-TaLiRo) on the same rows, each in its "
         "own virtual environment (sh benchmarks/peers/make_venvs.sh creates them)",
+    )
+    b.add_argument(
+        "--runs", type=int, default=None, help="falsification: seeded runs per row (10; quick 3)"
+    )
+    b.add_argument(
+        "--budget", type=int, default=1500, help="falsification: simulations per run (1500)"
     )
 
     c = _command(

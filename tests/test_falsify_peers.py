@@ -130,3 +130,30 @@ def test_a_shifted_box_holds_the_same_scenarios() -> None:
     assert (
         ev.robustness([Case(sc, PERFECT, 0, corner_tags(sc, PERFECT), b.name, tuple(x))])[0] > 1.0
     )
+
+
+def test_bench_cli_refuses_a_bad_budget(capsys) -> None:
+    import avo_verify.cli as core_cli
+
+    assert core_cli.main(["bench", "falsification", "--budget", "0"]) == 2
+    assert "--budget" in capsys.readouterr().err
+
+
+@needs_staliro
+@pytest.mark.slow
+def test_bench_cli_with_peers_writes_every_searcher_of_every_row(tmp_path) -> None:
+    """End to end: ``bench falsification --peers --json`` in one run."""
+    import json
+
+    import avo_verify.cli as core_cli
+
+    out = tmp_path / "f.json"
+    argv = ["bench", "falsification", "--quick", "--peers", "--runs", "1", "--budget", "12"]
+    assert core_cli.main([*argv, "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["peers"] == list(PEERS) and doc["budget"] == 12 and doc["runs"] == 1
+    for e in doc["mutants"]:
+        want = [*doc["searches"], "random"] + ([] if e["negative_control"] else list(PEERS))
+        assert e["searchers"] == want
+        assert all(e[s]["runs"] == 1 for s in want)
+    assert "targets_missed" in doc and "peer_ratio" in doc and "shifted_peer_ratio" in doc
