@@ -391,7 +391,7 @@ def fuzz(
     budget: int = 200,
     seed: int = 0,
     out: str | Path | None = None,
-    strategy: str = "hypothesis",
+    strategy: str | None = None,
     corpus: str | Path | None = None,
     batch: int = 32,
     noise: NoiseConfig | str | None = None,
@@ -401,7 +401,8 @@ def fuzz(
     envelope_budget: int = 300,
 ) -> Fuzz:
     """Search a scenario family for counterexamples to a property, shrink and write them
-    (``avo-verify fuzz``). Each counterexample file replays with :func:`replay`."""
+    (``avo-verify fuzz``; ``strategy`` None: ``properties.search.DEFAULT_STRATEGY``). Each
+    counterexample file replays with :func:`replay`."""
     from properties import fuzz as fz  # lazy: Hypothesis
 
     holder = Fuzz(Path("."), None)
@@ -413,7 +414,7 @@ def fuzz(
         budget=budget,
         seed=seed,
         out=dest,
-        strategy=strategy,
+        strategy=strategy or fz.DEFAULT_STRATEGY,
         corpus=corpus,
         batch_size=batch,
         noise=noise,

@@ -512,6 +512,8 @@ def _add_search_commands(sub: argparse._SubParsersAction) -> None:
     none; ``replay`` 1 when the property is violated on the replay (the counterexample still
     fails), 0 when it holds; ``families`` 0.
     """
+    from properties.search import DEFAULT_STRATEGY, STRATEGIES  # light: two constants
+
     f = _command(
         sub,
         "fuzz",
@@ -530,10 +532,10 @@ def _add_search_commands(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--seed", type=int, default=0, help="seed of the search (0)")
     f.add_argument(
         "--strategy",
-        choices=("hypothesis", "random", "cem", "cmaes"),
-        default="hypothesis",
+        choices=STRATEGIES,
+        default=DEFAULT_STRATEGY,
         help="Hypothesis (targeted, shrinking), uniform random blocks, the cross-entropy "
-        "method or CMA-ES (default hypothesis, the falsification benchmark's headline)",
+        f"method or CMA-ES (default {DEFAULT_STRATEGY}, the falsification benchmark's headline)",
     )
     f.add_argument("--corpus", metavar="DIR", help="replay these counterexamples first; add new")
     f.add_argument("--out", required=True, metavar="DIR", help="output directory")

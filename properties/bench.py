@@ -9,7 +9,7 @@ Each *row* pairs a mutant (a weakened controller, :data:`properties.falsify.MUTA
 seeded runs (seeds ``0 .. runs - 1``) of each searcher look for a counterexample with a
 budget of ``budget`` simulations and stop at the first one:
 
-* ``hypothesis``: ``fuzz``'s default strategy
+* ``hypothesis``: ``fuzz``'s Hypothesis strategy
   (:func:`~properties.search.hypothesis_search.hypothesis_search`), one case per simulation,
   stopped at the first failure;
 * ``random``: uniform blocks of ``batch_size`` points of the box;
@@ -308,6 +308,177 @@ def _peer_ratio(peer_sims: dict[str, list[int]], ours: list[int]) -> tuple[float
     return _ratio(peer_sims[best], ours), best
 
 
+def _is_clean(e: dict[str, Any], shifted: bool) -> bool:
+    return not e["negative_control"] and e["base_also_fails"] == 0 and e["shifted"] == shifted
+
+
+def summarise(
+    table: list[dict[str, Any]],
+    headline: str,
+    searches: Sequence[str],
+    peer_names: Sequence[str],
+    budget: int,
+    n_runs: int,
+) -> dict[str, Any]:
+    """The headline-dependent part of the report, from the per-row table ``mutants``.
+
+    Sets every entry's ``base_also_fails`` (the headline's base check), ``peer_ratio`` and
+    ``best_peer`` in place, and returns ``search``, ``rows``, ``clean_ratio``, ``peer_ratio``,
+    the ``shifted_*`` figures, the pooled medians, censoring, ``targets`` and
+    ``targets_missed``. :func:`rescore` calls it again with another headline on a stored
+    report (the runs are the same; only the pooling changes).
+    """
+    strategies = (*searches, "random")
+    rows: list[dict[str, Any]] = []
+    pooled: dict[bool, dict[str, list[int]]] = {
+        sh: {s: [] for s in (*strategies, *peer_names)} for sh in (False, True)
+    }
+    for e in table:
+        negative = e["negative_control"]
+        if e["base"] is None:
+            base_fails = None
+        elif negative:  # the mutant is the base: its own search runs are the base's
+            base_fails = e[headline]["found"]
+        else:
+            base_fails = e["base_fails_by_search"][headline]
+        e["base_also_fails"] = base_fails
+        row_peers = [p for p in peer_names if p in e]
+        ratio, best = _peer_ratio({p: e[p]["sims"] for p in row_peers}, e[headline]["sims"])
+        e["peer_ratio"], e["best_peer"] = ratio, best or None
+        rows.append(
+            {
+                "mutant": e["mutant"],
+                "family": e["family"],
+                "runs": n_runs,
+                "search_found": e[headline]["found"],
+                "search_median_sims": e[headline]["median_sims"],
+                "random_found": e["random"]["found"],
+                "random_median_sims": e["random"]["median_sims"],
+                "base_also_fails": base_fails,
+                "negative_control": negative,
+            }
+        )
+        if not negative and base_fails == 0:
+            for s in (*strategies, *row_peers):
+                pooled[e["shifted"]][s].extend(e[s]["sims"])
+    clean = [e for e in table if _is_clean(e, False)]
+    clean_shifted = [e for e in table if _is_clean(e, True)]
+    censored = sum(e["random"]["censored"] for e in clean)
+    search_censored = sum(e[headline]["censored"] for e in clean)
+    clean_ratio = _ratio(pooled[False]["random"], pooled[False][headline])
+    peer_ratio, best_peer = _peer_ratio(
+        {p: pooled[False][p] for p in peer_names}, pooled[False][headline]
+    )
+    shifted_ratio = _ratio(pooled[True]["random"], pooled[True][headline])
+    shifted_peer_ratio, shifted_best_peer = _peer_ratio(
+        {p: pooled[True][p] for p in peer_names}, pooled[True][headline]
+    )
+    negative_ok = all(
+        e[s]["found"] == 0 for e in table if e["negative_control"] for s in strategies
+    )
+    targets: dict[str, Any] = {
+        "clean_ratio_at_least_12_over_4_rows": bool(
+            clean_ratio is not None and clean_ratio >= 12.0 and len(clean) >= 4
+        ),
+        "search_finds_every_run_on_every_clean_row": all(
+            e[headline]["found"] == e[headline]["runs"] for e in clean
+        ),
+        "negative_controls_never_fail": negative_ok,
+    }
+    misses: list[str] = []
+    if not clean:
+        misses.append(f"no clean row: {headline} broke the unweakened controller on every row")
+    if clean_ratio is None or clean_ratio < 12.0:
+        misses.append(f"clean_ratio {clean_ratio} < 12")
+    if peer_names:
+        row_ratios = [(e["mutant"], e["family"], e["peer_ratio"]) for e in clean + clean_shifted]
+        targets["peer_ratio_at_least_3"] = bool(peer_ratio is not None and peer_ratio >= 3.0)
+        targets["peer_ratio_at_least_1_5_on_every_clean_row"] = bool(row_ratios) and all(
+            r is not None and r >= 1.5 for *_, r in row_ratios
+        )
+        if not targets["peer_ratio_at_least_3"]:
+            misses.append(f"peer_ratio {peer_ratio} < 3")
+        misses += [
+            f"{m} / {f}: peer_ratio {r} < 1.5" for m, f, r in row_ratios if not (r and r >= 1.5)
+        ]
+    return {
+        "search": headline,
+        "rows": rows,
+        "clean_ratio": clean_ratio,
+        "clean_rows": len(clean),
+        "peer_ratio": peer_ratio,
+        "best_peer": best_peer or None,
+        "peer_ratio_note": (
+            "peer_ratio = pooled median simulations to the first counterexample of the best "
+            "peer (the one with the lowest pooled median) over the headline search's, over the "
+            "clean unshifted rows; censored runs count at the budget"
+        ),
+        "shifted_clean_rows": len(clean_shifted),
+        "shifted_clean_ratio": shifted_ratio,
+        "shifted_peer_ratio": shifted_peer_ratio,
+        "shifted_best_peer": shifted_best_peer or None,
+        "shifted_clean_ratio_by_search": {
+            s: _ratio(pooled[True]["random"], pooled[True][s]) for s in searches
+        },
+        "clean_random_median_sims": _median(pooled[False]["random"]),
+        "clean_search_median_sims": _median(pooled[False][headline]),
+        "clean_median_sims_by_searcher": {
+            s: _median(pooled[False][s]) for s in (*strategies, *peer_names)
+        },
+        "shifted_median_sims_by_searcher": {
+            s: _median(pooled[True][s]) for s in (*strategies, *peer_names)
+        },
+        "clean_random_runs_censored": censored,
+        "clean_search_runs_censored": search_censored,
+        "clean_ratio_is_lower_bound": bool(censored) and not search_censored,
+        "clean_ratio_note": _clean_note(budget, censored, search_censored, n_runs * len(clean)),
+        "clean_ratio_by_search": {
+            s: _ratio(pooled[False]["random"], pooled[False][s]) for s in searches
+        },
+        "clean_search_runs_censored_by_search": {
+            s: sum(e[s]["censored"] for e in clean) for s in (*searches, *peer_names)
+        },
+        "targets": targets,
+        "targets_missed": misses,
+    }
+
+
+def headline_by_search(report: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """Every toolkit search as if it were the headline (its own base check decides which
+    rows are clean), from the stored runs: ``clean_rows``, ``clean_ratio``, ``peer_ratio``,
+    the shifted ones and ``targets_missed``."""
+    import copy
+
+    out = {}
+    keys = ("clean_rows", "clean_ratio", "peer_ratio", "best_peer", "shifted_clean_rows",
+            "shifted_clean_ratio", "shifted_peer_ratio", "clean_search_runs_censored",
+            "targets_missed")  # fmt: skip
+    for s in report["searches"]:
+        table = copy.deepcopy(report["mutants"])
+        summ = summarise(
+            table, s, report["searches"], report["peers"], report["budget"], report["runs"]
+        )
+        out[s] = {k: summ[k] for k in keys}
+    return out
+
+
+def rescore(report: dict[str, Any], headline: str) -> dict[str, Any]:
+    """A stored report with another headline search (no simulation: the runs are the
+    report's own; the headline-dependent fields are recomputed by :func:`summarise`)."""
+    if headline not in report["searches"]:
+        raise ValueError(f"headline must be one of {report['searches']}, got {headline!r}")
+    out = dict(report)
+    out["mutants"] = [dict(e) for e in report["mutants"]]
+    out.update(
+        summarise(
+            out["mutants"], headline, report["searches"], report["peers"], report["budget"],
+            report["runs"],
+        )
+    )  # fmt: skip
+    out["headline_by_search"] = headline_by_search(out)
+    return out
+
+
 def run_falsification_bench(
     quick: bool = False,
     runs: int | None = None,
@@ -425,10 +596,6 @@ def run_falsification_bench(
         return [done[key(method, c, strategy, r)] for r in seeds(c)]
 
     table: list[dict[str, Any]] = []
-    rows: list[dict[str, Any]] = []
-    pooled: dict[bool, dict[str, list[int]]] = {
-        sh: {s: [] for s in (*strategies, *peer_names)} for sh in (False, True)
-    }
     for c in cases + negatives:
         negative = c in negatives
         shifted = c.family.endswith("-shifted")
@@ -455,128 +622,27 @@ def run_falsification_bench(
             if c.base is None or negative
             else {s: sum(r["found"] for r in runs_of(c.base, c, s)) for s in searches}
         )
-        if c.base is None:
-            base_fails = None
-        elif negative:  # the mutant is the base: its own search runs are the base's
-            base_fails = entry[headline]["found"]
-        else:
-            base_fails = entry["base_fails_by_search"][headline]
-        entry["base_also_fails"] = base_fails
         entry["ratio"] = {s: _ratio(entry["random"]["sims"], entry[s]["sims"]) for s in searches}
-        ratio, best = _peer_ratio({p: entry[p]["sims"] for p in row_peers}, entry[headline]["sims"])
-        entry["peer_ratio"], entry["best_peer"] = ratio, best or None
-        rows.append(
-            {
-                "mutant": c.mutant,
-                "family": c.family,
-                "runs": n_runs,
-                "search_found": entry[headline]["found"],
-                "search_median_sims": entry[headline]["median_sims"],
-                "random_found": entry["random"]["found"],
-                "random_median_sims": entry["random"]["median_sims"],
-                "base_also_fails": base_fails,
-                "negative_control": negative,
-            }
-        )
         table.append(entry)
-        if not negative and base_fails == 0:
-            for s in (*strategies, *row_peers):
-                pooled[shifted][s].extend(entry[s]["sims"])
-
-    def is_clean(e: dict[str, Any], shifted: bool) -> bool:
-        return not e["negative_control"] and e["base_also_fails"] == 0 and e["shifted"] == shifted
-
-    clean = [e for e in table if is_clean(e, False)]
-    clean_shifted = [e for e in table if is_clean(e, True)]
-    censored = sum(e["random"]["censored"] for e in clean)
-    search_censored = sum(e[headline]["censored"] for e in clean)
-    clean_ratio = _ratio(pooled[False]["random"], pooled[False][headline])
-    peer_ratio, best_peer = _peer_ratio(
-        {p: pooled[False][p] for p in peer_names}, pooled[False][headline]
-    )
-    shifted_ratio = _ratio(pooled[True]["random"], pooled[True][headline])
-    shifted_peer_ratio, shifted_best_peer = _peer_ratio(
-        {p: pooled[True][p] for p in peer_names}, pooled[True][headline]
-    )
+    summary = summarise(table, headline, searches, peer_names, budget, n_runs)
+    clean = [e for e in table if _is_clean(e, False)]
     # stricter: the base survived every search, not only the headline one
     strict = [e for e in clean if not any(e["base_fails_by_search"].values())]
     strict_random = [x for e in strict for x in e["random"]["sims"]]
-    negative_ok = all(
-        e[s]["found"] == 0 for e in table if e["negative_control"] for s in strategies
-    )
-    targets: dict[str, Any] = {
-        "clean_ratio_at_least_12_over_4_rows": bool(
-            clean_ratio is not None and clean_ratio >= 12.0 and len(clean) >= 4
-        ),
-        "search_finds_every_run_on_every_clean_row": all(
-            e[headline]["found"] == e[headline]["runs"] for e in clean
-        ),
-        "negative_controls_never_fail": negative_ok,
-    }
-    misses: list[str] = []
-    if clean_ratio is None or clean_ratio < 12.0:
-        misses.append(f"clean_ratio {clean_ratio} < 12")
-    if peer_names:
-        row_ratios = [(e["mutant"], e["family"], e["peer_ratio"]) for e in clean + clean_shifted]
-        targets["peer_ratio_at_least_3"] = bool(peer_ratio is not None and peer_ratio >= 3.0)
-        targets["peer_ratio_at_least_1_5_on_every_clean_row"] = all(
-            r is not None and r >= 1.5 for *_, r in row_ratios
-        )
-        if not targets["peer_ratio_at_least_3"]:
-            misses.append(f"peer_ratio {peer_ratio} < 3")
-        misses += [
-            f"{m} / {f}: peer_ratio {r} < 1.5" for m, f, r in row_ratios if not (r and r >= 1.5)
-        ]
-    return {
+    report = {
         "quick": quick,
         "runs": n_runs,
         "budget": budget,
         "batch_size": batch_size,
-        "search": headline,
         "searches": list(searches),
         "peers": list(peer_names),
-        "rows": rows,
-        "clean_ratio": clean_ratio,
-        "clean_rows": len(clean),
-        "peer_ratio": peer_ratio,
-        "best_peer": best_peer or None,
-        "peer_ratio_note": (
-            "peer_ratio = pooled median simulations to the first counterexample of the best "
-            "peer (the one with the lowest pooled median) over the headline search's, over the "
-            "clean unshifted rows; censored runs count at the budget"
-        ),
-        "shifted_clean_rows": len(clean_shifted),
-        "shifted_clean_ratio": shifted_ratio,
-        "shifted_peer_ratio": shifted_peer_ratio,
-        "shifted_best_peer": shifted_best_peer or None,
-        "shifted_clean_ratio_by_search": {
-            s: _ratio(pooled[True]["random"], pooled[True][s]) for s in searches
-        },
-        "clean_random_median_sims": _median(pooled[False]["random"]),
-        "clean_search_median_sims": _median(pooled[False][headline]),
-        "clean_median_sims_by_searcher": {
-            s: _median(pooled[False][s]) for s in (*strategies, *peer_names)
-        },
-        "shifted_median_sims_by_searcher": {
-            s: _median(pooled[True][s]) for s in (*strategies, *peer_names)
-        },
-        "clean_random_runs_censored": censored,
-        "clean_search_runs_censored": search_censored,
-        "clean_ratio_is_lower_bound": bool(censored) and not search_censored,
-        "clean_ratio_note": _clean_note(budget, censored, search_censored, n_runs * len(clean)),
-        "clean_ratio_by_search": {
-            s: _ratio(pooled[False]["random"], pooled[False][s]) for s in searches
-        },
-        "clean_search_runs_censored_by_search": {
-            s: sum(e[s]["censored"] for e in clean) for s in (*searches, *peer_names)
-        },
+        **summary,
+        "headline_by_search": None,  # below: every search as the headline
         "clean_rows_every_search": len(strict),
         "clean_ratio_every_search": {
             s: _ratio(strict_random, [x for e in strict for x in e[s]["sims"]]) for s in searches
         },
         "mutants": table,
-        "targets": targets,
-        "targets_missed": misses,
         "families": {
             name: get_family(name).describe()
             for name in sorted({c.family for c in cases + negatives})
@@ -619,6 +685,8 @@ def run_falsification_bench(
             "peers run on every row but the negative controls",
         ],
     }
+    report["headline_by_search"] = headline_by_search(report)
+    return report
 
 
 def print_mutant_table(report: dict[str, Any]) -> None:

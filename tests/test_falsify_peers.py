@@ -15,6 +15,7 @@ from properties.bench import (
     BenchCase,
     _peer_task,
     peer_python,
+    rescore,
     run_falsification_bench,
 )
 from properties.falsify import Evaluator, run_search
@@ -88,7 +89,7 @@ def test_a_missing_peer_environment_names_the_command(monkeypatch, tmp_path) -> 
 
 def test_the_benchmark_runs_every_fuzz_strategy_with_the_default_as_headline() -> None:
     r = run_falsification_bench(runs=1, budget=16, workers=1, cases=[ROW], controls=[])
-    assert r["search"] == DEFAULT_STRATEGY == "hypothesis"
+    assert r["search"] == DEFAULT_STRATEGY == "cem"
     assert set(r["searches"]) | {"random"} == set(STRATEGIES)
     assert r["peers"] == [] and "staliro-uniform" not in r["mutants"][0]
 
@@ -157,3 +158,23 @@ def test_bench_cli_with_peers_writes_every_searcher_of_every_row(tmp_path) -> No
         assert e["searchers"] == want
         assert all(e[s]["runs"] == 1 for s in want)
     assert "targets_missed" in doc and "peer_ratio" in doc and "shifted_peer_ratio" in doc
+
+
+def test_rescore_pools_the_same_runs_under_another_headline() -> None:
+    """Every search's ``headline_by_search`` entry is what :func:`rescore` gives, and
+    rescoring with the run's own headline changes nothing."""
+    row = BenchCase("avo-delay", "crossing-clear", "min_separation", "avo", True)
+    r = run_falsification_bench(runs=2, budget=24, workers=1, cases=[row], controls=[])
+    same = rescore(r, r["search"])
+    for k in ("clean_ratio", "clean_rows", "rows", "targets_missed", "peer_ratio"):
+        assert same[k] == r[k]
+    for s in r["searches"]:
+        other = rescore(r, s)
+        assert other["search"] == s
+        assert other["clean_ratio"] == r["headline_by_search"][s]["clean_ratio"]
+        assert other["clean_rows"] == r["headline_by_search"][s]["clean_rows"]
+        base = r["mutants"][0]["base_fails_by_search"][s]
+        assert other["rows"][0]["base_also_fails"] == base
+        assert other["clean_rows"] == int(base == 0)
+    with pytest.raises(ValueError, match="headline"):
+        rescore(r, "random")

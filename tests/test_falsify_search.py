@@ -121,11 +121,11 @@ def test_bench_rows_contract_censoring_and_negative_controls() -> None:
     assert r["clean_random_runs_censored"] == censored
     if censored:
         assert "lower bound" in r["clean_ratio_note"]
-    assert r["search"] == "hypothesis" == DEFAULT_STRATEGY  # the headline: fuzz's default
-    assert r["searches"] == ["hypothesis", "cem", "cmaes"]  # every strategy of fuzz, and CMA-ES
-    if clean and all(e["hypothesis"]["found"] for e in clean):  # then the medians make it
+    assert r["search"] == DEFAULT_STRATEGY == "cem"  # the headline: fuzz's default
+    assert r["searches"] == ["cem", "hypothesis", "cmaes"]  # every strategy of fuzz
+    if clean and all(e["cem"]["found"] for e in clean):  # then the medians make it
         rnd = np.median([x for e in clean for x in e["random"]["sims"]])
-        srch = np.median([x for e in clean for x in e["hypothesis"]["sims"]])
+        srch = np.median([x for e in clean for x in e["cem"]["sims"]])
         assert r["clean_ratio"] == pytest.approx(rnd / srch, abs=0.01)
         assert r["clean_ratio_is_lower_bound"] == bool(censored)
 
