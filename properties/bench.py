@@ -58,6 +58,7 @@ command, wall time and the targets missed) and ``benchmarks/results/falsificatio
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import platform
@@ -447,7 +448,6 @@ def headline_by_search(report: dict[str, Any]) -> dict[str, dict[str, Any]]:
     """Every toolkit search as if it were the headline (its own base check decides which
     rows are clean), from the stored runs: ``clean_rows``, ``clean_ratio``, ``peer_ratio``,
     the shifted ones and ``targets_missed``."""
-    import copy
 
     out = {}
     keys = ("clean_rows", "clean_ratio", "peer_ratio", "best_peer", "shifted_clean_rows",
