@@ -179,7 +179,10 @@ def group_failures(
     if len(keys) == 1:
         labels = np.array([1])
     else:
-        from scipy.cluster.hierarchy import fcluster, linkage  # slow import: scipy
+        from scipy.cluster.hierarchy import (  # type: ignore[import-untyped]  # slow: scipy
+            fcluster,
+            linkage,
+        )
 
         labels = fcluster(linkage(u, method="single", metric="euclidean"), radius, "distance")
     groups = []
@@ -201,6 +204,16 @@ def group_failures(
         )
     groups.sort(key=lambda g: (-g.size, g.worst_robustness))
     return groups
+
+
+@dataclass
+class _Bracket:
+    """One bisection: parameter ``i`` from the representative towards ``end``."""
+
+    i: int
+    end: float
+    fail: float
+    ok: float | None = None
 
 
 def _kept(family: Family, case: Case) -> tuple[int, ...] | None:
@@ -253,12 +266,13 @@ def safe_envelope(
     kept = _kept(family, representative)
     lows, highs = family.lows, family.highs
     start = evaluator.simulations
-    # brackets: [fail, pass] per (parameter, side); None pass = fails at the end
-    jobs = []
-    for i in range(family.dim):
-        for end in (lows[i], highs[i]):
-            if end != x0[i]:
-                jobs.append({"i": i, "end": float(end), "fail": float(x0[i]), "pass": None})
+    # brackets: [fail, ok] per (parameter, side); ok None = fails at the end of the range
+    jobs = [
+        _Bracket(i, float(end), float(x0[i]))
+        for i in range(family.dim)
+        for end in (lows[i], highs[i])
+        if end != x0[i]
+    ]
 
     def evaluate(points: list[tuple[int, float]]) -> np.ndarray:
         cases = []
@@ -268,33 +282,32 @@ def safe_envelope(
             cases.append(_case_at(family, representative, x, kept))
         return evaluator.robustness(cases) if cases else np.zeros(0)
 
-    rob = evaluate([(j["i"], j["end"]) for j in jobs])
+    rob = evaluate([(j.i, j.end) for j in jobs])
     for j, r in zip(jobs, rob, strict=True):
         if r < 0.0:
-            j["fail"] = j["end"]
+            j.fail = j.end
         else:
-            j["pass"] = j["end"]
+            j.ok = j.end
     while True:
         open_jobs = [
             j
             for j in jobs
-            if j["pass"] is not None
-            and abs(j["pass"] - j["fail"]) > tol * (highs[j["i"]] - lows[j["i"]])
+            if j.ok is not None and abs(j.ok - j.fail) > tol * (highs[j.i] - lows[j.i])
         ]
         spent = evaluator.simulations - start
         if not open_jobs or (max_sims is not None and spent + len(open_jobs) > max_sims):
             break
-        mids = [(j["i"], 0.5 * (j["fail"] + j["pass"])) for j in open_jobs]
+        mids = [(j.i, 0.5 * (j.fail + j.ok)) for j in open_jobs if j.ok is not None]
         rob = evaluate(mids)
         for j, (_, m), r in zip(open_jobs, mids, rob, strict=True):
             if r < 0.0:
-                j["fail"] = m
+                j.fail = m
             else:
-                j["pass"] = m
+                j.ok = m
     out = []
     for i, p in enumerate(family.params):
-        below = next((j for j in jobs if j["i"] == i and j["end"] < x0[i]), None)
-        above = next((j for j in jobs if j["i"] == i and j["end"] > x0[i]), None)
+        below = next((j for j in jobs if j.i == i and j.end < x0[i]), None)
+        above = next((j for j in jobs if j.i == i and j.end > x0[i]), None)
         out.append(
             Envelope(
                 name=p.name,
@@ -302,10 +315,10 @@ def safe_envelope(
                 value=float(x0[i]),
                 low=p.low,
                 high=p.high,
-                flip_below=None if below is None else below["pass"],
-                flip_above=None if above is None else above["pass"],
-                fails_below=float(x0[i]) if below is None else below["fail"],
-                fails_above=float(x0[i]) if above is None else above["fail"],
+                flip_below=None if below is None else below.ok,
+                flip_above=None if above is None else above.ok,
+                fails_below=float(x0[i]) if below is None else below.fail,
+                fails_above=float(x0[i]) if above is None else above.fail,
             )
         )
     return out

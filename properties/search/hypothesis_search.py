@@ -83,7 +83,7 @@ def hypothesis_search(
                 res.failures.append((case, rob))
         return memo[key]
 
-    phases = (Phase.generate, Phase.target)
+    phases: tuple[Phase, ...] = (Phase.generate, Phase.target)
     if not stop_on_first:
         phases = (*phases, Phase.shrink)
 
