@@ -2,7 +2,7 @@
 
 Every toolkit search (Hypothesis, the headline; CEM; CMA-ES; uniform random) and PSY-TaLiRo's
 ``UniformRandom`` and ``DualAnnealing`` on the same rows, boxes, robustness, budget and runs,
-in one run; the rows are two clean rows of ``avo-verify bench falsification`` and their
+in one run; the rows are three rows of ``avo-verify bench falsification`` and their
 shifted twins (no simple value is an encounter). ``avo-verify bench falsification --peers``
 runs every row; this script is the cut that fits a shared two-core machine.
 
@@ -29,8 +29,10 @@ from properties.search import DEFAULT_STRATEGY
 ROWS = (
     ("avo-kmh", "crossing-sparse"),
     ("avo-delay", "crossing-rare"),
+    ("avo-blind", "crossing-clear"),
     ("avo-kmh", "crossing-sparse-shifted"),
     ("avo-delay", "crossing-rare-shifted"),
+    ("avo-blind", "crossing-clear-shifted"),
 )
 
 
