@@ -7,8 +7,8 @@ lowest pooled median of simulations to a first counterexample on the benchmark's
 (``headline_by_search`` of ``benchmarks/results/falsification-peers.json``). Hypothesis needed
 fewer simulations on the unshifted rows, but by breaking the unweakened controller itself
 there (its simple values, 0 and the bounds, are an exact collision course at a box corner),
-so none of those rows is clean under its own base check, and on the shifted boxes it was the
-slowest guided search.
+so none of those rows is clean under its own base check, and on the shifted boxes it was
+slower than CEM on every row.
 """
 
 from __future__ import annotations
