@@ -431,16 +431,19 @@ def fuzz(
     budget: int = 200,
     seed: int = 0,
     out: str | Path | None = None,
-    strategy: str = "hypothesis",
+    strategy: str | None = None,
     corpus: str | Path | None = None,
     batch: int = 32,
     noise: NoiseConfig | str | None = None,
     stop_on_first: bool = False,
     shrink_budget: int = 300,
+    group_radius: float = 0.1,
+    envelope_budget: int = 300,
     force: bool = False,
 ) -> Fuzz:
     """Search a scenario family for counterexamples to a property, shrink and write them
-    (``avo-verify fuzz``). Each counterexample file replays with :func:`replay`."""
+    (``avo-verify fuzz``; ``strategy`` None: ``properties.search.DEFAULT_STRATEGY``). Each
+    counterexample file replays with :func:`replay`."""
     from properties import fuzz as fz  # lazy: Hypothesis
 
     holder = Fuzz(Path("."), None)
@@ -454,12 +457,14 @@ def fuzz(
         budget=budget,
         seed=seed,
         out=dest,
-        strategy=strategy,
+        strategy=strategy or fz.DEFAULT_STRATEGY,
         corpus=corpus,
         batch_size=batch,
         noise=noise,
         stop_on_first=stop_on_first,
         shrink_budget=shrink_budget,
+        group_radius=group_radius,
+        envelope_budget=envelope_budget,
     )
     holder.out = dest
     return holder

@@ -80,7 +80,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             run_falsification_bench,
         )
 
-        out = run_falsification_bench(quick=args.quick)
+        for flag, v in (("--runs", args.runs), ("--budget", args.budget)):
+            if v is not None and v < 1:
+                raise InputError(flag, "", f"must be an integer >= 1, got {v}")
+        out = run_falsification_bench(
+            quick=args.quick, runs=args.runs, budget=args.budget, peers=args.peers
+        )
         print_figures("Falsification: simulations to the first counterexample", out)
         print_mutant_table(out)
     else:
@@ -333,6 +338,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     b.add_argument("--quick", action="store_true", help="fewer repetitions and sizes")
     b.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
+    b.add_argument(
+        "--peers",
+        action="store_true",
+        help="falsification: also run the peer tools (PSY-TaLiRo) on the same rows, each in its "
+        "own virtual environment (sh benchmarks/peers/make_venvs.sh creates them)",
+    )
+    b.add_argument(
+        "--runs", type=int, default=None, help="falsification: seeded runs per row (10; quick 3)"
+    )
+    b.add_argument(
+        "--budget", type=int, default=1500, help="falsification: simulations per run (1500)"
+    )
 
     c = _command(
         sub,
@@ -514,6 +531,8 @@ def _cmd_fuzz(args: argparse.Namespace) -> int:
         noise=args.noise,
         stop_on_first=args.stop_on_first,
         shrink_budget=args.shrink_budget,
+        group_radius=args.group_radius,
+        envelope_budget=args.envelope_budget,
     )
     for line in result.report.summary_lines():
         _say(line)
@@ -553,6 +572,8 @@ def _add_search_commands(sub: argparse._SubParsersAction) -> None:
     none; ``replay`` 1 when the property is violated on the replay (the counterexample still
     fails), 0 when it holds; ``families`` 0.
     """
+    from properties.search import DEFAULT_STRATEGY, STRATEGIES  # light: two constants
+
     f = _command(
         sub,
         "fuzz",
@@ -571,10 +592,10 @@ def _add_search_commands(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--seed", type=int, default=0, help="seed of the search (0)")
     f.add_argument(
         "--strategy",
-        choices=("hypothesis", "random", "cem"),
-        default="hypothesis",
-        help="Hypothesis (targeted, shrinking), uniform random blocks, or the cross-entropy "
-        "method (default hypothesis)",
+        choices=STRATEGIES,
+        default=DEFAULT_STRATEGY,
+        help="Hypothesis (targeted, shrinking), uniform random blocks, the cross-entropy "
+        f"method or CMA-ES (default {DEFAULT_STRATEGY}, the falsification benchmark's headline)",
     )
     f.add_argument("--corpus", metavar="DIR", help="replay these counterexamples first; add new")
     f.add_argument("--out", required=True, metavar="DIR", help="output directory")
@@ -586,9 +607,23 @@ def _add_search_commands(sub: argparse._SubParsersAction) -> None:
         help="sensor noise, e.g. position_sigma=0.3,detection_probability=0.8 (default none)",
     )
     f.add_argument(
-        "--stop-on-first", action="store_true", help="random/CEM: stop at the first failure"
+        "--stop-on-first",
+        action="store_true",
+        help="stop at the first failure (Hypothesis: without its own shrinking)",
     )
     f.add_argument("--shrink-budget", type=int, default=300, help="simulations for shrinking (300)")
+    f.add_argument(
+        "--group-radius",
+        type=float,
+        default=0.1,
+        help="distance cut of the single-linkage grouping of failures, in the normalised box (0.1)",
+    )
+    f.add_argument(
+        "--envelope-budget",
+        type=int,
+        default=300,
+        help="simulations for the groups' representatives and safe envelopes (300; 0: none)",
+    )
 
     r = _command(
         sub,

@@ -56,6 +56,8 @@ from avo_verify.scenario import (
     scenario_to_dict,
 )
 from avo_verify.tracks import Track
+from properties.shifted import TIMING_SHIFT, ShiftedBuilder
+from properties.turning import TURNING_SPEC, TurningBuilder, TurningSpec, turning_params
 
 __all__ = [
     "FAMILIES",
@@ -66,6 +68,8 @@ __all__ = [
     "family_names",
     "get_family",
     "register_family",
+    "shifted",
+    "turning_family",
 ]
 
 ROVER_SPEED = 0.16 / 3.6  # m/s (0.16 km/h, the paper's rover)
@@ -809,3 +813,81 @@ _BENCH_VARIANTS: tuple[tuple[str, str, float, float, dict[str, tuple[float, floa
 for _base, _name, _speed, _t_max, _ranges, _text in _BENCH_VARIANTS:
     _fam = FAMILIES[_base].variant(name=_name, ranges=_ranges, t_max=_t_max, rover_speed=_speed)
     register_family(replace(_fam, description=_text))
+
+
+# --------------------------------------------------------------------------------------
+# Shifted boxes: the same scenarios, no simple value on an encounter
+# --------------------------------------------------------------------------------------
+
+
+def shifted(family: Family | str, name: str, shifts: Mapping[str, float]) -> Family:
+    """``family`` renamed ``name`` with parameter ``p`` replaced by ``p_shifted = p + shift``
+    for every ``p: shift`` (family units) of ``shifts``: the same scenarios, but the simple
+    values (0, the bounds) land elsewhere."""
+    base = get_family(family)
+    unknown = set(shifts) - set(base.names)
+    if unknown:
+        raise FamilyError(f"family {base.name!r} has no parameters {sorted(unknown)}")
+    params = tuple(
+        replace(p, name=p.name + "_shifted", low=p.low + shifts[p.name],
+                high=p.high + shifts[p.name], doc=f"{p.doc}, plus {shifts[p.name]:g} {p.unit}")
+        if p.name in shifts else p
+        for p in base.params
+    )  # fmt: skip
+    moved = tuple((k + "_shifted", k, float(s)) for k, s in shifts.items())
+    builder = ShiftedBuilder(base.builder, moved)
+    text = f"{base.description}; the axes {', '.join(sorted(shifts))} shifted (no simple value "
+    text += "is an encounter)"
+    return replace(base, name=name, description=text, params=params, builder=builder)
+
+
+for _base in ("crossing-clear", "crossing-rare", "crossing-sparse"):
+    register_family(shifted(_base, _base + "-shifted", {"timing": TIMING_SHIFT}))
+
+
+# --------------------------------------------------------------------------------------
+# Adversaries that change course (properties.turning)
+# --------------------------------------------------------------------------------------
+
+
+def turning_family(
+    name: str,
+    spec: TurningSpec,
+    base: Family | str = "crossing-clear",
+    description: str | None = None,
+) -> Family:
+    """A family whose one obstacle starts on ``base``'s crossing course and then changes
+    heading and speed at ``spec.k - 1`` control points (:mod:`properties.turning`).
+
+    Parameters
+    ----------
+    name : str
+    spec : TurningSpec
+        ``k``, the turn-rate bound and the speed bounds.
+    base : Family or str
+        A crossing family (its ``angle``, ``speed_ratio``, ``cross_x``, ``timing`` box and
+        its fixed setup).
+    description : str, optional
+    """
+    b = get_family(base)
+    if b.names != ("angle", "speed_ratio", "cross_x", "timing"):
+        raise FamilyError(f"turning_family needs a crossing family, got {b.name!r}")
+    e = b.setup
+    extra = tuple(Param(*p) for p in turning_params(spec, e.t_max, e.dt))
+    text = description or (
+        f"{b.description}; the obstacle changes heading (<= {spec.turn_rate:g} deg/s mean "
+        f"turn rate) and speed ({spec.speed_low:g}-{spec.speed_high:g} x the rover) at "
+        f"{spec.k - 1} control points"
+    )
+    return Family(name, text, (*b.params, *extra), 1, TurningBuilder(spec), e)
+
+
+register_family(
+    turning_family(
+        "crossing-turning",
+        TURNING_SPEC,
+        "crossing-clear",
+        "a crossing-clear obstacle that changes heading (<= 100 deg) and speed (0.1-0.5 x the "
+        "rover) at 100 s and 200 s; piecewise-linear, stepped exactly (a recorded track)",
+    )
+)

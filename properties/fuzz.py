@@ -13,6 +13,10 @@ cases that violate a property, with one of three strategies:
     :func:`properties.falsify.uniform_search`: uniform blocks of the box, batched.
 ``cem``
     :func:`properties.falsify.cem_search`: the cross-entropy method, batched.
+``cmaes``
+    :func:`properties.falsify.cmaes_search`: CMA-ES with restarts, batched per generation.
+
+:data:`DEFAULT_STRATEGY` is the default of ``fuzz`` and of the gate's ``[fuzz]``.
 
 The budget (``--budget``) bounds the simulations of the search; shrinking and the final
 single-episode verification spend at most ``shrink_budget`` more, and ``fuzz.json`` reports
@@ -47,6 +51,13 @@ top-level keys, so :func:`load_counterexample` strips ``[replay]`` before
 and ``counterexamples`` (``file`` relative to ``DIR``, ``robustness``,
 ``worst_robustness``), and more detail.
 
+Causes: every failing case the search saw is grouped (:mod:`properties.causes`: single
+linkage in the normalised box, cut at ``group_radius``); ``fuzz.json`` gains ``causes`` (per
+group its size, most severe member, a representative file ``causes/group-K.toml`` that
+replays, and the safe envelope per parameter by bisection) and ``cause_simulations``, and
+``DIR/causes.png`` draws them. The representatives are not counterexamples of the run's list
+(``counterexamples`` keeps one shrunk case per run, as before).
+
 A corpus (``--corpus DIR``) is replayed first on every run, with the run's method and
 property (it holds the *inputs* that once failed; a fixed bug stays fixed only if they pass
 now); those that still fail are counterexamples of this run too. New counterexamples are
@@ -67,8 +78,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from hypothesis import HealthCheck, Phase, Verbosity, given, settings, target
-from hypothesis import seed as hseed
 
 from avo_verify.errors import InputError
 from avo_verify.exchange import check_plugin, inside_folder
@@ -82,12 +91,26 @@ from avo_verify.scenario import (
 )
 from avo_verify.sensing import NoiseConfig
 from avo_verify.tomlspec import Table, read_toml
-from properties.falsify import Evaluator, cem_search, resolve_method, uniform_search
-from properties.families import FamilyError, get_family
+from properties.causes import (
+    CLUSTER_ALGORITHM,
+    DEFAULT_RADIUS,
+    group_failures,
+    plot_groups,
+    safe_envelope,
+)
+from properties.falsify import (
+    Evaluator,
+    resolve_method,
+    run_search,
+)
+from properties.families import Family, FamilyError, get_family
 from properties.properties import PropertyError, get_property
-from properties.strategies import PERFECT, Case, corner_tags, family_cases
+from properties.search import DEFAULT_STRATEGY, STRATEGIES
+from properties.search.hypothesis_search import hypothesis_search
+from properties.strategies import PERFECT, Case, corner_tags
 
 __all__ = [
+    "DEFAULT_STRATEGY",
     "STRATEGIES",
     "Counterexample",
     "FuzzReport",
@@ -95,13 +118,12 @@ __all__ = [
     "ReplayResult",
     "dumps_counterexample",
     "fuzz",
+    "hypothesis_search",
     "load_counterexample",
     "parse_noise",
     "replay",
     "shrink_case",
 ]
-
-STRATEGIES: tuple[str, ...] = ("hypothesis", "random", "cem")
 
 
 class FuzzUsageError(InputError):
@@ -402,52 +424,6 @@ def shrink_case(case: Case, evaluator: Evaluator, max_sims: int = 300) -> tuple[
 # --------------------------------------------------------------------------------------
 
 
-class _Violation(AssertionError):
-    pass
-
-
-def _hypothesis_search(
-    family: Any, evaluator: Evaluator, budget: int, seed: int, noise: NoiseConfig
-) -> tuple[Case | None, float, float]:
-    """Hypothesis-driven search: ``(shrunk failing case or None, its robustness, worst)``."""
-
-    memo: dict[tuple, float] = {}
-    state: dict[str, Any] = {"worst": math.inf, "last": None, "last_rob": math.inf}
-
-    def rob_of(case: Case) -> float:
-        key = (case.scenario, case.noise, case.noise_seed)
-        if key not in memo:
-            memo[key] = float(evaluator.robustness([case])[0])
-        return memo[key]
-
-    @settings(
-        max_examples=budget,
-        database=None,
-        deadline=None,
-        derandomize=False,
-        phases=(Phase.generate, Phase.target, Phase.shrink),
-        report_multiple_bugs=False,
-        suppress_health_check=list(HealthCheck),
-        verbosity=Verbosity.quiet,
-        print_blob=False,
-    )
-    @hseed(seed)
-    @given(family_cases(family, noise=noise))
-    def probe(case: Case) -> None:
-        rob = rob_of(case)
-        target(-min(rob, 1e9), label="-robustness")
-        if rob < 0.0:
-            state["worst"] = min(state["worst"], rob)
-            state["last"], state["last_rob"] = case, rob
-            raise _Violation(f"robustness {rob!r}")
-
-    try:
-        probe()
-    except _Violation:
-        return state["last"], state["last_rob"], state["worst"]
-    return None, math.inf, state["worst"]
-
-
 # --------------------------------------------------------------------------------------
 # fuzz
 # --------------------------------------------------------------------------------------
@@ -484,6 +460,14 @@ class FuzzReport:
             )
         if not self.counterexamples:
             lines.append("  no counterexample found")
+        causes = d.get("causes") or {}
+        for k, g in enumerate(causes.get("groups", [])[: causes.get("detailed_groups", 0)]):
+            lines.append(
+                f"  group {k + 1}: {g['size']} failures, worst {g['worst_robustness']:+.6g}"
+                + (f", representative {g['file']}" if g["file"] else "")
+            )
+        if causes.get("n_groups", 0) > causes.get("detailed_groups", 0):
+            lines.append(f"  ({causes['n_groups']} groups in all, see fuzz.json)")
         lines.append(f"  wrote {self.out / 'fuzz.json'}")
         return lines
 
@@ -526,6 +510,67 @@ def _verified(history: list[Case], evaluator: Evaluator) -> tuple[Case, float] |
     return None
 
 
+def _causes(
+    fam: Family,
+    evaluator: Evaluator,
+    failures: list[tuple[Case, float]],
+    radius: float,
+    budget: int,
+    max_groups: int,
+    out: Path,
+    method: str,
+    prop: str,
+    strategy: str,
+    seed: int,
+) -> dict[str, Any]:
+    """The failures of the search grouped (:mod:`properties.causes`), for ``fuzz.json``:
+    per group its size, most severe member, a representative written to ``causes/`` that
+    replays, and its safe envelope; a figure ``causes.png``."""
+    groups = group_failures(fam, failures, radius)
+    start = evaluator.simulations
+    cause_dir = out / "causes"
+    for k, g in enumerate(groups[:max_groups]):
+        if evaluator.simulations - start >= budget:
+            break
+        rob, _ = evaluator.single(g.representative)
+        g.replay_robustness = rob
+        if rob < 0.0:
+            cause_dir.mkdir(exist_ok=True)
+            cx = Counterexample(
+                g.representative, method, prop, rob, g.worst_robustness,
+                {"family": fam.name, "params": list(g.worst_params), "strategy": strategy,
+                 "fuzz_seed": seed, "note": f"representative of failure group {k + 1}"},
+            )  # fmt: skip
+            (cause_dir / f"group-{k + 1}.toml").write_text(
+                dumps_counterexample(cx), encoding="utf-8"
+            )
+            g.file = f"causes/group-{k + 1}.toml"
+        left = budget - (evaluator.simulations - start)
+        if left > 2 * fam.dim and rob < 0.0:
+            n0 = evaluator.simulations
+            g.envelope = safe_envelope(fam, evaluator, g.representative, max_sims=left)
+            g.envelope_simulations = evaluator.simulations - n0
+    figure = None
+    if groups:
+        figure = plot_groups(
+            fam, groups[:max_groups], out / "causes.png",
+            f"{method} on {fam.name}, {prop}: {len(groups)} groups of {sum(g.size for g in groups)}"
+            " failures",
+        ).name  # fmt: skip
+    return {
+        "algorithm": CLUSTER_ALGORITHM,
+        "radius": radius,
+        "failures": sum(g.size for g in groups),
+        "n_groups": len(groups),
+        "groups": [g.to_dict(fam.names) for g in groups],
+        "detailed_groups": min(len(groups), max_groups),
+        "envelope": "per parameter, from the representative towards each end of its range, "
+        "the value where the property flips to holding, bisected to 1e-3 of the range "
+        "(flip_below / flip_above: the holding end; None: fails to the end)",
+        "figure": figure,
+    }
+
+
 def fuzz(
     method: str,
     family: str,
@@ -533,12 +578,15 @@ def fuzz(
     budget: int,
     seed: int,
     out: str | Path,
-    strategy: str = "hypothesis",
+    strategy: str = DEFAULT_STRATEGY,
     corpus: str | Path | None = None,
     batch_size: int = 32,
     noise: NoiseConfig | str | None = None,
     stop_on_first: bool = False,
     shrink_budget: int = 300,
+    group_radius: float = DEFAULT_RADIUS,
+    envelope_budget: int = 300,
+    max_groups: int = 5,
 ) -> FuzzReport:
     """Search for counterexamples, shrink them and write them (``avo-verify fuzz``).
 
@@ -556,7 +604,8 @@ def fuzz(
         Seed of the search (>= 0).
     out : path
         Output directory (``counterexamples/`` and ``fuzz.json``).
-    strategy : {"hypothesis", "random", "cem"}
+    strategy : {"hypothesis", "random", "cem", "cmaes"}
+        Search (module docstring); :data:`DEFAULT_STRATEGY` by default.
     corpus : path, optional
         Corpus directory: replayed first, new counterexamples copied in.
     batch_size : int
@@ -564,9 +613,18 @@ def fuzz(
     noise : NoiseConfig or str, optional
         Sensor model (:func:`parse_noise` syntax); perfect by default.
     stop_on_first : bool
-        Random/CEM: stop after the first block with a counterexample.
+        Stop at the first counterexample (random, CEM, CMA-ES: after its block; Hypothesis:
+        without its own shrinking).
     shrink_budget : int
         Simulations for shrinking and verification.
+    group_radius : float
+        Distance cut of the grouping of the failures (unit-cube units,
+        :func:`properties.causes.group_failures`).
+    envelope_budget : int
+        Simulations for the groups' representatives (one replay-path episode each) and their
+        safe envelopes (bisection, :func:`properties.causes.safe_envelope`); 0: no envelopes.
+    max_groups : int
+        Most groups given a representative file and an envelope (largest first).
 
     Returns
     -------
@@ -588,9 +646,15 @@ def fuzz(
         ("seed", seed, 0),
         ("batch", batch_size, 1),
         ("shrink budget", shrink_budget, 0),
+        ("envelope budget", envelope_budget, 0),
+        ("max groups", max_groups, 0),
     ):
         if isinstance(v, bool) or int(v) != v or v < lo:
             raise FuzzUsageError(f"{name} must be an integer >= {lo}, got {v!r}")
+    if not (isinstance(group_radius, int | float) and math.isfinite(group_radius)) or not (
+        group_radius > 0
+    ):
+        raise FuzzUsageError(f"group radius must be a number > 0, got {group_radius!r}")
     try:
         fam = get_family(family)
     except FamilyError as exc:
@@ -644,27 +708,31 @@ def fuzz(
     # 2. the search
     found: Case | None = None
     worst = math.inf
-    sims_to_first: int | None = None
     if strategy == "hypothesis":
-        found, _, worst = _hypothesis_search(fam, evaluator, int(budget), int(seed), noise_cfg)
-        search_sims = evaluator.simulations - corpus_sims
-        sims_to_first = None
-    else:
-        search = uniform_search if strategy == "random" else cem_search
-        res = search(
-            fam, evaluator, int(budget), int(seed), int(batch_size), noise_cfg, stop_on_first
+        res, found = hypothesis_search(
+            fam, evaluator, int(budget), int(seed), noise_cfg, stop_on_first
         )
-        search_sims = evaluator.simulations - corpus_sims
-        sims_to_first = res.sims_to_first
+    else:
+        res = run_search(
+            strategy,
+            fam,
+            evaluator,
+            int(budget),
+            int(seed),
+            int(batch_size),
+            noise_cfg,
+            stop_on_first,
+        )
         if res.found:
-            found, worst = res.best, res.best_robustness
+            found = res.best
+    worst = res.best_robustness if res.found else math.inf
+    search_sims = evaluator.simulations - corpus_sims
+    sims_to_first = res.sims_to_first
 
     # 3. shrink, verify by the replay path, write
     shrink_sims = 0
     note = None
     if found is not None:
-        if strategy == "hypothesis":
-            sims_to_first = search_sims
         before = evaluator.simulations
         shrunk, _, shrink_worst = shrink_case(found, evaluator, max(shrink_budget - 2, 0))
         worst = min(worst, shrink_worst)
@@ -685,6 +753,14 @@ def fuzz(
                 True,
             )
 
+    # 4. group the failures into causes; a representative file and an envelope per group
+    before = evaluator.simulations
+    causes = _causes(
+        fam, evaluator, res.failures, group_radius, envelope_budget, max_groups, out, meth.name,
+        property_.name, strategy, int(seed),
+    )  # fmt: skip
+    cause_sims = evaluator.simulations - before
+
     detail = {
         "method": meth.name,
         "family": fam.name,
@@ -701,6 +777,8 @@ def fuzz(
         "sims_to_first": sims_to_first,
         "worst_robustness_seen": None if not math.isfinite(worst) else worst,
         "note": note,
+        "cause_simulations": cause_sims,
+        "causes": causes,
     }
     doc = {
         "simulations": evaluator.simulations,

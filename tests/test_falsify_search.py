@@ -9,6 +9,7 @@ import pytest
 from properties.bench import ROW_KEYS, BenchCase, run_falsification_bench
 from properties.falsify import CEMSettings, CMASettings, Evaluator, run_search
 from properties.families import get_family
+from properties.search import DEFAULT_STRATEGY
 
 TARGET = np.array([0.83, 0.21, 0.64, 0.37])
 """The centre of the failure ball of :class:`Ball`, in the unit cube of ``crossing``."""
@@ -132,10 +133,11 @@ def test_bench_rows_contract_censoring_and_negative_controls() -> None:
     assert r["clean_random_runs_censored"] == censored
     if censored:
         assert "lower bound" in r["clean_ratio_note"]
-    assert r["search"] == "cmaes"  # the headline search
-    if clean and all(e["cmaes"]["found"] for e in clean):  # then the pooled medians make it
+    assert r["search"] == DEFAULT_STRATEGY == "cem"  # the headline: fuzz's default
+    assert r["searches"] == ["cem", "hypothesis", "cmaes"]  # every strategy of fuzz
+    if clean and all(e["cem"]["found"] for e in clean):  # then the medians make it
         rnd = np.median([x for e in clean for x in e["random"]["sims"]])
-        srch = np.median([x for e in clean for x in e["cmaes"]["sims"]])
+        srch = np.median([x for e in clean for x in e["cem"]["sims"]])
         assert r["clean_ratio"] == pytest.approx(rnd / srch, abs=0.01)
         assert r["clean_ratio_is_lower_bound"] == bool(censored)
 

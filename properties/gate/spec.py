@@ -34,6 +34,7 @@ from avo_verify.stats import required_episodes
 from avo_verify.tomlspec import SpecDocument, Table, load_spec_file
 from properties.families import FamilyError, get_family
 from properties.properties import PropertyError, get_property
+from properties.search import DEFAULT_STRATEGY, STRATEGIES
 
 from .paired import DEFAULT_NUISANCE_SHARE, lower_order_index, upper_order_index
 from .sequential import DEFAULT_INDIFFERENCE
@@ -185,7 +186,7 @@ class FuzzConfig:
     family: str
     budget: int
     property: str = "min_separation"
-    strategy: str = "random"
+    strategy: str = DEFAULT_STRATEGY
     corpus: Path | None = None
     seed: int = 0
     noise: bool = False
@@ -361,8 +362,6 @@ def _parse_scenarios(g: Table, base_dir: Path) -> tuple[ScenarioEntry, ...]:
 
 
 def _parse_fuzz(f: Table, base_dir: Path, seed: int) -> FuzzConfig:
-    from properties.fuzz import STRATEGIES  # slow import: hypothesis
-
     family = _text(f, "family")
     try:
         get_family(family)
@@ -372,7 +371,7 @@ def _parse_fuzz(f: Table, base_dir: Path, seed: int) -> FuzzConfig:
     prop = _text(f, "property", "min_separation")
     if f.has("property"):
         gate_property(prop, f.source, "fuzz.property", monte_carlo=False)
-    strategy = _text(f, "strategy", "random")
+    strategy = _text(f, "strategy", DEFAULT_STRATEGY)
     if strategy not in STRATEGIES:
         f.fail("strategy", f"unknown strategy {strategy!r} (choose from {', '.join(STRATEGIES)})")
     corpus = None
