@@ -34,7 +34,6 @@ extensions = [
     "numpydoc",
     "sphinxarg.ext",
     "benchtables",
-    "optionaltoc",
 ]
 
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
