@@ -63,19 +63,19 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from .bench import print_figures, run_bench, write_json  # lazy: keeps --help fast
 
     if args.target == "rare":
-        from .estimate.bench import run_rare_bench  # lazy: keeps --help fast
+        from .bench.rare import run_rare_bench  # lazy: keeps --help fast
 
         out = run_rare_bench(quick=args.quick)
         print_figures("Rare-event estimation (analytic cases, paper scenario with noise)", out)
     elif args.target == "mpc":
-        from comparators.bench import run_mpc_bench  # lazy: keeps --help fast
+        from .bench.comparators import run_mpc_bench  # lazy: keeps --help fast
 
         out = run_mpc_bench(quick=args.quick)
         print_figures(
             "MPC: the SQP (mpc, default) beside IPOPT (mpc-ipopt), per step, same run", out
         )
     elif args.target == "falsification":
-        from properties.bench import (  # lazy: keeps --help fast
+        from .bench.falsification import (  # lazy: keeps --help fast
             print_mutant_table,
             run_falsification_bench,
         )
@@ -91,7 +91,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     else:
         # one JSON for the core, the campaign path and the comparators (the CLI is the only
         # module that may import both avo_verify and comparators)
-        from comparators.bench import run_comparator_bench  # lazy: keeps --help fast
+        from .bench.comparators import run_comparator_bench  # lazy: keeps --help fast
 
         out = run_bench(quick=args.quick)
         comp = run_comparator_bench(args.quick)

@@ -1,6 +1,6 @@
 """Adaptive multilevel splitting on noise-driven failures: ``benchmarks/results/ams-rare.json``.
 
-Runs :func:`avo_verify.estimate.bench.run_ams_bench` (the ``ams`` part of ``avo-verify bench
+Runs :func:`avo_verify.bench.rare.run_ams_bench` (the ``ams`` part of ``avo-verify bench
 rare``) and writes its figures with the command that made them::
 
     PYTHONPATH=. python benchmarks/ams_rare.py [--quick]
@@ -13,7 +13,7 @@ import json
 import sys
 from pathlib import Path
 
-from avo_verify.estimate.bench import run_ams_bench
+from avo_verify.bench.rare import run_ams_bench
 from avo_verify.jsonio import json_ready
 
 OUT = Path(__file__).resolve().parent / "results" / "ams-rare.json"

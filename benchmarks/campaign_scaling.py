@@ -1,6 +1,6 @@
 """Campaign throughput: 1 vs 2 local workers, and the Dask overhead.
 
-Runs the benchmark campaign of :data:`avo_verify.campaign.BENCH_SPEC` (noisy, tracked AVO
+Runs the benchmark campaign of :data:`avo_verify.bench.campaign.BENCH_SPEC` (noisy, tracked AVO
 episodes of the paper scenario, with perturbations) end to end, through the whole campaign
 path (spec, executor, simulation, SQLite, ``episodes.csv``, ``summary.json``), and prints:
 
@@ -24,7 +24,7 @@ import json
 import os
 from pathlib import Path
 
-from avo_verify.campaign import measure_campaign_throughput
+from avo_verify.bench.campaign import measure_campaign_throughput
 
 
 def main(argv: list[str] | None = None) -> dict:

@@ -1,4 +1,5 @@
-"""The falsification benchmark with its peers on a subset of rows (``properties.bench``).
+"""The falsification benchmark with its peers on a subset of rows
+(``avo_verify.bench.falsification``).
 
 Every toolkit search (Hypothesis, the headline; CEM; CMA-ES; uniform random) and PSY-TaLiRo's
 ``UniformRandom`` and ``DualAnnealing`` on the same rows, boxes, robustness, budget and runs,
@@ -13,7 +14,7 @@ Usage (from the repository root, after ``sh benchmarks/peers/make_venvs.sh``)::
 writes ``benchmarks/results/falsification-peers.json`` (the report, with the command).
 ``--rescore`` recomputes a written report's headline-dependent fields for the current
 ``properties.search.DEFAULT_STRATEGY`` from the runs it holds (no simulation;
-``properties.bench.rescore``) and records that command beside the first.
+``avo_verify.bench.falsification.rescore``) and records that command beside the first.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import json
 import sys
 from pathlib import Path
 
-from properties.bench import BenchCase, rescore, run_falsification_bench
+from avo_verify.bench.falsification import BenchCase, rescore, run_falsification_bench
 from properties.search import DEFAULT_STRATEGY
 
 ROWS = (

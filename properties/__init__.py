@@ -43,7 +43,6 @@ _LAZY = {
     "replay": "properties.fuzz",
     "cem_search": "properties.falsify",
     "uniform_search": "properties.falsify",
-    "run_falsification_bench": "properties.bench",
 }
 __all__ = list(_LAZY)
 

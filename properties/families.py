@@ -712,7 +712,7 @@ register_family(
 
 
 # --------------------------------------------------------------------------------------
-# The falsification benchmark's families (properties.bench)
+# The falsification benchmark's families (avo_verify.bench.falsification)
 # --------------------------------------------------------------------------------------
 
 FAST_ROVER_SPEED = 1.6 / 3.6

@@ -338,3 +338,22 @@ def prose_lines(text: str) -> list[str | None]:
             continue
         out.append(None if fence else line)
     return out
+
+
+def test_the_architecture_page_names_every_module() -> None:
+    """The module map of ``docs/explanation/architecture.md`` holds every module of the four
+    packages (by file name, under its package), so it cannot fall behind the tree."""
+    text = (DOCS / "explanation" / "architecture.md").read_text(encoding="utf-8")
+    block = text[text.index("## The packages, module by module") :]
+    missing = []
+    for pkg in ("avo_verify", "comparators", "properties", "reports"):
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            if path.name == "__init__.py" and path.parent.name != pkg:
+                name = path.parent.name + "/"
+            elif path.name == "__init__.py":
+                continue
+            else:
+                name = path.name
+            if not re.search(rf"(?<![\w.]){re.escape(name)}", block):
+                missing.append(str(path.relative_to(ROOT)))
+    assert missing == []

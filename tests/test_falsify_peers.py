@@ -1,4 +1,5 @@
-"""The falsification benchmark beside its peers (properties.bench ``peers``): PSY-TaLiRo's
+"""The falsification benchmark beside its peers (``avo_verify.bench.falsification``,
+``peers``): PSY-TaLiRo's
 optimizers run for real in their own virtual environment (``sh benchmarks/peers/make_venvs.sh``),
 counted the same way as the toolkit's searches; every fuzz strategy is in the benchmark with
 fuzz's default as the headline; shifted boxes are the same scenarios."""
@@ -8,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from properties.bench import (
+from avo_verify.bench.falsification import (
     PEER_SEED_OFFSET,
     PEER_VENV_COMMAND,
     PEERS,

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from properties.bench import ROW_KEYS, BenchCase, run_falsification_bench
+from avo_verify.bench.falsification import ROW_KEYS, BenchCase, run_falsification_bench
 from properties.falsify import CEMSettings, CMASettings, Evaluator, run_search
 from properties.families import get_family
 from properties.search import DEFAULT_STRATEGY

@@ -26,9 +26,6 @@ FORBIDDEN = {
 }
 """Package -> the packages none of its modules may import (the face excepted)."""
 
-FACE = {"avo_verify.cli", "avo_verify.api", "avo_verify.results"}
-"""The top layer: the command line and the public Python API."""
-
 
 def _module_files() -> dict[str, Path]:
     out: dict[str, Path] = {}
@@ -42,6 +39,12 @@ def _module_files() -> dict[str, Path]:
 
 
 MODULES = _module_files()
+
+FACE = {"avo_verify.cli", "avo_verify.api", "avo_verify.results"} | {
+    name for name in MODULES if name == "avo_verify.bench" or name.startswith("avo_verify.bench.")
+}
+"""The top layer: the command line, the public Python API and the benchmarks (which measure
+every package)."""
 
 
 def _imports(name: str, path: Path) -> set[str]:
@@ -81,7 +84,7 @@ def test_the_walk_sees_subpackages_and_function_level_imports():
     assert "avo_verify.campaign.executors" in MODULES
     assert "avo_verify.campaign.run" in GRAPH["avo_verify.campaign"]
     # the CLI imports comparators and reports only inside its subcommands
-    assert "comparators.bench" in GRAPH["avo_verify.cli"]
+    assert "avo_verify.bench.comparators" in GRAPH["avo_verify.cli"]
     assert {"reports.compare", "properties.fuzz"} <= GRAPH["avo_verify.api"]
 
 

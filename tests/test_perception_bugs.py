@@ -12,9 +12,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from avo_verify.bench.falsification import ROW_KEYS, BenchCase, run_falsification_bench
 from avo_verify.registry import load_controller
 from avo_verify.simulator import Batch, PerfectSensor
-from properties.bench import ROW_KEYS, BenchCase, run_falsification_bench
 from properties.falsify import (
     AVO_BLIND_SECTOR,
     AVO_KMH_SCALE,

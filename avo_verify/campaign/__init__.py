@@ -17,8 +17,8 @@ Modules, one concept each:
 - :mod:`~avo_verify.campaign.storage`: the SQLite store and ``episodes.csv``;
 - :mod:`~avo_verify.campaign.summary`: the statistics of ``summary.json``;
 - :mod:`~avo_verify.campaign.progress`, :mod:`~avo_verify.campaign.faults` (test-only fault
-  injection), :mod:`~avo_verify.campaign.throughput` (the benchmark),
-  :mod:`~avo_verify.campaign.errors`.
+  injection), :mod:`~avo_verify.campaign.errors`; the throughput benchmark is
+  :mod:`avo_verify.bench.campaign`.
 
 The public names are in ``__all__``; the package's other modules import the rest from here.
 """
@@ -73,12 +73,6 @@ if TYPE_CHECKING:  # the names, for type checkers and IDEs
         write_summary_json,
     )
     from .summary import summarize, summarize_method
-    from .throughput import (
-        BENCH_SPEC,
-        measure_campaign_startup,
-        measure_campaign_throughput,
-        measure_fused_loop,
-    )
 
 _SUBMODULE = {
     "MAX_PERTURB_ATTEMPTS": "episodes",
@@ -124,10 +118,6 @@ _SUBMODULE = {
     "write_summary_json": "storage",
     "summarize": "summary",
     "summarize_method": "summary",
-    "BENCH_SPEC": "throughput",
-    "measure_campaign_startup": "throughput",
-    "measure_campaign_throughput": "throughput",
-    "measure_fused_loop": "throughput",
 }
 """Where each public name lives: imported on first use (PEP 562), so that a worker that
 unpickles :func:`run_chunk` imports the episodes and the simulator, not the summary's

@@ -1,5 +1,5 @@
 #!/bin/sh
-# Create the falsification peers' virtual environments (properties.bench, --peers).
+# Create the falsification peers' virtual environments (avo_verify.bench.falsification, --peers).
 # PSY-TaLiRo 3.2.0 needs attrs>=24.1; VerifAI pins attrs<23: each gets its own environment.
 # The PSY-TaLiRo environment sees the project's interpreter packages (--system-site-packages),
 # so the runner evaluates robustness with the project's own Evaluator.

@@ -2,7 +2,7 @@
 
 Runs inside the PSY-TaLiRo virtual environment (``benchmarks/peers/make_venvs.sh`` creates it:
 PSY-TaLiRo 3.2.0 needs ``attrs>=24.1``, VerifAI pins ``attrs<23``), with the project on
-``PYTHONPATH``. :mod:`properties.bench` calls it; by hand::
+``PYTHONPATH``. :mod:`avo_verify.bench.falsification` calls it; by hand::
 
     PYTHONPATH=$PWD ~/.cache/avo-verify/peers/staliro/bin/python \\
         benchmarks/peers/staliro_runner.py '{"method": "avo-delay", "family": "crossing-rare",

@@ -2,8 +2,9 @@
 
 :data:`STRATEGIES` are the search strategies of ``avo-verify fuzz``; :data:`DEFAULT_STRATEGY`
 is the default of ``fuzz`` and of the gate's ``[fuzz]``, the one the falsification benchmark
-(:mod:`properties.bench`) names as its headline: the cross-entropy method, the search with the
-lowest pooled median of simulations to a first counterexample on the benchmark's clean rows
+(:mod:`avo_verify.bench.falsification`) names as its headline: the cross-entropy method,
+the search with the lowest pooled median of simulations to a first counterexample on the
+benchmark's clean rows
 (``headline_by_search`` of ``benchmarks/results/falsification-peers.json``). Hypothesis needed
 fewer simulations on the unshifted rows, but by breaking the unweakened controller itself
 there (its simple values, 0 and the bounds, are an exact collision course at a box corner),

@@ -15,8 +15,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ..campaign import BENCH_SPEC, default_workers, run_campaign
-from .run import run_study
+from ..campaign import default_workers, run_campaign
+from ..study.run import run_study
+from .campaign import BENCH_SPEC
 
 __all__ = ["SIGMAS", "measure_study_overhead"]
 

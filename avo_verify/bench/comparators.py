@@ -49,12 +49,11 @@ from avo_verify.controller import ControlOutput, Observation
 from avo_verify.scenario import Scenario, resolve_scenario
 from avo_verify.sensing import NoiseConfig, NoisySensor
 from avo_verify.simulator import simulate
-
-from .cbf import CBFQP, QPData
-from .cbf_cc import ChanceConstrainedCBF
-from .mpc import MPC
-from .mpc_nlp import formulate
-from .orca import ORCA
+from comparators.cbf import CBFQP, QPData
+from comparators.cbf_cc import ChanceConstrainedCBF
+from comparators.mpc import MPC
+from comparators.mpc_nlp import formulate
+from comparators.orca import ORCA
 
 __all__ = [
     "NaiveCvxpyCBF",

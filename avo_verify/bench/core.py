@@ -49,12 +49,12 @@ from typing import Any
 
 import numpy as np
 
-from ._version import __version__
-from .adaptive_vo import AdaptiveVO, uncertainty_aware
-from .registry import load_controller
-from .scenario import Obstacle, Scenario, resolve_scenario
-from .simulator import Batch, simulate
-from .tracks import Track
+from .._version import __version__
+from ..adaptive_vo import AdaptiveVO, uncertainty_aware
+from ..registry import load_controller
+from ..scenario import Obstacle, Scenario, resolve_scenario
+from ..simulator import Batch, simulate
+from ..tracks import Track
 
 __all__ = [
     "ring_scenario",
@@ -169,7 +169,7 @@ def time_avo_decision(scenario: Scenario, n_episodes: int, repeats: int = 5) -> 
     perfect sensor, every step's observation (and the controller's previous mode and side) is
     kept, and row ``b`` of the batch is step ``b mod T`` of that episode. Best of ``repeats``.
     """
-    from .adaptive_vo import decide_batch  # the compiled kernel itself
+    from ..adaptive_vo import decide_batch  # the compiled kernel itself
 
     rec = _RecordingAVO()
     simulate(scenario, rec)
@@ -403,7 +403,7 @@ def run_bench(quick: bool = False, json_path: str | Path | None = None) -> dict[
         f"python starts in {start['python_s']:.2f} s"
     )
     # Study overhead: a small grid as one study vs as its plain campaigns.
-    from .study.bench import measure_study_overhead  # heavy: the study package
+    from .study import measure_study_overhead  # heavy: the study package
 
     so = measure_study_overhead(100 if quick else 500)
     out["study_overhead_ratio"] = so["ratio"]

@@ -14,15 +14,15 @@ from typing import Any
 
 import numpy as np
 
+from ..campaign.episodes import CampaignPlan, episode_scenario
+from ..campaign.executors import default_workers
+from ..campaign.run import run_campaign
+from ..campaign.spec import parse_spec
+from ..campaign.storage import CampaignStore
 from ..registry import load_controller
 from ..sensing import NoisySensor
 from ..simulator import Batch, simulate
 from ..tomlspec import SpecDocument
-from .episodes import CampaignPlan, episode_scenario
-from .executors import default_workers
-from .run import run_campaign
-from .spec import parse_spec
-from .storage import CampaignStore
 
 __all__ = [
     "BENCH_SPEC",

@@ -22,18 +22,18 @@ from typing import Any
 import numpy as np
 
 from ..campaign import PerturbConfig
+from ..estimate.ams_spec import DEFAULT_SCORE, ams_estimate
+from ..estimate.analytic import lateral_case
+from ..estimate.ce_is import ce_is
+from ..estimate.inputs import InputModel, basic_robustness
+from ..estimate.result import Problem
+from ..estimate.spec import EstimateSpec
+from ..estimate.subset import subset
 from ..registry import load_controller
 from ..scenario import resolve_scenario
 from ..sensing import NoiseConfig, NoisySensor
 from ..simulator import Batch, simulate
 from ..stats import clopper_pearson
-from .ams_spec import DEFAULT_SCORE, ams_estimate
-from .analytic import lateral_case
-from .ce_is import ce_is
-from .inputs import InputModel, basic_robustness
-from .result import Problem
-from .spec import EstimateSpec
-from .subset import subset
 
 __all__ = ["AMS_TARGETS", "PAPER_NOISE", "run_ams_bench", "run_rare_bench"]
 
