@@ -108,7 +108,8 @@ def check_new_file(
     inputs: Iterable[str | os.PathLike[str]] = (),
     force: bool = False,
 ) -> Path:
-    """Check that ``path`` may be written as a new file (the rule of the module docstring).
+    """Check that ``path`` may be written as a new file (the rule of the module docstring),
+    and create the folders it goes in when they are missing.
 
     Parameters
     ----------
@@ -128,8 +129,9 @@ def check_new_file(
     Raises
     ------
     InputError
-        Empty path, a folder, an input, an existing file without ``force``, a folder that
-        does not exist or cannot be written.
+        Empty path, a folder, an input, an existing file without ``force``, or a nearest
+        existing folder that is not one or cannot be written (missing folders below it are
+        created with the file, as ``--junit results/junit.xml`` in CI expects).
     """
     p = _nonempty(path, option)
     if p.is_dir():
@@ -140,10 +142,11 @@ def check_new_file(
             raise InputError(option, str(p), "already exists (choose a new file, or --force)")
         if not p.is_file():
             raise InputError(option, str(p), "is not a regular file")
-    parent = p.absolute().parent
-    if not parent.is_dir():
-        raise InputError(option, str(p), f"the folder {parent} does not exist")
-    check_writable(parent, option)
+    base = _existing_parent(p)
+    if not base.is_dir():
+        raise InputError(option, str(p), f"{base} is not a folder")
+    check_writable(base, option)
+    p.absolute().parent.mkdir(parents=True, exist_ok=True)  # the folders the file goes in
     return p
 
 

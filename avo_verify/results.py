@@ -59,13 +59,14 @@ def flatten(doc: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 def summary_table(summary: dict[str, Any], methods: list[str] | None = None) -> pd.DataFrame:
     """One row a method (in ``methods`` order, default the summary's): column ``method``, then
-    the metric columns of ``study.csv`` (:func:`avo_verify.study.table.study_row`)."""
+    the metric columns of ``study.csv`` (:func:`avo_verify.study.table.study_row`; no grid
+    columns), as ``compare``'s table has them."""
     from .study.table import study_columns, study_row  # lazy: the study package is large
 
-    label = str(summary.get("campaign", {}).get("scenario", ""))
     order = list(methods or summary["methods"])
-    rows = [study_row(m, {"scenario": label}, summary["methods"][m]) for m in order]
-    return pd.DataFrame(rows, columns=study_columns([]))
+    rows = [study_row(m, {}, summary["methods"][m]) for m in order]
+    columns = [c for c in study_columns([]) if c != "scenario"]
+    return pd.DataFrame(rows, columns=columns)
 
 
 def _paired_table(summary: dict[str, Any]) -> pd.DataFrame:

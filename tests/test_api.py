@@ -120,7 +120,7 @@ def test_compare_contract_and_the_cli_writes_the_same(tmp_path: Path) -> None:
     cmp = av.compare("head-on", **opts, out=tmp_path / "api")
     table = cmp.table
     assert list(table["method"]) == ["straight", "avo"]  # the given order
-    assert list(table.columns) == study_columns([])
+    assert list(table.columns) == [c for c in study_columns([]) if c != "scenario"]
     s = cmp.summary["methods"]
     for _, row in table.iterrows():
         m = s[row["method"]]

@@ -210,7 +210,9 @@ def peer_python(tool: str) -> Path:
 
 
 def _repo_root() -> Path:
-    return Path(__file__).resolve().parent.parent
+    """The checkout this module runs from (avo_verify/bench/ is two levels below it): the
+    peers' runner is a script of its ``benchmarks/`` folder, not of the installed package."""
+    return Path(__file__).resolve().parents[2]
 
 
 def _peer_task(
