@@ -31,11 +31,35 @@ __all__ = [
     "EpisodeObservation",
     "Observation",
     "PerEpisode",
+    "checked_command",
 ]
 
 
 class ControllerError(RuntimeError):
     """A controller returned something unusable (wrong shape, NaN) or raised."""
+
+
+def checked_command(value: Any, b: int, active: np.ndarray, name: str, what: str) -> np.ndarray:
+    """A controller's per-episode command ``what`` (``tau``, ``speed``) as a float array of
+    shape ``(b,)``, finite on every ``active`` episode.
+
+    Raises
+    ------
+    ControllerError
+        A wrong shape, or a non-finite value on an active episode (which it names).
+    """
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (b,):
+        raise ControllerError(
+            f"controller {name!r} returned {what} of shape {arr.shape}, expected ({b},)"
+        )
+    bad = active & ~np.isfinite(arr)
+    if bad.any():
+        raise ControllerError(
+            f"controller {name!r} returned a non-finite {what} for episode "
+            f"{int(np.flatnonzero(bad)[0])}"
+        )
+    return arr
 
 
 MODE_TARGET = 0

@@ -97,7 +97,7 @@ from .advance import (
     rover_params,
 )
 from .agents import Agent, AgentStepper
-from .controller import Controller, ControllerError, ControlOutput, Observation
+from .controller import Controller, ControllerError, ControlOutput, Observation, checked_command
 from .fused import SensorFeed, fused_law, run_fused
 from .scenario import Scenario
 from .track_motion import track_fields, track_step, track_velocities
@@ -412,18 +412,7 @@ def _check_output(out: Any, b: int, active: np.ndarray, name: str) -> np.ndarray
         raise ControllerError(
             f"controller {name!r} returned {type(out).__name__}, not ControlOutput"
         )
-    tau = np.asarray(out.tau, dtype=float)
-    if tau.shape != (b,):
-        raise ControllerError(
-            f"controller {name!r} returned tau of shape {tau.shape}, expected ({b},)"
-        )
-    bad = active & ~np.isfinite(tau)
-    if bad.any():
-        raise ControllerError(
-            f"controller {name!r} returned a non-finite tau for episode "
-            f"{int(np.flatnonzero(bad)[0])}"
-        )
-    return tau
+    return checked_command(out.tau, b, active, name, "tau")
 
 
 @kernel

@@ -42,7 +42,7 @@ import numpy as np
 
 from ._jit import kernel
 from .advance import step_episode
-from .controller import ControllerError, ControlOutput
+from .controller import ControlOutput, checked_command
 from .model import GAUSS_NODES, heading_at, rover_step_xy
 
 __all__ = ["MODELS", "advance_unicycle", "speed_command", "speed_profile", "unicycle_step_xy"]
@@ -191,15 +191,5 @@ def speed_command(
     current speed where it gives none."""
     if out.speed is None:
         return current.copy()
-    u = np.asarray(out.speed, dtype=float)
-    if u.shape != (b,):
-        raise ControllerError(
-            f"controller {name!r} returned speed of shape {u.shape}, expected ({b},)"
-        )
-    bad = active & ~np.isfinite(u)
-    if bad.any():
-        raise ControllerError(
-            f"controller {name!r} returned a non-finite speed for episode "
-            f"{int(np.flatnonzero(bad)[0])}"
-        )
+    u = checked_command(out.speed, b, active, name, "speed")
     return np.ascontiguousarray(np.where(active, u, current))
