@@ -90,3 +90,36 @@ def test_no_test_installs_anything() -> None:
         if p.name != Path(__file__).name and installer.search(p.read_text(encoding="utf-8"))
     ]
     assert offenders == []
+
+
+def _requirements() -> dict[str, str]:
+    """``name -> lower bound`` of every dependency and test extra in pyproject.toml."""
+    import tomllib
+
+    doc = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    reqs = [*doc["project"]["dependencies"], *doc["project"]["optional-dependencies"]["test"]]
+    out: dict[str, str] = {}
+    for r in reqs:
+        m = re.fullmatch(r"([A-Za-z0-9_.-]+)(?:\[[^\]]*\])?>=([0-9][0-9A-Za-z.]*)", r.strip())
+        assert m, f"{r!r}: every requirement is NAME>=VERSION (a version the tests passed with)"
+        out[m.group(1).lower().replace("_", "-")] = m.group(2)
+    return out
+
+
+def _version_key(v: str) -> tuple[int, ...]:
+    return tuple(int(x) for x in re.findall(r"\d+", v)[:4])
+
+
+def test_the_lock_pins_every_requirement_at_or_above_its_lower_bound() -> None:
+    """``requirements/lock.txt`` is the last green set: every requirement is pinned there,
+    and each lower bound in pyproject.toml is a version no newer than the green one."""
+    lock: dict[str, str] = {}
+    for line in (ROOT / "requirements" / "lock.txt").read_text(encoding="utf-8").splitlines():
+        line = line.split("#")[0].strip()
+        if line:
+            name, _, version = line.partition("==")
+            assert version, f"{line!r}: the lock pins exact versions"
+            lock[name.lower().replace("_", "-")] = version
+    for name, low in _requirements().items():
+        assert name in lock, f"{name} is not pinned in requirements/lock.txt"
+        assert _version_key(low) <= _version_key(lock[name]), (name, low, lock[name])
