@@ -31,7 +31,7 @@ refcount_free_kernel = njit(cache=True, nogil=True, error_model="numpy", _nrt=Fa
 compiled without numba's reference counting (its ``_nrt=False`` option; allocating inside is
 then a compile error). Numba increfs every array a function binds and decrefs it where it
 dies; in a large, branchy body (AVO's decision) its pruning pass leaves about ten atomic
-refcount updates per episode, 160 of the 255 ns an AVO decision cost
+refcount updates per episode, most of what an AVO decision cost
 (``avo-verify bench``, ``avo_decision_us_per_episode``), and it does not prune across a call
 either. Without refcounts the arrays are borrowed from the caller, which owns them for the
 whole call."""
@@ -40,5 +40,5 @@ inlined_refcount_free_kernel = njit(  # type: ignore[call-overload]  # _nrt: see
     cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always"
 )
 """:data:`inlined_kernel` for the loop of a :data:`refcount_free_kernel`: inlined into a
-caller that has no refcounts either, the per-episode call costs nothing (93 against 125 ns
-per AVO decision called); inlined into an ordinary kernel it gets the refcounts back."""
+caller that has no refcounts either, the per-episode call costs nothing; inlined into an
+ordinary kernel it gets the refcounts back."""

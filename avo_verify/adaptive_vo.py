@@ -251,8 +251,8 @@ _BIG = 1e12
 @inlined_kernel
 def _los_axis(gx, gy):  # pragma: no cover - compiled
     """``(distance, ex, ey)``: the distance to the waypoint ``(gx, gy)`` ahead of the rover
-    (m) and the unit LOS axis (``(1, 0)`` at the waypoint). ``sqrt``, not ``hypot``: 15 ns of
-    the step, and no overflow at metre scale."""
+    (m) and the unit LOS axis (``(1, 0)`` at the waypoint). ``sqrt``, not ``hypot``: cheaper,
+    and no overflow at metre scale."""
     n = math.sqrt(gx * gx + gy * gy)
     return (n, gx / n, gy / n) if n > 0.0 else (n, 1.0, 0.0)
 
@@ -504,8 +504,8 @@ def decide_one(b, ins, outs, scratch):  # pragma: no cover - compiled; tested th
 
     Compiled without reference counting and inlined into its callers, the row loops
     :func:`_decide_rows` and :func:`avo_verify.fused._steer_rows`, which have no refcounts
-    either: there the per-episode call costs nothing (a call from a refcounting loop cost
-    32 ns of about 125 per decision).
+    either: there the per-episode call costs nothing (from a refcounting loop it cost a
+    quarter of the decision).
     """
     (
         rover, speed, goal, obstacles, visible, d_safe, margin, risk_p, threshold, codes,
@@ -518,7 +518,7 @@ def decide_one(b, ins, outs, scratch):  # pragma: no cover - compiled; tested th
     d_goal, ex, ey = _los_axis(gx, gy)
     psi_los = los_angle(px, py, goal[b, 0], goal[b, 1])
     # along the LOS the velocity is the unit LOS vector's (the same to an ulp as cos and sin
-    # of psi_los, and 12 ns of the 85 cheaper)
+    # of psi_los, and cheaper)
     if assess == 0:
         vx, vy = speed[b] * ex, speed[b] * ey
     else:

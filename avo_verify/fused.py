@@ -2,10 +2,10 @@
 
 :func:`avo_verify.simulator.simulate` steps a batch from Python: per step it asks the sensor
 for estimates, builds an :class:`~avo_verify.controller.Observation`, calls the controller and
-then the compiled rover step. For the compiled controllers that is mostly overhead: on the
-paper scenario with sensor noise a campaign worker spent 4.2-4.8 ms of CPU per episode, of which
-the simulation itself was about 0.6 ms (64 % went to sensing and tracking in small numpy
-calls). This module runs the same steps in one compiled loop per block of steps
+then the compiled rover step. For the compiled controllers that is mostly overhead: most of
+a noisy campaign episode's CPU went to sensing and tracking in small numpy calls, not to the
+simulation itself (the fused and stepwise figures of ``avo-verify bench``, in
+``benchmarks/results/``). This module runs the same steps in one compiled loop per block of steps
 (:func:`_run_steps`): the measurement model of :func:`avo_verify.sensing.measure`, the track
 bank of :class:`avo_verify.tracking.TrackBank` (its per-track Kalman step,
 :func:`avo_verify.tracking.kf_track`), the controller's decision
@@ -265,8 +265,8 @@ def _steer_rows(steer, ins, outs, scratch, active, dt):  # pragma: no cover - co
     first row whose command is not finite (the rows after it are not steered).
 
     Compiled without refcounts, so AVO's decision is inlined at no per-row cost
-    (:data:`avo_verify._jit.inlined_refcount_free_kernel`): called from the refcounting
-    loop, it cost 32 ns per row more."""
+    (:data:`avo_verify._jit.inlined_refcount_free_kernel`), which a call from the refcounting
+    loop would add to every row."""
     kind, feedforward, jump_limit, restart, prev, tau, c, offsets, horizon, single = steer
     state, speed, goal, est, vis, safety, margin = ins[:7]
     mode_prev = ins[12]

@@ -151,9 +151,9 @@ def rover_step_xy(
         # 1 + SERIES_TERMS terms reach round-off for |e1| <= 0.5 rad (the next is < 1e-26
         # rest); the sum stops at the first term below a quarter ulp of both partial sums:
         # each later term is smaller still (by a factor of at most 2 |e1| / n), so none of
-        # them could move a bit. One step costs 34 ns at e1 = 0, 54-67 ns up to 0.1 rad and
-        # 76-83 ns at 0.3-0.5 rad (the 6-node quadrature, 6 exp and 6 sincos, 165 ns: the
-        # series' bound was 0.05 rad, and 9 % of the paper's AVO steps were above it)
+        # them could move a bit. Up to 0.5 rad the series is cheaper than the 6-node
+        # quadrature (6 exp and 6 sincos), which a bound of 0.05 rad left to a share of the
+        # paper's AVO steps
         ct, st = math.cos(tau), math.sin(tau)
         q = 1.0 - em
         geo = 0.0  # 1 + q + ... + q^(n-1), so 1 - q^n = em * geo

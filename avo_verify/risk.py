@@ -198,8 +198,8 @@ def chance_margin(
 
 @kernel
 def margin_batch(rover_xy, obstacles, cov, visible, kappa, out):  # pragma: no cover - compiled
-    """The loop of :func:`chance_margin`, compiled: a numpy ``einsum`` over ``(B, M)`` cost
-    2.3 us per episode-step at B = 4096, more than AVO's whole step (``avo-verify bench``)."""
+    """The loop of :func:`chance_margin`, compiled: a numpy ``einsum`` over ``(B, M)`` cost more
+    than AVO's whole step (``avo-verify bench``)."""
     for b in range(out.shape[0]):
         for i in range(out.shape[1]):
             if not visible[b, i]:

@@ -113,9 +113,9 @@ DRAWS_PER_OBSTACLE = 5
 BLOCK_STEPS = 2048
 """Most steps of noise drawn per episode per generator call (fewer when the batch is large, so
 that the buffer stays under :data:`BLOCK_BUFFER_DOUBLES`). A speed knob only: a Generator's
-sequence of normals is the same however it is cut into calls. A call costs 12 us besides its
-normals (numba unboxes the Generator through ctypes): at 256 steps that was 7 calls, 9 % of
-a campaign episode's CPU; a chunk of 250 episodes now draws 559 steps per call."""
+sequence of normals is the same however it is cut into calls. Each call has a fixed cost
+besides its normals (numba unboxes the Generator through ctypes), so long blocks keep it a
+small share of a campaign episode's CPU."""
 BLOCK_BUFFER_DOUBLES = 2**21
 """Largest noise buffer of one sensor (doubles; 16 MiB)."""
 
@@ -293,8 +293,7 @@ _NOISE_KEYS = tuple(f.name for f in fields(NoiseConfig))
 def _fill_normals(gen, out):  # pragma: no cover - compiled
     """``gen.standard_normal(out=out)`` for a C-contiguous ``out``, compiled: numba's
     ``Generator`` draws the same numbers as numpy's (same ziggurat, same bit generator; a test
-    compares them), at about 2/3 of numpy's cost per normal for this block size (18.6 against
-    27.8 ns, a (256, 3, 5) block, contended machine)."""
+    compares them), at less cost per normal than numpy's for these block sizes."""
     flat = out.reshape(-1)
     for i in range(flat.size):
         flat[i] = gen.standard_normal()

@@ -142,9 +142,8 @@ def track_step(
     its length, ``vmax``: the track's fastest recorded segment) cannot beat the obstacle's
     minimum so far is not split: the result is the same (the skipped pieces cannot lower the
     minimum), and a receding track costs one distance per step. The pieces compare squared
-    distances (one square root per track and step). Measured (CPU time, B = 4096, paper
-    scenario, AVO): its 3 obstacles as tracks sampled every 0.4 s cost 0.476-0.502 us per
-    episode-step against 0.337-0.346 us as constant-velocity obstacles.
+    distances (one square root per track and step). ``benchmarks/tracks_cpu.py`` measures
+    tracks against the same motion as constant-velocity obstacles.
 
     ``severity`` is ``(speed, radii, safety, inside_time, cpa_speed, ttc_min, ivl)``: the
     tracks' pieces add to the severity metrics as :func:`advance` does for the others

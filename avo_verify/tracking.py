@@ -21,9 +21,8 @@ calls.  The simulator runs a bank of ``B x M`` trackers (episodes x obstacles, e
 4096 x 3) once per control step, which through filterpy would be ~12 000 Python-level
 predict/update calls per step.  Here the same equations are written once, as a loop over
 the tracks compiled with numba (:func:`_kf_step_kernel`: explicit 4x4 products and the
-closed-form inverse of the 2x2 innovation covariance; its first compiled form, at about
-0.2 us per track and step, was ten times cheaper than the stacked numpy ``matmul`` calls it
-replaced, and it is now 53 ns).  filterpy
+closed-form inverse of the 2x2 innovation covariance; far cheaper than the stacked numpy
+``matmul`` calls it replaced, ``avo-verify bench``).  filterpy
 remains the reference: the test-suite checks that :func:`filter_tracks` equals a loop
 over ``filterpy`` filters to round-off, including the Joseph-form covariance update that
 ``KalmanFilter.update`` uses.
@@ -159,8 +158,8 @@ def kf_track(n, x, P, z, F, Q, R, update):  # pragma: no cover - compiled
     add exactly zero, so the result is bit for bit that of the dense 4x4 products, but for the
     sign of an exact zero, where a dense sum adds +0.0 to a -0.0 (tests: against the dense
     products, and against filterpy to 1e-9). Every entry is a local scalar, written out, so that the
-    compiler keeps them in registers: 53 ns per updated track, against 87 ns with the same
-    products looped over work arrays (13 against 26 ns for a prediction alone).
+    compiler keeps them in registers, which is cheaper than the same products looped over work
+    arrays.
     """
     iq = 0 if Q.shape[0] == 1 else n
     ir = 0 if R.shape[0] == 1 else n
@@ -278,8 +277,8 @@ def kf_track(n, x, P, z, F, Q, R, update):  # pragma: no cover - compiled
 def _kf_step_kernel(x, P, z, F, Q, R, update, active):  # pragma: no cover - compiled
     """:func:`kf_track` for every active track (in place); inactive tracks are left alone.
 
-    ``update`` and ``active`` are (N,) bools. Compiled without refcounts (with them, the
-    inlined step cost 194 instead of 79 ns per track).
+    ``update`` and ``active`` are (N,) bools. Compiled without refcounts, which cost the inlined
+    step more than half its time.
     """
     for n in range(x.shape[0]):
         if active[n]:

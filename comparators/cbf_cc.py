@@ -100,10 +100,9 @@ def cone_terms(
 
 @kernel
 def _cone_terms_kernel(rover, obstacles, cov, speed, c, a1, a2, kappa, LA, LB):  # pragma: no cover
-    """The loop of :func:`cone_terms`, compiled: in numpy, on the (1, 3) arrays of one episode
-    it cost 51 us per call, of the 300 us of a ``cbf-cc`` step (``avo-verify bench``), here
-    7.3 us (same process, best of 5 x 2000 calls; the same numbers to the last bit on drawn
-    covariances).
+    """The loop of :func:`cone_terms`, compiled: in numpy, on the (1, 3) arrays of one episode,
+    it was a large share of a ``cbf-cc`` step (``cbf_cc_median_us`` of ``avo-verify bench``);
+    compiled it gives the same numbers to the last bit on drawn covariances (a test).
     The eigendecomposition is numba's ``np.linalg.eigh`` (LAPACK); the cone's left side,
     ``|| L^T (g_A tau + g_B) ||``, does not depend on the eigenvectors' signs or order."""
     sym = np.empty((4, 4))

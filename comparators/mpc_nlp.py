@@ -249,8 +249,7 @@ def quiet_stdout() -> Iterator[None]:
     qpOASES and every new solver resets it). That would corrupt the CLI's output. Both ways
     out are shut: file descriptor 1 (C ``stdout``) and Python's ``sys.stdout``, where CasADi's
     Python build sends its own output. Hand-written: no library covers a C library writing to
-    the process's descriptor. Costs a few system calls (measured: 6 to 8 us per use on a
-    loaded machine)."""
+    the process's descriptor. Costs a few system calls per use."""
     if not _DEVNULL:
         null = os.open(os.devnull, os.O_WRONLY)
         _DEVNULL.extend([ctypes.CDLL(None), null, open(os.devnull, "w")])
@@ -332,7 +331,7 @@ class NLP:
         offers no way to switch that off; with the objects shared by a batch, an episode's
         QPs started from another episode's (its numbers then depended on the batch, by up to
         4.4e-13 rad over 700 s, measured). Each episode gets copies (``Function.serialize``,
-        then ``deserialize``: about 40 ms per object against 90 ms to build one), so that
+        then ``deserialize``, cheaper than building one), so that
         its numbers are the same in any batch. IPOPT keeps no state between solves (its
         numbers do not depend on the batch): its objects are shared.
         """

@@ -197,8 +197,8 @@ def compare_chunk_size(episodes: int, workers: int) -> int:
     """Episodes per chunk of a comparison: about five chunks per worker, 1 to 16.
 
     A chunk runs every method on its episodes; MPC costs seconds per episode, so small chunks
-    keep both workers busy to the end and move the progress bar every few seconds (a new MPC
-    controller per chunk costs 0.4 s of CasADi set-up, measured).
+    keep both workers busy to the end and move the progress bar every few seconds, and not so
+    small that a new MPC controller's CasADi set-up per chunk dominates.
     """
     return int(min(16, max(1, math.ceil(episodes / (5 * max(workers, 1))))))
 

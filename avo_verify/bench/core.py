@@ -1,6 +1,6 @@
 """``avo-verify bench``: per-step costs measured in one run, printed with their references.
 
-Every figure is measured here, now, on this machine, next to the reference it is compared
+Every figure is measured in the run that reports it, next to the reference it is compared
 with, and reported as a ratio: no target is asserted in a unit test.
 
 Measured:

@@ -121,7 +121,7 @@ _SUBMODULE = {
 }
 """Where each public name lives: imported on first use (PEP 562), so that a worker that
 unpickles :func:`run_chunk` imports the episodes and the simulator, not the summary's
-``scipy.stats`` (about 0.5 s of a worker's start-up), SQLite or the benchmark."""
+``scipy.stats`` (a large share of a worker's start-up), SQLite or the benchmark."""
 
 
 __all__ = [
