@@ -715,10 +715,12 @@ def test_workers_die_with_a_killed_parent(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_billion_episode_campaign_runs_in_bounded_memory_with_progress(tmp_path):
+def test_a_huge_campaign_runs_in_bounded_memory_with_progress(tmp_path):
+    """Twenty million episodes: its final summary fits this machine (8 GB at most), and while it
+    runs the parent's memory stays flat (tasks are generated lazily)."""
     spec = tmp_path / "c.toml"
     spec.write_text(
-        campaign_text(seed=1, episodes=1_000_000_000),
+        campaign_text(seed=1, episodes=20_000_000),
         encoding="utf-8",
     )
     from kill_run import stored_rows
@@ -753,7 +755,7 @@ def test_a_billion_episode_campaign_runs_in_bounded_memory_with_progress(tmp_pat
         while time.monotonic() < deadline and stored_rows(db) < 64:  # the first chunk stored
             shown += _read(master)
             assert proc.poll() is None, shown.decode(errors="replace")
-        assert stored_rows(db) >= 64 and b"/1000000000" in shown, shown.decode(errors="replace")
+        assert stored_rows(db) >= 64 and b"/20000000" in shown, shown.decode(errors="replace")
         end = time.monotonic() + 6.0
         while time.monotonic() < end:  # six seconds of running, RSS sampled every 0.25 s
             t = time.monotonic() + 0.25
@@ -853,3 +855,28 @@ def test_progress_off_a_terminal_is_a_plain_line_now_and_then():
     ProgressBar(10**9, 0, None, quiet).advance(5)  # before the first interval: silent
     ProgressBar(10**9, 0, False, quiet, plain_interval_s=0.0).advance(5)  # asked off: silent
     assert quiet.getvalue() == "" and PLAIN_INTERVAL_S >= 10
+
+
+def test_a_billion_episode_campaign_is_refused_before_anything_runs(tmp_path):
+    """Its final summary could not fit in memory: exit 2 naming the key, nothing written."""
+    spec = tmp_path / "c.toml"
+    spec.write_text(campaign_text(seed=1, episodes=1_000_000_000), encoding="utf-8")
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "avo_verify.cli",
+            "campaign",
+            str(spec),
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        env=_env(),
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "campaign.episodes" in r.stderr and "GB" in r.stderr
+    assert not (tmp_path / "o").exists()

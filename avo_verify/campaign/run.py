@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import platform
 import sqlite3
 import sys
@@ -30,7 +31,7 @@ from .._version import __version__
 from ..outpaths import LOCK_NAME, WriterLock
 from ..scenario import dumps_scenario
 from .episodes import ChunkResult, run_chunk
-from .errors import CampaignError, ExecutorError
+from .errors import CampaignError, ExecutorError, SpecError
 from .executors import MAX_WORKERS, Executor, default_workers, parse_executor
 from .progress import ProgressBar
 from .spec import CampaignSpec, load_spec
@@ -62,6 +63,36 @@ most this many (method, episode) pairs are missing and every method is compiled
 the numba kernels (about a second), while a compiled episode costs milliseconds, so a pool
 pays only from several hundred pairs; ``benchmarks/campaign_scaling.py`` measures serial
 against the pool (its JSON under ``benchmarks/results/``)."""
+
+SUMMARY_BYTES_PER_RUN = 300
+"""About what the final summary holds in memory per (method, episode) pair: its exact order
+statistics read every stored row's metrics at once (``docs/limits-and-safety.md``)."""
+
+
+def check_summary_fits(episodes: int, methods: int, source: str) -> None:
+    """Refuse, before anything runs, a campaign whose final summary could not fit: more than
+    half of this machine's physical memory at :data:`SUMMARY_BYTES_PER_RUN` a pair (a run
+    that would spend days simulating and then fail at its last step).
+
+    Raises
+    ------
+    SpecError
+        Naming ``campaign.episodes``.
+    """
+    try:
+        physical = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # no sysconf here: nothing to compare with
+        return
+    need = episodes * methods * SUMMARY_BYTES_PER_RUN
+    if need > physical / 2:
+        raise SpecError(
+            source,
+            "campaign.episodes",
+            f"{episodes} episodes x {methods} methods: the final summary would hold about "
+            f"{need / 1e9:.3g} GB of metrics in memory, more than half of this machine's "
+            f"{physical / 1e9:.3g} GB; run fewer episodes, or several campaigns with other seeds",
+        )
+
 
 COMPILED_METHODS = frozenset({"avo", "avo-paper", "straight", "vo", "vo-single"})
 """Built-in methods whose step is a compiled batched kernel (milliseconds per episode). Any
@@ -320,6 +351,7 @@ def run_campaign(
     if workers is not None and (isinstance(workers, bool) or not 1 <= workers <= MAX_WORKERS):
         raise CampaignError(f"--workers must be in [1, {MAX_WORKERS}], got {workers!r}")
     check_chunk_size(chunk_size)
+    check_summary_fits(spec.episodes, len(spec.methods), spec.source)
     n_workers = workers or default_workers()
     out = Path(out)
     lock = lock_output(out, "campaign", resume)
