@@ -81,8 +81,8 @@ def test_the_ci_script_runs_exactly_the_readme_test_command() -> None:
 
 
 def test_no_test_installs_anything() -> None:
-    """No test runs a package manager: an argv like ``["apt-get", "install", ...]`` (or
-    ``"-m", "pip", "install"``) appears in no test module."""
+    """No test runs a package manager: no test module holds an argv that names one (apt, dpkg,
+    pip, npm) followed by ``"install"``."""
     installer = re.compile(r"""["'](apt""" r"""-get|apt|dpkg|pip|npm)["']\s*,\s*["']install["']""")
     offenders = [
         p.name
