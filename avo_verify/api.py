@@ -59,16 +59,28 @@ __all__ = [
 ]
 
 
-def _checked_out(
-    out: str | Path, kind: str, marker: str, inputs: Sequence[Any] = (), *, force: bool = False
+def _output(
+    holder: object,
+    out: str | Path | None,
+    kind: str,
+    marker: str = "",
+    inputs: Sequence[Any] = (),
+    *,
+    force: bool = False,
 ) -> Path:
-    """The output rule of every writing verb (:mod:`avo_verify.outpaths`): ``out`` is a new
-    (or empty) folder, or one that holds a ``kind`` result (``marker``) and ``force`` replaces
-    it; never one of the inputs."""
-    from .outpaths import check_out_dir  # lazy: keeps import avo_verify cheap
+    """Where a verb writes: ``out`` under the output rule of every writing verb
+    (:mod:`avo_verify.outpaths`: a new or empty folder, or one that holds a ``kind`` result,
+    ``marker``, that ``force`` replaces; never one of the inputs), or, without ``out``, a
+    temporary folder that lives as long as ``holder``. Without ``marker`` the verb applies the
+    rule itself (campaigns and studies, which may resume)."""
+    if out is None:
+        return temporary_output(holder, kind) / kind
+    if marker:
+        from .outpaths import check_out_dir  # lazy: keeps import avo_verify cheap
 
-    named = [str(i) for i in inputs if isinstance(i, str | Path)]
-    return check_out_dir(out, "out", marker=marker, kind=kind, inputs=named, force=force)
+        named = [str(i) for i in inputs if isinstance(i, str | Path)]
+        check_out_dir(out, "out", marker=marker, kind=kind, inputs=named, force=force)
+    return Path(out)
 
 
 def scenarios() -> list[str]:
@@ -165,7 +177,7 @@ def run(
     """:func:`simulate`, then write ``metrics.json``, ``trajectory.csv`` and the paper's
     Figs. 4-6 into ``out`` (``avo-verify run``): a new folder, or an earlier run's with
     ``force`` (cleared first)."""
-    _checked_out(out, "run", "metrics.json", [scenario], force=force)
+    _output(None, out, "run", "metrics.json", [scenario], force=force)
     result = simulate(scenario, method, noise_sigma=noise_sigma, noise=noise, seed=seed)
     result.write(out, figures=figures)
     return result
@@ -225,9 +237,7 @@ def compare(
     from reports.compare import compute_compare, render_compare  # lazy: matplotlib, jinja2
 
     holder = Comparison(Path("."), {}, [])
-    if out is not None:
-        _checked_out(out, "compare", "summary.json", [target, counterexamples], force=force)
-    dest = Path(out) if out is not None else temporary_output(holder, "compare") / "compare"
+    dest = _output(holder, out, "compare", "summary.json", [target, counterexamples], force=force)
     outcome = compute_compare(
         str(target),
         dest,
@@ -266,7 +276,7 @@ def run_campaign(
     from .campaign import run_campaign as _run_campaign  # lazy: the executors
 
     holder = Campaign(Path("."), {}, [])
-    dest = Path(out) if out is not None else temporary_output(holder, "campaign") / "campaign"
+    dest = _output(holder, out, "campaign")
     outcome = _run_campaign(
         spec,
         dest,
@@ -306,7 +316,7 @@ def run_study(
     from .study import run_study as _run_study  # lazy: the executors
 
     holder = Study(Path("."))
-    dest = Path(out) if out is not None else temporary_output(holder, "study") / "study"
+    dest = _output(holder, out, "study")
     outcome = _run_study(
         spec,
         dest,
@@ -368,9 +378,7 @@ def run_estimate(
     from .estimate import run_estimate as _run_estimate
 
     holder = Estimate(Path("."), {})
-    if out is not None:
-        _checked_out(out, "estimate", "estimate.json", [spec], force=force)
-    dest = Path(out) if out is not None else temporary_output(holder, "estimate") / "estimate"
+    dest = _output(holder, out, "estimate", "estimate.json", [spec], force=force)
     with Executor(executor, workers) as ex:
         outcome = _run_estimate(spec, dest, property_resolver, family_centre, ex)
     write_estimate_report(dest)
@@ -447,9 +455,7 @@ def fuzz(
     from properties import fuzz as fz  # lazy: Hypothesis
 
     holder = Fuzz(Path("."), None)
-    if out is not None:
-        _checked_out(out, "fuzz", "fuzz.json", [corpus], force=force)
-    dest = Path(out) if out is not None else temporary_output(holder, "fuzz") / "fuzz"
+    dest = _output(holder, out, "fuzz", "fuzz.json", [corpus], force=force)
     holder.report = fz.fuzz(
         method=method,
         family=family,
@@ -485,9 +491,7 @@ def replay(
     from properties.fuzz import replay as _replay  # lazy: Hypothesis
 
     holder = Replay(None)
-    if out is not None:
-        _checked_out(out, "replay", "metrics.json", [path], force=force)
-    dest = Path(out) if out is not None else temporary_output(holder, "replay") / "replay"
+    dest = _output(holder, out, "replay", "metrics.json", [path], force=force)
     holder.raw = _replay(path, dest, method=method, allow_plugins=allow_plugins)
     return holder
 
@@ -525,9 +529,7 @@ def certify(
     from reports.certify_figure import write_partition_figure  # lazy: matplotlib
 
     holder = Certificate(Path("."), None)
-    if out is not None:
-        _checked_out(out, "certify", "certificate.json", [spec], force=force)
-    dest = Path(out) if out is not None else temporary_output(holder, "certify") / "certify"
+    dest = _output(holder, out, "certify", "certificate.json", [spec], force=force)
     holder.raw = _certify(spec, dest, max_cells=max_cells, time_limit_s=time_limit_s)
     holder.out, holder.figure = dest, write_partition_figure(dest)
     return holder
