@@ -69,11 +69,6 @@ def summary_table(summary: dict[str, Any], methods: list[str] | None = None) -> 
     return pd.DataFrame(rows, columns=columns)
 
 
-def _paired_table(summary: dict[str, Any]) -> pd.DataFrame:
-    rows = [flatten(p) for p in summary.get("pairs", [])]
-    return pd.DataFrame(rows)
-
-
 def _read_json(path: Path) -> dict[str, Any]:
     doc: dict[str, Any] = json.loads(path.read_text(encoding="utf-8"))
     return doc
@@ -183,9 +178,12 @@ class Campaign(_Tabular):
 
     @property
     def paired(self) -> pd.DataFrame:
-        """The paired tests of every method against the first (one row a pair; McNemar on
-        the violations, Wilcoxon on the minimum separation, Holm-adjusted)."""
-        return _paired_table(self.summary)
+        """The paired tests of every method against the first, as the comparison report has
+        them: one row a (method, test), with ``pvalue``, ``pvalue_holm`` and ``significant``
+        (after Holm)."""
+        from reports.compare import paired_rows  # lazy: the report's one flattening
+
+        return pd.DataFrame(paired_rows(self.summary))
 
     @property
     def episodes(self) -> pd.DataFrame:
@@ -217,12 +215,6 @@ class Comparison(Campaign):
         """One row a method, in the given order: ``method`` and the metric columns of
         ``study.csv``."""
         return pd.DataFrame(self.outcome.table)
-
-    @property
-    def paired(self) -> pd.DataFrame:
-        """The paired tests of the report: one row a (method, test) against the reference,
-        with ``pvalue``, ``pvalue_holm`` and ``significant`` (after Holm)."""
-        return pd.DataFrame(self.outcome.paired)
 
     def write_report(self, out: str | Path) -> Path:
         """Write ``report.html``, ``report.md`` and ``summary.json`` into ``out``; return the
